@@ -1,0 +1,6 @@
+//! aranet: completion of corrupted partial 3D scans of rail-vehicle parts with ARaNet.
+//!
+//! The crate is layered (see `DESIGN.md` §1): [`cloud`] holds geometry; `io`, `metrics` and
+//! `synth` build on it; the models, training and the service build on those.
+
+pub mod cloud;

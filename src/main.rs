@@ -1,0 +1,5 @@
+//! The `aranet` command line.
+
+fn main() -> anyhow::Result<()> {
+    Ok(())
+}
