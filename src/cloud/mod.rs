@@ -2,6 +2,7 @@
 //! PF-Net normalisation as an invertible [`Transform`], farthest point sampling,
 //! nearest-neighbour queries, triangle-mesh surface sampling and PF-Net's viewpoint crop.
 
+pub mod crop;
 pub mod mesh;
 
 use thiserror::Error;
