@@ -3,7 +3,9 @@
 //! nearest-neighbour queries, triangle-mesh surface sampling and PF-Net's viewpoint crop.
 
 pub mod crop;
+pub mod fps;
 pub mod mesh;
+pub mod normalize;
 
 use thiserror::Error;
 
