@@ -1,0 +1,160 @@
+//! PNG previews of clouds: orthographic oblique view, depth-shaded disc splats with a
+//! z-buffer, one or more panels side by side sharing one framing so they line up.
+
+use super::SynthError;
+use crate::cloud::PointCloud;
+use std::io::BufWriter;
+use std::path::Path;
+
+/// Colours used by the dataset previews.
+pub mod colors {
+    /// Complete cloud.
+    pub const COMPLETE: [u8; 3] = [70, 110, 160];
+    /// Partial (observed) cloud.
+    pub const PARTIAL: [u8; 3] = [30, 80, 200];
+    /// Missing region.
+    pub const MISSING: [u8; 3] = [215, 50, 35];
+    /// Added outliers.
+    pub const OUTLIER: [u8; 3] = [245, 150, 0];
+    /// Faint context drawn behind the missing region.
+    pub const CONTEXT: [u8; 3] = [185, 190, 200];
+}
+
+/// Points drawn in one colour.
+#[derive(Debug, Clone, Copy)]
+pub struct Layer<'a> {
+    /// The points.
+    pub cloud: &'a PointCloud,
+    /// Base colour, shaded by depth.
+    pub color: [u8; 3],
+}
+
+/// Viewing direction: the camera sits at this azimuth (from +x towards +y) and elevation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct View {
+    /// Azimuth in degrees.
+    pub azimuth_deg: f64,
+    /// Elevation in degrees.
+    pub elevation_deg: f64,
+}
+
+impl Default for View {
+    fn default() -> Self {
+        Self {
+            azimuth_deg: -65.0,
+            elevation_deg: 22.0,
+        }
+    }
+}
+
+/// An RGB image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Image {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Row-major RGB bytes.
+    pub rgb: Vec<u8>,
+}
+
+impl Image {
+    /// Writes the image as an 8-bit RGB PNG.
+    pub fn write_png(&self, path: &Path) -> Result<(), SynthError> {
+        let io = |source| SynthError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let file = std::fs::File::create(path).map_err(io)?;
+        let mut enc = png::Encoder::new(BufWriter::new(file), self.width, self.height);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut writer = enc.write_header()?;
+        writer.write_image_data(&self.rgb)?;
+        writer.finish()?;
+        Ok(())
+    }
+}
+
+/// Renders panels (each a stack of layers, later layers on top at equal depth) side by side,
+/// each `size × size` pixels, all framed by the bounding square of every point.
+pub fn render(panels: &[Vec<Layer<'_>>], size: u32, view: View) -> Image {
+    let (az, el) = (view.azimuth_deg.to_radians(), view.elevation_deg.to_radians());
+    let d = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
+    let right = {
+        let r = [-d[1], d[0], 0.0];
+        let n = (r[0] * r[0] + r[1] * r[1]).sqrt().max(1e-12);
+        [r[0] / n, r[1] / n, 0.0]
+    };
+    let up = [
+        d[1] * right[2] - d[2] * right[1],
+        d[2] * right[0] - d[0] * right[2],
+        d[0] * right[1] - d[1] * right[0],
+    ];
+    let project = |p: &[f32; 3]| {
+        let p = p.map(f64::from);
+        let dot = |a: [f64; 3]| a[0] * p[0] + a[1] * p[1] + a[2] * p[2];
+        (dot(right), dot(up), dot(d))
+    };
+    let all = panels.iter().flatten().flat_map(|l| l.cloud.points.iter().map(project));
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for (x, y, z) in all {
+        for (k, v) in [x, y, z].into_iter().enumerate() {
+            lo[k] = lo[k].min(v);
+            hi[k] = hi[k].max(v);
+        }
+    }
+    let span = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(1e-9) * 1.08;
+    let (cx, cy) = ((lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0);
+    let depth_span = (hi[2] - lo[2]).max(1e-9);
+    let s = size as usize;
+    let gap = 4usize;
+    let width = panels.len().max(1) * s + gap * panels.len().saturating_sub(1);
+    let mut rgb = vec![248u8; width * s * 3];
+    for (pi, panel) in panels.iter().enumerate() {
+        // Splats big enough that a surface of a few thousand points reads as a surface.
+        let n: usize = panel.iter().map(|l| l.cloud.len()).sum();
+        let radius = (0.3 * size as f64 / (n.max(1) as f64).sqrt()).clamp(1.0, 6.0);
+        let r = radius.ceil() as isize;
+        let x0 = pi * (s + gap);
+        if pi > 0 {
+            for y in 0..s {
+                for x in x0 - gap..x0 {
+                    rgb[(y * width + x) * 3..][..3].copy_from_slice(&[200, 200, 200]);
+                }
+            }
+        }
+        let mut zbuf = vec![f64::NEG_INFINITY; s * s];
+        for layer in panel {
+            for p in &layer.cloud.points {
+                let (x, y, z) = project(p);
+                let px = ((x - cx) / span + 0.5) * s as f64;
+                let py = (0.5 - (y - cy) / span) * s as f64;
+                let t = (z - lo[2]) / depth_span;
+                let shade = 0.3 + 0.9 * t;
+                let color = layer.color.map(|c| (f64::from(c) * shade).min(255.0) as u8);
+                for dy in -r..=r {
+                    for dx in -r..=r {
+                        if (dx * dx + dy * dy) as f64 > radius * radius + 0.25 {
+                            continue;
+                        }
+                        let (ix, iy) = (px as isize + dx, py as isize + dy);
+                        if ix < 0 || iy < 0 || ix >= s as isize || iy >= s as isize {
+                            continue;
+                        }
+                        let cell = iy as usize * s + ix as usize;
+                        if z >= zbuf[cell] {
+                            zbuf[cell] = z;
+                            rgb[(iy as usize * width + x0 + ix as usize) * 3..][..3].copy_from_slice(&color);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Image {
+        width: width as u32,
+        height: size,
+        rgb,
+    }
+}
