@@ -611,8 +611,9 @@ fn mean_spacing(points: &[V3]) -> Result<f64, SynthError> {
     Ok((total / points.len() as f64).max(1e-6))
 }
 
-/// Which points a pinhole scanner at `eye`, looking at the origin, sees (z-buffer with
-/// splats of world radius `spacing`, depth tolerance `spacing`).
+/// Which points a pinhole scanner at `eye`, looking at the origin, sees: a z-buffer with
+/// splats of world radius 0.7 × `spacing` and a depth tolerance of 2 × `spacing` (so points
+/// seen at grazing angles are not hidden by their own neighbours).
 fn visible_from(points: &[V3], eye: V3, spacing: f64) -> Vec<bool> {
     let fwd = normalize([-eye[0], -eye[1], -eye[2]]);
     let helper = if fwd[2].abs() < 0.9 { [0.0, 0.0, 1.0] } else { [1.0, 0.0, 0.0] };
@@ -634,7 +635,7 @@ fn visible_from(points: &[V3], eye: V3, spacing: f64) -> Vec<bool> {
     let cell = |u: f64| (((u + extent) / pix).round() as usize).min(res - 1);
     let mut zbuf = vec![f64::INFINITY; res * res];
     for &(u, v, depth) in &proj {
-        let rad = spacing / depth / pix;
+        let rad = 0.7 * spacing / depth / pix;
         let r = rad.ceil() as isize;
         let (cu, cv) = (cell(u) as isize, cell(v) as isize);
         for dv in -r..=r {
@@ -653,7 +654,7 @@ fn visible_from(points: &[V3], eye: V3, spacing: f64) -> Vec<bool> {
         }
     }
     proj.iter()
-        .map(|&(u, v, depth)| depth <= zbuf[cell(v) * res + cell(u)] + spacing)
+        .map(|&(u, v, depth)| depth <= zbuf[cell(v) * res + cell(u)] + 2.0 * spacing)
         .collect()
 }
 
@@ -672,4 +673,173 @@ fn cross(a: V3, b: V3) -> V3 {
 fn normalize(a: V3) -> V3 {
     let n = dot(a, a).sqrt().max(1e-12);
     a.map(|c| c / n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// Points on a sphere of radius 500 mm centred at (100, 200, 300) (Fibonacci lattice).
+    fn sphere(n: usize) -> PointCloud {
+        let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+        PointCloud::from_points(
+            (0..n)
+                .map(|i| {
+                    let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+                    let r = (1.0 - z * z).sqrt();
+                    let a = golden * i as f64;
+                    [
+                        (100.0 + 500.0 * r * a.cos()) as f32,
+                        (200.0 + 500.0 * r * a.sin()) as f32,
+                        (300.0 + 500.0 * z) as f32,
+                    ]
+                })
+                .collect(),
+        )
+    }
+
+    fn sorted(mut p: Vec<[f32; 3]>) -> Vec<[f32; 3]> {
+        p.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        p
+    }
+
+    fn run(kind: CorruptionKind, s: f64, cloud: &PointCloud) -> Corrupted {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        Corruption::with_severity(kind, s, &mut rng)
+            .unwrap()
+            .apply(cloud, &mut rng)
+            .unwrap()
+    }
+
+    #[test]
+    fn removal_corruptions_grow_with_severity_and_partition_the_cloud() {
+        let cloud = sphere(2048);
+        for kind in [
+            CorruptionKind::ViewpointCrop,
+            CorruptionKind::FixtureOcclusion,
+            CorruptionKind::SelfOcclusion,
+            CorruptionKind::NonUniformDensity,
+            CorruptionKind::Sparsity,
+        ] {
+            let ratios: Vec<f64> = [0.0, 0.5, 1.0]
+                .iter()
+                .map(|&s| {
+                    let c = run(kind, s, &cloud);
+                    assert_eq!(c.outliers_added(), 0);
+                    assert_eq!(c.partial.len() + c.missing.len(), cloud.len(), "{kind}");
+                    let mut both = c.partial.points.clone();
+                    both.extend_from_slice(&c.missing.points);
+                    assert_eq!(sorted(both), sorted(cloud.points.clone()), "{kind}: partial ∪ missing");
+                    assert_eq!(c.missing_ratio, c.missing.len() as f64 / 2048.0);
+                    c.missing_ratio
+                })
+                .collect();
+            assert!(ratios[0] <= ratios[1] && ratios[1] <= ratios[2], "{kind}: {ratios:?}");
+            assert!(ratios[2] > ratios[0] + 0.1, "{kind}: {ratios:?}");
+        }
+    }
+
+    #[test]
+    fn pfnet_crop_removes_512_of_2048_at_a_quarter() {
+        let cloud = sphere(2048);
+        let c = Corruption::ViewpointCrop {
+            viewpoint: 0,
+            ratio: 0.25,
+        }
+        .apply(&cloud, &mut ChaCha8Rng::seed_from_u64(0))
+        .unwrap();
+        assert_eq!(c.missing.len(), 512);
+        // Viewpoint +x: the missing cap is the +x side of the sphere (centre x = 100).
+        assert!(c.missing.points.iter().all(|p| p[0] > 100.0));
+    }
+
+    #[test]
+    fn hidden_point_removal_keeps_the_near_side() {
+        let cloud = sphere(4000);
+        let c = Corruption::SelfOcclusion {
+            viewpoint: [3.0, 0.0, 0.0],
+            arc_deg: 0.0,
+            stations: 1,
+        }
+        .apply(&cloud, &mut ChaCha8Rng::seed_from_u64(0))
+        .unwrap();
+        let kept = c.partial.len() as f64 / 4000.0;
+        // From distance 3 a unit sphere shows the cap x > 1/3, a third of its area; the z-buffer
+        // also loses part of the grazing rim, as real scanners do.
+        assert!((0.25..0.36).contains(&kept), "kept {kept}");
+        let near = c.partial.points.iter().filter(|p| p[0] > 100.0 + 0.2 * 500.0).count();
+        assert!(near as f64 >= 0.97 * c.partial.len() as f64, "{near} of {}", c.partial.len());
+    }
+
+    #[test]
+    fn spatter_adds_outliers_off_the_surface() {
+        let cloud = sphere(2048);
+        assert_eq!(run(CorruptionKind::WeldingSpatter, 0.0, &cloud).outliers_added(), 0);
+        let c = run(CorruptionKind::WeldingSpatter, 1.0, &cloud);
+        assert!(c.outliers_added() >= 40, "{}", c.outliers_added());
+        assert_eq!(c.partial.len(), 2048 + c.outliers_added());
+        assert!(c.missing.is_empty() && c.missing_ratio == 0.0);
+        // 0.5 × offset (0.06) in normalised units is 15 mm on a 500 mm sphere.
+        for &i in &c.outliers {
+            let q = c.partial.points[i];
+            let d = cloud
+                .points
+                .iter()
+                .map(|p| crate::cloud::dist_sq(p, &q))
+                .fold(f32::INFINITY, f32::min)
+                .sqrt();
+            assert!(d >= 14.9, "outlier {i} only {d} mm off the surface");
+        }
+    }
+
+    #[test]
+    fn jitter_moves_points_by_sigma_without_removing_any() {
+        let cloud = sphere(2048);
+        let c = run(CorruptionKind::VibrationJitter, 1.0, &cloud);
+        assert_eq!(c.partial.len(), 2048);
+        assert_eq!(c.missing_ratio, 0.0);
+        let var: f64 = c
+            .partial
+            .points
+            .iter()
+            .zip(&cloud.points)
+            .map(|(a, b)| f64::from(crate::cloud::dist_sq(a, b)))
+            .sum::<f64>()
+            / (3.0 * 2048.0);
+        let sigma_mm = 0.02 * 500.0;
+        assert!((var.sqrt() / sigma_mm - 1.0).abs() < 0.1, "sigma {}", var.sqrt());
+        assert_eq!(run(CorruptionKind::VibrationJitter, 0.0, &cloud).partial, cloud);
+    }
+
+    #[test]
+    fn combined_chains_steps_and_describes_them() {
+        let cloud = sphere(2048);
+        let c = run(CorruptionKind::Combined, 0.8, &cloud);
+        assert!(c.description.starts_with("combined: ") && c.description.contains(" + "));
+        assert_eq!(c.missing_ratio, c.missing.len() as f64 / 2048.0);
+        assert_eq!(c.partial.len(), 2048 - c.missing.len() + c.outliers_added());
+    }
+
+    #[test]
+    fn bad_input_is_an_error_not_a_panic() {
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        for s in [-0.1, 1.5, f64::NAN] {
+            assert!(matches!(
+                Corruption::with_severity(CorruptionKind::Sparsity, s, &mut rng),
+                Err(SynthError::InvalidSeverity(_))
+            ));
+        }
+        let crop = Corruption::ViewpointCrop { viewpoint: 0, ratio: 0.25 };
+        assert!(matches!(crop.apply(&PointCloud::default(), &mut rng), Err(SynthError::Cloud(CloudError::Empty))));
+        let flat = PointCloud::from_points(vec![[1.0; 3]; 4]);
+        assert!(matches!(crop.apply(&flat, &mut rng), Err(SynthError::Cloud(CloudError::Degenerate))));
+        let bad = Corruption::ViewpointCrop { viewpoint: 7, ratio: 0.25 };
+        assert!(matches!(bad.apply(&sphere(10), &mut rng), Err(SynthError::InvalidParameter(_))));
+        assert!("dust".parse::<CorruptionKind>().is_err());
+        for k in CorruptionKind::ALL {
+            assert_eq!(k.name().parse::<CorruptionKind>().unwrap(), k);
+        }
+    }
 }

@@ -18,7 +18,7 @@ pub mod preview;
 pub mod shapes;
 
 pub use corrupt::{Corrupted, Corruption, CorruptionKind};
-// pub use dataset::{DatasetSpec, Progress, generate};
+pub use dataset::{DatasetSpec, Progress, generate};
 pub use parts::{PartFamily, PartParams, SampledPart, sample_part};
 
 use thiserror::Error;

@@ -360,6 +360,8 @@ impl BogieFrameParams {
     /// Seat-plate overhang beyond the beam on each side, and thickness.
     const SEAT_OVERHANG: f64 = 60.0;
     const PLATE_T: f64 = 30.0;
+    /// Motor/brake mounting plates hanging under the transoms: width (x) and height (z).
+    const MOUNT: [f64; 2] = [300.0, 220.0];
 }
 
 impl Part for BogieFrameParams {
@@ -406,7 +408,7 @@ impl Part for BogieFrameParams {
         let mut seat_holes = corner_holes(sx, sy, 50.0, self.bolt_radius);
         seat_holes.push(Hole::circle([sx / 2.0, sy / 2.0], self.seat_radius));
         let seat = holed_plate(sx, sy, Self::PLATE_T, &seat_holes, 32);
-        let (mx, mz) = (300.0, 220.0);
+        let [mx, mz] = Self::MOUNT;
         let mount = holed_plate(mx, mz, Self::PLATE_T, &corner_holes(mx, mz, 55.0, self.bolt_radius), 24);
         let gx = 0.06 * self.wheelbase;
         let mut parts = Vec::new();
@@ -439,10 +441,13 @@ impl Part for BogieFrameParams {
         );
         let o = 2.0 * Self::SEAT_OVERHANG;
         let y = Span(Self::SPACING.0 + Self::BEAM_W.0 + o, Self::SPACING.1 + Self::BEAM_W.1 + o);
-        // Lowest point: the dropped centre (guides end above it); highest: seat plate or beam ends.
+        // Highest: seat plate or beam ends; lowest: the mounting plates under the transoms
+        // (the guides end above the dropped centre, which ends above the plates).
+        let top = |mid: f64, rise: f64, end: f64| (mid + Self::PLATE_T).max(rise + end);
+        let below = |mid: f64, r: f64| Self::MOUNT[1] + r - mid / 2.0;
         let z = Span(
-            (Self::MID_D.0 + Self::PLATE_T).max(Self::RISE.0 + Self::END_D.0),
-            (Self::MID_D.1 + Self::PLATE_T).max(Self::RISE.1 + Self::END_D.1),
+            top(Self::MID_D.0, Self::RISE.0, Self::END_D.0) + below(Self::MID_D.1, Self::TRANSOM_R.0),
+            top(Self::MID_D.1, Self::RISE.1, Self::END_D.1) + below(Self::MID_D.0, Self::TRANSOM_R.1),
         );
         [x, y, z]
     }
