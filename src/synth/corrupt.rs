@@ -191,7 +191,11 @@ fn check_severity(s: f64) -> Result<(), SynthError> {
 fn random_scanner<R: Rng + ?Sized>(rng: &mut R) -> [f64; 3] {
     let az = rng.random_range(0.0..std::f64::consts::TAU);
     let el = rng.random_range(15.0f64..45.0).to_radians();
-    [3.0 * el.cos() * az.cos(), 3.0 * el.cos() * az.sin(), 3.0 * el.sin()]
+    [
+        3.0 * el.cos() * az.cos(),
+        3.0 * el.cos() * az.sin(),
+        3.0 * el.sin(),
+    ]
 }
 
 impl Corruption {
@@ -369,7 +373,11 @@ impl Corruption {
                     points: work.points.iter().map(|p| p.map(|c| c as f32)).collect(),
                     attributes: vec![index],
                 };
-                let crop = viewpoint_crop(&cloud, PFNET_VIEWPOINTS[*viewpoint], (ratio * n as f64).round() as usize);
+                let crop = viewpoint_crop(
+                    &cloud,
+                    PFNET_VIEWPOINTS[*viewpoint],
+                    (ratio * n as f64).round() as usize,
+                );
                 let keep: Vec<usize> = crop.partial.attributes[0]
                     .values
                     .iter()
@@ -409,7 +417,10 @@ impl Corruption {
                         s * viewpoint[0] + c * viewpoint[1],
                         viewpoint[2],
                     ];
-                    for (i, v) in visible_from(&work.points, eye, spacing).into_iter().enumerate() {
+                    for (i, v) in visible_from(&work.points, eye, spacing)
+                        .into_iter()
+                        .enumerate()
+                    {
                         seen[i] |= v;
                     }
                 }
@@ -434,7 +445,10 @@ impl Corruption {
                         for _ in 0..16 {
                             let d = offset * rng.random_range(0.7..1.6);
                             let q = [0, 1, 2].map(|k| anchor[k] + d * dir[k] + spread.sample(rng));
-                            let nearest = tree.query(&q).nearest_one::<SquaredEuclidean<f64>>().execute();
+                            let nearest = tree
+                                .query(&q)
+                                .nearest_one::<SquaredEuclidean<f64>>()
+                                .execute();
                             if nearest.distance.sqrt() >= 0.5 * offset {
                                 work.points.push(q);
                                 work.origin.push(None);
@@ -467,11 +481,16 @@ impl Corruption {
                     })
                     .collect();
                 let range = |f: fn(&(f64, f64)) -> f64| {
-                    geo.iter().map(f).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
+                    geo.iter()
+                        .map(f)
+                        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+                            (lo.min(v), hi.max(v))
+                        })
                 };
                 let (r0, r1) = range(|g| g.0);
                 let (a0, a1) = range(|g| g.1);
-                let unit = |v: f64, lo: f64, hi: f64| if hi > lo { (v - lo) / (hi - lo) } else { 0.0 };
+                let unit =
+                    |v: f64, lo: f64, hi: f64| if hi > lo { (v - lo) / (hi - lo) } else { 0.0 };
                 let keep: Vec<bool> = geo
                     .iter()
                     .map(|&(r, a)| {
@@ -507,10 +526,16 @@ impl fmt::Display for Corruption {
                 f,
                 "viewpoint crop: {:.1}% nearest to PF-Net viewpoint {viewpoint} {:?}",
                 100.0 * ratio,
-                PFNET_VIEWPOINTS.get(*viewpoint).copied().unwrap_or_default()
+                PFNET_VIEWPOINTS
+                    .get(*viewpoint)
+                    .copied()
+                    .unwrap_or_default()
             ),
             Corruption::FixtureOcclusion { boxes, half_extent } => {
-                write!(f, "fixture occlusion: {boxes} box(es) of half-extent {half_extent:.3}")
+                write!(
+                    f,
+                    "fixture occlusion: {boxes} box(es) of half-extent {half_extent:.3}"
+                )
             }
             Corruption::SelfOcclusion {
                 viewpoint,
@@ -525,8 +550,13 @@ impl fmt::Display for Corruption {
                 clusters,
                 points,
                 offset,
-            } => write!(f, "welding spatter: {clusters} cluster(s) of {points} points, {offset:.3} off the surface"),
-            Corruption::VibrationJitter { sigma } => write!(f, "vibration jitter: sigma {sigma:.4}"),
+            } => write!(
+                f,
+                "welding spatter: {clusters} cluster(s) of {points} points, {offset:.3} off the surface"
+            ),
+            Corruption::VibrationJitter { sigma } => {
+                write!(f, "vibration jitter: sigma {sigma:.4}")
+            }
             Corruption::NonUniformDensity { scanner, max_drop } => write!(
                 f,
                 "non-uniform density: up to {:.0}% dropped away from scanner [{:.2}, {:.2}, {:.2}]",
@@ -591,7 +621,8 @@ fn normalise(cloud: &PointCloud) -> Result<(Vec<V3>, V3, f64), SynthError> {
 }
 
 fn kd_tree(points: &[V3]) -> Result<ImmutableKdTree<f64, 3>, SynthError> {
-    ImmutableKdTree::new_from_slice(points).map_err(|e| SynthError::InvalidParameter(format!("k-d tree: {e:?}")))
+    ImmutableKdTree::new_from_slice(points)
+        .map_err(|e| SynthError::InvalidParameter(format!("k-d tree: {e:?}")))
 }
 
 /// Mean distance to the 4th nearest neighbour: the splat size of the depth image.
@@ -604,7 +635,10 @@ fn mean_spacing(points: &[V3]) -> Result<f64, SynthError> {
     let total: f64 = points
         .iter()
         .map(|p| {
-            let nn = tree.query(p).nearest_n::<SquaredEuclidean<f64>>(k).execute();
+            let nn = tree
+                .query(p)
+                .nearest_n::<SquaredEuclidean<f64>>(k)
+                .execute();
             nn.last().map_or(0.0, |r| r.distance.sqrt())
         })
         .sum();
@@ -616,7 +650,11 @@ fn mean_spacing(points: &[V3]) -> Result<f64, SynthError> {
 /// seen at grazing angles are not hidden by their own neighbours).
 fn visible_from(points: &[V3], eye: V3, spacing: f64) -> Vec<bool> {
     let fwd = normalize([-eye[0], -eye[1], -eye[2]]);
-    let helper = if fwd[2].abs() < 0.9 { [0.0, 0.0, 1.0] } else { [1.0, 0.0, 0.0] };
+    let helper = if fwd[2].abs() < 0.9 {
+        [0.0, 0.0, 1.0]
+    } else {
+        [1.0, 0.0, 0.0]
+    };
     let right = normalize(cross(fwd, helper));
     let up = cross(right, fwd);
     let proj: Vec<(f64, f64, f64)> = points
@@ -667,7 +705,11 @@ fn dot(a: V3, b: V3) -> f64 {
 }
 
 fn cross(a: V3, b: V3) -> V3 {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 
 fn normalize(a: V3) -> V3 {
@@ -731,12 +773,19 @@ mod tests {
                     assert_eq!(c.partial.len() + c.missing.len(), cloud.len(), "{kind}");
                     let mut both = c.partial.points.clone();
                     both.extend_from_slice(&c.missing.points);
-                    assert_eq!(sorted(both), sorted(cloud.points.clone()), "{kind}: partial ∪ missing");
+                    assert_eq!(
+                        sorted(both),
+                        sorted(cloud.points.clone()),
+                        "{kind}: partial ∪ missing"
+                    );
                     assert_eq!(c.missing_ratio, c.missing.len() as f64 / 2048.0);
                     c.missing_ratio
                 })
                 .collect();
-            assert!(ratios[0] <= ratios[1] && ratios[1] <= ratios[2], "{kind}: {ratios:?}");
+            assert!(
+                ratios[0] <= ratios[1] && ratios[1] <= ratios[2],
+                "{kind}: {ratios:?}"
+            );
             assert!(ratios[2] > ratios[0] + 0.1, "{kind}: {ratios:?}");
         }
     }
@@ -769,14 +818,26 @@ mod tests {
         // From distance 3 a unit sphere shows the cap x > 1/3, a third of its area; the z-buffer
         // also loses part of the grazing rim, as real scanners do.
         assert!((0.25..0.36).contains(&kept), "kept {kept}");
-        let near = c.partial.points.iter().filter(|p| p[0] > 100.0 + 0.2 * 500.0).count();
-        assert!(near as f64 >= 0.97 * c.partial.len() as f64, "{near} of {}", c.partial.len());
+        let near = c
+            .partial
+            .points
+            .iter()
+            .filter(|p| p[0] > 100.0 + 0.2 * 500.0)
+            .count();
+        assert!(
+            near as f64 >= 0.97 * c.partial.len() as f64,
+            "{near} of {}",
+            c.partial.len()
+        );
     }
 
     #[test]
     fn spatter_adds_outliers_off_the_surface() {
         let cloud = sphere(2048);
-        assert_eq!(run(CorruptionKind::WeldingSpatter, 0.0, &cloud).outliers_added(), 0);
+        assert_eq!(
+            run(CorruptionKind::WeldingSpatter, 0.0, &cloud).outliers_added(),
+            0
+        );
         let c = run(CorruptionKind::WeldingSpatter, 1.0, &cloud);
         assert!(c.outliers_added() >= 40, "{}", c.outliers_added());
         assert_eq!(c.partial.len(), 2048 + c.outliers_added());
@@ -809,8 +870,15 @@ mod tests {
             .sum::<f64>()
             / (3.0 * 2048.0);
         let sigma_mm = 0.02 * 500.0;
-        assert!((var.sqrt() / sigma_mm - 1.0).abs() < 0.1, "sigma {}", var.sqrt());
-        assert_eq!(run(CorruptionKind::VibrationJitter, 0.0, &cloud).partial, cloud);
+        assert!(
+            (var.sqrt() / sigma_mm - 1.0).abs() < 0.1,
+            "sigma {}",
+            var.sqrt()
+        );
+        assert_eq!(
+            run(CorruptionKind::VibrationJitter, 0.0, &cloud).partial,
+            cloud
+        );
     }
 
     #[test]
@@ -831,12 +899,27 @@ mod tests {
                 Err(SynthError::InvalidSeverity(_))
             ));
         }
-        let crop = Corruption::ViewpointCrop { viewpoint: 0, ratio: 0.25 };
-        assert!(matches!(crop.apply(&PointCloud::default(), &mut rng), Err(SynthError::Cloud(CloudError::Empty))));
+        let crop = Corruption::ViewpointCrop {
+            viewpoint: 0,
+            ratio: 0.25,
+        };
+        assert!(matches!(
+            crop.apply(&PointCloud::default(), &mut rng),
+            Err(SynthError::Cloud(CloudError::Empty))
+        ));
         let flat = PointCloud::from_points(vec![[1.0; 3]; 4]);
-        assert!(matches!(crop.apply(&flat, &mut rng), Err(SynthError::Cloud(CloudError::Degenerate))));
-        let bad = Corruption::ViewpointCrop { viewpoint: 7, ratio: 0.25 };
-        assert!(matches!(bad.apply(&sphere(10), &mut rng), Err(SynthError::InvalidParameter(_))));
+        assert!(matches!(
+            crop.apply(&flat, &mut rng),
+            Err(SynthError::Cloud(CloudError::Degenerate))
+        ));
+        let bad = Corruption::ViewpointCrop {
+            viewpoint: 7,
+            ratio: 0.25,
+        };
+        assert!(matches!(
+            bad.apply(&sphere(10), &mut rng),
+            Err(SynthError::InvalidParameter(_))
+        ));
         assert!("dust".parse::<CorruptionKind>().is_err());
         for k in CorruptionKind::ALL {
             assert_eq!(k.name().parse::<CorruptionKind>().unwrap(), k);

@@ -17,10 +17,10 @@
 use super::corrupt::{Corrupted, Corruption, CorruptionKind};
 use super::parts::{PartFamily, sample_part};
 use super::preview::{Layer, View, colors, render};
-use super::{SynthError, Span};
+use super::{Span, SynthError};
 use crate::cloud::PointCloud;
-use rand::{Rng, SeedableRng};
 use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
 use sha2::{Digest, Sha256};
@@ -75,7 +75,7 @@ impl DatasetSpec {
             return bad("need at least one family, one corruption and one sample per family");
         }
         let sum: f64 = self.splits.iter().sum();
-        if self.splits.iter().any(|s| !(*s >= 0.0)) || (sum - 1.0).abs() > 1e-6 {
+        if self.splits.iter().any(|s| s.is_nan() || *s < 0.0) || (sum - 1.0).abs() > 1e-6 {
             return bad("split shares must be ≥ 0 and sum to 1");
         }
         let Span(lo, hi) = self.severity;
@@ -146,7 +146,10 @@ fn mix(mut z: u64) -> u64 {
 
 /// The seed of sample `index` of `family` in a dataset seeded with `seed`.
 pub fn sample_seed(seed: u64, family: PartFamily, index: usize) -> u64 {
-    let f = PartFamily::ALL.iter().position(|&g| g == family).unwrap_or(0) as u64;
+    let f = PartFamily::ALL
+        .iter()
+        .position(|&g| g == family)
+        .unwrap_or(0) as u64;
     mix(mix(mix(seed) ^ f) ^ index as u64)
 }
 
@@ -207,7 +210,11 @@ pub fn generate(
             write_file(&meta_path, serde_json::to_string_pretty(&meta)?.as_bytes())?;
             files.push(meta_path);
             for f in &files {
-                let rel = f.strip_prefix(out).unwrap_or(f).to_string_lossy().replace('\\', "/");
+                let rel = f
+                    .strip_prefix(out)
+                    .unwrap_or(f)
+                    .to_string_lossy()
+                    .replace('\\', "/");
                 let bytes = std::fs::read(f).map_err(|source| SynthError::Io {
                     path: f.clone(),
                     source,
@@ -265,7 +272,10 @@ pub fn generate(
         "splits": { "train": train, "val": val, "test": test },
     });
     let manifest_path = out.join("manifest.json");
-    write_file(&manifest_path, serde_json::to_string_pretty(&manifest)?.as_bytes())?;
+    write_file(
+        &manifest_path,
+        serde_json::to_string_pretty(&manifest)?.as_bytes(),
+    )?;
     Ok(DatasetSummary {
         samples: total,
         manifest: manifest_path,

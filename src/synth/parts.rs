@@ -215,9 +215,14 @@ pub fn sample_part<R: Rng + ?Sized>(
 
 /// Four holes of radius `r`, `inset` from the corners of a `w × h` plate.
 fn corner_holes(w: f64, h: f64, inset: f64, r: f64) -> Vec<Hole> {
-    [[inset, inset], [w - inset, inset], [w - inset, h - inset], [inset, h - inset]]
-        .map(|c| Hole::circle(c, r))
-        .to_vec()
+    [
+        [inset, inset],
+        [w - inset, inset],
+        [w - inset, h - inset],
+        [inset, h - inset],
+    ]
+    .map(|c| Hole::circle(c, r))
+    .to_vec()
 }
 
 /// Car-body shell section (a slice of a coach body between two cross-sections).
@@ -297,7 +302,13 @@ impl Part for CarBodyParams {
         let zc = f + self.wall_height + r - rho;
         let phi = (w / 2.0 / rho).asin();
         let mut band = arc([0.0, zc], rho, FRAC_PI_2 + phi, FRAC_PI_2 - phi, 40);
-        band.extend(arc([0.0, zc], rho - t, FRAC_PI_2 - phi, FRAC_PI_2 + phi, 40));
+        band.extend(arc(
+            [0.0, zc],
+            rho - t,
+            FRAC_PI_2 - phi,
+            FRAC_PI_2 + phi,
+            40,
+        ));
         union([
             cuboid([0.0, -w / 2.0, 0.0], [l, w / 2.0, f], Caps::Both),
             place(wall.clone(), [0.0, w / 2.0 - t, f], [X, Z, Y]),
@@ -409,13 +420,23 @@ impl Part for BogieFrameParams {
         seat_holes.push(Hole::circle([sx / 2.0, sy / 2.0], self.seat_radius));
         let seat = holed_plate(sx, sy, Self::PLATE_T, &seat_holes, 32);
         let [mx, mz] = Self::MOUNT;
-        let mount = holed_plate(mx, mz, Self::PLATE_T, &corner_holes(mx, mz, 55.0, self.bolt_radius), 24);
+        let mount = holed_plate(
+            mx,
+            mz,
+            Self::PLATE_T,
+            &corner_holes(mx, mz, 55.0, self.bolt_radius),
+            24,
+        );
         let gx = 0.06 * self.wheelbase;
         let mut parts = Vec::new();
         for side in [-1.0, 1.0] {
             let y0 = side * self.beam_spacing / 2.0 - bw / 2.0;
             parts.push(place(beam.clone(), [0.0, y0, 0.0], [X, Z, Y]));
-            parts.push(place(seat.clone(), [-sx / 2.0, y0 - Self::SEAT_OVERHANG, mh], [X, Y, Z]));
+            parts.push(place(
+                seat.clone(),
+                [-sx / 2.0, y0 - Self::SEAT_OVERHANG, mh],
+                [X, Y, Z],
+            ));
             for end in [-1.0, 1.0] {
                 let xc = end * self.wheelbase / 2.0;
                 parts.push(cuboid(
@@ -428,7 +449,11 @@ impl Part for BogieFrameParams {
             parts.push(place(transom.clone(), [xt, 0.0, zt], [X, Z, Y]));
             for lat in [-1.0, 1.0] {
                 let ym = lat * self.beam_spacing / 4.0 - Self::PLATE_T / 2.0;
-                parts.push(place(mount.clone(), [xt - mx / 2.0, ym, zt - tr - mz], [X, Z, Y]));
+                parts.push(place(
+                    mount.clone(),
+                    [xt - mx / 2.0, ym, zt - tr - mz],
+                    [X, Z, Y],
+                ));
             }
         }
         union(parts)
@@ -440,14 +465,19 @@ impl Part for BogieFrameParams {
             Self::WHEELBASE.1 + 2.0 * Self::OVERHANG.1,
         );
         let o = 2.0 * Self::SEAT_OVERHANG;
-        let y = Span(Self::SPACING.0 + Self::BEAM_W.0 + o, Self::SPACING.1 + Self::BEAM_W.1 + o);
+        let y = Span(
+            Self::SPACING.0 + Self::BEAM_W.0 + o,
+            Self::SPACING.1 + Self::BEAM_W.1 + o,
+        );
         // Highest: seat plate or beam ends; lowest: the mounting plates under the transoms
         // (the guides end above the dropped centre, which ends above the plates).
         let top = |mid: f64, rise: f64, end: f64| (mid + Self::PLATE_T).max(rise + end);
         let below = |mid: f64, r: f64| Self::MOUNT[1] + r - mid / 2.0;
         let z = Span(
-            top(Self::MID_D.0, Self::RISE.0, Self::END_D.0) + below(Self::MID_D.1, Self::TRANSOM_R.0),
-            top(Self::MID_D.1, Self::RISE.1, Self::END_D.1) + below(Self::MID_D.0, Self::TRANSOM_R.1),
+            top(Self::MID_D.0, Self::RISE.0, Self::END_D.0)
+                + below(Self::MID_D.1, Self::TRANSOM_R.0),
+            top(Self::MID_D.1, Self::RISE.1, Self::END_D.1)
+                + below(Self::MID_D.0, Self::TRANSOM_R.1),
         );
         [x, y, z]
     }
@@ -600,8 +630,18 @@ impl Part for WheelsetParams {
             2.0 * (b2b / 2.0 + Self::WEB_AT * rim + hub / 2.0 + Self::COLLAR + journal)
         };
         let y = Span(
-            end(Self::BACK_TO_BACK.0, Self::RIM_W.0, Self::HUB_L.0, Self::JOURNAL_L.0),
-            end(Self::BACK_TO_BACK.1, Self::RIM_W.1, Self::HUB_L.1, Self::JOURNAL_L.1),
+            end(
+                Self::BACK_TO_BACK.0,
+                Self::RIM_W.0,
+                Self::HUB_L.0,
+                Self::JOURNAL_L.0,
+            ),
+            end(
+                Self::BACK_TO_BACK.1,
+                Self::RIM_W.1,
+                Self::HUB_L.1,
+                Self::JOURNAL_L.1,
+            ),
         );
         [d, y, d]
     }
@@ -680,7 +720,13 @@ impl Part for CouplerParams {
         let head = holed_plate(s, s, d, &[funnel], SEGMENTS);
         let (cr, ch) = (self.cone_radius, self.cone_height);
         let cone = revolve(&[[cr, 0.0], [0.3 * cr, ch], [0.0, ch]], SEGMENTS);
-        let shaft = revolve(&[[self.shaft_radius, 0.0], [self.shaft_radius, self.shaft_length]], SEGMENTS);
+        let shaft = revolve(
+            &[
+                [self.shaft_radius, 0.0],
+                [self.shaft_radius, self.shaft_length],
+            ],
+            SEGMENTS,
+        );
         let (a, at) = (self.anchor, self.anchor_thickness);
         let anchor = holed_plate(a, a, at, &corner_holes(a, a, 0.15 * a, 0.05 * a), 24);
         let back = -d - self.shaft_length;
@@ -705,8 +751,14 @@ impl Part for CouplerParams {
             Self::CONE_H.0 + Self::HEAD_D.0 + Self::SHAFT_L.0 + Self::ANCHOR_T.0,
             Self::CONE_H.1 + Self::HEAD_D.1 + Self::SHAFT_L.1 + Self::ANCHOR_T.1,
         );
-        let y = Span(Self::FACE.0.max(Self::ANCHOR.0), Self::FACE.1.max(Self::ANCHOR.1));
-        let z = Span(y.0, (Self::FACE.1 / 2.0 + Self::BOX_H.1).max(Self::ANCHOR.1 / 2.0) + Self::ANCHOR.1 / 2.0);
+        let y = Span(
+            Self::FACE.0.max(Self::ANCHOR.0),
+            Self::FACE.1.max(Self::ANCHOR.1),
+        );
+        let z = Span(
+            y.0,
+            (Self::FACE.1 / 2.0 + Self::BOX_H.1).max(Self::ANCHOR.1 / 2.0) + Self::ANCHOR.1 / 2.0,
+        );
         [x, y, z]
     }
 }
@@ -764,7 +816,11 @@ impl Part for IBeamParams {
         right.extend([[b, h - tf], [b, h]]);
         let mut outline = right.clone();
         outline.extend(right.iter().rev().map(|p| [-p[0], p[1]]));
-        place(extrude(&outline, self.length, Caps::Both), [0.0; 3], [Y, Z, X])
+        place(
+            extrude(&outline, self.length, Caps::Both),
+            [0.0; 3],
+            [Y, Z, X],
+        )
     }
 
     fn envelope() -> [Span; 3] {
@@ -815,7 +871,12 @@ impl Part for TJointParams {
     }
 
     fn build(&self) -> TriangleMesh {
-        let (l, tb, tw, a) = (self.length, self.base_thickness, self.web_thickness / 2.0, self.leg);
+        let (l, tb, tw, a) = (
+            self.length,
+            self.base_thickness,
+            self.web_thickness / 2.0,
+            self.leg,
+        );
         // Bead face from the toe on the base to the toe on the web, bulging outwards.
         let face: Vec<V2> = (0..=8)
             .map(|k| {
@@ -833,15 +894,26 @@ impl Part for TJointParams {
         ]);
         let bead = place(bead, [0.0; 3], [Y, Z, X]);
         union([
-            cuboid([0.0, -self.base_width / 2.0, 0.0], [l, self.base_width / 2.0, tb], Caps::Both),
-            cuboid([0.0, -tw, tb], [l, tw, tb + self.web_height], Caps::NearOnly),
+            cuboid(
+                [0.0, -self.base_width / 2.0, 0.0],
+                [l, self.base_width / 2.0, tb],
+                Caps::Both,
+            ),
+            cuboid(
+                [0.0, -tw, tb],
+                [l, tw, tb + self.web_height],
+                Caps::NearOnly,
+            ),
             mirror(bead.clone(), 1),
             bead,
         ])
     }
 
     fn envelope() -> [Span; 3] {
-        let z = Span(Self::BASE_T.0 + Self::WEB_H.0, Self::BASE_T.1 + Self::WEB_H.1);
+        let z = Span(
+            Self::BASE_T.0 + Self::WEB_H.0,
+            Self::BASE_T.1 + Self::WEB_H.1,
+        );
         [Self::LENGTH, Self::BASE_W, z]
     }
 }
@@ -918,9 +990,18 @@ impl Part for BracketParams {
         };
         let mut parts = vec![
             place(leg(self.base - ro, [r, r]), [0.0, ro, 0.0], [X, Y, Z]),
-            place(leg(self.upright - ro, [r, r + self.slot]), [0.0, 0.0, ro], [X, Z, Y]),
             place(
-                revolve_arc(&[[ri, 0.0], [ro, 0.0], [ro, w], [ri, w], [ri, 0.0]], 12, PI, 1.5 * PI),
+                leg(self.upright - ro, [r, r + self.slot]),
+                [0.0, 0.0, ro],
+                [X, Z, Y],
+            ),
+            place(
+                revolve_arc(
+                    &[[ri, 0.0], [ro, 0.0], [ro, w], [ri, w], [ri, 0.0]],
+                    12,
+                    PI,
+                    1.5 * PI,
+                ),
                 [0.0, ro, ro],
                 [Y, Z, X],
             ),
@@ -931,7 +1012,11 @@ impl Part for BracketParams {
                 [t + 0.6 * (self.base - t), t],
                 [t, t + 0.6 * (self.upright - t)],
             ];
-            parts.push(place(extrude(&rib, t, Caps::Both), [(w - t) / 2.0, 0.0, 0.0], [Y, Z, X]));
+            parts.push(place(
+                extrude(&rib, t, Caps::Both),
+                [(w - t) / 2.0, 0.0, 0.0],
+                [Y, Z, X],
+            ));
         }
         union(parts)
     }
@@ -988,7 +1073,11 @@ impl NoseConeParams {
         let zt = self.tip * self.height;
         let top = zt + (self.height - zt) * taper(self.slope);
         let bottom = zt * (1.0 - taper(2.5));
-        ((top + bottom) / 2.0, self.width / 2.0 * taper(self.bluntness), (top - bottom) / 2.0)
+        (
+            (top + bottom) / 2.0,
+            self.width / 2.0 * taper(self.bluntness),
+            (top - bottom) / 2.0,
+        )
     }
 
     /// Surface point at `t` and section angle `theta` (π/2: top), pushed in by the windscreen
@@ -997,13 +1086,20 @@ impl NoseConeParams {
         let (zc, a, b) = self.section_at(t);
         let e = 2.0 / self.section;
         let (c, sn) = (theta.cos(), theta.sin());
-        let (y, z) = (a * c.signum() * c.abs().powf(e), b * sn.signum() * sn.abs().powf(e));
+        let (y, z) = (
+            a * c.signum() * c.abs().powf(e),
+            b * sn.signum() * sn.abs().powf(e),
+        );
         let edge = |v: f64, lo: f64, hi: f64, soft: f64| {
             ((v - lo) / soft).clamp(0.0, 1.0) * ((hi - v) / soft).clamp(0.0, 1.0)
         };
         let half = self.windscreen_half_angle.to_radians();
-        let mask = edge(t, self.windscreen_start, self.windscreen_start + self.windscreen_length, 0.01)
-            * edge(theta, FRAC_PI_2 - half, FRAC_PI_2 + half, 0.03);
+        let mask = edge(
+            t,
+            self.windscreen_start,
+            self.windscreen_start + self.windscreen_length,
+            0.01,
+        ) * edge(theta, FRAC_PI_2 - half, FRAC_PI_2 + half, 0.03);
         let norm = (y * y + z * z).sqrt().max(1e-9);
         let k = (1.0 - self.windscreen_depth * mask / norm).max(0.0);
         [t * self.length, k * y, zc + k * z]
@@ -1030,7 +1126,9 @@ impl Part for NoseConeParams {
     fn build(&self) -> TriangleMesh {
         let (nu, nv) = (96, 72);
         let theta = |i: usize| std::f64::consts::TAU * i as f64 / nu as f64 - FRAC_PI_2;
-        grid(nu, nv, true, |i, j| self.point(j as f64 / nv as f64, theta(i)))
+        grid(nu, nv, true, |i, j| {
+            self.point(j as f64 / nv as f64, theta(i))
+        })
     }
 
     fn envelope() -> [Span; 3] {
@@ -1049,7 +1147,10 @@ mod tests {
         for f in PartFamily::ALL {
             assert_eq!(f.to_string().parse::<PartFamily>().unwrap(), f);
         }
-        assert!(matches!("tram".parse::<PartFamily>(), Err(SynthError::UnknownFamily(_))));
+        assert!(matches!(
+            "tram".parse::<PartFamily>(),
+            Err(SynthError::UnknownFamily(_))
+        ));
     }
 
     #[test]
@@ -1060,15 +1161,26 @@ mod tests {
                 let mut rng = ChaCha8Rng::seed_from_u64(seed);
                 let part = sample_part(f, 512, &mut rng).unwrap();
                 assert_eq!(part.params.family(), f);
-                assert!(part.mesh.triangles.len() > 20, "{f}: {} triangles", part.mesh.triangles.len());
+                assert!(
+                    part.mesh.triangles.len() > 20,
+                    "{f}: {} triangles",
+                    part.mesh.triangles.len()
+                );
                 assert!(part.mesh.area() > 0.0);
                 assert_eq!(part.cloud.len(), 512);
                 part.cloud.validate().unwrap();
-                let m = TriangleMesh { vertices: part.mesh.vertices.clone(), triangles: vec![] };
+                let m = TriangleMesh {
+                    vertices: part.mesh.vertices.clone(),
+                    triangles: vec![],
+                };
                 let (lo, hi) = PointCloud::from_points(m.vertices).bounds().unwrap();
                 for k in 0..3 {
                     let extent = f64::from(hi[k] - lo[k]);
-                    assert!(env[k].contains(extent), "{f} seed {seed} axis {k}: {extent} not in {:?}", env[k]);
+                    assert!(
+                        env[k].contains(extent),
+                        "{f} seed {seed} axis {k}: {extent} not in {:?}",
+                        env[k]
+                    );
                 }
             }
         }
@@ -1077,7 +1189,11 @@ mod tests {
     #[test]
     fn same_seed_same_cloud_different_seed_different_cloud() {
         for f in PartFamily::ALL {
-            let cloud = |seed| sample_part(f, 256, &mut ChaCha8Rng::seed_from_u64(seed)).unwrap().cloud;
+            let cloud = |seed| {
+                sample_part(f, 256, &mut ChaCha8Rng::seed_from_u64(seed))
+                    .unwrap()
+                    .cloud
+            };
             assert_eq!(cloud(3), cloud(3), "{f}");
             assert_ne!(cloud(3), cloud(4), "{f}");
         }
@@ -1086,7 +1202,10 @@ mod tests {
     #[test]
     fn zero_points_is_an_error() {
         let mut rng = ChaCha8Rng::seed_from_u64(0);
-        assert!(matches!(sample_part(PartFamily::IBeam, 0, &mut rng), Err(SynthError::ZeroPoints)));
+        assert!(matches!(
+            sample_part(PartFamily::IBeam, 0, &mut rng),
+            Err(SynthError::ZeroPoints)
+        ));
     }
 
     #[test]
@@ -1094,7 +1213,11 @@ mod tests {
         let plate = holed_plate(100.0, 60.0, 0.0, &[Hole::circle([30.0, 30.0], 10.0)], 64);
         // Two faces (thickness 0) of area 6000 − π·100 (the 64-gon is a hair smaller than the circle).
         let expected = 2.0 * (6000.0 - PI * 100.0);
-        assert!((plate.area() - expected).abs() < 0.01 * expected, "{}", plate.area());
+        assert!(
+            (plate.area() - expected).abs() < 0.01 * expected,
+            "{}",
+            plate.area()
+        );
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let cloud = plate.sample_surface(5000, &mut rng);
         let inside = cloud
@@ -1109,7 +1232,9 @@ mod tests {
     fn wheelset_has_standard_gauge_wheels() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let part = sample_part(PartFamily::Wheelset, 4096, &mut rng).unwrap();
-        let PartParams::Wheelset(p) = &part.params else { panic!("not a wheelset") };
+        let PartParams::Wheelset(p) = &part.params else {
+            panic!("not a wheelset")
+        };
         // Tread points: radius within 2 mm of the tape-circle radius; their |y| spans the rim.
         let r = p.wheel_diameter / 2.0;
         let tread: Vec<f64> = part
@@ -1121,6 +1246,9 @@ mod tests {
             .collect();
         assert!(tread.len() > 20);
         let inner = tread.iter().copied().fold(f64::INFINITY, f64::min);
-        assert!(inner > p.back_to_back / 2.0 && inner < p.back_to_back / 2.0 + 60.0, "{inner}");
+        assert!(
+            inner > p.back_to_back / 2.0 && inner < p.back_to_back / 2.0 + 60.0,
+            "{inner}"
+        );
     }
 }

@@ -79,7 +79,10 @@ impl Image {
 /// Renders panels (each a stack of layers, later layers on top at equal depth) side by side,
 /// each `size × size` pixels, all framed by the bounding square of every point.
 pub fn render(panels: &[Vec<Layer<'_>>], size: u32, view: View) -> Image {
-    let (az, el) = (view.azimuth_deg.to_radians(), view.elevation_deg.to_radians());
+    let (az, el) = (
+        view.azimuth_deg.to_radians(),
+        view.elevation_deg.to_radians(),
+    );
     let d = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
     let right = {
         let r = [-d[1], d[0], 0.0];
@@ -96,7 +99,10 @@ pub fn render(panels: &[Vec<Layer<'_>>], size: u32, view: View) -> Image {
         let dot = |a: [f64; 3]| a[0] * p[0] + a[1] * p[1] + a[2] * p[2];
         (dot(right), dot(up), dot(d))
     };
-    let all = panels.iter().flatten().flat_map(|l| l.cloud.points.iter().map(project));
+    let all = panels
+        .iter()
+        .flatten()
+        .flat_map(|l| l.cloud.points.iter().map(project));
     let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
     for (x, y, z) in all {
         for (k, v) in [x, y, z].into_iter().enumerate() {
@@ -145,7 +151,8 @@ pub fn render(panels: &[Vec<Layer<'_>>], size: u32, view: View) -> Image {
                         let cell = iy as usize * s + ix as usize;
                         if z >= zbuf[cell] {
                             zbuf[cell] = z;
-                            rgb[(iy as usize * width + x0 + ix as usize) * 3..][..3].copy_from_slice(&color);
+                            rgb[(iy as usize * width + x0 + ix as usize) * 3..][..3]
+                                .copy_from_slice(&color);
                         }
                     }
                 }

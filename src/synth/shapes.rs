@@ -187,16 +187,22 @@ fn polygon_region(outline: &[V2]) -> Region {
         let is_ear = |k: usize| {
             let (a, b, c) = (v(k + m - 1), v(k), v(k + 1));
             cross(a, b, c) > 1e-12
-                && (0..m).filter(|&q| q != k && q != (k + m - 1) % m && q != (k + 1) % m).all(|q| {
-                    let p = v(q);
-                    !(cross(a, b, p) >= 0.0 && cross(b, c, p) >= 0.0 && cross(c, a, p) >= 0.0)
-                })
+                && (0..m)
+                    .filter(|&q| q != k && q != (k + m - 1) % m && q != (k + 1) % m)
+                    .all(|q| {
+                        let p = v(q);
+                        !(cross(a, b, p) >= 0.0 && cross(b, c, p) >= 0.0 && cross(c, a, p) >= 0.0)
+                    })
         };
         // A numerically stuck polygon falls back to its most convex corner.
         let k = (0..m).find(|&k| is_ear(k)).unwrap_or_else(|| {
             (0..m)
                 .max_by(|&p, &q| {
-                    cross(v(p + m - 1), v(p), v(p + 1)).total_cmp(&cross(v(q + m - 1), v(q), v(q + 1)))
+                    cross(v(p + m - 1), v(p), v(p + 1)).total_cmp(&cross(
+                        v(q + m - 1),
+                        v(q),
+                        v(q + 1),
+                    ))
                 })
                 .unwrap_or(0)
         });
@@ -226,7 +232,11 @@ pub fn polygon(outline: &[V2]) -> TriangleMesh {
     }
     let r = polygon_region(outline);
     TriangleMesh {
-        vertices: r.vertices.iter().map(|p| [p[0] as f32, p[1] as f32, 0.0]).collect(),
+        vertices: r
+            .vertices
+            .iter()
+            .map(|p| [p[0] as f32, p[1] as f32, 0.0])
+            .collect(),
         triangles: r.triangles,
     }
 }
@@ -243,8 +253,17 @@ pub fn sweep(curve: &[V2], length: f64) -> TriangleMesh {
 
 /// An axis-aligned box between two corners; `caps` refers to the bottom (z = min) and top faces.
 pub fn cuboid(min: V3, max: V3, caps: Caps) -> TriangleMesh {
-    let outline = [[min[0], min[1]], [max[0], min[1]], [max[0], max[1]], [min[0], max[1]]];
-    place(extrude(&outline, max[2] - min[2], caps), [0.0, 0.0, min[2]], [X, Y, Z])
+    let outline = [
+        [min[0], min[1]],
+        [max[0], min[1]],
+        [max[0], max[1]],
+        [min[0], max[1]],
+    ];
+    place(
+        extrude(&outline, max[2] - min[2], caps),
+        [0.0, 0.0, min[2]],
+        [X, Y, Z],
+    )
 }
 
 /// A hole in a plate: a rounded rectangle (a circle when `half` = [r, r] and `corner` = r;
@@ -300,13 +319,25 @@ impl Hole {
 ///
 /// Holes that do not fit inside the plate, or that come closer to another hole than a tenth
 /// of their size, are left out rather than producing overlapping triangles.
-pub fn holed_plate(w: f64, h: f64, thickness: f64, holes: &[Hole], segments: usize) -> TriangleMesh {
+pub fn holed_plate(
+    w: f64,
+    h: f64,
+    thickness: f64,
+    holes: &[Hole],
+    segments: usize,
+) -> TriangleMesh {
     // The cell of each hole: its bounding box grown by a margin, inside the plate, disjoint.
     let mut cells: Vec<(Hole, V2, V2)> = Vec::new();
     for hole in holes {
         let m = 0.25 * hole.half[0].min(hole.half[1]);
-        let lo = [hole.center[0] - hole.half[0] - m, hole.center[1] - hole.half[1] - m];
-        let hi = [hole.center[0] + hole.half[0] + m, hole.center[1] + hole.half[1] + m];
+        let lo = [
+            hole.center[0] - hole.half[0] - m,
+            hole.center[1] - hole.half[1] - m,
+        ];
+        let hi = [
+            hole.center[0] + hole.half[0] + m,
+            hole.center[1] + hole.half[1] + m,
+        ];
         let inside = lo[0] > 0.0 && lo[1] > 0.0 && hi[0] < w && hi[1] < h;
         let overlaps = cells
             .iter()
@@ -331,8 +362,13 @@ pub fn holed_plate(w: f64, h: f64, thickness: f64, holes: &[Hole], segments: usi
                 .iter()
                 .any(|(_, l, u)| mid[0] > l[0] && mid[0] < u[0] && mid[1] > l[1] && mid[1] < u[1]);
             if !in_cell {
-                let q = [[xs[i], ys[j]], [xs[i + 1], ys[j]], [xs[i + 1], ys[j + 1]], [xs[i], ys[j + 1]]]
-                    .map(|p| region.push(p));
+                let q = [
+                    [xs[i], ys[j]],
+                    [xs[i + 1], ys[j]],
+                    [xs[i + 1], ys[j + 1]],
+                    [xs[i], ys[j + 1]],
+                ]
+                .map(|p| region.push(p));
                 region.triangles.push([q[0], q[1], q[2]]);
                 region.triangles.push([q[0], q[2], q[3]]);
             }
@@ -343,7 +379,12 @@ pub fn holed_plate(w: f64, h: f64, thickness: f64, holes: &[Hole], segments: usi
     let per_side = segments.div_ceil(4).max(2);
     let mut bottoms = Vec::new();
     for (hole, lo, hi) in &cells {
-        let box_corners = [[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]];
+        let box_corners = [
+            [lo[0], lo[1]],
+            [hi[0], lo[1]],
+            [hi[0], hi[1]],
+            [lo[0], hi[1]],
+        ];
         let outer: Vec<V2> = (0..4)
             .flat_map(|s| {
                 let (a, b) = (box_corners[s], box_corners[(s + 1) % 4]);
@@ -368,7 +409,9 @@ pub fn holed_plate(w: f64, h: f64, thickness: f64, holes: &[Hole], segments: usi
             Some(d) => {
                 let d = d.min(thickness);
                 let c = region.push(hole.center);
-                region.fills.extend((0..m).map(|k| [c, inner[k], inner[(k + 1) % m]]));
+                region
+                    .fills
+                    .extend((0..m).map(|k| [c, inner[k], inner[(k + 1) % m]]));
                 let ring: Vec<V2> = inner.iter().map(|&i| region.vertices[i as usize]).collect();
                 bottoms.push(grid(m, 1, true, |i, j| {
                     let p = if j == 0 { hole.center } else { ring[i] };
