@@ -42,7 +42,7 @@ impl Default for View {
     fn default() -> Self {
         Self {
             azimuth_deg: -65.0,
-            elevation_deg: 22.0,
+            elevation_deg: 32.0,
         }
     }
 }
