@@ -2,8 +2,8 @@
 //!
 //! Every corruption works in the cloud's normalised space (centroid at the origin, farthest
 //! point at distance 1, as PF-Net normalises), because PF-Net's viewpoints lie on the unit
-//! sphere; results are mapped back to the input's units (mm). The normalisation is private to
-//! this module. Parameters below are in normalised units unless said otherwise.
+//! sphere; results are mapped back to the input's units (mm) with the same
+//! [`Transform`]. Parameters below are in normalised units unless said otherwise.
 //!
 //! Self-occlusion is an approximate hidden-point removal with a z-buffer from each scanner
 //! station, not Katz et al.'s spherical flipping: every point is splatted into a perspective
@@ -16,6 +16,7 @@
 
 use super::SynthError;
 use crate::cloud::crop::{PFNET_VIEWPOINTS, viewpoint_crop};
+use crate::cloud::normalize::Transform;
 use crate::cloud::{Attribute, CloudError, PointCloud, ScalarKind};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rand::Rng;
@@ -337,13 +338,18 @@ impl Corruption {
         if cloud.is_empty() {
             return Err(CloudError::Empty.into());
         }
-        let (points, centroid, scale) = normalise(cloud)?;
+        let t = Transform::fit(&cloud.points)?;
+        let points: Vec<V3> = cloud
+            .points
+            .iter()
+            .map(|p| [0, 1, 2].map(|k| (f64::from(p[k]) - t.centroid[k]) / t.scale))
+            .collect();
         let mut work = Work {
             origin: (0..points.len()).map(Some).collect(),
             points,
         };
         self.step(&mut work, rng)?;
-        let back = |p: &V3| [0, 1, 2].map(|k| (p[k] * scale + centroid[k]) as f32);
+        let back = |p: &V3| [0, 1, 2].map(|k| (p[k] * t.scale + t.centroid[k]) as f32);
         let mut kept = vec![false; cloud.len()];
         for &i in work.origin.iter().flatten() {
             kept[i] = true;
@@ -597,27 +603,6 @@ impl Work {
         self.points = idx.iter().map(|&i| self.points[i]).collect();
         self.origin = idx.iter().map(|&i| self.origin[i]).collect();
     }
-}
-
-/// PF-Net normalisation: points relative to the centroid, divided by the largest norm.
-fn normalise(cloud: &PointCloud) -> Result<(Vec<V3>, V3, f64), SynthError> {
-    let n = cloud.len() as f64;
-    let mut c = [0.0; 3];
-    for p in &cloud.points {
-        for k in 0..3 {
-            c[k] += f64::from(p[k]) / n;
-        }
-    }
-    let rel: Vec<V3> = cloud
-        .points
-        .iter()
-        .map(|p| [0, 1, 2].map(|k| f64::from(p[k]) - c[k]))
-        .collect();
-    let scale = rel.iter().map(|p| dot(*p, *p)).fold(0.0, f64::max).sqrt();
-    if scale <= 0.0 {
-        return Err(CloudError::Degenerate.into());
-    }
-    Ok((rel.iter().map(|p| p.map(|v| v / scale)).collect(), c, scale))
 }
 
 fn kd_tree(points: &[V3]) -> Result<ImmutableKdTree<f64, 3>, SynthError> {
