@@ -1,0 +1,41 @@
+//! Subcommands of the `aranet` binary. Each module parses its own arguments and calls the
+//! library; errors travel up as `anyhow` and are printed as one line by `main`.
+
+mod synth;
+
+use clap::{Parser, Subcommand};
+
+/// aranet: completion of partial 3D scans of rail-vehicle parts.
+#[derive(Debug, Parser)]
+#[command(name = "aranet", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Generate a synthetic rail-part dataset with corruptions, a manifest and previews.
+    Synth(synth::Args),
+}
+
+/// Runs the parsed command.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Synth(args) => synth::run(args),
+    }
+}
+
+/// A progress bar in the project's style, hidden when stderr is not a terminal.
+pub fn progress_bar(total: u64, what: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(total);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{prefix} [{bar:40}] {pos}/{len} {msg} ({elapsed} elapsed, ETA {eta})",
+        )
+        .expect("static template")
+        .progress_chars("=> "),
+    );
+    bar.set_prefix(what.to_string());
+    bar
+}
