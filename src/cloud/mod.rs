@@ -3,6 +3,7 @@
 //! nearest-neighbour queries, triangle-mesh surface sampling and PF-Net's viewpoint crop.
 
 pub mod crop;
+pub mod knn;
 pub mod mesh;
 
 use thiserror::Error;
