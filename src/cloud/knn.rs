@@ -275,7 +275,7 @@ fn thread_count(units: usize) -> usize {
 }
 
 /// Rejects empty clouds and non-finite coordinates.
-fn check_points(points: &[Point]) -> Result<(), KnnError> {
+pub(crate) fn check_points(points: &[Point]) -> Result<(), KnnError> {
     if points.is_empty() {
         return Err(CloudError::Empty.into());
     }
