@@ -32,7 +32,7 @@ pub enum KnnError {
 }
 
 /// Pair count (|A|·|B|) up to which the exhaustive kernel beats two k-d trees (measured).
-pub const BRUTE_FORCE_MAX_PAIRS: usize = 1 << 23;
+pub const BRUTE_FORCE_MAX_PAIRS: usize = 1 << 22;
 
 /// Work (pairs for the exhaustive kernel, queries for a tree) below which one thread is faster
 /// than spawning more.
@@ -245,16 +245,22 @@ fn exhaustive_rows_generic(rows: &[Point], soa: &Soa, out: &mut [f32], cols: &mu
             .zip(soa.z.chunks_exact(LANES))
             .zip(cols.chunks_exact_mut(LANES))
         {
-            for (qr, ar) in q.iter().zip(acc.iter_mut()) {
-                for l in 0..LANES {
-                    let dx = qr[0] - x[l];
-                    let dy = qr[1] - y[l];
-                    let dz = qr[2] - z[l];
+            // Lane loop outermost with the rows unrolled inside: the compiler turns the lane
+            // loop into one vector step, each row's minimum and the column minimum in registers.
+            let mut col: [f32; LANES] = std::array::from_fn(|l| cm[l]);
+            for l in 0..LANES {
+                let mut c = col[l];
+                for r in 0..ROWS {
+                    let dx = q[r][0] - x[l];
+                    let dy = q[r][1] - y[l];
+                    let dz = q[r][2] - z[l];
                     let d = dx * dx + dy * dy + dz * dz;
-                    ar[l] = min(ar[l], d);
-                    cm[l] = min(cm[l], d);
+                    acc[r][l] = min(acc[r][l], d);
+                    c = min(c, d);
                 }
+                col[l] = c;
             }
+            cm.copy_from_slice(&col);
         }
         for (o, ar) in out.iter_mut().zip(&acc) {
             *o = ar.iter().copied().fold(f32::INFINITY, min);
