@@ -69,6 +69,9 @@ pub fn emd(pred: &[Point], gt: &[Point], cost: EmdCost) -> Result<EmdResult, Met
         });
     }
     let costs = CostMatrix::new(pred, gt, cost);
+    if !costs.max.is_finite() {
+        return Err(MetricsError::CostOverflow);
+    }
     let (assignment, total, gap) = auction(&costs);
     Ok(EmdResult {
         assignment,
@@ -115,7 +118,8 @@ fn auction(costs: &CostMatrix) -> (Vec<usize>, f64, f64) {
     let max = f64::from(costs.max);
     if n == 1 || max == 0.0 {
         // One point, or all points coincide: every bijection is optimal.
-        return ((0..n).collect(), max * (n == 1) as u8 as f64, 0.0);
+        let total = if n == 1 { max } else { 0.0 };
+        return ((0..n).collect(), total, 0.0);
     }
     // Padding columns have +inf cost, so their price never matters; keep it 0.
     let mut prices = vec![0.0f64; costs.stride];
@@ -315,6 +319,11 @@ mod tests {
             emd(&a[..3], &a[..2], EmdCost::Euclidean),
             Err(MetricsError::SizeMismatch { pred: 3, gt: 2 })
         ));
+        let huge = [[1e30, 0.0, 0.0], [-1e30, 0.0, 0.0]];
+        assert_eq!(
+            emd(&huge, &huge, EmdCost::Euclidean),
+            Err(MetricsError::CostOverflow)
+        );
         assert!(matches!(
             emd(&[], &[], EmdCost::Euclidean),
             Err(MetricsError::Cloud { .. })

@@ -70,6 +70,9 @@ pub enum MetricsError {
         /// The limit.
         max: usize,
     },
+    /// Coordinates so large that squared distances overflow f32 (rescale the clouds first).
+    #[error("EMD costs overflow f32: coordinates too large, rescale the clouds")]
+    CostOverflow,
     /// The F-score threshold τ must be finite and positive.
     #[error("F-score threshold must be finite and > 0, got {0}")]
     InvalidThreshold(f64),
