@@ -4,4 +4,5 @@
 //! `synth` build on it; the models, training and the service build on those.
 
 pub mod cloud;
+pub mod metrics;
 pub mod synth;

@@ -4,6 +4,7 @@
 
 pub mod crop;
 pub mod fps;
+pub mod knn;
 pub mod mesh;
 pub mod normalize;
 
