@@ -7,7 +7,6 @@
 //! scipy cKDTree and POT on the very same points.
 
 use std::hint::black_box;
-use std::path::PathBuf;
 
 use aranet::cloud::Point;
 use aranet::cloud::knn::{exhaustive_mutual_dist_sq, tree_mutual_dist_sq};
@@ -15,6 +14,8 @@ use aranet::metrics::{EmdCost, NearestDistances, emd};
 use criterion::{Criterion, criterion_group, criterion_main};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+
+mod inputs;
 
 /// The two clouds of input `name`, generated from a fixed seed and written for the Python side.
 fn input(name: &str, n_a: usize, n_b: usize, seed: u64) -> (Vec<Point>, Vec<Point>) {
@@ -25,12 +26,8 @@ fn input(name: &str, n_a: usize, n_b: usize, seed: u64) -> (Vec<Point>, Vec<Poin
             .collect()
     };
     let (a, b) = (cloud(n_a), cloud(n_b));
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/bench-inputs");
-    std::fs::create_dir_all(&dir).expect("create target/bench-inputs");
-    for (side, pts) in [("a", &a), ("b", &b)] {
-        let bytes: Vec<u8> = pts.iter().flatten().flat_map(|c| c.to_le_bytes()).collect();
-        std::fs::write(dir.join(format!("{name}_{side}.f32")), bytes).expect("write input");
-    }
+    inputs::save(&format!("{name}_a"), &a);
+    inputs::save(&format!("{name}_b"), &b);
     (a, b)
 }
 
