@@ -92,6 +92,21 @@ impl NearestIndex {
             .collect()
     }
 
+    /// Distance from every point of the indexed cloud to its nearest *other* point (its local
+    /// spacing; 0 for a duplicate). Index the cloud itself before calling.
+    pub fn self_spacing(&self, points: &[Point]) -> Vec<f32> {
+        points
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                self.k_nearest(p, 2)
+                    .into_iter()
+                    .find(|&(j, _)| j != i)
+                    .map_or(0.0, |(_, d)| d.sqrt())
+            })
+            .collect()
+    }
+
     /// Squared distance from every query point to its nearest indexed point, on every core
     /// for large batches.
     pub fn nearest_dist_sq_batch(&self, queries: &[Point]) -> Vec<f32> {
@@ -303,6 +318,15 @@ mod tests {
         (0..n)
             .map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)))
             .collect()
+    }
+
+    #[test]
+    fn self_spacing_is_distance_to_the_nearest_other_point() {
+        let pts = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [3.0, 0.0, 0.0], [3.0, 0.0, 0.0]];
+        let index = NearestIndex::new(&pts).unwrap();
+        assert_eq!(index.self_spacing(&pts), vec![1.0, 1.0, 0.0, 0.0]);
+        let one = [[5.0, 5.0, 5.0]];
+        assert_eq!(NearestIndex::new(&one).unwrap().self_spacing(&one), vec![0.0]);
     }
 
     fn naive(a: &[Point], b: &[Point]) -> Vec<f32> {
