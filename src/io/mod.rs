@@ -1,0 +1,506 @@
+//! Point-cloud file formats: PLY, PCD, XYZ/CSV, PTS and raw little-endian `f32` triplets,
+//! the OFF mesh format, and loaders for the public dataset layouts (ShapeNet-Part, PCN,
+//! ModelNet40).
+//!
+//! Every reader takes the whole input as bytes plus [`ReadLimits`] and returns a typed
+//! [`IoError`] on malformed input: nothing here panics on any input, and no allocation is
+//! sized by a header count before that count has been checked against the limits and against
+//! the bytes that are actually there. Coordinates must be finite. See `docs/formats.md`.
+
+mod builder;
+pub mod datasets;
+pub mod off;
+pub mod pcd;
+pub mod ply;
+pub mod pts;
+pub mod raw;
+mod scalar;
+mod text;
+pub mod xyz;
+
+#[cfg(test)]
+mod mutation_tests_placeholder;
+
+use crate::cloud::{CloudError, PointCloud};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+pub use pcd::PcdEncoding;
+pub use ply::PlyEncoding;
+
+/// A point-cloud file format (with, for PLY and PCD, the encoding a writer uses).
+///
+/// Readers of PLY and PCD take the encoding from the file's header, so the encoding held
+/// here only matters when writing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    /// Stanford PLY.
+    Ply(PlyEncoding),
+    /// Point Cloud Library PCD.
+    Pcd(PcdEncoding),
+    /// Whitespace-separated `x y z [extra…]` rows.
+    Xyz,
+    /// Comma-separated `x,y,z[,extra…]` rows.
+    Csv,
+    /// ShapeNet-Part `.pts`: whitespace rows, optionally preceded by a point-count line.
+    Pts,
+    /// Raw little-endian `f32` triplets, 12 bytes per point, no header.
+    RawF32,
+}
+
+impl Format {
+    /// The format a file extension names (case-insensitive); PLY and PCD default to binary.
+    pub fn from_path(path: &Path) -> Result<Format, IoError> {
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            .unwrap_or_default();
+        match ext.as_str() {
+            "ply" => Ok(Format::Ply(PlyEncoding::BinaryLittleEndian)),
+            "pcd" => Ok(Format::Pcd(PcdEncoding::Binary)),
+            "xyz" | "txt" => Ok(Format::Xyz),
+            "csv" => Ok(Format::Csv),
+            "pts" => Ok(Format::Pts),
+            "bin" | "raw" | "f32" => Ok(Format::RawF32),
+            _ => Err(IoError::UnknownFormat {
+                what: format!("file extension `{ext}` of {}", path.display()),
+            }),
+        }
+    }
+
+    /// The format an HTTP media type names (parameters such as `charset` are ignored).
+    pub fn from_media_type(media_type: &str) -> Option<Format> {
+        let essence = media_type.split(';').next()?.trim().to_ascii_lowercase();
+        match essence.as_str() {
+            "application/x-ply" | "application/ply" | "model/ply" => {
+                Some(Format::Ply(PlyEncoding::BinaryLittleEndian))
+            }
+            "application/x-pcd" => Some(Format::Pcd(PcdEncoding::Binary)),
+            "text/plain" | "chemical/x-xyz" => Some(Format::Xyz),
+            "text/csv" => Some(Format::Csv),
+            "application/octet-stream" => Some(Format::RawF32),
+            _ => None,
+        }
+    }
+
+    /// The media type to answer with for this format.
+    pub fn media_type(self) -> &'static str {
+        match self {
+            Format::Ply(_) => "application/x-ply",
+            Format::Pcd(_) => "application/x-pcd",
+            Format::Xyz | Format::Pts => "text/plain",
+            Format::Csv => "text/csv",
+            Format::RawF32 => "application/octet-stream",
+        }
+    }
+
+    /// Recognises PLY and PCD from their first bytes (with the encoding their header names);
+    /// `None` for formats without a signature.
+    pub fn sniff(bytes: &[u8]) -> Option<Format> {
+        ply::sniff(bytes)
+            .map(Format::Ply)
+            .or_else(|| pcd::sniff(bytes).map(Format::Pcd))
+    }
+}
+
+/// Bounds every reader enforces before it trusts a header or allocates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ReadLimits {
+    /// Most points (or mesh vertices) a file may declare or hold.
+    pub max_points: usize,
+    /// Most bytes an input (or a decompressed body) may have.
+    pub max_bytes: usize,
+}
+
+impl Default for ReadLimits {
+    /// 20 million points and 1 GiB: a dense industrial scan, far above what the model takes.
+    fn default() -> Self {
+        ReadLimits {
+            max_points: 20_000_000,
+            max_bytes: 1 << 30,
+        }
+    }
+}
+
+impl ReadLimits {
+    /// Fails when the input is larger than `max_bytes`.
+    fn check_bytes(&self, bytes: usize) -> Result<(), IoError> {
+        if bytes > self.max_bytes {
+            return Err(IoError::TooLarge {
+                bytes: bytes as u64,
+                limit: self.max_bytes,
+            });
+        }
+        Ok(())
+    }
+
+    /// Checks a declared record count against `max_points` and against the `available` body
+    /// bytes, each record needing at least `min_record_bytes`; returns the count as `usize`.
+    fn check_count(
+        &self,
+        declared: u64,
+        min_record_bytes: u64,
+        available: usize,
+    ) -> Result<usize, IoError> {
+        if declared > self.max_points as u64 {
+            return Err(IoError::TooManyPoints {
+                declared,
+                limit: self.max_points,
+            });
+        }
+        let needed = declared.saturating_mul(min_record_bytes);
+        if needed > available as u64 {
+            return Err(IoError::CountExceedsBody {
+                declared,
+                needed,
+                available: available as u64,
+            });
+        }
+        usize::try_from(declared).map_err(|_| IoError::TooManyPoints {
+            declared,
+            limit: self.max_points,
+        })
+    }
+}
+
+/// Why a file could not be read or written.
+#[derive(Debug, Error)]
+pub enum IoError {
+    /// An operating-system error on a file.
+    #[error("{}: {source}", path.display())]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// An error from the writer being written to.
+    #[error("write failed: {0}")]
+    Write(#[from] std::io::Error),
+    /// Neither the name nor the content says which format a file is in.
+    #[error("unknown format: {what}")]
+    UnknownFormat {
+        /// What was looked at.
+        what: String,
+    },
+    /// The input is larger than [`ReadLimits::max_bytes`].
+    #[error("input of {bytes} bytes exceeds the limit of {limit} bytes")]
+    TooLarge {
+        /// Size of the input (or of a declared decompressed body).
+        bytes: u64,
+        /// The limit.
+        limit: usize,
+    },
+    /// The file declares or holds more points than [`ReadLimits::max_points`].
+    #[error("{declared} points exceed the limit of {limit}")]
+    TooManyPoints {
+        /// Points declared or counted.
+        declared: u64,
+        /// The limit.
+        limit: usize,
+    },
+    /// A header declares more records than the body can possibly hold.
+    #[error("header declares {declared} records needing at least {needed} bytes, body has {available}")]
+    CountExceedsBody {
+        /// Records declared.
+        declared: u64,
+        /// Minimum bytes those records need.
+        needed: u64,
+        /// Bytes in the body.
+        available: u64,
+    },
+    /// The file does not start with the format's signature.
+    #[error("not a {format} file: bad signature")]
+    BadMagic {
+        /// The format expected.
+        format: &'static str,
+    },
+    /// A header line is malformed.
+    #[error("line {line}: {message}")]
+    Header {
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// A header names a scalar type the format does not have.
+    #[error("line {line}: unknown scalar type `{name}`")]
+    UnknownType {
+        /// 1-based line number.
+        line: usize,
+        /// The type as written.
+        name: String,
+    },
+    /// A required property or field (`x`, `y`, `z`, the vertex element) is absent.
+    #[error("missing required property `{name}`")]
+    MissingProperty {
+        /// The property.
+        name: String,
+    },
+    /// The header ends before its terminator (`end_header`, `DATA`).
+    #[error("header is not terminated by `{terminator}`")]
+    UnterminatedHeader {
+        /// The missing terminator.
+        terminator: &'static str,
+    },
+    /// A text token is not a number of the expected kind.
+    #[error("line {line}, column {column}: `{token}` is not a valid number")]
+    Number {
+        /// 1-based line number.
+        line: usize,
+        /// 1-based column (token index).
+        column: usize,
+        /// The token (truncated to 32 characters).
+        token: String,
+    },
+    /// A text row has the wrong number of values.
+    #[error("line {line}: expected {expected} values, found {found}")]
+    Columns {
+        /// 1-based line number.
+        line: usize,
+        /// Values expected.
+        expected: usize,
+        /// Values found.
+        found: usize,
+    },
+    /// A text line is not UTF-8.
+    #[error("line {line} is not valid UTF-8")]
+    NotUtf8 {
+        /// 1-based line number.
+        line: usize,
+    },
+    /// A binary body ends before all declared records are read.
+    #[error("truncated: needed {needed} bytes at offset {offset}, input has {len}")]
+    Truncated {
+        /// Byte offset of the read.
+        offset: usize,
+        /// Bytes the read needed.
+        needed: usize,
+        /// Total input length.
+        len: usize,
+    },
+    /// A body holds a different number of records than its header declares.
+    #[error("header declares {declared} {what}, body has {found}")]
+    CountMismatch {
+        /// What was counted (an element name, `points`, `faces`).
+        what: String,
+        /// Records declared.
+        declared: u64,
+        /// Records found.
+        found: u64,
+    },
+    /// Data follows the last declared record.
+    #[error("unexpected data after the last declared record at byte {offset}")]
+    TrailingData {
+        /// Byte offset of the first unexpected byte.
+        offset: usize,
+    },
+    /// A coordinate is NaN or infinite (or out of `f32` range).
+    #[error("point {index} has a non-finite coordinate")]
+    NonFinite {
+        /// 0-based point index.
+        index: usize,
+    },
+    /// A value is out of range for its declared type, or a face index is out of bounds.
+    #[error("{what}")]
+    OutOfRange {
+        /// What is out of range.
+        what: String,
+    },
+    /// A compressed body does not decompress to the declared size.
+    #[error("compressed body is corrupt: {message}")]
+    Compression {
+        /// What went wrong.
+        message: String,
+    },
+    /// A cloud cannot be written: attribute lengths or non-finite points.
+    #[error("cannot write cloud: {0}")]
+    InvalidCloud(#[from] CloudError),
+    /// A name or comment would corrupt the header it is written into.
+    #[error("cannot write `{text}` into a header: {reason}")]
+    InvalidHeaderText {
+        /// The offending text (truncated to 32 characters).
+        text: String,
+        /// Why it is refused.
+        reason: &'static str,
+    },
+}
+
+/// Reads a cloud in `format` from `bytes`.
+pub fn read(bytes: &[u8], format: Format, limits: &ReadLimits) -> Result<PointCloud, IoError> {
+    limits.check_bytes(bytes.len())?;
+    match format {
+        Format::Ply(_) => ply::read_ply(bytes, limits),
+        Format::Pcd(_) => pcd::read_pcd(bytes, limits),
+        Format::Xyz => xyz::read_xyz(bytes, xyz::Delimiter::Whitespace, limits),
+        Format::Csv => xyz::read_xyz(bytes, xyz::Delimiter::Comma, limits),
+        Format::Pts => pts::read_pts(bytes, limits),
+        Format::RawF32 => raw::read_raw(bytes, limits),
+    }
+}
+
+/// Reads a cloud from a file: the format comes from the content's signature (PLY, PCD), else
+/// from the extension. The file size is checked against the limits before it is read.
+pub fn read_path(path: &Path, limits: &ReadLimits) -> Result<PointCloud, IoError> {
+    let bytes = read_file(path, limits)?;
+    let format = match Format::sniff(&bytes) {
+        Some(f) => f,
+        None => Format::from_path(path)?,
+    };
+    read(&bytes, format, limits)
+}
+
+/// Writes `cloud` in `format` (PLY without header comments).
+pub fn write<W: Write>(cloud: &PointCloud, format: Format, w: &mut W) -> Result<(), IoError> {
+    match format {
+        Format::Ply(encoding) => ply::write_ply(cloud, encoding, &[], w),
+        Format::Pcd(encoding) => pcd::write_pcd(cloud, encoding, w),
+        Format::Xyz => xyz::write_xyz(cloud, xyz::Delimiter::Whitespace, w),
+        Format::Csv => xyz::write_xyz(cloud, xyz::Delimiter::Comma, w),
+        Format::Pts => pts::write_pts(cloud, w),
+        Format::RawF32 => raw::write_raw(cloud, w),
+    }
+}
+
+/// Writes `cloud` to a file in `format` (see [`Format::from_path`] to pick it by extension).
+pub fn write_path(cloud: &PointCloud, format: Format, path: &Path) -> Result<(), IoError> {
+    let file = std::fs::File::create(path).map_err(|source| IoError::File {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut w = std::io::BufWriter::new(file);
+    write(cloud, format, &mut w)?;
+    w.flush().map_err(|source| IoError::File {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Reads a whole file after checking its size against `limits.max_bytes`.
+fn read_file(path: &Path, limits: &ReadLimits) -> Result<Vec<u8>, IoError> {
+    let file_err = |source| IoError::File {
+        path: path.to_path_buf(),
+        source,
+    };
+    let len = std::fs::metadata(path).map_err(file_err)?.len();
+    if len > limits.max_bytes as u64 {
+        return Err(IoError::TooLarge {
+            bytes: len,
+            limit: limits.max_bytes,
+        });
+    }
+    std::fs::read(path).map_err(file_err)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn formats_from_extension_and_media_type() {
+        assert_eq!(
+            Format::from_path(Path::new("a/b.PLY")).unwrap(),
+            Format::Ply(PlyEncoding::BinaryLittleEndian)
+        );
+        assert_eq!(Format::from_path(Path::new("x.pts")).unwrap(), Format::Pts);
+        assert_eq!(Format::from_path(Path::new("x.bin")).unwrap(), Format::RawF32);
+        assert!(matches!(
+            Format::from_path(Path::new("x.docx")),
+            Err(IoError::UnknownFormat { .. })
+        ));
+        assert!(Format::from_path(Path::new("noext")).is_err());
+        assert_eq!(
+            Format::from_media_type("text/csv; charset=utf-8"),
+            Some(Format::Csv)
+        );
+        assert_eq!(Format::from_media_type("TEXT/PLAIN"), Some(Format::Xyz));
+        assert_eq!(
+            Format::from_media_type("application/octet-stream"),
+            Some(Format::RawF32)
+        );
+        assert_eq!(
+            Format::from_media_type("application/x-pcd"),
+            Some(Format::Pcd(PcdEncoding::Binary))
+        );
+        assert_eq!(Format::from_media_type("image/png"), None);
+        for f in [Format::Csv, Format::RawF32, Format::Pcd(PcdEncoding::Ascii)] {
+            assert_eq!(
+                Format::from_media_type(f.media_type()).map(std::mem::discriminant),
+                Some(std::mem::discriminant(&f))
+            );
+        }
+    }
+
+    #[test]
+    fn sniff_recognises_signatures() {
+        assert_eq!(
+            Format::sniff(b"ply\nformat ascii 1.0\nelement vertex 0\n"),
+            Some(Format::Ply(PlyEncoding::Ascii))
+        );
+        assert_eq!(
+            Format::sniff(b"ply\r\nformat binary_big_endian 1.0\r\n"),
+            Some(Format::Ply(PlyEncoding::BinaryBigEndian))
+        );
+        assert_eq!(
+            Format::sniff(b"# .PCD v0.7\nVERSION 0.7\nFIELDS x y z\nDATA binary_compressed\n"),
+            Some(Format::Pcd(PcdEncoding::BinaryCompressed))
+        );
+        assert_eq!(Format::sniff(b"1 2 3\n4 5 6\n"), None);
+        assert_eq!(Format::sniff(b""), None);
+    }
+
+    #[test]
+    fn limits_reject_big_input_and_lying_counts() {
+        let limits = ReadLimits {
+            max_points: 10,
+            max_bytes: 100,
+        };
+        assert!(matches!(
+            read(&[0u8; 120], Format::RawF32, &limits),
+            Err(IoError::TooLarge { bytes: 120, .. })
+        ));
+        assert!(matches!(
+            limits.check_count(11, 1, 1000),
+            Err(IoError::TooManyPoints { declared: 11, .. })
+        ));
+        assert!(matches!(
+            limits.check_count(5, 12, 59),
+            Err(IoError::CountExceedsBody { needed: 60, .. })
+        ));
+        assert_eq!(limits.check_count(5, 12, 60).unwrap(), 5);
+        let huge = ReadLimits {
+            max_points: usize::MAX,
+            max_bytes: usize::MAX,
+        };
+        assert!(huge.check_count(u64::MAX, u64::MAX, 10).is_err());
+    }
+
+    #[test]
+    fn path_round_trip_uses_extension_and_sniffing() {
+        let dir = tempfile::tempdir().unwrap();
+        let cloud = PointCloud::from_points(vec![[1.0, 2.0, 3.0], [-4.5, 0.25, 1e-3]]);
+        for name in ["a.ply", "a.pcd", "a.xyz", "a.csv", "a.pts", "a.bin"] {
+            let path = dir.path().join(name);
+            write_path(&cloud, Format::from_path(&path).unwrap(), &path).unwrap();
+            assert_eq!(read_path(&path, &ReadLimits::default()).unwrap(), cloud, "{name}");
+        }
+        // A PLY saved as .txt is still read as PLY.
+        let path = dir.path().join("actually_ply.txt");
+        write_path(&cloud, Format::Ply(PlyEncoding::BinaryLittleEndian), &path).unwrap();
+        assert_eq!(read_path(&path, &ReadLimits::default()).unwrap(), cloud);
+        let small = ReadLimits {
+            max_points: 10,
+            max_bytes: 8,
+        };
+        assert!(matches!(
+            read_path(&path, &small),
+            Err(IoError::TooLarge { .. })
+        ));
+        assert!(matches!(
+            read_path(&dir.path().join("missing.ply"), &ReadLimits::default()),
+            Err(IoError::File { .. })
+        ));
+    }
+}
