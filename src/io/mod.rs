@@ -19,7 +19,7 @@ mod text;
 pub mod xyz;
 
 #[cfg(test)]
-mod mutation_tests_placeholder;
+mod mutation_tests;
 
 use crate::cloud::{CloudError, PointCloud};
 use std::io::Write;
@@ -427,7 +427,7 @@ mod tests {
         assert_eq!(Format::from_media_type("image/png"), None);
         for f in [Format::Csv, Format::RawF32, Format::Pcd(PcdEncoding::Ascii)] {
             assert_eq!(
-                Format::from_media_type(f.media_type()).map(std::mem::discriminant),
+                Format::from_media_type(f.media_type()).map(|g| std::mem::discriminant(&g)),
                 Some(std::mem::discriminant(&f))
             );
         }

@@ -508,3 +508,200 @@ pub fn write_ply<W: Write>(
         PlyEncoding::BinaryBigEndian => write_binary_rows(cloud, &kinds, Endian::Big, w),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cloud::Attribute;
+
+    fn lim() -> ReadLimits {
+        ReadLimits::default()
+    }
+
+    fn sample() -> PointCloud {
+        let kinds = [
+            ScalarKind::I8,
+            ScalarKind::U8,
+            ScalarKind::I16,
+            ScalarKind::U16,
+            ScalarKind::I32,
+            ScalarKind::U32,
+            ScalarKind::F32,
+            ScalarKind::F64,
+        ];
+        let mut c = PointCloud::from_points(vec![[0.1, -2.5, 3e-7], [1e6, 0.0, -0.0], [7.0; 3]]);
+        for (i, kind) in kinds.into_iter().enumerate() {
+            c.attributes.push(Attribute {
+                name: format!("a{i}"),
+                kind,
+                values: vec![1.0, 100.0, i as f32],
+            });
+        }
+        c
+    }
+
+    #[test]
+    fn round_trips_every_encoding_with_attributes_and_comments() {
+        let cloud = sample();
+        let comments = vec!["chamfer 0.0012".to_string(), String::new()];
+        for enc in [
+            PlyEncoding::Ascii,
+            PlyEncoding::BinaryLittleEndian,
+            PlyEncoding::BinaryBigEndian,
+        ] {
+            let mut buf = Vec::new();
+            write_ply(&cloud, enc, &comments, &mut buf).unwrap();
+            assert_eq!(sniff(&buf), Some(enc));
+            let (back, got_comments) = read_ply_with_comments(&buf, &lim()).unwrap();
+            assert_eq!(back, cloud, "{enc:?}");
+            assert_eq!(got_comments, comments);
+        }
+    }
+
+    #[test]
+    fn skips_other_elements_and_vertex_lists() {
+        let text = "ply\nformat ascii 1.0\ncomment made by hand\nobj_info x\n\
+            element material 1\nproperty uint8 id\nproperty list uchar int ids\n\
+            element vertex 3\nproperty double x\nproperty float32 y\nproperty float z\n\
+            property list uint8 float junk\nproperty uint8 red\n\
+            element face 1\nproperty list uchar int vertex_indices\nend_header\n\
+            5 2 10 11\n0 1 2 0 200\n3 4 5 2 1.5 2.5 0\n\n6 7 8 1 9 255\n3 0 1 2\n";
+        let c = read_ply(text.as_bytes(), &lim()).unwrap();
+        assert_eq!(c.points, vec![[0., 1., 2.], [3., 4., 5.], [6., 7., 8.]]);
+        assert_eq!(c.attributes.len(), 1);
+        assert_eq!(c.attributes[0].name, "red");
+        assert_eq!(c.attributes[0].kind, ScalarKind::U8);
+        assert_eq!(c.attributes[0].values, vec![200., 0., 255.]);
+
+        // The same layout in binary: a face list after the vertices is skipped.
+        let mut bin = b"ply\r\nformat binary_little_endian 1.0\r\nelement vertex 1\r\n\
+            property float x\r\nproperty float y\r\nproperty float z\r\n\
+            element face 2\r\nproperty list uchar uint vertex_indices\r\nend_header\r\n"
+            .to_vec();
+        for v in [1.0f32, 2.0, 3.0] {
+            bin.extend_from_slice(&v.to_le_bytes());
+        }
+        for _ in 0..2 {
+            bin.push(3);
+            bin.extend_from_slice(&[0u8; 12]);
+        }
+        assert_eq!(read_ply(&bin, &lim()).unwrap().points, vec![[1., 2., 3.]]);
+        bin.truncate(bin.len() - 1);
+        assert!(matches!(read_ply(&bin, &lim()), Err(IoError::Truncated { .. })));
+    }
+
+    fn header(enc: &str, n: &str, props: &str) -> String {
+        format!("ply\nformat {enc} 1.0\nelement vertex {n}\n{props}end_header\n")
+    }
+
+    const XYZ: &str = "property float x\nproperty float y\nproperty float z\n";
+
+    #[test]
+    fn malformed_inputs_are_typed_errors() {
+        let err = |s: &str| read_ply(s.as_bytes(), &lim()).unwrap_err();
+        let ascii = |n: &str, body: &str| header("ascii", n, XYZ) + body;
+        assert!(matches!(err(""), IoError::BadMagic { .. }));
+        assert!(matches!(err("plx\n"), IoError::BadMagic { .. }));
+        assert!(matches!(
+            err("ply\nformat ascii 1.0\nelement vertex 1\n"),
+            IoError::UnterminatedHeader { .. }
+        ));
+        assert!(matches!(
+            err(&ascii("1000000000000000", "")),
+            IoError::TooManyPoints { .. }
+        ));
+        assert!(matches!(
+            err(&ascii("1000", "1 2 3\n")),
+            IoError::CountExceedsBody { declared: 1000, .. }
+        ));
+        assert!(matches!(
+            err(&ascii("2", "1.000 2.000 3.000\n")),
+            IoError::CountMismatch {
+                declared: 2,
+                found: 1,
+                ..
+            }
+        ));
+        assert!(matches!(
+            err(&ascii("1", "1 2 3\n4 5 6\n")),
+            IoError::TrailingData { .. }
+        ));
+        assert!(matches!(
+            err(&ascii("1", "1 2 3 4\n")),
+            IoError::Columns { line: 8, .. }
+        ));
+        assert!(matches!(err(&ascii("1", "1      2\n")), IoError::Columns { .. }));
+        assert!(matches!(err(&ascii("1", "1 nan 3\n")), IoError::NonFinite { index: 0 }));
+        assert!(matches!(err(&ascii("1", "1 inf 3\n")), IoError::NonFinite { .. }));
+        assert!(matches!(
+            err(&ascii("1", "1 2 zz\n")),
+            IoError::Number {
+                line: 8,
+                column: 3,
+                ..
+            }
+        ));
+        assert!(matches!(
+            err(&header("ascii", "0", "property float x\nproperty float y\n")),
+            IoError::MissingProperty { .. }
+        ));
+        assert!(matches!(
+            err(&header("ascii", "1", "property float128 x\n")),
+            IoError::UnknownType { line: 4, .. }
+        ));
+        assert!(matches!(
+            err(&header("ebcdic", "1", XYZ)),
+            IoError::Header { line: 2, .. }
+        ));
+        assert!(matches!(
+            err(&(header("ascii", "1", XYZ).replace("end_header", "property uchar r\nend_header") + "1 2 3 300\n")),
+            IoError::OutOfRange { .. }
+        ));
+        assert!(matches!(
+            err(&header("ascii", "-1", XYZ)),
+            IoError::Number { .. }
+        ));
+        assert!(matches!(
+            err("ply\nformat ascii 1.0\nproperty float x\nend_header\n"),
+            IoError::Header { line: 3, .. }
+        ));
+        assert!(matches!(
+            err("ply\nformat ascii 1.0\nelement face 0\nend_header\n"),
+            IoError::MissingProperty { .. }
+        ));
+        // A face element that claims 10^15 records in a binary file.
+        let lie = header("binary_little_endian", "0", XYZ).replace(
+            "end_header",
+            "element face 1000000000000000\nproperty list uchar int v\nend_header",
+        );
+        assert!(matches!(err(&lie), IoError::CountExceedsBody { .. }));
+        // A binary list that claims 4 billion items.
+        let mut bin = header("binary_little_endian", "1", XYZ)
+            .replace("end_header", "property list uint uchar v\nend_header")
+            .into_bytes();
+        bin.extend_from_slice(&[0u8; 12]);
+        bin.extend_from_slice(&u32::MAX.to_le_bytes());
+        assert!(matches!(read_ply(&bin, &lim()), Err(IoError::Truncated { .. })));
+        let mut short = header("binary_big_endian", "2", XYZ).into_bytes();
+        short.extend_from_slice(&[0u8; 20]);
+        assert!(matches!(
+            read_ply(&short, &lim()),
+            Err(IoError::CountExceedsBody { .. })
+        ));
+    }
+
+    #[test]
+    fn writer_refuses_multiline_comments_and_bad_clouds() {
+        let mut buf = Vec::new();
+        let c = PointCloud::from_points(vec![[0.0; 3]]);
+        assert!(matches!(
+            write_ply(&c, PlyEncoding::Ascii, &["a\nend_header".into()], &mut buf),
+            Err(IoError::InvalidHeaderText { .. })
+        ));
+        let nan = PointCloud::from_points(vec![[f32::NAN, 0.0, 0.0]]);
+        assert!(matches!(
+            write_ply(&nan, PlyEncoding::Ascii, &[], &mut buf),
+            Err(IoError::InvalidCloud(_))
+        ));
+    }
+}
