@@ -482,3 +482,157 @@ fn compress(data: &[u8]) -> Vec<u8> {
         out
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cloud::Attribute;
+
+    fn lim() -> ReadLimits {
+        ReadLimits::default()
+    }
+
+    fn sample() -> PointCloud {
+        let n = 50;
+        let mut c = PointCloud::from_points((0..n).map(|i| [i as f32, 0.5, -1.25 * i as f32]).collect());
+        c.attributes.push(Attribute {
+            name: "rgb".into(),
+            kind: ScalarKind::F32,
+            values: (0..n).map(|i| f32::from_bits(0xff00_0000 | i as u32)).collect(),
+        });
+        c.attributes.push(Attribute {
+            name: "label".into(),
+            kind: ScalarKind::U16,
+            values: (0..n).map(|i| (i % 7) as f32).collect(),
+        });
+        c
+    }
+
+    fn bits(c: &PointCloud) -> Vec<u32> {
+        c.attributes[0].values.iter().map(|v| v.to_bits()).collect()
+    }
+
+    #[test]
+    fn binary_encodings_round_trip_bit_exactly() {
+        let c = sample();
+        for enc in [PcdEncoding::Binary, PcdEncoding::BinaryCompressed] {
+            let mut buf = Vec::new();
+            write_pcd(&c, enc, &mut buf).unwrap();
+            assert_eq!(sniff(&buf), Some(enc));
+            let back = read_pcd(&buf, &lim()).unwrap();
+            assert_eq!(back.points, c.points);
+            assert_eq!(bits(&back), bits(&c), "packed rgb keeps its bits");
+            assert_eq!(back.attributes[1], c.attributes[1]);
+        }
+    }
+
+    #[test]
+    fn ascii_round_trips_and_reads_pcl_style_headers() {
+        let mut c = sample();
+        c.attributes.remove(0);
+        let mut buf = Vec::new();
+        write_pcd(&c, PcdEncoding::Ascii, &mut buf).unwrap();
+        assert_eq!(read_pcd(&buf, &lim()).unwrap(), c);
+
+        let pcl = "# .PCD v.7 - Point Cloud Data file format\nVERSION .7\nFIELDS x y z rgb normal _\n\
+            SIZE 4 4 4 4 4 1\nTYPE F F F F F U\nCOUNT 1 1 1 1 3 2\nWIDTH 2\nHEIGHT 1\n\
+            VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 2\nDATA ascii\n\
+            0.1 0.2 0.3 4.2108e+06 0 0 1 0 0\n1 2 3 0 1 0 0 5 5\n";
+        let c = read_pcd(pcl.as_bytes(), &lim()).unwrap();
+        assert_eq!(c.points, vec![[0.1, 0.2, 0.3], [1., 2., 3.]]);
+        let names: Vec<&str> = c.attributes.iter().map(|a| a.name.as_str()).collect();
+        assert_eq!(names, ["rgb", "normal_0", "normal_1", "normal_2"]);
+        assert_eq!(c.attribute("normal_2").unwrap().values, vec![1.0, 0.0]);
+    }
+
+    #[test]
+    fn compressed_body_is_column_major() {
+        // Two points, fields x y z (F4) and i (U1), built by hand in PCL's layout.
+        let mut cols = Vec::new();
+        for axis in [[1.0f32, 4.0], [2.0, 5.0], [3.0, 6.0]] {
+            for v in axis {
+                cols.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        cols.extend_from_slice(&[7, 8]);
+        let packed = compress(&cols);
+        let mut f = b"VERSION 0.7\nFIELDS x y z i\nSIZE 4 4 4 1\nTYPE F F F U\nCOUNT 1 1 1 1\n\
+            WIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA binary_compressed\n"
+            .to_vec();
+        f.extend_from_slice(&(packed.len() as u32).to_le_bytes());
+        f.extend_from_slice(&(cols.len() as u32).to_le_bytes());
+        f.extend_from_slice(&packed);
+        let c = read_pcd(&f, &lim()).unwrap();
+        assert_eq!(c.points, vec![[1., 2., 3.], [4., 5., 6.]]);
+        assert_eq!(c.attributes[0].values, vec![7., 8.]);
+        assert_eq!(c.attributes[0].kind, ScalarKind::U8);
+    }
+
+    const HEAD: &str = "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\n";
+
+    #[test]
+    fn malformed_inputs_are_typed_errors() {
+        let err = |s: &[u8]| read_pcd(s, &lim()).unwrap_err();
+        let file = |points: &str, data: &str, body: &[u8]| {
+            let mut f = format!("{HEAD}WIDTH {points}\nHEIGHT 1\nPOINTS {points}\nDATA {data}\n").into_bytes();
+            f.extend_from_slice(body);
+            f
+        };
+        assert!(matches!(err(b""), IoError::BadMagic { .. }));
+        assert!(matches!(err(b"hello world\n"), IoError::BadMagic { .. }));
+        assert!(matches!(err(HEAD.as_bytes()), IoError::UnterminatedHeader { .. }));
+        assert!(matches!(
+            err(&file("1000000000000000", "binary", b"")),
+            IoError::TooManyPoints { .. }
+        ));
+        assert!(matches!(
+            err(&file("2", "binary", &[0u8; 23])),
+            IoError::CountExceedsBody { needed: 24, .. }
+        ));
+        assert!(matches!(err(&file("1", "binary", b"\0\0\0\0\0\0\0\0\0\0\0\0x")), IoError::TrailingData { .. }));
+        let mut nan = [0u8; 12];
+        nan[4..8].copy_from_slice(&f32::INFINITY.to_le_bytes());
+        assert!(matches!(err(&file("1", "binary", &nan)), IoError::NonFinite { index: 0 }));
+        assert!(matches!(
+            err(&file("2", "ascii", b"1 2 3\n           \n")),
+            IoError::CountMismatch { declared: 2, found: 1, .. }
+        ));
+        assert!(matches!(err(&file("1", "ascii", b"1 2 3 4\n")), IoError::Columns { .. }));
+        assert!(matches!(err(&file("1", "ascii", b"1 2 NaN\n")), IoError::NonFinite { .. }));
+        assert!(matches!(err(&file("1", "gzip", b"")), IoError::Header { .. }));
+        assert!(matches!(
+            err(b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F Q\nPOINTS 0\nDATA ascii\n"),
+            IoError::UnknownType { .. }
+        ));
+        assert!(matches!(
+            err(format!("{HEAD}WIDTH 3\nPOINTS 2\nDATA ascii\n").as_bytes()),
+            IoError::Header { .. }
+        ));
+        assert!(matches!(
+            err(b"VERSION 0.7\nFIELDS x y\nSIZE 4 4\nTYPE F F\nPOINTS 0\nDATA ascii\n"),
+            IoError::MissingProperty { .. }
+        ));
+        assert!(matches!(
+            err(b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4\nTYPE F F F\nPOINTS 0\nDATA ascii\n"),
+            IoError::Header { line: 3, .. }
+        ));
+        // Compressed: declared size lies, absurd expansion, corrupt stream.
+        let sizes = |c: u32, u: u32, data: &[u8]| {
+            let mut b = c.to_le_bytes().to_vec();
+            b.extend_from_slice(&u.to_le_bytes());
+            b.extend_from_slice(data);
+            file("2", "binary_compressed", &b)
+        };
+        assert!(matches!(err(&sizes(4, 25, &[0; 4])), IoError::Compression { .. }));
+        assert!(matches!(err(&sizes(0, 24, &[])), IoError::Compression { .. }));
+        assert!(matches!(err(&sizes(9, 24, &[0; 4])), IoError::Truncated { .. }));
+        assert!(matches!(err(&sizes(2, 24, &[0xe0, 0xff])), IoError::Compression { .. }));
+    }
+
+    #[test]
+    fn incompressible_data_still_writes_valid_lzf() {
+        let data: Vec<u8> = (0..200u32).map(|i| (i.wrapping_mul(2654435761) >> 13) as u8).collect();
+        let packed = compress(&data);
+        assert_eq!(lzf::decompress(&packed, data.len()).unwrap(), data);
+    }
+}
