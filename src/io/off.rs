@@ -127,3 +127,74 @@ pub fn read_off(bytes: &[u8], limits: &ReadLimits) -> Result<TriangleMesh, IoErr
 pub fn read_off_path(path: &Path, limits: &ReadLimits) -> Result<TriangleMesh, IoError> {
     read_off(&read_file(path, limits)?, limits)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lim() -> ReadLimits {
+        ReadLimits::default()
+    }
+
+    const SQUARE: &[u8] = b"OFF\n# unit square and a triangle\n5 2 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n\
+        0 0 1\n4 0 1 2 3\n3 0 1 4 255 0 0\n";
+
+    #[test]
+    fn fan_triangulates_polygons() {
+        let m = read_off(SQUARE, &lim()).unwrap();
+        assert_eq!(m.vertices.len(), 5);
+        assert_eq!(m.triangles, vec![[0, 1, 2], [0, 2, 3], [0, 1, 4]]);
+        assert!((m.area() - 1.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn accepts_modelnet_counts_on_the_off_line() {
+        let m = read_off(b"OFF3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n", &lim()).unwrap();
+        assert_eq!(m.triangles, vec![[0, 1, 2]]);
+    }
+
+    #[test]
+    fn malformed_meshes_are_typed_errors() {
+        let err = |s: &[u8]| read_off(s, &lim()).unwrap_err();
+        assert!(matches!(err(b""), IoError::BadMagic { .. }));
+        assert!(matches!(err(b"PLY\n"), IoError::BadMagic { .. }));
+        assert!(matches!(err(b"OFF\n"), IoError::UnterminatedHeader { .. }));
+        assert!(matches!(err(b"OFF\n3\n"), IoError::Header { .. }));
+        assert!(matches!(
+            err(b"OFF\n1000000000000000 0 0\n"),
+            IoError::TooManyPoints { .. }
+        ));
+        assert!(matches!(
+            err(b"OFF\n3 1000000 0\n0 0 0\n1 0 0\n0 1 0\n"),
+            IoError::CountExceedsBody { .. }
+        ));
+        assert!(matches!(
+            err(b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 3\n"),
+            IoError::OutOfRange { .. }
+        ));
+        assert!(matches!(
+            err(b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n2 0 1\n      \n"),
+            IoError::Columns { .. }
+        ));
+        assert!(matches!(
+            err(b"OFF\n3 1 0\n0 0 0\n1 nan 0\n0 1 0\n3 0 1 2\n"),
+            IoError::NonFinite { index: 1 }
+        ));
+        assert!(matches!(
+            err(b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n3 0 1 2\n"),
+            IoError::TrailingData { .. }
+        ));
+        assert!(matches!(
+            err(b"OFF\n3 2 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n                \n"),
+            IoError::CountMismatch { declared: 2, found: 1, .. }
+        ));
+    }
+
+    #[test]
+    fn reads_from_a_path() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("m.off");
+        std::fs::write(&p, SQUARE).unwrap();
+        assert_eq!(read_off_path(&p, &lim()).unwrap().triangles.len(), 3);
+    }
+}

@@ -55,3 +55,47 @@ pub fn write_pts<W: Write>(cloud: &PointCloud, w: &mut W) -> Result<(), IoError>
     check_writable(cloud)?;
     write_text_rows(cloud, &[ScalarKind::F32; 3], ' ', w)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lim() -> ReadLimits {
+        ReadLimits::default()
+    }
+
+    #[test]
+    fn reads_shapenet_and_leica_variants() {
+        let c = read_pts(b"0.1 0.2 0.3\n-0.1 0.0 0.5\n", &lim()).unwrap();
+        assert_eq!(c.points, vec![[0.1, 0.2, 0.3], [-0.1, 0.0, 0.5]]);
+        let c = read_pts(b"2\n1 2 3 -100 10 20 30\n4 5 6 7 40 50 60\n", &lim()).unwrap();
+        assert_eq!(c.points, vec![[1., 2., 3.], [4., 5., 6.]]);
+        assert_eq!(c.attribute("intensity").unwrap().values, vec![-100., 7.]);
+        assert_eq!(c.attribute("blue").unwrap().values, vec![30., 60.]);
+        let c = read_pts(b"1 2 3 4 5\n", &lim()).unwrap();
+        assert!(c.attribute("col4").is_some());
+    }
+
+    #[test]
+    fn count_line_must_match_and_be_sane() {
+        assert!(matches!(
+            read_pts(b"3\n1 2 3\n", &lim()),
+            Err(IoError::CountMismatch { declared: 3, found: 1, .. })
+        ));
+        assert!(matches!(
+            read_pts(b"100000000000000000\n1 2 3\n", &lim()),
+            Err(IoError::TooManyPoints { .. })
+        ));
+        assert!(matches!(read_pts(b"-3\n1 2 3\n", &lim()), Err(IoError::Number { .. })));
+        assert!(matches!(read_pts(b"1 2 inf\n", &lim()), Err(IoError::NonFinite { .. })));
+    }
+
+    #[test]
+    fn writes_positions_shapenet_style() {
+        let c = PointCloud::from_points(vec![[1.0, 2.0, 3.5]]);
+        let mut buf = Vec::new();
+        write_pts(&c, &mut buf).unwrap();
+        assert_eq!(buf, b"1.0 2.0 3.5\n");
+        assert_eq!(read_pts(&buf, &lim()).unwrap(), c);
+    }
+}

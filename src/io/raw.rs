@@ -36,3 +36,28 @@ pub fn write_raw<W: Write>(cloud: &PointCloud, w: &mut W) -> Result<(), IoError>
     check_writable(cloud)?;
     write_binary_rows(cloud, &[ScalarKind::F32; 3], Endian::Little, w)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trips_and_rejects_partial_points_and_non_finite() {
+        let lim = ReadLimits::default();
+        let c = PointCloud::from_points(vec![[1.0, -2.0, 3.0], [f32::MAX, f32::MIN_POSITIVE, 0.0]]);
+        let mut buf = Vec::new();
+        write_raw(&c, &mut buf).unwrap();
+        assert_eq!(buf.len(), 24);
+        assert_eq!(&buf[..4], &1.0f32.to_le_bytes());
+        assert_eq!(read_raw(&buf, &lim).unwrap(), c);
+        assert!(read_raw(&[], &lim).unwrap().is_empty());
+        assert!(matches!(
+            read_raw(&buf[..23], &lim),
+            Err(IoError::Truncated { offset: 12, .. })
+        ));
+        buf[16..20].copy_from_slice(&f32::NAN.to_le_bytes());
+        assert!(matches!(read_raw(&buf, &lim), Err(IoError::NonFinite { index: 1 })));
+        let one = ReadLimits { max_points: 1, ..lim };
+        assert!(matches!(read_raw(&[0; 24], &one), Err(IoError::TooManyPoints { declared: 2, .. })));
+    }
+}

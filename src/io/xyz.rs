@@ -137,3 +137,67 @@ pub fn write_xyz<W: Write>(
         .collect();
     write_text_rows(cloud, &kinds, sep, w)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cloud::Attribute;
+
+    fn lim() -> ReadLimits {
+        ReadLimits::default()
+    }
+
+    #[test]
+    fn reads_plain_rows_headers_and_extra_columns() {
+        let c = read_xyz(b"# scan\n1 2 3\n\n4\t5  6\n", Delimiter::Whitespace, &lim()).unwrap();
+        assert_eq!(c.points, vec![[1., 2., 3.], [4., 5., 6.]]);
+        assert!(c.attributes.is_empty());
+        let c = read_xyz(
+            b"intensity,\"X\",Y,Z\r\n0.5,1,2,3\r\n0.25, 4 ,5,6\r\n",
+            Delimiter::Comma,
+            &lim(),
+        )
+        .unwrap();
+        assert_eq!(c.points, vec![[1., 2., 3.], [4., 5., 6.]]);
+        assert_eq!(c.attribute("intensity").unwrap().values, vec![0.5, 0.25]);
+        let c = read_xyz(b"1,2,3,9,8\n", Delimiter::Comma, &lim()).unwrap();
+        assert_eq!(c.attribute("col4").unwrap().values, vec![8.0]);
+        assert!(read_xyz(b"", Delimiter::Comma, &lim()).unwrap().is_empty());
+    }
+
+    #[test]
+    fn round_trips_with_and_without_attributes() {
+        let mut c = PointCloud::from_points(vec![[1.5, -2.0, 1e-9], [0.0, 3.0, 4.0]]);
+        for d in [Delimiter::Whitespace, Delimiter::Comma] {
+            let mut buf = Vec::new();
+            write_xyz(&c, d, &mut buf).unwrap();
+            assert_eq!(read_xyz(&buf, d, &lim()).unwrap(), c);
+        }
+        c.attributes.push(Attribute {
+            name: "nx".into(),
+            kind: ScalarKind::F32,
+            values: vec![0.5, -1.0],
+        });
+        let mut buf = Vec::new();
+        write_xyz(&c, Delimiter::Comma, &mut buf).unwrap();
+        assert!(buf.starts_with(b"x,y,z,nx\n"));
+        assert_eq!(read_xyz(&buf, Delimiter::Comma, &lim()).unwrap(), c);
+    }
+
+    #[test]
+    fn malformed_rows_are_typed_errors() {
+        let err = |s: &[u8]| read_xyz(s, Delimiter::Whitespace, &lim()).unwrap_err();
+        assert!(matches!(err(b"1 2\n"), IoError::Columns { line: 1, .. }));
+        assert!(matches!(err(b"1 2 3\n4 5\n"), IoError::Columns { line: 2, expected: 3, found: 2 }));
+        assert!(matches!(err(b"1 2 3\n4 5 x\n"), IoError::Number { line: 2, column: 3, .. }));
+        assert!(matches!(err(b"1 2 3\nnan 0 0\n"), IoError::NonFinite { index: 1 }));
+        assert!(matches!(err(b"1 2 3\n1e39 0 0\n"), IoError::NonFinite { index: 1 }));
+        assert!(matches!(err(b"a b c\n1 2 3\n"), IoError::MissingProperty { .. }));
+        assert!(matches!(err(b"1 2 3\n\xff\n"), IoError::NotUtf8 { line: 2 }));
+        let tiny = ReadLimits { max_points: 1, max_bytes: 100 };
+        assert!(matches!(
+            read_xyz(b"1 2 3\n4 5 6\n", Delimiter::Whitespace, &tiny),
+            Err(IoError::TooManyPoints { .. })
+        ));
+    }
+}
