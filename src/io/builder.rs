@@ -99,7 +99,10 @@ pub(crate) fn check_writable(cloud: &PointCloud) -> Result<(), IoError> {
         if a.name.is_empty() {
             return Err(bad("empty attribute name"));
         }
-        if a.name.chars().any(|c| c.is_whitespace() || c.is_control() || c == ',') {
+        if a.name
+            .chars()
+            .any(|c| c.is_whitespace() || c.is_control() || c == ',')
+        {
             return Err(bad("attribute names cannot hold whitespace or commas"));
         }
         if seen.contains(&a.name.as_str()) {
@@ -193,13 +196,23 @@ mod tests {
             10,
             2,
         );
-        let rec = |x: f64| [Value::F64(1.0), Value::F64(2.0), Value::F64(x), Value::F32(9.0)];
+        let rec = |x: f64| {
+            [
+                Value::F64(1.0),
+                Value::F64(2.0),
+                Value::F64(x),
+                Value::F32(9.0),
+            ]
+        };
         b.push(&rec(3.0)).unwrap();
         assert!(matches!(
             b.push(&rec(f64::NAN)),
             Err(IoError::NonFinite { index: 1 })
         ));
-        assert!(matches!(b.push(&rec(1e300)), Err(IoError::NonFinite { .. })));
+        assert!(matches!(
+            b.push(&rec(1e300)),
+            Err(IoError::NonFinite { .. })
+        ));
         b.push(&rec(4.0)).unwrap();
         assert!(matches!(
             b.push(&rec(5.0)),

@@ -202,7 +202,9 @@ pub enum IoError {
         limit: usize,
     },
     /// A header declares more records than the body can possibly hold.
-    #[error("header declares {declared} records needing at least {needed} bytes, body has {available}")]
+    #[error(
+        "header declares {declared} records needing at least {needed} bytes, body has {available}"
+    )]
     CountExceedsBody {
         /// Records declared.
         declared: u64,
@@ -405,7 +407,10 @@ mod tests {
             Format::Ply(PlyEncoding::BinaryLittleEndian)
         );
         assert_eq!(Format::from_path(Path::new("x.pts")).unwrap(), Format::Pts);
-        assert_eq!(Format::from_path(Path::new("x.bin")).unwrap(), Format::RawF32);
+        assert_eq!(
+            Format::from_path(Path::new("x.bin")).unwrap(),
+            Format::RawF32
+        );
         assert!(matches!(
             Format::from_path(Path::new("x.docx")),
             Err(IoError::UnknownFormat { .. })
@@ -484,7 +489,11 @@ mod tests {
         for name in ["a.ply", "a.pcd", "a.xyz", "a.csv", "a.pts", "a.bin"] {
             let path = dir.path().join(name);
             write_path(&cloud, Format::from_path(&path).unwrap(), &path).unwrap();
-            assert_eq!(read_path(&path, &ReadLimits::default()).unwrap(), cloud, "{name}");
+            assert_eq!(
+                read_path(&path, &ReadLimits::default()).unwrap(),
+                cloud,
+                "{name}"
+            );
         }
         // A PLY saved as .txt is still read as PLY.
         let path = dir.path().join("actually_ply.txt");

@@ -72,7 +72,11 @@ fn corpus() -> Vec<(&'static str, Vec<u8>, Parser)> {
         .chain([3u8])
         .chain([0u8, 0, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0])
         .collect();
-    out.push(("ply-faces", with_faces, as_cloud(Format::Ply(PlyEncoding::Ascii))));
+    out.push((
+        "ply-faces",
+        with_faces,
+        as_cloud(Format::Ply(PlyEncoding::Ascii)),
+    ));
     out.push((
         "pts-count",
         b"3\n1 2 3 4 5 6 7\n1 2 3 4 5 6 7\n0 0 0 0 0 0 0\n".to_vec(),
@@ -102,7 +106,9 @@ fn mutate(rng: &mut ChaCha8Rng, input: &[u8]) -> Vec<u8> {
                 let b = BYTES[rng.random_range(0..BYTES.len())];
                 m.insert(at, b);
             }
-            3 => m.splice(at..at, b"99999999999999999".iter().copied()).for_each(drop),
+            3 => m
+                .splice(at..at, b"99999999999999999".iter().copied())
+                .for_each(drop),
             _ => {
                 let end = rng.random_range(at..=m.len());
                 m.drain(at..end);
@@ -120,7 +126,10 @@ fn parsers_never_panic_on_mutated_input() {
     };
     let mut rng = ChaCha8Rng::seed_from_u64(0x5eed);
     for (name, input, parse) in corpus() {
-        assert!(parse(&input, &limits).is_ok(), "{name}: unmutated input must parse");
+        assert!(
+            parse(&input, &limits).is_ok(),
+            "{name}: unmutated input must parse"
+        );
         let mut errors = 0;
         for _ in 0..1500 {
             let m = mutate(&mut rng, &input);
@@ -128,6 +137,9 @@ fn parsers_never_panic_on_mutated_input() {
                 errors += 1;
             }
         }
-        assert!(errors > 100, "{name}: only {errors} of 1500 mutations were rejected");
+        assert!(
+            errors > 100,
+            "{name}: only {errors} of 1500 mutations were rejected"
+        );
     }
 }

@@ -186,7 +186,11 @@ mod tests {
         ));
         assert!(matches!(
             err(b"OFF\n3 2 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n                \n"),
-            IoError::CountMismatch { declared: 2, found: 1, .. }
+            IoError::CountMismatch {
+                declared: 2,
+                found: 1,
+                ..
+            }
         ));
     }
 

@@ -6,7 +6,9 @@
 //! `name_0` … `name_{k-1}`; `_` padding fields are skipped). A packed `rgb`/`rgba` float
 //! stays one `F32` attribute whose bits are kept exactly in the binary encodings.
 
-use super::builder::{AttrColumn, CloudBuilder, check_writable, write_binary_rows, write_text_rows};
+use super::builder::{
+    AttrColumn, CloudBuilder, check_writable, write_binary_rows, write_text_rows,
+};
 use super::scalar::{self, ByteCursor, Endian, Value};
 use super::text::{Delimiter, Line, TextCursor, clip, expect_blank_tail};
 use super::{IoError, ReadLimits};
@@ -126,7 +128,11 @@ impl Header {
 
 /// Values of a header line after its keyword, which must number `n` when given.
 fn values<'a>(line: &Line<'a>, n: Option<usize>) -> Result<Vec<&'a str>, IoError> {
-    let v: Vec<&str> = line.tokens(Delimiter::Whitespace).into_iter().skip(1).collect();
+    let v: Vec<&str> = line
+        .tokens(Delimiter::Whitespace)
+        .into_iter()
+        .skip(1)
+        .collect();
     match n {
         Some(n) if v.len() != n => Err(line.error(format!(
             "expected {n} values after the keyword, found {}",
@@ -149,7 +155,11 @@ fn parse_header(cursor: &mut TextCursor) -> Result<Header, IoError> {
                 IoError::BadMagic { format: "PCD" }
             });
         };
-        let keyword = line.text.split_ascii_whitespace().next().unwrap_or_default();
+        let keyword = line
+            .text
+            .split_ascii_whitespace()
+            .next()
+            .unwrap_or_default();
         let n = names.as_ref().map(Vec::len);
         match keyword {
             "VERSION" | "VIEWPOINT" => {}
@@ -210,16 +220,15 @@ fn parse_header(cursor: &mut TextCursor) -> Result<Header, IoError> {
         return Err(size_line.error("a field COUNT must be between 1 and 65536"));
     }
     let from_dims = match (width, height) {
-        (Some(w), h) => Some(w.checked_mul(h.unwrap_or(1)).ok_or_else(|| {
-            data_line.error("WIDTH × HEIGHT overflows")
-        })?),
+        (Some(w), h) => Some(
+            w.checked_mul(h.unwrap_or(1))
+                .ok_or_else(|| data_line.error("WIDTH × HEIGHT overflows"))?,
+        ),
         (None, _) => None,
     };
     let points = match (points, from_dims) {
         (Some(p), Some(d)) if p != d => {
-            return Err(data_line.error(format!(
-                "POINTS {p} differs from WIDTH × HEIGHT = {d}"
-            )));
+            return Err(data_line.error(format!("POINTS {p} differs from WIDTH × HEIGHT = {d}")));
         }
         (Some(p), _) | (None, Some(p)) => p,
         (None, None) => return Err(missing("POINTS")),
@@ -291,7 +300,8 @@ pub fn read_pcd(bytes: &[u8], limits: &ReadLimits) -> Result<PointCloud, IoError
     let body = cursor.rest();
     match header.encoding {
         PcdEncoding::Ascii => {
-            let count = limits.check_count(header.points, 2 * columns.len() as u64, body.len() + 1)?;
+            let count =
+                limits.check_count(header.points, 2 * columns.len() as u64, body.len() + 1)?;
             let mut b = builder(&header, count, limits)?;
             let mut values = Vec::with_capacity(columns.len());
             for found in 0..header.points {
@@ -309,7 +319,11 @@ pub fn read_pcd(bytes: &[u8], limits: &ReadLimits) -> Result<PointCloud, IoError
                     let v: f64 = line.parse(t, i)?;
                     if !scalar::fits(*kind, v) {
                         return Err(IoError::OutOfRange {
-                            what: format!("line {}: `{}` does not fit its TYPE", line.number, clip(t)),
+                            what: format!(
+                                "line {}: `{}` does not fit its TYPE",
+                                line.number,
+                                clip(t)
+                            ),
                         });
                     }
                     values.push(Value::F64(v));
@@ -363,7 +377,11 @@ const LZF_MAX_RATIO: u64 = 88;
 ///
 /// Both sizes are checked (declared size = points × record, within `max_bytes`, within
 /// what the compressed size can expand to) before the output buffer is allocated.
-fn decompress(c: &mut ByteCursor, header: &Header, limits: &ReadLimits) -> Result<Vec<u8>, IoError> {
+fn decompress(
+    c: &mut ByteCursor,
+    header: &Header,
+    limits: &ReadLimits,
+) -> Result<Vec<u8>, IoError> {
     let corrupt = |message: String| IoError::Compression { message };
     let compressed = c.u32_le()? as usize;
     let size = c.u32_le()? as u64;
@@ -403,7 +421,9 @@ fn decompress(c: &mut ByteCursor, header: &Header, limits: &ReadLimits) -> Resul
     let mut field_start = 0; // offset of this field's column block and of its bytes in a row
     for f in &header.fields {
         let width = scalar::size(f.kind) * f.count;
-        let block = columns.get(field_start * n..(field_start + width) * n).unwrap_or_default();
+        let block = columns
+            .get(field_start * n..(field_start + width) * n)
+            .unwrap_or_default();
         for (i, value) in block.chunks_exact(width).enumerate() {
             let at = i * header.record_bytes() + field_start;
             if let Some(dst) = rows.get_mut(at..at + width) {
@@ -417,7 +437,11 @@ fn decompress(c: &mut ByteCursor, header: &Header, limits: &ReadLimits) -> Resul
 
 /// Writes `cloud` as PCD v0.7 (`HEIGHT 1`, identity `VIEWPOINT`), each attribute a field of its
 /// own type.
-pub fn write_pcd<W: Write>(cloud: &PointCloud, encoding: PcdEncoding, w: &mut W) -> Result<(), IoError> {
+pub fn write_pcd<W: Write>(
+    cloud: &PointCloud,
+    encoding: PcdEncoding,
+    w: &mut W,
+) -> Result<(), IoError> {
     check_writable(cloud)?;
     let kinds: Vec<ScalarKind> = [ScalarKind::F32; 3]
         .into_iter()
@@ -427,7 +451,9 @@ pub fn write_pcd<W: Write>(cloud: &PointCloud, encoding: PcdEncoding, w: &mut W)
         .into_iter()
         .chain(cloud.attributes.iter().map(|a| a.name.as_str()))
         .collect();
-    let list = |f: &dyn Fn(ScalarKind) -> String| kinds.iter().map(|k| f(*k)).collect::<Vec<_>>().join(" ");
+    let list = |f: &dyn Fn(ScalarKind) -> String| {
+        kinds.iter().map(|k| f(*k)).collect::<Vec<_>>().join(" ")
+    };
     let n = cloud.len();
     let header = format!(
         "# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS {}\nSIZE {}\nTYPE {}\nCOUNT {}\n\
@@ -456,10 +482,12 @@ pub fn write_pcd<W: Write>(cloud: &PointCloud, encoding: PcdEncoding, w: &mut W)
                 start += width;
             }
             let packed = compress(&columns);
-            let sizes = |v: usize| u32::try_from(v).map_err(|_| IoError::InvalidHeaderText {
-                text: n.to_string(),
-                reason: "binary_compressed bodies are limited to 4 GiB",
-            });
+            let sizes = |v: usize| {
+                u32::try_from(v).map_err(|_| IoError::InvalidHeaderText {
+                    text: n.to_string(),
+                    reason: "binary_compressed bodies are limited to 4 GiB",
+                })
+            };
             w.write_all(&sizes(packed.len())?.to_le_bytes())?;
             w.write_all(&sizes(columns.len())?.to_le_bytes())?;
             w.write_all(&packed)?;
@@ -494,11 +522,14 @@ mod tests {
 
     fn sample() -> PointCloud {
         let n = 50;
-        let mut c = PointCloud::from_points((0..n).map(|i| [i as f32, 0.5, -1.25 * i as f32]).collect());
+        let mut c =
+            PointCloud::from_points((0..n).map(|i| [i as f32, 0.5, -1.25 * i as f32]).collect());
         c.attributes.push(Attribute {
             name: "rgb".into(),
             kind: ScalarKind::F32,
-            values: (0..n).map(|i| f32::from_bits(0xff00_0000 | i as u32)).collect(),
+            values: (0..n)
+                .map(|i| f32::from_bits(0xff00_0000 | i as u32))
+                .collect(),
         });
         c.attributes.push(Attribute {
             name: "label".into(),
@@ -574,13 +605,17 @@ mod tests {
     fn malformed_inputs_are_typed_errors() {
         let err = |s: &[u8]| read_pcd(s, &lim()).unwrap_err();
         let file = |points: &str, data: &str, body: &[u8]| {
-            let mut f = format!("{HEAD}WIDTH {points}\nHEIGHT 1\nPOINTS {points}\nDATA {data}\n").into_bytes();
+            let mut f = format!("{HEAD}WIDTH {points}\nHEIGHT 1\nPOINTS {points}\nDATA {data}\n")
+                .into_bytes();
             f.extend_from_slice(body);
             f
         };
         assert!(matches!(err(b""), IoError::BadMagic { .. }));
         assert!(matches!(err(b"hello world\n"), IoError::BadMagic { .. }));
-        assert!(matches!(err(HEAD.as_bytes()), IoError::UnterminatedHeader { .. }));
+        assert!(matches!(
+            err(HEAD.as_bytes()),
+            IoError::UnterminatedHeader { .. }
+        ));
         assert!(matches!(
             err(&file("1000000000000000", "binary", b"")),
             IoError::TooManyPoints { .. }
@@ -589,17 +624,36 @@ mod tests {
             err(&file("2", "binary", &[0u8; 23])),
             IoError::CountExceedsBody { needed: 24, .. }
         ));
-        assert!(matches!(err(&file("1", "binary", b"\0\0\0\0\0\0\0\0\0\0\0\0x")), IoError::TrailingData { .. }));
+        assert!(matches!(
+            err(&file("1", "binary", b"\0\0\0\0\0\0\0\0\0\0\0\0x")),
+            IoError::TrailingData { .. }
+        ));
         let mut nan = [0u8; 12];
         nan[4..8].copy_from_slice(&f32::INFINITY.to_le_bytes());
-        assert!(matches!(err(&file("1", "binary", &nan)), IoError::NonFinite { index: 0 }));
+        assert!(matches!(
+            err(&file("1", "binary", &nan)),
+            IoError::NonFinite { index: 0 }
+        ));
         assert!(matches!(
             err(&file("2", "ascii", b"1 2 3\n           \n")),
-            IoError::CountMismatch { declared: 2, found: 1, .. }
+            IoError::CountMismatch {
+                declared: 2,
+                found: 1,
+                ..
+            }
         ));
-        assert!(matches!(err(&file("1", "ascii", b"1 2 3 4\n")), IoError::Columns { .. }));
-        assert!(matches!(err(&file("1", "ascii", b"1 2 NaN\n")), IoError::NonFinite { .. }));
-        assert!(matches!(err(&file("1", "gzip", b"")), IoError::Header { .. }));
+        assert!(matches!(
+            err(&file("1", "ascii", b"1 2 3 4\n")),
+            IoError::Columns { .. }
+        ));
+        assert!(matches!(
+            err(&file("1", "ascii", b"1 2 NaN\n")),
+            IoError::NonFinite { .. }
+        ));
+        assert!(matches!(
+            err(&file("1", "gzip", b"")),
+            IoError::Header { .. }
+        ));
         assert!(matches!(
             err(b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F Q\nPOINTS 0\nDATA ascii\n"),
             IoError::UnknownType { .. }
@@ -623,15 +677,29 @@ mod tests {
             b.extend_from_slice(data);
             file("2", "binary_compressed", &b)
         };
-        assert!(matches!(err(&sizes(4, 25, &[0; 4])), IoError::Compression { .. }));
-        assert!(matches!(err(&sizes(0, 24, &[])), IoError::Compression { .. }));
-        assert!(matches!(err(&sizes(9, 24, &[0; 4])), IoError::Truncated { .. }));
-        assert!(matches!(err(&sizes(2, 24, &[0xe0, 0xff])), IoError::Compression { .. }));
+        assert!(matches!(
+            err(&sizes(4, 25, &[0; 4])),
+            IoError::Compression { .. }
+        ));
+        assert!(matches!(
+            err(&sizes(0, 24, &[])),
+            IoError::Compression { .. }
+        ));
+        assert!(matches!(
+            err(&sizes(9, 24, &[0; 4])),
+            IoError::Truncated { .. }
+        ));
+        assert!(matches!(
+            err(&sizes(2, 24, &[0xe0, 0xff])),
+            IoError::Compression { .. }
+        ));
     }
 
     #[test]
     fn incompressible_data_still_writes_valid_lzf() {
-        let data: Vec<u8> = (0..200u32).map(|i| (i.wrapping_mul(2654435761) >> 13) as u8).collect();
+        let data: Vec<u8> = (0..200u32)
+            .map(|i| (i.wrapping_mul(2654435761) >> 13) as u8)
+            .collect();
         let packed = compress(&data);
         assert_eq!(lzf::decompress(&packed, data.len()).unwrap(), data);
     }

@@ -7,7 +7,9 @@
 //! `vertex`) are parsed and skipped. Header `comment` lines are returned by
 //! [`read_ply_with_comments`] and written by [`write_ply`].
 
-use super::builder::{AttrColumn, CloudBuilder, check_writable, write_binary_rows, write_text_rows};
+use super::builder::{
+    AttrColumn, CloudBuilder, check_writable, write_binary_rows, write_text_rows,
+};
 use super::scalar::{self, ByteCursor, Endian, Value};
 use super::text::{Delimiter, Line, TextCursor, clip, expect_blank_tail};
 use super::{IoError, ReadLimits};
@@ -51,11 +53,12 @@ pub(crate) fn sniff(bytes: &[u8]) -> Option<PlyEncoding> {
     if c.next_line().ok()??.text != "ply" {
         return None;
     }
-    let encoding = c
-        .next_line()
-        .ok()
-        .flatten()
-        .and_then(|l| l.text.split_ascii_whitespace().nth(1).and_then(PlyEncoding::from_keyword));
+    let encoding = c.next_line().ok().flatten().and_then(|l| {
+        l.text
+            .split_ascii_whitespace()
+            .nth(1)
+            .and_then(PlyEncoding::from_keyword)
+    });
     Some(encoding.unwrap_or(PlyEncoding::BinaryLittleEndian))
 }
 
@@ -193,10 +196,7 @@ fn parse_header(cursor: &mut TextCursor) -> Result<Header, IoError> {
                 });
             }
             _ => {
-                return Err(line.error(format!(
-                    "unexpected header line `{}`",
-                    clip(line.text)
-                )));
+                return Err(line.error(format!("unexpected header line `{}`", clip(line.text))));
             }
         }
     }
@@ -587,7 +587,10 @@ mod tests {
         }
         assert_eq!(read_ply(&bin, &lim()).unwrap().points, vec![[1., 2., 3.]]);
         bin.truncate(bin.len() - 1);
-        assert!(matches!(read_ply(&bin, &lim()), Err(IoError::Truncated { .. })));
+        assert!(matches!(
+            read_ply(&bin, &lim()),
+            Err(IoError::Truncated { .. })
+        ));
     }
 
     fn header(enc: &str, n: &str, props: &str) -> String {
@@ -630,9 +633,18 @@ mod tests {
             err(&ascii("1", "1 2 3 4\n")),
             IoError::Columns { line: 8, .. }
         ));
-        assert!(matches!(err(&ascii("1", "1      2\n")), IoError::Columns { .. }));
-        assert!(matches!(err(&ascii("1", "1 nan 3\n")), IoError::NonFinite { index: 0 }));
-        assert!(matches!(err(&ascii("1", "1 inf 3\n")), IoError::NonFinite { .. }));
+        assert!(matches!(
+            err(&ascii("1", "1      2\n")),
+            IoError::Columns { .. }
+        ));
+        assert!(matches!(
+            err(&ascii("1", "1 nan 3\n")),
+            IoError::NonFinite { index: 0 }
+        ));
+        assert!(matches!(
+            err(&ascii("1", "1 inf 3\n")),
+            IoError::NonFinite { .. }
+        ));
         assert!(matches!(
             err(&ascii("1", "1 2 zz\n")),
             IoError::Number {
@@ -642,7 +654,11 @@ mod tests {
             }
         ));
         assert!(matches!(
-            err(&header("ascii", "0", "property float x\nproperty float y\n")),
+            err(&header(
+                "ascii",
+                "0",
+                "property float x\nproperty float y\n"
+            )),
             IoError::MissingProperty { .. }
         ));
         assert!(matches!(
@@ -654,7 +670,10 @@ mod tests {
             IoError::Header { line: 2, .. }
         ));
         assert!(matches!(
-            err(&(header("ascii", "1", XYZ).replace("end_header", "property uchar r\nend_header") + "1 2 3 300\n")),
+            err(
+                &(header("ascii", "1", XYZ).replace("end_header", "property uchar r\nend_header")
+                    + "1 2 3 300\n")
+            ),
             IoError::OutOfRange { .. }
         ));
         assert!(matches!(
@@ -681,7 +700,10 @@ mod tests {
             .into_bytes();
         bin.extend_from_slice(&[0u8; 12]);
         bin.extend_from_slice(&u32::MAX.to_le_bytes());
-        assert!(matches!(read_ply(&bin, &lim()), Err(IoError::Truncated { .. })));
+        assert!(matches!(
+            read_ply(&bin, &lim()),
+            Err(IoError::Truncated { .. })
+        ));
         let mut short = header("binary_big_endian", "2", XYZ).into_bytes();
         short.extend_from_slice(&[0u8; 20]);
         assert!(matches!(

@@ -39,7 +39,13 @@ pub fn read_pts(bytes: &[u8], limits: &ReadLimits) -> Result<PointCloud, IoError
         limits.check_count(d, 0, 0)?;
         cursor = peek;
     }
-    let cloud = read_table(&mut cursor, Delimiter::Whitespace, false, &extra_name, limits)?;
+    let cloud = read_table(
+        &mut cursor,
+        Delimiter::Whitespace,
+        false,
+        &extra_name,
+        limits,
+    )?;
     match declared {
         Some(d) if d != cloud.len() as u64 => Err(IoError::CountMismatch {
             what: "points".into(),
@@ -80,14 +86,24 @@ mod tests {
     fn count_line_must_match_and_be_sane() {
         assert!(matches!(
             read_pts(b"3\n1 2 3\n", &lim()),
-            Err(IoError::CountMismatch { declared: 3, found: 1, .. })
+            Err(IoError::CountMismatch {
+                declared: 3,
+                found: 1,
+                ..
+            })
         ));
         assert!(matches!(
             read_pts(b"100000000000000000\n1 2 3\n", &lim()),
             Err(IoError::TooManyPoints { .. })
         ));
-        assert!(matches!(read_pts(b"-3\n1 2 3\n", &lim()), Err(IoError::Number { .. })));
-        assert!(matches!(read_pts(b"1 2 inf\n", &lim()), Err(IoError::NonFinite { .. })));
+        assert!(matches!(
+            read_pts(b"-3\n1 2 3\n", &lim()),
+            Err(IoError::Number { .. })
+        ));
+        assert!(matches!(
+            read_pts(b"1 2 inf\n", &lim()),
+            Err(IoError::NonFinite { .. })
+        ));
     }
 
     #[test]

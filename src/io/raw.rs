@@ -56,8 +56,17 @@ mod tests {
             Err(IoError::Truncated { offset: 12, .. })
         ));
         buf[16..20].copy_from_slice(&f32::NAN.to_le_bytes());
-        assert!(matches!(read_raw(&buf, &lim), Err(IoError::NonFinite { index: 1 })));
-        let one = ReadLimits { max_points: 1, ..lim };
-        assert!(matches!(read_raw(&[0; 24], &one), Err(IoError::TooManyPoints { declared: 2, .. })));
+        assert!(matches!(
+            read_raw(&buf, &lim),
+            Err(IoError::NonFinite { index: 1 })
+        ));
+        let one = ReadLimits {
+            max_points: 1,
+            ..lim
+        };
+        assert!(matches!(
+            read_raw(&[0; 24], &one),
+            Err(IoError::TooManyPoints { declared: 2, .. })
+        ));
     }
 }

@@ -98,7 +98,10 @@ impl<'a> TextCursor<'a> {
     }
 
     /// The next line that is neither blank nor, when `comment` is given, a comment.
-    pub fn next_content_line(&mut self, comment: Option<&str>) -> Result<Option<Line<'a>>, IoError> {
+    pub fn next_content_line(
+        &mut self,
+        comment: Option<&str>,
+    ) -> Result<Option<Line<'a>>, IoError> {
         while let Some(line) = self.next_line()? {
             let t = line.text.trim_start();
             if t.is_empty() || comment.is_some_and(|c| t.starts_with(c)) {

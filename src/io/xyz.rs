@@ -8,8 +8,8 @@
 
 use super::builder::{AttrColumn, CloudBuilder, check_writable, write_text_rows};
 use super::scalar::Value;
-use super::text::TextCursor;
 pub use super::text::Delimiter;
+use super::text::TextCursor;
 use super::{IoError, ReadLimits};
 use crate::cloud::{PointCloud, ScalarKind};
 use std::io::Write;
@@ -65,7 +65,10 @@ pub(crate) fn read_table(
         };
         ([find("x")?, find("y")?, find("z")?], names)
     } else {
-        ([0, 1, 2], (0..width).map(|c| extra_name(width, c)).collect())
+        (
+            [0, 1, 2],
+            (0..width).map(|c| extra_name(width, c)).collect(),
+        )
     };
     let attributes = names
         .into_iter()
@@ -188,13 +191,42 @@ mod tests {
     fn malformed_rows_are_typed_errors() {
         let err = |s: &[u8]| read_xyz(s, Delimiter::Whitespace, &lim()).unwrap_err();
         assert!(matches!(err(b"1 2\n"), IoError::Columns { line: 1, .. }));
-        assert!(matches!(err(b"1 2 3\n4 5\n"), IoError::Columns { line: 2, expected: 3, found: 2 }));
-        assert!(matches!(err(b"1 2 3\n4 5 x\n"), IoError::Number { line: 2, column: 3, .. }));
-        assert!(matches!(err(b"1 2 3\nnan 0 0\n"), IoError::NonFinite { index: 1 }));
-        assert!(matches!(err(b"1 2 3\n1e39 0 0\n"), IoError::NonFinite { index: 1 }));
-        assert!(matches!(err(b"a b c\n1 2 3\n"), IoError::MissingProperty { .. }));
-        assert!(matches!(err(b"1 2 3\n\xff\n"), IoError::NotUtf8 { line: 2 }));
-        let tiny = ReadLimits { max_points: 1, max_bytes: 100 };
+        assert!(matches!(
+            err(b"1 2 3\n4 5\n"),
+            IoError::Columns {
+                line: 2,
+                expected: 3,
+                found: 2
+            }
+        ));
+        assert!(matches!(
+            err(b"1 2 3\n4 5 x\n"),
+            IoError::Number {
+                line: 2,
+                column: 3,
+                ..
+            }
+        ));
+        assert!(matches!(
+            err(b"1 2 3\nnan 0 0\n"),
+            IoError::NonFinite { index: 1 }
+        ));
+        assert!(matches!(
+            err(b"1 2 3\n1e39 0 0\n"),
+            IoError::NonFinite { index: 1 }
+        ));
+        assert!(matches!(
+            err(b"a b c\n1 2 3\n"),
+            IoError::MissingProperty { .. }
+        ));
+        assert!(matches!(
+            err(b"1 2 3\n\xff\n"),
+            IoError::NotUtf8 { line: 2 }
+        ));
+        let tiny = ReadLimits {
+            max_points: 1,
+            max_bytes: 100,
+        };
         assert!(matches!(
             read_xyz(b"1 2 3\n4 5 6\n", Delimiter::Whitespace, &tiny),
             Err(IoError::TooManyPoints { .. })

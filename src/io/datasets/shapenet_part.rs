@@ -123,7 +123,11 @@ mod tests {
     fn fixture() -> tempfile::TempDir {
         let dir = tempfile::tempdir().unwrap();
         let r = dir.path();
-        fs::write(r.join("synsetoffset2category.txt"), "Chair\t03001627\nAirplane\t02691156\n").unwrap();
+        fs::write(
+            r.join("synsetoffset2category.txt"),
+            "Chair\t03001627\nAirplane\t02691156\n",
+        )
+        .unwrap();
         for (synset, id, pts) in [
             ("02691156", "a1", "0 0 0\n1 0 0\n"),
             ("03001627", "c1", "0 1 0\n0 0 1\n0 1 1\n"),
@@ -139,8 +143,16 @@ mod tests {
             r#"["shape_data/03001627/c1", "shape_data/02691156/a1"]"#,
         )
         .unwrap();
-        fs::write(r.join("train_test_split/shuffled_test_file_list.json"), r#"["shape_data/99999999/x"]"#).unwrap();
-        fs::write(r.join("train_test_split/shuffled_val_file_list.json"), "{not json").unwrap();
+        fs::write(
+            r.join("train_test_split/shuffled_test_file_list.json"),
+            r#"["shape_data/99999999/x"]"#,
+        )
+        .unwrap();
+        fs::write(
+            r.join("train_test_split/shuffled_val_file_list.json"),
+            "{not json",
+        )
+        .unwrap();
         dir
     }
 
@@ -151,23 +163,40 @@ mod tests {
         assert_eq!(ds.categories()[0].name, "Airplane");
         let s = ds.samples(Split::Train).unwrap();
         assert_eq!(s.len(), 2);
-        assert_eq!((s[0].category.as_str(), s[0].label, s[0].model_id.as_str()), ("Chair", 1, "c1"));
+        assert_eq!(
+            (s[0].category.as_str(), s[0].label, s[0].model_id.as_str()),
+            ("Chair", 1, "c1")
+        );
         assert_eq!((s[1].category_id.as_str(), s[1].label), ("02691156", 0));
         let chair = ds.load(&s[0], &ReadLimits::default()).unwrap();
         assert_eq!(chair.len(), 3);
         assert_eq!(chair.attribute("part").unwrap().values, vec![1., 2., 2.]);
-        assert!(ds.load(&s[1], &ReadLimits::default()).unwrap().attribute("part").is_none());
+        assert!(
+            ds.load(&s[1], &ReadLimits::default())
+                .unwrap()
+                .attribute("part")
+                .is_none()
+        );
     }
 
     #[test]
     fn bad_trees_are_typed_errors() {
         let dir = fixture();
         let ds = ShapeNetPart::open(dir.path()).unwrap();
-        assert!(matches!(ds.samples(Split::Test), Err(DatasetError::Layout { .. })));
-        assert!(matches!(ds.samples(Split::Val), Err(DatasetError::Json { .. })));
+        assert!(matches!(
+            ds.samples(Split::Test),
+            Err(DatasetError::Layout { .. })
+        ));
+        assert!(matches!(
+            ds.samples(Split::Val),
+            Err(DatasetError::Json { .. })
+        ));
         fs::write(dir.path().join("03001627/points_label/c1.seg"), "1\n").unwrap();
         let s = ds.samples(Split::Train).unwrap();
-        assert!(matches!(ds.load(&s[0], &ReadLimits::default()), Err(DatasetError::Layout { .. })));
+        assert!(matches!(
+            ds.load(&s[0], &ReadLimits::default()),
+            Err(DatasetError::Layout { .. })
+        ));
         assert!(matches!(
             ShapeNetPart::open(&dir.path().join("nope")),
             Err(DatasetError::Io(_))
