@@ -95,6 +95,9 @@ fn type_size(kind: ScalarKind) -> (char, usize) {
     (ty, scalar::size(kind))
 }
 
+/// Most values one point may have (PCL's largest descriptors have a few hundred).
+const MAX_COLUMNS: usize = 1 << 16;
+
 #[derive(Debug)]
 struct Field {
     name: String,
@@ -216,8 +219,14 @@ fn parse_header(cursor: &mut TextCursor) -> Result<Header, IoError> {
             })
         })
         .collect::<Result<Vec<_>, IoError>>()?;
-    if fields.iter().any(|f| f.count == 0 || f.count > 1 << 16) {
-        return Err(size_line.error("a field COUNT must be between 1 and 65536"));
+    let columns = fields.iter().try_fold(0usize, |sum, f| match f.count {
+        0 => None,
+        c => sum.checked_add(c),
+    });
+    if !columns.is_some_and(|c| c <= MAX_COLUMNS) {
+        return Err(size_line.error(format!(
+            "every COUNT must be ≥ 1 and all together ≤ {MAX_COLUMNS}"
+        )));
     }
     let from_dims = match (width, height) {
         (Some(w), h) => Some(
@@ -385,8 +394,7 @@ fn decompress(
     let corrupt = |message: String| IoError::Compression { message };
     let compressed = c.u32_le()? as usize;
     let size = c.u32_le()? as u64;
-    let record = header.record_bytes() as u64;
-    let expected = header.points.saturating_mul(record);
+    let expected = header.points.saturating_mul(header.record_bytes() as u64);
     if size != expected {
         return Err(corrupt(format!(
             "declared size {size} differs from POINTS × record = {expected}"
@@ -417,6 +425,7 @@ fn decompress(
         )));
     }
     let n = header.points as usize;
+    let record = header.record_bytes();
     let mut rows = vec![0u8; size];
     let mut field_start = 0; // offset of this field's column block and of its bytes in a row
     for f in &header.fields {
@@ -425,7 +434,7 @@ fn decompress(
             .get(field_start * n..(field_start + width) * n)
             .unwrap_or_default();
         for (i, value) in block.chunks_exact(width).enumerate() {
-            let at = i * header.record_bytes() + field_start;
+            let at = i * record + field_start;
             if let Some(dst) = rows.get_mut(at..at + width) {
                 dst.copy_from_slice(value);
             }
@@ -665,6 +674,10 @@ mod tests {
         assert!(matches!(
             err(b"VERSION 0.7\nFIELDS x y\nSIZE 4 4\nTYPE F F\nPOINTS 0\nDATA ascii\n"),
             IoError::MissingProperty { .. }
+        ));
+        assert!(matches!(
+            err(b"VERSION 0.7\nFIELDS x y z h\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 70000\nPOINTS 0\nDATA ascii\n"),
+            IoError::Header { line: 3, .. }
         ));
         assert!(matches!(
             err(b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4\nTYPE F F F\nPOINTS 0\nDATA ascii\n"),

@@ -14,15 +14,24 @@ use super::{IoError, ReadLimits};
 use crate::cloud::{PointCloud, ScalarKind};
 use std::io::Write;
 
-/// Reads delimited text rows into a cloud.
+/// Reads delimited text rows into a cloud (whitespace rows that contain commas are read as CSV).
 pub fn read_xyz(
     bytes: &[u8],
     delimiter: Delimiter,
     limits: &ReadLimits,
 ) -> Result<PointCloud, IoError> {
     limits.check_bytes(bytes.len())?;
+    let mut cursor = TextCursor::new(bytes);
+    // `.txt` point files are often comma-separated (ModelNet40's resampled clouds).
+    let first = cursor.clone().next_content_line(Some("#"))?;
+    let delimiter = match first {
+        Some(line) if delimiter == Delimiter::Whitespace && line.text.contains(',') => {
+            Delimiter::Comma
+        }
+        _ => delimiter,
+    };
     read_table(
-        &mut TextCursor::new(bytes),
+        &mut cursor,
         delimiter,
         true,
         &|_, column| format!("col{column}"),
@@ -163,7 +172,7 @@ mod tests {
         .unwrap();
         assert_eq!(c.points, vec![[1., 2., 3.], [4., 5., 6.]]);
         assert_eq!(c.attribute("intensity").unwrap().values, vec![0.5, 0.25]);
-        let c = read_xyz(b"1,2,3,9,8\n", Delimiter::Comma, &lim()).unwrap();
+        let c = read_xyz(b"1,2,3,9,8\n", Delimiter::Whitespace, &lim()).unwrap();
         assert_eq!(c.attribute("col4").unwrap().values, vec![8.0]);
         assert!(read_xyz(b"", Delimiter::Comma, &lim()).unwrap().is_empty());
     }
