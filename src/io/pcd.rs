@@ -223,7 +223,7 @@ fn parse_header(cursor: &mut TextCursor) -> Result<Header, IoError> {
         0 => None,
         c => sum.checked_add(c),
     });
-    if !columns.is_some_and(|c| c <= MAX_COLUMNS) {
+    if columns.is_none_or(|c| c > MAX_COLUMNS) {
         return Err(size_line.error(format!(
             "every COUNT must be ≥ 1 and all together ≤ {MAX_COLUMNS}"
         )));
