@@ -4,5 +4,6 @@
 //! `synth` build on it; the models, training and the service build on those.
 
 pub mod cloud;
+pub mod io;
 pub mod metrics;
 pub mod synth;

@@ -9,7 +9,7 @@ fn main() -> std::process::ExitCode {
     match cli::run(args) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("aranet: {e:#}");
+            eprintln!("aranet: {e}");
             std::process::ExitCode::FAILURE
         }
     }

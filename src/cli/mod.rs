@@ -1,6 +1,9 @@
 //! Subcommands of the `aranet` binary. Each module parses its own arguments and calls the
 //! library; errors travel up as `anyhow` and are printed as one line by `main`.
 
+mod convert;
+mod inspect;
+mod metrics;
 mod synth;
 
 use clap::{Parser, Subcommand};
@@ -17,12 +20,21 @@ pub struct Cli {
 enum Command {
     /// Generate a synthetic rail-part dataset with corruptions, a manifest and previews.
     Synth(synth::Args),
+    /// Score a predicted cloud against a ground truth (Gt→Pre, Pre→Gt, Chamfer, F-score, …).
+    Metrics(metrics::Args),
+    /// Print a cloud file's point count, bounds, attributes and spacing statistics.
+    Inspect(inspect::Args),
+    /// Convert a cloud file from one format to another.
+    Convert(convert::Args),
 }
 
 /// Runs the parsed command.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Synth(args) => synth::run(args),
+        Command::Metrics(args) => metrics::run(args),
+        Command::Inspect(args) => inspect::run(args),
+        Command::Convert(args) => convert::run(args),
     }
 }
 

@@ -322,11 +322,19 @@ mod tests {
 
     #[test]
     fn self_spacing_is_distance_to_the_nearest_other_point() {
-        let pts = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [3.0, 0.0, 0.0], [3.0, 0.0, 0.0]];
+        let pts = vec![
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [3.0, 0.0, 0.0],
+            [3.0, 0.0, 0.0],
+        ];
         let index = NearestIndex::new(&pts).unwrap();
         assert_eq!(index.self_spacing(&pts), vec![1.0, 1.0, 0.0, 0.0]);
         let one = [[5.0, 5.0, 5.0]];
-        assert_eq!(NearestIndex::new(&one).unwrap().self_spacing(&one), vec![0.0]);
+        assert_eq!(
+            NearestIndex::new(&one).unwrap().self_spacing(&one),
+            vec![0.0]
+        );
     }
 
     fn naive(a: &[Point], b: &[Point]) -> Vec<f32> {

@@ -1,0 +1,33 @@
+//! `aranet convert IN OUT`: any supported point-cloud format to any other.
+
+use aranet::io::{Format, PcdEncoding, PlyEncoding, ReadLimits, read_path, write_path};
+use std::path::PathBuf;
+
+/// Arguments of `aranet convert`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Input file; its format comes from the extension (PLY and PCD also from the header).
+    input: PathBuf,
+    /// Output file; its format comes from the extension.
+    output: PathBuf,
+    /// Write PLY or PCD as ASCII instead of binary.
+    #[arg(long)]
+    ascii: bool,
+}
+
+/// Reads `input` and writes it as `output`'s format, attributes included where it has room.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let cloud = read_path(&args.input, &ReadLimits::default())?;
+    let format = match (Format::from_path(&args.output)?, args.ascii) {
+        (Format::Ply(_), true) => Format::Ply(PlyEncoding::Ascii),
+        (Format::Pcd(_), true) => Format::Pcd(PcdEncoding::Ascii),
+        (f, _) => f,
+    };
+    write_path(&cloud, format, &args.output)?;
+    println!(
+        "wrote {} points to {} ({format:?})",
+        cloud.len(),
+        args.output.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,99 @@
+//! `aranet inspect FILE`: what a point-cloud file holds.
+
+use aranet::cloud::knn::NearestIndex;
+use aranet::io::{ReadLimits, read_path};
+use serde::Serialize;
+use std::path::PathBuf;
+
+/// Arguments of `aranet inspect`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// A point-cloud file (PLY, PCD, XYZ/CSV, PTS, raw f32).
+    file: PathBuf,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Count, bounds, attributes and nearest-neighbour spacing of a cloud.
+#[derive(Debug, Serialize)]
+struct Summary {
+    points: usize,
+    min: [f32; 3],
+    max: [f32; 3],
+    extent: [f32; 3],
+    attributes: Vec<String>,
+    spacing: Spacing,
+}
+
+/// Distribution of the distance from each point to its nearest other point.
+#[derive(Debug, Serialize)]
+struct Spacing {
+    min: f64,
+    median: f64,
+    mean: f64,
+    max: f64,
+    /// Coefficient of variation (std / mean): 0 for a perfectly even sampling.
+    cv: f64,
+    duplicates: usize,
+}
+
+/// Reads the file and prints its summary.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let cloud = read_path(&args.file, &ReadLimits::default())?;
+    let (min, max) = cloud
+        .bounds()
+        .ok_or_else(|| anyhow::anyhow!("{} holds no points", args.file.display()))?;
+    let mut spacing = NearestIndex::new(&cloud.points)?.self_spacing(&cloud.points);
+    spacing.sort_unstable_by(f32::total_cmp);
+    let summary = Summary {
+        points: cloud.len(),
+        min,
+        max,
+        extent: [0, 1, 2].map(|k| max[k] - min[k]),
+        attributes: cloud.attributes.iter().map(|a| a.name.clone()).collect(),
+        spacing: summarise(&spacing),
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        let s = &summary.spacing;
+        println!("{}: {} points", args.file.display(), summary.points);
+        println!(
+            "  min     {:?}\n  max     {:?}\n  extent  {:?}",
+            min, max, summary.extent
+        );
+        println!("  attributes: {}", display_list(&summary.attributes));
+        println!(
+            "  spacing: min {:.6} median {:.6} mean {:.6} max {:.6} cv {:.3}, {} duplicate points",
+            s.min, s.median, s.mean, s.max, s.cv, s.duplicates
+        );
+    }
+    Ok(())
+}
+
+fn summarise(sorted: &[f32]) -> Spacing {
+    let n = sorted.len() as f64;
+    let mean = sorted.iter().map(|&d| f64::from(d)).sum::<f64>() / n;
+    let var = sorted
+        .iter()
+        .map(|&d| (f64::from(d) - mean).powi(2))
+        .sum::<f64>()
+        / n;
+    Spacing {
+        min: f64::from(sorted[0]),
+        median: f64::from(sorted[sorted.len() / 2]),
+        mean,
+        max: f64::from(sorted[sorted.len() - 1]),
+        cv: if mean > 0.0 { var.sqrt() / mean } else { 0.0 },
+        duplicates: sorted.iter().filter(|&&d| d == 0.0).count(),
+    }
+}
+
+fn display_list(names: &[String]) -> String {
+    if names.is_empty() {
+        "none".to_string()
+    } else {
+        names.join(", ")
+    }
+}
