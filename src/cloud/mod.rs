@@ -34,6 +34,20 @@ pub enum ScalarKind {
     F64,
 }
 
+impl ScalarKind {
+    /// Every kind, narrowest integers first.
+    pub const ALL: [ScalarKind; 8] = [
+        ScalarKind::I8,
+        ScalarKind::U8,
+        ScalarKind::I16,
+        ScalarKind::U16,
+        ScalarKind::I32,
+        ScalarKind::U32,
+        ScalarKind::F32,
+        ScalarKind::F64,
+    ];
+}
+
 /// A named per-point scalar (colour channel, intensity, normal component, source mask, …).
 ///
 /// Values are held as `f32`: exact for every integer kind up to 2²⁴, which covers the

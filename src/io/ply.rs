@@ -519,16 +519,7 @@ mod tests {
     }
 
     fn sample() -> PointCloud {
-        let kinds = [
-            ScalarKind::I8,
-            ScalarKind::U8,
-            ScalarKind::I16,
-            ScalarKind::U16,
-            ScalarKind::I32,
-            ScalarKind::U32,
-            ScalarKind::F32,
-            ScalarKind::F64,
-        ];
+        let kinds = ScalarKind::ALL;
         let mut c = PointCloud::from_points(vec![[0.1, -2.5, 3e-7], [1e6, 0.0, -0.0], [7.0; 3]]);
         for (i, kind) in kinds.into_iter().enumerate() {
             c.attributes.push(Attribute {

@@ -176,16 +176,7 @@ pub(crate) fn format(kind: ScalarKind, value: f32, out: &mut String) {
 mod tests {
     use super::*;
 
-    const ALL: [ScalarKind; 8] = [
-        ScalarKind::I8,
-        ScalarKind::U8,
-        ScalarKind::I16,
-        ScalarKind::U16,
-        ScalarKind::I32,
-        ScalarKind::U32,
-        ScalarKind::F32,
-        ScalarKind::F64,
-    ];
+    const ALL: [ScalarKind; 8] = ScalarKind::ALL;
 
     #[test]
     fn encode_decode_round_trips_every_kind_and_order() {
