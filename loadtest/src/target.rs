@@ -1,0 +1,38 @@
+//! The system under test as the scheduler sees it: something that takes one request and
+//! says how it ended. REST implements it now; a gRPC target plugs in behind the same trait.
+
+use std::future::Future;
+
+/// How one request ended: a protocol status code (`"200"`, `"429"`, …) or a client-side
+/// failure (`"connect"`, `"transport"`, `"timeout"`, `"client_saturated"`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Outcome {
+    /// The label the report counts by.
+    pub code: String,
+    /// Whether the request succeeded; only successes enter the latency histogram.
+    pub ok: bool,
+}
+
+impl Outcome {
+    /// An HTTP answer; 2xx counts as success.
+    pub fn http(status: u16) -> Self {
+        Self {
+            code: status.to_string(),
+            ok: (200..300).contains(&status),
+        }
+    }
+
+    /// A failure on the client side, before or instead of an answer.
+    pub fn failed(kind: &str) -> Self {
+        Self {
+            code: kind.to_string(),
+            ok: false,
+        }
+    }
+}
+
+/// One request to the system under test.
+pub trait Target: Send + Sync + 'static {
+    /// Sends one request and waits for its complete answer.
+    fn send(&self) -> impl Future<Output = Outcome> + Send;
+}
