@@ -1,0 +1,42 @@
+# syntax=docker/dockerfile:1
+# aranet service image: dependencies compiled in their own layer (cargo-chef), so editing our
+# sources rebuilds only our crates; small non-root runtime carrying the binary and models/.
+#   docker build -t aranet .
+#   docker run --rm -p 8080:8080 -p 50051:50051 aranet
+
+ARG RUST_VERSION=1.95
+ARG DEBIAN_RELEASE=bookworm
+
+FROM rust:${RUST_VERSION}-slim-${DEBIAN_RELEASE} AS chef
+RUN cargo install cargo-chef --locked --version 0.1.78
+WORKDIR /src
+
+# Recipe = manifests, lockfile and target layout only: it changes when dependencies do.
+FROM chef AS planner
+COPY . .
+RUN cargo chef prepare --recipe-path recipe.json --bin aranet
+
+FROM chef AS builder
+COPY --from=planner /src/recipe.json recipe.json
+RUN cargo chef cook --release --locked --recipe-path recipe.json --bin aranet
+COPY . .
+RUN cargo build --release --locked --bin aranet \
+    && install -D -m 0755 target/release/aranet /out/aranet
+
+FROM debian:${DEBIAN_RELEASE}-slim AS runtime
+RUN groupadd --system --gid 10001 aranet \
+    && useradd --system --uid 10001 --gid aranet --home-dir /opt/aranet --shell /usr/sbin/nologin aranet
+COPY --from=builder /out/aranet /usr/local/bin/aranet
+COPY deploy/docker/healthcheck /usr/local/bin/aranet-healthcheck
+COPY --chown=root:root models/ /opt/aranet/models/
+WORKDIR /opt/aranet
+USER 10001:10001
+# Port the healthcheck probes; set it with --http when that moves off 8080.
+ENV HEALTHCHECK_PORT=8080
+# HTTP (REST, OIP v2 REST, /metrics) and gRPC.
+EXPOSE 8080 50051
+HEALTHCHECK --interval=15s --timeout=5s --start-period=60s --retries=3 \
+    CMD ["/usr/local/bin/aranet-healthcheck"]
+STOPSIGNAL SIGTERM
+ENTRYPOINT ["/usr/local/bin/aranet"]
+CMD ["serve", "--models", "/opt/aranet/models"]

@@ -1,0 +1,5 @@
+# Namespace of the example plant.
+apiVersion: v1
+kind: Namespace
+metadata:
+  name: aranet-example
