@@ -1,0 +1,56 @@
+# aranet alerts (docs/operations.md, "Alerts"). Unit-tested by alerts.test.yml
+# (`promtool test rules alerts.test.yml`); what to do for each: docs/operations.md#alerts. Server-side failures are REST 5xx and 429 and the
+# gRPC codes UNAVAILABLE, RESOURCE_EXHAUSTED, DEADLINE_EXCEEDED, INTERNAL, UNKNOWN.
+groups:
+  - name: aranet
+    rules:
+      - record: aranet:requests:rate5m
+        expr: sum by (job, model) (rate(aranet_requests_total[5m]))
+      - record: aranet:requests_failed:rate5m
+        expr: >-
+          sum by (job, model) (rate(aranet_requests_total{code=~"5..|429|UNAVAILABLE|RESOURCE_EXHAUSTED|DEADLINE_EXCEEDED|INTERNAL|UNKNOWN"}[5m]))
+      - record: aranet:request_duration_seconds:p99_5m
+        expr: >-
+          histogram_quantile(0.99, sum by (job, model, le) (rate(aranet_request_duration_seconds_bucket[5m])))
+
+      - alert: AranetHighErrorRate
+        expr: >-
+          aranet:requests_failed:rate5m / aranet:requests:rate5m > 0.05
+          and aranet:requests:rate5m > 0.1
+        for: 5m
+        labels:
+          severity: page
+        annotations:
+          summary: "aranet {{ $labels.model }}: {{ $value | humanizePercentage }} of requests fail"
+          runbook: docs/operations.md#alerts
+
+      - alert: AranetLatencyP99OverBudget
+        expr: aranet:request_duration_seconds:p99_5m > 0.25
+        for: 10m
+        labels:
+          severity: ticket
+        annotations:
+          summary: "aranet {{ $labels.model }}: p99 latency {{ $value | humanizeDuration }} over the 250 ms budget"
+          runbook: docs/operations.md#alerts
+
+      - alert: AranetQueueSaturated
+        # 48 = 0.75 × max_queue (64 in deploy/k8s/base/aranet.toml): keep the two in step.
+        expr: max by (job, instance, model) (avg_over_time(aranet_queue_depth[2m])) > 48
+        for: 5m
+        labels:
+          severity: page
+        annotations:
+          summary: "aranet {{ $labels.instance }}: queue {{ $value }} deep, near max_queue"
+          runbook: docs/operations.md#alerts
+
+      - alert: AranetNotReady
+        # Down, or up but serving no model (aranet_model_info is exported per loaded model).
+        expr: >-
+          up{job="aranet"} == 0
+          or (up{job="aranet"} == 1 unless on (job, instance) aranet_model_info)
+        for: 2m
+        labels:
+          severity: page
+        annotations:
+          summary: "aranet {{ $labels.instance }} is not ready"
+          runbook: docs/operations.md#alerts
