@@ -4,3 +4,4 @@
 //! `synth` build on it; the models, training and the service build on those.
 
 pub mod cloud;
+pub mod model;

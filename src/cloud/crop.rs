@@ -41,7 +41,11 @@ impl Crop {
 pub fn viewpoint_crop(cloud: &PointCloud, viewpoint: Point, remove: usize) -> Crop {
     let mut order: Vec<usize> = (0..cloud.len()).collect();
     let remove = remove.min(cloud.len());
-    let d: Vec<f32> = cloud.points.iter().map(|p| dist_sq(p, &viewpoint)).collect();
+    let d: Vec<f32> = cloud
+        .points
+        .iter()
+        .map(|p| dist_sq(p, &viewpoint))
+        .collect();
     let by_distance = |a: &usize, b: &usize| d[*a].total_cmp(&d[*b]).then(a.cmp(b));
     if remove < order.len() && remove > 0 {
         order.select_nth_unstable_by(remove, by_distance);

@@ -41,7 +41,9 @@ impl TriangleMesh {
 
     /// Total surface area.
     pub fn area(&self) -> f64 {
-        (0..self.triangles.len()).map(|t| self.triangle_area(t)).sum()
+        (0..self.triangles.len())
+            .map(|t| self.triangle_area(t))
+            .sum()
     }
 
     /// Samples `n` points uniformly by area over the surface; empty when the mesh has no area.
