@@ -231,3 +231,23 @@ fn one_model_serves_several_threads() {
         assert_eq!(h.join().unwrap(), expected);
     }
 }
+
+#[test]
+#[allow(deprecated)] // `Device::ndarray()` is deprecated in Burn 0.22; we keep it selectable.
+fn flex_and_ndarray_agree() {
+    use burn::module::Module;
+    let flex = Device::flex();
+    let config = small(true, OutputMode::MissingRegion);
+    let g = config.init(&flex).unwrap();
+    let on_ndarray = g.clone().to_device(&Device::ndarray());
+    let input = [pyramid(&config.point_scales, 11)];
+    let a = GeneratorCompleter::new(g, &config, None, flex)
+        .complete(&input)
+        .unwrap();
+    let b = GeneratorCompleter::new(on_ndarray, &config, None, Device::ndarray())
+        .complete(&input)
+        .unwrap();
+    for (x, y) in a.fine[0].iter().flatten().zip(b.fine[0].iter().flatten()) {
+        assert!((x - y).abs() < 1e-4, "flex {x} vs ndarray {y}");
+    }
+}

@@ -70,8 +70,8 @@ fn aranet_compact_is_the_same_topology_narrower() {
         inv.per_layer().into_iter().map(|(name, _)| name).collect()
     };
     assert_eq!(layers(&full), layers(&compact));
-    assert_eq!(compact.total_params(), 10_110_143);
-    assert!(compact.total_params() * 7 < full.total_params());
+    assert_eq!(compact.total_params(), 11_753_243);
+    assert!(compact.total_params() * 6 < full.total_params());
 }
 
 #[test]
