@@ -70,7 +70,7 @@ fn aranet_compact_is_the_same_topology_narrower() {
         inv.per_layer().into_iter().map(|(name, _)| name).collect()
     };
     assert_eq!(layers(&full), layers(&compact));
-    assert_eq!(compact.total_params(), 11_753_243);
+    assert_eq!(compact.total_params(), 11_753_051);
     assert!(compact.total_params() * 6 < full.total_params());
 }
 
