@@ -6,4 +6,5 @@
 pub mod cloud;
 pub mod io;
 pub mod metrics;
+pub mod model;
 pub mod synth;
