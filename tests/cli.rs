@@ -120,6 +120,7 @@ fn bad_arguments_and_files_fail_with_one_line() {
         vec!["metrics", "--pred", s(&bad), "--gt", s(&bad)],
         vec!["synth", "--out", s(dir.path()), "--min-severity", "2"],
         vec!["synth", "--out", s(dir.path()), "--families", "teapot"],
+        vec!["inspect"],
     ];
     for args in cases {
         let out = aranet(&args);
@@ -133,4 +134,27 @@ fn bad_arguments_and_files_fail_with_one_line() {
         String::from_utf8_lossy(&out.stderr).trim().lines().count(),
         1
     );
+}
+
+#[test]
+fn inspect_arch_prints_the_published_parameter_totals() {
+    for (arch, total) in [
+        ("pfnet", 76_567_576u64),
+        ("pfnet-discriminator", 197_505),
+        ("pcn", 6_861_059),
+    ] {
+        let info = json(&["inspect", "--arch", arch, "--json"]);
+        assert_eq!(info["total_params"], total, "{arch}");
+        let layers: u64 = info["layers"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|l| l[1].as_u64().unwrap())
+            .sum();
+        assert_eq!(
+            layers, total,
+            "{arch}: per-layer counts add up to the total"
+        );
+    }
+    assert!(!aranet(&["inspect", "--arch", "resnet"]).status.success());
 }

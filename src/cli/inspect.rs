@@ -1,18 +1,68 @@
-//! `aranet inspect FILE`: what a point-cloud file holds.
+//! `aranet inspect FILE`: what a point-cloud file holds; `aranet inspect --arch NAME`: the
+//! parameters of an architecture, per layer and in total.
 
 use aranet::cloud::knn::NearestIndex;
 use aranet::io::{ReadLimits, read_path};
+use aranet::model::Arch;
+use burn::tensor::Device;
 use serde::Serialize;
 use std::path::PathBuf;
 
 /// Arguments of `aranet inspect`.
 #[derive(Debug, clap::Args)]
+#[command(group = clap::ArgGroup::new("what").required(true).args(["file", "arch"]))]
 pub struct Args {
     /// A point-cloud file (PLY, PCD, XYZ/CSV, PTS, raw f32).
-    file: PathBuf,
+    file: Option<PathBuf>,
+    /// An architecture: pfnet, pfnet-discriminator, pcn, aranet-full, aranet-compact.
+    #[arg(long)]
+    arch: Option<Arch>,
     /// Print JSON instead of text.
     #[arg(long)]
     json: bool,
+}
+
+/// Parameter counts of an architecture.
+#[derive(Debug, Serialize)]
+struct ArchSummary {
+    arch: String,
+    layers: Vec<(String, usize)>,
+    total_params: usize,
+    buffers: usize,
+    f32_mib: f64,
+}
+
+/// Prints a file's summary or an architecture's parameter table.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    match (args.arch, args.file) {
+        (Some(arch), _) => inspect_arch(arch, args.json),
+        (None, Some(file)) => inspect_file(file, args.json),
+        (None, None) => anyhow::bail!("give a FILE or --arch NAME"),
+    }
+}
+
+fn inspect_arch(arch: Arch, json: bool) -> anyhow::Result<()> {
+    let inventory = arch.inventory(&Device::flex())?;
+    let summary = ArchSummary {
+        arch: arch.to_string(),
+        layers: inventory.per_layer(),
+        total_params: inventory.total_params(),
+        buffers: inventory.total_buffers(),
+        f32_mib: inventory.total_params() as f64 * 4.0 / (1024.0 * 1024.0),
+    };
+    if json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+        return Ok(());
+    }
+    println!("{:<48} {:>12}", "layer", "parameters");
+    for (layer, count) in &summary.layers {
+        println!("{layer:<48} {count:>12}");
+    }
+    println!(
+        "{:<48} {:>12}\n{} ({:.2} MiB of f32 weights; {} buffer values)",
+        "total", summary.total_params, summary.arch, summary.f32_mib, summary.buffers
+    );
+    Ok(())
 }
 
 /// Count, bounds, attributes and nearest-neighbour spacing of a cloud.
@@ -38,12 +88,11 @@ struct Spacing {
     duplicates: usize,
 }
 
-/// Reads the file and prints its summary.
-pub fn run(args: Args) -> anyhow::Result<()> {
-    let cloud = read_path(&args.file, &ReadLimits::default())?;
+fn inspect_file(file: PathBuf, json: bool) -> anyhow::Result<()> {
+    let cloud = read_path(&file, &ReadLimits::default())?;
     let (min, max) = cloud
         .bounds()
-        .ok_or_else(|| anyhow::anyhow!("{} holds no points", args.file.display()))?;
+        .ok_or_else(|| anyhow::anyhow!("{} holds no points", file.display()))?;
     let mut spacing = NearestIndex::new(&cloud.points)?.self_spacing(&cloud.points);
     spacing.sort_unstable_by(f32::total_cmp);
     let summary = Summary {
@@ -54,11 +103,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         attributes: cloud.attributes.iter().map(|a| a.name.clone()).collect(),
         spacing: summarise(&spacing),
     };
-    if args.json {
+    if json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         let s = &summary.spacing;
-        println!("{}: {} points", args.file.display(), summary.points);
+        println!("{}: {} points", file.display(), summary.points);
         println!(
             "  min     {:?}\n  max     {:?}\n  extent  {:?}",
             min, max, summary.extent
