@@ -6,4 +6,6 @@
 pub mod cloud;
 pub mod io;
 pub mod metrics;
+pub mod model;
+pub mod serve;
 pub mod synth;
