@@ -6,8 +6,8 @@ mod serve_support;
 use std::time::Duration;
 
 use aranet::cloud::{Point, PointCloud};
-use aranet::io::ply::{PlyEncoding, read_ply_with_comments, write_ply};
 use aranet::io::ReadLimits;
+use aranet::io::ply::{PlyEncoding, read_ply_with_comments, write_ply};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 use serve_support::{Server, add_model, client, lower_half, repository, sphere, tiny_manifest};
@@ -30,10 +30,19 @@ fn models_are_listed_and_a_broken_directory_does_not_take_the_others_down() {
     add_model(repo.path(), "second", &tiny_manifest("second", "3"), 8);
     let broken = repo.path().join("broken");
     std::fs::create_dir(&broken).unwrap();
-    std::fs::write(broken.join("model.toml"), "name = \"broken\"\narch = \"nope\"\n").unwrap();
+    std::fs::write(
+        broken.join("model.toml"),
+        "name = \"broken\"\narch = \"nope\"\n",
+    )
+    .unwrap();
     let server = Server::start(repo.path(), &[], &[]);
     let c = client();
-    let list: Value = c.get(server.url("/v1/models")).send().unwrap().json().unwrap();
+    let list: Value = c
+        .get(server.url("/v1/models"))
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
     let names: Vec<&str> = list["models"]
         .as_array()
         .unwrap()
@@ -52,14 +61,28 @@ fn models_are_listed_and_a_broken_directory_does_not_take_the_others_down() {
     let failed = list["failed"].as_array().unwrap();
     assert_eq!(failed.len(), 1);
     assert!(failed[0]["dir"].as_str().unwrap().ends_with("broken"));
-    assert!(failed[0]["error"].as_str().unwrap().contains("nope"), "{failed:?}");
+    assert!(
+        failed[0]["error"].as_str().unwrap().contains("nope"),
+        "{failed:?}"
+    );
 
-    let one: Value = c.get(server.url("/v1/models/second")).send().unwrap().json().unwrap();
+    let one: Value = c
+        .get(server.url("/v1/models/second"))
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
     assert_eq!(one["version"], "3");
     let missing = c.get(server.url("/v1/models/absent")).send().unwrap();
     assert_eq!(missing.status(), StatusCode::NOT_FOUND);
-    assert_eq!(c.get(server.url("/healthz")).send().unwrap().status(), StatusCode::OK);
-    assert_eq!(c.get(server.url("/readyz")).send().unwrap().status(), StatusCode::OK);
+    assert_eq!(
+        c.get(server.url("/healthz")).send().unwrap().status(),
+        StatusCode::OK
+    );
+    assert_eq!(
+        c.get(server.url("/readyz")).send().unwrap().status(),
+        StatusCode::OK
+    );
 
     let done: Value = c
         .post(server.url("/v1/models/second/complete"))
@@ -115,10 +138,22 @@ fn json_completion_answers_in_caller_units_with_timing_and_quality() {
     assert!(body["batch_size"].as_u64().unwrap() >= 1);
     let q = &body["quality"];
     assert_eq!(q["basis"], "reference");
-    for key in ["gt_to_pre", "pre_to_gt", "chamfer_l2", "chamfer_l1", "f_score", "hausdorff"] {
+    for key in [
+        "gt_to_pre",
+        "pre_to_gt",
+        "chamfer_l2",
+        "chamfer_l1",
+        "f_score",
+        "hausdorff",
+    ] {
         assert!(q["reference"][key].as_f64().unwrap().is_finite(), "{key}");
     }
-    for key in ["seam_gap", "density_cv", "missing_ratio_estimate", "coarse_fine_consistency"] {
+    for key in [
+        "seam_gap",
+        "density_cv",
+        "missing_ratio_estimate",
+        "coarse_fine_consistency",
+    ] {
         assert!(q[key].as_f64().unwrap().is_finite(), "{key}");
     }
     assert!(q["plausibility"].is_null());
@@ -165,15 +200,28 @@ fn file_bodies_by_content_type_and_a_ply_answer_with_the_source_property() {
     let source = cloud.attribute("source").expect("source property");
     assert_eq!(source.values.iter().filter(|&&v| v == 1.0).count(), 512);
     assert_eq!(&cloud.points[..observed.len()], &observed[..]);
-    assert!(comments.iter().any(|c| c.starts_with("quality {")), "{comments:?}");
-    assert!(comments.iter().any(|c| c.starts_with("aranet model rail")), "{comments:?}");
+    assert!(
+        comments.iter().any(|c| c.starts_with("quality {")),
+        "{comments:?}"
+    );
+    assert!(
+        comments.iter().any(|c| c.starts_with("aranet model rail")),
+        "{comments:?}"
+    );
 
-    let raw: Vec<u8> = observed.iter().flatten().flat_map(|c| c.to_le_bytes()).collect();
+    let raw: Vec<u8> = observed
+        .iter()
+        .flatten()
+        .flat_map(|c| c.to_le_bytes())
+        .collect();
     let xyz: String = observed
         .iter()
         .map(|p| format!("{} {} {}\n", p[0], p[1], p[2]))
         .collect();
-    for (media, body) in [("application/octet-stream", raw), ("text/plain", xyz.into_bytes())] {
+    for (media, body) in [
+        ("application/octet-stream", raw),
+        ("text/plain", xyz.into_bytes()),
+    ] {
         let r = client()
             .post(server.url("/v1/complete?sampling=random&seed=3"))
             .header("content-type", media)
@@ -210,10 +258,22 @@ fn every_error_class_of_the_table_has_its_status_and_code() {
         assert!(!v["error"]["message"].as_str().unwrap().is_empty());
     };
     let bad = StatusCode::BAD_REQUEST;
-    expect(post_json("{\"points\": [[1, 2, 3]"), bad, "invalid_argument");
+    expect(
+        post_json("{\"points\": [[1, 2, 3]"),
+        bad,
+        "invalid_argument",
+    );
     expect(post_json("{\"points\": [[1, 2]]}"), bad, "invalid_argument");
-    expect(post_json("{\"points\": [[\"a\", 2, 3]]}"), bad, "invalid_argument");
-    expect(post_json("{\"points\": [[1, 2, 3]], \"extra\": 1}"), bad, "invalid_argument");
+    expect(
+        post_json("{\"points\": [[\"a\", 2, 3]]}"),
+        bad,
+        "invalid_argument",
+    );
+    expect(
+        post_json("{\"points\": [[1, 2, 3]], \"extra\": 1}"),
+        bad,
+        "invalid_argument",
+    );
     let few = json!({ "points": sphere(63, 1.0, [0.0; 3]) }).to_string();
     expect(post_json(&few), bad, "invalid_argument");
     let huge = json!({ "points": [[1e39, 0, 0]] }).to_string();
@@ -321,10 +381,20 @@ fn api_keys_guard_the_api_but_not_the_probes() {
         .send()
         .unwrap();
     assert_eq!(r.status(), StatusCode::UNAUTHORIZED);
-    let r = c.get(server.url("/v1/models")).bearer_auth("k2").send().unwrap();
+    let r = c
+        .get(server.url("/v1/models"))
+        .bearer_auth("k2")
+        .send()
+        .unwrap();
     assert_eq!(r.status(), StatusCode::OK);
-    assert_eq!(c.get(server.url("/healthz")).send().unwrap().status(), StatusCode::OK);
-    assert_eq!(c.get(server.url("/metrics")).send().unwrap().status(), StatusCode::OK);
+    assert_eq!(
+        c.get(server.url("/healthz")).send().unwrap().status(),
+        StatusCode::OK
+    );
+    assert_eq!(
+        c.get(server.url("/metrics")).send().unwrap().status(),
+        StatusCode::OK
+    );
 }
 
 #[test]
@@ -332,7 +402,14 @@ fn a_full_queue_answers_429_with_retry_after_and_concurrent_load_batches() {
     let repo = repository();
     let server = Server::start(
         repo.path(),
-        &["--max-queue", "2", "--max-batch", "4", "--max-queue-delay-ms", "300"],
+        &[
+            "--max-queue",
+            "2",
+            "--max-batch",
+            "4",
+            "--max-queue-delay-ms",
+            "300",
+        ],
         &[],
     );
     let body = json!({ "points": scan() }).to_string();
@@ -362,14 +439,22 @@ fn a_full_queue_answers_429_with_retry_after_and_concurrent_load_batches() {
         .iter()
         .filter(|(s, _, _)| *s == StatusCode::TOO_MANY_REQUESTS)
         .collect();
-    let ok: Vec<_> = statuses.iter().filter(|(s, _, _)| *s == StatusCode::OK).collect();
+    let ok: Vec<_> = statuses
+        .iter()
+        .filter(|(s, _, _)| *s == StatusCode::OK)
+        .collect();
     assert_eq!(full.len() + ok.len(), statuses.len(), "{statuses:?}");
     assert!(!full.is_empty(), "{statuses:?}");
     assert!(full.iter().all(|(_, retry, _)| retry.is_some()));
     assert!(ok.iter().any(|(_, _, b)| b.unwrap() > 1), "{statuses:?}");
-    let metrics = client().get(server.url("/metrics")).send().unwrap().text().unwrap();
+    let metrics = client()
+        .get(server.url("/metrics"))
+        .send()
+        .unwrap()
+        .text()
+        .unwrap();
     assert!(metrics.contains("aranet_batch_size_bucket"), "{metrics}");
-    assert!(metrics.contains("code=\"overloaded\""), "{metrics}");
+    assert!(metrics.contains("code=\"429\""), "{metrics}");
     std::thread::sleep(Duration::from_millis(10));
 }
 
@@ -378,7 +463,14 @@ fn sigterm_drains_accepted_work_refuses_new_work_and_exits_zero() {
     let repo = repository();
     let mut server = Server::start(
         repo.path(),
-        &["--max-batch", "2", "--max-queue-delay-ms", "200", "--shutdown-grace-s", "20"],
+        &[
+            "--max-batch",
+            "8",
+            "--max-queue-delay-ms",
+            "1500",
+            "--shutdown-grace-s",
+            "20",
+        ],
         &[],
     );
     let body = json!({ "points": scan() }).to_string();
@@ -397,15 +489,28 @@ fn sigterm_drains_accepted_work_refuses_new_work_and_exits_zero() {
                 })
             })
             .collect();
-        // Let the requests arrive, then signal while they wait in the queue.
-        std::thread::sleep(Duration::from_millis(100));
+        // Let the requests arrive, then signal while they wait for their batch to fill.
+        std::thread::sleep(Duration::from_millis(400));
         server.terminate();
-        std::thread::sleep(Duration::from_millis(30));
-        let late = client().get(server.url("/readyz")).send().map(|r| r.status());
+        std::thread::sleep(Duration::from_millis(100));
+        let late = client()
+            .get(server.url("/readyz"))
+            .send()
+            .map(|r| r.status());
+        let refused = client()
+            .post(server.url("/v1/complete"))
+            .header("content-type", "application/json")
+            .body(body.clone())
+            .send()
+            .map(|r| r.status());
         let results: Vec<_> = handles.into_iter().map(|h| h.join().unwrap()).collect();
-        (results, late)
+        (results, late, refused)
     });
-    let (answers, late) = results;
+    let (answers, late, refused) = results;
+    assert!(
+        matches!(refused, Ok(StatusCode::SERVICE_UNAVAILABLE)),
+        "new work after SIGTERM: {refused:?}"
+    );
     for a in &answers {
         assert_eq!(a.as_ref().ok(), Some(&StatusCode::OK), "{answers:?}");
     }
@@ -413,5 +518,75 @@ fn sigterm_drains_accepted_work_refuses_new_work_and_exits_zero() {
         matches!(late, Ok(StatusCode::SERVICE_UNAVAILABLE)),
         "readiness after SIGTERM: {late:?}"
     );
-    assert_eq!(server.wait(Duration::from_secs(20)), Some(0), "{}", server.logs());
+    assert_eq!(
+        server.wait(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        server.logs()
+    );
+}
+
+#[test]
+fn a_million_point_binary_ply_is_sampled_and_answered_under_1_gib_peak_rss() {
+    let repo = repository();
+    let server = Server::start(repo.path(), &[], &[]);
+    let big = sphere(1_000_000, 800.0, CENTRE);
+    let mut ply = Vec::new();
+    write_ply(
+        &PointCloud::from_points(big),
+        PlyEncoding::BinaryLittleEndian,
+        &[],
+        &mut ply,
+    )
+    .unwrap();
+    let r = client()
+        .post(server.url("/v1/complete"))
+        .header("content-type", "application/x-ply")
+        .header("accept", "application/x-ply")
+        .body(ply)
+        .send()
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK);
+    let bytes = r.bytes().unwrap();
+    let (cloud, comments) = read_ply_with_comments(&bytes, &ReadLimits::default()).unwrap();
+    assert_eq!(cloud.len(), 1_000_000 + 512);
+    assert!(
+        comments
+            .iter()
+            .any(|c| c.contains("\"input_points\":1000000") && c.contains("\"fps\"")),
+        "{comments:?}"
+    );
+    let peak_kib = server.peak_rss_kib();
+    assert!(peak_kib < 1 << 20, "peak RSS {peak_kib} KiB");
+}
+
+#[test]
+fn every_path_of_the_openapi_document_is_served_with_its_method() {
+    let repo = repository();
+    let server = Server::start(repo.path(), &[], &[]);
+    let c = client();
+    let doc: Value = c
+        .get(server.url("/openapi.json"))
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
+    assert!(doc["openapi"].as_str().unwrap().starts_with("3."));
+    let paths = doc["paths"].as_object().unwrap();
+    assert_eq!(paths.len(), 8);
+    for (path, ops) in paths {
+        let url = server.url(&path.replace("{name}", "rail"));
+        for method in ops.as_object().unwrap().keys() {
+            let r = match method.as_str() {
+                "get" => c.get(&url).send().unwrap(),
+                "post" => c
+                    .post(&url)
+                    .json(&json!({ "points": scan() }))
+                    .send()
+                    .unwrap(),
+                other => panic!("unexpected method {other}"),
+            };
+            assert_eq!(r.status(), StatusCode::OK, "{method} {path}");
+        }
+    }
 }

@@ -7,8 +7,8 @@ use anyhow::Context;
 use aranet::io::{Format, ReadLimits, read_path};
 use aranet::model::package::ModelPackage;
 use aranet::serve::config::ServeConfig;
-use aranet::serve::service::{CompletionRequest, Limits, RequestOptions, complete_offline};
 use aranet::serve::pipeline::Sampling;
+use aranet::serve::service::{CompletionRequest, Limits, RequestOptions, complete_offline};
 use burn::tensor::Device;
 
 /// Arguments of `aranet complete`.

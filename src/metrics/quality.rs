@@ -151,8 +151,12 @@ mod tests {
         let fine = grid(16, 0.0, 0.0);
         let agreeing: Vec<Point> = fine.iter().step_by(4).copied().collect();
         let shifted: Vec<Point> = agreeing.iter().map(|p| [p[0], p[1], 0.3]).collect();
-        let a = NearestDistances::compute(&agreeing, &fine).unwrap().chamfer_l2();
-        let b = NearestDistances::compute(&shifted, &fine).unwrap().chamfer_l2();
+        let a = NearestDistances::compute(&agreeing, &fine)
+            .unwrap()
+            .chamfer_l2();
+        let b = NearestDistances::compute(&shifted, &fine)
+            .unwrap()
+            .chamfer_l2();
         assert!(a < b / 10.0, "{a} vs {b}");
     }
 }

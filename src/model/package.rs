@@ -215,7 +215,11 @@ impl ModelPackage {
             }
             None => {
                 let pcn = load_weights(PcnConfig::new().init(device)?, &weights)?;
-                Arc::new(PcnCompleter::new(pcn, manifest.input_points, device.clone()))
+                Arc::new(PcnCompleter::new(
+                    pcn,
+                    manifest.input_points,
+                    device.clone(),
+                ))
             }
         };
         Ok(Self {
@@ -228,7 +232,12 @@ impl ModelPackage {
 
 /// Writes a model directory for `manifest` into `dir` with weights drawn from `seed`
 /// (and a seeded discriminator when the manifest names one).
-pub fn write_seeded(dir: &Path, manifest: &Manifest, seed: u64, device: &Device) -> Result<(), PackageError> {
+pub fn write_seeded(
+    dir: &Path,
+    manifest: &Manifest,
+    seed: u64,
+    device: &Device,
+) -> Result<(), PackageError> {
     std::fs::create_dir_all(dir).map_err(|source| PackageError::File {
         path: dir.to_path_buf(),
         source,
@@ -236,10 +245,15 @@ pub fn write_seeded(dir: &Path, manifest: &Manifest, seed: u64, device: &Device)
     let weights = dir.join(&manifest.weights);
     match manifest.generator_config()? {
         Some(config) => save_weights(&init_seeded(device, seed, |d| config.init(d))?, &weights)?,
-        None => save_weights(&init_seeded(device, seed, |d| PcnConfig::new().init(d))?, &weights)?,
+        None => save_weights(
+            &init_seeded(device, seed, |d| PcnConfig::new().init(d))?,
+            &weights,
+        )?,
     }
     if let Some(file) = &manifest.discriminator {
-        let d = init_seeded(device, seed ^ 0x5eed, |d| DiscriminatorConfig::new().init(d))?;
+        let d = init_seeded(device, seed ^ 0x5eed, |d| {
+            DiscriminatorConfig::new().init(d)
+        })?;
         save_weights(&d, &dir.join(file))?;
     }
     let text = toml::to_string(manifest).map_err(|e| PackageError::Manifest(e.to_string()))?;

@@ -59,7 +59,9 @@ impl ApiKeys {
         let Some(token) = authorization.and_then(|a| a.strip_prefix("Bearer ")) else {
             return false;
         };
-        self.keys.iter().fold(false, |ok, k| ok | same(k.as_bytes(), token.trim().as_bytes()))
+        self.keys.iter().fold(false, |ok, k| {
+            ok | same(k.as_bytes(), token.trim().as_bytes())
+        })
     }
 }
 

@@ -133,7 +133,9 @@ impl Batcher {
         let (reply, rx) = oneshot::channel();
         let mut state = self.shared.lock();
         if state.closed {
-            return Err(ServeError::Unavailable("the server is shutting down".into()));
+            return Err(ServeError::Unavailable(
+                "the server is shutting down".into(),
+            ));
         }
         if state.jobs.len() >= self.shared.policy.max_queue {
             return Err(ServeError::Overloaded {
@@ -147,7 +149,7 @@ impl Batcher {
             enqueued: Instant::now(),
             reply,
         });
-        self.set_depth(state.jobs.len());
+        set_depth(&self.shared, state.jobs.len());
         drop(state);
         self.shared.wake.notify_one();
         Ok(rx)
@@ -167,19 +169,11 @@ impl Batcher {
     /// Closes the queue and waits for the workers to finish it.
     pub fn join(&self) {
         self.close();
-        let handles = std::mem::take(
-            &mut *self
-                .workers
-                .lock()
-                .unwrap_or_else(PoisonError::into_inner),
-        );
+        let handles =
+            std::mem::take(&mut *self.workers.lock().unwrap_or_else(PoisonError::into_inner));
         for h in handles {
             let _ = h.join();
         }
-    }
-
-    fn set_depth(&self, depth: usize) {
-        set_depth(&self.shared, depth);
     }
 }
 
@@ -189,6 +183,7 @@ impl Drop for Batcher {
     }
 }
 
+/// Publishes a model's queue depth.
 fn set_depth(shared: &Shared, depth: usize) {
     shared
         .metrics
@@ -254,9 +249,7 @@ fn drop_stale(jobs: Vec<Job>) -> Vec<Job> {
             match job.deadline {
                 Some(d) if d <= now => {
                     let ms = now.duration_since(job.enqueued).as_millis();
-                    let _ = job
-                        .reply
-                        .send(Err(ServeError::DeadlineExceeded(ms as u64)));
+                    let _ = job.reply.send(Err(ServeError::DeadlineExceeded(ms as u64)));
                     None
                 }
                 _ => Some(job),
@@ -320,8 +313,7 @@ pub fn split(p: Predictions, n: usize) -> Result<Vec<ItemPrediction>, String> {
         ));
     }
     let mut plausibility = p.plausibility.map(Vec::into_iter);
-    Ok(p
-        .fine
+    Ok(p.fine
         .into_iter()
         .zip(p.coarse)
         .map(|(fine, coarse)| ItemPrediction {

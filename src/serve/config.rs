@@ -131,10 +131,11 @@ impl ServeConfig {
                 path: path.to_path_buf(),
                 source,
             })?;
-            let table: toml::Table = toml::from_str(&text).map_err(|source| ConfigError::Parse {
-                path: path.to_path_buf(),
-                source,
-            })?;
+            let table: toml::Table =
+                toml::from_str(&text).map_err(|source| ConfigError::Parse {
+                    path: path.to_path_buf(),
+                    source,
+                })?;
             merged.extend(table);
         }
         merged.extend(env_table(env, &known));
@@ -212,10 +213,17 @@ mod tests {
         assert_eq!(c.max_queue, 30, "env over file");
         assert_eq!(c.workers, 5, "flag over env");
         assert_eq!(c.http, "127.0.0.1:9000".parse().unwrap());
-        assert_eq!(c.max_queue_delay_ms, ServeConfig::default().max_queue_delay_ms);
+        assert_eq!(
+            c.max_queue_delay_ms,
+            ServeConfig::default().max_queue_delay_ms
+        );
         let env = vec![("ARANET_DEFAULT_MODEL".to_string(), "rail".to_string())];
         let c = ServeConfig::load(None, env, toml::Table::new()).unwrap();
-        assert_eq!(c.default_model.as_deref(), Some("rail"), "unset options are keys too");
+        assert_eq!(
+            c.default_model.as_deref(),
+            Some("rail"),
+            "unset options are keys too"
+        );
     }
 
     #[test]

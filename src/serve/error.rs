@@ -45,8 +45,7 @@ pub enum ServeError {
 }
 
 impl ServeError {
-    /// Stable machine-readable code of the error class (the `code` of the JSON body and the
-    /// `code` label of `aranet_requests_total`).
+    /// Stable machine-readable code of the error class (the `code` of the JSON body).
     pub fn code(&self) -> &'static str {
         match self {
             ServeError::InvalidArgument(_) => "invalid_argument",
@@ -57,6 +56,19 @@ impl ServeError {
             ServeError::Unavailable(_) => "unavailable",
             ServeError::Unauthenticated => "unauthenticated",
             ServeError::Internal(_) => "internal",
+        }
+    }
+
+    /// Canonical gRPC status name of the error class.
+    pub fn grpc_code_name(&self) -> &'static str {
+        match self {
+            ServeError::InvalidArgument(_) => "INVALID_ARGUMENT",
+            ServeError::TooLarge(_) | ServeError::Overloaded { .. } => "RESOURCE_EXHAUSTED",
+            ServeError::UnknownModel(_) => "NOT_FOUND",
+            ServeError::DeadlineExceeded(_) => "DEADLINE_EXCEEDED",
+            ServeError::Unavailable(_) => "UNAVAILABLE",
+            ServeError::Unauthenticated => "UNAUTHENTICATED",
+            ServeError::Internal(_) => "INTERNAL",
         }
     }
 

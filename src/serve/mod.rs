@@ -18,6 +18,7 @@ pub mod service;
 pub mod shutdown;
 pub mod telemetry;
 
+use std::future::IntoFuture;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -99,8 +100,15 @@ pub async fn run(config: ServeConfig, keys_env: Option<String>) -> Result<(), St
         max_body_bytes: config.max_body_bytes,
         max_points: config.max_points,
     };
-    let timeout = (config.default_timeout_ms > 0).then(|| Duration::from_millis(config.default_timeout_ms));
-    let service = Arc::new(Service::new(repo, metrics, limits, config.max_concurrency, timeout));
+    let timeout =
+        (config.default_timeout_ms > 0).then(|| Duration::from_millis(config.default_timeout_ms));
+    let service = Arc::new(Service::new(
+        repo,
+        metrics,
+        limits,
+        config.max_concurrency,
+        timeout,
+    ));
     let state = AppState {
         service: Arc::clone(&service),
         keys: Arc::new(keys),
@@ -156,9 +164,11 @@ pub async fn run(config: ServeConfig, keys_env: Option<String>) -> Result<(), St
     }
     let _ = stop_tx.send(true);
     let remaining = until.saturating_duration_since(Instant::now());
-    if tokio::time::timeout(remaining, async { while servers.join_next().await.is_some() {} })
-        .await
-        .is_err()
+    if tokio::time::timeout(remaining, async {
+        while servers.join_next().await.is_some() {}
+    })
+    .await
+    .is_err()
     {
         tracing::warn!("grace period over with connections still open");
     }

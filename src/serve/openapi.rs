@@ -45,10 +45,12 @@ pub fn document() -> Value {
         }
     });
     let mut named = complete.clone();
-    named["parameters"]
-        .as_array_mut()
-        .map(|p| p.insert(0, json!({"name": "name", "in": "path", "required": true, "schema": {"type": "string"}})));
-    let name_param = json!([{"name": "name", "in": "path", "required": true, "schema": {"type": "string"}}]);
+    let name =
+        json!({"name": "name", "in": "path", "required": true, "schema": {"type": "string"}});
+    if let Some(p) = named["parameters"].as_array_mut() {
+        p.insert(0, name.clone());
+    }
+    let name_param = json!([name]);
     let text = |d: &str| json!({"200": {"description": d, "content": {"text/plain": {"schema": {"type": "string"}}}}});
     json!({
         "openapi": "3.0.3",

@@ -135,7 +135,8 @@ pub fn prepare(
     let mut scales = vec![finest];
     for &size in &spec.scales[1..] {
         let picked = farthest_point_sample(&scales[0], size, 0).map_err(invalid)?;
-        scales.push(picked.iter().map(|&i| scales[0][i]).collect());
+        let coarser: Vec<Point> = picked.iter().map(|&i| scales[0][i]).collect();
+        scales.push(coarser);
     }
     Ok(Prepared {
         transform,
@@ -204,8 +205,8 @@ pub fn finish(
         .iter()
         .map(|&p| prepared.transform.invert(p))
         .collect();
-    let signals = free_signals(&prepared.observed, &prediction.fine, &prediction.coarse)
-        .map_err(internal)?;
+    let signals =
+        free_signals(&prepared.observed, &prediction.fine, &prediction.coarse).map_err(internal)?;
     let reference = match reference {
         Some(r) => {
             let gt: Vec<Point> = r.iter().map(|&p| prepared.transform.apply(p)).collect();
@@ -229,7 +230,12 @@ pub fn finish(
         source,
         predicted,
         quality: Quality {
-            basis: if reference.is_some() { "reference" } else { "reference_free" }.to_string(),
+            basis: if reference.is_some() {
+                "reference"
+            } else {
+                "reference_free"
+            }
+            .to_string(),
             reference,
             signals,
             plausibility: prediction.plausibility,
@@ -312,7 +318,10 @@ mod tests {
         ));
         let mut bad = sphere(100, 1.0, [0.0; 3]);
         bad[7][1] = f32::NAN;
-        assert!(matches!(validate(&bad, "scan", 1000), Err(ServeError::InvalidArgument(_))));
+        assert!(matches!(
+            validate(&bad, "scan", 1000),
+            Err(ServeError::InvalidArgument(_))
+        ));
         assert!(validate(&sphere(64, 1.0, [0.0; 3]), "scan", 1000).is_ok());
     }
 
@@ -320,7 +329,10 @@ mod tests {
     fn finish_returns_the_prediction_in_caller_units_with_a_source_mask() {
         let scan = sphere(300, 40.0, [500.0, 0.0, 0.0]);
         let p = prepare(&scan, &spec(InputMode::Resample), Sampling::Fps, 0).unwrap();
-        let fine: Vec<Point> = p.input.scales[1].iter().map(|q| [q[0], q[1], -q[2]]).collect();
+        let fine: Vec<Point> = p.input.scales[1]
+            .iter()
+            .map(|q| [q[0], q[1], -q[2]])
+            .collect();
         let prediction = ItemPrediction {
             coarse: fine[..32].to_vec(),
             fine,

@@ -184,8 +184,13 @@ fn load_entry(
         scales: package.completer.input_scales().to_vec(),
         input_mode: m.input_mode,
     };
-    let batcher = Batcher::start(&m.name, Arc::clone(&package.completer), policy, metrics.clone())
-        .map_err(|e| format!("cannot start inference threads: {e}"))?;
+    let batcher = Batcher::start(
+        &m.name,
+        Arc::clone(&package.completer),
+        policy,
+        metrics.clone(),
+    )
+    .map_err(|e| format!("cannot start inference threads: {e}"))?;
     Ok(ModelEntry {
         info: ModelInfo {
             name: m.name.clone(),

@@ -21,7 +21,6 @@ use super::error::ServeError;
 use super::openapi;
 use super::service::{Call, CompletionRequest, Limits, RequestOptions, Service};
 use crate::cloud::Point;
-use crate::io::ply::PlyEncoding;
 use crate::io::{Format, ReadLimits};
 
 /// Request and response header carrying the request id.
@@ -122,7 +121,10 @@ async fn readyz(State(state): State<AppState>) -> Response {
 
 async fn metrics(State(state): State<AppState>) -> Response {
     (
-        [(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")],
+        [(
+            header::CONTENT_TYPE,
+            "text/plain; version=0.0.4; charset=utf-8",
+        )],
         state.service.metrics().render(),
     )
         .into_response()
@@ -200,7 +202,11 @@ async fn complete(
         .await?;
     if answer_ply {
         let ply = completion.to_ply()?;
-        Ok(([(header::CONTENT_TYPE, "application/x-ply")], Body::from(ply)).into_response())
+        Ok((
+            [(header::CONTENT_TYPE, "application/x-ply")],
+            Body::from(ply),
+        )
+            .into_response())
     } else {
         Ok(Json(completion).into_response())
     }
@@ -229,7 +235,7 @@ fn wants_ply(headers: &HeaderMap) -> bool {
         .and_then(|v| v.to_str().ok())
         .is_some_and(|a| {
             a.split(',')
-                .any(|m| Format::from_media_type(m) == Some(Format::Ply(PlyEncoding::BinaryLittleEndian)))
+                .any(|m| matches!(Format::from_media_type(m), Some(Format::Ply(_))))
         })
 }
 
@@ -252,7 +258,12 @@ fn parse_body(
     query: RequestOptions,
     limits: Limits,
 ) -> Result<CompletionRequest, ServeError> {
-    let essence = media.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
+    let essence = media
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .trim()
+        .to_ascii_lowercase();
     if essence == "application/json" {
         let parsed: JsonBody = serde_json::from_slice(body)
             .map_err(|e| ServeError::InvalidArgument(format!("invalid JSON body: {e}")))?;

@@ -3,7 +3,6 @@
 //! pre-processing on the blocking pool, inference in the model's batcher, post-processing on
 //! the blocking pool again — so REST and gRPC handlers only translate.
 
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -219,7 +218,7 @@ impl Service {
 
     /// Runs one completion: `parse` turns the body into a request on the blocking pool.
     /// Counts the outcome in `aranet_requests_total` whatever it is.
-    pub async fn complete<F>(self: &Arc<Self>, call: Call, parse: F) -> Result<Completion, ServeError>
+    pub async fn complete<F>(&self, call: Call, parse: F) -> Result<Completion, ServeError>
     where
         F: FnOnce(Limits) -> Result<CompletionRequest, ServeError> + Send + 'static,
     {
@@ -234,32 +233,43 @@ impl Service {
             Err(ServeError::UnknownModel(_)) => "",
             Err(_) => label.as_str(),
         };
-        let code = result.as_ref().map_or_else(ServeError::code, |_| "ok");
+        // D-ops-2: numeric HTTP status for REST, canonical status name for gRPC.
+        let code = match (&result, protocol) {
+            (Ok(_), "grpc") => "OK".to_string(),
+            (Ok(_), _) => "200".to_string(),
+            (Err(e), "grpc") => e.grpc_code_name().to_string(),
+            (Err(e), _) => e.http_status().as_u16().to_string(),
+        };
         self.metrics
             .requests
-            .with_label_values(&[model, protocol, code])
+            .with_label_values(&[model, protocol, code.as_str()])
             .inc();
         self.metrics
             .request_duration
             .with_label_values(&[model, protocol])
             .observe(started.elapsed().as_secs_f64());
         if let Err(e) = &result {
-            tracing::info!(code, error = %e, "request failed");
+            tracing::info!(code = e.code(), error = %e, "request failed");
         }
         result
     }
 
-    async fn run<F>(self: &Arc<Self>, call: Call, parse: F) -> Result<Completion, ServeError>
+    async fn run<F>(&self, call: Call, parse: F) -> Result<Completion, ServeError>
     where
         F: FnOnce(Limits) -> Result<CompletionRequest, ServeError> + Send + 'static,
     {
         if self.draining.load(Ordering::SeqCst) {
-            return Err(ServeError::Unavailable("the server is shutting down".into()));
+            return Err(ServeError::Unavailable(
+                "the server is shutting down".into(),
+            ));
         }
-        let _permit = self.permits.try_acquire().map_err(|_| ServeError::Overloaded {
-            what: "the server's concurrency limit",
-            retry_after: Duration::from_secs(1),
-        })?;
+        let _permit = self
+            .permits
+            .try_acquire()
+            .map_err(|_| ServeError::Overloaded {
+                what: "the server's concurrency limit",
+                retry_after: Duration::from_secs(1),
+            })?;
         let entry = self.repo.get(call.model.as_deref())?;
         let model = entry.info.name.clone();
         let limits = self.limits;

@@ -16,9 +16,7 @@ const LATENCY_BUCKETS: &[f64] = &[
 /// Batch-size buckets.
 const BATCH_BUCKETS: &[f64] = &[1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 32.0, 64.0];
 /// Buckets of the distance-like quality signals (normalised units).
-const DISTANCE_BUCKETS: &[f64] = &[
-    1e-4, 3e-4, 1e-3, 3e-3, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0,
-];
+const DISTANCE_BUCKETS: &[f64] = &[1e-4, 3e-4, 1e-3, 3e-3, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0];
 /// Buckets of the ratio-like quality signals.
 const RATIO_BUCKETS: &[f64] = &[0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 2.0];
 
@@ -54,11 +52,31 @@ pub struct Metrics {
 
 /// Names of the quality histograms, in the order of [`Metrics::quality`].
 const QUALITY: [(&str, &str, &[f64]); 5] = [
-    ("aranet_quality_seam_gap", "Seam gap of completions (normalised units).", DISTANCE_BUCKETS),
-    ("aranet_quality_density_cv", "Density coefficient of variation of completions.", RATIO_BUCKETS),
-    ("aranet_quality_missing_ratio_estimate", "Estimated missing fraction of the scans.", RATIO_BUCKETS),
-    ("aranet_quality_coarse_fine_consistency", "Chamfer L2 between coarse and fine decoder levels.", DISTANCE_BUCKETS),
-    ("aranet_quality_plausibility", "Discriminator plausibility of completions.", RATIO_BUCKETS),
+    (
+        "aranet_quality_seam_gap",
+        "Seam gap of completions (normalised units).",
+        DISTANCE_BUCKETS,
+    ),
+    (
+        "aranet_quality_density_cv",
+        "Density coefficient of variation of completions.",
+        RATIO_BUCKETS,
+    ),
+    (
+        "aranet_quality_missing_ratio_estimate",
+        "Estimated missing fraction of the scans.",
+        RATIO_BUCKETS,
+    ),
+    (
+        "aranet_quality_coarse_fine_consistency",
+        "Chamfer L2 between coarse and fine decoder levels.",
+        DISTANCE_BUCKETS,
+    ),
+    (
+        "aranet_quality_plausibility",
+        "Discriminator plausibility of completions.",
+        RATIO_BUCKETS,
+    ),
 ];
 
 impl Metrics {
@@ -118,7 +136,10 @@ impl Metrics {
             histogram(q4.0, q4.1, &["model"], q4.2)?,
         ];
         let requests = IntCounterVec::new(
-            Opts::new("aranet_requests_total", "Requests answered, by outcome code."),
+            Opts::new(
+                "aranet_requests_total",
+                "Requests answered, by outcome code.",
+            ),
             &["model", "protocol", "code"],
         )?;
         let points = IntCounterVec::new(
