@@ -114,7 +114,7 @@ pub enum PackageError {
         source: std::io::Error,
     },
     /// `model.toml` is not a valid manifest.
-    #[error("{}: {0}", MANIFEST)]
+    #[error("model.toml: {0}")]
     Manifest(String),
     /// The model could not be built or its weights loaded.
     #[error(transparent)]
