@@ -7,5 +7,4 @@ pub mod cloud;
 pub mod io;
 pub mod metrics;
 pub mod model;
-pub mod serve;
 pub mod synth;

@@ -12,7 +12,6 @@ mod discriminator;
 mod generator;
 mod inventory;
 mod layers;
-pub mod package;
 mod pcn;
 mod weights;
 
