@@ -7,4 +7,5 @@ pub mod cloud;
 pub mod io;
 pub mod metrics;
 pub mod model;
+pub mod serve;
 pub mod synth;

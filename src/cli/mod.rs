@@ -1,9 +1,11 @@
 //! Subcommands of the `aranet` binary. Each module parses its own arguments and calls the
 //! library; errors travel up as `anyhow` and are printed as one line by `main`.
 
+mod complete;
 mod convert;
 mod inspect;
 mod metrics;
+mod serve;
 mod synth;
 
 use clap::{Parser, Subcommand};
@@ -26,6 +28,10 @@ enum Command {
     Inspect(inspect::Args),
     /// Convert a cloud file from one format to another.
     Convert(convert::Args),
+    /// Complete one partial scan offline with the service's pipeline.
+    Complete(complete::Args),
+    /// Serve the models of a repository over REST (and gRPC).
+    Serve(serve::Args),
 }
 
 /// Runs the parsed command.
@@ -35,6 +41,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Metrics(args) => metrics::run(args),
         Command::Inspect(args) => inspect::run(args),
         Command::Convert(args) => convert::run(args),
+        Command::Serve(args) => serve::run(args),
+        Command::Complete(args) => complete::run(args),
     }
 }
 

@@ -14,6 +14,7 @@
 //! accumulate in f64. Definitions and measured performance: `docs/metrics.md`.
 
 mod emd;
+pub mod quality;
 
 pub use emd::{EMD_MAX_POINTS, EMD_REL_TOLERANCE, EmdCost, EmdResult, emd};
 

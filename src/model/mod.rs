@@ -12,6 +12,7 @@ mod discriminator;
 mod generator;
 mod inventory;
 mod layers;
+pub mod package;
 mod pcn;
 mod weights;
 

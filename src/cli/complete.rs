@@ -1,0 +1,98 @@
+//! `aranet complete IN --out OUT`: the service's pipeline offline, on one file. OUT in PLY
+//! carries the `source` vertex property; `--json` writes the body the REST API answers.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use aranet::io::{Format, ReadLimits, read_path};
+use aranet::model::package::ModelPackage;
+use aranet::serve::config::ServeConfig;
+use aranet::serve::pipeline::Sampling;
+use aranet::serve::service::{CompletionRequest, Limits, RequestOptions, complete_offline};
+use burn::tensor::Device;
+
+/// Arguments of `aranet complete`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The partial scan (PLY, PCD, XYZ/CSV, PTS, raw f32).
+    input: PathBuf,
+    /// Where to write the completed cloud (format by extension; PLY keeps the source mask).
+    #[arg(long)]
+    out: PathBuf,
+    /// Model directory.
+    #[arg(long, default_value = "models/aranet-rail")]
+    model: PathBuf,
+    /// Reference cloud (CAD or ground truth) for the reference metrics.
+    #[arg(long)]
+    reference: Option<PathBuf>,
+    /// Also write the JSON answer the REST API gives.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// `fps` or `random` reduction of large scans.
+    #[arg(long, value_enum, default_value = "fps")]
+    sampling: SamplingArg,
+    /// Seed of random sampling.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+/// Sampling choices on the command line.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum SamplingArg {
+    Fps,
+    Random,
+}
+
+/// Completes one scan and writes the answer.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let defaults = ServeConfig::default();
+    let read_limits = ReadLimits {
+        max_points: defaults.max_points,
+        ..ReadLimits::default()
+    };
+    let points = read_path(&args.input, &read_limits)?.points;
+    let reference = match &args.reference {
+        Some(path) => Some(read_path(path, &read_limits)?.points),
+        None => None,
+    };
+    let package = ModelPackage::load(&args.model, &Device::flex())
+        .with_context(|| format!("model {}", args.model.display()))?;
+    let request = CompletionRequest {
+        points,
+        reference,
+        options: RequestOptions {
+            timeout_ms: None,
+            sampling: Some(match args.sampling {
+                SamplingArg::Fps => Sampling::Fps,
+                SamplingArg::Random => Sampling::Random,
+            }),
+            seed: Some(args.seed),
+        },
+    };
+    let limits = Limits {
+        max_body_bytes: usize::MAX,
+        max_points: defaults.max_points,
+    };
+    let completion = complete_offline(&package, request, limits)?;
+    match Format::from_path(&args.out)? {
+        Format::Ply(_) => std::fs::write(&args.out, completion.to_ply()?)
+            .with_context(|| format!("writing {}", args.out.display()))?,
+        other => aranet::io::write_path(
+            &aranet::cloud::PointCloud::from_points(completion.points.clone()),
+            other,
+            &args.out,
+        )?,
+    }
+    if let Some(path) = &args.json {
+        std::fs::write(path, serde_json::to_vec(&completion)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    eprintln!(
+        "{} + {} predicted points → {} ({:.1} ms)",
+        completion.points.len() - completion.predicted.len(),
+        completion.predicted.len(),
+        args.out.display(),
+        completion.timing_ms.total
+    );
+    Ok(())
+}

@@ -1,0 +1,102 @@
+//! `aranet serve`: the inference service. Flags override `ARANET_*` variables, which override
+//! the `--config` TOML file, which overrides the defaults; the effective configuration is
+//! logged at start.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use aranet::serve::config::{ENV_PREFIX, ServeConfig};
+use aranet::serve::telemetry::init_tracing;
+use serde::Serialize;
+
+/// Arguments of `aranet serve` (each also settable in the config file and the environment).
+#[derive(Debug, Default, clap::Args, Serialize)]
+pub struct Args {
+    /// TOML configuration file (also `ARANET_CONFIG`).
+    #[arg(long)]
+    #[serde(skip)]
+    config: Option<PathBuf>,
+    /// Model repository: a folder of model directories.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    models: Option<PathBuf>,
+    /// Model used by `/v1/complete`.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    default_model: Option<String>,
+    /// REST listen address.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    http: Option<SocketAddr>,
+    /// gRPC listen address.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    grpc: Option<SocketAddr>,
+    /// Separate listen address for `/metrics`.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    metrics: Option<SocketAddr>,
+    /// `pretty` or `json`.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    log_format: Option<String>,
+    /// Largest request body in bytes.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    max_body_bytes: Option<usize>,
+    /// Most points per scan.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    max_points: Option<usize>,
+    /// Most requests handled at once.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    max_concurrency: Option<usize>,
+    /// Most requests queued per model.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    max_queue: Option<usize>,
+    /// Most requests per inference call.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    max_batch: Option<usize>,
+    /// How long a batch waits to fill, in ms.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    max_queue_delay_ms: Option<u64>,
+    /// Inference threads per model.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    workers: Option<usize>,
+    /// Deadline of requests that name none, in ms (0 = none).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    default_timeout_ms: Option<u64>,
+    /// Seconds queued work may take to finish after SIGTERM.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    shutdown_grace_s: Option<f64>,
+    /// File of API keys, one per line.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    api_keys_file: Option<PathBuf>,
+}
+
+/// Assembles the configuration and serves until SIGTERM/SIGINT.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let env: Vec<(String, String)> = std::env::vars().collect();
+    let file = args
+        .config
+        .clone()
+        .or_else(|| std::env::var_os(format!("{ENV_PREFIX}CONFIG")).map(PathBuf::from));
+    let flags = toml::Table::try_from(&args)?;
+    let config = ServeConfig::load(file.as_deref(), env, flags)?;
+    init_tracing(config.log_format);
+    tracing::info!(config = %serde_json::to_string(&config)?, "effective configuration");
+    let keys = std::env::var(aranet::serve::auth::KEYS_ENV).ok();
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    runtime.block_on(aranet::serve::run(config, keys))?;
+    Ok(())
+}

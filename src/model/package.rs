@@ -1,0 +1,262 @@
+//! Model directories: `model.toml` (name, architecture and its configuration, input size and
+//! mode, output mode, version, training-data hash, calibration) beside the weights as a Burn
+//! record. [`ModelPackage::load`] turns one into a ready [`Completer`]; [`write_seeded`] makes
+//! one with reproducible random weights (tests, demos, a first deployment check).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use burn::tensor::Device;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use super::{
+    Arch, Completer, DiscriminatorConfig, GeneratorCompleter, GeneratorConfig, ModelError,
+    OutputMode, PcnCompleter, PcnConfig, init_seeded, load_weights, save_weights,
+};
+
+/// File name of the manifest inside a model directory.
+pub const MANIFEST: &str = "model.toml";
+
+/// How a scan with fewer points than the model reads is brought up to its input size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InputMode {
+    /// Repeat points (FPS order) up to the input size.
+    #[default]
+    Resample,
+    /// PF-Net's training input: the missing places hold points at the origin.
+    ZeroFill,
+}
+
+/// What the model's final level predicts, as written in `model.toml`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PackageOutput {
+    /// The missing region only (PF-Net, ARaNet default).
+    MissingRegion,
+    /// The complete shape.
+    Complete,
+}
+
+impl From<PackageOutput> for OutputMode {
+    fn from(o: PackageOutput) -> Self {
+        match o {
+            PackageOutput::MissingRegion => OutputMode::MissingRegion,
+            PackageOutput::Complete => OutputMode::Complete,
+        }
+    }
+}
+
+/// Held-out calibration of the model's Gt→Pre (normalised units), reported as
+/// `expected_gt_to_pre` in every answer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Calibration {
+    /// Median Gt→Pre on the held-out set.
+    pub gt_to_pre: f64,
+    /// Lower end of the interval (e.g. 10th percentile).
+    pub gt_to_pre_low: f64,
+    /// Upper end of the interval (e.g. 90th percentile).
+    pub gt_to_pre_high: f64,
+    /// Held-out clouds it was measured on.
+    #[serde(default)]
+    pub samples: usize,
+}
+
+/// The contents of `model.toml`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// Name the model is served under.
+    pub name: String,
+    /// Architecture (`aranet-compact`, `aranet-full`, `pfnet`, `pcn`).
+    pub arch: String,
+    /// Model version.
+    pub version: String,
+    /// Points the model reads at its finest scale.
+    pub input_points: usize,
+    /// How smaller scans are padded.
+    #[serde(default)]
+    pub input_mode: InputMode,
+    /// What the model predicts.
+    pub output_mode: PackageOutput,
+    /// Weights file (Burn burnpack), relative to the directory.
+    #[serde(default = "default_weights")]
+    pub weights: PathBuf,
+    /// Discriminator weights (PF-Net's local discriminator), for the plausibility score.
+    #[serde(default)]
+    pub discriminator: Option<PathBuf>,
+    /// Hash of the training data manifest.
+    #[serde(default)]
+    pub training_data_hash: Option<String>,
+    /// Generator configuration replacing the architecture's preset (custom widths, scales).
+    #[serde(default)]
+    pub generator: Option<GeneratorConfig>,
+    /// Held-out calibration.
+    #[serde(default)]
+    pub calibration: Option<Calibration>,
+}
+
+fn default_weights() -> PathBuf {
+    PathBuf::from("weights.bpk")
+}
+
+/// Why a model directory could not be loaded or written.
+#[derive(Debug, Error)]
+pub enum PackageError {
+    /// A file of the directory could not be read or written.
+    #[error("{}: {source}", path.display())]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// `model.toml` is not a valid manifest.
+    #[error("model.toml: {0}")]
+    Manifest(String),
+    /// The model could not be built or its weights loaded.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+}
+
+/// A loaded model directory.
+pub struct ModelPackage {
+    /// The directory it was loaded from.
+    pub dir: PathBuf,
+    /// Its manifest.
+    pub manifest: Manifest,
+    /// The model, ready for inference.
+    pub completer: Arc<dyn Completer>,
+}
+
+impl Manifest {
+    /// Reads and checks `dir/model.toml`.
+    pub fn read(dir: &Path) -> Result<Self, PackageError> {
+        let path = dir.join(MANIFEST);
+        let text = std::fs::read_to_string(&path).map_err(|source| PackageError::File {
+            path: path.clone(),
+            source,
+        })?;
+        let manifest: Manifest =
+            toml::from_str(&text).map_err(|e| PackageError::Manifest(e.to_string()))?;
+        manifest.arch()?;
+        Ok(manifest)
+    }
+
+    /// The architecture named by `arch`.
+    pub fn arch(&self) -> Result<Arch, PackageError> {
+        let arch: Arch = self.arch.parse()?;
+        if arch == Arch::PfNetDiscriminator {
+            return Err(PackageError::Manifest(
+                "the discriminator is not a completion model".into(),
+            ));
+        }
+        Ok(arch)
+    }
+
+    /// The generator configuration (the manifest's own, else the architecture's preset),
+    /// checked against `input_points`; `None` for PCN.
+    pub fn generator_config(&self) -> Result<Option<GeneratorConfig>, PackageError> {
+        let mode = OutputMode::from(self.output_mode);
+        let config = match &self.generator {
+            Some(c) => Some(c.clone()),
+            None => self.arch()?.generator_config(mode),
+        };
+        if let Some(c) = &config {
+            c.validate()?;
+            if c.point_scales.first() != Some(&self.input_points) {
+                return Err(PackageError::Manifest(format!(
+                    "input_points = {} but the generator's finest scale is {:?}",
+                    self.input_points,
+                    c.point_scales.first()
+                )));
+            }
+        }
+        Ok(config)
+    }
+}
+
+impl Manifest {
+    /// Points the model predicts per scan.
+    pub fn output_points(&self) -> Result<usize, PackageError> {
+        Ok(match self.generator_config()? {
+            Some(c) => c.fine_points,
+            None => {
+                let c = PcnConfig::new();
+                c.num_coarse * c.grid_size * c.grid_size
+            }
+        })
+    }
+}
+
+impl ModelPackage {
+    /// Loads the model directory `dir` onto `device`.
+    pub fn load(dir: &Path, device: &Device) -> Result<Self, PackageError> {
+        let manifest = Manifest::read(dir)?;
+        let weights = dir.join(&manifest.weights);
+        let completer: Arc<dyn Completer> = match manifest.generator_config()? {
+            Some(config) => {
+                let generator = load_weights(config.init(device)?, &weights)?;
+                let discriminator = match &manifest.discriminator {
+                    Some(file) => Some(load_weights(
+                        DiscriminatorConfig::new().init(device)?,
+                        &dir.join(file),
+                    )?),
+                    None => None,
+                };
+                Arc::new(GeneratorCompleter::new(
+                    generator,
+                    &config,
+                    discriminator,
+                    device.clone(),
+                ))
+            }
+            None => {
+                let pcn = load_weights(PcnConfig::new().init(device)?, &weights)?;
+                Arc::new(PcnCompleter::new(
+                    pcn,
+                    manifest.input_points,
+                    device.clone(),
+                ))
+            }
+        };
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            manifest,
+            completer,
+        })
+    }
+}
+
+/// Writes a model directory for `manifest` into `dir` with weights drawn from `seed`
+/// (and a seeded discriminator when the manifest names one).
+pub fn write_seeded(
+    dir: &Path,
+    manifest: &Manifest,
+    seed: u64,
+    device: &Device,
+) -> Result<(), PackageError> {
+    std::fs::create_dir_all(dir).map_err(|source| PackageError::File {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let weights = dir.join(&manifest.weights);
+    match manifest.generator_config()? {
+        Some(config) => save_weights(&init_seeded(device, seed, |d| config.init(d))?, &weights)?,
+        None => save_weights(
+            &init_seeded(device, seed, |d| PcnConfig::new().init(d))?,
+            &weights,
+        )?,
+    }
+    if let Some(file) = &manifest.discriminator {
+        let d = init_seeded(device, seed ^ 0x5eed, |d| {
+            DiscriminatorConfig::new().init(d)
+        })?;
+        save_weights(&d, &dir.join(file))?;
+    }
+    let text = toml::to_string(manifest).map_err(|e| PackageError::Manifest(e.to_string()))?;
+    let path = dir.join(MANIFEST);
+    std::fs::write(&path, text).map_err(|source| PackageError::File { path, source })
+}

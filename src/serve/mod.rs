@@ -1,0 +1,179 @@
+//! The inference service (DESIGN §5): a model repository with one dynamic batcher per model,
+//! a transport-independent core ([`service::Service`]) and the transports over it (REST now;
+//! gRPC and OIP v2 to come), with telemetry, API keys and graceful shutdown.
+//!
+//! [`run`] is `aranet serve`: it loads the repository, binds the listeners, prints one JSON
+//! line naming the bound addresses on stdout (tests bind port 0 and read it), and serves until
+//! SIGTERM/SIGINT, then drains.
+
+pub mod auth;
+pub mod batcher;
+pub mod config;
+pub mod error;
+pub mod openapi;
+pub mod pipeline;
+pub mod repository;
+pub mod rest;
+pub mod service;
+pub mod shutdown;
+pub mod telemetry;
+
+use std::future::IntoFuture;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use thiserror::Error;
+use tokio::net::TcpListener;
+use tokio::sync::watch;
+
+use auth::ApiKeys;
+use batcher::BatchPolicy;
+use config::ServeConfig;
+use repository::ModelRepository;
+use rest::AppState;
+use service::{Limits, Service};
+use telemetry::Metrics;
+
+/// Why the service could not start.
+#[derive(Debug, Error)]
+pub enum StartError {
+    /// The metrics registry refused a metric (a bug).
+    #[error("metrics: {0}")]
+    Metrics(#[from] prometheus::Error),
+    /// The model repository folder could not be read.
+    #[error("model repository {dir}: {source}")]
+    Models {
+        /// The folder.
+        dir: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The API key file could not be read.
+    #[error("API keys: {0}")]
+    Keys(std::io::Error),
+    /// A listener could not be bound.
+    #[error("cannot listen on {addr}: {source}")]
+    Bind {
+        /// The address.
+        addr: SocketAddr,
+        /// The OS error.
+        source: std::io::Error,
+    },
+}
+
+/// Binds `addr`.
+async fn bind(addr: SocketAddr) -> Result<TcpListener, StartError> {
+    TcpListener::bind(addr)
+        .await
+        .map_err(|source| StartError::Bind { addr, source })
+}
+
+/// Runs the service with `config` until SIGTERM/SIGINT; `keys_env` is the value of
+/// [`auth::KEYS_ENV`]. Returns once queued work has finished (or the grace period ran out).
+pub async fn run(config: ServeConfig, keys_env: Option<String>) -> Result<(), StartError> {
+    let metrics = Metrics::new()?;
+    let keys = ApiKeys::load(keys_env.as_deref(), config.api_keys_file.as_deref())
+        .map_err(StartError::Keys)?;
+    let policy = BatchPolicy {
+        max_queue: config.max_queue,
+        max_batch: config.max_batch,
+        max_queue_delay: Duration::from_millis(config.max_queue_delay_ms),
+        workers: config.workers,
+    };
+    let models = config.models.clone();
+    let default = config.default_model.clone();
+    let repo_metrics = metrics.clone();
+    let repo = tokio::task::spawn_blocking(move || {
+        ModelRepository::load(&models, default.as_deref(), policy, &repo_metrics)
+    })
+    .await
+    .map_err(|e| StartError::Models {
+        dir: config.models.display().to_string(),
+        source: std::io::Error::other(e.to_string()),
+    })?
+    .map_err(|source| StartError::Models {
+        dir: config.models.display().to_string(),
+        source,
+    })?;
+    let limits = Limits {
+        max_body_bytes: config.max_body_bytes,
+        max_points: config.max_points,
+    };
+    let timeout =
+        (config.default_timeout_ms > 0).then(|| Duration::from_millis(config.default_timeout_ms));
+    let service = Arc::new(Service::new(
+        repo,
+        metrics,
+        limits,
+        config.max_concurrency,
+        timeout,
+    ));
+    let state = AppState {
+        service: Arc::clone(&service),
+        keys: Arc::new(keys),
+    };
+
+    let http = bind(config.http).await?;
+    let http_addr = http.local_addr().map_err(|source| StartError::Bind {
+        addr: config.http,
+        source,
+    })?;
+    let metrics_listener = match config.metrics {
+        Some(addr) => Some(bind(addr).await?),
+        None => None,
+    };
+    let metrics_addr = match &metrics_listener {
+        Some(l) => l.local_addr().ok(),
+        None => Some(http_addr),
+    };
+    println!(
+        "{}",
+        serde_json::json!({"event": "listening", "http": http_addr.to_string(),
+                           "metrics": metrics_addr.map(|a| a.to_string())})
+    );
+    tracing::info!(%http_addr, models = service.repository().list().len(),
+        failed = service.repository().failures().len(), "serving");
+
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let stopped = |mut rx: watch::Receiver<bool>| async move {
+        let _ = rx.wait_for(|s| *s).await;
+    };
+    let app = rest::router(state.clone(), config.metrics.is_none());
+    let mut servers = tokio::task::JoinSet::new();
+    servers.spawn(
+        axum::serve(http, app)
+            .with_graceful_shutdown(stopped(stop_rx.clone()))
+            .into_future(),
+    );
+    if let Some(listener) = metrics_listener {
+        servers.spawn(
+            axum::serve(listener, rest::metrics_router(state))
+                .with_graceful_shutdown(stopped(stop_rx.clone()))
+                .into_future(),
+        );
+    }
+
+    shutdown::signal().await;
+    let grace = Duration::from_secs_f64(config.shutdown_grace_s);
+    tracing::info!(grace_s = config.shutdown_grace_s, "draining");
+    service.drain();
+    let until = Instant::now() + grace;
+    while service.metrics().inflight.get() > 0 && Instant::now() < until {
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let _ = stop_tx.send(true);
+    let remaining = until.saturating_duration_since(Instant::now());
+    if tokio::time::timeout(remaining, async {
+        while servers.join_next().await.is_some() {}
+    })
+    .await
+    .is_err()
+    {
+        tracing::warn!("grace period over with connections still open");
+    }
+    let svc = Arc::clone(&service);
+    let _ = tokio::task::spawn_blocking(move || svc.repository().shutdown()).await;
+    tracing::info!("stopped");
+    Ok(())
+}

@@ -1,0 +1,212 @@
+//! The model repository: every model directory of a folder, loaded and given its own batcher,
+//! served by name with a default. A directory that fails to load is logged and listed, and the
+//! others are served regardless.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::Arc;
+
+use burn::tensor::Device;
+use serde::Serialize;
+
+use super::batcher::{BatchPolicy, Batcher};
+use super::error::ServeError;
+use super::pipeline::InputSpec;
+use super::telemetry::Metrics;
+use crate::model::package::{Calibration, InputMode, ModelPackage, PackageError, PackageOutput};
+
+/// What `GET /v1/models` says about a model.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ModelInfo {
+    /// Name it is served under.
+    pub name: String,
+    /// Architecture.
+    pub arch: String,
+    /// Version.
+    pub version: String,
+    /// How smaller scans are padded.
+    pub input_mode: InputMode,
+    /// What the model predicts.
+    pub output_mode: PackageOutput,
+    /// Points per input scale, finest first.
+    pub input_points: Vec<usize>,
+    /// Points the model predicts per scan.
+    pub output_points: usize,
+    /// Whether answers carry `expected_gt_to_pre`.
+    pub calibrated: bool,
+    /// Whether answers carry a plausibility score.
+    pub discriminator: bool,
+    /// Hash of the training data, when the manifest records it.
+    pub training_data_hash: Option<String>,
+    /// Whether this is the model `/v1/complete` uses.
+    pub default: bool,
+}
+
+/// A served model.
+pub struct ModelEntry {
+    /// Its description.
+    pub info: ModelInfo,
+    /// What its input looks like.
+    pub spec: InputSpec,
+    /// Its calibration, if any.
+    pub calibration: Option<Calibration>,
+    /// Its queue and inference threads.
+    pub batcher: Batcher,
+}
+
+/// A model directory that could not be loaded.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LoadFailure {
+    /// The directory.
+    pub dir: String,
+    /// Why.
+    pub error: String,
+}
+
+/// Every served model, by name.
+pub struct ModelRepository {
+    models: BTreeMap<String, Arc<ModelEntry>>,
+    default: Option<String>,
+    failures: Vec<LoadFailure>,
+}
+
+impl ModelRepository {
+    /// Loads every sub-directory of `dir` that holds a `model.toml`. Fails only when `dir`
+    /// itself cannot be listed; broken models end up in [`ModelRepository::failures`].
+    pub fn load(
+        dir: &Path,
+        default: Option<&str>,
+        policy: BatchPolicy,
+        metrics: &Metrics,
+    ) -> std::io::Result<Self> {
+        let mut dirs: Vec<_> = std::fs::read_dir(dir)?
+            .filter_map(Result::ok)
+            .map(|e| e.path())
+            .filter(|p| p.join(crate::model::package::MANIFEST).is_file())
+            .collect();
+        dirs.sort();
+        let device = Device::flex();
+        let mut models = BTreeMap::new();
+        let mut failures = Vec::new();
+        for path in dirs {
+            match load_entry(&path, &device, policy, metrics, &models) {
+                Ok(entry) => {
+                    tracing::info!(model = %entry.info.name, version = %entry.info.version,
+                        dir = %path.display(), "model loaded");
+                    metrics
+                        .model_info
+                        .with_label_values(&[&entry.info.name, &entry.info.version])
+                        .set(1);
+                    models.insert(entry.info.name.clone(), Arc::new(entry));
+                }
+                Err(error) => {
+                    tracing::error!(dir = %path.display(), %error, "model directory not loaded");
+                    failures.push(LoadFailure {
+                        dir: path.display().to_string(),
+                        error,
+                    });
+                }
+            }
+        }
+        let default = match default {
+            Some(name) if models.contains_key(name) => Some(name.to_string()),
+            Some(name) => {
+                tracing::error!(model = name, "the configured default model is not loaded");
+                None
+            }
+            None => models.keys().next().cloned(),
+        };
+        for (name, entry) in &mut models {
+            if let Some(e) = Arc::get_mut(entry) {
+                e.info.default = default.as_deref() == Some(name);
+            }
+        }
+        Ok(Self {
+            models,
+            default,
+            failures,
+        })
+    }
+
+    /// The model called `name`, or the default one.
+    pub fn get(&self, name: Option<&str>) -> Result<Arc<ModelEntry>, ServeError> {
+        let name = match name {
+            Some(n) => n,
+            None => self
+                .default
+                .as_deref()
+                .ok_or_else(|| ServeError::Unavailable("no default model is loaded".into()))?,
+        };
+        self.models
+            .get(name)
+            .cloned()
+            .ok_or_else(|| ServeError::UnknownModel(name.to_string()))
+    }
+
+    /// Every served model, by name.
+    pub fn list(&self) -> Vec<ModelInfo> {
+        self.models.values().map(|e| e.info.clone()).collect()
+    }
+
+    /// Directories that could not be loaded.
+    pub fn failures(&self) -> &[LoadFailure] {
+        &self.failures
+    }
+
+    /// True when no model is served.
+    pub fn is_empty(&self) -> bool {
+        self.models.is_empty()
+    }
+
+    /// Closes every queue and waits until the queued work is done.
+    pub fn shutdown(&self) {
+        for entry in self.models.values() {
+            entry.batcher.join();
+        }
+    }
+}
+
+/// Loads one directory and starts its batcher; the error is the message to report.
+fn load_entry(
+    path: &Path,
+    device: &Device,
+    policy: BatchPolicy,
+    metrics: &Metrics,
+    loaded: &BTreeMap<String, Arc<ModelEntry>>,
+) -> Result<ModelEntry, String> {
+    let package = ModelPackage::load(path, device).map_err(|e: PackageError| e.to_string())?;
+    let m = &package.manifest;
+    if loaded.contains_key(&m.name) {
+        return Err(format!("a model named `{}` is already loaded", m.name));
+    }
+    let output_points = m.output_points().map_err(|e| e.to_string())?;
+    let spec = InputSpec {
+        scales: package.completer.input_scales().to_vec(),
+        input_mode: m.input_mode,
+    };
+    let batcher = Batcher::start(
+        &m.name,
+        Arc::clone(&package.completer),
+        policy,
+        metrics.clone(),
+    )
+    .map_err(|e| format!("cannot start inference threads: {e}"))?;
+    Ok(ModelEntry {
+        info: ModelInfo {
+            name: m.name.clone(),
+            arch: m.arch.clone(),
+            version: m.version.clone(),
+            input_mode: m.input_mode,
+            output_mode: m.output_mode,
+            input_points: spec.scales.clone(),
+            output_points,
+            calibrated: m.calibration.is_some(),
+            discriminator: m.discriminator.is_some(),
+            training_data_hash: m.training_data_hash.clone(),
+            default: false,
+        },
+        spec,
+        calibration: m.calibration.clone(),
+        batcher,
+    })
+}
