@@ -28,13 +28,12 @@ fn error_code(body: &Value) -> &str {
 fn models_are_listed_and_a_broken_directory_does_not_take_the_others_down() {
     let repo = repository();
     add_model(repo.path(), "second", &tiny_manifest("second", "3"), 8);
-    let broken = repo.path().join("broken");
-    std::fs::create_dir(&broken).unwrap();
-    std::fs::write(
-        broken.join("model.toml"),
-        "name = \"broken\"\narch = \"nope\"\n",
-    )
-    .unwrap();
+    // A complete directory whose manifest names an architecture nobody knows.
+    let broken = add_model(repo.path(), "broken", &tiny_manifest("broken", "1"), 9);
+    let manifest = std::fs::read_to_string(broken.join("model.toml")).unwrap();
+    let manifest = manifest.replace("arch = \"aranet-compact\"", "arch = \"nope\"");
+    assert!(manifest.contains("\"nope\""), "{manifest}");
+    std::fs::write(broken.join("model.toml"), manifest).unwrap();
     let server = Server::start(repo.path(), &[], &[]);
     let c = client();
     let list: Value = c
@@ -573,12 +572,15 @@ fn every_path_of_the_openapi_document_is_served_with_its_method() {
         .unwrap();
     assert!(doc["openapi"].as_str().unwrap().starts_with("3."));
     let paths = doc["paths"].as_object().unwrap();
-    assert_eq!(paths.len(), 8);
+    assert_eq!(paths.len(), 17);
+    let oip_body = json!({"inputs": [{"name": "points", "shape": [scan().len(), 3],
+        "datatype": "FP32", "data": scan().iter().flatten().collect::<Vec<_>>()}]});
     for (path, ops) in paths {
-        let url = server.url(&path.replace("{name}", "rail"));
+        let url = server.url(&path.replace("{name}", "rail").replace("{version}", "1"));
         for method in ops.as_object().unwrap().keys() {
             let r = match method.as_str() {
                 "get" => c.get(&url).send().unwrap(),
+                "post" if path.starts_with("/v2") => c.post(&url).json(&oip_body).send().unwrap(),
                 "post" => c
                     .post(&url)
                     .json(&json!({ "points": scan() }))

@@ -122,7 +122,8 @@ mod tests {
         let coarse = &joined[..16];
         let near = free_signals(&observed, &joined, coarse).unwrap();
         let far = free_signals(&observed, &floating, &floating[..16]).unwrap();
-        assert!(near.seam_gap < 0.06, "{near:?}");
+        // The seam runs one and two grid steps (0.05, 0.1) from the scan; the floating one 0.5.
+        assert!(near.seam_gap < 0.1, "{near:?}");
         assert!(far.seam_gap > 0.45, "{far:?}");
     }
 

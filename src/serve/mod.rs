@@ -1,6 +1,6 @@
 //! The inference service (DESIGN §5): a model repository with one dynamic batcher per model,
-//! a transport-independent core ([`service::Service`]) and the transports over it (REST now;
-//! gRPC and OIP v2 to come), with telemetry, API keys and graceful shutdown.
+//! a transport-independent core ([`service::Service`]) and the transports over it (REST, gRPC and
+//! the Open Inference Protocol v2), with telemetry, API keys and graceful shutdown.
 //!
 //! [`run`] is `aranet serve`: it loads the repository, binds the listeners, prints one JSON
 //! line naming the bound addresses on stdout (tests bind port 0 and read it), and serves until
@@ -10,6 +10,8 @@ pub mod auth;
 pub mod batcher;
 pub mod config;
 pub mod error;
+pub mod grpc;
+pub mod oip;
 pub mod openapi;
 pub mod pipeline;
 pub mod repository;
@@ -52,6 +54,9 @@ pub enum StartError {
     /// The API key file could not be read.
     #[error("API keys: {0}")]
     Keys(std::io::Error),
+    /// The reflection service could not read the descriptor set (a build fault).
+    #[error("gRPC reflection: {0}")]
+    Reflection(#[from] tonic_reflection::server::Error),
     /// A listener could not be bound.
     #[error("cannot listen on {addr}: {source}")]
     Bind {
@@ -60,6 +65,58 @@ pub enum StartError {
         /// The OS error.
         source: std::io::Error,
     },
+}
+
+/// A random 128-bit request id in hex, for requests that bring none.
+pub fn new_request_id() -> String {
+    format!("{:032x}", rand::random::<u128>())
+}
+
+/// Awaits a server and logs how it ended.
+async fn log_exit<E: std::fmt::Display>(
+    name: &'static str,
+    server: impl Future<Output = Result<(), E>>,
+) {
+    if let Err(e) = server.await {
+        tracing::error!(server = name, error = %e, "server failed");
+    }
+}
+
+/// The gRPC services: aranet's and OIP's behind the API key check (with the body limit, plus
+/// room for the message envelope), health and reflection open. Served by axum (HTTP/2) rather
+/// than tonic's transport server, so that our handlers, not tonic's timeout layer, answer an
+/// expired `grpc-timeout` with DEADLINE_EXCEEDED (D-serve-9). Returns the health reporter, which
+/// drain flips to NOT_SERVING.
+async fn grpc_router(
+    service: &Arc<Service>,
+    state: &AppState,
+    max_body_bytes: usize,
+) -> Result<(tonic_health::server::HealthReporter, axum::Router), StartError> {
+    use tonic::service::interceptor::InterceptedService;
+    let (health, health_service) = tonic_health::server::health_reporter();
+    health
+        .set_serving::<grpc::CompletionServiceServer<grpc::Completions>>()
+        .await;
+    health
+        .set_serving::<oip::GrpcInferenceServiceServer<oip::Inference>>()
+        .await;
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(grpc::proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()?;
+    let max_message = max_body_bytes.saturating_add(64 * 1024);
+    let keys = Arc::clone(&state.keys);
+    let auth = move |request| grpc::authorize(&keys, request);
+    let completions =
+        grpc::CompletionServiceServer::new(grpc::Completions::new(Arc::clone(service)))
+            .max_decoding_message_size(max_message);
+    let inference = oip::GrpcInferenceServiceServer::new(oip::Inference::new(Arc::clone(service)))
+        .max_decoding_message_size(max_message);
+    let routes = tonic::service::Routes::new(health_service)
+        .add_service(reflection)
+        .add_service(InterceptedService::new(completions, auth.clone()))
+        .add_service(InterceptedService::new(inference, auth));
+    Ok((health, routes.prepare().into_axum_router()))
 }
 
 /// Binds `addr`.
@@ -119,6 +176,13 @@ pub async fn run(config: ServeConfig, keys_env: Option<String>) -> Result<(), St
         addr: config.http,
         source,
     })?;
+    let grpc_listener = bind(config.grpc).await?;
+    let grpc_addr = grpc_listener
+        .local_addr()
+        .map_err(|source| StartError::Bind {
+            addr: config.grpc,
+            source,
+        })?;
     let metrics_listener = match config.metrics {
         Some(addr) => Some(bind(addr).await?),
         None => None,
@@ -130,9 +194,10 @@ pub async fn run(config: ServeConfig, keys_env: Option<String>) -> Result<(), St
     println!(
         "{}",
         serde_json::json!({"event": "listening", "http": http_addr.to_string(),
+                           "grpc": grpc_addr.to_string(),
                            "metrics": metrics_addr.map(|a| a.to_string())})
     );
-    tracing::info!(%http_addr, models = service.repository().list().len(),
+    tracing::info!(%http_addr, %grpc_addr, models = service.repository().list().len(),
         failed = service.repository().failures().len(), "serving");
 
     let (stop_tx, stop_rx) = watch::channel(false);
@@ -141,20 +206,38 @@ pub async fn run(config: ServeConfig, keys_env: Option<String>) -> Result<(), St
     };
     let app = rest::router(state.clone(), config.metrics.is_none());
     let mut servers = tokio::task::JoinSet::new();
-    servers.spawn(
+    servers.spawn(log_exit(
+        "http",
         axum::serve(http, app)
             .with_graceful_shutdown(stopped(stop_rx.clone()))
             .into_future(),
-    );
+    ));
     if let Some(listener) = metrics_listener {
-        servers.spawn(
-            axum::serve(listener, rest::metrics_router(state))
+        servers.spawn(log_exit(
+            "metrics",
+            axum::serve(listener, rest::metrics_router(state.clone()))
                 .with_graceful_shutdown(stopped(stop_rx.clone()))
                 .into_future(),
-        );
+        ));
     }
+    let (health, grpc_server) = grpc_router(&service, &state, config.max_body_bytes).await?;
+    servers.spawn(log_exit(
+        "grpc",
+        axum::serve(grpc_listener, grpc_server)
+            .with_graceful_shutdown(stopped(stop_rx.clone()))
+            .into_future(),
+    ));
 
     shutdown::signal().await;
+    health
+        .set_service_status("", tonic_health::ServingStatus::NotServing)
+        .await;
+    health
+        .set_not_serving::<grpc::CompletionServiceServer<grpc::Completions>>()
+        .await;
+    health
+        .set_not_serving::<oip::GrpcInferenceServiceServer<oip::Inference>>()
+        .await;
     let grace = Duration::from_secs_f64(config.shutdown_grace_s);
     tracing::info!(grace_s = config.shutdown_grace_s, "draining");
     service.drain();

@@ -51,8 +51,9 @@ pub fn document() -> Value {
         p.insert(0, name.clone());
     }
     let name_param = json!([name]);
+    let oip = oip_paths(&error);
     let text = |d: &str| json!({"200": {"description": d, "content": {"text/plain": {"schema": {"type": "string"}}}}});
-    json!({
+    let mut doc = json!({
         "openapi": "3.0.3",
         "info": {"title": "aranet", "version": env!("CARGO_PKG_VERSION"),
                  "description": "Completion of partial 3D scans of rail-vehicle parts (ARaNet)."},
@@ -125,5 +126,53 @@ pub fn document() -> Value {
             }
         },
         "security": [{"bearer": []}, {}]
+    });
+    if let (Some(paths), Value::Object(extra)) = (doc["paths"].as_object_mut(), oip) {
+        paths.extend(extra);
+    }
+    doc
+}
+
+/// The Open Inference Protocol v2 REST paths (`/v2/…`, see `serve::oip`).
+fn oip_paths(error: &Value) -> Value {
+    let name =
+        json!({"name": "name", "in": "path", "required": true, "schema": {"type": "string"}});
+    let version =
+        json!({"name": "version", "in": "path", "required": true, "schema": {"type": "string"}});
+    let ok = |d: &str| json!({"200": {"description": d, "content": {"application/json": {}}}});
+    let metadata = json!({"summary": "OIP model metadata: tensors `points`, `reference` in; \
+        `completed`, `source`, `predicted`, `report` out", "parameters": [name.clone()],
+        "responses": {"200": ok("Model metadata")["200"], "404": error}});
+    let ready = json!({"summary": "OIP model readiness", "parameters": [name.clone()],
+        "responses": {"200": ok("Ready")["200"], "404": error, "503": error}});
+    let infer = json!({"summary": "OIP inference (JSON tensors or the binary tensor extension)",
+        "parameters": [name.clone(),
+            {"name": "Inference-Header-Content-Length", "in": "header", "schema": {"type": "integer"}}],
+        "requestBody": {"required": true, "content": {
+            "application/json": {"schema": {"type": "object"}},
+            "application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}},
+        "responses": {"200": {"description": "Output tensors", "content": {
+            "application/json": {"schema": {"type": "object"}},
+            "application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}},
+            "400": error, "401": error, "404": error, "413": error, "429": error, "503": error,
+            "504": error}});
+    let versioned = |op: &Value| {
+        let mut op = op.clone();
+        if let Some(p) = op["parameters"].as_array_mut() {
+            p.insert(1, version.clone());
+        }
+        op
+    };
+    json!({
+        "/v2/health/live": {"get": {"summary": "OIP liveness", "responses": ok("Live")}},
+        "/v2/health/ready": {"get": {"summary": "OIP readiness",
+            "responses": {"200": ok("Ready")["200"], "503": {"description": "Not ready"}}}},
+        "/v2": {"get": {"summary": "OIP server metadata", "responses": ok("Server metadata")}},
+        "/v2/models/{name}": {"get": metadata.clone()},
+        "/v2/models/{name}/versions/{version}": {"get": versioned(&metadata)},
+        "/v2/models/{name}/ready": {"get": ready.clone()},
+        "/v2/models/{name}/versions/{version}/ready": {"get": versioned(&ready)},
+        "/v2/models/{name}/infer": {"post": infer.clone()},
+        "/v2/models/{name}/versions/{version}/infer": {"post": versioned(&infer)},
     })
 }

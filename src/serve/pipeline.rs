@@ -210,11 +210,11 @@ pub fn finish(
     let reference = match reference {
         Some(r) => {
             let gt: Vec<Point> = r.iter().map(|&p| prepared.transform.apply(p)).collect();
-            let completed: Vec<Point> = prepared
-                .observed
+            // Scored on the answer itself: every point sent, then the prediction (D-serve-1).
+            let completed: Vec<Point> = scan
                 .iter()
-                .chain(&prediction.fine)
-                .copied()
+                .map(|&p| prepared.transform.apply(p))
+                .chain(prediction.fine.iter().copied())
                 .collect();
             Some(reference_metrics(&completed, &gt, &MetricOptions::default()).map_err(internal)?)
         }

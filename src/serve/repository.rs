@@ -97,6 +97,10 @@ impl ModelRepository {
                         .model_info
                         .with_label_values(&[&entry.info.name, &entry.info.version])
                         .set(1);
+                    metrics
+                        .queue_capacity
+                        .with_label_values(&[&entry.info.name])
+                        .set(policy.max_queue as i64);
                     models.insert(entry.info.name.clone(), Arc::new(entry));
                 }
                 Err(error) => {

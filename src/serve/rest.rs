@@ -18,8 +18,8 @@ use serde_json::json;
 
 use super::auth::ApiKeys;
 use super::error::ServeError;
-use super::openapi;
 use super::service::{Call, CompletionRequest, Limits, RequestOptions, Service};
+use super::{oip, openapi};
 use crate::cloud::Point;
 use crate::io::{Format, ReadLimits};
 
@@ -50,11 +50,13 @@ pub fn router(state: AppState, with_metrics: bool) -> Router {
         .route("/v1/models/{name}/complete", post(complete_named))
         .route("/v1/models", get(list_models))
         .route("/v1/models/{name}", get(model_info))
+        .merge(oip::routes())
         .route_layer(middleware::from_fn_with_state(state.clone(), require_key));
     let mut open = Router::new()
         .route("/healthz", get(healthz))
         .route("/readyz", get(readyz))
-        .route("/openapi.json", get(openapi_json));
+        .route("/openapi.json", get(openapi_json))
+        .merge(oip::health_routes());
     if with_metrics {
         open = open.route("/metrics", get(metrics));
     }
@@ -79,7 +81,7 @@ async fn request_id(mut req: Request, next: Next) -> Response {
         .get(&REQUEST_ID)
         .and_then(|v| v.to_str().ok())
         .filter(|v| !v.is_empty() && v.len() <= 128)
-        .map_or_else(new_request_id, str::to_string);
+        .map_or_else(super::new_request_id, str::to_string);
     req.extensions_mut().insert(RequestId(id.clone()));
     let span = tracing::info_span!("request", request_id = %id, method = %req.method(), path = %req.uri().path());
     let mut response = tracing::Instrument::instrument(next.run(req), span).await;
@@ -87,11 +89,6 @@ async fn request_id(mut req: Request, next: Next) -> Response {
         response.headers_mut().insert(REQUEST_ID, v);
     }
     response
-}
-
-/// A random 128-bit request id in hex.
-fn new_request_id() -> String {
-    format!("{:032x}", rand::random::<u128>())
 }
 
 /// Refuses the request with 401 when keys are configured and it carries none of them.
@@ -213,7 +210,7 @@ async fn complete(
 }
 
 /// The `X-Request-Timeout-Ms` header, if any.
-fn header_timeout(headers: &HeaderMap) -> Result<Option<Duration>, ServeError> {
+pub(super) fn header_timeout(headers: &HeaderMap) -> Result<Option<Duration>, ServeError> {
     headers
         .get(&TIMEOUT_HEADER)
         .map(|v| {

@@ -181,6 +181,7 @@ impl Service {
         max_concurrency: usize,
         default_timeout: Option<Duration>,
     ) -> Self {
+        metrics.ready.set(i64::from(!repo.is_empty()));
         Self {
             repo,
             metrics,
@@ -214,6 +215,7 @@ impl Service {
     /// Starts draining: readiness goes false and new work is refused with 503.
     pub fn drain(&self) {
         self.draining.store(true, Ordering::SeqCst);
+        self.metrics.ready.set(0);
     }
 
     /// Runs one completion: `parse` turns the body into a request on the blocking pool.

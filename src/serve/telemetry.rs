@@ -40,6 +40,10 @@ pub struct Metrics {
     pub batch_size: HistogramVec,
     /// Requests waiting in each model's queue.
     pub queue_depth: IntGaugeVec,
+    /// Capacity of each model's queue (`max_queue`), so alerts need no hard-coded threshold.
+    pub queue_capacity: IntGaugeVec,
+    /// 1 while ready (models loaded, not draining), else 0.
+    pub ready: IntGauge,
     /// Requests being handled.
     pub inflight: IntGauge,
     /// Points received (`in`) and returned (`out`).
@@ -150,6 +154,14 @@ impl Metrics {
             Opts::new("aranet_queue_depth", "Requests waiting in the batch queue."),
             &["model"],
         )?;
+        let queue_capacity = IntGaugeVec::new(
+            Opts::new(
+                "aranet_queue_capacity",
+                "Capacity of the batch queue (max_queue).",
+            ),
+            &["model"],
+        )?;
+        let ready = IntGauge::new("aranet_ready", "1 while the server is ready, else 0.")?;
         let inflight = IntGauge::new("aranet_inflight_requests", "Requests being handled.")?;
         let model_info = IntGaugeVec::new(
             Opts::new("aranet_model_info", "Loaded models (value 1)."),
@@ -158,6 +170,8 @@ impl Metrics {
         registry.register(Box::new(requests.clone()))?;
         registry.register(Box::new(points.clone()))?;
         registry.register(Box::new(queue_depth.clone()))?;
+        registry.register(Box::new(queue_capacity.clone()))?;
+        registry.register(Box::new(ready.clone()))?;
         registry.register(Box::new(inflight.clone()))?;
         registry.register(Box::new(model_info.clone()))?;
         registry.register(Box::new(
@@ -173,6 +187,8 @@ impl Metrics {
             postprocess_duration,
             batch_size,
             queue_depth,
+            queue_capacity,
+            ready,
             inflight,
             points,
             quality,

@@ -55,6 +55,8 @@ pub struct Server {
     child: Child,
     /// `http://127.0.0.1:PORT`.
     pub base: String,
+    /// `http://127.0.0.1:PORT` of the gRPC listener.
+    pub grpc: String,
     /// Where its logs go.
     pub log: PathBuf,
     _logdir: tempfile::TempDir,
@@ -89,6 +91,7 @@ impl Server {
         };
         Server {
             base: format!("http://{}", v["http"].as_str().unwrap()),
+            grpc: format!("http://{}", v["grpc"].as_str().unwrap()),
             child,
             log,
             _logdir: logdir,
