@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The test command of the README: builds the Python reference venv if needed, then runs
-# every Rust test (unit, integration, doc) against it. Safe to run repeatedly.
+# The test command of the README: builds the Python reference venvs if needed, then runs
+# every Rust test (unit, integration, doc) against them. Safe to run repeatedly.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -14,6 +14,11 @@ if [ ! -x "$venv/bin/python" ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; 
   echo "$want" >"$stamp"
 fi
 export ARANET_PYTHON="$PWD/$venv/bin/python"
+
+# PyTorch (parity tests, benchmarks) lives in a cache venv outside the clone: its PyPI wheel is
+# the CUDA build, about 5 GB, installed once per machine.
+ARANET_TORCH_PYTHON=$(tests/python/torch-venv.sh)
+export ARANET_TORCH_PYTHON
 
 cargo test --workspace --all-targets "$@"
 cargo test --workspace --doc

@@ -3,6 +3,7 @@
 
 mod complete;
 mod convert;
+mod import;
 mod inspect;
 mod metrics;
 mod serve;
@@ -28,6 +29,8 @@ enum Command {
     Inspect(inspect::Args),
     /// Convert a cloud file from one format to another.
     Convert(convert::Args),
+    /// Import PyTorch weights (.pt/.pth state dict or .safetensors) into a model directory.
+    Import(import::Args),
     /// Complete one partial scan offline with the service's pipeline.
     Complete(complete::Args),
     /// Serve the models of a repository over REST (and gRPC).
@@ -43,6 +46,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Convert(args) => convert::run(args),
         Command::Serve(args) => serve::run(args),
         Command::Complete(args) => complete::run(args),
+        Command::Import(args) => import::run(args),
     }
 }
 

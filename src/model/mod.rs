@@ -10,6 +10,7 @@
 mod completer;
 mod discriminator;
 mod generator;
+mod import;
 mod inventory;
 mod layers;
 pub mod package;
@@ -31,6 +32,7 @@ pub use discriminator::{DiscriminatorConfig, LocalDiscriminator};
 pub use generator::{
     Convlayer, Generator, GeneratorConfig, GeneratorOutput, Latentfeature, OutputMode, Refinement,
 };
+pub use import::{ImportError, ImportReport, WeightFormat, import_weights};
 pub use inventory::{Inventory, TensorInfo, TensorKind};
 pub use layers::ChannelAttention;
 pub use pcn::{Pcn, PcnConfig, PcnOutput};

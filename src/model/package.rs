@@ -1,7 +1,8 @@
 //! Model directories: `model.toml` (name, architecture and its configuration, input size and
 //! mode, output mode, version, training-data hash, calibration) beside the weights as a Burn
 //! record. [`ModelPackage::load`] turns one into a ready [`Completer`]; [`write_seeded`] makes
-//! one with reproducible random weights (tests, demos, a first deployment check).
+//! one with reproducible random weights (tests, demos, a first deployment check);
+//! [`write_imported`] makes one from PyTorch weights (`aranet import`).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -11,8 +12,9 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use super::{
-    Arch, Completer, DiscriminatorConfig, GeneratorCompleter, GeneratorConfig, ModelError,
-    OutputMode, PcnCompleter, PcnConfig, init_seeded, load_weights, save_weights,
+    Arch, Completer, DiscriminatorConfig, GeneratorCompleter, GeneratorConfig, ImportError,
+    ImportReport, ModelError, OutputMode, PcnCompleter, PcnConfig, import_weights, init_seeded,
+    load_weights, save_weights,
 };
 
 /// File name of the manifest inside a model directory.
@@ -119,6 +121,9 @@ pub enum PackageError {
     /// The model could not be built or its weights loaded.
     #[error(transparent)]
     Model(#[from] ModelError),
+    /// PyTorch weights could not be imported.
+    #[error(transparent)]
+    Import(#[from] ImportError),
 }
 
 /// A loaded model directory.
@@ -230,6 +235,21 @@ impl ModelPackage {
     }
 }
 
+/// Creates `dir` (and its parents).
+fn create_dir(dir: &Path) -> Result<(), PackageError> {
+    std::fs::create_dir_all(dir).map_err(|source| PackageError::File {
+        path: dir.to_path_buf(),
+        source,
+    })
+}
+
+/// Writes `dir/model.toml`.
+fn write_manifest(dir: &Path, manifest: &Manifest) -> Result<(), PackageError> {
+    let text = toml::to_string(manifest).map_err(|e| PackageError::Manifest(e.to_string()))?;
+    let path = dir.join(MANIFEST);
+    std::fs::write(&path, text).map_err(|source| PackageError::File { path, source })
+}
+
 /// Writes a model directory for `manifest` into `dir` with weights drawn from `seed`
 /// (and a seeded discriminator when the manifest names one).
 pub fn write_seeded(
@@ -238,10 +258,7 @@ pub fn write_seeded(
     seed: u64,
     device: &Device,
 ) -> Result<(), PackageError> {
-    std::fs::create_dir_all(dir).map_err(|source| PackageError::File {
-        path: dir.to_path_buf(),
-        source,
-    })?;
+    create_dir(dir)?;
     let weights = dir.join(&manifest.weights);
     match manifest.generator_config()? {
         Some(config) => save_weights(&init_seeded(device, seed, |d| config.init(d))?, &weights)?,
@@ -256,7 +273,53 @@ pub fn write_seeded(
         })?;
         save_weights(&d, &dir.join(file))?;
     }
-    let text = toml::to_string(manifest).map_err(|e| PackageError::Manifest(e.to_string()))?;
-    let path = dir.join(MANIFEST);
-    std::fs::write(&path, text).map_err(|source| PackageError::File { path, source })
+    write_manifest(dir, manifest)
+}
+
+/// Writes a model directory for `manifest` into `dir` with PyTorch weights: `weights` (a
+/// state dict or safetensors file of the manifest's architecture) and, when the manifest names
+/// a discriminator file, `discriminator` (PF-Net's local discriminator). The weights are
+/// checked tensor by tensor on import and stored as burnpack; returns what each import did.
+pub fn write_imported(
+    dir: &Path,
+    manifest: &Manifest,
+    weights: &Path,
+    discriminator: Option<&Path>,
+    device: &Device,
+) -> Result<Vec<ImportReport>, PackageError> {
+    if discriminator.is_some() != manifest.discriminator.is_some() {
+        return Err(PackageError::Manifest(
+            "a discriminator source needs a discriminator file in the manifest, and back".into(),
+        ));
+    }
+    let arch = manifest.arch()?;
+    let target = dir.join(&manifest.weights);
+    // Every import is checked before anything is written.
+    let mut reports = Vec::new();
+    let mut saves: Vec<Box<dyn FnOnce() -> Result<(), ModelError>>> = Vec::new();
+    match manifest.generator_config()? {
+        Some(config) => {
+            let (g, report) = import_weights(config.init(device)?, weights, arch)?;
+            reports.push(report);
+            saves.push(Box::new(move || save_weights(&g, &target)));
+        }
+        None => {
+            let (p, report) = import_weights(PcnConfig::new().init(device)?, weights, arch)?;
+            reports.push(report);
+            saves.push(Box::new(move || save_weights(&p, &target)));
+        }
+    }
+    if let (Some(source), Some(file)) = (discriminator, &manifest.discriminator) {
+        let d = DiscriminatorConfig::new().init(device)?;
+        let (d, report) = import_weights(d, source, Arch::PfNetDiscriminator)?;
+        reports.push(report);
+        let target = dir.join(file);
+        saves.push(Box::new(move || save_weights(&d, &target)));
+    }
+    create_dir(dir)?;
+    for save in saves {
+        save()?;
+    }
+    write_manifest(dir, manifest)?;
+    Ok(reports)
 }

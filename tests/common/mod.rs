@@ -20,6 +20,32 @@ pub fn python() -> Command {
     Command::new(exe)
 }
 
+/// The Python interpreter of the PyTorch venv (`tests/python/torch-requirements.txt`).
+///
+/// `ARANET_TORCH_PYTHON` wins (tests/run.sh sets it from `tests/python/torch-venv.sh`);
+/// otherwise the venv's default place, `$ARANET_TORCH_VENV` or `~/.cache/aranet-torch`.
+/// A missing interpreter fails the test: parity checks are never skipped silently.
+pub fn torch_python() -> Command {
+    let exe = std::env::var_os("ARANET_TORCH_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            std::env::var_os("ARANET_TORCH_VENV")
+                .map(PathBuf::from)
+                .or_else(|| {
+                    std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache/aranet-torch"))
+                })
+                .unwrap_or_default()
+                .join("bin/python")
+        });
+    assert!(
+        exe.exists(),
+        "PyTorch Python not found at {} — run tests/run.sh (it builds the venv with \
+         tests/python/torch-venv.sh) or set ARANET_TORCH_PYTHON",
+        exe.display()
+    );
+    Command::new(exe)
+}
+
 /// Path of a script in `tests/python/`.
 pub fn python_script(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
