@@ -34,7 +34,7 @@ enum Command {
     /// Complete one partial scan offline with the service's pipeline.
     Complete(complete::Args),
     /// Serve the models of a repository over REST (and gRPC).
-    Serve(serve::Args),
+    Serve(Box<serve::Args>),
 }
 
 /// Runs the parsed command.
@@ -44,7 +44,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Metrics(args) => metrics::run(args),
         Command::Inspect(args) => inspect::run(args),
         Command::Convert(args) => convert::run(args),
-        Command::Serve(args) => serve::run(args),
+        Command::Serve(args) => serve::run(*args),
         Command::Complete(args) => complete::run(args),
         Command::Import(args) => import::run(args),
     }
