@@ -369,3 +369,59 @@ fn the_stream_assembles_chunked_scans_and_answers_each_as_soon_as_it_is_done() {
         );
     });
 }
+
+#[test]
+fn sigterm_finishes_accepted_grpc_work_and_refuses_new_work_with_unavailable() {
+    use tonic_health::pb::HealthCheckRequest;
+    use tonic_health::pb::health_check_response::ServingStatus;
+    let repo = repository();
+    let mut server = Server::start(
+        repo.path(),
+        &[
+            "--max-batch",
+            "8",
+            "--max-queue-delay-ms",
+            "1500",
+            "--shutdown-grace-s",
+            "20",
+        ],
+        &[],
+    );
+    runtime().block_on(async {
+        let c = connect(&server).await;
+        let accepted: Vec<_> = (0..4)
+            .map(|_| {
+                let mut c = c.clone();
+                tokio::spawn(async move { c.complete(request(&scan())).await.map(|_| ()) })
+            })
+            .collect();
+        // Let them reach the queue, where they wait for their batch to fill, then signal.
+        tokio::time::sleep(Duration::from_millis(400)).await;
+        server.terminate();
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        let refused = c.clone().complete(request(&scan())).await.unwrap_err();
+        assert_eq!(refused.code(), Code::Unavailable, "{refused:?}");
+        let channel = Channel::from_shared(server.grpc.clone())
+            .unwrap()
+            .connect()
+            .await;
+        if let Ok(channel) = channel {
+            let status = tonic_health::pb::health_client::HealthClient::new(channel)
+                .check(HealthCheckRequest {
+                    service: String::new(),
+                })
+                .await
+                .map(|r| r.into_inner().status);
+            assert_ne!(status.ok(), Some(ServingStatus::Serving as i32));
+        }
+        for handle in accepted {
+            handle.await.unwrap().expect("accepted work is answered");
+        }
+    });
+    assert_eq!(
+        server.wait(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        server.logs()
+    );
+}

@@ -458,6 +458,28 @@ fn a_full_queue_answers_429_with_retry_after_and_concurrent_load_batches() {
 }
 
 #[test]
+fn http2_with_prior_knowledge_is_served_too() {
+    let repo = repository();
+    let server = Server::start(repo.path(), &[], &[]);
+    let h2 = reqwest::blocking::Client::builder()
+        .http2_prior_knowledge()
+        .timeout(Duration::from_secs(60))
+        .build()
+        .unwrap();
+    let r = h2
+        .post(server.url("/v1/complete"))
+        .json(&json!({ "points": scan() }))
+        .send()
+        .unwrap();
+    assert_eq!(r.version(), reqwest::Version::HTTP_2);
+    assert_eq!(r.status(), StatusCode::OK);
+    let v: Value = r.json().unwrap();
+    assert_eq!(v["predicted"].as_array().unwrap().len(), 512);
+    let r = client().get(server.url("/healthz")).send().unwrap();
+    assert_eq!(r.version(), reqwest::Version::HTTP_11);
+}
+
+#[test]
 fn sigterm_drains_accepted_work_refuses_new_work_and_exits_zero() {
     let repo = repository();
     let mut server = Server::start(
