@@ -127,7 +127,7 @@ pub fn call_of(metadata: &MetadataMap, model: &str) -> Call {
 
 /// Decodes packed f32le triplets.
 pub fn decode_points(bytes: &[u8], what: &str) -> Result<Vec<Point>, ServeError> {
-    if bytes.len() % 12 != 0 {
+    if !bytes.len().is_multiple_of(12) {
         return Err(ServeError::InvalidArgument(format!(
             "{what}: {} bytes is not a whole number of f32le x, y, z triplets",
             bytes.len()

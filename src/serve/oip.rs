@@ -91,6 +91,17 @@ struct Output {
     data: Data,
 }
 
+/// A decoded input tensor.
+struct InputTensor {
+    name: String,
+    datatype: String,
+    shape: Vec<i64>,
+    values: Vec<f32>,
+}
+
+/// Name, datatype and shape of a tensor in model metadata.
+type TensorSpec = (&'static str, &'static str, Vec<i64>);
+
 /// The input tensors a model reads: (name, required).
 const INPUTS: [(&str, bool); 2] = [("points", true), ("reference", false)];
 /// The output tensors a model answers, with their datatype.
@@ -142,7 +153,7 @@ fn points_of(
 
 /// f32 values from raw little-endian bytes.
 fn f32_of_raw(name: &str, raw: &[u8]) -> Result<Vec<f32>, ServeError> {
-    if raw.len() % 4 != 0 {
+    if !raw.len().is_multiple_of(4) {
         return Err(invalid(format!(
             "input `{name}`: {} raw bytes is not a whole number of FP32",
             raw.len()
@@ -218,7 +229,7 @@ impl Param {
 
 /// A completion request from decoded input tensors: (name, datatype, shape, values).
 fn request_of(
-    inputs: Vec<(String, String, Vec<i64>, Vec<f32>)>,
+    inputs: Vec<InputTensor>,
     params: &HashMap<String, Param>,
 ) -> Result<CompletionRequest, ServeError> {
     let mut request = CompletionRequest {
@@ -226,8 +237,14 @@ fn request_of(
         ..Default::default()
     };
     let mut seen_points = false;
-    for (name, datatype, shape, data) in inputs {
-        let points = points_of(&name, &datatype, &shape, data)?;
+    for InputTensor {
+        name,
+        datatype,
+        shape,
+        values,
+    } in inputs
+    {
+        let points = points_of(&name, &datatype, &shape, values)?;
         match name.as_str() {
             "points" if !seen_points => {
                 request.points = points;
@@ -292,10 +309,7 @@ fn outputs_of(c: Completion, requested: &[String]) -> Result<Vec<Output>, ServeE
 }
 
 /// Tensor metadata of a model, as (name, datatype, shape).
-fn tensor_metadata() -> (
-    Vec<(&'static str, &'static str, Vec<i64>)>,
-    Vec<(&'static str, &'static str, Vec<i64>)>,
-) {
+fn tensor_metadata() -> (Vec<TensorSpec>, Vec<TensorSpec>) {
     let inputs = INPUTS
         .iter()
         .map(|(n, _)| (*n, "FP32", vec![-1, 3]))
@@ -392,7 +406,7 @@ async fn server_metadata() -> Json<Value> {
 
 fn model_metadata_json(entry: &ModelEntry) -> Value {
     let (inputs, outputs) = tensor_metadata();
-    let t = |v: Vec<(&str, &str, Vec<i64>)>| -> Vec<Value> {
+    let t = |v: Vec<TensorSpec>| -> Vec<Value> {
         v.into_iter()
             .map(|(n, d, s)| json!({"name": n, "datatype": d, "shape": s}))
             .collect()
@@ -501,7 +515,7 @@ fn flatten_numbers(v: &Value, out: &mut Vec<f32>) -> Result<(), ServeError> {
 /// The parsed REST body: the JSON part, then the binary blobs.
 struct ParsedRest {
     request: RestRequest,
-    inputs: Vec<(String, String, Vec<i64>, Vec<f32>)>,
+    inputs: Vec<InputTensor>,
 }
 
 /// Parses a REST inference body (JSON, or JSON + binary tensors).
@@ -547,12 +561,12 @@ fn parse_rest(body: &[u8], header_length: Option<usize>) -> Result<ParsedRest, S
                 values
             }
         };
-        inputs.push((
-            input.name.clone(),
-            input.datatype.clone(),
-            input.shape.clone(),
+        inputs.push(InputTensor {
+            name: input.name.clone(),
+            datatype: input.datatype.clone(),
+            shape: input.shape.clone(),
             values,
-        ));
+        });
     }
     if !binary.is_empty() {
         return Err(invalid(format!(
@@ -737,7 +751,7 @@ impl Inference {
 fn grpc_inputs(
     inputs: Vec<pb::model_infer_request::InferInputTensor>,
     raw: Vec<Vec<u8>>,
-) -> Result<Vec<(String, String, Vec<i64>, Vec<f32>)>, ServeError> {
+) -> Result<Vec<InputTensor>, ServeError> {
     if !raw.is_empty() && raw.len() != inputs.len() {
         return Err(invalid(format!(
             "{} raw_input_contents for {} inputs",
@@ -753,7 +767,12 @@ fn grpc_inputs(
                 Some(bytes) => f32_of_raw(&t.name, &bytes)?,
                 None => t.contents.map(|c| c.fp32_contents).unwrap_or_default(),
             };
-            Ok((t.name, t.datatype, t.shape, values))
+            Ok(InputTensor {
+                name: t.name,
+                datatype: t.datatype,
+                shape: t.shape,
+                values,
+            })
         })
         .collect()
 }
@@ -805,7 +824,7 @@ impl pb::grpc_inference_service_server::GrpcInferenceService for Inference {
         let r = request.into_inner();
         let entry = model_at(&self.service, &r.name, Some(&r.version))?;
         let (inputs, outputs) = tensor_metadata();
-        let t = |v: Vec<(&str, &str, Vec<i64>)>| -> Vec<TensorMetadata> {
+        let t = |v: Vec<TensorSpec>| -> Vec<TensorMetadata> {
             v.into_iter()
                 .map(|(n, d, s)| TensorMetadata {
                     name: n.into(),
