@@ -458,6 +458,37 @@ fn a_full_queue_answers_429_with_retry_after_and_concurrent_load_batches() {
 }
 
 #[test]
+fn a_calibrated_model_answers_expected_gt_to_pre_and_the_start_logs_the_effective_config() {
+    let root = tempfile::tempdir().unwrap();
+    let mut manifest = tiny_manifest("cal", "2");
+    manifest.calibration = Some(aranet::model::package::Calibration {
+        gt_to_pre: 0.0012,
+        gt_to_pre_low: 0.0008,
+        gt_to_pre_high: 0.0019,
+        samples: 40,
+    });
+    add_model(root.path(), "cal", &manifest, 3);
+    let server = Server::start(root.path(), &["--max-batch", "3"], &[]);
+    let v: Value = client()
+        .post(server.url("/v1/complete"))
+        .json(&json!({ "points": scan() }))
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
+    let expected = &v["quality"]["expected_gt_to_pre"];
+    assert_eq!(expected["value"], 0.0012, "{v}");
+    assert_eq!(expected["low"], 0.0008);
+    assert_eq!(expected["high"], 0.0019);
+    let logs = server.logs();
+    let line = logs
+        .lines()
+        .find(|l| l.contains("effective configuration"))
+        .unwrap_or_else(|| panic!("no effective configuration in the log:\n{logs}"));
+    assert!(line.contains("\"max_batch\":3"), "{line}");
+}
+
+#[test]
 fn http2_with_prior_knowledge_is_served_too() {
     let repo = repository();
     let server = Server::start(repo.path(), &[], &[]);

@@ -7,6 +7,7 @@
 //! request count, and only loopback targets are accepted.
 
 pub mod endpoint;
+pub mod grpc;
 pub mod payload;
 pub mod plot;
 pub mod report;

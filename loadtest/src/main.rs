@@ -1,8 +1,9 @@
-//! `aranet-loadtest`: open-loop REST load against a loopback aranet server, one step per
-//! rate, reported as JSON, Markdown and a latency-vs-rate PNG.
+//! `aranet-loadtest`: open-loop REST or gRPC load against a loopback aranet server, one step
+//! per rate, reported as JSON, Markdown and a latency-vs-rate PNG.
 
 use anyhow::Context;
 use aranet_loadtest::endpoint::Endpoint;
+use aranet_loadtest::grpc::GrpcTarget;
 use aranet_loadtest::payload::{Encoding, Payload};
 use aranet_loadtest::report::{Report, StepSummary};
 use aranet_loadtest::rest::RestTarget;
@@ -16,10 +17,17 @@ use std::time::Duration;
 #[derive(Debug, Parser)]
 #[command(version)]
 struct Cli {
-    /// Server base URL; must resolve to 127.0.0.0/8 or ::1.
+    /// Server base URL (the HTTP port for REST, the gRPC port for gRPC); must resolve to
+    /// 127.0.0.0/8 or ::1.
     #[arg(long, default_value = "http://127.0.0.1:8080")]
     target: String,
-    /// Request path.
+    /// `rest` (POST to --path) or `grpc` (aranet.v1.CompletionService/Complete).
+    #[arg(long, value_enum, default_value_t = Protocol::Rest)]
+    protocol: Protocol,
+    /// gRPC: the model to ask for (empty: the server's default).
+    #[arg(long, default_value = "")]
+    model: String,
+    /// REST request path.
     #[arg(long, default_value = "/v1/complete")]
     path: String,
     /// Arrival rates in requests/s, one step each, in order (e.g. 5,10,20,40).
@@ -54,6 +62,15 @@ struct Cli {
     out: PathBuf,
 }
 
+/// `--protocol` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Protocol {
+    /// HTTP/1.1 POST of the body.
+    Rest,
+    /// gRPC unary Complete with the points as f32le bytes.
+    Grpc,
+}
+
 /// `--encoding` values.
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum Wire {
@@ -74,21 +91,43 @@ async fn main() -> anyhow::Result<()> {
         Duration::from_millis(cli.timeout_ms),
         cli.max_inflight,
     )?;
+    // gRPC carries raw f32le points whatever --encoding says.
+    let encoding = match (cli.protocol, cli.encoding) {
+        (Protocol::Grpc, _) | (_, Wire::F32le) => Encoding::F32le,
+        (Protocol::Rest, Wire::Json) => Encoding::Json,
+    };
     let payload = match (&cli.body, &cli.content_type) {
         (Some(path), Some(ct)) => Payload::from_file(path, ct)?,
-        _ => Payload::synthetic(
-            cli.points,
-            match cli.encoding {
-                Wire::Json => Encoding::Json,
-                Wire::F32le => Encoding::F32le,
-            },
-        ),
+        _ => Payload::synthetic(cli.points, encoding),
     };
     let (content_type, body_bytes) = (payload.content_type.clone(), payload.body.len());
-    let target = Arc::new(RestTarget::new(&endpoint, &cli.path, payload)?);
-    let steps = run_steps(target, &cli.rates, limits).await?;
+    let (steps, target) = match cli.protocol {
+        Protocol::Rest => {
+            let target = Arc::new(RestTarget::new(&endpoint, &cli.path, payload)?);
+            let steps = run_steps(target, &cli.rates, limits).await?;
+            (
+                steps,
+                format!("rest http://{}{}", endpoint.authority, cli.path),
+            )
+        }
+        Protocol::Grpc => {
+            anyhow::ensure!(
+                payload.content_type == "application/octet-stream",
+                "gRPC sends f32le points: give --body with --content-type application/octet-stream"
+            );
+            let target = Arc::new(GrpcTarget::new(&endpoint, &cli.model, payload.body)?);
+            let steps = run_steps(target, &cli.rates, limits).await?;
+            (
+                steps,
+                format!(
+                    "grpc http://{}/aranet.v1.CompletionService/Complete",
+                    endpoint.authority
+                ),
+            )
+        }
+    };
     let report = Report {
-        target: format!("rest http://{}{}", endpoint.authority, cli.path),
+        target,
         content_type,
         body_bytes,
         limits: limits.into(),

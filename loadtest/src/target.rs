@@ -1,9 +1,10 @@
 //! The system under test as the scheduler sees it: something that takes one request and
-//! says how it ended. REST implements it now; a gRPC target plugs in behind the same trait.
+//! says how it ended, over REST or gRPC.
 
 use std::future::Future;
 
-/// How one request ended: a protocol status code (`"200"`, `"429"`, …) or a client-side
+/// How one request ended: a protocol status code (`"200"`, `"429"`, `"RESOURCE_EXHAUSTED"`, …)
+/// or a client-side
 /// failure (`"connect"`, `"transport"`, `"timeout"`, `"client_saturated"`).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Outcome {
@@ -19,6 +20,14 @@ impl Outcome {
         Self {
             code: status.to_string(),
             ok: (200..300).contains(&status),
+        }
+    }
+
+    /// A gRPC answer by canonical status name; `OK` counts as success.
+    pub fn grpc(name: &str) -> Self {
+        Self {
+            code: name.to_string(),
+            ok: name == "OK",
         }
     }
 

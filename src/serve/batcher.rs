@@ -323,3 +323,130 @@ pub fn split(p: Predictions, n: usize) -> Result<Vec<ItemPrediction>, String> {
         })
         .collect())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::ModelError;
+
+    /// A completer that records the batches it is given; each input's single point comes back
+    /// as its prediction, so answers can be matched to requests.
+    struct Recording {
+        batches: Mutex<Vec<Vec<Point>>>,
+        delay: Duration,
+    }
+
+    impl Completer for Recording {
+        fn input_scales(&self) -> &[usize] {
+            &[1]
+        }
+
+        fn complete(&self, batch: &[MultiScaleCloud]) -> Result<Predictions, ModelError> {
+            std::thread::sleep(self.delay);
+            let ids: Vec<Point> = batch.iter().map(|c| c.scales[0][0]).collect();
+            self.batches.lock().unwrap().push(ids.clone());
+            Ok(Predictions {
+                fine: ids.iter().map(|&p| vec![p]).collect(),
+                coarse: ids.iter().map(|&p| vec![p]).collect(),
+                medium: None,
+                refined: None,
+                plausibility: None,
+            })
+        }
+    }
+
+    fn input(id: f32) -> MultiScaleCloud {
+        MultiScaleCloud {
+            scales: vec![vec![[id, 0.0, 0.0]]],
+        }
+    }
+
+    fn batcher(policy: BatchPolicy, delay: Duration) -> (Batcher, Arc<Recording>) {
+        let completer = Arc::new(Recording {
+            batches: Mutex::new(Vec::new()),
+            delay,
+        });
+        let b = Batcher::start("m", completer.clone(), policy, Metrics::new().unwrap()).unwrap();
+        (b, completer)
+    }
+
+    fn policy(max_queue: usize, max_batch: usize, delay_ms: u64) -> BatchPolicy {
+        BatchPolicy {
+            max_queue,
+            max_batch,
+            max_queue_delay: Duration::from_millis(delay_ms),
+            workers: 1,
+        }
+    }
+
+    #[test]
+    fn requests_arriving_within_the_delay_share_a_batch_of_at_most_max_batch() {
+        let (b, rec) = batcher(policy(16, 4, 200), Duration::ZERO);
+        let rxs: Vec<_> = (0..6)
+            .map(|i| b.submit(input(i as f32), None).unwrap())
+            .collect();
+        let answers: Vec<Inferred> = rxs
+            .into_iter()
+            .map(|rx| rx.blocking_recv().unwrap().unwrap())
+            .collect();
+        for (i, a) in answers.iter().enumerate() {
+            assert_eq!(
+                a.prediction.fine,
+                vec![[i as f32, 0.0, 0.0]],
+                "answers match requests"
+            );
+        }
+        let batches = rec.batches.lock().unwrap().clone();
+        assert_eq!(batches.iter().map(Vec::len).collect::<Vec<_>>(), [4, 2]);
+        assert_eq!(answers[0].batch_size, 4);
+        assert_eq!(answers[5].batch_size, 2);
+    }
+
+    #[test]
+    fn gone_callers_and_expired_deadlines_never_reach_the_model() {
+        let (b, rec) = batcher(policy(16, 8, 150), Duration::ZERO);
+        let kept = b.submit(input(1.0), None).unwrap();
+        let gone = b.submit(input(2.0), None).unwrap();
+        drop(gone);
+        let expired = b
+            .submit(input(3.0), Some(Instant::now() + Duration::from_millis(10)))
+            .unwrap();
+        let in_time = b
+            .submit(input(4.0), Some(Instant::now() + Duration::from_secs(30)))
+            .unwrap();
+        assert!(kept.blocking_recv().unwrap().is_ok());
+        assert!(in_time.blocking_recv().unwrap().is_ok());
+        let err = expired.blocking_recv().unwrap().unwrap_err();
+        assert!(matches!(err, ServeError::DeadlineExceeded(_)), "{err}");
+        let batches = rec.batches.lock().unwrap().clone();
+        assert_eq!(batches, vec![vec![[1.0, 0.0, 0.0], [4.0, 0.0, 0.0]]]);
+    }
+
+    #[test]
+    fn a_full_queue_refuses_with_overloaded_and_a_closed_one_with_unavailable() {
+        let (b, _rec) = batcher(policy(2, 1, 0), Duration::from_millis(300));
+        let first = b.submit(input(0.0), None).unwrap();
+        // Wait until the worker holds the first job, so the queue itself is empty again.
+        let until = Instant::now() + Duration::from_secs(5);
+        while b.depth() > 0 && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let queued: Vec<_> = (1..3)
+            .map(|i| b.submit(input(i as f32), None).unwrap())
+            .collect();
+        let refused = b.submit(input(9.0), None).unwrap_err();
+        assert!(
+            matches!(refused, ServeError::Overloaded { .. }),
+            "{refused}"
+        );
+        b.close();
+        let closed = b.submit(input(10.0), None).unwrap_err();
+        assert!(matches!(closed, ServeError::Unavailable(_)), "{closed}");
+        // Closing still answers everything already accepted.
+        assert!(first.blocking_recv().unwrap().is_ok());
+        for rx in queued {
+            assert!(rx.blocking_recv().unwrap().is_ok());
+        }
+        b.join();
+    }
+}
