@@ -9,3 +9,4 @@ pub mod metrics;
 pub mod model;
 pub mod serve;
 pub mod synth;
+pub mod train;

@@ -3,10 +3,12 @@
 
 mod complete;
 mod convert;
+mod eval;
 mod inspect;
 mod metrics;
 mod serve;
 mod synth;
+mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -32,6 +34,10 @@ enum Command {
     Complete(complete::Args),
     /// Serve the models of a repository over REST (and gRPC).
     Serve(serve::Args),
+    /// Train a completion model on a synthetic dataset (PF-Net's protocol).
+    Train(train::Args),
+    /// Evaluate a model: Table 1 per family, resilience, the paper's criteria.
+    Eval(eval::Args),
 }
 
 /// Runs the parsed command.
@@ -43,6 +49,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Convert(args) => convert::run(args),
         Command::Serve(args) => serve::run(args),
         Command::Complete(args) => complete::run(args),
+        Command::Train(args) => train::run(args),
+        Command::Eval(args) => eval::run(args),
     }
 }
 

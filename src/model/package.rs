@@ -93,6 +93,9 @@ pub struct Manifest {
     /// Generator configuration replacing the architecture's preset (custom widths, scales).
     #[serde(default)]
     pub generator: Option<GeneratorConfig>,
+    /// PCN configuration replacing PCN's published sizes.
+    #[serde(default)]
+    pub pcn: Option<PcnConfig>,
     /// Held-out calibration.
     #[serde(default)]
     pub calibration: Option<Calibration>,
@@ -179,12 +182,17 @@ impl Manifest {
 }
 
 impl Manifest {
+    /// The PCN configuration (the manifest's own, else PCN's published sizes).
+    pub fn pcn_config(&self) -> PcnConfig {
+        self.pcn.clone().unwrap_or_else(PcnConfig::new)
+    }
+
     /// Points the model predicts per scan.
     pub fn output_points(&self) -> Result<usize, PackageError> {
         Ok(match self.generator_config()? {
             Some(c) => c.fine_points,
             None => {
-                let c = PcnConfig::new();
+                let c = self.pcn_config();
                 c.num_coarse * c.grid_size * c.grid_size
             }
         })
@@ -214,7 +222,7 @@ impl ModelPackage {
                 ))
             }
             None => {
-                let pcn = load_weights(PcnConfig::new().init(device)?, &weights)?;
+                let pcn = load_weights(manifest.pcn_config().init(device)?, &weights)?;
                 Arc::new(PcnCompleter::new(
                     pcn,
                     manifest.input_points,
@@ -246,7 +254,7 @@ pub fn write_seeded(
     match manifest.generator_config()? {
         Some(config) => save_weights(&init_seeded(device, seed, |d| config.init(d))?, &weights)?,
         None => save_weights(
-            &init_seeded(device, seed, |d| PcnConfig::new().init(d))?,
+            &init_seeded(device, seed, |d| manifest.pcn_config().init(d))?,
             &weights,
         )?,
     }

@@ -32,6 +32,7 @@ pub fn tiny_manifest(name: &str, version: &str) -> Manifest {
             refinement_channels: Some(vec![8, 16]),
             ..GeneratorConfig::aranet_compact(OutputMode::MissingRegion)
         }),
+        pcn: None,
         calibration: None,
     }
 }

@@ -1,0 +1,163 @@
+//! `aranet train`: trains a completion model on an `aranet synth` dataset with PF-Net's
+//! protocol (PCN's for `pcn`), writing a loadable model directory, checkpoints, a JSONL log
+//! and a loss curve into `--out` (see docs/training.md).
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::{Context, bail};
+use aranet::model::package::PackageOutput;
+use aranet::model::{Arch, GeneratorConfig, PcnConfig};
+use aranet::train::{TrainConfig, Trainer};
+use serde::Deserialize;
+
+/// Arguments of `aranet train`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Architecture: aranet-compact, aranet-full, pfnet or pcn (not needed with --resume).
+    #[arg(long)]
+    arch: Option<String>,
+    /// Dataset directory written by `aranet synth`.
+    #[arg(long)]
+    data: PathBuf,
+    /// Output directory: model.toml + weights, checkpoint/, train_log.jsonl, loss.png.
+    #[arg(long)]
+    out: PathBuf,
+    /// Total epochs.
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Batch size.
+    #[arg(long, default_value_t = 8)]
+    batch: usize,
+    /// Seed of the initial weights and the epoch orders.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Continue the run checkpointed in --out exactly (its stored settings are used; --epochs
+    /// may extend it).
+    #[arg(long)]
+    resume: bool,
+    /// Initial learning rate.
+    #[arg(long, default_value_t = 1e-4)]
+    lr: f64,
+    /// Adam's L2 weight decay.
+    #[arg(long, default_value_t = 1e-3)]
+    weight_decay: f64,
+    /// TOML file with a `[generator]` table (a full GeneratorConfig) or a `[pcn]` table
+    /// (PcnConfig fields) replacing the architecture's sizes.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Predict the complete shape instead of the missing region (generators).
+    #[arg(long)]
+    complete: bool,
+    /// Train without the discriminator and its adversarial term.
+    #[arg(long)]
+    no_adversarial: bool,
+    /// Weight of the optional EMD term on the final level (0 = off).
+    #[arg(long, default_value_t = 0.0)]
+    emd_weight: f64,
+    /// Validation samples scored after each epoch.
+    #[arg(long, default_value_t = 64)]
+    val_samples: usize,
+    /// Stop (with a checkpoint) after this many steps of this invocation.
+    #[arg(long)]
+    max_steps: Option<u64>,
+}
+
+/// The `--config` file.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Overrides {
+    generator: Option<GeneratorConfig>,
+    pcn: Option<PcnConfig>,
+}
+
+fn config(args: &Args) -> anyhow::Result<TrainConfig> {
+    let Some(name) = &args.arch else {
+        bail!("--arch is required unless --resume is given");
+    };
+    let arch: Arch = name.parse()?;
+    let output = if args.complete {
+        PackageOutput::Complete
+    } else {
+        PackageOutput::MissingRegion
+    };
+    let mut c = TrainConfig::new(arch, output)?;
+    if let Some(path) = &args.config {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let o: Overrides =
+            toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        match (arch, o.generator, o.pcn) {
+            (Arch::Pcn, None, Some(p)) => c.pcn = Some(p),
+            (Arch::Pcn, Some(_), _) => bail!("{}: pcn takes a [pcn] table", path.display()),
+            (_, Some(g), None) => c.generator = Some(g),
+            (_, _, Some(_)) => bail!("{}: generators take a [generator] table", path.display()),
+            (_, None, None) => {}
+        }
+    }
+    c.epochs = args.epochs.unwrap_or(c.epochs);
+    c.batch = args.batch;
+    c.seed = args.seed;
+    c.lr = args.lr;
+    c.weight_decay = args.weight_decay;
+    c.adversarial &= !args.no_adversarial;
+    c.emd_weight = args.emd_weight;
+    c.val_samples = args.val_samples;
+    Ok(c)
+}
+
+/// Trains with a progress bar; Ctrl-C finishes the current step and checkpoints.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut trainer = if args.resume {
+        Trainer::resume(&args.data, &args.out, args.epochs)?
+    } else {
+        Trainer::new(config(&args)?, &args.data, &args.out)?
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+        eprintln!("aranet: stopping after this step (Ctrl-C again to abort)");
+    })?;
+    let per_epoch = trainer.batches_per_epoch() as u64;
+    let epochs = trainer.config().epochs as u64;
+    let bar = super::progress_bar(per_epoch * epochs, "train");
+    bar.set_position(trainer.progress().step.min(per_epoch * epochs));
+    let outcome = trainer.run(&stop, args.max_steps, |r| {
+        bar.set_position(r.progress.step);
+        bar.set_message(format!(
+            "epoch {}/{} loss {:.4} cd {:.5}",
+            r.progress.epoch + 1,
+            r.epochs,
+            r.losses.loss_g,
+            r.losses.cd_fine
+        ));
+    })?;
+    bar.finish_and_clear();
+    let p = outcome.progress;
+    if let Some(v) = outcome.validation {
+        println!(
+            "val after epoch {}: Gt→Pre {:.6}, Pre→Gt {:.6}, F@0.01 {:.3} ({} samples)",
+            p.epoch, v.gt_to_pre, v.pre_to_gt, v.f_score, v.samples
+        );
+    }
+    if outcome.interrupted {
+        bail!(
+            "stopped at epoch {} batch {} (step {}); checkpoint in {}; continue with --resume",
+            p.epoch,
+            p.batch,
+            p.step,
+            args.out.join("checkpoint").display()
+        );
+    }
+    println!(
+        "trained {} steps ({} epochs); model in {}",
+        p.step,
+        p.epoch,
+        args.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,301 @@
+//! `aranet train` and `aranet eval` end to end on tiny models and a tiny synthetic dataset:
+//! the loss falls, resume is exact, SIGINT leaves a loadable checkpoint, the reports have the
+//! right rows, and bad input fails with one line.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use aranet::model::MultiScaleCloud;
+use aranet::model::package::ModelPackage;
+use burn::tensor::Device;
+
+const TINY_ARANET: &str = r#"
+[generator]
+point_scales = [256, 128, 64]
+encoder_channels = [8, 8, 16, 16, 32, 32]
+attention_reduction = 2
+trunk_channels = [64, 32, 32]
+medium_channels = 8
+fine_channels = [16, 8]
+decoder_bn = true
+refinement_channels = [8, 16]
+coarse_points = 16
+medium_points = 32
+fine_points = 64
+"#;
+
+const TINY_PCN: &str = r#"
+[pcn]
+first_channels = [16, 32]
+second_channels = [32, 64]
+mlp_channels = [64]
+folding_channels = [32]
+num_coarse = 32
+grid_size = 2
+"#;
+
+fn aranet(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_aranet"))
+        .args(args)
+        .output()
+        .expect("run aranet")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = aranet(args);
+    assert!(
+        out.status.success(),
+        "aranet {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("utf-8")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+/// 20 parts of 256 points (16 train, 2 val, 2 test) and a tiny config file.
+fn fixture(dir: &Path, config: &str) -> (PathBuf, PathBuf) {
+    let data = dir.join("data");
+    ok(&[
+        "synth",
+        "--out",
+        s(&data),
+        "--per-family",
+        "10",
+        "--points",
+        "256",
+        "--families",
+        "i_beam,bracket",
+        "--corruptions",
+        "viewpoint_crop,fixture_occlusion,sparsity",
+        "--previews",
+        "0",
+        "--seed",
+        "5",
+    ]);
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(&cfg, config).unwrap();
+    (data, cfg)
+}
+
+fn log_lines(out: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(out.join("train_log.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+fn train_args<'a>(data: &'a Path, cfg: &'a Path, out: &'a Path, epochs: &'a str) -> Vec<&'a str> {
+    vec![
+        "train", "--arch", "aranet-compact", "--config", s(cfg), "--data", s(data), "--out",
+        s(out), "--epochs", epochs, "--batch", "4", "--seed", "3", "--lr", "1e-3",
+    ]
+}
+
+fn predict(model: &Path) -> Vec<[f32; 3]> {
+    let pkg = ModelPackage::load(model, &Device::flex()).expect("loadable model directory");
+    let scales = pkg
+        .completer
+        .input_scales()
+        .iter()
+        .map(|&n| {
+            (0..n)
+                .map(|i| {
+                    let t = i as f32 * 0.37;
+                    [t.sin() * 0.8, t.cos() * 0.6, (t * 0.3).sin() * 0.4]
+                })
+                .collect()
+        })
+        .collect();
+    pkg.completer
+        .complete(&[MultiScaleCloud { scales }])
+        .unwrap()
+        .fine
+        .remove(0)
+}
+
+#[test]
+fn loss_decreases_and_resume_is_exact() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, cfg) = fixture(dir.path(), TINY_ARANET);
+    let straight = dir.path().join("straight");
+    ok(&train_args(&data, &cfg, &straight, "6"));
+    for f in ["model.toml", "weights.bpk", "discriminator.bpk", "loss.png", "checkpoint/state.json"] {
+        assert!(straight.join(f).exists(), "{f} missing");
+    }
+    let log = log_lines(&straight);
+    let cd: Vec<(u64, f64)> = log
+        .iter()
+        .filter(|v| v["type"] == "step")
+        .map(|v| (v["epoch"].as_u64().unwrap(), v["losses"]["cd_fine"].as_f64().unwrap()))
+        .collect();
+    let mean = |e: u64| {
+        let v: Vec<f64> = cd.iter().filter(|c| c.0 == e).map(|c| c.1).collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    assert_eq!(cd.len(), 6 * 4);
+    assert!(mean(5) < 0.8 * mean(0), "CD did not fall: {} → {}", mean(0), mean(5));
+    assert_eq!(log.iter().filter(|v| v["type"] == "epoch").count(), 6);
+
+    let resumed = dir.path().join("resumed");
+    ok(&train_args(&data, &cfg, &resumed, "3"));
+    ok(&["train", "--resume", "--data", s(&data), "--out", s(&resumed), "--epochs", "6"]);
+    let a: Vec<_> = log.iter().map(|v| v["losses"].clone()).collect();
+    let b: Vec<_> = log_lines(&resumed).iter().map(|v| v["losses"].clone()).collect();
+    assert_eq!(a, b, "the resumed run's losses differ");
+    assert_eq!(predict(&straight), predict(&resumed));
+}
+
+#[test]
+fn sigint_leaves_a_loadable_checkpoint_that_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, cfg) = fixture(dir.path(), TINY_ARANET);
+    let out = dir.path().join("run");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_aranet"))
+        .args(train_args(&data, &cfg, &out, "100000"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while !out.join("train_log.jsonl").exists()
+        || std::fs::read_to_string(out.join("train_log.jsonl")).unwrap().lines().count() < 3
+    {
+        assert!(start.elapsed() < Duration::from_secs(60), "training did not start");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let result = child.wait_with_output().unwrap();
+    assert!(!result.status.success());
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(stderr.contains("--resume"), "{stderr}");
+    predict(&out);
+    let state: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(out.join("checkpoint/state.json")).unwrap(),
+    )
+    .unwrap();
+    let epoch = state["progress"]["epoch"].as_u64().unwrap();
+    let step = state["progress"]["step"].as_u64().unwrap();
+    assert!(step >= 3);
+    let next = (epoch + 1).to_string();
+    ok(&["train", "--resume", "--data", s(&data), "--out", s(&out), "--epochs", &next]);
+    let steps = log_lines(&out).iter().filter(|v| v["type"] == "step").count() as u64;
+    assert_eq!(steps, (epoch + 1) * 4);
+}
+
+#[test]
+fn eval_writes_table1_resilience_and_criteria() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, cfg) = fixture(dir.path(), TINY_ARANET);
+    let model = dir.path().join("model");
+    ok(&train_args(&data, &cfg, &model, "1"));
+    let out = dir.path().join("eval");
+    ok(&[
+        "eval", "--model", s(&model), "--data", s(&data), "--out", s(&out),
+        "--resilience-samples", "2",
+    ]);
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let families: Vec<&str> = report["table"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["family"].as_str().unwrap())
+        .collect();
+    assert_eq!(families, ["bracket", "i_beam", "all"]);
+    let cells = report["resilience"].as_array().unwrap();
+    assert_eq!(cells.len(), 25);
+    assert!(cells.iter().all(|c| c["samples"] == 2 && c["chamfer_l2"].as_f64().unwrap() > 0.0));
+    let names: Vec<&str> = report["criteria"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["cd_at_30_50", "latency", "degradation"]);
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for row in ["| i_beam |", "| occlusion |", "| combined |", "| latency |"] {
+        assert!(md.contains(row), "{row} missing from report.md");
+    }
+    assert!(out.join("figures/error_vs_missing_ratio.png").exists());
+    assert!(out.join("figures/i_beam.png").exists());
+}
+
+#[test]
+fn eval_on_a_shapenet_part_fixture_and_pcn_training() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, cfg) = fixture(dir.path(), TINY_PCN);
+    let model = dir.path().join("pcn");
+    ok(&[
+        "train", "--arch", "pcn", "--config", s(&cfg), "--data", s(&data), "--out", s(&model),
+        "--epochs", "1", "--batch", "4",
+    ]);
+    assert!(!predict(&model).is_empty());
+
+    let root = dir.path().join("shapenet");
+    std::fs::create_dir_all(root.join("train_test_split")).unwrap();
+    std::fs::write(
+        root.join("synsetoffset2category.txt"),
+        "Chair\t03001627\nAirplane\t02691156\n",
+    )
+    .unwrap();
+    let mut entries = Vec::new();
+    for (synset, ids) in [("02691156", ["a1", "a2"]), ("03001627", ["c1", "c2"])] {
+        std::fs::create_dir_all(root.join(synset).join("points")).unwrap();
+        for (k, id) in ids.iter().enumerate() {
+            let pts: String = (0..300)
+                .map(|i| {
+                    let t = i as f32 * 0.21 + k as f32;
+                    format!("{} {} {}\n", t.sin(), t.cos() * 0.5, (t * 0.7).sin() * 0.3)
+                })
+                .collect();
+            std::fs::write(root.join(synset).join("points").join(format!("{id}.pts")), pts).unwrap();
+            entries.push(format!("\"shape_data/{synset}/{id}\""));
+        }
+    }
+    std::fs::write(
+        root.join("train_test_split/shuffled_test_file_list.json"),
+        format!("[{}]", entries.join(",")),
+    )
+    .unwrap();
+    let aranet_model = dir.path().join("aranet");
+    std::fs::write(&cfg, TINY_ARANET).unwrap();
+    ok(&train_args(&data, &cfg, &aranet_model, "1"));
+    let out = dir.path().join("eval");
+    ok(&[
+        "eval", "--model", s(&aranet_model), "--dataset", "shapenet-part", "--root", s(&root),
+        "--out", s(&out),
+    ]);
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let rows = report["table"].as_array().unwrap();
+    let names: Vec<&str> = rows.iter().map(|r| r["family"].as_str().unwrap()).collect();
+    assert_eq!(names, ["Airplane", "Chair", "all"]);
+    assert_eq!(rows[2]["samples"], 4);
+}
+
+#[test]
+fn bad_input_fails_with_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nope");
+    for args in [
+        vec!["train", "--arch", "aranet-compact", "--data", s(&missing), "--out", s(dir.path())],
+        vec!["train", "--arch", "resnet", "--data", s(dir.path()), "--out", s(dir.path())],
+        vec!["train", "--resume", "--data", s(dir.path()), "--out", s(&missing)],
+        vec!["eval", "--model", s(&missing), "--data", s(dir.path()), "--out", s(dir.path())],
+    ] {
+        let out = aranet(&args);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(stderr.trim().lines().count(), 1, "{args:?}: {stderr}");
+        assert!(stderr.starts_with("aranet: "), "{stderr}");
+    }
+}
