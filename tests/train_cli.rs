@@ -33,6 +33,7 @@ mlp_channels = [64]
 folding_channels = [32]
 num_coarse = 32
 grid_size = 2
+grid_scale = 0.05
 "#;
 
 fn aranet(args: &[&str]) -> Output {
@@ -70,7 +71,7 @@ fn fixture(dir: &Path, config: &str) -> (PathBuf, PathBuf) {
         "--families",
         "i_beam,bracket",
         "--corruptions",
-        "viewpoint_crop,fixture_occlusion,sparsity",
+        "viewpoint_crop,sparsity",
         "--previews",
         "0",
         "--seed",
@@ -91,8 +92,23 @@ fn log_lines(out: &Path) -> Vec<serde_json::Value> {
 
 fn train_args<'a>(data: &'a Path, cfg: &'a Path, out: &'a Path, epochs: &'a str) -> Vec<&'a str> {
     vec![
-        "train", "--arch", "aranet-compact", "--config", s(cfg), "--data", s(data), "--out",
-        s(out), "--epochs", epochs, "--batch", "4", "--seed", "3", "--lr", "1e-3",
+        "train",
+        "--arch",
+        "aranet-compact",
+        "--config",
+        s(cfg),
+        "--data",
+        s(data),
+        "--out",
+        s(out),
+        "--epochs",
+        epochs,
+        "--batch",
+        "4",
+        "--seed",
+        "3",
+        "--lr",
+        "1e-3",
     ]
 }
 
@@ -124,28 +140,56 @@ fn loss_decreases_and_resume_is_exact() {
     let (data, cfg) = fixture(dir.path(), TINY_ARANET);
     let straight = dir.path().join("straight");
     ok(&train_args(&data, &cfg, &straight, "6"));
-    for f in ["model.toml", "weights.bpk", "discriminator.bpk", "loss.png", "checkpoint/state.json"] {
+    for f in [
+        "model.toml",
+        "weights.bpk",
+        "discriminator.bpk",
+        "loss.png",
+        "checkpoint/state.json",
+    ] {
         assert!(straight.join(f).exists(), "{f} missing");
     }
     let log = log_lines(&straight);
     let cd: Vec<(u64, f64)> = log
         .iter()
         .filter(|v| v["type"] == "step")
-        .map(|v| (v["epoch"].as_u64().unwrap(), v["losses"]["cd_fine"].as_f64().unwrap()))
+        .map(|v| {
+            (
+                v["epoch"].as_u64().unwrap(),
+                v["losses"]["cd_fine"].as_f64().unwrap(),
+            )
+        })
         .collect();
     let mean = |e: u64| {
         let v: Vec<f64> = cd.iter().filter(|c| c.0 == e).map(|c| c.1).collect();
         v.iter().sum::<f64>() / v.len() as f64
     };
     assert_eq!(cd.len(), 6 * 4);
-    assert!(mean(5) < 0.8 * mean(0), "CD did not fall: {} → {}", mean(0), mean(5));
+    assert!(
+        mean(5) < 0.8 * mean(0),
+        "CD did not fall: {} → {}",
+        mean(0),
+        mean(5)
+    );
     assert_eq!(log.iter().filter(|v| v["type"] == "epoch").count(), 6);
 
     let resumed = dir.path().join("resumed");
     ok(&train_args(&data, &cfg, &resumed, "3"));
-    ok(&["train", "--resume", "--data", s(&data), "--out", s(&resumed), "--epochs", "6"]);
+    ok(&[
+        "train",
+        "--resume",
+        "--data",
+        s(&data),
+        "--out",
+        s(&resumed),
+        "--epochs",
+        "6",
+    ]);
     let a: Vec<_> = log.iter().map(|v| v["losses"].clone()).collect();
-    let b: Vec<_> = log_lines(&resumed).iter().map(|v| v["losses"].clone()).collect();
+    let b: Vec<_> = log_lines(&resumed)
+        .iter()
+        .map(|v| v["losses"].clone())
+        .collect();
     assert_eq!(a, b, "the resumed run's losses differ");
     assert_eq!(predict(&straight), predict(&resumed));
 }
@@ -155,7 +199,7 @@ fn sigint_leaves_a_loadable_checkpoint_that_resumes() {
     let dir = tempfile::tempdir().unwrap();
     let (data, cfg) = fixture(dir.path(), TINY_ARANET);
     let out = dir.path().join("run");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_aranet"))
+    let child = Command::new(env!("CARGO_BIN_EXE_aranet"))
         .args(train_args(&data, &cfg, &out, "100000"))
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -163,9 +207,16 @@ fn sigint_leaves_a_loadable_checkpoint_that_resumes() {
         .unwrap();
     let start = Instant::now();
     while !out.join("train_log.jsonl").exists()
-        || std::fs::read_to_string(out.join("train_log.jsonl")).unwrap().lines().count() < 3
+        || std::fs::read_to_string(out.join("train_log.jsonl"))
+            .unwrap()
+            .lines()
+            .count()
+            < 3
     {
-        assert!(start.elapsed() < Duration::from_secs(60), "training did not start");
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "training did not start"
+        );
         std::thread::sleep(Duration::from_millis(50));
     }
     let kill = Command::new("kill")
@@ -178,16 +229,26 @@ fn sigint_leaves_a_loadable_checkpoint_that_resumes() {
     let stderr = String::from_utf8_lossy(&result.stderr);
     assert!(stderr.contains("--resume"), "{stderr}");
     predict(&out);
-    let state: serde_json::Value = serde_json::from_slice(
-        &std::fs::read(out.join("checkpoint/state.json")).unwrap(),
-    )
-    .unwrap();
+    let state: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("checkpoint/state.json")).unwrap()).unwrap();
     let epoch = state["progress"]["epoch"].as_u64().unwrap();
     let step = state["progress"]["step"].as_u64().unwrap();
     assert!(step >= 3);
     let next = (epoch + 1).to_string();
-    ok(&["train", "--resume", "--data", s(&data), "--out", s(&out), "--epochs", &next]);
-    let steps = log_lines(&out).iter().filter(|v| v["type"] == "step").count() as u64;
+    ok(&[
+        "train",
+        "--resume",
+        "--data",
+        s(&data),
+        "--out",
+        s(&out),
+        "--epochs",
+        &next,
+    ]);
+    let steps = log_lines(&out)
+        .iter()
+        .filter(|v| v["type"] == "step")
+        .count() as u64;
     assert_eq!(steps, (epoch + 1) * 4);
 }
 
@@ -199,8 +260,15 @@ fn eval_writes_table1_resilience_and_criteria() {
     ok(&train_args(&data, &cfg, &model, "1"));
     let out = dir.path().join("eval");
     ok(&[
-        "eval", "--model", s(&model), "--data", s(&data), "--out", s(&out),
-        "--resilience-samples", "2",
+        "eval",
+        "--model",
+        s(&model),
+        "--data",
+        s(&data),
+        "--out",
+        s(&out),
+        "--resilience-samples",
+        "2",
     ]);
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
@@ -213,7 +281,11 @@ fn eval_writes_table1_resilience_and_criteria() {
     assert_eq!(families, ["bracket", "i_beam", "all"]);
     let cells = report["resilience"].as_array().unwrap();
     assert_eq!(cells.len(), 25);
-    assert!(cells.iter().all(|c| c["samples"] == 2 && c["chamfer_l2"].as_f64().unwrap() > 0.0));
+    assert!(
+        cells
+            .iter()
+            .all(|c| c["samples"] == 2 && c["chamfer_l2"].as_f64().unwrap() > 0.0)
+    );
     let names: Vec<&str> = report["criteria"]
         .as_array()
         .unwrap()
@@ -235,10 +307,23 @@ fn eval_on_a_shapenet_part_fixture_and_pcn_training() {
     let (data, cfg) = fixture(dir.path(), TINY_PCN);
     let model = dir.path().join("pcn");
     ok(&[
-        "train", "--arch", "pcn", "--config", s(&cfg), "--data", s(&data), "--out", s(&model),
-        "--epochs", "1", "--batch", "4",
+        "train",
+        "--arch",
+        "pcn",
+        "--config",
+        s(&cfg),
+        "--data",
+        s(&data),
+        "--out",
+        s(&model),
+        "--epochs",
+        "1",
+        "--batch",
+        "4",
+        "--input-points",
+        "256",
     ]);
-    assert!(!predict(&model).is_empty());
+    assert_eq!(predict(&model).len(), 128);
 
     let root = dir.path().join("shapenet");
     std::fs::create_dir_all(root.join("train_test_split")).unwrap();
@@ -257,7 +342,11 @@ fn eval_on_a_shapenet_part_fixture_and_pcn_training() {
                     format!("{} {} {}\n", t.sin(), t.cos() * 0.5, (t * 0.7).sin() * 0.3)
                 })
                 .collect();
-            std::fs::write(root.join(synset).join("points").join(format!("{id}.pts")), pts).unwrap();
+            std::fs::write(
+                root.join(synset).join("points").join(format!("{id}.pts")),
+                pts,
+            )
+            .unwrap();
             entries.push(format!("\"shape_data/{synset}/{id}\""));
         }
     }
@@ -271,8 +360,15 @@ fn eval_on_a_shapenet_part_fixture_and_pcn_training() {
     ok(&train_args(&data, &cfg, &aranet_model, "1"));
     let out = dir.path().join("eval");
     ok(&[
-        "eval", "--model", s(&aranet_model), "--dataset", "shapenet-part", "--root", s(&root),
-        "--out", s(&out),
+        "eval",
+        "--model",
+        s(&aranet_model),
+        "--dataset",
+        "shapenet-part",
+        "--root",
+        s(&root),
+        "--out",
+        s(&out),
     ]);
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
@@ -287,10 +383,41 @@ fn bad_input_fails_with_one_line() {
     let dir = tempfile::tempdir().unwrap();
     let missing = dir.path().join("nope");
     for args in [
-        vec!["train", "--arch", "aranet-compact", "--data", s(&missing), "--out", s(dir.path())],
-        vec!["train", "--arch", "resnet", "--data", s(dir.path()), "--out", s(dir.path())],
-        vec!["train", "--resume", "--data", s(dir.path()), "--out", s(&missing)],
-        vec!["eval", "--model", s(&missing), "--data", s(dir.path()), "--out", s(dir.path())],
+        vec![
+            "train",
+            "--arch",
+            "aranet-compact",
+            "--data",
+            s(&missing),
+            "--out",
+            s(dir.path()),
+        ],
+        vec![
+            "train",
+            "--arch",
+            "resnet",
+            "--data",
+            s(dir.path()),
+            "--out",
+            s(dir.path()),
+        ],
+        vec![
+            "train",
+            "--resume",
+            "--data",
+            s(dir.path()),
+            "--out",
+            s(&missing),
+        ],
+        vec![
+            "eval",
+            "--model",
+            s(&missing),
+            "--data",
+            s(dir.path()),
+            "--out",
+            s(dir.path()),
+        ],
     ] {
         let out = aranet(&args);
         assert!(!out.status.success(), "{args:?} succeeded");

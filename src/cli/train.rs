@@ -59,6 +59,9 @@ pub struct Args {
     /// Validation samples scored after each epoch.
     #[arg(long, default_value_t = 64)]
     val_samples: usize,
+    /// Points PCN reads per scan (generators take theirs from the configuration).
+    #[arg(long, default_value_t = aranet::train::trainer::PCN_INPUT_POINTS)]
+    input_points: usize,
     /// Stop (with a checkpoint) after this many steps of this invocation.
     #[arg(long)]
     max_steps: Option<u64>,
@@ -86,8 +89,9 @@ fn config(args: &Args) -> anyhow::Result<TrainConfig> {
     if let Some(path) = &args.config {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read {}", path.display()))?;
-        let o: Overrides =
-            toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let o: Overrides = toml::from_str(&text).map_err(|e| {
+            anyhow::anyhow!("{}: {}", path.display(), e.message().replace('\n', " "))
+        })?;
         match (arch, o.generator, o.pcn) {
             (Arch::Pcn, None, Some(p)) => c.pcn = Some(p),
             (Arch::Pcn, Some(_), _) => bail!("{}: pcn takes a [pcn] table", path.display()),
@@ -104,6 +108,7 @@ fn config(args: &Args) -> anyhow::Result<TrainConfig> {
     c.adversarial &= !args.no_adversarial;
     c.emd_weight = args.emd_weight;
     c.val_samples = args.val_samples;
+    c.pcn_input_points = args.input_points;
     Ok(c)
 }
 

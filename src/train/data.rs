@@ -141,9 +141,11 @@ impl SynthDataset {
         let dir = self.root.join(id);
         let meta: serde_json::Value = read_json(&dir.join("meta.json"))?;
         let field = |v: Option<&serde_json::Value>, what: &str| {
-            v.and_then(|v| v.as_str()).map(str::to_string).ok_or_else(|| {
-                TrainError::Data(format!("{}: meta.json has no {what}", dir.display()))
-            })
+            v.and_then(|v| v.as_str())
+                .map(str::to_string)
+                .ok_or_else(|| {
+                    TrainError::Data(format!("{}: meta.json has no {what}", dir.display()))
+                })
         };
         Ok(RawSample {
             id: id.to_string(),
@@ -227,7 +229,9 @@ pub fn fps(points: &[Point], n: usize) -> Result<Vec<Point>, TrainError> {
 /// the finest.
 pub fn pyramid(points: &[Point], scales: &[usize]) -> Result<Vec<Vec<Point>>, TrainError> {
     let Some((&first, rest)) = scales.split_first() else {
-        return Err(TrainError::Config("the model declares no input scale".into()));
+        return Err(TrainError::Config(
+            "the model declares no input scale".into(),
+        ));
     };
     let finest = fps(points, first)?;
     let mut out = Vec::with_capacity(scales.len());
@@ -274,7 +278,10 @@ pub fn prepare(
 /// Stacks equally sized point lists into a `(B, N, 3)` tensor.
 pub fn stack(clouds: &[&[Point]], device: &Device) -> Tensor<3> {
     let n = clouds.first().map_or(0, |c| c.len());
-    let flat: Vec<f32> = clouds.iter().flat_map(|c| c.iter().flatten().copied()).collect();
+    let flat: Vec<f32> = clouds
+        .iter()
+        .flat_map(|c| c.iter().flatten().copied())
+        .collect();
     Tensor::from_data(TensorData::new(flat, [clouds.len(), n, 3]), device)
 }
 
@@ -319,7 +326,9 @@ mod tests {
     use super::*;
 
     fn line(n: usize, x0: f32) -> Vec<Point> {
-        (0..n).map(|i| [x0 + i as f32, (i % 3) as f32, 0.5]).collect()
+        (0..n)
+            .map(|i| [x0 + i as f32, (i % 3) as f32, 0.5])
+            .collect()
     }
 
     #[test]
@@ -334,12 +343,17 @@ mod tests {
             fine: 16,
             target: Target::MissingRegion,
         };
-        let item = prepare(&partial, &complete, &missing, &shapes).unwrap().unwrap();
+        let item = prepare(&partial, &complete, &missing, &shapes)
+            .unwrap()
+            .unwrap();
         assert_eq!(
             item.scales.iter().map(Vec::len).collect::<Vec<_>>(),
             [64, 32, 16]
         );
-        assert_eq!((item.fine.len(), item.coarse.len(), item.medium.len()), (16, 4, 8));
+        assert_eq!(
+            (item.fine.len(), item.coarse.len(), item.medium.len()),
+            (16, 4, 8)
+        );
         let max_norm = item
             .observed
             .iter()
@@ -350,7 +364,11 @@ mod tests {
         assert!(item.missing.iter().all(|p| p[0] > 0.9));
         let back = item.transform.invert(item.missing[0]);
         assert!((0..3).all(|k| (back[k] - missing[0][k]).abs() < 1e-3));
-        assert!(prepare(&partial, &complete, &missing[..3], &shapes).unwrap().is_none());
+        assert!(
+            prepare(&partial, &complete, &missing[..3], &shapes)
+                .unwrap()
+                .is_none()
+        );
         let batch = Batch::new(&[&item, &item], &Device::flex());
         assert_eq!(batch.scales[1].dims(), [2, 32, 3]);
         assert_eq!(batch.medium.unwrap().dims(), [2, 8, 3]);

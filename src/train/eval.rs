@@ -93,11 +93,7 @@ const SPATTER: Corruption = Corruption::WeldingSpatter {
 
 /// Fixture occlusion whose removed share is closest to `ratio` among a bisection over the
 /// box half-extent (four boxes, 14 halvings, the same random box centres every try).
-fn occlusion_for(
-    cloud: &PointCloud,
-    ratio: f64,
-    seed: u64,
-) -> Result<Corruption, TrainError> {
+fn occlusion_for(cloud: &PointCloud, ratio: f64, seed: u64) -> Result<Corruption, TrainError> {
     let (mut lo, mut hi) = (0.0f64, 1.5f64);
     let mut best = (f64::INFINITY, 0.0);
     for _ in 0..14 {
@@ -106,7 +102,9 @@ fn occlusion_for(
             boxes: 4,
             half_extent: mid,
         };
-        let got = c.apply(cloud, &mut ChaCha8Rng::seed_from_u64(seed))?.missing_ratio;
+        let got = c
+            .apply(cloud, &mut ChaCha8Rng::seed_from_u64(seed))?
+            .missing_ratio;
         if (got - ratio).abs() < best.0 {
             best = ((got - ratio).abs(), mid);
         }
@@ -414,7 +412,11 @@ pub fn evaluate_synth(
         if let Some(dir) = figures
             && pictured.insert(s.family.clone())
         {
-            side_by_side(&c, &norm(&s.complete), &dir.join(format!("{}.png", s.family)))?;
+            side_by_side(
+                &c,
+                &norm(&s.complete),
+                &dir.join(format!("{}.png", s.family)),
+            )?;
         }
     }
     let mut resilience = Vec::new();
@@ -481,7 +483,10 @@ pub fn criteria(cells: &[ResilienceCell], latency: &Latency) -> Vec<Criterion> {
         .filter(|c| c.ratio >= 0.3 - 1e-9)
         .map(|c| c.chamfer_l2)
         .collect();
-    let worst = high.iter().copied().fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))));
+    let worst = high
+        .iter()
+        .copied()
+        .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))));
     let mut spread: Option<f64> = None;
     for ratio in RATIOS {
         let v: Vec<f64> = cells
@@ -490,7 +495,9 @@ pub fn criteria(cells: &[ResilienceCell], latency: &Latency) -> Vec<Criterion> {
                 (c.ratio - ratio).abs() < 1e-9
                     && matches!(
                         c.kind,
-                        ResilienceKind::Occlusion | ResilienceKind::Noise | ResilienceKind::Sparsity
+                        ResilienceKind::Occlusion
+                            | ResilienceKind::Noise
+                            | ResilienceKind::Sparsity
                     )
             })
             .map(|c| c.chamfer_l2)
@@ -499,7 +506,11 @@ pub fn criteria(cells: &[ResilienceCell], latency: &Latency) -> Vec<Criterion> {
             let (lo, hi) = v
                 .iter()
                 .fold((f64::INFINITY, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
-            let s = if lo > 0.0 { hi / lo - 1.0 } else { f64::INFINITY };
+            let s = if lo > 0.0 {
+                hi / lo - 1.0
+            } else {
+                f64::INFINITY
+            };
             spread = Some(spread.map_or(s, |m| m.max(s)));
         }
     }
@@ -681,7 +692,11 @@ impl Report {
                         .find(|c| c.kind == k && (c.ratio - r).abs() < 1e-9)
                     {
                         Some(c) => {
-                            s += &format!(" {:.5} ({:.0} %) |", c.chamfer_l2, 100.0 * c.achieved_ratio)
+                            s += &format!(
+                                " {:.5} ({:.0} %) |",
+                                c.chamfer_l2,
+                                100.0 * c.achieved_ratio
+                            )
                         }
                         None => s += " – |",
                     }

@@ -15,7 +15,6 @@ use burn::tensor::activation::relu;
 use burn::tensor::{Int, Tensor, TensorData};
 
 use super::TrainError;
-use crate::cloud::Point;
 use crate::metrics::{EmdCost, emd};
 use crate::model::tensor_to_clouds;
 
@@ -104,9 +103,10 @@ pub fn scalar(t: Tensor<1>) -> Result<f64, TrainError> {
 
 /// Exact squared Chamfer of two point lists, for checking [`chamfer`].
 #[cfg(test)]
-fn chamfer_reference(p: &[Point], g: &[Point]) -> f64 {
-    let d = |a: &Point, b: &Point| f64::from(crate::cloud::dist_sq(a, b));
-    let one = |x: &[Point], y: &[Point]| {
+fn chamfer_reference(p: &[crate::cloud::Point], g: &[crate::cloud::Point]) -> f64 {
+    let d =
+        |a: &crate::cloud::Point, b: &crate::cloud::Point| f64::from(crate::cloud::dist_sq(a, b));
+    let one = |x: &[crate::cloud::Point], y: &[crate::cloud::Point]| {
         x.iter()
             .map(|a| y.iter().map(|b| d(a, b)).fold(f64::INFINITY, f64::min))
             .sum::<f64>()
@@ -118,6 +118,7 @@ fn chamfer_reference(p: &[Point], g: &[Point]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cloud::Point;
     use crate::train::data::stack;
     use burn::tensor::Device;
 
@@ -139,7 +140,10 @@ mod tests {
         let loss = chamfer(pt.clone(), gt);
         let value = scalar(loss.clone()).unwrap();
         let want = chamfer_reference(&p, &g);
-        assert!((value - want).abs() < 1e-5 * want.max(1e-3), "{value} vs {want}");
+        assert!(
+            (value - want).abs() < 1e-5 * want.max(1e-3),
+            "{value} vs {want}"
+        );
         let grads = loss.backward();
         let grad = pt.grad(&grads).expect("gradient");
         assert!(grad.abs().sum().into_scalar::<f32>() > 0.0);

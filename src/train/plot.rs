@@ -84,11 +84,20 @@ pub fn chart(series: &[Series], path: &Path) -> Result<(), TrainError> {
         .collect();
     let (x0, x1) = all
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.0), b.max(p.0)));
-    let (y0, y1) = all.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
-        (a.min(p.1.log10()), b.max(p.1.log10()))
-    });
-    let (left, right, top, bottom) = (MARGIN as f64, (W - MARGIN) as f64, MARGIN as f64, (H - MARGIN) as f64);
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+            (a.min(p.0), b.max(p.0))
+        });
+    let (y0, y1) = all
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+            (a.min(p.1.log10()), b.max(p.1.log10()))
+        });
+    let (left, right, top, bottom) = (
+        MARGIN as f64,
+        (W - MARGIN) as f64,
+        MARGIN as f64,
+        (H - MARGIN) as f64,
+    );
     let grey = [200, 200, 200];
     for (a, b) in [
         ((left, top), (right, top)),
@@ -142,17 +151,30 @@ pub fn write_loss_curve(log: &Path, png: &Path) -> Result<(), TrainError> {
     let text = std::fs::read_to_string(log).map_err(|e| io_err(log, e))?;
     let mut steps = Vec::new();
     let mut val = Vec::new();
-    for v in text.lines().filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok()) {
-        let step = v.get("step").and_then(serde_json::Value::as_f64).unwrap_or(0.0);
+    for v in text
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+    {
+        let step = v
+            .get("step")
+            .and_then(serde_json::Value::as_f64)
+            .unwrap_or(0.0);
         match v.get("type").and_then(serde_json::Value::as_str) {
             Some("step") => {
-                if let Some(l) = v.pointer("/losses/loss_g").and_then(serde_json::Value::as_f64) {
+                if let Some(l) = v
+                    .pointer("/losses/loss_g")
+                    .and_then(serde_json::Value::as_f64)
+                {
                     steps.push((step, l));
                 }
             }
             Some("epoch") => {
-                let g = v.pointer("/val/gt_to_pre").and_then(serde_json::Value::as_f64);
-                let p = v.pointer("/val/pre_to_gt").and_then(serde_json::Value::as_f64);
+                let g = v
+                    .pointer("/val/gt_to_pre")
+                    .and_then(serde_json::Value::as_f64);
+                let p = v
+                    .pointer("/val/pre_to_gt")
+                    .and_then(serde_json::Value::as_f64);
                 if let (Some(g), Some(p)) = (g, p) {
                     val.push((step, 50.0 * (g + p)));
                 }
@@ -163,7 +185,10 @@ pub fn write_loss_curve(log: &Path, png: &Path) -> Result<(), TrainError> {
     let smooth: Vec<(f64, f64)> = (0..steps.len())
         .map(|i| {
             let w = &steps[i.saturating_sub(19)..=i];
-            (steps[i].0, w.iter().map(|p| p.1).sum::<f64>() / w.len() as f64)
+            (
+                steps[i].0,
+                w.iter().map(|p| p.1).sum::<f64>() / w.len() as f64,
+            )
         })
         .collect();
     chart(

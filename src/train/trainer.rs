@@ -74,6 +74,8 @@ pub struct TrainConfig {
     pub val_samples: usize,
     /// What the final level predicts (PCN: always the complete shape).
     pub output: PackageOutput,
+    /// Points PCN reads per scan (generators read their configuration's finest scale).
+    pub pcn_input_points: usize,
 }
 
 impl TrainConfig {
@@ -108,6 +110,7 @@ impl TrainConfig {
             emd_weight: 0.0,
             val_samples: 64,
             output,
+            pcn_input_points: PCN_INPUT_POINTS,
         })
     }
 
@@ -146,12 +149,15 @@ impl TrainConfig {
         })
     }
 
-    /// Points the model reads (PCN: the generator default of 2048 unless a generator sets it).
+    /// Points the model reads at its finest scale.
     fn input_points(&self) -> Result<usize, TrainError> {
-        Ok(match &self.generator {
-            Some(g) => g.point_scales[0],
-            None => PCN_INPUT_POINTS,
-        })
+        match &self.generator {
+            Some(g) => Ok(g.point_scales[0]),
+            None if self.pcn_input_points > 0 => Ok(self.pcn_input_points),
+            None => Err(TrainError::Config(
+                "PCN needs at least one input point".into(),
+            )),
+        }
     }
 
     fn check(&self) -> Result<(), TrainError> {
@@ -166,7 +172,7 @@ impl TrainConfig {
     }
 }
 
-/// Points PCN reads (the synthetic clouds' default size).
+/// Points PCN reads by default (the synthetic clouds' default size).
 pub const PCN_INPUT_POINTS: usize = 2048;
 
 /// Where a run stands; stored in the checkpoint.
@@ -317,7 +323,8 @@ fn load_items(
 /// The order of epoch `epoch`'s samples.
 fn epoch_order(seed: u64, epoch: usize, n: usize) -> Vec<usize> {
     let mut order: Vec<usize> = (0..n).collect();
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let mut rng =
+        ChaCha8Rng::seed_from_u64(seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
     order.shuffle(&mut rng);
     order
 }
@@ -340,7 +347,14 @@ impl Trainer {
             })?),
             _ => None,
         };
-        Self::assemble(config, &dataset, data, out, (device, net, disc), Progress::default())
+        Self::assemble(
+            config,
+            &dataset,
+            data,
+            out,
+            (device, net, disc),
+            Progress::default(),
+        )
     }
 
     /// Resumes the run checkpointed in `out` (its stored configuration, with `epochs` replaced
@@ -370,8 +384,14 @@ impl Trainer {
             )?),
             _ => None,
         };
-        let mut trainer =
-            Self::assemble(config, &dataset, data, out, (device, net, disc), state.progress)?;
+        let mut trainer = Self::assemble(
+            config,
+            &dataset,
+            data,
+            out,
+            (device, net, disc),
+            state.progress,
+        )?;
         if trainer.dataset_sha256 != state.dataset_sha256 {
             return Err(TrainError::Checkpoint(format!(
                 "the checkpoint was trained on dataset {} but {} is {}",
@@ -462,7 +482,12 @@ impl Trainer {
         let mut steps_here = 0u64;
         while self.progress.epoch < self.config.epochs {
             let epoch = self.progress.epoch;
-            let lr = step_lr(self.config.lr, epoch, self.config.lr_step, self.config.lr_gamma);
+            let lr = step_lr(
+                self.config.lr,
+                epoch,
+                self.config.lr_step,
+                self.config.lr_gamma,
+            );
             let order = epoch_order(self.config.seed, epoch, self.train.len());
             while self.progress.batch < per_epoch {
                 let start = self.progress.batch * self.config.batch;
@@ -560,9 +585,11 @@ impl Trainer {
                 }
             }
             Net::Pcn(p) => {
-                let input = batch.scales.into_iter().next().ok_or_else(|| {
-                    TrainError::Config("PCN needs one input scale".into())
-                })?;
+                let input = batch
+                    .scales
+                    .into_iter()
+                    .next()
+                    .ok_or_else(|| TrainError::Config("PCN needs one input scale".into()))?;
                 let out = p.forward(input);
                 let alpha = pcn_alpha(self.progress.step);
                 let cd_c = chamfer(out.coarse, batch.coarse);
@@ -602,13 +629,20 @@ impl Trainer {
     pub fn validate(&self) -> Result<Validation, TrainError> {
         let mut v = Validation::default();
         for chunk in self.val.chunks(self.config.batch.max(1)) {
-            let batch = Batch::new(&chunk.iter().collect::<Vec<_>>(), &self.device.clone().inner());
+            let batch = Batch::new(
+                &chunk.iter().collect::<Vec<_>>(),
+                &self.device.clone().inner(),
+            );
             let fine = match &self.net {
                 Net::Taken => return Err(TrainError::Config("the network is missing".into())),
                 Net::Generator(g) => g.valid().forward(three(batch.scales)?).fine,
-                Net::Pcn(p) => p.valid().forward(batch.scales.into_iter().next().ok_or_else(
-                    || TrainError::Config("PCN needs one input scale".into()),
-                )?).fine,
+                Net::Pcn(p) => {
+                    p.valid()
+                        .forward(batch.scales.into_iter().next().ok_or_else(|| {
+                            TrainError::Config("PCN needs one input scale".into())
+                        })?)
+                        .fine
+                }
             };
             for (pred, item) in tensor_to_clouds(fine)?.iter().zip(chunk) {
                 let gt = match self.shapes.target {
@@ -683,8 +717,8 @@ impl Trainer {
             progress: self.progress,
             dataset_sha256: self.dataset_sha256.clone(),
         };
-        let json = serde_json::to_vec_pretty(&state)
-            .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
+        let json =
+            serde_json::to_vec_pretty(&state).map_err(|e| TrainError::Checkpoint(e.to_string()))?;
         std::fs::write(tmp.join("state.json"), json).map_err(|e| io_err(&tmp, e))?;
         if dir.exists() {
             std::fs::remove_dir_all(&dir).map_err(|e| io_err(&dir, e))?;
@@ -697,7 +731,10 @@ impl Trainer {
     /// Writes `model.toml`, `weights.bpk` (and `discriminator.bpk`) into the output directory.
     fn write_model(&self) -> Result<(), TrainError> {
         let copy = |from: &str, to: &str| {
-            let (a, b) = (self.out.join(files::CHECKPOINT).join(from), self.out.join(to));
+            let (a, b) = (
+                self.out.join(files::CHECKPOINT).join(from),
+                self.out.join(to),
+            );
             std::fs::copy(&a, &b).map(|_| ()).map_err(|e| io_err(&b, e))
         };
         copy("net.bpk", files::WEIGHTS)?;
