@@ -749,7 +749,8 @@ mod tests {
                 let t = i as f32 * 0.618;
                 let z = 1.0 - 2.0 * (i as f32 + 0.5) / 512.0;
                 let r = (1.0 - z * z).sqrt();
-                [r * (t * 6.283).cos(), r * (t * 6.283).sin(), z]
+                let a = t * std::f32::consts::TAU;
+                [r * a.cos(), r * a.sin(), z]
             })
             .collect();
         let cloud = PointCloud::from_points(pts);

@@ -254,7 +254,7 @@ pub struct Outcome {
 /// The network being trained, on the autodiff device.
 #[derive(Debug, Clone)]
 enum Net {
-    Generator(Generator),
+    Generator(Box<Generator>),
     Pcn(Pcn),
     /// Held by the optimiser during a step.
     Taken,
@@ -337,7 +337,7 @@ impl Trainer {
         let device = Device::flex().autodiff();
         let seed = config.seed;
         let net = match (&config.generator, &config.pcn) {
-            (Some(g), _) => Net::Generator(init_seeded(&device, seed, |d| g.init(d))?),
+            (Some(g), _) => Net::Generator(Box::new(init_seeded(&device, seed, |d| g.init(d))?)),
             (None, Some(p)) => Net::Pcn(init_seeded(&device, seed, |d| p.init(d))?),
             (None, None) => return Err(TrainError::Config("no model configuration".into())),
         };
@@ -373,7 +373,10 @@ impl Trainer {
         let device = Device::flex().autodiff();
         let config = state.config;
         let net = match (&config.generator, &config.pcn) {
-            (Some(g), _) => Net::Generator(load_weights(g.init(&device)?, &dir.join("net.bpk"))?),
+            (Some(g), _) => Net::Generator(Box::new(load_weights(
+                g.init(&device)?,
+                &dir.join("net.bpk"),
+            )?)),
             (None, Some(p)) => Net::Pcn(load_weights(p.init(&device)?, &dir.join("net.bpk"))?),
             (None, None) => return Err(TrainError::Config("no model configuration".into())),
         };
@@ -492,13 +495,15 @@ impl Trainer {
             while self.progress.batch < per_epoch {
                 let start = self.progress.batch * self.config.batch;
                 let idx = &order[start..(start + self.config.batch).min(order.len())];
+                let t0 = std::time::Instant::now();
                 let losses = self.step(idx, lr)?;
+                let ms = t0.elapsed().as_secs_f64() * 1e3;
                 self.progress.batch += 1;
                 self.progress.step += 1;
                 steps_here += 1;
                 let line = serde_json::json!({
                     "type": "step", "epoch": epoch, "batch": self.progress.batch - 1,
-                    "step": self.progress.step, "lr": lr, "losses": losses,
+                    "step": self.progress.step, "lr": lr, "ms": ms, "losses": losses,
                 });
                 writeln!(log, "{line}").map_err(|e| io_err(&self.out.join(files::LOG), e))?;
                 report(&StepReport {
@@ -613,8 +618,8 @@ impl Trainer {
         let grads = loss.backward();
         self.net = match std::mem::replace(&mut self.net, Net::Taken) {
             Net::Generator(g) => {
-                let grads = GradientsParams::from_grads(grads, &g);
-                Net::Generator(self.opt_g.step(lr, g, grads))
+                let grads = GradientsParams::from_grads(grads, &*g);
+                Net::Generator(Box::new(self.opt_g.step(lr, *g, grads)))
             }
             Net::Pcn(p) => {
                 let grads = GradientsParams::from_grads(grads, &p);
@@ -703,7 +708,7 @@ impl Trainer {
                 .map_err(|e| TrainError::Checkpoint(format!("{}: {e}", path.display())))
         };
         match &self.net {
-            Net::Generator(g) => save_weights(g, &tmp.join("net.bpk"))?,
+            Net::Generator(g) => save_weights(&**g, &tmp.join("net.bpk"))?,
             Net::Pcn(p) => save_weights(p, &tmp.join("net.bpk"))?,
             Net::Taken => return Err(TrainError::Config("the network is missing".into())),
         }
