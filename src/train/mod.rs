@@ -51,15 +51,12 @@ pub enum TrainError {
     /// A metric could not be computed.
     #[error(transparent)]
     Metrics(#[from] crate::metrics::MetricsError),
-    /// A corruption could not be applied.
+    /// A corruption could not be applied or a PNG not written.
     #[error(transparent)]
     Synth(#[from] crate::synth::SynthError),
     /// A benchmark dataset could not be read.
     #[error(transparent)]
     Dataset(#[from] crate::io::datasets::DatasetError),
-    /// A PNG could not be encoded.
-    #[error("cannot encode PNG: {0}")]
-    Png(#[from] png::EncodingError),
 }
 
 /// An I/O error at `path`.

@@ -1,11 +1,11 @@
-//! PNG charts written with the `png` crate: the loss curve of a run and the error-vs-missing
+//! PNG charts (written by the synth previews' PNG writer): the loss curve of a run and the error-vs-missing
 //! ratio figure of an evaluation. No text is drawn; horizontal grid lines mark each power of
 //! ten of the (log-scaled) y axis, and docs/training.md describes the axes.
 
-use std::io::BufWriter;
 use std::path::Path;
 
 use super::{TrainError, io_err};
+use crate::synth::preview::Image;
 
 const W: usize = 720;
 const H: usize = 360;
@@ -52,15 +52,13 @@ impl Canvas {
         }
     }
 
-    fn write(&self, path: &Path) -> Result<(), TrainError> {
-        let file = std::fs::File::create(path).map_err(|e| io_err(path, e))?;
-        let mut enc = png::Encoder::new(BufWriter::new(file), W as u32, H as u32);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
-        let mut writer = enc.write_header()?;
-        writer.write_image_data(&self.rgb)?;
-        writer.finish()?;
-        Ok(())
+    fn write(self, path: &Path) -> Result<(), TrainError> {
+        let image = Image {
+            width: W as u32,
+            height: H as u32,
+            rgb: self.rgb,
+        };
+        Ok(image.write_png(path)?)
     }
 }
 
