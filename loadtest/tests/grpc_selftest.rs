@@ -37,7 +37,7 @@ impl CompletionService for Stub {
             self.bad.fetch_add(1, Ordering::SeqCst);
             return Err(Status::invalid_argument("wrong size"));
         }
-        if n % 3 == 0 {
+        if n.is_multiple_of(3) {
             return Err(Status::resource_exhausted("queue full"));
         }
         tokio::time::sleep(Duration::from_millis(2)).await;

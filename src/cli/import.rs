@@ -106,6 +106,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|_| PathBuf::from("discriminator.bpk")),
         training_data_hash: None,
         generator: None,
+        pcn: None,
         calibration: None,
     };
     let reports = write_imported(

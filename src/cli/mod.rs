@@ -3,11 +3,13 @@
 
 mod complete;
 mod convert;
+mod eval;
 mod import;
 mod inspect;
 mod metrics;
 mod serve;
 mod synth;
+mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -35,6 +37,10 @@ enum Command {
     Complete(complete::Args),
     /// Serve the models of a repository over REST (and gRPC).
     Serve(Box<serve::Args>),
+    /// Train a completion model on a synthetic dataset (PF-Net's protocol).
+    Train(train::Args),
+    /// Evaluate a model: Table 1 per family, resilience, the paper's criteria.
+    Eval(eval::Args),
 }
 
 /// Runs the parsed command.
@@ -47,6 +53,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Serve(args) => serve::run(*args),
         Command::Complete(args) => complete::run(args),
         Command::Import(args) => import::run(args),
+        Command::Train(args) => train::run(args),
+        Command::Eval(args) => eval::run(args),
     }
 }
 
