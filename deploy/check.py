@@ -25,6 +25,7 @@ METRICS = {
     "aranet_inference_duration_seconds", "aranet_preprocess_duration_seconds",
     "aranet_postprocess_duration_seconds", "aranet_batch_size", "aranet_queue_depth",
     "aranet_inflight_requests", "aranet_points_total", "aranet_model_info",
+    "aranet_queue_capacity", "aranet_ready",
 }
 LIVENESS, READINESS = "/healthz", "/readyz"
 

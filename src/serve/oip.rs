@@ -937,6 +937,43 @@ mod tests {
     }
 
     #[test]
+    fn mutated_bodies_never_panic_the_parser() {
+        use rand::{Rng, SeedableRng};
+        let raw: Vec<u8> = (0..192).flat_map(|i| (i as f32).to_le_bytes()).collect();
+        let head = json!({"id": "x", "inputs": [{"name": "points", "shape": [64, 3],
+            "datatype": "FP32", "parameters": {"binary_data_size": raw.len()}}],
+            "outputs": [{"name": "completed", "parameters": {"binary_data": true}}]})
+        .to_string();
+        let mut body = head.clone().into_bytes();
+        body.extend_from_slice(&raw);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for _ in 0..3000 {
+            let mut b = body.clone();
+            for _ in 0..rng.random_range(1..8) {
+                let i = rng.random_range(0..b.len());
+                match rng.random_range(0..3) {
+                    0 => b[i] = rng.random(),
+                    1 => b.truncate(i),
+                    _ => b.insert(i, rng.random()),
+                }
+                if b.is_empty() {
+                    break;
+                }
+            }
+            let length = rng
+                .random_bool(0.5)
+                .then(|| rng.random_range(0..=b.len() + 4));
+            // Any outcome but a panic is fine; errors must be invalid arguments.
+            if let Err(e) = parse_rest(&b, length.or(Some(head.len()))).and_then(|p| {
+                let params = json_params(&p.request.parameters);
+                request_of(p.inputs, &params)
+            }) {
+                assert!(matches!(e, ServeError::InvalidArgument(_)), "{e}");
+            }
+        }
+    }
+
+    #[test]
     fn bytes_tensors_are_length_prefixed() {
         let raw = Data::Bytes(vec![b"ab".to_vec()]).to_raw();
         assert_eq!(raw, vec![2, 0, 0, 0, b'a', b'b']);

@@ -74,6 +74,10 @@ tests:
         values: '0 10 60x15'
       - series: 'aranet_queue_depth{job="aranet",instance="b:8080",model="aranet-rail"}'
         values: '4x17'
+      - series: 'aranet_queue_capacity{job="aranet",instance="a:8080",model="aranet-rail"}'
+        values: '64x17'
+      - series: 'aranet_queue_capacity{job="aranet",instance="b:8080",model="aranet-rail"}'
+        values: '64x17'
     alert_rule_test:
       - eval_time: 4m
         alertname: AranetQueueSaturated

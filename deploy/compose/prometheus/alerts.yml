@@ -34,8 +34,10 @@ groups:
           runbook: docs/operations.md#alerts
 
       - alert: AranetQueueSaturated
-        # 48 = 0.75 × max_queue (64 in deploy/k8s/base/aranet.toml): keep the two in step.
-        expr: max by (job, instance, model) (avg_over_time(aranet_queue_depth[2m])) > 48
+        # 75 % of the model's own max_queue, which the service exports as aranet_queue_capacity.
+        expr: >-
+          max by (job, instance, model) (avg_over_time(aranet_queue_depth[2m]))
+          > 0.75 * max by (job, instance, model) (aranet_queue_capacity)
         for: 5m
         labels:
           severity: page
