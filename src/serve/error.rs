@@ -99,6 +99,16 @@ impl From<crate::io::IoError> for ServeError {
     }
 }
 
+impl From<axum::extract::rejection::BytesRejection> for ServeError {
+    /// A body axum could not read: over `max_body_bytes` (413), or otherwise malformed (400).
+    fn from(e: axum::extract::rejection::BytesRejection) -> Self {
+        match e.status() {
+            StatusCode::PAYLOAD_TOO_LARGE => ServeError::TooLarge(e.body_text()),
+            _ => ServeError::InvalidArgument(e.body_text()),
+        }
+    }
+}
+
 /// `{"error": {"code": …, "message": …}}`.
 #[derive(Serialize)]
 struct ErrorBody {

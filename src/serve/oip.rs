@@ -626,10 +626,7 @@ async fn infer_rest_inner(
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Response, ServeError> {
     let started = Instant::now();
-    let body = body.map_err(|e| match e.status() {
-        StatusCode::PAYLOAD_TOO_LARGE => ServeError::TooLarge(e.body_text()),
-        _ => ServeError::InvalidArgument(e.body_text()),
-    })?;
+    let body = body?;
     let header_length = headers
         .get(&HEADER_LENGTH)
         .map(|v| {

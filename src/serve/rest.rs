@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use axum::body::{Body, Bytes};
 use axum::extract::rejection::{BytesRejection, QueryRejection};
 use axum::extract::{DefaultBodyLimit, Path, Query, Request, State};
-use axum::http::{HeaderMap, HeaderName, HeaderValue, StatusCode, header};
+use axum::http::{HeaderMap, HeaderName, HeaderValue, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
@@ -175,10 +175,7 @@ async fn complete(
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Response, ServeError> {
     let started = Instant::now();
-    let body = body.map_err(|e| match e.status() {
-        StatusCode::PAYLOAD_TOO_LARGE => ServeError::TooLarge(e.body_text()),
-        _ => ServeError::InvalidArgument(e.body_text()),
-    })?;
+    let body = body?;
     let Query(query) = query.map_err(|e| ServeError::InvalidArgument(e.body_text()))?;
     let media = headers
         .get(header::CONTENT_TYPE)
