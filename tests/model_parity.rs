@@ -2,7 +2,8 @@
 //! network) saves seeded weights with non-trivial BatchNorm statistics, inputs and every output
 //! level; the weights are imported into the Burn modules from the `.pt` and the
 //! `.safetensors` file (which must give identical tensors) on the flex and the ndarray
-//! backend, and every level of the forward must match within 1e-4. Also: the importer's errors name the tensor, checkpoint wrappers are removed, and
+//! backend, and every level of the forward must match within 1e-4, in the module form and in the fused
+//! inference form (BatchNorm folded, 1×1 convolutions as matmuls). Also: the importer's errors name the tensor, checkpoint wrappers are removed, and
 //! `aranet import` writes a model directory that loads by path.
 //!
 //! Needs the PyTorch venv (tests/run.sh makes it with tests/python/torch-venv.sh); without it
@@ -16,7 +17,8 @@ use std::time::Instant;
 
 use aranet::model::package::ModelPackage;
 use aranet::model::{
-    Arch, ImportError, MultiScaleCloud, OutputMode, PcnConfig, WeightFormat, import_weights,
+    Arch, FusedGenerator, FusedPcn, GeneratorOutput, ImportError, MultiScaleCloud, OutputMode,
+    PcnConfig, PcnOutput, WeightFormat, import_weights,
 };
 use burn::module::Module;
 use burn::store::ModuleSnapshot;
@@ -170,38 +172,57 @@ fn check_parity(arch: Arch) {
     for (backend, device) in backends() {
         let started = Instant::now();
         let inputs = reference.inputs(&device);
-        let levels = match arch.generator_config(OutputMode::MissingRegion) {
+        // Both layer forms: the module as trained, and the fused inference form (BN folded,
+        // 1×1 convolutions as matmuls) the service runs.
+        let forms: Vec<(&str, Vec<(&'static str, Tensor<3>)>)> = match arch
+            .generator_config(OutputMode::MissingRegion)
+        {
             Some(config) => {
                 let g = import_both(&reference, arch, || config.init(&device).unwrap());
+                let fused = FusedGenerator::new(&g.clone().valid()).unwrap();
                 let [s0, s1, s2]: [Tensor<3>; 3] = inputs.try_into().unwrap();
-                let out = g.forward([s0, s1, s2]);
-                let mut levels = vec![
-                    ("coarse", out.coarse),
-                    ("medium", out.medium),
-                    ("fine", out.fine),
-                ];
-                levels.extend(out.refined.map(|r| ("refined", r)));
-                levels
+                let levels = |out: GeneratorOutput| {
+                    let mut levels = vec![
+                        ("coarse", out.coarse),
+                        ("medium", out.medium),
+                        ("fine", out.fine),
+                    ];
+                    levels.extend(out.refined.map(|r| ("refined", r)));
+                    levels
+                };
+                vec![
+                    (
+                        "module",
+                        levels(g.forward([s0.clone(), s1.clone(), s2.clone()])),
+                    ),
+                    ("fused", levels(fused.forward([s0, s1, s2]))),
+                ]
             }
             None => {
                 let pcn = import_both(&reference, arch, || PcnConfig::new().init(&device).unwrap());
-                let out = pcn.forward(inputs[0].clone());
-                vec![("coarse", out.coarse), ("fine", out.fine)]
+                let fused = FusedPcn::new(&pcn.clone().valid()).unwrap();
+                let levels = |out: PcnOutput| vec![("coarse", out.coarse), ("fine", out.fine)];
+                vec![
+                    ("module", levels(pcn.forward(inputs[0].clone()))),
+                    ("fused", levels(fused.forward(inputs[0].clone()))),
+                ]
             }
         };
-        let diffs = reference.diffs(levels);
-        let shown: Vec<String> = diffs.iter().map(|(l, d)| format!("{l} {d:.2e}")).collect();
-        eprintln!(
-            "parity {arch} {backend}: max abs diff {} ({:.1} s)",
-            shown.join(", "),
-            started.elapsed().as_secs_f64()
-        );
-        for (level, diff) in diffs {
-            assert!(
-                diff <= TOLERANCE,
-                "{arch} on {backend}: {level} differs from PyTorch by {diff}"
+        for (form, levels) in forms {
+            let diffs = reference.diffs(levels);
+            let shown: Vec<String> = diffs.iter().map(|(l, d)| format!("{l} {d:.2e}")).collect();
+            eprintln!(
+                "parity {arch} {backend} {form}: max abs diff {} ({:.1} s)",
+                shown.join(", "),
+                started.elapsed().as_secs_f64()
             );
-            worst = worst.max(diff);
+            for (level, diff) in diffs {
+                assert!(
+                    diff <= TOLERANCE,
+                    "{arch} on {backend} ({form} form): {level} differs from PyTorch by {diff}"
+                );
+                worst = worst.max(diff);
+            }
         }
     }
     eprintln!("parity {arch}: worst {worst:.2e}");

@@ -107,6 +107,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         training_data_hash: None,
         generator: None,
         calibration: None,
+        backend: Default::default(),
     };
     let reports = write_imported(
         &args.out,

@@ -11,8 +11,9 @@ use burn::tensor::{Device, Tensor, TensorData};
 
 use super::ModelError;
 use super::discriminator::LocalDiscriminator;
-use super::generator::{Generator, GeneratorConfig};
-use super::pcn::Pcn;
+use super::fused::{FusedDiscriminator, FusedGenerator, FusedPcn, LayerForm};
+use super::generator::{Generator, GeneratorConfig, GeneratorOutput};
+use super::pcn::{Pcn, PcnOutput};
 use crate::cloud::Point;
 
 /// One normalised input cloud as the scales a model reads, finest first.
@@ -110,30 +111,121 @@ pub fn tensor_to_clouds(t: Tensor<3>) -> Result<Vec<Vec<Point>>, ModelError> {
         .collect())
 }
 
+/// A generator in one of its [`LayerForm`]s.
+#[derive(Debug, Clone)]
+enum GeneratorNet {
+    Module(Arc<Generator>),
+    Fused(Arc<FusedGenerator>),
+}
+
+impl GeneratorNet {
+    fn forward(&self, scales: [Tensor<3>; 3]) -> GeneratorOutput {
+        match self {
+            GeneratorNet::Module(g) => g.forward(scales),
+            GeneratorNet::Fused(g) => g.forward(scales),
+        }
+    }
+}
+
+/// A discriminator in one of its [`LayerForm`]s.
+#[derive(Debug, Clone)]
+enum DiscriminatorNet {
+    Module(Arc<LocalDiscriminator>),
+    Fused(Arc<FusedDiscriminator>),
+}
+
+impl DiscriminatorNet {
+    fn forward(&self, points: Tensor<3>) -> Tensor<2> {
+        match self {
+            DiscriminatorNet::Module(d) => d.forward(points),
+            DiscriminatorNet::Fused(d) => d.forward(points),
+        }
+    }
+}
+
 /// PF-Net or ARaNet behind the [`Completer`] trait.
 #[derive(Debug, Clone)]
 pub struct GeneratorCompleter {
-    generator: Arc<Generator>,
-    discriminator: Option<Arc<LocalDiscriminator>>,
+    generator: GeneratorNet,
+    discriminator: Option<DiscriminatorNet>,
     point_scales: Vec<usize>,
+    form: LayerForm,
     device: Device,
 }
 
 impl GeneratorCompleter {
-    /// Wraps a generator built from `config` (switched to inference mode: BN uses running
-    /// statistics), with an optional discriminator for plausibility scores.
+    /// Wraps a generator built from `config` in inference form (BN uses running statistics,
+    /// folded into the layers: [`LayerForm::Fused`]), with an optional discriminator for
+    /// plausibility scores. Should folding fail (a parameter that is not f32), the module
+    /// form is used.
     pub fn new(
         generator: Generator,
         config: &GeneratorConfig,
         discriminator: Option<LocalDiscriminator>,
         device: Device,
     ) -> Self {
-        Self {
-            generator: Arc::new(generator.valid()),
-            discriminator: discriminator.map(|d| Arc::new(d.valid())),
+        match Self::with_form(
+            generator.clone(),
+            config,
+            discriminator.clone(),
+            device.clone(),
+            LayerForm::Fused,
+        ) {
+            Ok(c) => c,
+            Err(_) => Self::module_form(generator, config, discriminator, device),
+        }
+    }
+
+    /// As [`GeneratorCompleter::new`], in the given layer form.
+    pub fn with_form(
+        generator: Generator,
+        config: &GeneratorConfig,
+        discriminator: Option<LocalDiscriminator>,
+        device: Device,
+        form: LayerForm,
+    ) -> Result<Self, ModelError> {
+        if form == LayerForm::Module {
+            return Ok(Self::module_form(generator, config, discriminator, device));
+        }
+        let generator = generator.valid();
+        Ok(Self {
+            generator: GeneratorNet::Fused(Arc::new(FusedGenerator::new(&generator)?)),
+            discriminator: match discriminator {
+                Some(d) => Some(DiscriminatorNet::Fused(Arc::new(FusedDiscriminator::new(
+                    &d.valid(),
+                )?))),
+                None => None,
+            },
             point_scales: config.point_scales.clone(),
+            form,
+            device,
+        })
+    }
+
+    fn module_form(
+        generator: Generator,
+        config: &GeneratorConfig,
+        discriminator: Option<LocalDiscriminator>,
+        device: Device,
+    ) -> Self {
+        Self {
+            generator: GeneratorNet::Module(Arc::new(generator.valid())),
+            discriminator: discriminator.map(|d| DiscriminatorNet::Module(Arc::new(d.valid()))),
+            point_scales: config.point_scales.clone(),
+            form: LayerForm::Module,
             device,
         }
+    }
+
+    /// The layer form inference runs in.
+    pub fn form(&self) -> LayerForm {
+        self.form
+    }
+
+    /// The generator's forward on a batch already stacked as the three `(B, Nᵢ, 3)` scale
+    /// tensors (benchmarks time this: no conversion to and from point lists).
+    pub fn forward(&self, scales: [Tensor<3>; 3]) -> GeneratorOutput {
+        self.generator.forward(scales)
     }
 }
 
@@ -170,21 +262,65 @@ impl Completer for GeneratorCompleter {
     }
 }
 
+/// PCN in one of its [`LayerForm`]s.
+#[derive(Debug, Clone)]
+enum PcnNet {
+    Module(Arc<Pcn>),
+    Fused(Arc<FusedPcn>),
+}
+
 /// PCN behind the [`Completer`] trait.
 #[derive(Debug, Clone)]
 pub struct PcnCompleter {
-    pcn: Arc<Pcn>,
+    pcn: PcnNet,
     input_points: [usize; 1],
     device: Device,
 }
 
 impl PcnCompleter {
-    /// Wraps a PCN that reads `input_points` points per cloud.
+    /// Wraps a PCN that reads `input_points` points per cloud, in the fused form (the
+    /// module form should conversion fail).
     pub fn new(pcn: Pcn, input_points: usize, device: Device) -> Self {
-        Self {
-            pcn: Arc::new(pcn.valid()),
+        Self::with_form(pcn.clone(), input_points, device.clone(), LayerForm::Fused).unwrap_or(
+            Self {
+                pcn: PcnNet::Module(Arc::new(pcn.valid())),
+                input_points: [input_points],
+                device,
+            },
+        )
+    }
+
+    /// As [`PcnCompleter::new`], in the given layer form.
+    pub fn with_form(
+        pcn: Pcn,
+        input_points: usize,
+        device: Device,
+        form: LayerForm,
+    ) -> Result<Self, ModelError> {
+        let pcn = pcn.valid();
+        Ok(Self {
+            pcn: match form {
+                LayerForm::Module => PcnNet::Module(Arc::new(pcn)),
+                LayerForm::Fused => PcnNet::Fused(Arc::new(FusedPcn::new(&pcn)?)),
+            },
             input_points: [input_points],
             device,
+        })
+    }
+
+    /// The layer form inference runs in.
+    pub fn form(&self) -> LayerForm {
+        match self.pcn {
+            PcnNet::Module(_) => LayerForm::Module,
+            PcnNet::Fused(_) => LayerForm::Fused,
+        }
+    }
+
+    /// PCN's forward on a stacked `(B, N, 3)` batch (benchmarks time this).
+    pub fn forward(&self, points: Tensor<3>) -> PcnOutput {
+        match &self.pcn {
+            PcnNet::Module(p) => p.forward(points),
+            PcnNet::Fused(p) => p.forward(points),
         }
     }
 }
@@ -197,7 +333,7 @@ impl Completer for PcnCompleter {
     fn complete(&self, batch: &[MultiScaleCloud]) -> Result<Predictions, ModelError> {
         check_batch(batch, 1)?;
         let input = scale_tensor(batch, 0, self.input_points[0], &self.device)?;
-        let out = self.pcn.forward(input);
+        let out = self.forward(input);
         Ok(Predictions {
             fine: tensor_to_clouds(out.fine)?,
             coarse: tensor_to_clouds(out.coarse)?,

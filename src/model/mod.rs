@@ -7,8 +7,10 @@
 //! device without autodiff, where batch norm uses its running statistics. See `docs/models.md`
 //! for the architectures, the parameter counts and the readings of the ARaNet paper.
 
+mod backend;
 mod completer;
 mod discriminator;
+mod fused;
 mod generator;
 mod import;
 mod inventory;
@@ -25,10 +27,12 @@ use burn::module::{Module, ModuleVisitor, Param};
 use burn::tensor::{Device, Tensor};
 use thiserror::Error;
 
+pub use backend::Backend;
 pub use completer::{
     Completer, GeneratorCompleter, MultiScaleCloud, PcnCompleter, Predictions, tensor_to_clouds,
 };
 pub use discriminator::{DiscriminatorConfig, LocalDiscriminator};
+pub use fused::{FusedDiscriminator, FusedGenerator, FusedPcn, LayerForm};
 pub use generator::{
     Convlayer, Generator, GeneratorConfig, GeneratorOutput, Latentfeature, OutputMode, Refinement,
 };
@@ -49,6 +53,9 @@ pub enum ModelError {
         "unknown architecture `{0}` (known: pfnet, pfnet-discriminator, pcn, aranet-full, aranet-compact)"
     )]
     UnknownArch(String),
+    /// A backend name that is not known.
+    #[error("unknown backend `{0}` (known: flex, ndarray)")]
+    UnknownBackend(String),
     /// An inference call with no clouds.
     #[error("the batch is empty")]
     EmptyBatch,

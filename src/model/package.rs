@@ -12,9 +12,9 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use super::{
-    Arch, Completer, DiscriminatorConfig, GeneratorCompleter, GeneratorConfig, ImportError,
-    ImportReport, ModelError, OutputMode, PcnCompleter, PcnConfig, import_weights, init_seeded,
-    load_weights, save_weights,
+    Arch, Backend, Completer, DiscriminatorConfig, GeneratorCompleter, GeneratorConfig,
+    ImportError, ImportReport, ModelError, OutputMode, PcnCompleter, PcnConfig, import_weights,
+    init_seeded, load_weights, save_weights,
 };
 
 /// File name of the manifest inside a model directory.
@@ -98,6 +98,14 @@ pub struct Manifest {
     /// Held-out calibration.
     #[serde(default)]
     pub calibration: Option<Calibration>,
+    /// CPU backend the model runs on (`flex`, the default, or `ndarray`); `--backend` and the
+    /// service's `backend` key override it.
+    #[serde(default, skip_serializing_if = "is_default_backend")]
+    pub backend: Backend,
+}
+
+fn is_default_backend(b: &Backend) -> bool {
+    *b == Backend::default()
 }
 
 fn default_weights() -> PathBuf {
@@ -197,9 +205,28 @@ impl Manifest {
 }
 
 impl ModelPackage {
-    /// Loads the model directory `dir` onto `device`.
+    /// Loads the model directory `dir` onto the backend `backend` names, or, when `None`,
+    /// the one its `model.toml` names (flex by default). The returned manifest's `backend` is
+    /// the one the model runs on.
+    pub fn open(dir: &Path, backend: Option<Backend>) -> Result<Self, PackageError> {
+        let mut manifest = Manifest::read(dir)?;
+        if let Some(b) = backend {
+            manifest.backend = b;
+        }
+        let device = manifest.backend.device();
+        Self::load_manifest(dir, manifest, &device)
+    }
+
+    /// Loads the model directory `dir` onto `device` (whatever backend `model.toml` names).
     pub fn load(dir: &Path, device: &Device) -> Result<Self, PackageError> {
-        let manifest = Manifest::read(dir)?;
+        Self::load_manifest(dir, Manifest::read(dir)?, device)
+    }
+
+    fn load_manifest(
+        dir: &Path,
+        manifest: Manifest,
+        device: &Device,
+    ) -> Result<Self, PackageError> {
         let weights = dir.join(&manifest.weights);
         let completer: Arc<dyn Completer> = match manifest.generator_config()? {
             Some(config) => {

@@ -33,6 +33,7 @@ pub fn tiny_manifest(name: &str, version: &str) -> Manifest {
             ..GeneratorConfig::aranet_compact(OutputMode::MissingRegion)
         }),
         calibration: None,
+        backend: Default::default(),
     }
 }
 

@@ -1,0 +1,602 @@
+//! The inference form of the networks: every 1×1 convolution (and PF-Net's (1, 3) point
+//! embedding) as one matrix product on `[B·N, C]` rows, every BatchNorm folded into the layer
+//! before it, ReLU applied to the product. Built at load time from a trained module, whose
+//! parameter names and weight files stay as they are; the training form is untouched.
+//!
+//! Besides the folding, three rewrites give the same function with less work:
+//! - ARaNet's channel attention `x · w` (w > 0, one weight per sample and channel) is never
+//!   applied to the map: the pooled maximum is `max(x) · w`, and the next layer reads
+//!   `(x · w) W = x (diag(w) W)`, a per-sample weight matrix;
+//! - PCN's second PointNet reads `[f, max f]`: the global half is one product per sample,
+//!   broadcast over the points, instead of one per point;
+//! - PCN's folding layer reads `[grid, centre, latent]` at each of the 16,384 fine points: the
+//!   latent's product (1024 of the 1029 inputs) is computed once per sample.
+//!
+//! Measured per backend in BENCHMARKS.md (`aranet bench --form module|fused`) and chosen in
+//! docs/models.md: the fused form is what the service runs on every backend.
+
+use std::fmt;
+use std::str::FromStr;
+
+use burn::nn::conv::{Conv1d, Conv2d, ConvTranspose1d};
+use burn::nn::{BatchNorm, Linear};
+use burn::tensor::activation::{relu, sigmoid};
+use burn::tensor::{Device, Tensor, TensorData};
+
+use super::ModelError;
+use super::discriminator::LocalDiscriminator;
+use super::generator::{Convlayer, Generator, GeneratorOutput};
+use super::layers::ChannelAttention;
+use super::pcn::{Pcn, PcnOutput};
+
+/// How a network's layers are evaluated for inference.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum LayerForm {
+    /// As trained: Burn's `Conv2d`/`Conv1d` on `(B, C, N)` maps, then `BatchNorm`.
+    Module,
+    /// Matrix products on `[B·N, C]` rows with BatchNorm folded in (the default).
+    #[default]
+    Fused,
+}
+
+impl LayerForm {
+    /// Both forms, default first.
+    pub const ALL: [LayerForm; 2] = [LayerForm::Fused, LayerForm::Module];
+
+    /// The name (`fused`, `module`).
+    pub fn name(self) -> &'static str {
+        match self {
+            LayerForm::Module => "module",
+            LayerForm::Fused => "fused",
+        }
+    }
+}
+
+impl fmt::Display for LayerForm {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for LayerForm {
+    type Err = ModelError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        LayerForm::ALL
+            .into_iter()
+            .find(|f| f.name() == s)
+            .ok_or_else(|| ModelError::Config(format!("unknown layer form `{s}` (fused, module)")))
+    }
+}
+
+/// A tensor's values as f32.
+fn values<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, ModelError> {
+    t.into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| ModelError::TensorData(format!("{e:?}")))
+}
+
+/// `y = x W + b` on rows, `W` `[in, out]`, with a folded BatchNorm.
+#[derive(Debug, Clone)]
+pub(crate) struct Dense {
+    /// `[in, out]`.
+    weight: Tensor<2>,
+    /// `[1, out]`.
+    bias: Tensor<2>,
+}
+
+impl Dense {
+    /// From a row-major `[d_in, d_out]` matrix and bias, folding `bn` (running statistics)
+    /// into both: `γ (x W + b − μ) / √(σ² + ε) + β`, computed in f64.
+    fn fold(
+        mut w: Vec<f32>,
+        bias: Option<Vec<f32>>,
+        [d_in, d_out]: [usize; 2],
+        bn: Option<&BatchNorm>,
+        device: &Device,
+    ) -> Result<Self, ModelError> {
+        let mut b = bias.unwrap_or_else(|| vec![0.0; d_out]);
+        if let Some(bn) = bn {
+            let gamma = values(bn.gamma.val())?;
+            let beta = values(bn.beta.val())?;
+            let mean = values(bn.running_mean.value())?;
+            let var = values(bn.running_var.value())?;
+            if gamma.len() != d_out {
+                return Err(ModelError::Config(format!(
+                    "batch norm over {} channels after a layer with {d_out}",
+                    gamma.len()
+                )));
+            }
+            for o in 0..d_out {
+                let s = f64::from(gamma[o]) / (f64::from(var[o]) + bn.epsilon).sqrt();
+                for row in w.chunks_exact_mut(d_out) {
+                    row[o] = (f64::from(row[o]) * s) as f32;
+                }
+                b[o] = ((f64::from(b[o]) - f64::from(mean[o])) * s + f64::from(beta[o])) as f32;
+            }
+        }
+        Ok(Self::from_values(w, b, [d_in, d_out], device))
+    }
+
+    fn from_values(w: Vec<f32>, b: Vec<f32>, [d_in, d_out]: [usize; 2], device: &Device) -> Self {
+        Self {
+            weight: Tensor::from_data(TensorData::new(w, [d_in, d_out]), device),
+            bias: Tensor::from_data(TensorData::new(b, [1, d_out]), device),
+        }
+    }
+
+    /// A `Linear` (weights already `[in, out]`) and the BN after it.
+    fn linear(l: &Linear, bn: Option<&BatchNorm>) -> Result<Self, ModelError> {
+        let w = l.weight.val();
+        let (dims, device) = (w.dims(), w.device());
+        let bias = l.bias.as_ref().map(|b| values(b.val())).transpose()?;
+        Self::fold(values(w)?, bias, dims, bn, &device)
+    }
+
+    /// A convolution weight `[out, in·k]` (row-major, PyTorch's layout flattened) → `[in·k, out]`.
+    fn conv_weight(
+        w: Vec<f32>,
+        d_out: usize,
+        d_in: usize,
+        bias: Option<Vec<f32>>,
+        bn: Option<&BatchNorm>,
+        device: &Device,
+    ) -> Result<Self, ModelError> {
+        let mut t = vec![0.0; w.len()];
+        for o in 0..d_out {
+            for i in 0..d_in {
+                t[i * d_out + o] = w[o * d_in + i];
+            }
+        }
+        Self::fold(t, bias, [d_in, d_out], bn, device)
+    }
+
+    /// A `Conv2d` that reads a whole `(1, k)` row per output — a 1×1 convolution, or PF-Net's
+    /// (1, 3) embedding of one-channel (x, y, z) — and the BN after it.
+    fn conv2d(c: &Conv2d, bn: Option<&BatchNorm>) -> Result<Self, ModelError> {
+        let w = c.weight.val();
+        let ([d_out, c_in, kh, kw], device) = (w.dims(), w.device());
+        if kh != 1 || (kw != 1 && c_in != 1) {
+            return Err(ModelError::Config(format!(
+                "only 1×1 or one-channel (1, k) convolutions fold into a matmul, got {c_in} channels, kernel ({kh}, {kw})"
+            )));
+        }
+        let bias = c.bias.as_ref().map(|b| values(b.val())).transpose()?;
+        Self::conv_weight(values(w)?, d_out, c_in * kw, bias, bn, &device)
+    }
+
+    /// A 1×1 `Conv1d` and the BN after it.
+    fn conv1d(c: &Conv1d, bn: Option<&BatchNorm>) -> Result<Self, ModelError> {
+        let w = c.weight.val();
+        let ([d_out, d_in, k], device) = (w.dims(), w.device());
+        if k != 1 {
+            return Err(ModelError::Config(format!(
+                "only 1×1 Conv1d folds into a matmul, got kernel {k}"
+            )));
+        }
+        let bias = c.bias.as_ref().map(|b| values(b.val())).transpose()?;
+        Self::conv_weight(values(w)?, d_out, d_in, bias, bn, &device)
+    }
+
+    /// A kernel-1 `ConvTranspose1d` (weight `[in, out, 1]`, already `[in, out]`) and its BN.
+    fn conv_transpose1d(c: &ConvTranspose1d, bn: Option<&BatchNorm>) -> Result<Self, ModelError> {
+        let w = c.weight.val();
+        let ([d_in, d_out, k], device) = (w.dims(), w.device());
+        if k != 1 || c.groups != 1 {
+            return Err(ModelError::Config(format!(
+                "only kernel-1 ConvTranspose1d folds into a matmul, got kernel {k}"
+            )));
+        }
+        let bias = c.bias.as_ref().map(|b| values(b.val())).transpose()?;
+        Self::fold(values(w)?, bias, [d_in, d_out], bn, &device)
+    }
+
+    /// Splits the input rows at `at`: `x W = x[..at] W[..at] + x[at..] W[at..]`; the bias goes
+    /// with the first part.
+    fn split_rows(&self, at: usize) -> Result<(Dense, Dense), ModelError> {
+        let [d_in, d_out] = self.weight.dims();
+        let device = self.weight.device();
+        let w = values(self.weight.clone())?;
+        let b = values(self.bias.clone())?;
+        let (top, bottom) = w.split_at(at * d_out);
+        Ok((
+            Self::from_values(top.to_vec(), b, [at, d_out], &device),
+            Self::from_values(
+                bottom.to_vec(),
+                vec![0.0; d_out],
+                [d_in - at, d_out],
+                &device,
+            ),
+        ))
+    }
+
+    fn d_out(&self) -> usize {
+        self.weight.dims()[1]
+    }
+
+    /// `x W + b` on `[rows, in]`.
+    fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        x.matmul(self.weight.clone()) + self.bias.clone()
+    }
+
+    /// `x W + b` on `[B, N, in]`, as one product on `[B·N, in]`.
+    fn forward3(&self, x: Tensor<3>) -> Tensor<3> {
+        let [b, n, c] = x.dims();
+        self.forward(x.reshape([b * n, c]))
+            .reshape([b, n, self.d_out()])
+    }
+
+    /// `(x · s) W + b` on `[B, N, in]` for a per-sample channel scale `s` `[B, in]`: one
+    /// weight matrix `diag(s) W` per sample.
+    fn forward_scaled(&self, x: Tensor<3>, s: Tensor<2>) -> Tensor<3> {
+        let [b, c] = s.dims();
+        let w = self.weight.clone().unsqueeze_dim::<3>(0) * s.reshape([b, c, 1]);
+        x.matmul(w) + self.bias.clone().unsqueeze_dim::<3>(0)
+    }
+}
+
+/// Channel attention's weights `σ(MLP(avg) + MLP(max))` from the pooled vectors.
+#[derive(Debug, Clone)]
+struct Attention {
+    fc1: Dense,
+    fc2: Dense,
+}
+
+impl Attention {
+    fn new(ca: &ChannelAttention) -> Result<Self, ModelError> {
+        Ok(Self {
+            fc1: Dense::linear(&ca.fc1, None)?,
+            fc2: Dense::linear(&ca.fc2, None)?,
+        })
+    }
+
+    fn weights(&self, avg: Tensor<2>, max: Tensor<2>) -> Tensor<2> {
+        let mlp = |v: Tensor<2>| self.fc2.forward(relu(self.fc1.forward(v)));
+        sigmoid(mlp(avg) + mlp(max))
+    }
+}
+
+/// One scale's encoder in the fused form.
+#[derive(Debug, Clone)]
+struct Encoder {
+    convs: Vec<Dense>,
+    attention: Vec<Option<Attention>>,
+}
+
+impl Encoder {
+    fn new(l: &Convlayer) -> Result<Self, ModelError> {
+        let convs = [
+            (&l.conv1, &l.bn1),
+            (&l.conv2, &l.bn2),
+            (&l.conv3, &l.bn3),
+            (&l.conv4, &l.bn4),
+            (&l.conv5, &l.bn5),
+            (&l.conv6, &l.bn6),
+        ]
+        .into_iter()
+        .map(|(c, bn)| Dense::conv2d(c, Some(bn)))
+        .collect::<Result<_, _>>()?;
+        let attention = [&l.ca3, &l.ca4, &l.ca5, &l.ca6]
+            .into_iter()
+            .map(|ca| ca.as_ref().map(Attention::new).transpose())
+            .collect::<Result<_, _>>()?;
+        Ok(Self { convs, attention })
+    }
+
+    /// `(B, N, 3)` → `(B, C₆ + C₅ + C₄ + C₃)`, as `Convlayer::forward`.
+    fn forward(&self, points: Tensor<3>) -> Tensor<2> {
+        let b = points.dims()[0];
+        let mut x = relu(self.convs[0].forward3(points));
+        x = relu(self.convs[1].forward3(x));
+        let mut pooled = Vec::with_capacity(4);
+        let mut scale: Option<Tensor<2>> = None;
+        for (conv, attention) in self.convs[2..].iter().zip(&self.attention) {
+            x = relu(match scale.take() {
+                Some(s) => conv.forward_scaled(x, s),
+                None => conv.forward3(x),
+            });
+            let c = conv.d_out();
+            let max = x.clone().max_dim(1).reshape([b, c]);
+            match attention {
+                Some(a) => {
+                    let avg = x.clone().mean_dim(1).reshape([b, c]);
+                    let w = a.weights(avg, max.clone());
+                    pooled.push(max * w.clone());
+                    scale = Some(w);
+                }
+                None => pooled.push(max),
+            }
+        }
+        pooled.reverse();
+        Tensor::cat(pooled, 1)
+    }
+}
+
+/// Centres `(B, P, 3)` plus per-point offsets `(B, P, 3k)` → `(B, P·k, 3)`.
+fn grow_rows(centres: Tensor<3>, offsets: Tensor<3>) -> Tensor<3> {
+    let [b, p, _] = centres.dims();
+    let k = offsets.dims()[2] / 3;
+    (offsets.reshape([b, p, k, 3]) + centres.unsqueeze_dim(2)).reshape([b, p * k, 3])
+}
+
+/// A `(B, C·P)` feature read as PF-Net's `(B, C, P)` map → `(B, P, C)` rows.
+fn channels_to_rows(x: Tensor<2>, channels: usize) -> Tensor<3> {
+    let [b, len] = x.dims();
+    x.reshape([b, channels, len / channels]).swap_dims(1, 2)
+}
+
+/// PF-Net / ARaNet's generator in the fused form; same function as [`Generator::forward`].
+#[derive(Debug, Clone)]
+pub struct FusedGenerator {
+    encoders: Vec<Encoder>,
+    /// Scale fusion (Conv1d(3, 1) + BN) folded to three weights and a bias.
+    fuse: [f32; 3],
+    fuse_bias: f32,
+    fc1: Dense,
+    fc2: Dense,
+    fc3: Dense,
+    fc1_1: Dense,
+    fc2_1: Dense,
+    fc3_1: Dense,
+    conv1_1: Dense,
+    conv1_2: Dense,
+    conv1_3: Dense,
+    conv2_1: Dense,
+    refine: Option<[Dense; 3]>,
+    medium_channels: usize,
+    fine_channels: usize,
+}
+
+impl FusedGenerator {
+    /// Folds a trained generator (BatchNorm running statistics) into the fused form.
+    pub fn new(g: &Generator) -> Result<Self, ModelError> {
+        let lf = &g.latentfeature;
+        let encoders = [&lf.Convlayers1, &lf.Convlayers2, &lf.Convlayers3]
+            .into_iter()
+            .flatten()
+            .map(Encoder::new)
+            .collect::<Result<Vec<_>, _>>()?;
+        if encoders.len() != 3 {
+            return Err(ModelError::Config(
+                "the generator needs three scale encoders".into(),
+            ));
+        }
+        let fuse = Dense::conv1d(&lf.conv1, Some(&lf.bn1))?;
+        let w = values(fuse.weight.clone())?;
+        let fuse_bias = values(fuse.bias.clone())?;
+        let fc2_1 = Dense::linear(&g.fc2_1, None)?;
+        let conv2_1 = Dense::conv1d(&g.conv2_1, None)?;
+        let conv1_1 = Dense::conv1d(&g.conv1_1, g.bn1_.as_ref())?;
+        let refine = match &g.refine {
+            Some(r) => Some([
+                Dense::conv_transpose1d(&r.deconv, Some(&r.bn1))?,
+                Dense::conv1d(&r.conv1, Some(&r.bn2))?,
+                Dense::conv1d(&r.conv2, None)?,
+            ]),
+            None => None,
+        };
+        Ok(Self {
+            encoders,
+            fuse: [w[0], w[1], w[2]],
+            fuse_bias: fuse_bias[0],
+            fc1: Dense::linear(&g.fc1, g.bn1.as_ref())?,
+            fc2: Dense::linear(&g.fc2, g.bn2.as_ref())?,
+            fc3: Dense::linear(&g.fc3, g.bn3.as_ref())?,
+            fc1_1: Dense::linear(&g.fc1_1, None)?,
+            medium_channels: conv2_1.weight.dims()[0],
+            fine_channels: conv1_1.weight.dims()[0],
+            fc2_1,
+            fc3_1: Dense::linear(&g.fc3_1, None)?,
+            conv1_1,
+            conv1_2: Dense::conv1d(&g.conv1_2, g.bn2_.as_ref())?,
+            conv1_3: Dense::conv1d(&g.conv1_3, None)?,
+            conv2_1,
+            refine,
+        })
+    }
+
+    /// Forward pass on the three input scales (each `(B, Nᵢ, 3)`, finest first).
+    pub fn forward(&self, scales: [Tensor<3>; 3]) -> GeneratorOutput {
+        let mut latent: Option<Tensor<2>> = None;
+        for ((encoder, x), a) in self.encoders.iter().zip(scales).zip(self.fuse) {
+            let f = encoder.forward(x).mul_scalar(a);
+            latent = Some(match latent {
+                Some(l) => l + f,
+                None => f,
+            });
+        }
+        let latent = relu(latent.expect("three encoders").add_scalar(self.fuse_bias));
+        let x1 = relu(self.fc1.forward(latent));
+        let x2 = relu(self.fc2.forward(x1.clone()));
+        let x3 = relu(self.fc3.forward(x2.clone()));
+        let b = x3.dims()[0];
+
+        let coarse_flat = self.fc3_1.forward(x3);
+        let n_coarse = coarse_flat.dims()[1] / 3;
+        let coarse = coarse_flat.reshape([b, n_coarse, 3]);
+
+        let medium_feat = channels_to_rows(relu(self.fc2_1.forward(x2)), self.medium_channels);
+        let medium = grow_rows(coarse.clone(), self.conv2_1.forward3(medium_feat));
+        let n_medium = medium.dims()[1];
+
+        let fine_feat = channels_to_rows(relu(self.fc1_1.forward(x1)), self.fine_channels);
+        let fine_feat = relu(self.conv1_1.forward3(fine_feat));
+        let fine_feat = relu(self.conv1_2.forward3(fine_feat));
+        let fine_offsets = self.conv1_3.forward3(fine_feat);
+
+        let (refined, centres) = match &self.refine {
+            Some([deconv, conv1, conv2]) => {
+                let points = Tensor::cat(vec![coarse.clone(), medium.clone()], 1);
+                let x = relu(deconv.forward3(points.clone()));
+                let x = relu(conv1.forward3(x));
+                let refined = points + conv2.forward3(x);
+                let centres = refined.clone().narrow(1, n_coarse, n_medium);
+                (Some(refined), centres)
+            }
+            None => (None, medium.clone()),
+        };
+        GeneratorOutput {
+            coarse,
+            medium,
+            refined,
+            fine: grow_rows(centres, fine_offsets),
+        }
+    }
+}
+
+/// PF-Net's local discriminator in the fused form; same function as
+/// [`LocalDiscriminator::forward`].
+#[derive(Debug, Clone)]
+pub struct FusedDiscriminator {
+    convs: [Dense; 4],
+    fcs: [Dense; 4],
+}
+
+impl FusedDiscriminator {
+    /// Folds a trained discriminator into the fused form.
+    pub fn new(d: &LocalDiscriminator) -> Result<Self, ModelError> {
+        Ok(Self {
+            convs: [
+                Dense::conv2d(&d.conv1, Some(&d.bn1))?,
+                Dense::conv2d(&d.conv2, Some(&d.bn2))?,
+                Dense::conv2d(&d.conv3, Some(&d.bn3))?,
+                Dense::conv2d(&d.conv4, Some(&d.bn4))?,
+            ],
+            fcs: [
+                Dense::linear(&d.fc1, Some(&d.bn_1))?,
+                Dense::linear(&d.fc2, Some(&d.bn_2))?,
+                Dense::linear(&d.fc3, Some(&d.bn_3))?,
+                Dense::linear(&d.fc4, None)?,
+            ],
+        })
+    }
+
+    /// `(B, N, 3)` points → `(B, 1)` logits.
+    pub fn forward(&self, points: Tensor<3>) -> Tensor<2> {
+        let b = points.dims()[0];
+        let pool = |x: &Tensor<3>| x.clone().max_dim(1).reshape([b, x.dims()[2]]);
+        let x = relu(self.convs[0].forward3(points));
+        let x64 = relu(self.convs[1].forward3(x));
+        let x128 = relu(self.convs[2].forward3(x64.clone()));
+        let x256 = relu(self.convs[3].forward3(x128.clone()));
+        let x = Tensor::cat(vec![pool(&x256), pool(&x128), pool(&x64)], 1);
+        let x = relu(self.fcs[0].forward(x));
+        let x = relu(self.fcs[1].forward(x));
+        let x = relu(self.fcs[2].forward(x));
+        self.fcs[3].forward(x)
+    }
+}
+
+/// PCN in the fused form; same function as [`Pcn::forward`].
+#[derive(Debug, Clone)]
+pub struct FusedPcn {
+    first: Vec<Dense>,
+    /// The second PointNet's first layer, split: per-point half, global half.
+    second_point: Dense,
+    second_global: Dense,
+    second_rest: Vec<Dense>,
+    mlp: Vec<Dense>,
+    /// The folding layer's first layer, split: grid + centre (5 inputs), latent.
+    final_point: Dense,
+    final_latent: Dense,
+    final_rest: Vec<Dense>,
+    /// The folding grid, `[grid², 2]`.
+    grid: Tensor<2>,
+}
+
+/// Applies layers with a ReLU between consecutive ones (none after the last).
+fn chain(layers: &[Dense], x: Tensor<3>) -> Tensor<3> {
+    layers.iter().enumerate().fold(x, |x, (i, l)| {
+        let y = l.forward3(x);
+        if i + 1 < layers.len() { relu(y) } else { y }
+    })
+}
+
+impl FusedPcn {
+    /// Converts a PCN (no BN) into the fused form.
+    pub fn new(p: &Pcn) -> Result<Self, ModelError> {
+        let convs = |layers: &[Conv1d]| -> Result<Vec<Dense>, ModelError> {
+            layers.iter().map(|c| Dense::conv1d(c, None)).collect()
+        };
+        let first = convs(&p.first_conv)?;
+        let mut second = convs(&p.second_conv)?;
+        let mut fold = convs(&p.final_conv)?;
+        let half = first.last().map_or(0, Dense::d_out);
+        if second.is_empty() || fold.is_empty() {
+            return Err(ModelError::Config("PCN needs non-empty stages".into()));
+        }
+        let (second_point, second_global) = second.remove(0).split_rows(half)?;
+        let (final_point, final_latent) = fold.remove(0).split_rows(5)?;
+        let s = p.grid_size;
+        let step = |i: usize| {
+            let t = if s > 1 {
+                i as f32 / (s - 1) as f32
+            } else {
+                0.5
+            };
+            -p.grid_scale + 2.0 * p.grid_scale * t
+        };
+        // Grid point r·s + c is (lin[c], lin[r]), as `Pcn::forward`.
+        let grid: Vec<f32> = (0..s * s)
+            .flat_map(|k| [step(k % s), step(k / s)])
+            .collect();
+        let device = final_point.weight.device();
+        Ok(Self {
+            first,
+            second_point,
+            second_global,
+            second_rest: second,
+            mlp: p
+                .mlp
+                .iter()
+                .map(|l| Dense::linear(l, None))
+                .collect::<Result<_, _>>()?,
+            final_point,
+            final_latent,
+            final_rest: fold,
+            grid: Tensor::from_data(TensorData::new(grid, [s * s, 2]), &device),
+        })
+    }
+
+    /// `(B, N, 3)` partial cloud → coarse and fine completions.
+    pub fn forward(&self, points: Tensor<3>) -> PcnOutput {
+        let b = points.dims()[0];
+        let f = chain(&self.first, points);
+        let g = f.clone().max_dim(1).reshape([b, f.dims()[2]]);
+        let g = self.second_global.forward(g).unsqueeze_dim::<3>(1);
+        let mut x = self.second_point.forward3(f) + g;
+        if !self.second_rest.is_empty() {
+            x = chain(&self.second_rest, relu(x));
+        }
+        let l = x.dims()[2];
+        let latent = x.max_dim(1).reshape([b, l]);
+
+        let coarse = chain(&self.mlp, latent.clone().unsqueeze_dim(1));
+        let n_coarse = coarse.dims()[2] / 3;
+        let coarse = coarse.reshape([b, n_coarse, 3]);
+
+        let g2 = self.grid.dims()[0];
+        let n_fine = n_coarse * g2;
+        let centres = coarse
+            .clone()
+            .unsqueeze_dim::<4>(2)
+            .expand([b, n_coarse, g2, 3])
+            .reshape([b, n_fine, 3]);
+        let grid = self
+            .grid
+            .clone()
+            .unsqueeze_dim::<3>(0)
+            .repeat_dim(1, n_coarse)
+            .expand([b, n_fine, 2]);
+        let rows = Tensor::cat(vec![grid, centres.clone()], 2);
+        let lat = self.final_latent.forward(latent).unsqueeze_dim::<3>(1);
+        let mut y = self.final_point.forward3(rows) + lat;
+        if !self.final_rest.is_empty() {
+            y = chain(&self.final_rest, relu(y));
+        }
+        PcnOutput {
+            coarse,
+            fine: centres + y,
+        }
+    }
+}
