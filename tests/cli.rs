@@ -158,3 +158,68 @@ fn inspect_arch_prints_the_published_parameter_totals() {
     }
     assert!(!aranet(&["inspect", "--arch", "resnet"]).status.success());
 }
+
+#[test]
+fn bench_prints_a_json_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("bench.json");
+    let report = json(&[
+        "bench",
+        "--arch",
+        "aranet-compact",
+        "--batch",
+        "1,2",
+        "--workers",
+        "2",
+        "--reps",
+        "2",
+        "--warmup",
+        "1",
+        "--json",
+        s(&file),
+    ]);
+    let written: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&file).unwrap()).unwrap();
+    assert_eq!(report, written);
+    assert_eq!(report["arch"], "aranet-compact");
+    assert_eq!(report["backend"], "flex");
+    assert_eq!(report["form"], "fused");
+    assert_eq!(report["workers"], 2);
+    let runs = report["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 2);
+    for (run, batch) in runs.iter().zip([1, 2]) {
+        assert_eq!(run["batch"], batch);
+        assert_eq!(run["forwards"], 4, "2 workers × 2 reps");
+        for key in ["median", "p90", "min", "max"] {
+            assert!(run["ms_per_sample"][key].as_f64().unwrap() > 0.0, "{key}");
+        }
+        assert!(run["throughput_samples_per_s"].as_f64().unwrap() > 0.0);
+        assert!(run["peak_rss_mib"].as_f64().unwrap() > 0.0);
+    }
+
+    // ndarray, fused form; PCN in the module form.
+    let report = json(&[
+        "bench",
+        "--arch",
+        "aranet-compact",
+        "--batch",
+        "1",
+        "--backend",
+        "ndarray",
+        "--reps",
+        "1",
+        "--warmup",
+        "0",
+    ]);
+    assert_eq!(report["backend"], "ndarray");
+    let report = json(&[
+        "bench", "--arch", "pcn", "--batch", "1", "--form", "module", "--reps", "1", "--warmup",
+        "0",
+    ]);
+    assert_eq!(report["form"], "module");
+
+    let out = aranet(&["bench", "--arch", "pfnet-discriminator", "--batch", "1"]);
+    assert!(!out.status.success());
+    let out = aranet(&["bench", "--arch", "pcn", "--batch", "0"]);
+    assert!(!out.status.success());
+}

@@ -5,11 +5,11 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use aranet::io::{Format, ReadLimits, read_path};
+use aranet::model::Backend;
 use aranet::model::package::ModelPackage;
 use aranet::serve::config::ServeConfig;
 use aranet::serve::pipeline::Sampling;
 use aranet::serve::service::{CompletionRequest, Limits, RequestOptions, complete_offline};
-use burn::tensor::Device;
 
 /// Arguments of `aranet complete`.
 #[derive(Debug, clap::Args)]
@@ -34,6 +34,9 @@ pub struct Args {
     /// Seed of random sampling.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// CPU backend (flex or ndarray); default: the one model.toml names (flex if none).
+    #[arg(long)]
+    backend: Option<Backend>,
 }
 
 /// Sampling choices on the command line.
@@ -55,7 +58,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(path) => Some(read_path(path, &read_limits)?.points),
         None => None,
     };
-    let package = ModelPackage::load(&args.model, &Device::flex())
+    let package = ModelPackage::open(&args.model, args.backend)
         .with_context(|| format!("model {}", args.model.display()))?;
     let request = CompletionRequest {
         points,

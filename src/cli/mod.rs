@@ -1,6 +1,7 @@
 //! Subcommands of the `aranet` binary. Each module parses its own arguments and calls the
 //! library; errors travel up as `anyhow` and are printed as one line by `main`.
 
+mod bench;
 mod complete;
 mod convert;
 mod import;
@@ -35,6 +36,8 @@ enum Command {
     Complete(complete::Args),
     /// Serve the models of a repository over REST (and gRPC).
     Serve(Box<serve::Args>),
+    /// Time an architecture's forward (ms per sample, peak memory, throughput of K workers).
+    Bench(bench::Args),
 }
 
 /// Runs the parsed command.
@@ -47,6 +50,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Serve(args) => serve::run(*args),
         Command::Complete(args) => complete::run(args),
         Command::Import(args) => import::run(args),
+        Command::Bench(args) => bench::run(args),
     }
 }
 

@@ -64,6 +64,10 @@ pub struct Args {
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     max_queue_delay_ms: Option<u64>,
+    /// CPU backend of every model (flex or ndarray); default: each model.toml's own.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    backend: Option<aranet::model::Backend>,
     /// Inference threads per model.
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]

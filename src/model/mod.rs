@@ -8,6 +8,7 @@
 //! for the architectures, the parameter counts and the readings of the ARaNet paper.
 
 mod backend;
+mod bench;
 mod completer;
 mod discriminator;
 mod fused;
@@ -28,6 +29,7 @@ use burn::tensor::{Device, Tensor};
 use thiserror::Error;
 
 pub use backend::Backend;
+pub use bench::SeededModel;
 pub use completer::{
     Completer, GeneratorCompleter, MultiScaleCloud, PcnCompleter, Predictions, tensor_to_clouds,
 };

@@ -53,6 +53,8 @@ pub struct ServeConfig {
     pub max_queue_delay_ms: u64,
     /// Inference threads per model.
     pub workers: usize,
+    /// CPU backend of every model (`flex`, `ndarray`); unset: each model's `model.toml`.
+    pub backend: Option<crate::model::Backend>,
     /// Deadline of a request that names none, in ms (0 = none).
     pub default_timeout_ms: u64,
     /// How long queued and running work may take to finish after SIGTERM.
@@ -77,6 +79,7 @@ impl Default for ServeConfig {
             max_batch: 8,
             max_queue_delay_ms: 5,
             workers: 1,
+            backend: None,
             default_timeout_ms: 0,
             shutdown_grace_s: 30.0,
             api_keys_file: None,
@@ -224,6 +227,25 @@ mod tests {
             Some("rail"),
             "unset options are keys too"
         );
+    }
+
+    #[test]
+    fn backend_is_layered_like_every_key() {
+        use crate::model::Backend;
+        let c = ServeConfig::load(None, vec![], toml::Table::new()).unwrap();
+        assert_eq!(c.backend, None, "unset: each model.toml decides");
+        let file = write_file("backend = \"ndarray\"\n");
+        let c = ServeConfig::load(Some(file.path()), vec![], toml::Table::new()).unwrap();
+        assert_eq!(c.backend, Some(Backend::Ndarray));
+        let env = vec![("ARANET_BACKEND".to_string(), "flex".to_string())];
+        let c = ServeConfig::load(Some(file.path()), env.clone(), toml::Table::new()).unwrap();
+        assert_eq!(c.backend, Some(Backend::Flex), "env over file");
+        let mut flags = toml::Table::new();
+        flags.insert("backend".into(), toml::Value::String("ndarray".into()));
+        let c = ServeConfig::load(Some(file.path()), env, flags).unwrap();
+        assert_eq!(c.backend, Some(Backend::Ndarray), "flag over env");
+        let env = vec![("ARANET_BACKEND".to_string(), "cuda".to_string())];
+        assert!(ServeConfig::load(None, env, toml::Table::new()).is_err());
     }
 
     #[test]

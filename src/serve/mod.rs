@@ -141,8 +141,9 @@ pub async fn run(config: ServeConfig, keys_env: Option<String>) -> Result<(), St
     let models = config.models.clone();
     let default = config.default_model.clone();
     let repo_metrics = metrics.clone();
+    let backend = config.backend;
     let repo = tokio::task::spawn_blocking(move || {
-        ModelRepository::load(&models, default.as_deref(), policy, &repo_metrics)
+        ModelRepository::load(&models, default.as_deref(), policy, &repo_metrics, backend)
     })
     .await
     .map_err(|e| StartError::Models {

@@ -6,13 +6,13 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
 
-use burn::tensor::Device;
 use serde::Serialize;
 
 use super::batcher::{BatchPolicy, Batcher};
 use super::error::ServeError;
 use super::pipeline::InputSpec;
 use super::telemetry::Metrics;
+use crate::model::Backend;
 use crate::model::package::{Calibration, InputMode, ModelPackage, PackageError, PackageOutput};
 
 /// What `GET /v1/models` says about a model.
@@ -71,13 +71,15 @@ pub struct ModelRepository {
 }
 
 impl ModelRepository {
-    /// Loads every sub-directory of `dir` that holds a `model.toml`. Fails only when `dir`
-    /// itself cannot be listed; broken models end up in [`ModelRepository::failures`].
+    /// Loads every sub-directory of `dir` that holds a `model.toml`, on `backend` (or, when
+    /// `None`, the backend each `model.toml` names). Fails only when `dir` itself cannot be
+    /// listed; broken models end up in [`ModelRepository::failures`].
     pub fn load(
         dir: &Path,
         default: Option<&str>,
         policy: BatchPolicy,
         metrics: &Metrics,
+        backend: Option<Backend>,
     ) -> std::io::Result<Self> {
         let mut dirs: Vec<_> = std::fs::read_dir(dir)?
             .filter_map(Result::ok)
@@ -85,11 +87,10 @@ impl ModelRepository {
             .filter(|p| p.join(crate::model::package::MANIFEST).is_file())
             .collect();
         dirs.sort();
-        let device = Device::flex();
         let mut models = BTreeMap::new();
         let mut failures = Vec::new();
         for path in dirs {
-            match load_entry(&path, &device, policy, metrics, &models) {
+            match load_entry(&path, backend, policy, metrics, &models) {
                 Ok(entry) => {
                     tracing::info!(model = %entry.info.name, version = %entry.info.version,
                         dir = %path.display(), "model loaded");
@@ -173,12 +174,12 @@ impl ModelRepository {
 /// Loads one directory and starts its batcher; the error is the message to report.
 fn load_entry(
     path: &Path,
-    device: &Device,
+    backend: Option<Backend>,
     policy: BatchPolicy,
     metrics: &Metrics,
     loaded: &BTreeMap<String, Arc<ModelEntry>>,
 ) -> Result<ModelEntry, String> {
-    let package = ModelPackage::load(path, device).map_err(|e: PackageError| e.to_string())?;
+    let package = ModelPackage::open(path, backend).map_err(|e: PackageError| e.to_string())?;
     let m = &package.manifest;
     if loaded.contains_key(&m.name) {
         return Err(format!("a model named `{}` is already loaded", m.name));
