@@ -105,7 +105,10 @@ fn check_generator(name: &str, config: &GeneratorConfig, backend: Backend) {
     assert_eq!(fused.form(), LayerForm::Fused);
     let s = &config.point_scales;
     let scales = || [0, 1, 2].map(|i| cloud(2, s[i], i as u32 + 1, &device));
-    let (a, b) = (fused.forward(scales()), module.forward(scales()));
+    let (a, b) = (
+        fused.forward(scales()).unwrap(),
+        module.forward(scales()).unwrap(),
+    );
     let mut levels = vec![
         ("coarse", a.coarse, b.coarse),
         ("medium", a.medium, b.medium),
@@ -172,8 +175,12 @@ fn fused_pcn_equals_the_module_form() {
         let p = init_seeded(&device, 9, |d| config.init(d)).unwrap();
         let form = |f| PcnCompleter::with_form(p.clone(), points, device.clone(), f).unwrap();
         let (a, b) = (
-            form(LayerForm::Fused).forward(cloud(2, points, 3, &device)),
-            form(LayerForm::Module).forward(cloud(2, points, 3, &device)),
+            form(LayerForm::Fused)
+                .forward(cloud(2, points, 3, &device))
+                .unwrap(),
+            form(LayerForm::Module)
+                .forward(cloud(2, points, 3, &device))
+                .unwrap(),
         );
         for (level, x, y) in [("coarse", a.coarse, b.coarse), ("fine", a.fine, b.fine)] {
             let (diff, scale) = max_abs_diff(x, y);
@@ -193,7 +200,7 @@ fn fused_discriminator_equals_the_module_form() {
             .valid();
         let fused = FusedDiscriminator::new(&d).unwrap();
         let x = cloud(3, 512, 7, &device);
-        let (a, b) = (fused.forward(x.clone()), d.forward(x));
+        let (a, b) = (fused.forward(x.clone()).unwrap(), d.forward(x));
         let (diff, _) = max_abs_diff(a.unsqueeze_dim(2), b.unsqueeze_dim(2));
         assert!(diff <= TOLERANCE, "discriminator on {backend}: {diff}");
     }

@@ -195,7 +195,7 @@ fn check_parity(arch: Arch) {
                         "module",
                         levels(g.forward([s0.clone(), s1.clone(), s2.clone()])),
                     ),
-                    ("fused", levels(fused.forward([s0, s1, s2]))),
+                    ("fused", levels(fused.forward([s0, s1, s2]).unwrap())),
                 ]
             }
             None => {
@@ -204,7 +204,7 @@ fn check_parity(arch: Arch) {
                 let levels = |out: PcnOutput| vec![("coarse", out.coarse), ("fine", out.fine)];
                 vec![
                     ("module", levels(pcn.forward(inputs[0].clone()))),
-                    ("fused", levels(fused.forward(inputs[0].clone()))),
+                    ("fused", levels(fused.forward(inputs[0].clone()).unwrap())),
                 ]
             }
         };

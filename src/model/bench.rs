@@ -104,11 +104,11 @@ impl SeededModel {
                     .to_vec()
                     .try_into()
                     .map_err(|_| ModelError::Config("a generator reads three scales".into()))?;
-                g.forward([a, b, c]).fine
+                g.forward([a, b, c])?.fine
             }
             SeededModel::Pcn(p) => {
                 let first = inputs.first().cloned().ok_or(ModelError::EmptyBatch)?;
-                p.forward(first).fine
+                p.forward(first)?.fine
             }
         };
         let values = fine

@@ -119,9 +119,9 @@ enum GeneratorNet {
 }
 
 impl GeneratorNet {
-    fn forward(&self, scales: [Tensor<3>; 3]) -> GeneratorOutput {
+    fn forward(&self, scales: [Tensor<3>; 3]) -> Result<GeneratorOutput, ModelError> {
         match self {
-            GeneratorNet::Module(g) => g.forward(scales),
+            GeneratorNet::Module(g) => Ok(g.forward(scales)),
             GeneratorNet::Fused(g) => g.forward(scales),
         }
     }
@@ -135,9 +135,9 @@ enum DiscriminatorNet {
 }
 
 impl DiscriminatorNet {
-    fn forward(&self, points: Tensor<3>) -> Tensor<2> {
+    fn forward(&self, points: Tensor<3>) -> Result<Tensor<2>, ModelError> {
         match self {
-            DiscriminatorNet::Module(d) => d.forward(points),
+            DiscriminatorNet::Module(d) => Ok(d.forward(points)),
             DiscriminatorNet::Fused(d) => d.forward(points),
         }
     }
@@ -224,7 +224,7 @@ impl GeneratorCompleter {
 
     /// The generator's forward on a batch already stacked as the three `(B, Nᵢ, 3)` scale
     /// tensors (benchmarks time this: no conversion to and from point lists).
-    pub fn forward(&self, scales: [Tensor<3>; 3]) -> GeneratorOutput {
+    pub fn forward(&self, scales: [Tensor<3>; 3]) -> Result<GeneratorOutput, ModelError> {
         self.generator.forward(scales)
     }
 }
@@ -242,10 +242,10 @@ impl Completer for GeneratorCompleter {
             scale_tensor(batch, 1, s[1], &self.device)?,
             scale_tensor(batch, 2, s[2], &self.device)?,
         ];
-        let out = self.generator.forward(scales);
+        let out = self.generator.forward(scales)?;
         let plausibility = match &self.discriminator {
             Some(d) => Some(
-                sigmoid(d.forward(out.fine.clone()))
+                sigmoid(d.forward(out.fine.clone())?)
                     .into_data()
                     .try_to_vec::<f32>()
                     .map_err(|e| ModelError::TensorData(format!("{e:?}")))?,
@@ -317,9 +317,9 @@ impl PcnCompleter {
     }
 
     /// PCN's forward on a stacked `(B, N, 3)` batch (benchmarks time this).
-    pub fn forward(&self, points: Tensor<3>) -> PcnOutput {
+    pub fn forward(&self, points: Tensor<3>) -> Result<PcnOutput, ModelError> {
         match &self.pcn {
-            PcnNet::Module(p) => p.forward(points),
+            PcnNet::Module(p) => Ok(p.forward(points)),
             PcnNet::Fused(p) => p.forward(points),
         }
     }
@@ -333,7 +333,7 @@ impl Completer for PcnCompleter {
     fn complete(&self, batch: &[MultiScaleCloud]) -> Result<Predictions, ModelError> {
         check_batch(batch, 1)?;
         let input = scale_tensor(batch, 0, self.input_points[0], &self.device)?;
-        let out = self.forward(input);
+        let out = self.forward(input)?;
         Ok(Predictions {
             fine: tensor_to_clouds(out.fine)?,
             coarse: tensor_to_clouds(out.coarse)?,

@@ -1,6 +1,8 @@
 //! The inference form of the networks: every 1×1 convolution (and PF-Net's (1, 3) point
-//! embedding) as one matrix product on `[B·N, C]` rows, every BatchNorm folded into the layer
-//! before it, ReLU applied to the product. Built at load time from a trained module, whose
+//! embedding) as one matrix product `W (C_out × C_in) · X (C_in × N)` per sample on
+//! channel-first `(B, C, N)` maps (so that max- and mean-pooling over the points reduce the
+//! contiguous axis, which both backends vectorise), every fully connected layer as `x W` on
+//! `(B, C)` rows, every BatchNorm folded into the layer before it, ReLU applied to the product. Built at load time from a trained module, whose
 //! parameter names and weight files stay as they are; the training form is untouched.
 //!
 //! Besides the folding, three rewrites give the same function with less work:
@@ -17,6 +19,7 @@
 
 use std::fmt;
 use std::str::FromStr;
+use std::sync::Arc;
 
 use burn::nn::conv::{Conv1d, Conv2d, ConvTranspose1d};
 use burn::nn::{BatchNorm, Linear};
@@ -25,6 +28,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 
 use super::ModelError;
 use super::discriminator::LocalDiscriminator;
+use super::gemv::dense_forward;
 use super::generator::{Convlayer, Generator, GeneratorOutput};
 use super::layers::ChannelAttention;
 use super::pcn::{Pcn, PcnOutput};
@@ -76,13 +80,16 @@ fn values<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, ModelError> {
         .map_err(|e| ModelError::TensorData(format!("{e:?}")))
 }
 
-/// `y = x W + b` on rows, `W` `[in, out]`, with a folded BatchNorm.
+/// `y = x W + b` on `(B, in)` rows, `W` `[in, out]`, with a folded BatchNorm; evaluated on the
+/// host by [`super::gemv`] (a fully connected layer at inference batch sizes is memory-bound).
 #[derive(Debug, Clone)]
 pub(crate) struct Dense {
-    /// `[in, out]`.
-    weight: Tensor<2>,
-    /// `[1, out]`.
-    bias: Tensor<2>,
+    /// `[in, out]`, row-major.
+    weight: Arc<[f32]>,
+    /// `[out]`.
+    bias: Arc<[f32]>,
+    dims: [usize; 2],
+    device: Device,
 }
 
 impl Dense {
@@ -118,10 +125,12 @@ impl Dense {
         Ok(Self::from_values(w, b, [d_in, d_out], device))
     }
 
-    fn from_values(w: Vec<f32>, b: Vec<f32>, [d_in, d_out]: [usize; 2], device: &Device) -> Self {
+    fn from_values(w: Vec<f32>, b: Vec<f32>, dims: [usize; 2], device: &Device) -> Self {
         Self {
-            weight: Tensor::from_data(TensorData::new(w, [d_in, d_out]), device),
-            bias: Tensor::from_data(TensorData::new(b, [1, d_out]), device),
+            weight: w.into(),
+            bias: b.into(),
+            dims,
+            device: device.clone(),
         }
     }
 
@@ -191,22 +200,76 @@ impl Dense {
         Self::fold(values(w)?, bias, [d_in, d_out], bn, &device)
     }
 
-    /// Splits the input rows at `at`: `x W = x[..at] W[..at] + x[at..] W[at..]`; the bias goes
-    /// with the first part.
-    fn split_rows(&self, at: usize) -> Result<(Dense, Dense), ModelError> {
-        let [d_in, d_out] = self.weight.dims();
+    /// `x W + b` on `[rows, in]`.
+    fn forward(&self, x: Tensor<2>) -> Result<Tensor<2>, ModelError> {
+        let rows = x.dims()[0];
+        let out = dense_forward(&values(x)?, rows, &self.weight, &self.bias, self.dims);
+        Ok(Tensor::from_data(
+            TensorData::new(out, [rows, self.dims[1]]),
+            &self.device,
+        ))
+    }
+}
+
+/// A point-wise layer on channel-first maps: `y = W x + b` on `(B, C_in, N)`, `W` `[out, in]`
+/// (PyTorch's own layout), with a folded BatchNorm.
+#[derive(Debug, Clone)]
+pub(crate) struct PointConv {
+    /// `[1, out, in]`.
+    weight: Tensor<3>,
+    /// `[1, out, 1]`.
+    bias: Tensor<3>,
+}
+
+impl PointConv {
+    /// The same layer as a [`Dense`] (`[in, out]`), transposed.
+    fn new(d: Dense) -> Result<Self, ModelError> {
+        let [d_in, d_out] = d.dims;
+        let w = &d.weight;
+        let mut t = vec![0.0; w.len()];
+        for i in 0..d_in {
+            for o in 0..d_out {
+                t[o * d_in + i] = w[i * d_out + o];
+            }
+        }
+        Ok(Self::from_values(
+            t,
+            d.bias.to_vec(),
+            [d_out, d_in],
+            &d.device,
+        ))
+    }
+
+    fn from_values(w: Vec<f32>, b: Vec<f32>, [d_out, d_in]: [usize; 2], device: &Device) -> Self {
+        Self {
+            weight: Tensor::from_data(TensorData::new(w, [1, d_out, d_in]), device),
+            bias: Tensor::from_data(TensorData::new(b, [1, d_out, 1]), device),
+        }
+    }
+
+    fn conv2d(c: &Conv2d, bn: Option<&BatchNorm>) -> Result<Self, ModelError> {
+        Self::new(Dense::conv2d(c, bn)?)
+    }
+
+    fn conv1d(c: &Conv1d, bn: Option<&BatchNorm>) -> Result<Self, ModelError> {
+        Self::new(Dense::conv1d(c, bn)?)
+    }
+
+    /// Splits the input channels at `at`: `W x = W[:, ..at] x[..at] + W[:, at..] x[at..]`;
+    /// the bias goes with the first part.
+    fn split_inputs(&self, at: usize) -> Result<(PointConv, PointConv), ModelError> {
+        let [_, d_out, d_in] = self.weight.dims();
         let device = self.weight.device();
         let w = values(self.weight.clone())?;
         let b = values(self.bias.clone())?;
-        let (top, bottom) = w.split_at(at * d_out);
+        let (mut left, mut right) = (Vec::new(), Vec::new());
+        for row in w.chunks_exact(d_in) {
+            left.extend_from_slice(&row[..at]);
+            right.extend_from_slice(&row[at..]);
+        }
         Ok((
-            Self::from_values(top.to_vec(), b, [at, d_out], &device),
-            Self::from_values(
-                bottom.to_vec(),
-                vec![0.0; d_out],
-                [d_in - at, d_out],
-                &device,
-            ),
+            Self::from_values(left, b, [d_out, at], &device),
+            Self::from_values(right, vec![0.0; d_out], [d_out, d_in - at], &device),
         ))
     }
 
@@ -214,24 +277,24 @@ impl Dense {
         self.weight.dims()[1]
     }
 
-    /// `x W + b` on `[rows, in]`.
-    fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        x.matmul(self.weight.clone()) + self.bias.clone()
+    /// `W x + b` on `(B, in, N)` → `(B, out, N)`.
+    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let b = x.dims()[0];
+        let [_, d_out, d_in] = self.weight.dims();
+        let w = if b == 1 {
+            self.weight.clone()
+        } else {
+            self.weight.clone().expand([b, d_out, d_in])
+        };
+        w.matmul(x) + self.bias.clone()
     }
 
-    /// `x W + b` on `[B, N, in]`, as one product on `[B·N, in]`.
-    fn forward3(&self, x: Tensor<3>) -> Tensor<3> {
-        let [b, n, c] = x.dims();
-        self.forward(x.reshape([b * n, c]))
-            .reshape([b, n, self.d_out()])
-    }
-
-    /// `(x · s) W + b` on `[B, N, in]` for a per-sample channel scale `s` `[B, in]`: one
-    /// weight matrix `diag(s) W` per sample.
+    /// `W (x · s) + b` for a per-sample channel scale `s` `(B, in)`: one weight matrix
+    /// `W diag(s)` per sample.
     fn forward_scaled(&self, x: Tensor<3>, s: Tensor<2>) -> Tensor<3> {
         let [b, c] = s.dims();
-        let w = self.weight.clone().unsqueeze_dim::<3>(0) * s.reshape([b, c, 1]);
-        x.matmul(w) + self.bias.clone().unsqueeze_dim::<3>(0)
+        let w = self.weight.clone() * s.reshape([b, 1, c]);
+        w.matmul(x) + self.bias.clone()
     }
 }
 
@@ -250,16 +313,16 @@ impl Attention {
         })
     }
 
-    fn weights(&self, avg: Tensor<2>, max: Tensor<2>) -> Tensor<2> {
-        let mlp = |v: Tensor<2>| self.fc2.forward(relu(self.fc1.forward(v)));
-        sigmoid(mlp(avg) + mlp(max))
+    fn weights(&self, avg: Tensor<2>, max: Tensor<2>) -> Result<Tensor<2>, ModelError> {
+        let mlp = |v: Tensor<2>| self.fc2.forward(relu(self.fc1.forward(v)?));
+        Ok(sigmoid(mlp(avg)? + mlp(max)?))
     }
 }
 
 /// One scale's encoder in the fused form.
 #[derive(Debug, Clone)]
 struct Encoder {
-    convs: Vec<Dense>,
+    convs: Vec<PointConv>,
     attention: Vec<Option<Attention>>,
 }
 
@@ -274,7 +337,7 @@ impl Encoder {
             (&l.conv6, &l.bn6),
         ]
         .into_iter()
-        .map(|(c, bn)| Dense::conv2d(c, Some(bn)))
+        .map(|(c, bn)| PointConv::conv2d(c, Some(bn)))
         .collect::<Result<_, _>>()?;
         let attention = [&l.ca3, &l.ca4, &l.ca5, &l.ca6]
             .into_iter()
@@ -284,23 +347,23 @@ impl Encoder {
     }
 
     /// `(B, N, 3)` → `(B, C₆ + C₅ + C₄ + C₃)`, as `Convlayer::forward`.
-    fn forward(&self, points: Tensor<3>) -> Tensor<2> {
+    fn forward(&self, points: Tensor<3>) -> Result<Tensor<2>, ModelError> {
         let b = points.dims()[0];
-        let mut x = relu(self.convs[0].forward3(points));
-        x = relu(self.convs[1].forward3(x));
+        let mut x = relu(self.convs[0].forward(points.swap_dims(1, 2)));
+        x = relu(self.convs[1].forward(x));
         let mut pooled = Vec::with_capacity(4);
         let mut scale: Option<Tensor<2>> = None;
         for (conv, attention) in self.convs[2..].iter().zip(&self.attention) {
             x = relu(match scale.take() {
                 Some(s) => conv.forward_scaled(x, s),
-                None => conv.forward3(x),
+                None => conv.forward(x),
             });
             let c = conv.d_out();
-            let max = x.clone().max_dim(1).reshape([b, c]);
+            let max = x.clone().max_dim(2).reshape([b, c]);
             match attention {
                 Some(a) => {
-                    let avg = x.clone().mean_dim(1).reshape([b, c]);
-                    let w = a.weights(avg, max.clone());
+                    let avg = x.clone().mean_dim(2).reshape([b, c]);
+                    let w = a.weights(avg, max.clone())?;
                     pooled.push(max * w.clone());
                     scale = Some(w);
                 }
@@ -308,21 +371,16 @@ impl Encoder {
             }
         }
         pooled.reverse();
-        Tensor::cat(pooled, 1)
+        Ok(Tensor::cat(pooled, 1))
     }
 }
 
-/// Centres `(B, P, 3)` plus per-point offsets `(B, P, 3k)` → `(B, P·k, 3)`.
-fn grow_rows(centres: Tensor<3>, offsets: Tensor<3>) -> Tensor<3> {
+/// Centres `(B, P, 3)` plus conv offsets `(B, 3k, P)` → `(B, P·k, 3)`, as the generator's.
+fn grow(centres: Tensor<3>, offsets: Tensor<3>) -> Tensor<3> {
     let [b, p, _] = centres.dims();
-    let k = offsets.dims()[2] / 3;
-    (offsets.reshape([b, p, k, 3]) + centres.unsqueeze_dim(2)).reshape([b, p * k, 3])
-}
-
-/// A `(B, C·P)` feature read as PF-Net's `(B, C, P)` map → `(B, P, C)` rows.
-fn channels_to_rows(x: Tensor<2>, channels: usize) -> Tensor<3> {
-    let [b, len] = x.dims();
-    x.reshape([b, channels, len / channels]).swap_dims(1, 2)
+    let k = offsets.dims()[1] / 3;
+    let grown = offsets.swap_dims(1, 2).reshape([b, p, k, 3]) + centres.unsqueeze_dim(2);
+    grown.reshape([b, p * k, 3])
 }
 
 /// PF-Net / ARaNet's generator in the fused form; same function as [`Generator::forward`].
@@ -338,11 +396,11 @@ pub struct FusedGenerator {
     fc1_1: Dense,
     fc2_1: Dense,
     fc3_1: Dense,
-    conv1_1: Dense,
-    conv1_2: Dense,
-    conv1_3: Dense,
-    conv2_1: Dense,
-    refine: Option<[Dense; 3]>,
+    conv1_1: PointConv,
+    conv1_2: PointConv,
+    conv1_3: PointConv,
+    conv2_1: PointConv,
+    refine: Option<[PointConv; 3]>,
     medium_channels: usize,
     fine_channels: usize,
 }
@@ -362,16 +420,14 @@ impl FusedGenerator {
             ));
         }
         let fuse = Dense::conv1d(&lf.conv1, Some(&lf.bn1))?;
-        let w = values(fuse.weight.clone())?;
-        let fuse_bias = values(fuse.bias.clone())?;
-        let fc2_1 = Dense::linear(&g.fc2_1, None)?;
-        let conv2_1 = Dense::conv1d(&g.conv2_1, None)?;
-        let conv1_1 = Dense::conv1d(&g.conv1_1, g.bn1_.as_ref())?;
+        let (w, fuse_bias) = (&fuse.weight, &fuse.bias);
+        let conv2_1 = PointConv::conv1d(&g.conv2_1, None)?;
+        let conv1_1 = PointConv::conv1d(&g.conv1_1, g.bn1_.as_ref())?;
         let refine = match &g.refine {
             Some(r) => Some([
-                Dense::conv_transpose1d(&r.deconv, Some(&r.bn1))?,
-                Dense::conv1d(&r.conv1, Some(&r.bn2))?,
-                Dense::conv1d(&r.conv2, None)?,
+                PointConv::new(Dense::conv_transpose1d(&r.deconv, Some(&r.bn1))?)?,
+                PointConv::conv1d(&r.conv1, Some(&r.bn2))?,
+                PointConv::conv1d(&r.conv2, None)?,
             ]),
             None => None,
         };
@@ -383,64 +439,69 @@ impl FusedGenerator {
             fc2: Dense::linear(&g.fc2, g.bn2.as_ref())?,
             fc3: Dense::linear(&g.fc3, g.bn3.as_ref())?,
             fc1_1: Dense::linear(&g.fc1_1, None)?,
-            medium_channels: conv2_1.weight.dims()[0],
-            fine_channels: conv1_1.weight.dims()[0],
-            fc2_1,
+            fc2_1: Dense::linear(&g.fc2_1, None)?,
             fc3_1: Dense::linear(&g.fc3_1, None)?,
+            medium_channels: conv2_1.weight.dims()[2],
+            fine_channels: conv1_1.weight.dims()[2],
             conv1_1,
-            conv1_2: Dense::conv1d(&g.conv1_2, g.bn2_.as_ref())?,
-            conv1_3: Dense::conv1d(&g.conv1_3, None)?,
+            conv1_2: PointConv::conv1d(&g.conv1_2, g.bn2_.as_ref())?,
+            conv1_3: PointConv::conv1d(&g.conv1_3, None)?,
             conv2_1,
             refine,
         })
     }
 
     /// Forward pass on the three input scales (each `(B, Nᵢ, 3)`, finest first).
-    pub fn forward(&self, scales: [Tensor<3>; 3]) -> GeneratorOutput {
+    pub fn forward(&self, scales: [Tensor<3>; 3]) -> Result<GeneratorOutput, ModelError> {
         let mut latent: Option<Tensor<2>> = None;
         for ((encoder, x), a) in self.encoders.iter().zip(scales).zip(self.fuse) {
-            let f = encoder.forward(x).mul_scalar(a);
+            let f = encoder.forward(x)?.mul_scalar(a);
             latent = Some(match latent {
                 Some(l) => l + f,
                 None => f,
             });
         }
-        let latent = relu(latent.expect("three encoders").add_scalar(self.fuse_bias));
-        let x1 = relu(self.fc1.forward(latent));
-        let x2 = relu(self.fc2.forward(x1.clone()));
-        let x3 = relu(self.fc3.forward(x2.clone()));
+        let latent = latent.ok_or_else(|| ModelError::Config("no encoder".into()))?;
+        let latent = relu(latent.add_scalar(self.fuse_bias));
+        let x1 = relu(self.fc1.forward(latent)?);
+        let x2 = relu(self.fc2.forward(x1.clone())?);
+        let x3 = relu(self.fc3.forward(x2.clone())?);
         let b = x3.dims()[0];
 
-        let coarse_flat = self.fc3_1.forward(x3);
+        let coarse_flat = self.fc3_1.forward(x3)?;
         let n_coarse = coarse_flat.dims()[1] / 3;
         let coarse = coarse_flat.reshape([b, n_coarse, 3]);
 
-        let medium_feat = channels_to_rows(relu(self.fc2_1.forward(x2)), self.medium_channels);
-        let medium = grow_rows(coarse.clone(), self.conv2_1.forward3(medium_feat));
+        let medium_feat = relu(self.fc2_1.forward(x2)?);
+        let len = medium_feat.dims()[1];
+        let medium_feat =
+            medium_feat.reshape([b, self.medium_channels, len / self.medium_channels]);
+        let medium = grow(coarse.clone(), self.conv2_1.forward(medium_feat));
         let n_medium = medium.dims()[1];
 
-        let fine_feat = channels_to_rows(relu(self.fc1_1.forward(x1)), self.fine_channels);
-        let fine_feat = relu(self.conv1_1.forward3(fine_feat));
-        let fine_feat = relu(self.conv1_2.forward3(fine_feat));
-        let fine_offsets = self.conv1_3.forward3(fine_feat);
+        let fine_feat = relu(self.fc1_1.forward(x1)?);
+        let fine_feat = fine_feat.reshape([b, self.fine_channels, n_medium]);
+        let fine_feat = relu(self.conv1_1.forward(fine_feat));
+        let fine_feat = relu(self.conv1_2.forward(fine_feat));
+        let fine_offsets = self.conv1_3.forward(fine_feat);
 
         let (refined, centres) = match &self.refine {
             Some([deconv, conv1, conv2]) => {
                 let points = Tensor::cat(vec![coarse.clone(), medium.clone()], 1);
-                let x = relu(deconv.forward3(points.clone()));
-                let x = relu(conv1.forward3(x));
-                let refined = points + conv2.forward3(x);
+                let x = relu(deconv.forward(points.clone().swap_dims(1, 2)));
+                let x = relu(conv1.forward(x));
+                let refined = points + conv2.forward(x).swap_dims(1, 2);
                 let centres = refined.clone().narrow(1, n_coarse, n_medium);
                 (Some(refined), centres)
             }
             None => (None, medium.clone()),
         };
-        GeneratorOutput {
+        Ok(GeneratorOutput {
             coarse,
             medium,
             refined,
-            fine: grow_rows(centres, fine_offsets),
-        }
+            fine: grow(centres, fine_offsets),
+        })
     }
 }
 
@@ -448,7 +509,7 @@ impl FusedGenerator {
 /// [`LocalDiscriminator::forward`].
 #[derive(Debug, Clone)]
 pub struct FusedDiscriminator {
-    convs: [Dense; 4],
+    convs: [PointConv; 4],
     fcs: [Dense; 4],
 }
 
@@ -457,10 +518,10 @@ impl FusedDiscriminator {
     pub fn new(d: &LocalDiscriminator) -> Result<Self, ModelError> {
         Ok(Self {
             convs: [
-                Dense::conv2d(&d.conv1, Some(&d.bn1))?,
-                Dense::conv2d(&d.conv2, Some(&d.bn2))?,
-                Dense::conv2d(&d.conv3, Some(&d.bn3))?,
-                Dense::conv2d(&d.conv4, Some(&d.bn4))?,
+                PointConv::conv2d(&d.conv1, Some(&d.bn1))?,
+                PointConv::conv2d(&d.conv2, Some(&d.bn2))?,
+                PointConv::conv2d(&d.conv3, Some(&d.bn3))?,
+                PointConv::conv2d(&d.conv4, Some(&d.bn4))?,
             ],
             fcs: [
                 Dense::linear(&d.fc1, Some(&d.bn_1))?,
@@ -472,17 +533,17 @@ impl FusedDiscriminator {
     }
 
     /// `(B, N, 3)` points → `(B, 1)` logits.
-    pub fn forward(&self, points: Tensor<3>) -> Tensor<2> {
+    pub fn forward(&self, points: Tensor<3>) -> Result<Tensor<2>, ModelError> {
         let b = points.dims()[0];
-        let pool = |x: &Tensor<3>| x.clone().max_dim(1).reshape([b, x.dims()[2]]);
-        let x = relu(self.convs[0].forward3(points));
-        let x64 = relu(self.convs[1].forward3(x));
-        let x128 = relu(self.convs[2].forward3(x64.clone()));
-        let x256 = relu(self.convs[3].forward3(x128.clone()));
+        let pool = |x: &Tensor<3>| x.clone().max_dim(2).reshape([b, x.dims()[1]]);
+        let x = relu(self.convs[0].forward(points.swap_dims(1, 2)));
+        let x64 = relu(self.convs[1].forward(x));
+        let x128 = relu(self.convs[2].forward(x64.clone()));
+        let x256 = relu(self.convs[3].forward(x128.clone()));
         let x = Tensor::cat(vec![pool(&x256), pool(&x128), pool(&x64)], 1);
-        let x = relu(self.fcs[0].forward(x));
-        let x = relu(self.fcs[1].forward(x));
-        let x = relu(self.fcs[2].forward(x));
+        let x = relu(self.fcs[0].forward(x)?);
+        let x = relu(self.fcs[1].forward(x)?);
+        let x = relu(self.fcs[2].forward(x)?);
         self.fcs[3].forward(x)
     }
 }
@@ -490,24 +551,24 @@ impl FusedDiscriminator {
 /// PCN in the fused form; same function as [`Pcn::forward`].
 #[derive(Debug, Clone)]
 pub struct FusedPcn {
-    first: Vec<Dense>,
+    first: Vec<PointConv>,
     /// The second PointNet's first layer, split: per-point half, global half.
-    second_point: Dense,
-    second_global: Dense,
-    second_rest: Vec<Dense>,
+    second_point: PointConv,
+    second_global: PointConv,
+    second_rest: Vec<PointConv>,
     mlp: Vec<Dense>,
     /// The folding layer's first layer, split: grid + centre (5 inputs), latent.
-    final_point: Dense,
-    final_latent: Dense,
-    final_rest: Vec<Dense>,
-    /// The folding grid, `[grid², 2]`.
-    grid: Tensor<2>,
+    final_point: PointConv,
+    final_latent: PointConv,
+    final_rest: Vec<PointConv>,
+    /// The folding grid, `[1, 2, grid²]`.
+    grid: Tensor<3>,
 }
 
 /// Applies layers with a ReLU between consecutive ones (none after the last).
-fn chain(layers: &[Dense], x: Tensor<3>) -> Tensor<3> {
+fn chain(layers: &[PointConv], x: Tensor<3>) -> Tensor<3> {
     layers.iter().enumerate().fold(x, |x, (i, l)| {
-        let y = l.forward3(x);
+        let y = l.forward(x);
         if i + 1 < layers.len() { relu(y) } else { y }
     })
 }
@@ -515,18 +576,18 @@ fn chain(layers: &[Dense], x: Tensor<3>) -> Tensor<3> {
 impl FusedPcn {
     /// Converts a PCN (no BN) into the fused form.
     pub fn new(p: &Pcn) -> Result<Self, ModelError> {
-        let convs = |layers: &[Conv1d]| -> Result<Vec<Dense>, ModelError> {
-            layers.iter().map(|c| Dense::conv1d(c, None)).collect()
+        let convs = |layers: &[Conv1d]| -> Result<Vec<PointConv>, ModelError> {
+            layers.iter().map(|c| PointConv::conv1d(c, None)).collect()
         };
         let first = convs(&p.first_conv)?;
         let mut second = convs(&p.second_conv)?;
         let mut fold = convs(&p.final_conv)?;
-        let half = first.last().map_or(0, Dense::d_out);
+        let half = first.last().map_or(0, PointConv::d_out);
         if second.is_empty() || fold.is_empty() {
             return Err(ModelError::Config("PCN needs non-empty stages".into()));
         }
-        let (second_point, second_global) = second.remove(0).split_rows(half)?;
-        let (final_point, final_latent) = fold.remove(0).split_rows(5)?;
+        let (second_point, second_global) = second.remove(0).split_inputs(half)?;
+        let (final_point, final_latent) = fold.remove(0).split_inputs(5)?;
         let s = p.grid_size;
         let step = |i: usize| {
             let t = if s > 1 {
@@ -537,8 +598,9 @@ impl FusedPcn {
             -p.grid_scale + 2.0 * p.grid_scale * t
         };
         // Grid point r·s + c is (lin[c], lin[r]), as `Pcn::forward`.
-        let grid: Vec<f32> = (0..s * s)
-            .flat_map(|k| [step(k % s), step(k / s)])
+        let grid: Vec<f32> = (0..2)
+            .flat_map(|axis| (0..s * s).map(move |k| if axis == 0 { k % s } else { k / s }))
+            .map(step)
             .collect();
         let device = final_point.weight.device();
         Ok(Self {
@@ -554,28 +616,33 @@ impl FusedPcn {
             final_point,
             final_latent,
             final_rest: fold,
-            grid: Tensor::from_data(TensorData::new(grid, [s * s, 2]), &device),
+            grid: Tensor::from_data(TensorData::new(grid, [1, 2, s * s]), &device),
         })
     }
 
     /// `(B, N, 3)` partial cloud → coarse and fine completions.
-    pub fn forward(&self, points: Tensor<3>) -> PcnOutput {
+    pub fn forward(&self, points: Tensor<3>) -> Result<PcnOutput, ModelError> {
         let b = points.dims()[0];
-        let f = chain(&self.first, points);
-        let g = f.clone().max_dim(1).reshape([b, f.dims()[2]]);
-        let g = self.second_global.forward(g).unsqueeze_dim::<3>(1);
-        let mut x = self.second_point.forward3(f) + g;
+        let f = chain(&self.first, points.swap_dims(1, 2));
+        let g = self.second_global.forward(f.clone().max_dim(2));
+        let mut x = self.second_point.forward(f) + g;
         if !self.second_rest.is_empty() {
             x = chain(&self.second_rest, relu(x));
         }
-        let l = x.dims()[2];
-        let latent = x.max_dim(1).reshape([b, l]);
+        let latent = x.max_dim(2); // (B, L, 1)
+        let l = latent.dims()[1];
 
-        let coarse = chain(&self.mlp, latent.clone().unsqueeze_dim(1));
-        let n_coarse = coarse.dims()[2] / 3;
+        let mut coarse = latent.clone().reshape([b, l]);
+        for (i, layer) in self.mlp.iter().enumerate() {
+            coarse = layer.forward(coarse)?;
+            if i + 1 < self.mlp.len() {
+                coarse = relu(coarse);
+            }
+        }
+        let n_coarse = coarse.dims()[1] / 3;
         let coarse = coarse.reshape([b, n_coarse, 3]);
 
-        let g2 = self.grid.dims()[0];
+        let g2 = self.grid.dims()[2];
         let n_fine = n_coarse * g2;
         let centres = coarse
             .clone()
@@ -585,18 +652,16 @@ impl FusedPcn {
         let grid = self
             .grid
             .clone()
-            .unsqueeze_dim::<3>(0)
-            .repeat_dim(1, n_coarse)
-            .expand([b, n_fine, 2]);
-        let rows = Tensor::cat(vec![grid, centres.clone()], 2);
-        let lat = self.final_latent.forward(latent).unsqueeze_dim::<3>(1);
-        let mut y = self.final_point.forward3(rows) + lat;
+            .repeat_dim(2, n_coarse)
+            .expand([b, 2, n_fine]);
+        let rows = Tensor::cat(vec![grid, centres.clone().swap_dims(1, 2)], 1);
+        let mut y = self.final_point.forward(rows) + self.final_latent.forward(latent);
         if !self.final_rest.is_empty() {
             y = chain(&self.final_rest, relu(y));
         }
-        PcnOutput {
+        Ok(PcnOutput {
             coarse,
-            fine: centres + y,
-        }
+            fine: centres + y.swap_dims(1, 2),
+        })
     }
 }

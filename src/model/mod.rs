@@ -12,6 +12,7 @@ mod bench;
 mod completer;
 mod discriminator;
 mod fused;
+mod gemv;
 mod generator;
 mod import;
 mod inventory;
