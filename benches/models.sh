@@ -4,7 +4,7 @@
 # Per architecture, back to back: `aranet bench` on flex (1 worker, then 2 workers sharing one
 # model), on ndarray, the module (unfused) form on both backends at batch 1, then
 # benches/python/models_ref.py (PyTorch eager, ONNX Runtime; 2 threads). The load average is
-# recorded before and after; benches/models_table.py turns the JSON files into BENCHMARKS.md's
+# recorded before and after each architecture; benches/models_table.py turns the JSON files into BENCHMARKS.md's
 # tables (OUT_DIR/table.md). Needs a release build (`cargo build --release`) and the torch venv.
 # Environment: ARANET_BIN, ARANET_TORCH_PYTHON, BATCHES (1,2,4,8), REPS (20), ARCHS.
 set -euo pipefail
@@ -16,8 +16,8 @@ batches=${BATCHES:-1,2,4,8}
 reps=${REPS:-20}
 archs=${ARCHS:-aranet-full pfnet aranet-compact pcn}
 mkdir -p "$out"
-cat /proc/loadavg > "$out/load-start.txt"
 for arch in $archs; do
+  cut -d' ' -f1-3 /proc/loadavg > "$out/$arch-load.txt"
   "$bin" bench --arch "$arch" --batch "$batches" --reps "$reps" --json "$out/$arch-flex.json" >/dev/null
   "$bin" bench --arch "$arch" --batch "$batches" --reps "$reps" --workers 2 \
     --json "$out/$arch-flex-w2.json" >/dev/null
@@ -30,7 +30,7 @@ for arch in $archs; do
     --json "$out/$arch-ndarray-module.json" >/dev/null
   "$py" benches/python/models_ref.py --arch "$arch" --batch "$batches" --reps "$reps" \
     --json "$out/$arch-reference.json" >/dev/null
+  cut -d' ' -f1-3 /proc/loadavg >> "$out/$arch-load.txt"
 done
-cat /proc/loadavg > "$out/load-end.txt"
 "$py" benches/models_table.py "$out" > "$out/table.md"
 cat "$out/table.md"

@@ -36,13 +36,15 @@ def main():
     out = sys.argv[1]
     archs = [a for a in ("aranet-full", "pfnet", "aranet-compact", "pcn")
              if load(out, f"{a}-flex.json")]
-    start = open(os.path.join(out, "load-start.txt")).read().split()[:3]
-    end = open(os.path.join(out, "load-end.txt")).read().split()[:3]
+    loads = {a: " → ".join(" ".join(line.split()) for line in
+                           open(os.path.join(out, f"{a}-load.txt")).read().splitlines())
+             for a in archs}
     first = load(out, f"{archs[0]}-flex.json")
     ref0 = load(out, f"{archs[0]}-reference.json")
     print(f"CPU: {first.get('cpu')}, {first.get('cores')} cores; torch {ref0['torch']}, "
           f"onnxruntime {ref0.get('onnxruntime')}, {ref0['threads']} threads. "
-          f"Load average (1/5/15 min) {' '.join(start)} at the start, {' '.join(end)} at the end.")
+          "Load average (1/5/15 min) before → after each architecture: "
+          + "; ".join(f"{a} {l}" for a, l in loads.items()) + ".")
     print()
     print("Forward ms per sample, median (p90) over the timed runs; ratio = Burn flex ÷ reference "
           "(below 1: we are faster).")
@@ -93,7 +95,7 @@ def main():
     print()
     print("Layer form, batch 1, ms per sample (median): the modules as trained (Burn's Conv2d / "
           "Conv1d + BatchNorm) against the fused inference form (1×1 convolutions as matmuls on "
-          "[B·N, C], BatchNorm folded).")
+          "channel-first maps, BatchNorm folded).")
     print()
     print("| arch | flex module | flex fused | module ÷ fused | ndarray module | ndarray fused "
           "| module ÷ fused |")

@@ -38,7 +38,8 @@ use super::pcn::{Pcn, PcnOutput};
 pub enum LayerForm {
     /// As trained: Burn's `Conv2d`/`Conv1d` on `(B, C, N)` maps, then `BatchNorm`.
     Module,
-    /// Matrix products on `[B·N, C]` rows with BatchNorm folded in (the default).
+    /// Point layers as matrix products on channel-first maps, BatchNorm folded in, fully
+    /// connected layers in a host kernel (the default; see the module docs).
     #[default]
     Fused,
 }
