@@ -108,6 +108,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         generator: None,
         pcn: None,
         calibration: None,
+        backend: Default::default(),
     };
     let reports = write_imported(
         &args.out,

@@ -1,6 +1,7 @@
 //! Subcommands of the `aranet` binary. Each module parses its own arguments and calls the
 //! library; errors travel up as `anyhow` and are printed as one line by `main`.
 
+mod bench;
 mod complete;
 mod convert;
 mod eval;
@@ -41,6 +42,8 @@ enum Command {
     Train(train::Args),
     /// Evaluate a model: Table 1 per family, resilience, the paper's criteria.
     Eval(eval::Args),
+    /// Time an architecture's forward (ms per sample, peak memory, throughput of K workers).
+    Bench(bench::Args),
 }
 
 /// Runs the parsed command.
@@ -55,6 +58,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Import(args) => import::run(args),
         Command::Train(args) => train::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Bench(args) => bench::run(args),
     }
 }
 

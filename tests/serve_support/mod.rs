@@ -34,6 +34,7 @@ pub fn tiny_manifest(name: &str, version: &str) -> Manifest {
         }),
         pcn: None,
         calibration: None,
+        backend: Default::default(),
     }
 }
 
