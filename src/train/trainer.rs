@@ -36,8 +36,8 @@ use super::{TrainError, io_err};
 use crate::metrics::{MetricOptions, reference_metrics};
 use crate::model::package::{InputMode, MANIFEST, Manifest, PackageOutput};
 use crate::model::{
-    Arch, DiscriminatorConfig, Generator, GeneratorConfig, LocalDiscriminator, OutputMode, Pcn,
-    PcnConfig, init_seeded, load_weights, save_weights, tensor_to_clouds,
+    Arch, Backend, DiscriminatorConfig, Generator, GeneratorConfig, LocalDiscriminator, OutputMode,
+    Pcn, PcnConfig, init_seeded, load_weights, save_weights, tensor_to_clouds,
 };
 
 /// Weight of the adversarial term in the generator loss (PF-Net's `1 − wtl2`).
@@ -690,6 +690,7 @@ impl Trainer {
             generator: self.config.generator.clone(),
             pcn: self.config.pcn.clone(),
             calibration: None,
+            backend: Backend::default(),
         })
     }
 
