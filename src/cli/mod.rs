@@ -2,6 +2,7 @@
 //! library; errors travel up as `anyhow` and are printed as one line by `main`.
 
 mod bench;
+mod calibrate;
 mod complete;
 mod convert;
 mod eval;
@@ -42,6 +43,8 @@ enum Command {
     Train(train::Args),
     /// Evaluate a model: Table 1 per family, resilience, the paper's criteria.
     Eval(eval::Args),
+    /// Fit a model's expected_gt_to_pre on a dataset's val split; report its test error.
+    Calibrate(calibrate::Args),
     /// Time an architecture's forward (ms per sample, peak memory, throughput of K workers).
     Bench(bench::Args),
 }
@@ -59,6 +62,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(args) => train::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::Calibrate(args) => calibrate::run(args),
     }
 }
 

@@ -13,6 +13,7 @@
 //! Every nearest-distance metric comes from one two-way pass, [`NearestDistances`]; means
 //! accumulate in f64. Definitions and measured performance: `docs/metrics.md`.
 
+pub mod calibration;
 mod emd;
 pub mod quality;
 

@@ -11,6 +11,8 @@ use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+pub use crate::metrics::calibration::Calibration;
+
 use super::{
     Arch, Backend, Completer, DiscriminatorConfig, GeneratorCompleter, GeneratorConfig,
     ImportError, ImportReport, ModelError, OutputMode, PcnCompleter, PcnConfig, import_weights,
@@ -48,22 +50,6 @@ impl From<PackageOutput> for OutputMode {
             PackageOutput::Complete => OutputMode::Complete,
         }
     }
-}
-
-/// Held-out calibration of the model's Gt→Pre (normalised units), reported as
-/// `expected_gt_to_pre` in every answer.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Calibration {
-    /// Median Gt→Pre on the held-out set.
-    pub gt_to_pre: f64,
-    /// Lower end of the interval (e.g. 10th percentile).
-    pub gt_to_pre_low: f64,
-    /// Upper end of the interval (e.g. 90th percentile).
-    pub gt_to_pre_high: f64,
-    /// Held-out clouds it was measured on.
-    #[serde(default)]
-    pub samples: usize,
 }
 
 /// The contents of `model.toml`.
@@ -159,6 +145,13 @@ impl Manifest {
             toml::from_str(&text).map_err(|e| PackageError::Manifest(e.to_string()))?;
         manifest.arch()?;
         Ok(manifest)
+    }
+
+    /// Writes `dir/model.toml`.
+    pub fn write(&self, dir: &Path) -> Result<(), PackageError> {
+        let text = toml::to_string(self).map_err(|e| PackageError::Manifest(e.to_string()))?;
+        let path = dir.join(MANIFEST);
+        std::fs::write(&path, text).map_err(|source| PackageError::File { path, source })
     }
 
     /// The architecture named by `arch`.
@@ -278,13 +271,6 @@ fn create_dir(dir: &Path) -> Result<(), PackageError> {
     })
 }
 
-/// Writes `dir/model.toml`.
-fn write_manifest(dir: &Path, manifest: &Manifest) -> Result<(), PackageError> {
-    let text = toml::to_string(manifest).map_err(|e| PackageError::Manifest(e.to_string()))?;
-    let path = dir.join(MANIFEST);
-    std::fs::write(&path, text).map_err(|source| PackageError::File { path, source })
-}
-
 /// Writes a model directory for `manifest` into `dir` with weights drawn from `seed`
 /// (and a seeded discriminator when the manifest names one).
 pub fn write_seeded(
@@ -308,7 +294,7 @@ pub fn write_seeded(
         })?;
         save_weights(&d, &dir.join(file))?;
     }
-    write_manifest(dir, manifest)
+    manifest.write(dir)
 }
 
 /// Writes a model directory for `manifest` into `dir` with PyTorch weights: `weights` (a
@@ -355,6 +341,6 @@ pub fn write_imported(
     for save in saves {
         save()?;
     }
-    write_manifest(dir, manifest)?;
+    manifest.write(dir)?;
     Ok(reports)
 }

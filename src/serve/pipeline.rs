@@ -14,6 +14,7 @@ use super::error::ServeError;
 use crate::cloud::Point;
 use crate::cloud::fps::farthest_point_sample;
 use crate::cloud::normalize::Transform;
+pub use crate::metrics::calibration::Expected;
 use crate::metrics::quality::{FreeSignals, free_signals};
 use crate::metrics::{MetricOptions, ReferenceMetrics, reference_metrics};
 use crate::model::MultiScaleCloud;
@@ -150,17 +151,6 @@ pub fn prepare(
     })
 }
 
-/// `expected_gt_to_pre` of the answer: the calibrated value with its interval.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Expected {
-    /// Central estimate.
-    pub value: f64,
-    /// Lower end of the interval.
-    pub low: f64,
-    /// Upper end of the interval.
-    pub high: f64,
-}
-
 /// The `quality` block (DESIGN §5), distances in normalised units.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Quality {
@@ -239,11 +229,7 @@ pub fn finish(
             reference,
             signals,
             plausibility: prediction.plausibility,
-            expected_gt_to_pre: calibration.map(|c| Expected {
-                value: c.gt_to_pre,
-                low: c.gt_to_pre_low,
-                high: c.gt_to_pre_high,
-            }),
+            expected_gt_to_pre: calibration.map(|c| c.expect(&signals)),
         },
     })
 }

@@ -1,9 +1,11 @@
 //! Training and evaluation (`aranet train`, `aranet eval`): data loading from `aranet synth`
 //! datasets, the differentiable losses and schedules of PF-Net and PCN, the training loop with
 //! exact-resume checkpoints, PNG charts, and the evaluation reports (Table 1 per part family,
-//! resilience per corruption type with the paper's criteria, ShapeNet-Part). See
+//! resilience per corruption type with the paper's criteria, ShapeNet-Part), and the
+//! calibration of `expected_gt_to_pre` on held-out scans (`aranet calibrate`). See
 //! docs/training.md.
 
+pub mod calibrate;
 pub mod data;
 pub mod eval;
 pub mod loss;
@@ -54,6 +56,9 @@ pub enum TrainError {
     /// A corruption could not be applied or a PNG not written.
     #[error(transparent)]
     Synth(#[from] crate::synth::SynthError),
+    /// The service pipeline refused or failed a held-out scan.
+    #[error(transparent)]
+    Completion(#[from] crate::serve::error::ServeError),
     /// A benchmark dataset could not be read.
     #[error(transparent)]
     Dataset(#[from] crate::io::datasets::DatasetError),

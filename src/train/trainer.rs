@@ -34,7 +34,7 @@ use super::loss::{
 use super::plot::write_loss_curve;
 use super::{TrainError, io_err};
 use crate::metrics::{MetricOptions, reference_metrics};
-use crate::model::package::{InputMode, MANIFEST, Manifest, PackageOutput};
+use crate::model::package::{InputMode, Manifest, PackageOutput};
 use crate::model::{
     Arch, Backend, DiscriminatorConfig, Generator, GeneratorConfig, LocalDiscriminator, OutputMode,
     Pcn, PcnConfig, init_seeded, load_weights, save_weights, tensor_to_clouds,
@@ -747,10 +747,7 @@ impl Trainer {
         if self.disc.is_some() {
             copy("disc.bpk", files::DISCRIMINATOR)?;
         }
-        let text = toml::to_string(&self.manifest()?)
-            .map_err(|e| TrainError::Config(format!("model.toml: {e}")))?;
-        let path = self.out.join(MANIFEST);
-        std::fs::write(&path, text).map_err(|e| io_err(&path, e))
+        Ok(self.manifest()?.write(&self.out)?)
     }
 
     /// Drops log lines past the checkpoint (written after it by a run that then died).

@@ -1,0 +1,51 @@
+//! `aranet calibrate --model DIR --data DIR --out DIR [--write]`: fits the map from the
+//! reference-free signals to `expected_gt_to_pre` on the val split, scores it on the test
+//! split, writes calibration.json and calibration.md, and with `--write` stores it in the
+//! model's model.toml.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use aranet::train::calibrate::calibrate;
+
+/// Arguments of `aranet calibrate`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Model directory (model.toml + weights).
+    #[arg(long)]
+    model: PathBuf,
+    /// Synthetic dataset directory (`aranet synth --out`) with val and test splits.
+    #[arg(long)]
+    data: PathBuf,
+    /// Where calibration.json and calibration.md go.
+    #[arg(long)]
+    out: PathBuf,
+    /// Store the calibration in the model's model.toml.
+    #[arg(long)]
+    write: bool,
+}
+
+/// Fits, reports, and optionally writes the calibration.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let report = calibrate(&args.model, &args.data, args.write)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let json = args.out.join("calibration.json");
+    let md = args.out.join("calibration.md");
+    std::fs::write(&json, serde_json::to_vec_pretty(&report)?)
+        .with_context(|| format!("writing {}", json.display()))?;
+    std::fs::write(&md, report.markdown()).with_context(|| format!("writing {}", md.display()))?;
+    println!(
+        "test: median relative error {:.1} % (constant interval {:.1} %), coverage {:.0} %{}",
+        100.0 * report.test.median_relative_error,
+        100.0 * report.test_constant.median_relative_error,
+        100.0 * report.test.coverage,
+        if args.write {
+            format!("; written to {}", args.model.join("model.toml").display())
+        } else {
+            String::new()
+        }
+    );
+    println!("wrote {} and {}", json.display(), md.display());
+    Ok(())
+}
