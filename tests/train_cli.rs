@@ -59,13 +59,18 @@ fn s(p: &Path) -> &str {
 
 /// 20 parts of 256 points (16 train, 2 val, 2 test) and a tiny config file.
 fn fixture(dir: &Path, config: &str) -> (PathBuf, PathBuf) {
+    fixture_of(dir, config, "10")
+}
+
+/// `per_family` parts of 256 points for each of two families, and a tiny config file.
+fn fixture_of(dir: &Path, config: &str, per_family: &str) -> (PathBuf, PathBuf) {
     let data = dir.join("data");
     ok(&[
         "synth",
         "--out",
         s(&data),
         "--per-family",
-        "10",
+        per_family,
         "--points",
         "256",
         "--families",
@@ -299,6 +304,86 @@ fn eval_writes_table1_resilience_and_criteria() {
     }
     assert!(out.join("figures/error_vs_missing_ratio.png").exists());
     assert!(out.join("figures/i_beam.png").exists());
+}
+
+#[test]
+fn calibrate_fits_on_val_scores_test_and_answers_vary_with_the_signals() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, cfg) = fixture_of(dir.path(), TINY_ARANET, "30");
+    let model = dir.path().join("model");
+    ok(&train_args(&data, &cfg, &model, "1"));
+    let out = dir.path().join("cal");
+    let line = ok(&[
+        "calibrate",
+        "--model",
+        s(&model),
+        "--data",
+        s(&data),
+        "--out",
+        s(&out),
+        "--write",
+    ]);
+    assert!(line.contains("coverage"), "{line}");
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("calibration.json")).unwrap()).unwrap();
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(data.join("manifest.json")).unwrap()).unwrap();
+    let (val, test) = (
+        manifest["splits"]["val"].as_array().unwrap().len(),
+        manifest["splits"]["test"].as_array().unwrap().len(),
+    );
+    assert!(val >= 6, "{val} val samples");
+    assert_eq!(report["calibration"]["samples"], val);
+    assert_eq!(report["test"]["samples"], test);
+    let coverage = report["test"]["coverage"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&coverage));
+    let families: Vec<&str> = report["test_families"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["family"].as_str().unwrap())
+        .collect();
+    assert_eq!(families, ["bracket", "i_beam", "all"]);
+    assert!(
+        std::fs::read_to_string(out.join("calibration.md"))
+            .unwrap()
+            .contains("| test |")
+    );
+    let written = aranet::model::package::Manifest::read(&model).unwrap();
+    assert!(written.calibration.unwrap().signal_map.is_some());
+
+    // The served answer carries the calibrated expectation, and the recorded Gt→Pre of each
+    // test scan is the one `aranet complete` gives for it.
+    let mut values = Vec::new();
+    for sample in report["test_samples"].as_array().unwrap().iter().take(2) {
+        let id = sample["id"].as_str().unwrap();
+        let json = dir.path().join("answer.json");
+        ok(&[
+            "complete",
+            s(&data.join(id).join("partial.bin")),
+            "--out",
+            s(&dir.path().join("answer.ply")),
+            "--model",
+            s(&model),
+            "--reference",
+            s(&data.join(id).join("complete.bin")),
+            "--json",
+            s(&json),
+        ]);
+        let answer: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+        let q = &answer["quality"];
+        assert_eq!(q["reference"]["gt_to_pre"], sample["gt_to_pre"], "{id}");
+        let e = &q["expected_gt_to_pre"];
+        let (lo, v, hi) = (
+            e["low"].as_f64().unwrap(),
+            e["value"].as_f64().unwrap(),
+            e["high"].as_f64().unwrap(),
+        );
+        assert!(lo <= v && v <= hi && v > 0.0, "{e}");
+        values.push(v);
+    }
+    assert_ne!(values[0], values[1], "the expectation follows the signals");
 }
 
 #[test]
