@@ -59,18 +59,13 @@ fn s(p: &Path) -> &str {
 
 /// 20 parts of 256 points (16 train, 2 val, 2 test) and a tiny config file.
 fn fixture(dir: &Path, config: &str) -> (PathBuf, PathBuf) {
-    fixture_of(dir, config, "10")
-}
-
-/// `per_family` parts of 256 points for each of two families, and a tiny config file.
-fn fixture_of(dir: &Path, config: &str, per_family: &str) -> (PathBuf, PathBuf) {
     let data = dir.join("data");
     ok(&[
         "synth",
         "--out",
         s(&data),
         "--per-family",
-        per_family,
+        "10",
         "--points",
         "256",
         "--families",
@@ -309,7 +304,7 @@ fn eval_writes_table1_resilience_and_criteria() {
 #[test]
 fn calibrate_fits_on_val_scores_test_and_answers_vary_with_the_signals() {
     let dir = tempfile::tempdir().unwrap();
-    let (data, cfg) = fixture_of(dir.path(), TINY_ARANET, "30");
+    let (data, cfg) = fixture(dir.path(), TINY_ARANET);
     let model = dir.path().join("model");
     ok(&train_args(&data, &cfg, &model, "1"));
     let out = dir.path().join("cal");
@@ -332,9 +327,12 @@ fn calibrate_fits_on_val_scores_test_and_answers_vary_with_the_signals() {
         manifest["splits"]["val"].as_array().unwrap().len(),
         manifest["splits"]["test"].as_array().unwrap().len(),
     );
-    assert!(val >= 6, "{val} val samples");
-    assert_eq!(report["calibration"]["samples"], val);
-    assert_eq!(report["test"]["samples"], test);
+    assert!(val >= 2, "{val} val samples");
+    // Each part's dataset scan and its 25 fresh corruptions (5 patterns × 5 ratios).
+    assert_eq!(report["calibration"]["samples"], val * 26);
+    assert_eq!(report["test"]["samples"], test * 26);
+    assert_eq!(report["test_dataset"]["samples"], test);
+    assert_eq!(report["test_samples"].as_array().unwrap().len(), test);
     let coverage = report["test"]["coverage"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&coverage));
     let families: Vec<&str> = report["test_families"]
@@ -344,11 +342,8 @@ fn calibrate_fits_on_val_scores_test_and_answers_vary_with_the_signals() {
         .map(|f| f["family"].as_str().unwrap())
         .collect();
     assert_eq!(families, ["bracket", "i_beam", "all"]);
-    assert!(
-        std::fs::read_to_string(out.join("calibration.md"))
-            .unwrap()
-            .contains("| test |")
-    );
+    let md = std::fs::read_to_string(out.join("calibration.md")).unwrap();
+    assert!(md.contains("| test, dataset scans | constant |"), "{md}");
     let written = aranet::model::package::Manifest::read(&model).unwrap();
     assert!(written.calibration.unwrap().signal_map.is_some());
 

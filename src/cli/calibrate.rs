@@ -1,6 +1,6 @@
-//! `aranet calibrate --model DIR --data DIR --out DIR [--write]`: fits the map from the
-//! reference-free signals to `expected_gt_to_pre` on the val split, scores it on the test
-//! split, writes calibration.json and calibration.md, and with `--write` stores it in the
+//! `aranet calibrate --model DIR --data DIR --out DIR [--write] [--no-recorrupt]`: fits the map
+//! from the reference-free signals to `expected_gt_to_pre` on the val split (its scans and its
+//! parts corrupted afresh), scores it on the test split, writes calibration.json and calibration.md, and with `--write` stores it in the
 //! model's model.toml.
 
 use std::path::PathBuf;
@@ -23,11 +23,14 @@ pub struct Args {
     /// Store the calibration in the model's model.toml.
     #[arg(long)]
     write: bool,
+    /// Only the dataset's own scans (no fresh re-corruptions of each part).
+    #[arg(long)]
+    no_recorrupt: bool,
 }
 
 /// Fits, reports, and optionally writes the calibration.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let report = calibrate(&args.model, &args.data, args.write)?;
+    let report = calibrate(&args.model, &args.data, !args.no_recorrupt, args.write)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let json = args.out.join("calibration.json");

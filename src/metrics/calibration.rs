@@ -1,8 +1,10 @@
 //! Calibration of the reference-free signals to an expected Gt→Pre (DESIGN §5
 //! `expected_gt_to_pre`): a log-linear least-squares map
-//! `ln Gt→Pre ≈ intercept + Σ wᵢ·signalᵢ` over the four [`FreeSignals`], fitted on held-out
-//! completions whose true Gt→Pre is known, with an interval from the empirical quantiles of
-//! the fit's residuals. A model without a fitted map answers its constant held-out interval.
+//! `ln(Gt→Pre + ε) ≈ intercept + Σ wᵢ·signalᵢ` over the four [`FreeSignals`], fitted on
+//! held-out completions whose true Gt→Pre is known, with an interval from the empirical
+//! quantiles of the fit's residuals. The offset ε = [`LOG_OFFSET`] keeps scans with nothing
+//! missing (Gt→Pre exactly 0) from dominating the fit in log space. A model without a fitted
+//! map answers its constant held-out interval.
 //!
 //! The fit standardises the signals and adds a small ridge term, so a signal that is constant
 //! on the fitting set (or collinear with another) gets weight zero instead of blowing up.
@@ -16,8 +18,10 @@ use super::quality::FreeSignals;
 const RIDGE: f64 = 1e-3;
 /// Quantiles of the interval.
 const INTERVAL: (f64, f64) = (0.1, 0.9);
-/// Gt→Pre values are clamped to at least this before taking logs.
-const FLOOR: f64 = 1e-9;
+/// ε of the log-linear map: Gt→Pre is fitted as ln(Gt→Pre + ε). 1e-5 in normalised units² is
+/// an RMS gap of 0.003 of the scan's radius, well under the point spacing of a 2048-point
+/// scan (≈ 0.05): below it a completion counts as exact.
+pub const LOG_OFFSET: f64 = 1e-5;
 /// Signals the map reads (the order of [`signal_vector`]).
 const SIGNALS: usize = 4;
 
@@ -69,7 +73,7 @@ pub struct SignalMap {
     pub missing_ratio_estimate: f64,
     /// Weight of `coarse_fine_consistency`.
     pub coarse_fine_consistency: f64,
-    /// Lower residual quantile (ln actual − ln fitted) on the fitting set.
+    /// Lower residual quantile (ln(actual + ε) − fitted) on the fitting set.
     pub residual_low: f64,
     /// Upper residual quantile on the fitting set.
     pub residual_high: f64,
@@ -132,7 +136,7 @@ impl Calibration {
         {
             return Err(CalibrationError::NonFinite(i));
         }
-        let targets: Vec<f64> = held_out.iter().map(|(_, g)| g.max(FLOOR).ln()).collect();
+        let targets: Vec<f64> = held_out.iter().map(|(_, g)| log_gt(*g)).collect();
         let rows: Vec<[f64; SIGNALS]> = held_out.iter().map(|(s, _)| signal_vector(s)).collect();
         let (intercept, weights) = ridge_fit(&rows, &targets);
         let mut map = SignalMap {
@@ -166,10 +170,11 @@ impl Calibration {
         match &self.signal_map {
             Some(map) => {
                 let centre = map.log_value(signals);
+                let back = |t: f64| (t.exp() - LOG_OFFSET).max(0.0);
                 Expected {
-                    value: centre.exp(),
-                    low: (centre + map.residual_low).exp(),
-                    high: (centre + map.residual_high).exp(),
+                    value: back(centre),
+                    low: back(centre + map.residual_low),
+                    high: back(centre + map.residual_high),
                 }
             }
             None => self.constant(),
@@ -184,6 +189,11 @@ impl Calibration {
             high: self.gt_to_pre_high,
         }
     }
+}
+
+/// ln(Gt→Pre + ε), the quantity the map is fitted to (negative Gt→Pre counts as 0).
+pub fn log_gt(gt_to_pre: f64) -> f64 {
+    (gt_to_pre.max(0.0) + LOG_OFFSET).ln()
 }
 
 /// The signals in the map's order.
@@ -296,7 +306,7 @@ mod tests {
                 let seam = 0.01 + 0.002 * (i % 7) as f64;
                 let missing = 0.1 + 0.01 * (i % 11) as f64;
                 let s = signals(seam, 0.3, missing, 0.001 * (i % 3) as f64);
-                (s, (-6.0 + 40.0 * seam + 3.0 * missing).exp())
+                (s, (-6.0 + 40.0 * seam + 3.0 * missing).exp() - LOG_OFFSET)
             })
             .collect()
     }

@@ -1,20 +1,27 @@
 //! `aranet calibrate`: fits a model's `expected_gt_to_pre` on the val split of an
 //! `aranet synth` dataset and reports its error on the test split.
 //!
-//! Every held-out scan goes through the service's own pipeline ([`complete_offline`]) with the
-//! complete part as reference, so the signals and the Gt→Pre are exactly those an answer
-//! carries: the completed cloud (every point sent, then the prediction) against the complete
-//! part, in the scan's normalised frame. The fit is [`Calibration::fit`]; the report also gives
-//! the served Gt→Pre per part family on the test split, which the model card quotes.
+//! The held-out scans of a split are the dataset's own scan of each part plus, with
+//! `recorrupt`, each part's complete cloud corrupted afresh by the resilience patterns of
+//! `aranet eval` (5 patterns × 10–50 % missing), so 40 val parts give 1,040 fitting points.
+//! Every scan goes through the service's own pipeline ([`complete_offline`]) with the complete
+//! part as reference, so the signals and the Gt→Pre are exactly those an answer carries: the
+//! completed cloud (every point sent, then the prediction) against the complete part, in the
+//! scan's normalised frame. The fit is [`Calibration::fit`]; the report also gives the served
+//! Gt→Pre per part family on the test split's dataset scans, which the model card quotes.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use super::TrainError;
 use super::data::{SplitName, SynthDataset};
-use crate::metrics::calibration::{Calibration, Expected};
+use super::eval::{RATIOS, ResilienceKind, resilience_corruption};
+use crate::cloud::PointCloud;
+use crate::metrics::calibration::{Calibration, Expected, LOG_OFFSET, log_gt};
 use crate::metrics::quality::FreeSignals;
 use crate::model::package::{Manifest, ModelPackage};
 use crate::serve::config::ServeConfig;
@@ -27,6 +34,8 @@ pub struct HeldOut {
     pub id: String,
     /// Part family.
     pub family: String,
+    /// `dataset` for the dataset's own scan, else `PATTERN@RATIO` of a re-corruption.
+    pub scan: String,
     /// The answer's reference-free signals.
     pub signals: FreeSignals,
     /// The answer's Gt→Pre against the complete part.
@@ -38,9 +47,9 @@ pub struct HeldOut {
 pub struct ExpectationError {
     /// Completions scored.
     pub samples: usize,
-    /// Median of |ln expected − ln actual|.
+    /// Median of |ln(expected + ε) − ln(actual + ε)| (ε = `LOG_OFFSET`).
     pub median_abs_log_error: f64,
-    /// Median of |expected − actual| / actual.
+    /// Median of |expected − actual| / (actual + ε).
     pub median_relative_error: f64,
     /// Share of actual values inside the interval.
     pub coverage: f64,
@@ -64,15 +73,19 @@ pub struct FamilyGtToPre {
 pub struct CalibrationReport {
     /// The fitted calibration (written into model.toml with `--write`).
     pub calibration: Calibration,
-    /// The signal map on the test split.
+    /// The signal map on every test scan.
     pub test: ExpectationError,
-    /// The constant interval (no signals) on the test split, for comparison.
+    /// The constant interval (no signals) on every test scan, for comparison.
     pub test_constant: ExpectationError,
-    /// The signal map on the val split it was fitted on.
+    /// The signal map on the test split's dataset scans only.
+    pub test_dataset: ExpectationError,
+    /// The constant interval on the test split's dataset scans only.
+    pub test_dataset_constant: ExpectationError,
+    /// The signal map on the val scans it was fitted on.
     pub val: ExpectationError,
-    /// Served Gt→Pre per family on the test split, then `all`.
+    /// Served Gt→Pre per family on the test split's dataset scans, then `all`.
     pub test_families: Vec<FamilyGtToPre>,
-    /// Every test completion.
+    /// The test split's dataset scans.
     pub test_samples: Vec<HeldOut>,
 }
 
@@ -82,14 +95,20 @@ impl CalibrationReport {
         let c = &self.calibration;
         let mut s = format!(
             "# Calibration of expected_gt_to_pre\n\nFitted on {} val completions; constant \
-             interval: median {:.5}, [{:.5}, {:.5}].\n\n| split | map | samples | median \
+             interval: median {:.5}, [{:.5}, {:.5}]. Errors in ln(Gt→Pre + 1e-5).\n\n| split | map | samples | median \
              abs ln error | median rel. error | interval coverage |\n|---|---|---:|---:|---:|---:|\n",
             c.samples, c.gt_to_pre, c.gt_to_pre_low, c.gt_to_pre_high
         );
         for (split, map, e) in [
-            ("val", "signals", &self.val),
-            ("test", "signals", &self.test),
-            ("test", "constant", &self.test_constant),
+            ("val, all scans", "signals", &self.val),
+            ("test, all scans", "signals", &self.test),
+            ("test, all scans", "constant", &self.test_constant),
+            ("test, dataset scans", "signals", &self.test_dataset),
+            (
+                "test, dataset scans",
+                "constant",
+                &self.test_dataset_constant,
+            ),
         ] {
             s += &format!(
                 "| {split} | {map} | {} | {:.3} | {:.1} % | {:.0} % |\n",
@@ -113,24 +132,22 @@ impl CalibrationReport {
     }
 }
 
-/// Completes every scan of `split` through the service pipeline with the complete part as
-/// reference.
+/// Completes every held-out scan of `split` (see the module docs) through the service pipeline
+/// with the complete part as reference.
 pub fn held_out(
     package: &ModelPackage,
     dataset: &SynthDataset,
     split: SplitName,
+    recorrupt: bool,
 ) -> Result<Vec<HeldOut>, TrainError> {
-    let max_points = ServeConfig::default().max_points;
     let limits = Limits {
         max_body_bytes: usize::MAX,
-        max_points,
+        max_points: ServeConfig::default().max_points,
     };
-    let mut out = Vec::new();
-    for id in dataset.split(split) {
-        let s = dataset.load(id)?;
+    let complete = |id: &str, family: &str, scan: String, points, reference| {
         let request = CompletionRequest {
-            points: s.partial,
-            reference: Some(s.complete),
+            points,
+            reference: Some(reference),
             options: RequestOptions::default(),
         };
         let answer = complete_offline(package, request, limits)?;
@@ -142,12 +159,43 @@ pub fn held_out(
             .ok_or_else(|| {
                 TrainError::Data(format!("{id}: the answer has no reference metrics"))
             })?;
-        out.push(HeldOut {
-            id: id.clone(),
-            family: s.family,
+        Ok::<_, TrainError>(HeldOut {
+            id: id.to_string(),
+            family: family.to_string(),
+            scan,
             signals: answer.quality.signals,
             gt_to_pre,
-        });
+        })
+    };
+    let mut out = Vec::new();
+    for (index, id) in dataset.split(split).iter().enumerate() {
+        let s = dataset.load(id)?;
+        out.push(complete(
+            id,
+            &s.family,
+            "dataset".into(),
+            s.partial,
+            s.complete.clone(),
+        )?);
+        if !recorrupt {
+            continue;
+        }
+        let cloud = PointCloud::from_points(s.complete.clone());
+        for kind in ResilienceKind::ALL {
+            for ratio in RATIOS {
+                let seed = ((index as u64) << 16) ^ ((ratio * 100.0) as u64) ^ 0xca1;
+                let corruption = resilience_corruption(kind, ratio, &cloud, index, seed)?;
+                let scan = corruption.apply(&cloud, &mut ChaCha8Rng::seed_from_u64(seed))?;
+                let name = format!("{}@{:.0}%", kind.name(), 100.0 * ratio);
+                out.push(complete(
+                    id,
+                    &s.family,
+                    name,
+                    scan.partial.points,
+                    s.complete.clone(),
+                )?);
+            }
+        }
     }
     if out.is_empty() {
         return Err(TrainError::Data(format!("the {split:?} split is empty")));
@@ -162,9 +210,8 @@ fn score(samples: &[HeldOut], expect: impl Fn(&FreeSignals) -> Expected) -> Expe
     let mut covered = 0;
     for h in samples {
         let e = expect(&h.signals);
-        let actual = h.gt_to_pre.max(f64::MIN_POSITIVE);
-        log_err.push((e.value.ln() - actual.ln()).abs());
-        rel_err.push((e.value - actual).abs() / actual);
+        log_err.push((log_gt(e.value) - log_gt(h.gt_to_pre)).abs());
+        rel_err.push((e.value - h.gt_to_pre).abs() / (h.gt_to_pre.max(0.0) + LOG_OFFSET));
         covered += usize::from(e.covers(h.gt_to_pre));
     }
     ExpectationError {
@@ -205,17 +252,19 @@ fn families(samples: &[HeldOut]) -> Vec<FamilyGtToPre> {
         .collect()
 }
 
-/// Fits the calibration of the model in `model_dir` on `data`'s val split, scores it on the
-/// test split, and with `write` stores it in the model's `model.toml`.
+/// Fits the calibration of the model in `model_dir` on `data`'s val split (with `recorrupt`,
+/// also on its parts corrupted afresh), scores it on the test split, and with `write` stores it
+/// in the model's `model.toml`.
 pub fn calibrate(
     model_dir: &Path,
     data: &Path,
+    recorrupt: bool,
     write: bool,
 ) -> Result<CalibrationReport, TrainError> {
     let package = ModelPackage::open(model_dir, None)?;
     let dataset = SynthDataset::open(data)?;
-    let val = held_out(&package, &dataset, SplitName::Val)?;
-    let test = held_out(&package, &dataset, SplitName::Test)?;
+    let val = held_out(&package, &dataset, SplitName::Val, recorrupt)?;
+    let test = held_out(&package, &dataset, SplitName::Test, recorrupt)?;
     let pairs: Vec<(FreeSignals, f64)> = val.iter().map(|h| (h.signals, h.gt_to_pre)).collect();
     let calibration = Calibration::fit(&pairs)
         .map_err(|e| TrainError::Data(format!("{}: {e}", data.display())))?;
@@ -224,12 +273,19 @@ pub fn calibrate(
         manifest.calibration = Some(calibration.clone());
         manifest.write(model_dir)?;
     }
+    let dataset_scans: Vec<HeldOut> = test
+        .iter()
+        .filter(|h| h.scan == "dataset")
+        .cloned()
+        .collect();
     Ok(CalibrationReport {
         val: score(&val, |s| calibration.expect(s)),
         test: score(&test, |s| calibration.expect(s)),
         test_constant: score(&test, |_| calibration.constant()),
-        test_families: families(&test),
+        test_dataset: score(&dataset_scans, |s| calibration.expect(s)),
+        test_dataset_constant: score(&dataset_scans, |_| calibration.constant()),
+        test_families: families(&dataset_scans),
         calibration,
-        test_samples: test,
+        test_samples: dataset_scans,
     })
 }
