@@ -53,6 +53,15 @@ fn ok(args: &[&str]) -> String {
     String::from_utf8(out.stdout).expect("utf-8")
 }
 
+/// The string field `key` of every object in the JSON array `rows`.
+fn strings<'a>(rows: &'a serde_json::Value, key: &str) -> Vec<&'a str> {
+    rows.as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r[key].as_str().unwrap())
+        .collect()
+}
+
 fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 path")
 }
@@ -272,12 +281,7 @@ fn eval_writes_table1_resilience_and_criteria() {
     ]);
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
-    let families: Vec<&str> = report["table"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|r| r["family"].as_str().unwrap())
-        .collect();
+    let families = strings(&report["table"], "family");
     assert_eq!(families, ["bracket", "i_beam", "all"]);
     let cells = report["resilience"].as_array().unwrap();
     assert_eq!(cells.len(), 25);
@@ -286,12 +290,7 @@ fn eval_writes_table1_resilience_and_criteria() {
             .iter()
             .all(|c| c["samples"] == 2 && c["chamfer_l2"].as_f64().unwrap() > 0.0)
     );
-    let names: Vec<&str> = report["criteria"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|c| c["name"].as_str().unwrap())
-        .collect();
+    let names = strings(&report["criteria"], "name");
     assert_eq!(names, ["cd_at_30_50", "latency", "degradation"]);
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     for row in ["| i_beam |", "| occlusion |", "| combined |", "| latency |"] {
@@ -335,12 +334,7 @@ fn calibrate_fits_on_val_scores_test_and_answers_vary_with_the_signals() {
     assert_eq!(report["test_samples"].as_array().unwrap().len(), test);
     let coverage = report["test"]["coverage"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&coverage));
-    let families: Vec<&str> = report["test_families"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|f| f["family"].as_str().unwrap())
-        .collect();
+    let families = strings(&report["test_families"], "family");
     assert_eq!(families, ["bracket", "i_beam", "all"]);
     let md = std::fs::read_to_string(out.join("calibration.md")).unwrap();
     assert!(md.contains("| test, dataset scans | constant |"), "{md}");
