@@ -36,6 +36,11 @@ def overall(report):
     return next(r for r in report["table"] if r["family"] == "all")
 
 
+def sem(row):
+    """' ± s.e.' when the report has the standard error (aranet eval since session 3)."""
+    return f' ± {row["gt_to_pre_sem_x1000"]:.3f}' if "gt_to_pre_sem_x1000" in row else ""
+
+
 def criterion(report, name):
     c = next(c for c in report["criteria"] if c["name"] == name)
     return f'{c["value"]:.4g} {"pass" if c["pass"] else "fail"}'
@@ -56,7 +61,7 @@ def main(runs):
         print(
             f'| {r["name"]} | {r["mb"]:.1f} | {r["val"]["epoch"] + 1} / {len(steps)} | '
             f'{sorted(steps)[len(steps) // 2] / 1e3:.2f} | {r["val"]["val"]["gt_to_pre"]:.4f} | '
-            f'{a["gt_to_pre_x1000"]:.3f} | {a["pre_to_gt_x1000"]:.3f} | {a["f_score"]:.3f} | '
+            f'{a["gt_to_pre_x1000"]:.3f}{sem(a)} | {a["pre_to_gt_x1000"]:.3f} | {a["f_score"]:.3f} | '
             f'{a["gt_to_pre_x1000"] / first["gt_to_pre_x1000"]:.2f}× | '
             f'{criterion(r["report"], "cd_at_30_50")} | {criterion(r["report"], "degradation")} | '
             f'{criterion(r["report"], "latency")} |'

@@ -177,6 +177,8 @@ pub struct FamilyRow {
     pub samples: usize,
     /// Mean Gt→Pre ×1000.
     pub gt_to_pre_x1000: f64,
+    /// Standard error of that mean ×1000 (sample standard deviation / √n; 0 below 2 samples).
+    pub gt_to_pre_sem_x1000: f64,
     /// Mean Pre→Gt ×1000.
     pub pre_to_gt_x1000: f64,
     /// Mean F-score at τ = 0.01.
@@ -295,6 +297,7 @@ struct Completion {
 struct Acc {
     n: usize,
     g2p: f64,
+    g2p_sq: f64,
     p2g: f64,
     f: f64,
 }
@@ -303,16 +306,32 @@ impl Acc {
     fn add(&mut self, m: &ReferenceMetrics) {
         self.n += 1;
         self.g2p += m.gt_to_pre;
+        self.g2p_sq += m.gt_to_pre * m.gt_to_pre;
         self.p2g += m.pre_to_gt;
         self.f += m.f_score;
     }
 
+    fn merge(&mut self, other: &Acc) {
+        self.n += other.n;
+        self.g2p += other.g2p;
+        self.g2p_sq += other.g2p_sq;
+        self.p2g += other.p2g;
+        self.f += other.f;
+    }
+
     fn row(&self, family: &str) -> FamilyRow {
         let n = self.n.max(1) as f64;
+        let mean = self.g2p / n;
+        let sem = if self.n > 1 {
+            ((self.g2p_sq - n * mean * mean).max(0.0) / (n - 1.0) / n).sqrt()
+        } else {
+            0.0
+        };
         FamilyRow {
             family: family.to_string(),
             samples: self.n,
-            gt_to_pre_x1000: 1e3 * self.g2p / n,
+            gt_to_pre_x1000: 1e3 * mean,
+            gt_to_pre_sem_x1000: 1e3 * sem,
             pre_to_gt_x1000: 1e3 * self.p2g / n,
             f_score: self.f / n,
         }
@@ -324,10 +343,7 @@ fn rows(acc: &BTreeMap<String, Acc>) -> Vec<FamilyRow> {
     let mut out: Vec<FamilyRow> = acc
         .iter()
         .map(|(k, a)| {
-            all.n += a.n;
-            all.g2p += a.g2p;
-            all.p2g += a.p2g;
-            all.f += a.f;
+            all.merge(a);
             a.row(k)
         })
         .collect();
@@ -662,11 +678,16 @@ impl Report {
             self.model, self.arch, self.dataset
         );
         s += "## Table 1: prediction against its target (normalised units)\n\n";
-        s += "| family | samples | Gt→Pre ×1000 | Pre→Gt ×1000 | F-score@0.01 |\n|---|---:|---:|---:|---:|\n";
+        s += "| family | samples | Gt→Pre ×1000 | ± s.e. | Pre→Gt ×1000 | F-score@0.01 |\n|---|---:|---:|---:|---:|---:|\n";
         for r in &self.table {
             s += &format!(
-                "| {} | {} | {:.3} | {:.3} | {:.3} |\n",
-                r.family, r.samples, r.gt_to_pre_x1000, r.pre_to_gt_x1000, r.f_score
+                "| {} | {} | {:.3} | {:.3} | {:.3} | {:.3} |\n",
+                r.family,
+                r.samples,
+                r.gt_to_pre_x1000,
+                r.gt_to_pre_sem_x1000,
+                r.pre_to_gt_x1000,
+                r.f_score
             );
         }
         if self.skipped > 0 {
@@ -741,6 +762,32 @@ impl Report {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn table_rows_carry_the_standard_error_of_the_mean() {
+        let metric = |g: f64| ReferenceMetrics {
+            gt_to_pre: g,
+            pre_to_gt: 0.0,
+            chamfer_l2: g,
+            chamfer_l1: 0.0,
+            f_score: 0.5,
+            hausdorff: 0.0,
+            emd: None,
+        };
+        let mut acc: BTreeMap<String, Acc> = BTreeMap::new();
+        for g in [0.001, 0.003] {
+            acc.entry("a".into()).or_default().add(&metric(g));
+        }
+        acc.entry("b".into()).or_default().add(&metric(0.005));
+        let table = rows(&acc);
+        // a: mean 2, sample sd √2, s.e. 1 (×1000); b: one sample, no spread.
+        assert!((table[0].gt_to_pre_x1000 - 2.0).abs() < 1e-9);
+        assert!((table[0].gt_to_pre_sem_x1000 - 1.0).abs() < 1e-9);
+        assert_eq!(table[1].gt_to_pre_sem_x1000, 0.0);
+        // all: 1, 3, 5 → mean 3, sd 2, s.e. 2/√3.
+        assert_eq!(table[2].family, "all");
+        assert!((table[2].gt_to_pre_sem_x1000 - 2.0 / 3f64.sqrt()).abs() < 1e-9);
+    }
 
     #[test]
     fn resilience_corruptions_hit_their_ratios() {
