@@ -380,6 +380,8 @@ fn api_keys_guard_the_api_but_not_the_probes() {
         .send()
         .unwrap();
     assert_eq!(r.status(), StatusCode::UNAUTHORIZED);
+    // The refused body is never read, so the connection is not reused for the next request.
+    assert_eq!(r.headers()["connection"], "close");
     let r = c
         .get(server.url("/v1/models"))
         .bearer_auth("k2")

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use axum::body::{Body, Bytes};
 use axum::extract::rejection::{BytesRejection, QueryRejection};
 use axum::extract::{DefaultBodyLimit, Path, Query, Request, State};
-use axum::http::{HeaderMap, HeaderName, HeaderValue, header};
+use axum::http::{HeaderMap, HeaderName, HeaderValue, Version, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
@@ -91,17 +91,24 @@ async fn request_id(mut req: Request, next: Next) -> Response {
     response
 }
 
-/// Refuses the request with 401 when keys are configured and it carries none of them.
+/// Refuses the request with 401 when keys are configured and it carries none of them. The
+/// body of a refused request is never read, so an HTTP/1 connection is closed after the answer
+/// (`Connection: close`) rather than left with unread bytes for the client's next request.
 async fn require_key(State(state): State<AppState>, req: Request, next: Next) -> Response {
     let presented = req
         .headers()
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok());
     if state.keys.admits(presented) {
-        next.run(req).await
-    } else {
-        ServeError::Unauthenticated.into_response()
+        return next.run(req).await;
     }
+    let mut response = ServeError::Unauthenticated.into_response();
+    if req.version() <= Version::HTTP_11 {
+        response
+            .headers_mut()
+            .insert(header::CONNECTION, HeaderValue::from_static("close"));
+    }
+    response
 }
 
 async fn healthz() -> &'static str {
