@@ -206,8 +206,11 @@ fn signal_vector(s: &FreeSignals) -> [f64; SIGNALS] {
     ]
 }
 
-/// The `q` quantile (linear interpolation) of `v`, which it sorts.
-fn quantile(v: &mut [f64], q: f64) -> f64 {
+/// The `q` quantile (linear interpolation) of `v`, which it sorts; 0 for an empty `v`.
+pub fn quantile(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
     v.sort_by(f64::total_cmp);
     let pos = (v.len() - 1) as f64 * q;
     let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);

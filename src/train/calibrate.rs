@@ -13,19 +13,20 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use super::TrainError;
 use super::data::{SplitName, SynthDataset};
-use super::eval::{RATIOS, ResilienceKind, resilience_corruption};
+use super::eval::{RATIOS, ResilienceKind, resilience_scan};
 use crate::cloud::PointCloud;
-use crate::metrics::calibration::{Calibration, Expected, LOG_OFFSET, log_gt};
+use crate::metrics::calibration::{Calibration, Expected, LOG_OFFSET, log_gt, quantile};
 use crate::metrics::quality::FreeSignals;
 use crate::model::package::{Manifest, ModelPackage};
 use crate::serve::config::ServeConfig;
 use crate::serve::service::{CompletionRequest, Limits, RequestOptions, complete_offline};
+
+/// Base seed of the re-corruptions (cells differ by part and ratio, see `resilience_scan`).
+const RECORRUPT_SEED: u64 = 0xca1;
 
 /// One held-out completion: its family, signals and true Gt→Pre.
 #[derive(Debug, Clone, Serialize)]
@@ -183,9 +184,7 @@ pub fn held_out(
         let cloud = PointCloud::from_points(s.complete.clone());
         for kind in ResilienceKind::ALL {
             for ratio in RATIOS {
-                let seed = ((index as u64) << 16) ^ ((ratio * 100.0) as u64) ^ 0xca1;
-                let corruption = resilience_corruption(kind, ratio, &cloud, index, seed)?;
-                let scan = corruption.apply(&cloud, &mut ChaCha8Rng::seed_from_u64(seed))?;
+                let scan = resilience_scan(kind, ratio, &cloud, index, RECORRUPT_SEED)?;
                 let name = format!("{}@{:.0}%", kind.name(), 100.0 * ratio);
                 out.push(complete(
                     id,
@@ -216,22 +215,9 @@ fn score(samples: &[HeldOut], expect: impl Fn(&FreeSignals) -> Expected) -> Expe
     }
     ExpectationError {
         samples: samples.len(),
-        median_abs_log_error: median(&mut log_err),
-        median_relative_error: median(&mut rel_err),
+        median_abs_log_error: quantile(&mut log_err, 0.5),
+        median_relative_error: quantile(&mut rel_err, 0.5),
         coverage: covered as f64 / samples.len().max(1) as f64,
-    }
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    let m = v.len() / 2;
-    if v.len() % 2 == 1 {
-        v[m]
-    } else {
-        0.5 * (v[m - 1] + v[m])
     }
 }
 

@@ -34,7 +34,7 @@ use crate::io::datasets::shapenet_part::ShapeNetPart;
 use crate::metrics::{MetricOptions, ReferenceMetrics, reference_metrics};
 use crate::model::package::{InputMode, ModelPackage, PackageOutput};
 use crate::model::{Completer, MultiScaleCloud};
-use crate::synth::corrupt::Corruption;
+use crate::synth::corrupt::{Corrupted, Corruption};
 use crate::synth::preview::{Layer, View, colors, render};
 
 /// Missing ratios of the resilience table.
@@ -120,8 +120,22 @@ fn occlusion_for(cloud: &PointCloud, ratio: f64, seed: u64) -> Result<Corruption
     })
 }
 
+/// Part `index` of a resilience table corrupted by `kind` at missing ratio `ratio`; the cell's
+/// seed is `base_seed ^ (index << 16) ^ percent`, so every cell of every part is reproducible.
+pub fn resilience_scan(
+    kind: ResilienceKind,
+    ratio: f64,
+    cloud: &PointCloud,
+    index: usize,
+    base_seed: u64,
+) -> Result<Corrupted, TrainError> {
+    let seed = base_seed ^ ((index as u64) << 16) ^ ((ratio * 100.0) as u64);
+    let corruption = resilience_corruption(kind, ratio, cloud, index, seed)?;
+    Ok(corruption.apply(cloud, &mut ChaCha8Rng::seed_from_u64(seed))?)
+}
+
 /// The corruption of `kind` at missing ratio `ratio` for `cloud` (sample `index`).
-pub fn resilience_corruption(
+fn resilience_corruption(
     kind: ResilienceKind,
     ratio: f64,
     cloud: &PointCloud,
@@ -448,9 +462,7 @@ pub fn evaluate_synth(
             };
             for (i, (_, complete)) in completes.iter().enumerate() {
                 let cloud = PointCloud::from_points(complete.clone());
-                let seed = options.seed ^ ((i as u64) << 16) ^ ((ratio * 100.0) as u64);
-                let corruption = resilience_corruption(kind, ratio, &cloud, i, seed)?;
-                let corrupted = corruption.apply(&cloud, &mut ChaCha8Rng::seed_from_u64(seed))?;
+                let corrupted = resilience_scan(kind, ratio, &cloud, i, options.seed)?;
                 let c = model.complete(&corrupted.partial.points)?;
                 times.push(c.ms);
                 let gt: Vec<Point> = complete.iter().map(|&p| c.transform.apply(p)).collect();
