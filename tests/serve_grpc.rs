@@ -12,8 +12,8 @@ use aranet::serve::grpc::proto::aranet::{
     CompleteRequest, ListModelsRequest, Options, ScanChunk, StreamResult, stream_result,
 };
 use aranet::serve::grpc::{decode_points, encode_points};
-use serde_json::{Value, json};
-use serve_support::{Server, client, lower_half, repository, sphere};
+use serde_json::json;
+use serve_support::{Server, lower_half, repository, sphere};
 use tokio_stream::StreamExt;
 use tonic::Code;
 use tonic::transport::Channel;
@@ -49,13 +49,7 @@ fn request(points: &[Point]) -> CompleteRequest {
 fn unary_completion_equals_the_rest_answer_and_models_are_listed() {
     let repo = repository();
     let server = Server::start(repo.path(), &[], &[]);
-    let rest: Value = client()
-        .post(server.url("/v1/complete"))
-        .json(&json!({ "points": scan() }))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let rest = server.post_json("/v1/complete", &json!({ "points": scan() }));
     runtime().block_on(async {
         let mut c = connect(&server).await;
         let mut req = tonic::Request::new(request(&scan()));

@@ -7,7 +7,7 @@ mod serve_support;
 
 use aranet::cloud::Point;
 use serde_json::{Value, json};
-use serve_support::{Server, client, lower_half, repository, sphere};
+use serve_support::{Server, lower_half, repository, sphere};
 
 #[test]
 fn tritonclient_completes_a_cloud_over_http_and_grpc() {
@@ -37,13 +37,7 @@ fn tritonclient_completes_a_cloud_over_http_and_grpc() {
         server.logs()
     );
     let report: Value = serde_json::from_slice(&out.stdout).unwrap();
-    let rest: Value = client()
-        .post(server.url("/v1/complete"))
-        .json(&json!({ "points": scan }))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let rest = server.post_json("/v1/complete", &json!({ "points": scan }));
     let expected: Vec<Point> = serde_json::from_value(rest["predicted"].clone()).unwrap();
     for protocol in ["http", "grpc"] {
         let r = &report[protocol];

@@ -36,12 +36,7 @@ fn models_are_listed_and_a_broken_directory_does_not_take_the_others_down() {
     std::fs::write(broken.join("model.toml"), manifest).unwrap();
     let server = Server::start(repo.path(), &[], &[]);
     let c = client();
-    let list: Value = c
-        .get(server.url("/v1/models"))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let list = server.get_json("/v1/models");
     let names: Vec<&str> = list["models"]
         .as_array()
         .unwrap()
@@ -65,12 +60,7 @@ fn models_are_listed_and_a_broken_directory_does_not_take_the_others_down() {
         "{failed:?}"
     );
 
-    let one: Value = c
-        .get(server.url("/v1/models/second"))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let one = server.get_json("/v1/models/second");
     assert_eq!(one["version"], "3");
     let missing = c.get(server.url("/v1/models/absent")).send().unwrap();
     assert_eq!(missing.status(), StatusCode::NOT_FOUND);
@@ -159,13 +149,7 @@ fn json_completion_answers_in_caller_units_with_timing_and_quality() {
     assert!(q["expected_gt_to_pre"].is_null());
 
     // Without a reference the block says so.
-    let free: Value = client()
-        .post(server.url("/v1/complete"))
-        .json(&json!({ "points": observed }))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let free = server.post_json("/v1/complete", &json!({ "points": observed }));
     assert_eq!(free["quality"]["basis"], "reference_free");
     assert!(free["quality"]["reference"].is_null());
     assert!(!free["request_id"].as_str().unwrap().is_empty());
@@ -472,13 +456,7 @@ fn a_calibrated_model_answers_expected_gt_to_pre_and_the_start_logs_the_effectiv
     });
     add_model(root.path(), "cal", &manifest, 3);
     let server = Server::start(root.path(), &["--max-batch", "3"], &[]);
-    let v: Value = client()
-        .post(server.url("/v1/complete"))
-        .json(&json!({ "points": scan() }))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let v = server.post_json("/v1/complete", &json!({ "points": scan() }));
     let expected = &v["quality"]["expected_gt_to_pre"];
     assert_eq!(expected["value"], 0.0012, "{v}");
     assert_eq!(expected["low"], 0.0008);
@@ -620,12 +598,7 @@ fn every_path_of_the_openapi_document_is_served_with_its_method() {
     let repo = repository();
     let server = Server::start(repo.path(), &[], &[]);
     let c = client();
-    let doc: Value = c
-        .get(server.url("/openapi.json"))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let doc = server.get_json("/openapi.json");
     assert!(doc["openapi"].as_str().unwrap().starts_with("3."));
     let paths = doc["paths"].as_object().unwrap();
     assert_eq!(paths.len(), 17);

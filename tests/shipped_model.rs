@@ -8,8 +8,9 @@ mod serve_support;
 
 use std::path::Path;
 
+use aranet::io::{ReadLimits, read_path};
 use serde_json::{Value, json};
-use serve_support::{Server, client};
+use serve_support::Server;
 
 /// Margin over the model card's per-family mean Gt→Pre: a single scan spreads around its
 /// family's mean, so the bound is the family's mean times this, or its largest test value,
@@ -24,14 +25,8 @@ fn readme_run_command() -> String {
     block[..block.find("```").unwrap()].trim().to_string()
 }
 
-fn raw_points(path: &Path) -> Vec<[f32; 3]> {
-    let bytes = std::fs::read(path).unwrap();
-    bytes
-        .chunks_exact(12)
-        .map(|c| {
-            std::array::from_fn(|i| f32::from_le_bytes(c[4 * i..4 * i + 4].try_into().unwrap()))
-        })
-        .collect()
+fn points(path: &Path) -> Vec<[f32; 3]> {
+    read_path(path, &ReadLimits::default()).unwrap().points
 }
 
 #[test]
@@ -45,13 +40,7 @@ fn the_readme_serves_aranet_rail_and_held_out_scans_meet_the_model_card() {
     )
     .unwrap();
     let server = Server::start(Path::new("models"), &[], &[]);
-    let c = client();
-    let list: Value = c
-        .get(server.url("/v1/models"))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let list = server.get_json("/v1/models");
     let default: Vec<&Value> = list["models"]
         .as_array()
         .unwrap()
@@ -74,16 +63,13 @@ fn the_readme_serves_aranet_rail_and_held_out_scans_meet_the_model_card() {
             .find(|r| r["family"] == family.as_str())
             .unwrap_or_else(|| panic!("the model card has no row for {family}"));
         let bound = (MARGIN * row["mean"].as_f64().unwrap()).max(row["max"].as_f64().unwrap());
-        let answer: Value = c
-            .post(server.url("/v1/complete"))
-            .json(&json!({
-                "points": raw_points(&dir.join("partial.bin")),
-                "reference": raw_points(&dir.join("complete.bin")),
-            }))
-            .send()
-            .unwrap()
-            .json()
-            .unwrap();
+        let answer = server.post_json(
+            "/v1/complete",
+            &json!({
+                "points": points(&dir.join("partial.bin")),
+                "reference": points(&dir.join("complete.bin")),
+            }),
+        );
         assert_eq!(answer["model"], "aranet-rail", "{answer}");
         let q = &answer["quality"];
         let got = q["reference"]["gt_to_pre"].as_f64().unwrap();

@@ -105,6 +105,22 @@ impl Server {
         format!("{}{path}", self.base)
     }
 
+    /// GETs `path` and parses the JSON answer, whatever its status.
+    pub fn get_json(&self, path: &str) -> serde_json::Value {
+        client().get(self.url(path)).send().unwrap().json().unwrap()
+    }
+
+    /// POSTs `body` as JSON to `path` and parses the JSON answer, whatever its status.
+    pub fn post_json(&self, path: &str, body: &serde_json::Value) -> serde_json::Value {
+        client()
+            .post(self.url(path))
+            .json(body)
+            .send()
+            .unwrap()
+            .json()
+            .unwrap()
+    }
+
     /// Sends SIGTERM.
     pub fn terminate(&self) {
         let status = Command::new("kill")
