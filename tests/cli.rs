@@ -1,24 +1,10 @@
 //! The `aranet` binary end to end: synth → convert → inspect → metrics, and clean failures.
 
+mod common;
+
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn aranet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_aranet"))
-        .args(args)
-        .output()
-        .expect("run aranet")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = aranet(args);
-    assert!(
-        out.status.success(),
-        "aranet {args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).expect("utf-8")
-}
+use common::{aranet, ok};
 
 fn json(args: &[&str]) -> serde_json::Value {
     serde_json::from_str(&ok(args)).expect("JSON output")

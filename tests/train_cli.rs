@@ -2,13 +2,16 @@
 //! the loss falls, resume is exact, SIGINT leaves a loadable checkpoint, the reports have the
 //! right rows, and bad input fails with one line.
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use aranet::model::MultiScaleCloud;
 use aranet::model::package::ModelPackage;
 use burn::tensor::Device;
+use common::{aranet, ok};
 
 const TINY_ARANET: &str = r#"
 [generator]
@@ -35,23 +38,6 @@ num_coarse = 32
 grid_size = 2
 grid_scale = 0.05
 "#;
-
-fn aranet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_aranet"))
-        .args(args)
-        .output()
-        .expect("run aranet")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = aranet(args);
-    assert!(
-        out.status.success(),
-        "aranet {args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).expect("utf-8")
-}
 
 /// The string field `key` of every object in the JSON array `rows`.
 fn strings<'a>(rows: &'a serde_json::Value, key: &str) -> Vec<&'a str> {

@@ -1,8 +1,28 @@
-//! Shared helpers for integration tests: the Python reference interpreter and scratch files.
+//! Shared helpers for integration tests: the `aranet` binary, the Python reference interpreter
+//! and scratch files.
 #![allow(dead_code)]
 
 use std::path::PathBuf;
-use std::process::Command;
+use std::process::{Command, Output};
+
+/// Runs the `aranet` binary with `args`.
+pub fn aranet(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_aranet"))
+        .args(args)
+        .output()
+        .expect("run aranet")
+}
+
+/// Runs the `aranet` binary, asserts it succeeded, and returns its stdout.
+pub fn ok(args: &[&str]) -> String {
+    let out = aranet(args);
+    assert!(
+        out.status.success(),
+        "aranet {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("utf-8")
+}
 
 /// The Python interpreter with the reference packages of `tests/python/requirements.txt`.
 ///
