@@ -39,6 +39,11 @@ grid_size = 2
 grid_scale = 0.05
 "#;
 
+/// The JSON file at `path`.
+fn read_json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
 /// The string field `key` of every object in the JSON array `rows`.
 fn strings<'a>(rows: &'a serde_json::Value, key: &str) -> Vec<&'a str> {
     rows.as_array()
@@ -224,8 +229,7 @@ fn sigint_leaves_a_loadable_checkpoint_that_resumes() {
     let stderr = String::from_utf8_lossy(&result.stderr);
     assert!(stderr.contains("--resume"), "{stderr}");
     predict(&out);
-    let state: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("checkpoint/state.json")).unwrap()).unwrap();
+    let state = read_json(&out.join("checkpoint/state.json"));
     let epoch = state["progress"]["epoch"].as_u64().unwrap();
     let step = state["progress"]["step"].as_u64().unwrap();
     assert!(step >= 3);
@@ -265,8 +269,7 @@ fn eval_writes_table1_resilience_and_criteria() {
         "--resilience-samples",
         "2",
     ]);
-    let report: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let report = read_json(&out.join("report.json"));
     let families = strings(&report["table"], "family");
     assert_eq!(families, ["bracket", "i_beam", "all"]);
     let cells = report["resilience"].as_array().unwrap();
@@ -304,10 +307,8 @@ fn calibrate_fits_on_val_scores_test_and_answers_vary_with_the_signals() {
         "--write",
     ]);
     assert!(line.contains("coverage"), "{line}");
-    let report: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("calibration.json")).unwrap()).unwrap();
-    let manifest: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(data.join("manifest.json")).unwrap()).unwrap();
+    let report = read_json(&out.join("calibration.json"));
+    let manifest = read_json(&data.join("manifest.json"));
     let (val, test) = (
         manifest["splits"]["val"].as_array().unwrap().len(),
         manifest["splits"]["test"].as_array().unwrap().len(),
@@ -345,8 +346,7 @@ fn calibrate_fits_on_val_scores_test_and_answers_vary_with_the_signals() {
             "--json",
             s(&json),
         ]);
-        let answer: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+        let answer = read_json(&json);
         let q = &answer["quality"];
         assert_eq!(q["reference"]["gt_to_pre"], sample["gt_to_pre"], "{id}");
         let e = &q["expected_gt_to_pre"];
@@ -430,8 +430,7 @@ fn eval_on_a_shapenet_part_fixture_and_pcn_training() {
         "--out",
         s(&out),
     ]);
-    let report: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let report = read_json(&out.join("report.json"));
     let rows = report["table"].as_array().unwrap();
     let names: Vec<&str> = rows.iter().map(|r| r["family"].as_str().unwrap()).collect();
     assert_eq!(names, ["Airplane", "Chair", "all"]);
