@@ -296,6 +296,27 @@ fn calibrate_fits_on_val_scores_test_and_answers_vary_with_the_signals() {
     let model = dir.path().join("model");
     ok(&train_args(&data, &cfg, &model, "1"));
     let out = dir.path().join("cal");
+    // Two val parts alone are fewer than the map has terms: one clear line, nothing written.
+    let few = aranet(&[
+        "calibrate",
+        "--model",
+        s(&model),
+        "--data",
+        s(&data),
+        "--out",
+        s(&dir.path().join("few")),
+        "--no-recorrupt",
+        "--write",
+    ]);
+    assert!(!few.status.success());
+    let stderr = String::from_utf8_lossy(&few.stderr);
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains("at least 6 held-out completions"),
+        "{stderr}"
+    );
+    let untouched = aranet::model::package::Manifest::read(&model).unwrap();
+    assert!(untouched.calibration.is_none());
     let line = ok(&[
         "calibrate",
         "--model",
@@ -470,6 +491,15 @@ fn bad_input_fails_with_one_line() {
         ],
         vec![
             "eval",
+            "--model",
+            s(&missing),
+            "--data",
+            s(dir.path()),
+            "--out",
+            s(dir.path()),
+        ],
+        vec![
+            "calibrate",
             "--model",
             s(&missing),
             "--data",
