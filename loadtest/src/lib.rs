@@ -13,6 +13,7 @@ pub mod plot;
 pub mod report;
 pub mod rest;
 pub mod schedule;
+pub mod server_metrics;
 pub mod target;
 
 use std::path::PathBuf;
@@ -51,6 +52,14 @@ pub enum LoadError {
         path: PathBuf,
         /// The cause.
         source: std::io::Error,
+    },
+    /// Scraping the server's metrics failed.
+    #[error("scraping {url}: {reason}")]
+    Metrics {
+        /// The metrics URL.
+        url: String,
+        /// What went wrong.
+        reason: String,
     },
     /// Encoding the plot failed.
     #[error("writing PNG: {0}")]

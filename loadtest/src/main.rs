@@ -8,6 +8,7 @@ use aranet_loadtest::payload::{Encoding, Payload};
 use aranet_loadtest::report::{Report, StepSummary};
 use aranet_loadtest::rest::RestTarget;
 use aranet_loadtest::schedule::{Limits, run_steps};
+use aranet_loadtest::server_metrics::MetricsProbe;
 use clap::{Parser, ValueEnum};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -57,6 +58,10 @@ struct Cli {
     /// Content type of --body (e.g. application/x-ply).
     #[arg(long)]
     content_type: Option<String>,
+    /// The server's Prometheus endpoint (e.g. http://127.0.0.1:8080/metrics), scraped before
+    /// and after each step for the batch sizes it formed and its resident memory; loopback only.
+    #[arg(long)]
+    metrics: Option<String>,
     /// Folder for loadtest.json, loadtest.md and latency-vs-rate.png.
     #[arg(long, default_value = "loadtest-out")]
     out: PathBuf,
@@ -101,10 +106,11 @@ async fn main() -> anyhow::Result<()> {
         _ => Payload::synthetic(cli.points, encoding),
     };
     let (content_type, body_bytes) = (payload.content_type.clone(), payload.body.len());
+    let probe = cli.metrics.as_deref().map(MetricsProbe::new).transpose()?;
     let (steps, target) = match cli.protocol {
         Protocol::Rest => {
             let target = Arc::new(RestTarget::new(&endpoint, &cli.path, payload)?);
-            let steps = run_steps(target, &cli.rates, limits).await?;
+            let steps = run_steps(target, &cli.rates, limits, probe.as_ref()).await?;
             (
                 steps,
                 format!("rest http://{}{}", endpoint.authority, cli.path),
@@ -116,7 +122,7 @@ async fn main() -> anyhow::Result<()> {
                 "gRPC sends f32le points: give --body with --content-type application/octet-stream"
             );
             let target = Arc::new(GrpcTarget::new(&endpoint, &cli.model, payload.body)?);
-            let steps = run_steps(target, &cli.rates, limits).await?;
+            let steps = run_steps(target, &cli.rates, limits, probe.as_ref()).await?;
             (
                 steps,
                 format!(

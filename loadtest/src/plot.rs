@@ -218,6 +218,7 @@ mod tests {
             }),
             max_send_lag_ms: 0.0,
             elapsed_s: 1.0,
+            server: None,
         }
     }
 

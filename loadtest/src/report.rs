@@ -4,6 +4,7 @@
 
 use crate::LoadError;
 use crate::schedule::{Limits, StepResult};
+use crate::server_metrics::ServerStep;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -46,6 +47,9 @@ pub struct StepSummary {
     pub max_send_lag_ms: f64,
     /// Wall time of the step, seconds.
     pub elapsed_s: f64,
+    /// Batch sizes and memory from the server's metrics, when they were scraped.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub server: Option<ServerStep>,
 }
 
 impl From<&StepResult> for StepSummary {
@@ -69,6 +73,7 @@ impl From<&StepResult> for StepSummary {
             latency_ms,
             max_send_lag_ms: r.max_send_lag.as_secs_f64() * 1000.0,
             elapsed_s: r.elapsed.as_secs_f64(),
+            server: r.server.clone(),
         }
     }
 }
@@ -116,7 +121,8 @@ pub struct Report {
 pub const FILES: [&str; 3] = ["loadtest.json", "loadtest.md", "latency-vs-rate.png"];
 
 impl Report {
-    /// The steps as a Markdown table, preceded by the run's parameters.
+    /// The steps as a Markdown table, preceded by the run's parameters; with the server's
+    /// metrics, a second table of the batches it formed and its memory.
     pub fn markdown(&self) -> String {
         let l = &self.limits;
         let mut s = format!(
@@ -153,6 +159,25 @@ impl Report {
                 st.max_send_lag_ms,
                 codes.join(", ")
             );
+        }
+        if self.steps.iter().any(|st| st.server.is_some()) {
+            s += "\nServer side (its /metrics before and after each step):\n\n\
+                  | offered req/s | inference calls | mean batch | batch sizes | RSS MiB at end |\n\
+                  |---:|---:|---:|---|---:|\n";
+            for st in &self.steps {
+                let Some(server) = &st.server else { continue };
+                let num = |v: Option<f64>, digits: usize| {
+                    v.map_or_else(|| "–".to_string(), |v| format!("{v:.digits$}"))
+                };
+                s += &format!(
+                    "| {} | {} | {} | {} | {} |\n",
+                    st.offered_rps,
+                    server.batches,
+                    num(server.mean_batch_size, 2),
+                    server.distribution(),
+                    num(server.rss_mib, 0)
+                );
+            }
         }
         s
     }

@@ -5,6 +5,7 @@
 //! their latency instead of being quietly sent later (no coordinated omission).
 
 use crate::LoadError;
+use crate::server_metrics::{MetricsProbe, ServerStep};
 use crate::target::{Outcome, Target};
 use hdrhistogram::Histogram;
 use std::collections::BTreeMap;
@@ -130,6 +131,8 @@ pub struct StepResult {
     pub elapsed: Duration,
     /// Largest delay between a request's intended and actual send time (generator lag).
     pub max_send_lag: Duration,
+    /// The server's side of the step, when its metrics were scraped around it.
+    pub server: Option<ServerStep>,
 }
 
 impl StepResult {
@@ -212,14 +215,17 @@ pub async fn run_step<T: Target>(target: Arc<T>, schedule: Schedule, limits: Lim
         latency_us,
         elapsed,
         max_send_lag,
+        server: None,
     }
 }
 
-/// Runs one step per rate, in order, each to completion before the next starts.
+/// Runs one step per rate, in order, each to completion before the next starts; with a
+/// `probe`, the server's metrics are scraped before and after each step.
 pub async fn run_steps<T: Target>(
     target: Arc<T>,
     rates: &[f64],
     limits: Limits,
+    probe: Option<&MetricsProbe>,
 ) -> Result<Vec<StepResult>, LoadError> {
     let schedules = rates
         .iter()
@@ -227,7 +233,15 @@ pub async fn run_steps<T: Target>(
         .collect::<Result<Vec<_>, _>>()?;
     let mut results = Vec::with_capacity(schedules.len());
     for schedule in schedules {
-        results.push(run_step(Arc::clone(&target), schedule, limits).await);
+        let before = match probe {
+            Some(p) => Some(p.sample().await?),
+            None => None,
+        };
+        let mut result = run_step(Arc::clone(&target), schedule, limits).await;
+        if let (Some(p), Some(before)) = (probe, before) {
+            result.server = Some(ServerStep::between(&before, &p.sample().await?));
+        }
+        results.push(result);
     }
     Ok(results)
 }

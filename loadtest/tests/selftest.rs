@@ -6,6 +6,7 @@ use aranet_loadtest::payload::{Encoding, Payload};
 use aranet_loadtest::report::{FILES, Report, StepSummary};
 use aranet_loadtest::rest::RestTarget;
 use aranet_loadtest::schedule::{Limits, Schedule, run_step, run_steps};
+use aranet_loadtest::server_metrics::MetricsProbe;
 use bytes::Bytes;
 use http_body_util::{BodyExt, Full};
 use hyper::{Request, Response, StatusCode};
@@ -22,7 +23,8 @@ struct Seen {
 }
 
 /// Serves on an ephemeral loopback port: every POST with the expected body length is answered
-/// 200 after `delay`, except every `reject_every`-th, answered 429; anything else 400.
+/// 200 after `delay`, except every `reject_every`-th, answered 429; `GET /metrics` answers a
+/// batch-size histogram counting each POST so far as a batch of one; anything else 400.
 async fn stub(expect_len: usize, delay: Duration, reject_every: u64) -> (String, Arc<Seen>) {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let url = format!("http://{}", listener.local_addr().unwrap());
@@ -35,6 +37,17 @@ async fn stub(expect_len: usize, delay: Duration, reject_every: u64) -> (String,
             let service = hyper::service::service_fn(move |req: Request<hyper::body::Incoming>| {
                 let state = Arc::clone(&state);
                 async move {
+                    if req.method() == hyper::Method::GET && req.uri().path() == "/metrics" {
+                        let n = state.requests.load(Ordering::SeqCst);
+                        let text = format!(
+                            "aranet_batch_size_bucket{{model=\"m\",le=\"1\"}} {n}\n\
+                             aranet_batch_size_bucket{{model=\"m\",le=\"+Inf\"}} {n}\n\
+                             aranet_batch_size_sum{{model=\"m\"}} {n}\n\
+                             aranet_batch_size_count{{model=\"m\"}} {n}\n\
+                             process_resident_memory_bytes 2097152\n"
+                        );
+                        return Ok::<_, Infallible>(Response::new(Full::new(Bytes::from(text))));
+                    }
                     let ok_shape = req.method() == hyper::Method::POST
                         && req.uri().path() == "/v1/complete"
                         && req.headers()["content-type"] == "application/octet-stream";
@@ -128,7 +141,8 @@ async fn a_refused_connection_is_an_error_not_a_hang() {
 async fn a_stepped_run_writes_json_markdown_and_png() {
     let (url, _) = stub(100 * 12, Duration::from_millis(2), u64::MAX).await;
     let limits = Limits::new(Duration::from_millis(300), 1000, Duration::from_secs(5), 64).unwrap();
-    let steps = run_steps(rest(&url, 100), &[20.0, 40.0, 60.0], limits)
+    let probe = MetricsProbe::new(&format!("{url}/metrics")).unwrap();
+    let steps = run_steps(rest(&url, 100), &[20.0, 40.0, 60.0], limits, Some(&probe))
         .await
         .unwrap();
     let report = Report {
@@ -151,12 +165,21 @@ async fn a_stepped_run_writes_json_markdown_and_png() {
         .collect();
     assert_eq!(scheduled, [6, 12, 18]);
     assert!(json["steps"][2]["latency_ms"]["p99"].as_f64().unwrap() >= 2.0);
+    // The server's metrics, scraped around each step, saw exactly that step's requests.
+    for (step, n) in json["steps"].as_array().unwrap().iter().zip([6, 12, 18]) {
+        let server = &step["server"];
+        assert_eq!(server["batches"], n, "{server}");
+        assert_eq!(server["mean_batch_size"], 1.0);
+        assert_eq!(server["batch_sizes"][0]["batches"], n);
+        assert_eq!(server["rss_mib"], 2.0);
+    }
     let md = std::fs::read_to_string(&paths[1]).unwrap();
     assert_eq!(
         md.lines().filter(|l| l.starts_with("| 40 |")).count(),
-        1,
-        "{md}"
+        2,
+        "one row per table: {md}"
     );
+    assert!(md.contains("| 40 | 12 | 1.00 | 1: 100 % | 2 |"), "{md}");
     let png = std::fs::read(&paths[2]).unwrap();
     assert_eq!(&png[1..4], b"PNG");
 }
@@ -165,4 +188,6 @@ async fn a_stepped_run_writes_json_markdown_and_png() {
 fn non_loopback_targets_never_get_a_target() {
     assert!(Endpoint::parse("http://192.168.0.10:8080").is_err());
     assert!(Endpoint::parse("http://[2001:db8::1]:8080").is_err());
+    assert!(MetricsProbe::new("http://10.0.0.1:8080/metrics").is_err());
+    assert!(MetricsProbe::new("https://127.0.0.1:8080/metrics").is_err());
 }
