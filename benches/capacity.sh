@@ -25,14 +25,8 @@ grpc=127.0.0.1:18481
 mkdir -p "$out"
 nproc > "$out/cores.txt"
 
-wait_ready() {
-  for _ in $(seq 1 240); do
-    curl -fsS "http://$http/readyz" >/dev/null 2>&1 && return 0
-    kill -0 "$1" 2>/dev/null || return 1
-    sleep 0.5
-  done
-  return 1
-}
+# shellcheck source=benches/lib/server.sh
+. benches/lib/server.sh
 
 IFS=';' read -r -a config_list <<< "$configs"
 for entry in "${config_list[@]}"; do
@@ -41,28 +35,14 @@ for entry in "${config_list[@]}"; do
   for protocol in $protocols; do
     run="$out/$name-$protocol"
     mkdir -p "$run"
-    echo "--workers $workers $flags" > "$run/serve-flags.txt"
     # shellcheck disable=SC2086 # the flags are words
-    "$bin" serve --models models --http "$http" --grpc "$grpc" --log-format json \
-      --workers "$workers" $flags > "$run/server.log" 2>&1 &
-    server=$!
-    wait_ready "$server" || { echo "server did not become ready (see $run/server.log)" >&2; exit 1; }
-    case $protocol in
-      rest) target=(--target "http://$http" --encoding json) ;;
-      grpc) target=(--target "http://$grpc" --protocol grpc) ;;
-    esac
+    start_server "$run" --workers "$workers" $flags
+    load_target "$protocol"
     cut -d' ' -f1-3 /proc/loadavg > "$run/load.txt"
     "$loadtest" "${target[@]}" --rates "$rates" --duration-s "$duration" --points "$points" \
       --metrics "http://$http/metrics" --out "$run" > /dev/null
     cut -d' ' -f1-3 /proc/loadavg >> "$run/load.txt"
-    alive=1
-    kill -0 "$server" 2>/dev/null || alive=0
-    kill -TERM "$server" 2>/dev/null || true
-    status=0
-    wait "$server" || status=$?
-    panics=$(grep -c 'panicked' "$run/server.log" || true)
-    printf '{"alive_after_load": %s, "exit_status": %s, "panics": %s}\n' \
-      "$alive" "$status" "$panics" > "$run/server.json"
+    stop_server "$run"
   done
 done
 python3 benches/capacity_table.py "$out" > "$out/table.md"

@@ -4,7 +4,8 @@
 # process is read from /proc/PID/status every 5 s besides the per-step scrape.
 #   benches/soak.sh RATE [OUT_DIR]      (default target/bench-soak)
 # Not run by CI. benches/soak_table.py OUT_DIR writes the per-minute table (OUT_DIR/table.md).
-# Environment: ARANET_BIN, LOADTEST_BIN, MINUTES (12), POINTS, WORKERS, SERVE_FLAGS, PROTOCOL.
+# Environment: ARANET_BIN, LOADTEST_BIN, MINUTES (12), STEP_S (60: seconds per "minute"), POINTS,
+# WORKERS, SERVE_FLAGS, PROTOCOL.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 rate=${1:?usage: benches/soak.sh RATE [OUT_DIR]}
@@ -12,6 +13,7 @@ out=${2:-target/bench-soak}
 bin=${ARANET_BIN:-target/release/aranet}
 loadtest=${LOADTEST_BIN:-target/release/aranet-loadtest}
 minutes=${MINUTES:-12}
+step_s=${STEP_S:-60}
 points=${POINTS:-2048}
 workers=${WORKERS:-2}
 serve_flags=${SERVE_FLAGS:---max-batch 8 --max-queue-delay-ms 5}
@@ -19,15 +21,10 @@ protocol=${PROTOCOL:-rest}
 http=127.0.0.1:18480
 grpc=127.0.0.1:18481
 mkdir -p "$out"
-echo "--workers $workers $serve_flags" > "$out/serve-flags.txt"
+# shellcheck source=benches/lib/server.sh
+. benches/lib/server.sh
 # shellcheck disable=SC2086 # the flags are words
-"$bin" serve --models models --http "$http" --grpc "$grpc" --log-format json \
-  --workers "$workers" $serve_flags > "$out/server.log" 2>&1 &
-server=$!
-for _ in $(seq 1 240); do
-  curl -fsS "http://$http/readyz" >/dev/null 2>&1 && break
-  sleep 0.5
-done
+start_server "$out" --workers "$workers" $serve_flags
 echo "elapsed_s,rss_kib" > "$out/rss.csv"
 start=$(date +%s)
 (
@@ -38,21 +35,11 @@ start=$(date +%s)
   done
 ) &
 sampler=$!
-case $protocol in
-  rest) target=(--target "http://$http" --encoding json) ;;
-  grpc) target=(--target "http://$grpc" --protocol grpc) ;;
-esac
+load_target "$protocol"
 rates=$(printf "$rate,%.0s" $(seq 1 "$minutes"))
-"$loadtest" "${target[@]}" --rates "${rates%,}" --duration-s 60 --points "$points" \
+"$loadtest" "${target[@]}" --rates "${rates%,}" --duration-s "$step_s" --points "$points" \
   --metrics "http://$http/metrics" --out "$out" > /dev/null
-alive=1
-kill -0 "$server" 2>/dev/null || alive=0
-kill -TERM "$server"
-status=0
-wait "$server" || status=$?
 kill "$sampler" 2>/dev/null || true
-panics=$(grep -c 'panicked' "$out/server.log" || true)
-printf '{"alive_after_load": %s, "exit_status": %s, "panics": %s}\n' \
-  "$alive" "$status" "$panics" > "$out/server.json"
+stop_server "$out"
 python3 benches/soak_table.py "$out" > "$out/table.md"
 cat "$out/table.md"

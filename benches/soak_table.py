@@ -3,10 +3,10 @@
 
 Usage: soak_table.py OUT_DIR   (reads loadtest.json, rss.csv, server.json, serve-flags.txt)
 
-One row per one-minute step: throughput, latency percentiles, failures, and the server's RSS
+One row per step (a minute by default): throughput, latency percentiles, failures, and the server's RSS
 (from /proc/PID/status, sampled every 5 s) over that minute. Then the trend: the least-squares
-slope of RSS after the first minute (warm-up: allocator pools and caches fill), and p50/p99 of
-the first and last minutes.
+slope of RSS after the first step (warm-up: allocator pools and caches fill), and p50/p99 of
+the first and last steps.
 """
 
 import csv
@@ -33,12 +33,12 @@ def main():
         rss = [(int(r["elapsed_s"]), int(r["rss_kib"]) / 1024) for r in csv.DictReader(f)]
     steps = report["steps"]
     print(
-        f"`{report['target']}`, `aranet serve {flags}`, {len(steps)} one-minute steps at "
+        f"`{report['target']}`, `aranet serve {flags}`, {len(steps)} steps of {report['limits']['duration_s']:g} s at "
         f"{steps[0]['offered_rps']:g} req/s; server alive after load: "
         f"{'yes' if server['alive_after_load'] else 'NO'}, exit after SIGTERM "
         f"{server['exit_status']}, panics {server['panics']}.\n"
     )
-    print("| minute | scheduled | ok | req/s | p50 ms | p95 ms | p99 ms | max ms | other codes | RSS MiB min–max |")
+    print("| step | scheduled | ok | req/s | p50 ms | p95 ms | p99 ms | max ms | other codes | RSS MiB min–max |")
     print("|---:|---:|---:|---:|---:|---:|---:|---:|---|---|")
     t = 0.0
     for i, s in enumerate(steps, 1):
@@ -57,10 +57,10 @@ def main():
     k = slope([e for e, _ in after], [m for _, m in after])
     first, last = steps[0]["latency_ms"] or {}, steps[-1]["latency_ms"] or {}
     print(
-        f"\nRSS after the first minute: {min(m for _, m in after):.0f}–{max(m for _, m in after):.0f} MiB, "
+        f"\nRSS after the first step: {min(m for _, m in after):.0f}–{max(m for _, m in after):.0f} MiB, "
         f"slope {k:+.2f} MiB/min over {len(after)} samples; p50 {first.get('p50', 0):.1f} → "
         f"{last.get('p50', 0):.1f} ms, p99 {first.get('p99', 0):.1f} → {last.get('p99', 0):.1f} ms "
-        f"(first → last minute)."
+        f"(first → last step)."
     )
 
 
