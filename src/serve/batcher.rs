@@ -138,10 +138,7 @@ impl Batcher {
             ));
         }
         if state.jobs.len() >= self.shared.policy.max_queue {
-            return Err(ServeError::Overloaded {
-                what: "the model's queue",
-                retry_after: Duration::from_secs(1),
-            });
+            return Err(queue_full());
         }
         state.jobs.push_back(Job {
             input,
@@ -158,6 +155,12 @@ impl Batcher {
     /// Requests waiting.
     pub fn depth(&self) -> usize {
         self.shared.lock().jobs.len()
+    }
+
+    /// Whether the queue is full now, so a request can be refused before its body is parsed
+    /// and sampled (work a refusal would waste at overload); [`Batcher::submit`] still decides.
+    pub fn is_full(&self) -> bool {
+        self.depth() >= self.shared.policy.max_queue
     }
 
     /// Stops accepting work; the workers finish what is queued, then exit.
@@ -180,6 +183,14 @@ impl Batcher {
 impl Drop for Batcher {
     fn drop(&mut self) {
         self.close();
+    }
+}
+
+/// The refusal of a request that finds its model's queue full (429 / RESOURCE_EXHAUSTED).
+pub fn queue_full() -> ServeError {
+    ServeError::Overloaded {
+        what: "the model's queue",
+        retry_after: Duration::from_secs(1),
     }
 }
 
@@ -431,9 +442,11 @@ mod tests {
         while b.depth() > 0 && Instant::now() < until {
             std::thread::sleep(Duration::from_millis(5));
         }
+        assert!(!b.is_full());
         let queued: Vec<_> = (1..3)
             .map(|i| b.submit(input(i as f32), None).unwrap())
             .collect();
+        assert!(b.is_full(), "two queued of max_queue 2");
         let refused = b.submit(input(9.0), None).unwrap_err();
         assert!(
             matches!(refused, ServeError::Overloaded { .. }),

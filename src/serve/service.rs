@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use serde::{Deserialize, Serialize};
 use tokio::sync::Semaphore;
 
-use super::batcher::{ItemPrediction, split};
+use super::batcher::{ItemPrediction, queue_full, split};
 use super::error::ServeError;
 use super::pipeline::{self, Completed, InputSpec, Prepared, Quality, Sampling, SamplingReport};
 use super::repository::ModelRepository;
@@ -273,6 +273,9 @@ impl Service {
                 retry_after: Duration::from_secs(1),
             })?;
         let entry = self.repo.get(call.model.as_deref())?;
+        if entry.batcher.is_full() {
+            return Err(queue_full());
+        }
         let model = entry.info.name.clone();
         let limits = self.limits;
         let spec = entry.spec.clone();
