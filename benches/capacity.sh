@@ -39,7 +39,8 @@ for entry in "${config_list[@]}"; do
     start_server "$run" --workers "$workers" $flags
     load_target "$protocol"
     cut -d' ' -f1-3 /proc/loadavg > "$run/load.txt"
-    "$loadtest" "${target[@]}" --rates "$rates" --duration-s "$duration" --points "$points" \
+    /usr/bin/time -f '%U %S' -o "$run/loadtest-cpu.txt" \
+      "$loadtest" "${target[@]}" --rates "$rates" --duration-s "$duration" --points "$points" \
       --metrics "http://$http/metrics" --out "$run" > /dev/null
     cut -d' ' -f1-3 /proc/loadavg >> "$run/load.txt"
     stop_server "$run"

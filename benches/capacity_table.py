@@ -8,7 +8,8 @@ latency percentiles (open loop, from the intended send time), mean batch size an
 refused (429 / RESOURCE_EXHAUSTED). Then, per run: the capacity (highest offered rate answered
 in full with p99 within the 250 ms budget), the peak throughput, the failures that are neither
 successes nor refusals (timeouts = hung requests, connection and transport errors, 5xx), and
-whether the server survived and drained cleanly. Last, the batch sizes the batcher formed.
+whether the server survived and drained cleanly, and the CPU the server spent per answer
+(its whole life, start-up included) beside the load generator's own. Last, the batch sizes the batcher formed.
 """
 
 import json
@@ -28,8 +29,17 @@ def load_runs(root):
             "report": json.loads(report.read_text()),
             "server": json.loads((report.parent / "server.json").read_text()),
             "flags": (report.parent / "serve-flags.txt").read_text().strip(),
+            "loadtest_cpu_s": loadtest_cpu(report.parent / "loadtest-cpu.txt"),
         }
     return runs
+
+
+def loadtest_cpu(path):
+    """User + system CPU seconds of the load generator (`/usr/bin/time -f '%U %S'`)."""
+    if not path.exists():
+        return None
+    user, system = path.read_text().split()[-2:]
+    return float(user) + float(system)
 
 
 def refused(step):
@@ -83,8 +93,9 @@ def summary_table(runs):
     lines = [
         "| run | serve flags | capacity req/s (p99 ≤ 250 ms, all answered) | peak req/s | "
         "refused | hung (timeout) | connection errors | other failures | RSS MiB (min–max) | "
-        "alive after load | exit after SIGTERM | panics |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---|---|---:|---:|",
+        "server CPU ms per answer | load generator CPU s | alive after load | "
+        "exit after SIGTERM | panics |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---|---:|---:|---|---:|---:|",
     ]
     for (name, protocol), run in sorted(runs.items(), key=lambda kv: (kv[0][1], kv[0][0])):
         steps = run["report"]["steps"]
@@ -98,11 +109,15 @@ def summary_table(runs):
         rss = [s["server"]["rss_mib"] for s in steps if s.get("server") and s["server"]["rss_mib"]]
         scheduled = sum(s["scheduled"] for s in steps)
         server = run["server"]
+        answered = sum(s["ok"] for s in steps)
+        cpu = server.get("cpu_s")
+        per_answer = None if cpu is None or not answered else 1000.0 * cpu / answered
         lines.append(
             f"| {name} {PROTOCOL_NAMES.get(protocol, protocol)} | `{run['flags']}` | "
             f"{fmt(capacity(steps), 0)} | {max(s['throughput_rps'] for s in steps):.1f} | "
             f"{sum(refused(s) for s in steps)} of {scheduled} | {hung} | {conn} | {other} | "
             f"{fmt(min(rss, default=None), 0)}–{fmt(max(rss, default=None), 0)} | "
+            f"{fmt(per_answer, 1)} | {fmt(run['loadtest_cpu_s'], 0)} | "
             f"{'yes' if server['alive_after_load'] else 'NO'} | {server['exit_status']} | "
             f"{server['panics']} |"
         )

@@ -2,7 +2,8 @@
 # on 127.0.0.1 at a time.
 #   start_server DIR FLAGS…   starts it (log in DIR/server.log), waits for /readyz; sets $server
 #   stop_server DIR           records whether it outlived the load, sends SIGTERM, waits, and
-#                             writes DIR/server.json {alive_after_load, exit_status, panics}
+#                             writes DIR/server.json {alive_after_load, exit_status, panics,
+#                             cpu_s: the server's CPU seconds, user + system, over its life}
 #   load_target PROTOCOL      sets $target to aranet-loadtest's target flags for rest or grpc
 # Needs $bin, $http and $grpc.
 
@@ -23,13 +24,16 @@ start_server() {
 }
 
 stop_server() {
-  local dir=$1 alive=1 status=0 panics
+  local dir=$1 alive=1 status=0 panics cpu_s=null ticks
   kill -0 "$server" 2>/dev/null || alive=0
+  # utime + stime of the whole process (fields 14 and 15), in clock ticks.
+  ticks=$(awk '{print $14 + $15}' "/proc/$server/stat" 2>/dev/null || true)
+  [ -n "$ticks" ] && cpu_s=$(awk -v t="$ticks" -v hz="$(getconf CLK_TCK)" 'BEGIN {print t / hz}')
   kill -TERM "$server" 2>/dev/null || true
   wait "$server" || status=$?
   panics=$(grep -c 'panicked' "$dir/server.log" || true)
-  printf '{"alive_after_load": %s, "exit_status": %s, "panics": %s}\n' \
-    "$alive" "$status" "$panics" > "$dir/server.json"
+  printf '{"alive_after_load": %s, "exit_status": %s, "panics": %s, "cpu_s": %s}\n' \
+    "$alive" "$status" "$panics" "$cpu_s" > "$dir/server.json"
 }
 
 load_target() {
