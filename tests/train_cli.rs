@@ -57,6 +57,11 @@ fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 path")
 }
 
+/// `aranet CMD --model MODEL --data DATA --out OUT` (`eval`, `calibrate`).
+fn model_job<'a>(cmd: &'a str, model: &'a Path, data: &'a Path, out: &'a Path) -> Vec<&'a str> {
+    vec![cmd, "--model", s(model), "--data", s(data), "--out", s(out)]
+}
+
 /// 20 parts of 256 points (16 train, 2 val, 2 test) and a tiny config file.
 fn fixture(dir: &Path, config: &str) -> (PathBuf, PathBuf) {
     let data = dir.join("data");
@@ -258,17 +263,9 @@ fn eval_writes_table1_resilience_and_criteria() {
     let model = dir.path().join("model");
     ok(&train_args(&data, &cfg, &model, "1"));
     let out = dir.path().join("eval");
-    ok(&[
-        "eval",
-        "--model",
-        s(&model),
-        "--data",
-        s(&data),
-        "--out",
-        s(&out),
-        "--resilience-samples",
-        "2",
-    ]);
+    let mut args = model_job("eval", &model, &data, &out);
+    args.extend(["--resilience-samples", "2"]);
+    ok(&args);
     let report = read_json(&out.join("report.json"));
     let families = strings(&report["table"], "family");
     assert_eq!(families, ["bracket", "i_beam", "all"]);
@@ -297,17 +294,10 @@ fn calibrate_fits_on_val_scores_test_and_answers_vary_with_the_signals() {
     ok(&train_args(&data, &cfg, &model, "1"));
     let out = dir.path().join("cal");
     // Two val parts alone are fewer than the map has terms: one clear line, nothing written.
-    let few = aranet(&[
-        "calibrate",
-        "--model",
-        s(&model),
-        "--data",
-        s(&data),
-        "--out",
-        s(&dir.path().join("few")),
-        "--no-recorrupt",
-        "--write",
-    ]);
+    let few_out = dir.path().join("few");
+    let mut few_args = model_job("calibrate", &model, &data, &few_out);
+    few_args.extend(["--no-recorrupt", "--write"]);
+    let few = aranet(&few_args);
     assert!(!few.status.success());
     let stderr = String::from_utf8_lossy(&few.stderr);
     assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
@@ -317,16 +307,9 @@ fn calibrate_fits_on_val_scores_test_and_answers_vary_with_the_signals() {
     );
     let untouched = aranet::model::package::Manifest::read(&model).unwrap();
     assert!(untouched.calibration.is_none());
-    let line = ok(&[
-        "calibrate",
-        "--model",
-        s(&model),
-        "--data",
-        s(&data),
-        "--out",
-        s(&out),
-        "--write",
-    ]);
+    let mut args = model_job("calibrate", &model, &data, &out);
+    args.push("--write");
+    let line = ok(&args);
     assert!(line.contains("coverage"), "{line}");
     let report = read_json(&out.join("calibration.json"));
     let manifest = read_json(&data.join("manifest.json"));
@@ -489,24 +472,8 @@ fn bad_input_fails_with_one_line() {
             "--out",
             s(&missing),
         ],
-        vec![
-            "eval",
-            "--model",
-            s(&missing),
-            "--data",
-            s(dir.path()),
-            "--out",
-            s(dir.path()),
-        ],
-        vec![
-            "calibrate",
-            "--model",
-            s(&missing),
-            "--data",
-            s(dir.path()),
-            "--out",
-            s(dir.path()),
-        ],
+        model_job("eval", &missing, dir.path(), dir.path()),
+        model_job("calibrate", &missing, dir.path(), dir.path()),
     ] {
         let out = aranet(&args);
         assert!(!out.status.success(), "{args:?} succeeded");
