@@ -1,9 +1,13 @@
 //! The inference form of the networks: every 1×1 convolution (and PF-Net's (1, 3) point
 //! embedding) as one matrix product `W (C_out × C_in) · X (C_in × N)` per sample on
 //! channel-first `(B, C, N)` maps (so that max- and mean-pooling over the points reduce the
-//! contiguous axis, which both backends vectorise), every fully connected layer as `x W` on
-//! `(B, C)` rows, every BatchNorm folded into the layer before it, ReLU applied to the product. Built at load time from a trained module, whose
-//! parameter names and weight files stay as they are; the training form is untouched.
+//! contiguous axis), every fully connected layer as `x W` on `(B, C)` rows, every BatchNorm
+//! folded into the layer before it, ReLU applied to the product. Both kinds of layer run in
+//! host kernels on every backend ([`super::pointwise`], [`super::gemv`]); the encoders keep
+//! their maps in per-thread buffers and pool them in the pass that adds the bias. Reshapes,
+//! concatenations and the decoder's element-wise steps stay Burn tensor ops. Built at load time
+//! from a trained module, whose parameter names and weight files stay as they are; the training
+//! form is untouched.
 //!
 //! Besides the folding, three rewrites give the same function with less work:
 //! - ARaNet's channel attention `x · w` (w > 0, one weight per sample and channel) is never
@@ -23,7 +27,7 @@ use std::sync::Arc;
 
 use burn::nn::conv::{Conv1d, Conv2d, ConvTranspose1d};
 use burn::nn::{BatchNorm, Linear};
-use burn::tensor::activation::{relu, sigmoid};
+use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 
 use super::ModelError;
@@ -32,6 +36,7 @@ use super::gemv::dense_forward;
 use super::generator::{Convlayer, Generator, GeneratorOutput};
 use super::layers::ChannelAttention;
 use super::pcn::{Pcn, PcnOutput};
+use super::pointwise::{self, Epilogue, Layout};
 
 /// How a network's layers are evaluated for inference.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
@@ -213,18 +218,21 @@ impl Dense {
 }
 
 /// A point-wise layer on channel-first maps: `y = W x + b` on `(B, C_in, N)`, `W` `[out, in]`
-/// (PyTorch's own layout), with a folded BatchNorm.
+/// (PyTorch's own layout), with a folded BatchNorm; evaluated on the host by
+/// [`super::pointwise`].
 #[derive(Debug, Clone)]
 pub(crate) struct PointConv {
-    /// `[1, out, in]`.
-    weight: Tensor<3>,
-    /// `[1, out, 1]`.
-    bias: Tensor<3>,
+    /// `[out, in]`, row-major.
+    weight: Arc<[f32]>,
+    /// `[out]`.
+    bias: Arc<[f32]>,
+    d_out: usize,
+    d_in: usize,
 }
 
 impl PointConv {
     /// The same layer as a [`Dense`] (`[in, out]`), transposed.
-    fn new(d: Dense) -> Result<Self, ModelError> {
+    fn new(d: Dense) -> Self {
         let [d_in, d_out] = d.dims;
         let w = &d.weight;
         let mut t = vec![0.0; w.len()];
@@ -233,73 +241,99 @@ impl PointConv {
                 t[o * d_in + i] = w[i * d_out + o];
             }
         }
-        Ok(Self::from_values(
-            t,
-            d.bias.to_vec(),
-            [d_out, d_in],
-            &d.device,
-        ))
+        Self::from_values(t, d.bias.to_vec(), [d_out, d_in])
     }
 
-    fn from_values(w: Vec<f32>, b: Vec<f32>, [d_out, d_in]: [usize; 2], device: &Device) -> Self {
+    fn from_values(w: Vec<f32>, b: Vec<f32>, [d_out, d_in]: [usize; 2]) -> Self {
         Self {
-            weight: Tensor::from_data(TensorData::new(w, [1, d_out, d_in]), device),
-            bias: Tensor::from_data(TensorData::new(b, [1, d_out, 1]), device),
+            weight: w.into(),
+            bias: b.into(),
+            d_out,
+            d_in,
         }
     }
 
     fn conv2d(c: &Conv2d, bn: Option<&BatchNorm>) -> Result<Self, ModelError> {
-        Self::new(Dense::conv2d(c, bn)?)
+        Ok(Self::new(Dense::conv2d(c, bn)?))
     }
 
     fn conv1d(c: &Conv1d, bn: Option<&BatchNorm>) -> Result<Self, ModelError> {
-        Self::new(Dense::conv1d(c, bn)?)
+        Ok(Self::new(Dense::conv1d(c, bn)?))
     }
 
     /// Splits the input channels at `at`: `W x = W[:, ..at] x[..at] + W[:, at..] x[at..]`;
     /// the bias goes with the first part.
-    fn split_inputs(&self, at: usize) -> Result<(PointConv, PointConv), ModelError> {
-        let [_, d_out, d_in] = self.weight.dims();
-        let device = self.weight.device();
-        let w = values(self.weight.clone())?;
-        let b = values(self.bias.clone())?;
+    fn split_inputs(&self, at: usize) -> (PointConv, PointConv) {
         let (mut left, mut right) = (Vec::new(), Vec::new());
-        for row in w.chunks_exact(d_in) {
+        for row in self.weight.chunks_exact(self.d_in) {
             left.extend_from_slice(&row[..at]);
             right.extend_from_slice(&row[at..]);
         }
-        Ok((
-            Self::from_values(left, b, [d_out, at], &device),
-            Self::from_values(right, vec![0.0; d_out], [d_out, d_in - at], &device),
-        ))
+        (
+            Self::from_values(left, self.bias.to_vec(), [self.d_out, at]),
+            Self::from_values(right, vec![0.0; self.d_out], [self.d_out, self.d_in - at]),
+        )
     }
 
-    fn d_out(&self) -> usize {
-        self.weight.dims()[1]
+    /// One sample: `out` (`d_out × n`) `= epilogue(W' x + b)`, `W' = W diag(scale)` when a
+    /// per-input-channel `scale` is given (built in `scaled`).
+    fn sample(
+        &self,
+        x: &[f32],
+        layout: Layout,
+        n: usize,
+        scale: Option<(&[f32], &mut Vec<f32>)>,
+        out: &mut Vec<f32>,
+        epilogue: Epilogue<'_>,
+    ) {
+        out.resize(self.d_out * n, 0.0);
+        let dims = [self.d_out, self.d_in];
+        match scale {
+            Some((s, scaled)) => {
+                scaled.clear();
+                for row in self.weight.chunks_exact(self.d_in) {
+                    scaled.extend(row.iter().zip(s).map(|(w, s)| w * s));
+                }
+                pointwise::product(scaled, dims, x, layout, n, out);
+            }
+            None => pointwise::product(&self.weight, dims, x, layout, n, out),
+        }
+        pointwise::finish(out, &self.bias, n, epilogue);
     }
 
     /// `W x + b` on `(B, in, N)` → `(B, out, N)`.
-    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let b = x.dims()[0];
-        let [_, d_out, d_in] = self.weight.dims();
-        let w = if b == 1 {
-            self.weight.clone()
-        } else {
-            self.weight.clone().expand([b, d_out, d_in])
-        };
-        w.matmul(x) + self.bias.clone()
-    }
-
-    /// `W (x · s) + b` for a per-sample channel scale `s` `(B, in)`: one weight matrix
-    /// `W diag(s)` per sample.
-    fn forward_scaled(&self, x: Tensor<3>, s: Tensor<2>) -> Tensor<3> {
-        let [b, c] = s.dims();
-        let w = self.weight.clone() * s.reshape([b, 1, c]);
-        w.matmul(x) + self.bias.clone()
+    fn forward(&self, x: Tensor<3>) -> Result<Tensor<3>, ModelError> {
+        let ([b, d_in, n], device) = (x.dims(), x.device());
+        if d_in != self.d_in {
+            return Err(ModelError::Config(format!(
+                "a point layer over {} channels got {d_in}",
+                self.d_in
+            )));
+        }
+        let x = values(x)?;
+        let mut y = Vec::with_capacity(b * self.d_out * n);
+        let mut one = Vec::new();
+        // With no points there is no sample to read (and `y` stays empty).
+        for sample in x.chunks_exact((d_in * n).max(1)) {
+            self.sample(
+                sample,
+                Layout::channel_first(n),
+                n,
+                None,
+                &mut one,
+                Epilogue::Linear,
+            );
+            y.extend_from_slice(&one);
+        }
+        y.resize(b * self.d_out * n, 0.0);
+        Ok(Tensor::from_data(
+            TensorData::new(y, [b, self.d_out, n]),
+            &device,
+        ))
     }
 }
 
-/// Channel attention's weights `σ(MLP(avg) + MLP(max))` from the pooled vectors.
+/// Channel attention's weights `σ(MLP(avg) + MLP(max))` from one sample's pooled vectors.
 #[derive(Debug, Clone)]
 struct Attention {
     fc1: Dense,
@@ -314,10 +348,35 @@ impl Attention {
         })
     }
 
-    fn weights(&self, avg: Tensor<2>, max: Tensor<2>) -> Result<Tensor<2>, ModelError> {
-        let mlp = |v: Tensor<2>| self.fc2.forward(relu(self.fc1.forward(v)?));
-        Ok(sigmoid(mlp(avg)? + mlp(max)?))
+    /// The shared MLP runs on both vectors as two rows of one product.
+    fn weights(&self, avg: &[f32], max: &[f32]) -> Vec<f32> {
+        let rows: Vec<f32> = avg.iter().chain(max).copied().collect();
+        let mut hidden = dense_forward(&rows, 2, &self.fc1.weight, &self.fc1.bias, self.fc1.dims);
+        hidden.iter_mut().for_each(|v| *v = v.max(0.0));
+        let out = dense_forward(&hidden, 2, &self.fc2.weight, &self.fc2.bias, self.fc2.dims);
+        let (a, m) = out.split_at(out.len() / 2);
+        a.iter()
+            .zip(m)
+            .map(|(a, m)| 1.0 / (1.0 + (-(a + m)).exp()))
+            .collect()
     }
+}
+
+/// A worker thread's buffers for [`Encoder::forward`], kept between calls so that a forward
+/// allocates (and page-faults) nothing once the thread has run one.
+#[derive(Debug, Default)]
+struct EncoderScratch {
+    /// The layer's input and output maps, swapped after each layer.
+    maps: [Vec<f32>; 2],
+    /// `W diag(w)` of the layer after an attention block.
+    scaled: Vec<f32>,
+    max: Vec<f32>,
+    sum: Vec<f32>,
+}
+
+thread_local! {
+    static ENCODER_SCRATCH: std::cell::RefCell<EncoderScratch> =
+        std::cell::RefCell::new(EncoderScratch::default());
 }
 
 /// One scale's encoder in the fused form.
@@ -349,30 +408,65 @@ impl Encoder {
 
     /// `(B, N, 3)` → `(B, C₆ + C₅ + C₄ + C₃)`, as `Convlayer::forward`.
     fn forward(&self, points: Tensor<3>) -> Result<Tensor<2>, ModelError> {
-        let b = points.dims()[0];
-        let mut x = relu(self.convs[0].forward(points.swap_dims(1, 2)));
-        x = relu(self.convs[1].forward(x));
-        let mut pooled = Vec::with_capacity(4);
-        let mut scale: Option<Tensor<2>> = None;
-        for (conv, attention) in self.convs[2..].iter().zip(&self.attention) {
-            x = relu(match scale.take() {
-                Some(s) => conv.forward_scaled(x, s),
-                None => conv.forward(x),
-            });
-            let c = conv.d_out();
-            let max = x.clone().max_dim(2).reshape([b, c]);
-            match attention {
-                Some(a) => {
-                    let avg = x.clone().mean_dim(2).reshape([b, c]);
-                    let w = a.weights(avg, max.clone())?;
-                    pooled.push(max * w.clone());
-                    scale = Some(w);
-                }
-                None => pooled.push(max),
-            }
+        let ([b, n, _], device) = (points.dims(), points.device());
+        if n == 0 {
+            return Err(ModelError::Config(
+                "an encoder needs at least one point".into(),
+            ));
         }
-        pooled.reverse();
-        Ok(Tensor::cat(pooled, 1))
+        let points = values(points)?;
+        let width: usize = self.convs[2..].iter().map(|c| c.d_out).sum();
+        let mut pooled = vec![0.0; b * width];
+        let mut scratch = ENCODER_SCRATCH.with(|s| s.take());
+        for (sample, out) in points
+            .chunks_exact(n * 3)
+            .zip(pooled.chunks_exact_mut(width))
+        {
+            self.sample(sample, n, &mut scratch, out);
+        }
+        ENCODER_SCRATCH.with(|s| s.replace(scratch));
+        Ok(Tensor::from_data(
+            TensorData::new(pooled, [b, width]),
+            &device,
+        ))
+    }
+
+    /// One sample's `(N, 3)` points → its pooled features, last layer first.
+    fn sample(&self, points: &[f32], n: usize, s: &mut EncoderScratch, pooled: &mut [f32]) {
+        let [x, y] = &mut s.maps;
+        self.convs[0].sample(points, Layout::point_list(), n, None, x, Epilogue::Relu);
+        self.convs[1].sample(x, Layout::channel_first(n), n, None, y, Epilogue::Relu);
+        std::mem::swap(x, y);
+        let mut scale: Option<Vec<f32>> = None;
+        let mut end = pooled.len();
+        for (conv, attention) in self.convs[2..].iter().zip(&self.attention) {
+            let c = conv.d_out;
+            s.max.resize(c, 0.0);
+            s.sum.resize(c, 0.0);
+            let pool = Epilogue::ReluPool {
+                max: &mut s.max,
+                sum: &mut s.sum,
+            };
+            let scaled = scale.as_deref().map(|w| (w, &mut s.scaled));
+            conv.sample(x, Layout::channel_first(n), n, scaled, y, pool);
+            std::mem::swap(x, y);
+            let slot = &mut pooled[end - c..end];
+            end -= c;
+            scale = match attention {
+                Some(a) => {
+                    let avg: Vec<f32> = s.sum.iter().map(|v| v / n as f32).collect();
+                    let w = a.weights(&avg, &s.max);
+                    for ((p, m), w) in slot.iter_mut().zip(&s.max).zip(&w) {
+                        *p = m * w;
+                    }
+                    Some(w)
+                }
+                None => {
+                    slot.copy_from_slice(&s.max);
+                    None
+                }
+            };
+        }
     }
 }
 
@@ -426,7 +520,7 @@ impl FusedGenerator {
         let conv1_1 = PointConv::conv1d(&g.conv1_1, g.bn1_.as_ref())?;
         let refine = match &g.refine {
             Some(r) => Some([
-                PointConv::new(Dense::conv_transpose1d(&r.deconv, Some(&r.bn1))?)?,
+                PointConv::new(Dense::conv_transpose1d(&r.deconv, Some(&r.bn1))?),
                 PointConv::conv1d(&r.conv1, Some(&r.bn2))?,
                 PointConv::conv1d(&r.conv2, None)?,
             ]),
@@ -442,8 +536,8 @@ impl FusedGenerator {
             fc1_1: Dense::linear(&g.fc1_1, None)?,
             fc2_1: Dense::linear(&g.fc2_1, None)?,
             fc3_1: Dense::linear(&g.fc3_1, None)?,
-            medium_channels: conv2_1.weight.dims()[2],
-            fine_channels: conv1_1.weight.dims()[2],
+            medium_channels: conv2_1.d_in,
+            fine_channels: conv1_1.d_in,
             conv1_1,
             conv1_2: PointConv::conv1d(&g.conv1_2, g.bn2_.as_ref())?,
             conv1_3: PointConv::conv1d(&g.conv1_3, None)?,
@@ -477,21 +571,21 @@ impl FusedGenerator {
         let len = medium_feat.dims()[1];
         let medium_feat =
             medium_feat.reshape([b, self.medium_channels, len / self.medium_channels]);
-        let medium = grow(coarse.clone(), self.conv2_1.forward(medium_feat));
+        let medium = grow(coarse.clone(), self.conv2_1.forward(medium_feat)?);
         let n_medium = medium.dims()[1];
 
         let fine_feat = relu(self.fc1_1.forward(x1)?);
         let fine_feat = fine_feat.reshape([b, self.fine_channels, n_medium]);
-        let fine_feat = relu(self.conv1_1.forward(fine_feat));
-        let fine_feat = relu(self.conv1_2.forward(fine_feat));
-        let fine_offsets = self.conv1_3.forward(fine_feat);
+        let fine_feat = relu(self.conv1_1.forward(fine_feat)?);
+        let fine_feat = relu(self.conv1_2.forward(fine_feat)?);
+        let fine_offsets = self.conv1_3.forward(fine_feat)?;
 
         let (refined, centres) = match &self.refine {
             Some([deconv, conv1, conv2]) => {
                 let points = Tensor::cat(vec![coarse.clone(), medium.clone()], 1);
-                let x = relu(deconv.forward(points.clone().swap_dims(1, 2)));
-                let x = relu(conv1.forward(x));
-                let refined = points + conv2.forward(x).swap_dims(1, 2);
+                let x = relu(deconv.forward(points.clone().swap_dims(1, 2))?);
+                let x = relu(conv1.forward(x)?);
+                let refined = points + conv2.forward(x)?.swap_dims(1, 2);
                 let centres = refined.clone().narrow(1, n_coarse, n_medium);
                 (Some(refined), centres)
             }
@@ -537,10 +631,10 @@ impl FusedDiscriminator {
     pub fn forward(&self, points: Tensor<3>) -> Result<Tensor<2>, ModelError> {
         let b = points.dims()[0];
         let pool = |x: &Tensor<3>| x.clone().max_dim(2).reshape([b, x.dims()[1]]);
-        let x = relu(self.convs[0].forward(points.swap_dims(1, 2)));
-        let x64 = relu(self.convs[1].forward(x));
-        let x128 = relu(self.convs[2].forward(x64.clone()));
-        let x256 = relu(self.convs[3].forward(x128.clone()));
+        let x = relu(self.convs[0].forward(points.swap_dims(1, 2))?);
+        let x64 = relu(self.convs[1].forward(x)?);
+        let x128 = relu(self.convs[2].forward(x64.clone())?);
+        let x256 = relu(self.convs[3].forward(x128.clone())?);
         let x = Tensor::cat(vec![pool(&x256), pool(&x128), pool(&x64)], 1);
         let x = relu(self.fcs[0].forward(x)?);
         let x = relu(self.fcs[1].forward(x)?);
@@ -567,10 +661,10 @@ pub struct FusedPcn {
 }
 
 /// Applies layers with a ReLU between consecutive ones (none after the last).
-fn chain(layers: &[PointConv], x: Tensor<3>) -> Tensor<3> {
-    layers.iter().enumerate().fold(x, |x, (i, l)| {
-        let y = l.forward(x);
-        if i + 1 < layers.len() { relu(y) } else { y }
+fn chain(layers: &[PointConv], x: Tensor<3>) -> Result<Tensor<3>, ModelError> {
+    layers.iter().enumerate().try_fold(x, |x, (i, l)| {
+        let y = l.forward(x)?;
+        Ok(if i + 1 < layers.len() { relu(y) } else { y })
     })
 }
 
@@ -583,12 +677,12 @@ impl FusedPcn {
         let first = convs(&p.first_conv)?;
         let mut second = convs(&p.second_conv)?;
         let mut fold = convs(&p.final_conv)?;
-        let half = first.last().map_or(0, PointConv::d_out);
+        let half = first.last().map_or(0, |l| l.d_out);
         if second.is_empty() || fold.is_empty() {
             return Err(ModelError::Config("PCN needs non-empty stages".into()));
         }
-        let (second_point, second_global) = second.remove(0).split_inputs(half)?;
-        let (final_point, final_latent) = fold.remove(0).split_inputs(5)?;
+        let (second_point, second_global) = second.remove(0).split_inputs(half);
+        let (final_point, final_latent) = fold.remove(0).split_inputs(5);
         let s = p.grid_size;
         let step = |i: usize| {
             let t = if s > 1 {
@@ -603,7 +697,7 @@ impl FusedPcn {
             .flat_map(|axis| (0..s * s).map(move |k| if axis == 0 { k % s } else { k / s }))
             .map(step)
             .collect();
-        let device = final_point.weight.device();
+        let device = p.final_conv[0].weight.device();
         Ok(Self {
             first,
             second_point,
@@ -624,11 +718,11 @@ impl FusedPcn {
     /// `(B, N, 3)` partial cloud → coarse and fine completions.
     pub fn forward(&self, points: Tensor<3>) -> Result<PcnOutput, ModelError> {
         let b = points.dims()[0];
-        let f = chain(&self.first, points.swap_dims(1, 2));
-        let g = self.second_global.forward(f.clone().max_dim(2));
-        let mut x = self.second_point.forward(f) + g;
+        let f = chain(&self.first, points.swap_dims(1, 2))?;
+        let g = self.second_global.forward(f.clone().max_dim(2))?;
+        let mut x = self.second_point.forward(f)? + g;
         if !self.second_rest.is_empty() {
-            x = chain(&self.second_rest, relu(x));
+            x = chain(&self.second_rest, relu(x))?;
         }
         let latent = x.max_dim(2); // (B, L, 1)
         let l = latent.dims()[1];
@@ -656,9 +750,9 @@ impl FusedPcn {
             .repeat_dim(2, n_coarse)
             .expand([b, 2, n_fine]);
         let rows = Tensor::cat(vec![grid, centres.clone().swap_dims(1, 2)], 1);
-        let mut y = self.final_point.forward(rows) + self.final_latent.forward(latent);
+        let mut y = self.final_point.forward(rows)? + self.final_latent.forward(latent)?;
         if !self.final_rest.is_empty() {
-            y = chain(&self.final_rest, relu(y));
+            y = chain(&self.final_rest, relu(y))?;
         }
         Ok(PcnOutput {
             coarse,

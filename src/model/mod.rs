@@ -19,6 +19,7 @@ mod inventory;
 mod layers;
 pub mod package;
 mod pcn;
+mod pointwise;
 mod weights;
 
 use std::fmt;
