@@ -4,7 +4,7 @@
 
 use crate::LoadError;
 use crate::schedule::{Limits, StepResult};
-use crate::server_metrics::ServerStep;
+use crate::server_metrics::{ServerStep, Stage};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -122,7 +122,7 @@ pub const FILES: [&str; 3] = ["loadtest.json", "loadtest.md", "latency-vs-rate.p
 
 impl Report {
     /// The steps as a Markdown table, preceded by the run's parameters; with the server's
-    /// metrics, a second table of the batches it formed and its memory.
+    /// metrics, a second table of the batches it formed, its stage times, CPU and memory.
     pub fn markdown(&self) -> String {
         let l = &self.limits;
         let mut s = format!(
@@ -162,19 +162,27 @@ impl Report {
         }
         if self.steps.iter().any(|st| st.server.is_some()) {
             s += "\nServer side (its /metrics before and after each step):\n\n\
-                  | offered req/s | inference calls | mean batch | batch sizes | RSS MiB at end |\n\
-                  |---:|---:|---:|---|---:|\n";
+                  | offered req/s | inference calls | mean batch | batch sizes | mean queue ms | mean inference ms | CPU ms per answer | RSS MiB at end |\n\
+                  |---:|---:|---:|---|---:|---:|---:|---:|\n";
             for st in &self.steps {
                 let Some(server) = &st.server else { continue };
                 let num = |v: Option<f64>, digits: usize| {
                     v.map_or_else(|| "–".to_string(), |v| format!("{v:.digits$}"))
                 };
+                // Server CPU over the step's successful answers (refusals cost CPU too).
+                let cpu_per_answer = server
+                    .cpu_s
+                    .filter(|_| st.ok > 0)
+                    .map(|cpu| 1e3 * cpu / st.ok as f64);
                 s += &format!(
-                    "| {} | {} | {} | {} | {} |\n",
+                    "| {} | {} | {} | {} | {} | {} | {} | {} |\n",
                     st.offered_rps,
                     server.batches,
                     num(server.mean_batch_size, 2),
                     server.distribution(),
+                    num(server.mean_ms(Stage::Queue), 1),
+                    num(server.mean_ms(Stage::Inference), 1),
+                    num(cpu_per_answer, 1),
                     num(server.rss_mib, 0)
                 );
             }

@@ -1,9 +1,11 @@
 //! The server's side of a step: its Prometheus `/metrics` scraped before and after, giving the
-//! batch sizes the batcher formed during the step (`aranet_batch_size`, summed over models) and
-//! the process's resident memory (`process_resident_memory_bytes`, read from /proc by the
-//! server's process collector) at the step's end.
+//! batch sizes the batcher formed during the step (`aranet_batch_size`, summed over models), the
+//! mean time of each request stage (the `aranet_*_duration_seconds` histograms' sums and
+//! counts), the CPU the process spent (`process_cpu_seconds_total`) and its resident memory
+//! (`process_resident_memory_bytes`) at the step's end; the last two come from the server's
+//! process collector, which reads /proc.
 //!
-//! Only those two series are read, so the text format is parsed here in a few lines rather than
+//! Only those series are read, so the text format is parsed here in a few lines rather than
 //! with a general exposition parser: a sample line is `NAME{LABELS} VALUE [TIMESTAMP]`, and of
 //! the labels only `le` matters.
 
@@ -22,6 +24,37 @@ use serde::Serialize;
 const BATCH_SIZE: &str = "aranet_batch_size";
 /// The process collector's resident-memory gauge.
 const RSS: &str = "process_resident_memory_bytes";
+/// The process collector's CPU counter (user + system seconds).
+const CPU: &str = "process_cpu_seconds_total";
+/// The stage histograms, in [`Stage`] order.
+const STAGES: [&str; 4] = [
+    "aranet_queue_duration_seconds",
+    "aranet_preprocess_duration_seconds",
+    "aranet_inference_duration_seconds",
+    "aranet_postprocess_duration_seconds",
+];
+
+/// A request stage the server times.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// Waiting in the batch queue.
+    Queue,
+    /// Parsing, validation, normalisation and sampling.
+    Preprocess,
+    /// The batch's inference call.
+    Inference,
+    /// Denormalisation, union and quality signals.
+    Postprocess,
+}
+
+/// A histogram's running `_sum` and `_count`, summed over its label sets.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Totals {
+    /// Sum of the observations.
+    pub sum: f64,
+    /// Number of observations.
+    pub count: f64,
+}
 
 /// What one scrape of the metrics said.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -34,6 +67,10 @@ pub struct ServerSample {
     pub batched_requests: f64,
     /// Resident memory of the server process, bytes, if exported.
     pub rss_bytes: Option<f64>,
+    /// CPU seconds of the server process so far, if exported.
+    pub cpu_seconds: Option<f64>,
+    /// Seconds per stage so far, indexed by [`Stage`].
+    pub stages: [Totals; 4],
 }
 
 impl ServerSample {
@@ -61,7 +98,18 @@ impl ServerSample {
                 Some("_count") => sample.batches += value,
                 Some("_sum") => sample.batched_requests += value,
                 _ if name == RSS => sample.rss_bytes = Some(value),
-                _ => {}
+                _ if name == CPU => sample.cpu_seconds = Some(value),
+                _ => {
+                    let stage = STAGES
+                        .iter()
+                        .zip(&mut sample.stages)
+                        .find_map(|(s, t)| name.strip_prefix(s).map(|suffix| (suffix, t)));
+                    match stage {
+                        Some(("_sum", t)) => t.sum += value,
+                        Some(("_count", t)) => t.count += value,
+                        _ => {}
+                    }
+                }
             }
         }
         sample
@@ -109,6 +157,11 @@ pub struct ServerStep {
     pub batch_sizes: Vec<BatchBucket>,
     /// Resident memory of the server at the step's end, MiB.
     pub rss_mib: Option<f64>,
+    /// CPU seconds the server spent during the step.
+    pub cpu_s: Option<f64>,
+    /// Mean milliseconds per stage during the step (queue, preprocess, inference,
+    /// postprocess; `None` where the stage saw no observation).
+    pub mean_stage_ms: [Option<f64>; 4],
 }
 
 impl ServerStep {
@@ -143,7 +196,21 @@ impl ServerStep {
             mean_batch_size: (batches > 0.0).then(|| requests / batches),
             batch_sizes,
             rss_mib: after.rss_bytes.map(|b| b / (1024.0 * 1024.0)),
+            cpu_s: after
+                .cpu_seconds
+                .zip(before.cpu_seconds)
+                .map(|(a, b)| a - b),
+            mean_stage_ms: std::array::from_fn(|i| {
+                let (a, b) = (after.stages[i], before.stages[i]);
+                let count = a.count - b.count;
+                (count > 0.0).then(|| 1e3 * (a.sum - b.sum) / count)
+            }),
         }
+    }
+
+    /// Mean milliseconds of one stage during the step.
+    pub fn mean_ms(&self, stage: Stage) -> Option<f64> {
+        self.mean_stage_ms[stage as usize]
     }
 
     /// The distribution as `1: 40 %, 2: 35 %, 3–4: 25 %`.
@@ -244,6 +311,9 @@ aranet_batch_size_bucket{model=\"a\",le=\"+Inf\"} 2
 aranet_batch_size_sum{model=\"a\"} 2
 aranet_batch_size_count{model=\"a\"} 2
 process_resident_memory_bytes 1.048576e6
+process_cpu_seconds_total 10.5
+aranet_inference_duration_seconds_sum{model=\"a\"} 0.5
+aranet_inference_duration_seconds_count{model=\"a\"} 2
 ";
 
     #[test]
@@ -264,6 +334,14 @@ aranet_batch_size_sum{model=\"b\"} 13 1700000000000
 aranet_batch_size_count{model=\"b\"} 3
 aranet_requests_total{model=\"a\",code=\"200\"} 99
 process_resident_memory_bytes 3145728
+process_cpu_seconds_total 12.75
+aranet_inference_duration_seconds_bucket{model=\"a\",le=\"0.1\"} 5
+aranet_inference_duration_seconds_sum{model=\"a\"} 0.75
+aranet_inference_duration_seconds_count{model=\"a\"} 6
+aranet_inference_duration_seconds_sum{model=\"b\"} 0.15
+aranet_inference_duration_seconds_count{model=\"b\"} 3
+aranet_queue_duration_seconds_sum{model=\"a\"} 0.04
+aranet_queue_duration_seconds_count{model=\"a\"} 4
 ";
         let step = ServerStep::between(&ServerSample::parse(BEFORE), &ServerSample::parse(after));
         assert_eq!(step.batches, 7);
@@ -283,6 +361,11 @@ process_resident_memory_bytes 3145728
             ]
         );
         assert_eq!(step.rss_mib, Some(3.0));
+        assert!((step.cpu_s.unwrap() - 2.25).abs() < 1e-12);
+        // Inference: (0.75 + 0.15 − 0.5) s over (6 + 3 − 2) calls; the queue has no BEFORE.
+        assert!((step.mean_ms(Stage::Inference).unwrap() - 400.0 / 7.0).abs() < 1e-9);
+        assert!((step.mean_ms(Stage::Queue).unwrap() - 10.0).abs() < 1e-9);
+        assert_eq!(step.mean_ms(Stage::Preprocess), None);
         assert_eq!(
             step.distribution(),
             "1: 14 %, 2: 43 %, 3–4: 29 %, > 4: 14 %"
@@ -297,6 +380,8 @@ process_resident_memory_bytes 3145728
         assert_eq!(step.mean_batch_size, None);
         assert!(step.batch_sizes.is_empty());
         assert_eq!(step.rss_mib, None);
+        assert_eq!(step.cpu_s, None);
+        assert_eq!(step.mean_stage_ms, [None; 4]);
         assert_eq!(ServerSample::parse(BEFORE).rss_bytes, Some(1_048_576.0));
     }
 }

@@ -24,7 +24,8 @@ struct Seen {
 
 /// Serves on an ephemeral loopback port: every POST with the expected body length is answered
 /// 200 after `delay`, except every `reject_every`-th, answered 429; `GET /metrics` answers a
-/// batch-size histogram counting each POST so far as a batch of one; anything else 400.
+/// batch-size histogram counting each POST so far as a batch of one with 2 ms of inference and
+/// 10 ms of process CPU; anything else 400.
 async fn stub(expect_len: usize, delay: Duration, reject_every: u64) -> (String, Arc<Seen>) {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let url = format!("http://{}", listener.local_addr().unwrap());
@@ -44,7 +45,12 @@ async fn stub(expect_len: usize, delay: Duration, reject_every: u64) -> (String,
                              aranet_batch_size_bucket{{model=\"m\",le=\"+Inf\"}} {n}\n\
                              aranet_batch_size_sum{{model=\"m\"}} {n}\n\
                              aranet_batch_size_count{{model=\"m\"}} {n}\n\
-                             process_resident_memory_bytes 2097152\n"
+                             aranet_inference_duration_seconds_sum{{model=\"m\"}} {}\n\
+                             aranet_inference_duration_seconds_count{{model=\"m\"}} {n}\n\
+                             process_cpu_seconds_total {}\n\
+                             process_resident_memory_bytes 2097152\n",
+                            n as f64 * 0.002,
+                            n as f64 * 0.01
                         );
                         return Ok::<_, Infallible>(Response::new(Full::new(Bytes::from(text))));
                     }
@@ -172,6 +178,9 @@ async fn a_stepped_run_writes_json_markdown_and_png() {
         assert_eq!(server["mean_batch_size"], 1.0);
         assert_eq!(server["batch_sizes"][0]["batches"], n);
         assert_eq!(server["rss_mib"], 2.0);
+        assert!((server["cpu_s"].as_f64().unwrap() - 0.01 * n as f64).abs() < 1e-9);
+        assert!((server["mean_stage_ms"][2].as_f64().unwrap() - 2.0).abs() < 1e-9);
+        assert!(server["mean_stage_ms"][0].is_null());
     }
     let md = std::fs::read_to_string(&paths[1]).unwrap();
     assert_eq!(
@@ -179,7 +188,10 @@ async fn a_stepped_run_writes_json_markdown_and_png() {
         2,
         "one row per table: {md}"
     );
-    assert!(md.contains("| 40 | 12 | 1.00 | 1: 100 % | 2 |"), "{md}");
+    assert!(
+        md.contains("| 40 | 12 | 1.00 | 1: 100 % | – | 2.0 | 10.0 | 2 |"),
+        "{md}"
+    );
     let png = std::fs::read(&paths[2]).unwrap();
     assert_eq!(&png[1..4], b"PNG");
 }
