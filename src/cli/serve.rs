@@ -72,6 +72,10 @@ pub struct Args {
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     workers: Option<usize>,
+    /// Threads for parsing, sampling and quality metrics (0 = one per core).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    blocking_threads: Option<usize>,
     /// Deadline of requests that name none, in ms (0 = none).
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -98,7 +102,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     init_tracing(config.log_format);
     tracing::info!(config = %serde_json::to_string(&config)?, "effective configuration");
     let keys = std::env::var(aranet::serve::auth::KEYS_ENV).ok();
+    // The blocking pool does CPU work only: more threads than cores add no throughput, and each
+    // new thread costs an allocator heap; idle ones stay a minute so bursts reuse them.
     let runtime = tokio::runtime::Builder::new_multi_thread()
+        .max_blocking_threads(config.blocking_pool_size())
+        .thread_keep_alive(std::time::Duration::from_secs(60))
         .enable_all()
         .build()?;
     runtime.block_on(aranet::serve::run(config, keys))?;

@@ -7,10 +7,11 @@
 //! that computes each pairwise distance once for both directions (SoA layout, 16-lane chunks
 //! that the compiler vectorises, AVX-512/AVX2 selected at run time); large pairs through two
 //! trees. The crossover was measured (see `docs/metrics.md`). Big batches use every core via
-//! `std::thread::scope`.
+//! Rayon's global pool (small ones stay on the calling thread; no thread is started per call).
 
 use std::num::NonZeroUsize;
-use std::thread;
+
+use rayon::prelude::*;
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use thiserror::Error;
@@ -111,17 +112,21 @@ impl NearestIndex {
     /// for large batches.
     pub fn nearest_dist_sq_batch(&self, queries: &[Point]) -> Vec<f32> {
         let mut out = vec![0.0; queries.len()];
-        let threads = thread_count(queries.len() / PARALLEL_MIN_QUERIES);
-        let chunk = queries.len().div_ceil(threads).max(1);
-        thread::scope(|s| {
-            for (q, o) in queries.chunks(chunk).zip(out.chunks_mut(chunk)) {
-                s.spawn(move || {
-                    for (p, d) in q.iter().zip(o) {
-                        *d = self.nearest(p).1;
-                    }
-                });
+        let fill = |q: &[Point], o: &mut [f32]| {
+            for (p, d) in q.iter().zip(o) {
+                *d = self.nearest(p).1;
             }
-        });
+        };
+        let threads = thread_count(queries.len() / PARALLEL_MIN_QUERIES);
+        if threads == 1 {
+            fill(queries, &mut out);
+        } else {
+            let chunk = queries.len().div_ceil(threads).max(1);
+            queries
+                .par_chunks(chunk)
+                .zip(out.par_chunks_mut(chunk))
+                .for_each(|(q, o)| fill(q, o));
+        }
         out
     }
 }
@@ -140,11 +145,7 @@ pub fn mutual_nearest_dist_sq(a: &[Point], b: &[Point]) -> Result<(Vec<f32>, Vec
 /// [`mutual_nearest_dist_sq`] through two k-d trees (built in parallel), whatever the size;
 /// public for the crossover benchmark.
 pub fn tree_mutual_dist_sq(a: &[Point], b: &[Point]) -> Result<(Vec<f32>, Vec<f32>), KnnError> {
-    let (ia, ib) = thread::scope(|s| {
-        let ha = s.spawn(|| NearestIndex::new(a));
-        let ib = NearestIndex::new(b);
-        (join(ha), ib)
-    });
+    let (ia, ib) = rayon::join(|| NearestIndex::new(a), || NearestIndex::new(b));
     let (ia, ib) = (ia?, ib?);
     Ok((ib.nearest_dist_sq_batch(a), ia.nearest_dist_sq_batch(b)))
 }
@@ -162,37 +163,27 @@ pub fn exhaustive_mutual_dist_sq(
     let threads = thread_count(a.len().saturating_mul(b.len()) / PARALLEL_MIN_PAIRS);
     // Whole row blocks per thread, so only the last block of the last thread is ragged.
     let chunk = a.len().div_ceil(threads).div_ceil(ROWS).max(1) * ROWS;
-    let b_min = thread::scope(|s| {
-        let soa = &soa;
-        let handles: Vec<_> = a
-            .chunks(chunk)
-            .zip(a_min.chunks_mut(chunk))
-            .map(|(rows, out)| {
-                s.spawn(move || {
-                    let mut cols = vec![f32::INFINITY; soa.x.len()];
-                    exhaustive_rows(rows, soa, out, &mut cols);
-                    cols
-                })
-            })
-            .collect();
-        let mut b_min = vec![f32::INFINITY; soa.x.len()];
-        for h in handles {
-            let cols = join(h);
-            b_min
-                .iter_mut()
-                .zip(cols)
-                .for_each(|(m, c)| *m = min(*m, c));
-        }
-        b_min
-    });
-    let mut b_min = b_min;
+    // Each block of rows gives its rows' minima and its own column minima; the column minima
+    // of all blocks are then reduced.
+    let block = |(rows, out): (&[Point], &mut [f32])| {
+        let mut cols = vec![f32::INFINITY; soa.x.len()];
+        exhaustive_rows(rows, &soa, out, &mut cols);
+        cols
+    };
+    let merge = |mut m: Vec<f32>, c: Vec<f32>| {
+        m.iter_mut().zip(c).for_each(|(m, c)| *m = min(*m, c));
+        m
+    };
+    let mut b_min = if threads == 1 {
+        block((a, &mut a_min))
+    } else {
+        a.par_chunks(chunk)
+            .zip(a_min.par_chunks_mut(chunk))
+            .map(block)
+            .reduce(|| vec![f32::INFINITY; soa.x.len()], merge)
+    };
     b_min.truncate(b.len());
     Ok((a_min, b_min))
-}
-
-/// Joins a scoped worker, re-raising its panic (workers only panic on a bug, never on input).
-fn join<T>(h: thread::ScopedJoinHandle<'_, T>) -> T {
-    h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))
 }
 
 /// A cloud as three coordinate arrays padded with +inf to whole chunks of [`LANES`].
@@ -291,8 +282,7 @@ fn min(a: f32, b: f32) -> f32 {
 
 /// Threads to use for `units` units of parallel-worthy work: at least 1, at most the cores.
 fn thread_count(units: usize) -> usize {
-    let cores = thread::available_parallelism().map_or(1, NonZeroUsize::get);
-    units.clamp(1, cores)
+    units.clamp(1, rayon::current_num_threads().max(1))
 }
 
 /// Rejects empty clouds and non-finite coordinates.

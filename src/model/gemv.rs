@@ -4,15 +4,18 @@
 //! general GEMM with M ≤ 8 reads them no faster; rows of `W` whose input is zero (after ReLU,
 //! often half of them) are skipped for every row of `x`, which saves their memory traffic at
 //! batch 1. The widest vector unit the CPU has is used (AVX-512, AVX2, else portable code); large
-//! layers are split by output columns over a few scoped threads.
+//! layers are split by output columns over Rayon's global pool (no thread is started per call,
+//! so no allocator heap is created per call either).
 
 use std::ops::Range;
+
+use rayon::prelude::*;
 
 /// Output columns per cache block: one block of every row of the output stays in L2.
 const COL_BLOCK: usize = 4096;
 /// Layers with at least this many weights (8 MiB of f32) are split over threads.
 const PARALLEL_MIN_WEIGHTS: usize = 1 << 21;
-/// Most threads one layer uses.
+/// Most column ranges one layer is split into.
 const MAX_THREADS: usize = 4;
 
 /// `x W + b` for `rows` rows of `x` (`rows × d_in`), `W` `d_in × d_out`, `b` `d_out`.
@@ -26,9 +29,7 @@ pub(crate) fn dense_forward(
     debug_assert_eq!(x.len(), rows * d_in);
     debug_assert_eq!(w.len(), d_in * d_out);
     let threads = if d_in * d_out >= PARALLEL_MIN_WEIGHTS {
-        std::thread::available_parallelism()
-            .map_or(1, usize::from)
-            .clamp(1, MAX_THREADS)
+        rayon::current_num_threads().clamp(1, MAX_THREADS)
     } else {
         1
     };
@@ -48,19 +49,10 @@ pub(crate) fn dense_forward(
         .step_by(chunk)
         .map(|c0| c0..(c0 + chunk).min(d_out))
         .collect();
-    let parts: Vec<(Range<usize>, Vec<f32>)> = std::thread::scope(|s| {
-        let handles: Vec<_> = ranges
-            .into_iter()
-            .map(|r| {
-                let layer = &layer;
-                s.spawn(move || (r.clone(), layer.columns(r)))
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
-            .collect()
-    });
+    let parts: Vec<(Range<usize>, Vec<f32>)> = ranges
+        .into_par_iter()
+        .map(|r| (r.clone(), layer.columns(r)))
+        .collect();
     let mut out = vec![0.0; rows * d_out];
     for (r, part) in parts {
         let len = r.len();

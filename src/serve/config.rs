@@ -53,6 +53,9 @@ pub struct ServeConfig {
     pub max_queue_delay_ms: u64,
     /// Inference threads per model.
     pub workers: usize,
+    /// Threads that parse requests, sample pyramids and score quality (the blocking pool);
+    /// 0 = one per core.
+    pub blocking_threads: usize,
     /// CPU backend of every model (`flex`, `ndarray`); unset: each model's `model.toml`.
     pub backend: Option<crate::model::Backend>,
     /// Deadline of a request that names none, in ms (0 = none).
@@ -79,6 +82,7 @@ impl Default for ServeConfig {
             max_batch: 8,
             max_queue_delay_ms: 5,
             workers: 1,
+            blocking_threads: 0,
             backend: None,
             default_timeout_ms: 0,
             shutdown_grace_s: 30.0,
@@ -115,6 +119,14 @@ pub enum ConfigError {
 }
 
 impl ServeConfig {
+    /// Size of the blocking pool: `blocking_threads`, or one thread per core when it is 0.
+    pub fn blocking_pool_size(&self) -> usize {
+        match self.blocking_threads {
+            0 => std::thread::available_parallelism().map_or(1, usize::from),
+            n => n,
+        }
+    }
+
     /// Merges the layers: `flags` (a table built from the command line) over the `ARANET_*`
     /// variables among `env` over the TOML file at `file` over the defaults.
     pub fn load(
