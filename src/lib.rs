@@ -8,5 +8,6 @@ pub mod io;
 pub mod metrics;
 pub mod model;
 pub mod serve;
+mod simd;
 pub mod synth;
 pub mod train;

@@ -209,33 +209,11 @@ impl Soa {
     }
 }
 
-/// Row minima of `rows` against `soa` into `out`, column minima folded into `cols`,
-/// on the widest vector unit the CPU has.
-fn exhaustive_rows(rows: &[Point], soa: &Soa, out: &mut [f32], cols: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F, checked just above.
-            return unsafe { exhaustive_rows_avx512(rows, soa, out, cols) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2, checked just above.
-            return unsafe { exhaustive_rows_avx2(rows, soa, out, cols) };
-        }
-    }
-    exhaustive_rows_generic(rows, soa, out, cols);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn exhaustive_rows_avx512(rows: &[Point], soa: &Soa, out: &mut [f32], cols: &mut [f32]) {
-    exhaustive_rows_generic(rows, soa, out, cols);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn exhaustive_rows_avx2(rows: &[Point], soa: &Soa, out: &mut [f32], cols: &mut [f32]) {
-    exhaustive_rows_generic(rows, soa, out, cols);
+crate::simd::widest! {
+    /// Row minima of `rows` against `soa` into `out`, column minima folded into `cols`,
+    /// on the widest vector unit the CPU has.
+    fn exhaustive_rows(rows: &[Point], soa: &Soa, out: &mut [f32], cols: &mut [f32])
+        => exhaustive_rows_generic
 }
 
 /// The kernel proper: [`ROWS`] query points against one [`LANES`]-wide chunk at a time, each

@@ -275,8 +275,8 @@ impl PointConv {
         )
     }
 
-    /// One sample: `out` (`d_out × n`) `= epilogue(W' x + b)`, `W' = W diag(scale)` when a
-    /// per-input-channel `scale` is given (built in `scaled`).
+    /// One sample into a reusable buffer: `out` is resized to `d_out × n`, then filled by
+    /// [`Self::sample_into`].
     fn sample(
         &self,
         x: &[f32],
@@ -287,6 +287,20 @@ impl PointConv {
         epilogue: Epilogue<'_>,
     ) {
         out.resize(self.d_out * n, 0.0);
+        self.sample_into(x, layout, n, scale, out, epilogue);
+    }
+
+    /// One sample: `out` (`d_out × n`) `= epilogue(W' x + b)`, `W' = W diag(scale)` when a
+    /// per-input-channel `scale` is given (built in `scaled`).
+    fn sample_into(
+        &self,
+        x: &[f32],
+        layout: Layout,
+        n: usize,
+        scale: Option<(&[f32], &mut Vec<f32>)>,
+        out: &mut [f32],
+        epilogue: Epilogue<'_>,
+    ) {
         let dims = [self.d_out, self.d_in];
         match scale {
             Some((s, scaled)) => {
@@ -303,6 +317,15 @@ impl PointConv {
 
     /// `W x + b` on `(B, in, N)` → `(B, out, N)`.
     fn forward(&self, x: Tensor<3>) -> Result<Tensor<3>, ModelError> {
+        self.map(x, false)
+    }
+
+    /// `ReLU(W x + b)` on `(B, in, N)` → `(B, out, N)`, the ReLU fused into the bias pass.
+    fn forward_relu(&self, x: Tensor<3>) -> Result<Tensor<3>, ModelError> {
+        self.map(x, true)
+    }
+
+    fn map(&self, x: Tensor<3>, relu: bool) -> Result<Tensor<3>, ModelError> {
         let ([b, d_in, n], device) = (x.dims(), x.device());
         if d_in != self.d_in {
             return Err(ModelError::Config(format!(
@@ -311,21 +334,18 @@ impl PointConv {
             )));
         }
         let x = values(x)?;
-        let mut y = Vec::with_capacity(b * self.d_out * n);
-        let mut one = Vec::new();
+        let mut y = vec![0.0; b * self.d_out * n];
         // With no points there is no sample to read (and `y` stays empty).
-        for sample in x.chunks_exact((d_in * n).max(1)) {
-            self.sample(
-                sample,
-                Layout::channel_first(n),
-                n,
-                None,
-                &mut one,
-                Epilogue::Linear,
-            );
-            y.extend_from_slice(&one);
+        let samples = x.chunks_exact((d_in * n).max(1));
+        for (sample, out) in samples.zip(y.chunks_exact_mut((self.d_out * n).max(1))) {
+            let layout = Layout::channel_first(n);
+            let epilogue = if relu {
+                Epilogue::Relu
+            } else {
+                Epilogue::Linear
+            };
+            self.sample_into(sample, layout, n, None, out, epilogue);
         }
-        y.resize(b * self.d_out * n, 0.0);
         Ok(Tensor::from_data(
             TensorData::new(y, [b, self.d_out, n]),
             &device,
@@ -576,15 +596,15 @@ impl FusedGenerator {
 
         let fine_feat = relu(self.fc1_1.forward(x1)?);
         let fine_feat = fine_feat.reshape([b, self.fine_channels, n_medium]);
-        let fine_feat = relu(self.conv1_1.forward(fine_feat)?);
-        let fine_feat = relu(self.conv1_2.forward(fine_feat)?);
+        let fine_feat = self.conv1_1.forward_relu(fine_feat)?;
+        let fine_feat = self.conv1_2.forward_relu(fine_feat)?;
         let fine_offsets = self.conv1_3.forward(fine_feat)?;
 
         let (refined, centres) = match &self.refine {
             Some([deconv, conv1, conv2]) => {
                 let points = Tensor::cat(vec![coarse.clone(), medium.clone()], 1);
-                let x = relu(deconv.forward(points.clone().swap_dims(1, 2))?);
-                let x = relu(conv1.forward(x)?);
+                let x = deconv.forward_relu(points.clone().swap_dims(1, 2))?;
+                let x = conv1.forward_relu(x)?;
                 let refined = points + conv2.forward(x)?.swap_dims(1, 2);
                 let centres = refined.clone().narrow(1, n_coarse, n_medium);
                 (Some(refined), centres)
@@ -631,10 +651,10 @@ impl FusedDiscriminator {
     pub fn forward(&self, points: Tensor<3>) -> Result<Tensor<2>, ModelError> {
         let b = points.dims()[0];
         let pool = |x: &Tensor<3>| x.clone().max_dim(2).reshape([b, x.dims()[1]]);
-        let x = relu(self.convs[0].forward(points.swap_dims(1, 2))?);
-        let x64 = relu(self.convs[1].forward(x)?);
-        let x128 = relu(self.convs[2].forward(x64.clone())?);
-        let x256 = relu(self.convs[3].forward(x128.clone())?);
+        let x = self.convs[0].forward_relu(points.swap_dims(1, 2))?;
+        let x64 = self.convs[1].forward_relu(x)?;
+        let x128 = self.convs[2].forward_relu(x64.clone())?;
+        let x256 = self.convs[3].forward_relu(x128.clone())?;
         let x = Tensor::cat(vec![pool(&x256), pool(&x128), pool(&x64)], 1);
         let x = relu(self.fcs[0].forward(x)?);
         let x = relu(self.fcs[1].forward(x)?);
@@ -663,8 +683,11 @@ pub struct FusedPcn {
 /// Applies layers with a ReLU between consecutive ones (none after the last).
 fn chain(layers: &[PointConv], x: Tensor<3>) -> Result<Tensor<3>, ModelError> {
     layers.iter().enumerate().try_fold(x, |x, (i, l)| {
-        let y = l.forward(x)?;
-        Ok(if i + 1 < layers.len() { relu(y) } else { y })
+        if i + 1 < layers.len() {
+            l.forward_relu(x)
+        } else {
+            l.forward(x)
+        }
     })
 }
 

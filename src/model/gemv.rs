@@ -42,7 +42,7 @@ pub(crate) fn dense_forward(
         d_out,
     };
     if threads == 1 {
-        return layer.columns(0..d_out);
+        return columns(&layer, 0..d_out);
     }
     let chunk = d_out.div_ceil(threads).next_multiple_of(16);
     let ranges: Vec<Range<usize>> = (0..d_out)
@@ -51,7 +51,7 @@ pub(crate) fn dense_forward(
         .collect();
     let parts: Vec<(Range<usize>, Vec<f32>)> = ranges
         .into_par_iter()
-        .map(|r| (r.clone(), layer.columns(r)))
+        .map(|r| (r.clone(), columns(&layer, r)))
         .collect();
     let mut out = vec![0.0; rows * d_out];
     for (r, part) in parts {
@@ -73,60 +73,36 @@ struct Layer<'a> {
     d_out: usize,
 }
 
-impl Layer<'_> {
-    /// Output columns `cols` of every row, `rows × cols.len()`.
-    fn columns(&self, cols: Range<usize>) -> Vec<f32> {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU supports AVX-512F, checked just above.
-                return unsafe { self.columns_avx512(cols) };
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU supports AVX2, checked just above.
-                return unsafe { self.columns_avx2(cols) };
-            }
-        }
-        self.columns_generic(cols)
-    }
+crate::simd::widest! {
+    /// Output columns `cols` of every row of `layer`, `rows × cols.len()`, on the widest
+    /// vector unit the CPU has.
+    fn columns(layer: &Layer<'_>, cols: Range<usize>) -> Vec<f32> => columns_generic
+}
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    fn columns_avx512(&self, cols: Range<usize>) -> Vec<f32> {
-        self.columns_generic(cols)
+#[inline(always)]
+fn columns_generic(layer: &Layer<'_>, cols: Range<usize>) -> Vec<f32> {
+    let (c0, len) = (cols.start, cols.len());
+    let mut out = vec![0.0f32; layer.rows * len];
+    for row in out.chunks_exact_mut(len.max(1)).take(layer.rows) {
+        row.copy_from_slice(&layer.bias[cols.clone()]);
     }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn columns_avx2(&self, cols: Range<usize>) -> Vec<f32> {
-        self.columns_generic(cols)
-    }
-
-    #[inline(always)]
-    fn columns_generic(&self, cols: Range<usize>) -> Vec<f32> {
-        let (c0, len) = (cols.start, cols.len());
-        let mut out = vec![0.0f32; self.rows * len];
-        for row in out.chunks_exact_mut(len.max(1)).take(self.rows) {
-            row.copy_from_slice(&self.bias[cols.clone()]);
-        }
-        for b0 in (cols.start..cols.end).step_by(COL_BLOCK) {
-            let b1 = (b0 + COL_BLOCK).min(cols.end);
-            for k in 0..self.d_in {
-                let w = &self.w[k * self.d_out + b0..k * self.d_out + b1];
-                for r in 0..self.rows {
-                    let xk = self.x[r * self.d_in + k];
-                    if xk == 0.0 {
-                        continue;
-                    }
-                    let o = &mut out[r * len + (b0 - c0)..r * len + (b1 - c0)];
-                    for (o, &wv) in o.iter_mut().zip(w) {
-                        *o += xk * wv;
-                    }
+    for b0 in (cols.start..cols.end).step_by(COL_BLOCK) {
+        let b1 = (b0 + COL_BLOCK).min(cols.end);
+        for k in 0..layer.d_in {
+            let w = &layer.w[k * layer.d_out + b0..k * layer.d_out + b1];
+            for r in 0..layer.rows {
+                let xk = layer.x[r * layer.d_in + k];
+                if xk == 0.0 {
+                    continue;
+                }
+                let o = &mut out[r * len + (b0 - c0)..r * len + (b1 - c0)];
+                for (o, &wv) in o.iter_mut().zip(w) {
+                    *o += xk * wv;
                 }
             }
         }
-        out
     }
+    out
 }
 
 #[cfg(test)]

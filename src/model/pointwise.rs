@@ -119,30 +119,13 @@ pub(crate) fn finish(out: &mut [f32], bias: &[f32], n: usize, epilogue: Epilogue
         "output is not {} × {n}",
         bias.len()
     );
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F, checked just above.
-            return unsafe { finish_avx512(out, bias, n, epilogue) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2, checked just above.
-            return unsafe { finish_avx2(out, bias, n, epilogue) };
-        }
-    }
-    finish_generic(out, bias, n, epilogue);
+    finish_widest(out, bias, n, epilogue);
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn finish_avx512(out: &mut [f32], bias: &[f32], n: usize, epilogue: Epilogue<'_>) {
-    finish_generic(out, bias, n, epilogue);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn finish_avx2(out: &mut [f32], bias: &[f32], n: usize, epilogue: Epilogue<'_>) {
-    finish_generic(out, bias, n, epilogue);
+crate::simd::widest! {
+    /// [`finish_generic`] on the widest vector unit the CPU has.
+    fn finish_widest(out: &mut [f32], bias: &[f32], n: usize, epilogue: Epilogue<'_>)
+        => finish_generic
 }
 
 /// Lanes of the per-row accumulators: independent lanes let the compiler vectorise the
