@@ -269,5 +269,18 @@ mod tests {
         assert!(err.to_string().contains("max_batch"), "{err}");
         let env = vec![("ARANET_LOG_FORMAT".to_string(), "xml".to_string())];
         assert!(ServeConfig::load(None, env, toml::Table::new()).is_err());
+        let env = vec![("ARANET_BLOCKING_THREADS".to_string(), "-1".to_string())];
+        let err = ServeConfig::load(None, env, toml::Table::new()).unwrap_err();
+        assert!(err.to_string().contains("blocking_threads"), "{err}");
+    }
+
+    #[test]
+    fn blocking_pool_is_one_thread_per_core_unless_set() {
+        let c = ServeConfig::load(None, vec![], toml::Table::new()).unwrap();
+        let cores = std::thread::available_parallelism().map_or(1, usize::from);
+        assert_eq!(c.blocking_pool_size(), cores);
+        let env = vec![("ARANET_BLOCKING_THREADS".to_string(), "3".to_string())];
+        let c = ServeConfig::load(None, env, toml::Table::new()).unwrap();
+        assert_eq!(c.blocking_pool_size(), 3);
     }
 }
