@@ -2,8 +2,8 @@
 //! allocation beyond the limits.
 #![no_main]
 
-use aranet::io::ReadLimits;
-use aranet::io::off::read_off;
+use aranet_geometry::io::ReadLimits;
+use aranet_geometry::io::off::read_off;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

@@ -2,7 +2,7 @@
 //! allocation beyond the limits.
 #![no_main]
 
-use aranet::io::{Format, PlyEncoding, ReadLimits, read};
+use aranet_geometry::io::{Format, PlyEncoding, ReadLimits, read};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

@@ -2,7 +2,7 @@
 //! allocation beyond the limits.
 #![no_main]
 
-use aranet::io::{Format, ReadLimits, read};
+use aranet_geometry::io::{Format, ReadLimits, read};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

@@ -11,7 +11,8 @@ use std::path::PathBuf;
 use std::sync::{Arc, Barrier};
 use std::time::Instant;
 
-use aranet::model::{Arch, Backend, LayerForm, ModelError, SeededModel};
+use aranet_core::{Arch, Backend};
+use aranet_models::{BackendDevice, LayerForm, ModelError, SeededModel};
 use serde::Serialize;
 use thiserror::Error;
 

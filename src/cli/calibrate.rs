@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use aranet::train::calibrate::calibrate;
+use aranet_train::calibrate::calibrate;
 
 /// Arguments of `aranet calibrate`.
 #[derive(Debug, clap::Args)]

@@ -4,12 +4,12 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use aranet::io::{Format, ReadLimits, read_path};
-use aranet::model::Backend;
-use aranet::model::package::ModelPackage;
-use aranet::serve::config::ServeConfig;
-use aranet::serve::pipeline::Sampling;
-use aranet::serve::service::{CompletionRequest, Limits, RequestOptions, complete_offline};
+use aranet_core::Backend;
+use aranet_core::pipeline::Sampling;
+use aranet_core::{CompletionRequest, Limits, RequestOptions, complete_offline};
+use aranet_geometry::io::{Format, ReadLimits, read_path};
+use aranet_models::package::ModelPackage;
+use aranet_serve::config::ServeConfig;
 
 /// Arguments of `aranet complete`.
 #[derive(Debug, clap::Args)]
@@ -58,7 +58,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(path) => Some(read_path(path, &read_limits)?.points),
         None => None,
     };
-    let package = ModelPackage::open(&args.model, args.backend)
+    let model = ModelPackage::open(&args.model, args.backend)
+        .and_then(|p| p.loaded())
         .with_context(|| format!("model {}", args.model.display()))?;
     let request = CompletionRequest {
         points,
@@ -76,12 +77,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_body_bytes: usize::MAX,
         max_points: defaults.max_points,
     };
-    let completion = complete_offline(&package, request, limits)?;
+    let completion = complete_offline(&model, request, limits)?;
     match Format::from_path(&args.out)? {
         Format::Ply(_) => std::fs::write(&args.out, completion.to_ply()?)
             .with_context(|| format!("writing {}", args.out.display()))?,
-        other => aranet::io::write_path(
-            &aranet::cloud::PointCloud::from_points(completion.points.clone()),
+        other => aranet_geometry::io::write_path(
+            &aranet_geometry::cloud::PointCloud::from_points(completion.points.clone()),
             other,
             &args.out,
         )?,

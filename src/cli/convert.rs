@@ -1,6 +1,6 @@
 //! `aranet convert IN OUT`: any supported point-cloud format to any other.
 
-use aranet::io::{Format, PcdEncoding, PlyEncoding, ReadLimits, read_path, write_path};
+use aranet_geometry::io::{Format, PcdEncoding, PlyEncoding, ReadLimits, read_path, write_path};
 use std::path::PathBuf;
 
 /// Arguments of `aranet convert`.

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::bail;
-use aranet::train::eval::{EvalOptions, evaluate_shapenet, evaluate_synth};
+use aranet_train::eval::{EvalOptions, evaluate_shapenet, evaluate_synth};
 
 /// Benchmark datasets `--dataset` knows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

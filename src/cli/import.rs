@@ -6,8 +6,10 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use aranet::model::package::{InputMode, MANIFEST, Manifest, PackageOutput, write_imported};
-use aranet::model::{Arch, WeightFormat};
+use aranet_core::model::MANIFEST;
+use aranet_core::{Arch, InputMode, OutputKind};
+use aranet_models::package::{Manifest, write_imported};
+use aranet_models::{ArchModules, WeightFormat};
 use burn::tensor::Device;
 
 /// Arguments of `aranet import`.
@@ -72,9 +74,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     let output_mode = match (args.arch, args.output) {
-        (Arch::Pcn, _) => PackageOutput::Complete,
-        (_, OutputArg::MissingRegion) => PackageOutput::MissingRegion,
-        (_, OutputArg::Complete) => PackageOutput::Complete,
+        (Arch::Pcn, _) => OutputKind::Complete,
+        (_, OutputArg::MissingRegion) => OutputKind::MissingRegion,
+        (_, OutputArg::Complete) => OutputKind::Complete,
     };
     let input_points = args
         .arch
@@ -91,7 +93,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let manifest = Manifest {
         name,
-        arch: args.arch.to_string(),
+        arch: args.arch,
         version: args.version,
         input_points,
         input_mode: match args.input_mode {

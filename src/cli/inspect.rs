@@ -1,9 +1,10 @@
 //! `aranet inspect FILE`: what a point-cloud file holds; `aranet inspect --arch NAME`: the
 //! parameters of an architecture, per layer and in total.
 
-use aranet::cloud::knn::NearestIndex;
-use aranet::io::{ReadLimits, read_path};
-use aranet::model::Arch;
+use aranet_core::Arch;
+use aranet_geometry::cloud::knn::NearestIndex;
+use aranet_geometry::io::{ReadLimits, read_path};
+use aranet_models::ArchModules;
 use burn::tensor::Device;
 use serde::Serialize;
 use std::path::PathBuf;

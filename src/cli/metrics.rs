@@ -1,8 +1,8 @@
 //! `aranet metrics`: scores a predicted cloud against a ground-truth cloud.
 
-use aranet::cloud::normalize::Transform;
-use aranet::io::{ReadLimits, read_path};
-use aranet::metrics::{MetricOptions, ReferenceMetrics, reference_metrics};
+use aranet_geometry::cloud::normalize::Transform;
+use aranet_geometry::io::{ReadLimits, read_path};
+use aranet_geometry::metrics::{MetricOptions, ReferenceMetrics, reference_metrics};
 use serde::Serialize;
 use std::path::PathBuf;
 

@@ -5,8 +5,9 @@
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
-use aranet::serve::config::{ENV_PREFIX, ServeConfig};
-use aranet::serve::telemetry::init_tracing;
+use aranet_models::PackageLoader;
+use aranet_serve::config::{ENV_PREFIX, ServeConfig};
+use aranet_serve::telemetry::init_tracing;
 use serde::Serialize;
 
 /// Arguments of `aranet serve` (each also settable in the config file and the environment).
@@ -67,7 +68,7 @@ pub struct Args {
     /// CPU backend of every model (flex or ndarray); default: each model.toml's own.
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
-    backend: Option<aranet::model::Backend>,
+    backend: Option<aranet_core::Backend>,
     /// Inference threads per model.
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -101,7 +102,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let config = ServeConfig::load(file.as_deref(), env, flags)?;
     init_tracing(config.log_format);
     tracing::info!(config = %serde_json::to_string(&config)?, "effective configuration");
-    let keys = std::env::var(aranet::serve::auth::KEYS_ENV).ok();
+    let keys = std::env::var(aranet_serve::auth::KEYS_ENV).ok();
     // The blocking pool does CPU work only: more threads than cores add no throughput, and each
     // new thread costs an allocator heap; idle ones stay a minute so bursts reuse them.
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -109,6 +110,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .thread_keep_alive(std::time::Duration::from_secs(60))
         .enable_all()
         .build()?;
-    runtime.block_on(aranet::serve::run(config, keys))?;
+    runtime.block_on(aranet_serve::run(
+        config,
+        keys,
+        std::sync::Arc::new(PackageLoader),
+    ))?;
     Ok(())
 }

@@ -1,9 +1,9 @@
 //! `aranet synth`: writes a seeded synthetic rail-part dataset (see docs/synth.md).
 
-use aranet::synth::Span;
-use aranet::synth::corrupt::CorruptionKind;
-use aranet::synth::dataset::{DatasetSpec, generate};
-use aranet::synth::parts::PartFamily;
+use aranet_geometry::synth::Span;
+use aranet_geometry::synth::corrupt::CorruptionKind;
+use aranet_geometry::synth::dataset::{DatasetSpec, generate};
+use aranet_geometry::synth::parts::PartFamily;
 use std::path::PathBuf;
 
 /// Arguments of `aranet synth`.

@@ -7,9 +7,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, bail};
-use aranet::model::package::PackageOutput;
-use aranet::model::{Arch, GeneratorConfig, PcnConfig};
-use aranet::train::{TrainConfig, Trainer};
+use aranet_core::{Arch, OutputKind};
+use aranet_models::{GeneratorConfig, PcnConfig};
+use aranet_train::{TrainConfig, Trainer};
 use serde::Deserialize;
 
 /// Arguments of `aranet train`.
@@ -60,7 +60,7 @@ pub struct Args {
     #[arg(long, default_value_t = 64)]
     val_samples: usize,
     /// Points PCN reads per scan (generators take theirs from the configuration).
-    #[arg(long, default_value_t = aranet::train::trainer::PCN_INPUT_POINTS)]
+    #[arg(long, default_value_t = aranet_train::trainer::PCN_INPUT_POINTS)]
     input_points: usize,
     /// Stop (with a checkpoint) after this many steps of this invocation.
     #[arg(long)]
@@ -81,9 +81,9 @@ fn config(args: &Args) -> anyhow::Result<TrainConfig> {
     };
     let arch: Arch = name.parse()?;
     let output = if args.complete {
-        PackageOutput::Complete
+        OutputKind::Complete
     } else {
-        PackageOutput::MissingRegion
+        OutputKind::MissingRegion
     };
     let mut c = TrainConfig::new(arch, output)?;
     if let Some(path) = &args.config {

@@ -1,0 +1,180 @@
+//! The [`Completer`] trait a model implements: a batch of normalised clouds in, the decoder
+//! levels out. Implementations take `&self`, so one worker thread per core shares a single copy
+//! of the weights. [`Predictions::into_items`] splits a batch's answer into one per request.
+
+use aranet_geometry::cloud::Point;
+use thiserror::Error;
+
+/// One normalised input cloud as the scales a model reads, finest first.
+///
+/// PF-Net and ARaNet read three scales (the cloud and two farthest-point subsamples of it, e.g.
+/// 2048/1024/512 points); PCN reads only the first. [`crate::pipeline::prepare`] builds it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MultiScaleCloud {
+    /// Point sets, finest first.
+    pub scales: Vec<Vec<Point>>,
+}
+
+/// One batch's predictions, one cloud per input, in the normalised frame of the input.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Predictions {
+    /// The final output: the missing region (512) or the complete shape (2048; PCN 16,384).
+    pub fine: Vec<Vec<Point>>,
+    /// The coarsest decoder level (64; PCN 1024).
+    pub coarse: Vec<Vec<Point>>,
+    /// The medium level (128), where the architecture has one.
+    pub medium: Option<Vec<Vec<Point>>>,
+    /// Coarse + medium after residual refinement (192; ARaNet only).
+    pub refined: Option<Vec<Vec<Point>>>,
+    /// Discriminator probability that `fine` looks real, where a discriminator is attached.
+    pub plausibility: Option<Vec<f32>>,
+}
+
+/// One request's share of a batch's predictions, in the normalised frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ItemPrediction {
+    /// The final decoder level (missing region or complete shape).
+    pub fine: Vec<Point>,
+    /// The coarsest decoder level.
+    pub coarse: Vec<Point>,
+    /// Discriminator score, where the model has a discriminator.
+    pub plausibility: Option<f32>,
+}
+
+/// Why a batch could not be completed.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum InferenceError {
+    /// An inference call with no clouds.
+    #[error("the batch is empty")]
+    EmptyBatch,
+    /// A cloud with fewer scales than the model reads.
+    #[error("cloud {item} has {got} scales, the model reads {expected}")]
+    ScaleCount {
+        /// Index of the cloud in the batch.
+        item: usize,
+        /// Scales the model reads.
+        expected: usize,
+        /// Scales present.
+        got: usize,
+    },
+    /// A scale with the wrong number of points.
+    #[error("cloud {item}, scale {scale}: {got} points, the model reads {expected}")]
+    ScaleSize {
+        /// Index of the cloud in the batch.
+        item: usize,
+        /// Index of the scale, finest first.
+        scale: usize,
+        /// Points the model reads at this scale.
+        expected: usize,
+        /// Points present.
+        got: usize,
+    },
+    /// A coordinate that is NaN or infinite.
+    #[error("cloud {item} has a non-finite coordinate")]
+    NonFinite {
+        /// Index of the cloud in the batch.
+        item: usize,
+    },
+    /// The model answered for fewer clouds than it was given.
+    #[error("the model answered {answered} of {asked} clouds")]
+    Answered {
+        /// Clouds in the batch.
+        asked: usize,
+        /// Clouds answered.
+        answered: usize,
+    },
+    /// The model itself failed (a backend error).
+    #[error("{0}")]
+    Model(String),
+}
+
+/// A completion model ready for inference.
+pub trait Completer: Send + Sync {
+    /// Points expected in each input scale, finest first.
+    fn input_scales(&self) -> &[usize];
+
+    /// Completes a batch of normalised clouds.
+    fn complete(&self, batch: &[MultiScaleCloud]) -> Result<Predictions, InferenceError>;
+}
+
+impl MultiScaleCloud {
+    /// Checks that `batch` is non-empty and every cloud has as many scales as the model reads.
+    pub fn check_batch(batch: &[MultiScaleCloud], scales: usize) -> Result<(), InferenceError> {
+        if batch.is_empty() {
+            return Err(InferenceError::EmptyBatch);
+        }
+        match batch.iter().position(|c| c.scales.len() < scales) {
+            Some(item) => Err(InferenceError::ScaleCount {
+                item,
+                expected: scales,
+                got: batch[item].scales.len(),
+            }),
+            None => Ok(()),
+        }
+    }
+}
+
+impl Predictions {
+    /// Splits a batch's predictions into one per request; the error says the model answered
+    /// for fewer clouds than it was given.
+    pub fn into_items(self, n: usize) -> Result<Vec<ItemPrediction>, InferenceError> {
+        if self.fine.len() != n || self.coarse.len() != n {
+            return Err(InferenceError::Answered {
+                asked: n,
+                answered: self.fine.len().min(self.coarse.len()),
+            });
+        }
+        let mut plausibility = self.plausibility.map(Vec::into_iter);
+        Ok(self
+            .fine
+            .into_iter()
+            .zip(self.coarse)
+            .map(|(fine, coarse)| ItemPrediction {
+                fine,
+                coarse,
+                plausibility: plausibility.as_mut().and_then(Iterator::next),
+            })
+            .collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_batch_splits_into_items_and_a_short_answer_is_an_error() {
+        let p = Predictions {
+            fine: vec![vec![[1.0; 3]], vec![[2.0; 3]]],
+            coarse: vec![vec![[0.1; 3]], vec![[0.2; 3]]],
+            medium: None,
+            refined: None,
+            plausibility: Some(vec![0.25, 0.75]),
+        };
+        let items = p.clone().into_items(2).unwrap();
+        assert_eq!(items[1].fine, vec![[2.0; 3]]);
+        assert_eq!(items[1].plausibility, Some(0.75));
+        assert_eq!(
+            p.into_items(3),
+            Err(InferenceError::Answered {
+                asked: 3,
+                answered: 2
+            })
+        );
+    }
+
+    #[test]
+    fn empty_batches_and_missing_scales_are_refused() {
+        assert_eq!(
+            MultiScaleCloud::check_batch(&[], 3),
+            Err(InferenceError::EmptyBatch)
+        );
+        let one = MultiScaleCloud {
+            scales: vec![vec![[0.0; 3]]],
+        };
+        assert!(matches!(
+            MultiScaleCloud::check_batch(&[one], 3),
+            Err(InferenceError::ScaleCount { got: 1, .. })
+        ));
+    }
+}

@@ -1,0 +1,237 @@
+//! One completion from a parsed request to the answer, as every runner does it: pre-process
+//! ([`prepare_request`]), run the model, post-process ([`finish_request`]). The service runs the
+//! stages on its blocking pool around its batcher; [`complete_offline`] runs them in the calling
+//! thread (`aranet complete`, evaluation, calibration), so all give the same answer.
+
+use std::time::{Duration, Instant};
+
+use aranet_geometry::cloud::{Attribute, Point, PointCloud, ScalarKind};
+use aranet_geometry::io::ply::{PlyEncoding, write_ply};
+use serde::{Deserialize, Serialize};
+
+use crate::calibration::Calibration;
+use crate::completer::{ItemPrediction, MultiScaleCloud};
+use crate::error::CompletionError;
+use crate::model::LoadedModel;
+use crate::pipeline::{self, Completed, InputSpec, Prepared, Quality, Sampling, SamplingReport};
+
+/// Per-request options (the JSON body's `options`, or the query string of a file upload).
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RequestOptions {
+    /// Deadline for queue + run, in ms.
+    pub timeout_ms: Option<u64>,
+    /// How to reduce a large scan to the model's input.
+    pub sampling: Option<Sampling>,
+    /// Seed of random sampling.
+    pub seed: Option<u64>,
+}
+
+/// A parsed completion request.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CompletionRequest {
+    /// The scan, in the caller's units.
+    pub points: Vec<Point>,
+    /// A reference (CAD or ground truth), in the same units.
+    pub reference: Option<Vec<Point>>,
+    /// Options.
+    pub options: RequestOptions,
+}
+
+/// `timing_ms` of the answer.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Timing {
+    /// Waiting in the batch queue.
+    pub queue: f64,
+    /// Parsing, validation, normalisation and sampling.
+    pub preprocess: f64,
+    /// The batch's inference call.
+    pub inference: f64,
+    /// Denormalisation, union and quality signals.
+    pub postprocess: f64,
+    /// Arrival to answer.
+    pub total: f64,
+}
+
+/// The answer to a completion (the REST JSON body; gRPC carries the same fields).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Completion {
+    /// Model name.
+    pub model: String,
+    /// Model version.
+    pub version: String,
+    /// The request id.
+    pub request_id: String,
+    /// Observed ∪ predicted, in the caller's units.
+    pub points: Vec<Point>,
+    /// 0 observed, 1 predicted, per point.
+    pub source: Vec<u8>,
+    /// The predicted points alone.
+    pub predicted: Vec<Point>,
+    /// How the scan was sampled to the model's input.
+    pub sampling: SamplingReport,
+    /// Stage timings.
+    pub timing_ms: Timing,
+    /// Requests in the inference call.
+    pub batch_size: usize,
+    /// The quality block.
+    pub quality: Quality,
+}
+
+impl Completion {
+    /// Assembles the answer from the pipeline's parts.
+    pub fn new(
+        (model, version): (&str, &str),
+        request_id: String,
+        sampling: SamplingReport,
+        done: Completed,
+        timing_ms: Timing,
+        batch_size: usize,
+    ) -> Self {
+        Self {
+            model: model.to_string(),
+            version: version.to_string(),
+            request_id,
+            points: done.points,
+            source: done.source,
+            predicted: done.predicted,
+            sampling,
+            timing_ms,
+            batch_size,
+            quality: done.quality,
+        }
+    }
+
+    /// The answer as a binary PLY: vertices with a `source` property (0 observed,
+    /// 1 predicted), model, sampling, timing and quality in header comments.
+    pub fn to_ply(&self) -> Result<Vec<u8>, CompletionError> {
+        let cloud = PointCloud {
+            points: self.points.clone(),
+            attributes: vec![Attribute {
+                name: "source".into(),
+                kind: ScalarKind::U8,
+                values: self.source.iter().map(|&s| f32::from(s)).collect(),
+            }],
+        };
+        let line = |v: serde_json::Value| v.to_string();
+        let comments = vec![
+            format!("aranet model {} version {}", self.model, self.version),
+            format!("request_id {}", self.request_id),
+            format!("sampling {}", line(serde_json::json!(self.sampling))),
+            format!("timing_ms {}", line(serde_json::json!(self.timing_ms))),
+            format!("batch_size {}", self.batch_size),
+            format!("quality {}", line(serde_json::json!(self.quality))),
+        ];
+        let mut out = Vec::with_capacity(self.points.len() * 13 + 1024);
+        write_ply(&cloud, PlyEncoding::BinaryLittleEndian, &comments, &mut out)
+            .map_err(|e| CompletionError::Internal(format!("cannot write the PLY answer: {e}")))?;
+        Ok(out)
+    }
+}
+
+/// Limits every transport enforces.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Largest body, in bytes.
+    pub max_body_bytes: usize,
+    /// Most points per cloud.
+    pub max_points: usize,
+}
+
+impl Limits {
+    /// The service's default body limit, 256 MiB.
+    pub const DEFAULT_MAX_BODY_BYTES: usize = 256 << 20;
+    /// The service's default point limit.
+    pub const DEFAULT_MAX_POINTS: usize = 2_000_000;
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            max_body_bytes: Self::DEFAULT_MAX_BODY_BYTES,
+            max_points: Self::DEFAULT_MAX_POINTS,
+        }
+    }
+}
+
+/// Milliseconds of a duration, as the answer reports them.
+pub fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+/// Validates a request and prepares its model input (the pre-processing stage).
+pub fn prepare_request(
+    request: CompletionRequest,
+    spec: &InputSpec,
+    limits: Limits,
+) -> Result<(CompletionRequest, Prepared), CompletionError> {
+    pipeline::validate(&request.points, "the scan", limits.max_points)?;
+    if let Some(r) = &request.reference {
+        pipeline::validate(r, "the reference", limits.max_points)?;
+    }
+    let sampling = request.options.sampling.unwrap_or_default();
+    let seed = request.options.seed.unwrap_or(0);
+    let prepared = pipeline::prepare(&request.points, spec, sampling, seed)?;
+    Ok((request, prepared))
+}
+
+/// The post-processing stage: back to caller units, union, quality.
+pub fn finish_request(
+    request: &CompletionRequest,
+    prepared: &Prepared,
+    prediction: &ItemPrediction,
+    calibration: Option<&Calibration>,
+) -> Result<Completed, CompletionError> {
+    pipeline::finish(
+        &request.points,
+        prepared,
+        prediction,
+        request.reference.as_deref(),
+        calibration,
+    )
+}
+
+/// Runs the whole pipeline in the calling thread, without a queue (`aranet complete`,
+/// evaluation, calibration): the same stages as the service, so all give the same answer for
+/// the same input and model.
+pub fn complete_offline(
+    model: &LoadedModel,
+    request: CompletionRequest,
+    limits: Limits,
+) -> Result<Completion, CompletionError> {
+    let started = Instant::now();
+    let (request, mut prepared) = prepare_request(request, &model.input_spec(), limits)?;
+    let preprocess = started.elapsed();
+    let input = MultiScaleCloud {
+        scales: std::mem::take(&mut prepared.input.scales),
+    };
+    let infer_start = Instant::now();
+    let predictions = model.completer.complete(std::slice::from_ref(&input))?;
+    let inference = infer_start.elapsed();
+    let prediction = predictions
+        .into_items(1)?
+        .pop()
+        .ok_or_else(|| CompletionError::Internal("the model gave no prediction".into()))?;
+    let post_start = Instant::now();
+    let done = finish_request(
+        &request,
+        &prepared,
+        &prediction,
+        model.card.calibration.as_ref(),
+    )?;
+    let postprocess = post_start.elapsed();
+    Ok(Completion::new(
+        (&model.card.name, &model.card.version),
+        String::new(),
+        prepared.sampling,
+        done,
+        Timing {
+            queue: 0.0,
+            preprocess: ms(preprocess),
+            inference: ms(inference),
+            postprocess: ms(postprocess),
+            total: ms(started.elapsed()),
+        },
+        1,
+    ))
+}

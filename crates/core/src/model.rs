@@ -1,0 +1,91 @@
+//! What a model loader hands out: a [`LoadedModel`] — the [`ModelCard`] describing it and the
+//! [`Completer`] that runs it. The service loads model directories through a [`ModelLoader`]
+//! (aranet-models implements it for `model.toml` directories), so it never sees Burn.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+
+use crate::arch::{Arch, Backend};
+use crate::calibration::Calibration;
+use crate::completer::Completer;
+use crate::pipeline::InputSpec;
+
+/// File name of the manifest inside a model directory.
+pub const MANIFEST: &str = "model.toml";
+
+/// How a scan with fewer points than the model reads is brought up to its input size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InputMode {
+    /// Repeat points (FPS order) up to the input size.
+    #[default]
+    Resample,
+    /// PF-Net's training input: the missing places hold points at the origin.
+    ZeroFill,
+}
+
+/// What a model's final level predicts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OutputKind {
+    /// The missing region only (PF-Net, ARaNet default).
+    MissingRegion,
+    /// The complete shape.
+    Complete,
+}
+
+/// Everything the pipeline and the service need to know about a model, besides running it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelCard {
+    /// Name it is served under.
+    pub name: String,
+    /// Architecture.
+    pub arch: Arch,
+    /// Version.
+    pub version: String,
+    /// How smaller scans are padded.
+    pub input_mode: InputMode,
+    /// What the model predicts.
+    pub output_kind: OutputKind,
+    /// Points the model predicts per scan.
+    pub output_points: usize,
+    /// Held-out calibration of `expected_gt_to_pre`.
+    pub calibration: Option<Calibration>,
+    /// Whether a discriminator scores plausibility.
+    pub discriminator: bool,
+    /// Hash of the training data, when recorded.
+    pub training_data_hash: Option<String>,
+}
+
+/// A model ready to serve: its card and its completer.
+#[derive(Clone)]
+pub struct LoadedModel {
+    /// What it is.
+    pub card: ModelCard,
+    /// What runs it.
+    pub completer: Arc<dyn Completer>,
+}
+
+impl LoadedModel {
+    /// What the model reads: its input scales and padding mode.
+    pub fn input_spec(&self) -> InputSpec {
+        InputSpec {
+            scales: self.completer.input_scales().to_vec(),
+            input_mode: self.card.input_mode,
+        }
+    }
+}
+
+/// Loads model directories (the service's repository calls it for each one).
+pub trait ModelLoader: Send + Sync {
+    /// Whether `dir` holds a model (a [`MANIFEST`]).
+    fn is_model_dir(&self, dir: &Path) -> bool {
+        dir.join(MANIFEST).is_file()
+    }
+
+    /// Loads `dir` on `backend`, or the backend the directory names when `None`; the error is
+    /// the message to report.
+    fn load(&self, dir: &Path, backend: Option<Backend>) -> Result<LoadedModel, String>;
+}

@@ -1,0 +1,430 @@
+//! The completion pipeline around the model, on plain point lists: validation, PF-Net
+//! normalisation, sampling to the model's input size, the FPS pyramid of input scales
+//! ([`prepare`]); then the way back to the caller's units, observed ∪ predicted with a source
+//! mask, and the quality block ([`finish`]). Both are CPU work the service runs off the async
+//! workers, in parallel with inference.
+
+use rand::SeedableRng;
+use rand::seq::index::sample;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use aranet_geometry::cloud::fps::farthest_point_sample;
+use aranet_geometry::cloud::normalize::Transform;
+use aranet_geometry::cloud::{CloudError, Point};
+use aranet_geometry::metrics::quality::{FreeSignals, free_signals};
+use aranet_geometry::metrics::{MetricOptions, MetricsError, ReferenceMetrics, reference_metrics};
+
+use crate::calibration::{Calibration, Expected};
+use crate::completer::{ItemPrediction, MultiScaleCloud};
+use crate::error::CompletionError;
+use crate::model::InputMode;
+
+/// Fewest points a scan may have.
+pub const MIN_POINTS: usize = 64;
+
+/// How a scan larger than the model's input is reduced to it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Sampling {
+    /// Farthest point sampling (deterministic, even coverage).
+    #[default]
+    Fps,
+    /// Uniform random subset (seeded, faster on huge scans).
+    Random,
+}
+
+/// What the model reads.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InputSpec {
+    /// Points per input scale, finest first.
+    pub scales: Vec<usize>,
+    /// How a scan smaller than the finest scale is brought up to it.
+    pub input_mode: InputMode,
+}
+
+/// How the scan became the model's input (the `sampling` block of the answer).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SamplingReport {
+    /// Points the caller sent.
+    pub input_points: usize,
+    /// Points the model read at its finest scale.
+    pub model_points: usize,
+    /// How it got there.
+    pub method: SamplingMethod,
+}
+
+/// How a scan was brought to the model's input size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SamplingMethod {
+    /// Down-sampled by farthest point sampling.
+    Fps,
+    /// Down-sampled by a seeded uniform subset.
+    Random,
+    /// Padded by repeating points in FPS order.
+    Repeat,
+    /// Padded with points at the origin.
+    ZeroFill,
+    /// Already the model's size.
+    None,
+}
+
+impl SamplingMethod {
+    /// The name the answer carries (`fps`, `random`, `repeat`, `zero_fill`, `none`).
+    pub fn name(self) -> &'static str {
+        match self {
+            SamplingMethod::Fps => "fps",
+            SamplingMethod::Random => "random",
+            SamplingMethod::Repeat => "repeat",
+            SamplingMethod::ZeroFill => "zero_fill",
+            SamplingMethod::None => "none",
+        }
+    }
+}
+
+/// A scan ready for the model.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    /// The normalisation fitted to the scan.
+    pub transform: Transform,
+    /// The model input, in the normalised frame.
+    pub input: MultiScaleCloud,
+    /// The observed points the model read (without zero fill), normalised.
+    pub observed: Vec<Point>,
+    /// How the scan was sampled.
+    pub sampling: SamplingReport,
+}
+
+/// Checks a caller's cloud: at least [`MIN_POINTS`], at most `max_points`, all finite.
+pub fn validate(points: &[Point], what: &str, max_points: usize) -> Result<(), CompletionError> {
+    if points.len() < MIN_POINTS {
+        return Err(CompletionError::InvalidArgument(format!(
+            "{what} has {} points; at least {MIN_POINTS} are needed",
+            points.len()
+        )));
+    }
+    if points.len() > max_points {
+        return Err(CompletionError::TooLarge(format!(
+            "{what} has {} points; the limit is {max_points}",
+            points.len()
+        )));
+    }
+    if let Some(i) = points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+        return Err(CompletionError::InvalidArgument(format!(
+            "{what}: point {i} has a non-finite coordinate"
+        )));
+    }
+    Ok(())
+}
+
+/// A normalised scan as the model's input: sampled (or padded) to the finest scale.
+#[derive(Debug, Clone)]
+pub struct Pyramid {
+    /// The model input, finest scale first.
+    pub input: MultiScaleCloud,
+    /// The observed points the model read (without zero fill).
+    pub observed: Vec<Point>,
+    /// How the finest scale was reached.
+    pub method: SamplingMethod,
+}
+
+/// Builds the model's input from an already normalised scan: the finest scale by `sampling`
+/// (or padded by the spec's input mode), each coarser scale by FPS of the finest. Training and
+/// evaluation call this directly where the frame is given; [`prepare`] fits it first.
+pub fn pyramid(
+    normalised: Vec<Point>,
+    spec: &InputSpec,
+    sampling: Sampling,
+    seed: u64,
+) -> Result<Pyramid, CompletionError> {
+    let invalid = |e: CloudError| CompletionError::InvalidArgument(e.to_string());
+    let n = *spec
+        .scales
+        .first()
+        .ok_or_else(|| CompletionError::Internal("the model declares no input scale".into()))?;
+    let (finest, observed, method) = if normalised.len() > n {
+        let picked = match sampling {
+            Sampling::Fps => farthest_point_sample(&normalised, n, 0).map_err(invalid)?,
+            Sampling::Random => {
+                sample(&mut ChaCha8Rng::seed_from_u64(seed), normalised.len(), n).into_vec()
+            }
+        };
+        let chosen: Vec<Point> = picked.iter().map(|&i| normalised[i]).collect();
+        let method = match sampling {
+            Sampling::Fps => SamplingMethod::Fps,
+            Sampling::Random => SamplingMethod::Random,
+        };
+        (chosen.clone(), chosen, method)
+    } else if normalised.len() == n {
+        (normalised.clone(), normalised, SamplingMethod::None)
+    } else {
+        match spec.input_mode {
+            InputMode::Resample => {
+                let picked = farthest_point_sample(&normalised, n, 0).map_err(invalid)?;
+                let chosen = picked.iter().map(|&i| normalised[i]).collect();
+                (chosen, normalised, SamplingMethod::Repeat)
+            }
+            InputMode::ZeroFill => {
+                let mut filled = normalised.clone();
+                filled.resize(n, [0.0; 3]);
+                (filled, normalised, SamplingMethod::ZeroFill)
+            }
+        }
+    };
+    let mut scales = vec![finest];
+    for &size in &spec.scales[1..] {
+        let picked = farthest_point_sample(&scales[0], size, 0).map_err(invalid)?;
+        let coarser: Vec<Point> = picked.iter().map(|&i| scales[0][i]).collect();
+        scales.push(coarser);
+    }
+    Ok(Pyramid {
+        input: MultiScaleCloud { scales },
+        observed,
+        method,
+    })
+}
+
+/// Normalises a validated scan (PF-Net's unit sphere of the scan itself) and builds the
+/// model's input from it ([`pyramid`]).
+pub fn prepare(
+    points: &[Point],
+    spec: &InputSpec,
+    sampling: Sampling,
+    seed: u64,
+) -> Result<Prepared, CompletionError> {
+    let transform =
+        Transform::fit(points).map_err(|e| CompletionError::InvalidArgument(e.to_string()))?;
+    let normalised: Vec<Point> = points.iter().map(|&p| transform.apply(p)).collect();
+    let model_points = spec.scales.first().copied().unwrap_or(0);
+    let built = pyramid(normalised, spec, sampling, seed)?;
+    Ok(Prepared {
+        transform,
+        input: built.input,
+        observed: built.observed,
+        sampling: SamplingReport {
+            input_points: points.len(),
+            model_points,
+            method: built.method,
+        },
+    })
+}
+
+/// What the quality block is based on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QualityBasis {
+    /// A reference cloud was sent; its metrics fill `reference`.
+    Reference,
+    /// No reference: only the reference-free signals.
+    ReferenceFree,
+}
+
+impl QualityBasis {
+    /// The name the answer carries (`reference`, `reference_free`).
+    pub fn name(self) -> &'static str {
+        match self {
+            QualityBasis::Reference => "reference",
+            QualityBasis::ReferenceFree => "reference_free",
+        }
+    }
+}
+
+/// The `quality` block of an answer (docs/api.md), distances in normalised units.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Quality {
+    /// What the block is based on.
+    pub basis: QualityBasis,
+    /// Metrics against the caller's reference; null without one.
+    pub reference: Option<ReferenceMetrics>,
+    /// Reference-free signals, always present.
+    #[serde(flatten)]
+    pub signals: FreeSignals,
+    /// Discriminator score in [0, 1]; null when the model has no discriminator.
+    pub plausibility: Option<f32>,
+    /// Calibrated expectation of Gt→Pre; null when the model carries no calibration.
+    pub expected_gt_to_pre: Option<Expected>,
+}
+
+/// The completed cloud in the caller's units.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Completed {
+    /// Observed (every point the caller sent) then predicted.
+    pub points: Vec<Point>,
+    /// 0 for observed, 1 for predicted, per point of `points`.
+    pub source: Vec<u8>,
+    /// The predicted points alone.
+    pub predicted: Vec<Point>,
+    /// The quality block.
+    pub quality: Quality,
+}
+
+/// Maps the prediction back to the caller's units, joins it to the scan and scores it.
+pub fn finish(
+    scan: &[Point],
+    prepared: &Prepared,
+    prediction: &ItemPrediction,
+    reference: Option<&[Point]>,
+    calibration: Option<&Calibration>,
+) -> Result<Completed, CompletionError> {
+    let internal = |e: MetricsError| CompletionError::Internal(e.to_string());
+    let predicted: Vec<Point> = prediction
+        .fine
+        .iter()
+        .map(|&p| prepared.transform.invert(p))
+        .collect();
+    let signals =
+        free_signals(&prepared.observed, &prediction.fine, &prediction.coarse).map_err(internal)?;
+    let reference = match reference {
+        Some(r) => {
+            let gt: Vec<Point> = r.iter().map(|&p| prepared.transform.apply(p)).collect();
+            // Scored on the answer itself: every point sent, then the prediction (D-serve-1).
+            let completed: Vec<Point> = scan
+                .iter()
+                .map(|&p| prepared.transform.apply(p))
+                .chain(prediction.fine.iter().copied())
+                .collect();
+            Some(reference_metrics(&completed, &gt, &MetricOptions::default()).map_err(internal)?)
+        }
+        None => None,
+    };
+    let mut points = Vec::with_capacity(scan.len() + predicted.len());
+    points.extend_from_slice(scan);
+    points.extend_from_slice(&predicted);
+    let mut source = vec![0u8; scan.len()];
+    source.resize(points.len(), 1);
+    Ok(Completed {
+        points,
+        source,
+        predicted,
+        quality: Quality {
+            basis: if reference.is_some() {
+                QualityBasis::Reference
+            } else {
+                QualityBasis::ReferenceFree
+            },
+            reference,
+            signals,
+            plausibility: prediction.plausibility,
+            expected_gt_to_pre: calibration.map(|c| c.expect(&signals)),
+        },
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sphere(n: usize, radius: f32, centre: Point) -> Vec<Point> {
+        let golden = std::f32::consts::PI * (3.0 - 5f32.sqrt());
+        (0..n)
+            .map(|i| {
+                let y = 1.0 - 2.0 * (i as f32 + 0.5) / n as f32;
+                let r = (1.0 - y * y).sqrt();
+                let t = golden * i as f32;
+                [
+                    centre[0] + radius * r * t.cos(),
+                    centre[1] + radius * y,
+                    centre[2] + radius * r * t.sin(),
+                ]
+            })
+            .collect()
+    }
+
+    fn spec(mode: InputMode) -> InputSpec {
+        InputSpec {
+            scales: vec![256, 128, 64],
+            input_mode: mode,
+        }
+    }
+
+    #[test]
+    fn names_are_the_serialised_forms() {
+        use SamplingMethod as M;
+        for m in [M::Fps, M::Random, M::Repeat, M::ZeroFill, M::None] {
+            assert_eq!(serde_json::to_value(m).unwrap(), m.name());
+        }
+        for b in [QualityBasis::Reference, QualityBasis::ReferenceFree] {
+            assert_eq!(serde_json::to_value(b).unwrap(), b.name());
+        }
+    }
+
+    #[test]
+    fn large_scans_are_sampled_down_and_normalised() {
+        let scan = sphere(5000, 250.0, [1000.0, -20.0, 5.0]);
+        let p = prepare(&scan, &spec(InputMode::Resample), Sampling::Fps, 0).unwrap();
+        let sizes: Vec<usize> = p.input.scales.iter().map(Vec::len).collect();
+        assert_eq!(sizes, [256, 128, 64]);
+        assert_eq!(p.sampling.method, SamplingMethod::Fps);
+        assert_eq!(p.sampling.input_points, 5000);
+        let max_norm = p.input.scales[0]
+            .iter()
+            .map(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt())
+            .fold(0.0f32, f32::max);
+        assert!((0.95..=1.0001).contains(&max_norm), "{max_norm}");
+        let r = prepare(&scan, &spec(InputMode::Resample), Sampling::Random, 3).unwrap();
+        assert_eq!(r.sampling.method, SamplingMethod::Random);
+        assert_eq!(r.input.scales[0].len(), 256);
+    }
+
+    #[test]
+    fn small_scans_are_padded_by_the_models_input_mode() {
+        let scan = sphere(100, 1.0, [0.0; 3]);
+        let zf = prepare(&scan, &spec(InputMode::ZeroFill), Sampling::Fps, 0).unwrap();
+        assert_eq!(zf.sampling.method, SamplingMethod::ZeroFill);
+        assert_eq!(zf.input.scales[0].len(), 256);
+        assert_eq!(zf.observed.len(), 100);
+        assert_eq!(zf.input.scales[0][255], [0.0; 3]);
+        let rs = prepare(&scan, &spec(InputMode::Resample), Sampling::Fps, 0).unwrap();
+        assert_eq!(rs.sampling.method, SamplingMethod::Repeat);
+        assert_eq!(rs.input.scales[0].len(), 256);
+    }
+
+    #[test]
+    fn validation_rejects_what_the_error_table_lists() {
+        assert!(matches!(
+            validate(&sphere(63, 1.0, [0.0; 3]), "scan", 1000),
+            Err(CompletionError::InvalidArgument(_))
+        ));
+        assert!(matches!(
+            validate(&sphere(2000, 1.0, [0.0; 3]), "scan", 1000),
+            Err(CompletionError::TooLarge(_))
+        ));
+        let mut bad = sphere(100, 1.0, [0.0; 3]);
+        bad[7][1] = f32::NAN;
+        assert!(matches!(
+            validate(&bad, "scan", 1000),
+            Err(CompletionError::InvalidArgument(_))
+        ));
+        assert!(validate(&sphere(64, 1.0, [0.0; 3]), "scan", 1000).is_ok());
+    }
+
+    #[test]
+    fn finish_returns_the_prediction_in_caller_units_with_a_source_mask() {
+        let scan = sphere(300, 40.0, [500.0, 0.0, 0.0]);
+        let p = prepare(&scan, &spec(InputMode::Resample), Sampling::Fps, 0).unwrap();
+        let fine: Vec<Point> = p.input.scales[1]
+            .iter()
+            .map(|q| [q[0], q[1], -q[2]])
+            .collect();
+        let prediction = ItemPrediction {
+            coarse: fine[..32].to_vec(),
+            fine,
+            plausibility: Some(0.7),
+        };
+        let done = finish(&scan, &p, &prediction, Some(&scan), None).unwrap();
+        assert_eq!(done.points.len(), 300 + 128);
+        assert_eq!(done.source.iter().filter(|&&s| s == 1).count(), 128);
+        assert_eq!(&done.points[..300], &scan[..]);
+        // The mirrored sphere is the sphere again: back in caller units it lies on radius 40.
+        for q in &done.predicted {
+            let r = ((q[0] - 500.0).powi(2) + q[1].powi(2) + q[2].powi(2)).sqrt();
+            assert!((r - 40.0).abs() < 0.05, "{r}");
+        }
+        let reference = done.quality.reference.unwrap();
+        assert!(reference.gt_to_pre < 1e-3, "{reference:?}");
+        assert_eq!(done.quality.basis, QualityBasis::Reference);
+        assert_eq!(done.quality.plausibility, Some(0.7));
+        assert!(done.quality.expected_gt_to_pre.is_none());
+    }
+}

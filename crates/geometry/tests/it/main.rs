@@ -1,0 +1,10 @@
+//! aranet-geometry's integration tests, linked as one test binary: file formats (round trips,
+//! a third-party PLY reader), metrics against scipy/POT, and the synthetic dataset.
+
+#[path = "../../../../tests/support/python.rs"]
+mod python;
+
+mod io_roundtrip;
+mod io_thirdparty;
+mod metrics_reference;
+mod synth_dataset;

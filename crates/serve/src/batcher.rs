@@ -1,0 +1,434 @@
+//! Dynamic batcher, one per model (as Triton's): a bounded queue feeding dedicated inference
+//! threads. A worker takes the oldest request, waits up to `max_queue_delay` for more (up to
+//! `max_batch`), drops those whose caller has gone or whose deadline has passed, and runs the
+//! rest as one [`Completer::complete`] call. Nothing here runs on the async runtime; callers
+//! await a oneshot reply.
+
+use std::collections::VecDeque;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use tokio::sync::oneshot;
+
+use aranet_core::{Completer, ItemPrediction, MultiScaleCloud};
+
+use super::error::ServeError;
+use super::telemetry::Metrics;
+
+/// Queue and batch sizes of one model's batcher.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BatchPolicy {
+    /// Most requests waiting.
+    pub max_queue: usize,
+    /// Most requests per inference call.
+    pub max_batch: usize,
+    /// How long the first request of a batch waits for company.
+    pub max_queue_delay: Duration,
+    /// Inference threads.
+    pub workers: usize,
+}
+
+/// What a worker sends back for one request.
+#[derive(Debug)]
+pub struct Inferred {
+    /// The request's predictions.
+    pub prediction: ItemPrediction,
+    /// Requests in the inference call.
+    pub batch_size: usize,
+    /// Time from enqueue to the start of inference.
+    pub queue: Duration,
+    /// Duration of the inference call.
+    pub inference: Duration,
+}
+
+/// A queued request.
+struct Job {
+    input: MultiScaleCloud,
+    deadline: Option<Instant>,
+    enqueued: Instant,
+    reply: oneshot::Sender<Result<Inferred, ServeError>>,
+}
+
+/// Queue state behind the lock.
+struct State {
+    jobs: VecDeque<Job>,
+    closed: bool,
+}
+
+/// What the workers share.
+struct Shared {
+    state: Mutex<State>,
+    wake: Condvar,
+    policy: BatchPolicy,
+    completer: Arc<dyn Completer>,
+    metrics: Metrics,
+    model: String,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, State> {
+        self.state.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+}
+
+/// A model's queue and its inference threads.
+pub struct Batcher {
+    shared: Arc<Shared>,
+    workers: Mutex<Vec<JoinHandle<()>>>,
+}
+
+impl Batcher {
+    /// Starts `policy.workers` inference threads for `completer`, labelled `model` in metrics.
+    pub fn start(
+        model: &str,
+        completer: Arc<dyn Completer>,
+        policy: BatchPolicy,
+        metrics: Metrics,
+    ) -> std::io::Result<Self> {
+        let shared = Arc::new(Shared {
+            state: Mutex::new(State {
+                jobs: VecDeque::with_capacity(policy.max_queue),
+                closed: false,
+            }),
+            wake: Condvar::new(),
+            policy,
+            completer,
+            metrics,
+            model: model.to_string(),
+        });
+        let workers = (0..policy.workers.max(1))
+            .map(|i| {
+                let shared = Arc::clone(&shared);
+                std::thread::Builder::new()
+                    .name(format!("infer-{model}-{i}"))
+                    .spawn(move || worker(&shared))
+            })
+            .collect::<std::io::Result<Vec<_>>>()?;
+        Ok(Self {
+            shared,
+            workers: Mutex::new(workers),
+        })
+    }
+
+    /// Queues `input`; the receiver yields its predictions. Refused when the queue is full
+    /// (429) or the batcher is closing (503).
+    pub fn submit(
+        &self,
+        input: MultiScaleCloud,
+        deadline: Option<Instant>,
+    ) -> Result<oneshot::Receiver<Result<Inferred, ServeError>>, ServeError> {
+        let (reply, rx) = oneshot::channel();
+        let mut state = self.shared.lock();
+        if state.closed {
+            return Err(ServeError::Unavailable(
+                "the server is shutting down".into(),
+            ));
+        }
+        if state.jobs.len() >= self.shared.policy.max_queue {
+            return Err(queue_full());
+        }
+        state.jobs.push_back(Job {
+            input,
+            deadline,
+            enqueued: Instant::now(),
+            reply,
+        });
+        set_depth(&self.shared, state.jobs.len());
+        drop(state);
+        self.shared.wake.notify_one();
+        Ok(rx)
+    }
+
+    /// Requests waiting.
+    pub fn depth(&self) -> usize {
+        self.shared.lock().jobs.len()
+    }
+
+    /// Whether the queue is full now, so a request can be refused before its body is parsed
+    /// and sampled (work a refusal would waste at overload); [`Batcher::submit`] still decides.
+    pub fn is_full(&self) -> bool {
+        self.depth() >= self.shared.policy.max_queue
+    }
+
+    /// Stops accepting work; the workers finish what is queued, then exit.
+    pub fn close(&self) {
+        self.shared.lock().closed = true;
+        self.shared.wake.notify_all();
+    }
+
+    /// Closes the queue and waits for the workers to finish it.
+    pub fn join(&self) {
+        self.close();
+        let handles =
+            std::mem::take(&mut *self.workers.lock().unwrap_or_else(PoisonError::into_inner));
+        for h in handles {
+            let _ = h.join();
+        }
+    }
+}
+
+impl Drop for Batcher {
+    fn drop(&mut self) {
+        self.close();
+    }
+}
+
+/// The refusal of a request that finds its model's queue full (429 / RESOURCE_EXHAUSTED).
+pub fn queue_full() -> ServeError {
+    ServeError::Overloaded {
+        what: "the model's queue",
+        retry_after: Duration::from_secs(1),
+    }
+}
+
+/// Publishes a model's queue depth.
+fn set_depth(shared: &Shared, depth: usize) {
+    shared
+        .metrics
+        .queue_depth
+        .with_label_values(&[&shared.model])
+        .set(i64::try_from(depth).unwrap_or(i64::MAX));
+}
+
+/// An inference thread: batches until the queue is closed and empty.
+fn worker(shared: &Shared) {
+    while let Some(batch) = next_batch(shared) {
+        run_batch(shared, batch);
+    }
+}
+
+/// Waits for the next batch: the oldest job plus whatever arrives within the queue delay, up
+/// to `max_batch`, without the jobs that can no longer be answered. `None` once closed and
+/// drained.
+fn next_batch(shared: &Shared) -> Option<Vec<Job>> {
+    let policy = shared.policy;
+    let mut state = shared.lock();
+    loop {
+        while state.jobs.is_empty() {
+            if state.closed {
+                return None;
+            }
+            state = shared
+                .wake
+                .wait(state)
+                .unwrap_or_else(PoisonError::into_inner);
+        }
+        let fill_by = state.jobs[0].enqueued + policy.max_queue_delay;
+        while state.jobs.len() < policy.max_batch && !state.closed {
+            let now = Instant::now();
+            if now >= fill_by {
+                break;
+            }
+            state = shared
+                .wake
+                .wait_timeout(state, fill_by - now)
+                .unwrap_or_else(PoisonError::into_inner)
+                .0;
+        }
+        let take = state.jobs.len().min(policy.max_batch);
+        let taken: Vec<Job> = state.jobs.drain(..take).collect();
+        set_depth(shared, state.jobs.len());
+        let live = drop_stale(taken);
+        if !live.is_empty() {
+            return Some(live);
+        }
+    }
+}
+
+/// Answers expired jobs with `DeadlineExceeded`, forgets those whose caller has gone, and
+/// returns the rest.
+fn drop_stale(jobs: Vec<Job>) -> Vec<Job> {
+    let now = Instant::now();
+    jobs.into_iter()
+        .filter_map(|job| {
+            if job.reply.is_closed() {
+                return None;
+            }
+            match job.deadline {
+                Some(d) if d <= now => {
+                    let ms = now.duration_since(job.enqueued).as_millis();
+                    let _ = job.reply.send(Err(ServeError::DeadlineExceeded(ms as u64)));
+                    None
+                }
+                _ => Some(job),
+            }
+        })
+        .collect()
+}
+
+/// Runs one inference call and sends every job its share (or the error).
+fn run_batch(shared: &Shared, jobs: Vec<Job>) {
+    let started = Instant::now();
+    let (inputs, waiting): (Vec<MultiScaleCloud>, Vec<_>) = jobs
+        .into_iter()
+        .map(|j| (j.input, (j.reply, started.duration_since(j.enqueued))))
+        .unzip();
+    let result = catch_unwind(AssertUnwindSafe(|| shared.completer.complete(&inputs)));
+    let inference = started.elapsed();
+    let batch_size = inputs.len();
+    let m = &shared.metrics;
+    m.inference_duration
+        .with_label_values(&[&shared.model])
+        .observe(inference.as_secs_f64());
+    m.batch_size
+        .with_label_values(&[&shared.model])
+        .observe(batch_size as f64);
+    let items = match result {
+        Ok(Ok(p)) => p.into_items(batch_size).map_err(|e| e.to_string()),
+        Ok(Err(e)) => Err(format!("inference failed: {e}")),
+        Err(_) => Err("inference panicked".to_string()),
+    };
+    match items {
+        Ok(items) => {
+            for ((reply, queue), prediction) in waiting.into_iter().zip(items) {
+                m.queue_duration
+                    .with_label_values(&[&shared.model])
+                    .observe(queue.as_secs_f64());
+                let _ = reply.send(Ok(Inferred {
+                    prediction,
+                    batch_size,
+                    queue,
+                    inference,
+                }));
+            }
+        }
+        Err(e) => {
+            tracing::error!(model = %shared.model, error = %e, "batch failed");
+            for (reply, _) in waiting {
+                let _ = reply.send(Err(ServeError::Internal(e.clone())));
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use aranet_core::{InferenceError, Predictions};
+    use aranet_geometry::cloud::Point;
+
+    /// A completer that records the batches it is given; each input's single point comes back
+    /// as its prediction, so answers can be matched to requests.
+    struct Recording {
+        batches: Mutex<Vec<Vec<Point>>>,
+        delay: Duration,
+    }
+
+    impl Completer for Recording {
+        fn input_scales(&self) -> &[usize] {
+            &[1]
+        }
+
+        fn complete(&self, batch: &[MultiScaleCloud]) -> Result<Predictions, InferenceError> {
+            std::thread::sleep(self.delay);
+            let ids: Vec<Point> = batch.iter().map(|c| c.scales[0][0]).collect();
+            self.batches.lock().unwrap().push(ids.clone());
+            Ok(Predictions {
+                fine: ids.iter().map(|&p| vec![p]).collect(),
+                coarse: ids.iter().map(|&p| vec![p]).collect(),
+                medium: None,
+                refined: None,
+                plausibility: None,
+            })
+        }
+    }
+
+    fn input(id: f32) -> MultiScaleCloud {
+        MultiScaleCloud {
+            scales: vec![vec![[id, 0.0, 0.0]]],
+        }
+    }
+
+    fn batcher(policy: BatchPolicy, delay: Duration) -> (Batcher, Arc<Recording>) {
+        let completer = Arc::new(Recording {
+            batches: Mutex::new(Vec::new()),
+            delay,
+        });
+        let b = Batcher::start("m", completer.clone(), policy, Metrics::new().unwrap()).unwrap();
+        (b, completer)
+    }
+
+    fn policy(max_queue: usize, max_batch: usize, delay_ms: u64) -> BatchPolicy {
+        BatchPolicy {
+            max_queue,
+            max_batch,
+            max_queue_delay: Duration::from_millis(delay_ms),
+            workers: 1,
+        }
+    }
+
+    #[test]
+    fn requests_arriving_within_the_delay_share_a_batch_of_at_most_max_batch() {
+        let (b, rec) = batcher(policy(16, 4, 200), Duration::ZERO);
+        let rxs: Vec<_> = (0..6)
+            .map(|i| b.submit(input(i as f32), None).unwrap())
+            .collect();
+        let answers: Vec<Inferred> = rxs
+            .into_iter()
+            .map(|rx| rx.blocking_recv().unwrap().unwrap())
+            .collect();
+        for (i, a) in answers.iter().enumerate() {
+            assert_eq!(
+                a.prediction.fine,
+                vec![[i as f32, 0.0, 0.0]],
+                "answers match requests"
+            );
+        }
+        let batches = rec.batches.lock().unwrap().clone();
+        assert_eq!(batches.iter().map(Vec::len).collect::<Vec<_>>(), [4, 2]);
+        assert_eq!(answers[0].batch_size, 4);
+        assert_eq!(answers[5].batch_size, 2);
+    }
+
+    #[test]
+    fn gone_callers_and_expired_deadlines_never_reach_the_model() {
+        let (b, rec) = batcher(policy(16, 8, 150), Duration::ZERO);
+        let kept = b.submit(input(1.0), None).unwrap();
+        let gone = b.submit(input(2.0), None).unwrap();
+        drop(gone);
+        let expired = b
+            .submit(input(3.0), Some(Instant::now() + Duration::from_millis(10)))
+            .unwrap();
+        let in_time = b
+            .submit(input(4.0), Some(Instant::now() + Duration::from_secs(30)))
+            .unwrap();
+        assert!(kept.blocking_recv().unwrap().is_ok());
+        assert!(in_time.blocking_recv().unwrap().is_ok());
+        let err = expired.blocking_recv().unwrap().unwrap_err();
+        assert!(matches!(err, ServeError::DeadlineExceeded(_)), "{err}");
+        let batches = rec.batches.lock().unwrap().clone();
+        assert_eq!(batches, vec![vec![[1.0, 0.0, 0.0], [4.0, 0.0, 0.0]]]);
+    }
+
+    #[test]
+    fn a_full_queue_refuses_with_overloaded_and_a_closed_one_with_unavailable() {
+        let (b, _rec) = batcher(policy(2, 1, 0), Duration::from_millis(300));
+        let first = b.submit(input(0.0), None).unwrap();
+        // Wait until the worker holds the first job, so the queue itself is empty again.
+        let until = Instant::now() + Duration::from_secs(5);
+        while b.depth() > 0 && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert!(!b.is_full());
+        let queued: Vec<_> = (1..3)
+            .map(|i| b.submit(input(i as f32), None).unwrap())
+            .collect();
+        assert!(b.is_full(), "two queued of max_queue 2");
+        let refused = b.submit(input(9.0), None).unwrap_err();
+        assert!(
+            matches!(refused, ServeError::Overloaded { .. }),
+            "{refused}"
+        );
+        b.close();
+        let closed = b.submit(input(10.0), None).unwrap_err();
+        assert!(matches!(closed, ServeError::Unavailable(_)), "{closed}");
+        // Closing still answers everything already accepted.
+        assert!(first.blocking_recv().unwrap().is_ok());
+        for rx in queued {
+            assert!(rx.blocking_recv().unwrap().is_ok());
+        }
+        b.join();
+    }
+}

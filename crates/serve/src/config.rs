@@ -1,0 +1,286 @@
+//! Service configuration, layered as DESIGN §5 asks: command-line flags over `ARANET_*`
+//! environment variables over a TOML file over the defaults. Every layer is a flat TOML table
+//! of the same keys; they are merged key by key and deserialised once, so a key means the same
+//! thing in every layer (`max_batch` in the file is `ARANET_MAX_BATCH` in the environment and
+//! `--max-batch` on the command line).
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Prefix of the environment variables that configure the service.
+pub const ENV_PREFIX: &str = "ARANET_";
+
+/// How log lines are written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LogFormat {
+    /// Human-readable, for a terminal.
+    Pretty,
+    /// One JSON object per line, for a log collector.
+    Json,
+}
+
+/// The effective configuration of `aranet serve`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServeConfig {
+    /// The model repository: a folder of model directories.
+    pub models: PathBuf,
+    /// Model answering `/v1/complete`; the first by name when unset.
+    pub default_model: Option<String>,
+    /// REST listen address.
+    pub http: SocketAddr,
+    /// gRPC listen address.
+    pub grpc: SocketAddr,
+    /// Separate listen address for `/metrics`; on the HTTP port when unset.
+    pub metrics: Option<SocketAddr>,
+    /// Log line format.
+    pub log_format: LogFormat,
+    /// Largest request body accepted, in bytes.
+    pub max_body_bytes: usize,
+    /// Most points a scan (or reference) may have.
+    pub max_points: usize,
+    /// Most requests handled at once across all models; more are refused with 429.
+    pub max_concurrency: usize,
+    /// Most requests waiting in one model's queue.
+    pub max_queue: usize,
+    /// Most requests one inference call takes.
+    pub max_batch: usize,
+    /// How long the first request of a batch waits for company.
+    pub max_queue_delay_ms: u64,
+    /// Inference threads per model.
+    pub workers: usize,
+    /// Threads that parse requests, sample pyramids and score quality (the blocking pool);
+    /// 0 = one per core.
+    pub blocking_threads: usize,
+    /// CPU backend of every model (`flex`, `ndarray`); unset: each model's `model.toml`.
+    pub backend: Option<aranet_core::Backend>,
+    /// Deadline of a request that names none, in ms (0 = none).
+    pub default_timeout_ms: u64,
+    /// How long queued and running work may take to finish after SIGTERM.
+    pub shutdown_grace_s: f64,
+    /// File of API keys, one per line; keys also come from `ARANET_API_KEYS` (comma-separated).
+    pub api_keys_file: Option<PathBuf>,
+}
+
+impl Default for ServeConfig {
+    fn default() -> Self {
+        Self {
+            models: PathBuf::from("models"),
+            default_model: None,
+            http: SocketAddr::from(([0, 0, 0, 0], 8080)),
+            grpc: SocketAddr::from(([0, 0, 0, 0], 50051)),
+            metrics: None,
+            log_format: LogFormat::Pretty,
+            max_body_bytes: aranet_core::Limits::DEFAULT_MAX_BODY_BYTES,
+            max_points: aranet_core::Limits::DEFAULT_MAX_POINTS,
+            max_concurrency: 256,
+            max_queue: 64,
+            max_batch: 8,
+            max_queue_delay_ms: 5,
+            workers: 1,
+            blocking_threads: 0,
+            backend: None,
+            default_timeout_ms: 0,
+            shutdown_grace_s: 30.0,
+            api_keys_file: None,
+        }
+    }
+}
+
+/// Why the configuration could not be assembled.
+#[derive(Debug, Error)]
+pub enum ConfigError {
+    /// The TOML file could not be read.
+    #[error("config file {}: {source}", path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The TOML file is not valid TOML.
+    #[error("config file {}: {source}", path.display())]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The parse error.
+        source: toml::de::Error,
+    },
+    /// The merged layers do not make a valid configuration (unknown key, wrong type).
+    #[error("configuration: {0}")]
+    Invalid(#[from] toml::de::Error),
+    /// A value is out of its range.
+    #[error("configuration: {0}")]
+    Range(String),
+}
+
+impl ServeConfig {
+    /// Size of the blocking pool: `blocking_threads`, or one thread per core when it is 0.
+    pub fn blocking_pool_size(&self) -> usize {
+        match self.blocking_threads {
+            0 => std::thread::available_parallelism().map_or(1, usize::from),
+            n => n,
+        }
+    }
+
+    /// Merges the layers: `flags` (a table built from the command line) over the `ARANET_*`
+    /// variables among `env` over the TOML file at `file` over the defaults.
+    pub fn load(
+        file: Option<&Path>,
+        env: impl IntoIterator<Item = (String, String)>,
+        flags: toml::Table,
+    ) -> Result<Self, ConfigError> {
+        let mut merged = toml::Table::try_from(ServeConfig::default())
+            .map_err(|e| ConfigError::Range(e.to_string()))?;
+        // Every key, unset options included (TOML has no null, JSON keeps them).
+        let known: Vec<String> = match serde_json::to_value(ServeConfig::default()) {
+            Ok(serde_json::Value::Object(map)) => map.keys().cloned().collect(),
+            _ => Vec::new(),
+        };
+        if let Some(path) = file {
+            let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+                path: path.to_path_buf(),
+                source,
+            })?;
+            let table: toml::Table =
+                toml::from_str(&text).map_err(|source| ConfigError::Parse {
+                    path: path.to_path_buf(),
+                    source,
+                })?;
+            merged.extend(table);
+        }
+        merged.extend(env_table(env, &known));
+        merged.extend(flags);
+        let config: ServeConfig = merged.try_into()?;
+        config.check()?;
+        Ok(config)
+    }
+
+    /// Checks the values that serde's types do not bound.
+    fn check(&self) -> Result<(), ConfigError> {
+        let positive = [
+            ("max_batch", self.max_batch),
+            ("max_queue", self.max_queue),
+            ("workers", self.workers),
+            ("max_concurrency", self.max_concurrency),
+            ("max_points", self.max_points),
+            ("max_body_bytes", self.max_body_bytes),
+        ];
+        if let Some((name, _)) = positive.iter().find(|(_, v)| *v == 0) {
+            return Err(ConfigError::Range(format!("{name} must be at least 1")));
+        }
+        if !(self.shutdown_grace_s.is_finite() && self.shutdown_grace_s >= 0.0) {
+            return Err(ConfigError::Range(
+                "shutdown_grace_s must be a non-negative number".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The `ARANET_<KEY>` variables whose lower-cased key is a configuration key, each value read
+/// as a TOML value when it parses as one (numbers, booleans) and as a string otherwise.
+fn env_table(env: impl IntoIterator<Item = (String, String)>, known: &[String]) -> toml::Table {
+    env.into_iter()
+        .filter_map(|(name, value)| {
+            let key = name.strip_prefix(ENV_PREFIX)?.to_ascii_lowercase();
+            known.contains(&key).then(|| (key, env_value(&value)))
+        })
+        .collect()
+}
+
+/// A TOML scalar from an environment variable's text.
+fn env_value(text: &str) -> toml::Value {
+    toml::from_str::<toml::Table>(&format!("v = {text}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .filter(|v| !v.is_table() && !v.is_array())
+        .unwrap_or_else(|| toml::Value::String(text.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write_file(text: &str) -> tempfile::NamedTempFile {
+        let f = tempfile::NamedTempFile::new().unwrap();
+        std::fs::write(f.path(), text).unwrap();
+        f
+    }
+
+    #[test]
+    fn flags_beat_env_beat_file_beat_defaults() {
+        let file = write_file("max_batch = 2\nmax_queue = 3\nworkers = 2\n");
+        let env = vec![
+            ("ARANET_MAX_QUEUE".to_string(), "30".to_string()),
+            ("ARANET_WORKERS".to_string(), "4".to_string()),
+            ("ARANET_PYTHON".to_string(), "/usr/bin/python3".to_string()),
+            ("ARANET_HTTP".to_string(), "127.0.0.1:9000".to_string()),
+        ];
+        let mut flags = toml::Table::new();
+        flags.insert("workers".into(), toml::Value::Integer(5));
+        let c = ServeConfig::load(Some(file.path()), env, flags).unwrap();
+        assert_eq!(c.max_batch, 2, "file over default");
+        assert_eq!(c.max_queue, 30, "env over file");
+        assert_eq!(c.workers, 5, "flag over env");
+        assert_eq!(c.http, "127.0.0.1:9000".parse().unwrap());
+        assert_eq!(
+            c.max_queue_delay_ms,
+            ServeConfig::default().max_queue_delay_ms
+        );
+        let env = vec![("ARANET_DEFAULT_MODEL".to_string(), "rail".to_string())];
+        let c = ServeConfig::load(None, env, toml::Table::new()).unwrap();
+        assert_eq!(
+            c.default_model.as_deref(),
+            Some("rail"),
+            "unset options are keys too"
+        );
+    }
+
+    #[test]
+    fn backend_is_layered_like_every_key() {
+        use aranet_core::Backend;
+        let c = ServeConfig::load(None, vec![], toml::Table::new()).unwrap();
+        assert_eq!(c.backend, None, "unset: each model.toml decides");
+        let file = write_file("backend = \"ndarray\"\n");
+        let c = ServeConfig::load(Some(file.path()), vec![], toml::Table::new()).unwrap();
+        assert_eq!(c.backend, Some(Backend::Ndarray));
+        let env = vec![("ARANET_BACKEND".to_string(), "flex".to_string())];
+        let c = ServeConfig::load(Some(file.path()), env.clone(), toml::Table::new()).unwrap();
+        assert_eq!(c.backend, Some(Backend::Flex), "env over file");
+        let mut flags = toml::Table::new();
+        flags.insert("backend".into(), toml::Value::String("ndarray".into()));
+        let c = ServeConfig::load(Some(file.path()), env, flags).unwrap();
+        assert_eq!(c.backend, Some(Backend::Ndarray), "flag over env");
+        let env = vec![("ARANET_BACKEND".to_string(), "cuda".to_string())];
+        assert!(ServeConfig::load(None, env, toml::Table::new()).is_err());
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_are_refused() {
+        let file = write_file("max_bach = 2\n");
+        assert!(ServeConfig::load(Some(file.path()), vec![], toml::Table::new()).is_err());
+        let env = vec![("ARANET_MAX_BATCH".to_string(), "0".to_string())];
+        let err = ServeConfig::load(None, env, toml::Table::new()).unwrap_err();
+        assert!(err.to_string().contains("max_batch"), "{err}");
+        let env = vec![("ARANET_LOG_FORMAT".to_string(), "xml".to_string())];
+        assert!(ServeConfig::load(None, env, toml::Table::new()).is_err());
+        let env = vec![("ARANET_BLOCKING_THREADS".to_string(), "-1".to_string())];
+        let err = ServeConfig::load(None, env, toml::Table::new()).unwrap_err();
+        assert!(err.to_string().contains("blocking_threads"), "{err}");
+    }
+
+    #[test]
+    fn blocking_pool_is_one_thread_per_core_unless_set() {
+        let c = ServeConfig::load(None, vec![], toml::Table::new()).unwrap();
+        let cores = std::thread::available_parallelism().map_or(1, usize::from);
+        assert_eq!(c.blocking_pool_size(), cores);
+        let env = vec![("ARANET_BLOCKING_THREADS".to_string(), "3".to_string())];
+        let c = ServeConfig::load(None, env, toml::Table::new()).unwrap();
+        assert_eq!(c.blocking_pool_size(), 3);
+    }
+}

@@ -1,0 +1,496 @@
+//! The gRPC transport (tonic): `aranet.v1.CompletionService` (unary `Complete`, `ListModels`,
+//! and the bidirectional `CompleteStream` of scanner gateways), the Open Inference Protocol's
+//! `inference.GRPCInferenceService` (in [`super::oip`]), the standard `grpc.health.v1` service
+//! and server reflection. Handlers translate messages to the core's types; errors map to
+//! status codes in one place ([`From<ServeError> for Status`]).
+
+use std::collections::HashMap;
+use std::pin::Pin;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use tokio::sync::mpsc;
+use tokio::task::JoinSet;
+use tokio_stream::Stream;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::metadata::{MetadataMap, MetadataValue};
+use tonic::{Request, Response, Status, Streaming};
+
+use super::auth::ApiKeys;
+use super::error::ServeError;
+use super::repository::ModelInfo;
+use super::service::{Call, Service};
+use super::telemetry::Protocol;
+use aranet_core::pipeline::Sampling;
+use aranet_core::{Completion, CompletionRequest, RequestOptions};
+use aranet_geometry::cloud::Point;
+
+/// Code generated from `proto/` by `build.rs`.
+pub mod proto {
+    /// `aranet.v1`: the completion service.
+    #[allow(missing_docs, clippy::all, clippy::pedantic)]
+    pub mod aranet {
+        tonic::include_proto!("aranet.v1");
+    }
+    /// `inference`: the Open Inference Protocol v2.
+    #[allow(missing_docs, clippy::all, clippy::pedantic)]
+    pub mod inference {
+        tonic::include_proto!("inference");
+    }
+    /// Descriptor set of every proto above, for server reflection.
+    pub const FILE_DESCRIPTOR_SET: &[u8] =
+        include_bytes!(concat!(env!("OUT_DIR"), "/aranet_descriptor.bin"));
+}
+
+use proto::aranet::completion_service_server::CompletionService;
+pub use proto::aranet::completion_service_server::CompletionServiceServer;
+use proto::aranet::{
+    CompleteRequest, CompleteResponse, ListModelsRequest, ListModelsResponse, ScanChunk, ScanError,
+    StreamResult, stream_result,
+};
+
+/// Metadata key carrying the request id, in and out.
+const REQUEST_ID: &str = "x-request-id";
+
+/// Scans one `CompleteStream` may hold open (partially received or running) at once.
+pub const MAX_SCANS_PER_STREAM: usize = 64;
+
+impl From<ServeError> for Status {
+    fn from(e: ServeError) -> Self {
+        let mut status = Status::new(e.class().row().grpc, e.to_string());
+        if let ServeError::Overloaded { retry_after, .. } = &e {
+            status.metadata_mut().insert(
+                "retry-after",
+                MetadataValue::from(retry_after.as_secs().max(1)),
+            );
+        }
+        status
+    }
+}
+
+/// The API key check of every aranet and OIP call (health and reflection stay open).
+pub fn authorize(keys: &ApiKeys, request: Request<()>) -> Result<Request<()>, Status> {
+    let presented = request
+        .metadata()
+        .get("authorization")
+        .and_then(|v| v.to_str().ok());
+    if keys.admits(presented) {
+        Ok(request)
+    } else {
+        Err(ServeError::Unauthenticated.into())
+    }
+}
+
+/// Parses a `grpc-timeout` value (`<digits><unit>`, unit one of H M S m u n).
+pub fn parse_grpc_timeout(value: &str) -> Option<Duration> {
+    let (digits, unit) = value.split_at(value.len().checked_sub(1)?);
+    if digits.is_empty() || digits.len() > 8 {
+        return None;
+    }
+    let n: u64 = digits.parse().ok()?;
+    Some(match unit {
+        "H" => Duration::from_secs(n * 3600),
+        "M" => Duration::from_secs(n * 60),
+        "S" => Duration::from_secs(n),
+        "m" => Duration::from_millis(n),
+        "u" => Duration::from_micros(n),
+        "n" => Duration::from_nanos(n),
+        _ => return None,
+    })
+}
+
+/// Who is calling: the request id from metadata (or a new one) and the call's deadline.
+pub fn call_of(metadata: &MetadataMap, model: &str) -> Call {
+    let request_id = metadata
+        .get(REQUEST_ID)
+        .and_then(|v| v.to_str().ok())
+        .filter(|v| !v.is_empty() && v.len() <= 128)
+        .map_or_else(super::new_request_id, str::to_string);
+    Call {
+        model: (!model.is_empty()).then(|| model.to_string()),
+        protocol: Protocol::Grpc,
+        request_id,
+        timeout: metadata
+            .get("grpc-timeout")
+            .and_then(|v| v.to_str().ok())
+            .and_then(parse_grpc_timeout),
+        started: Instant::now(),
+    }
+}
+
+/// Decodes packed f32le triplets.
+pub fn decode_points(bytes: &[u8], what: &str) -> Result<Vec<Point>, ServeError> {
+    if !bytes.len().is_multiple_of(12) {
+        return Err(ServeError::InvalidArgument(format!(
+            "{what}: {} bytes is not a whole number of f32le x, y, z triplets",
+            bytes.len()
+        )));
+    }
+    Ok(bytes
+        .chunks_exact(12)
+        .map(|c| {
+            let f = |i: usize| f32::from_le_bytes([c[i], c[i + 1], c[i + 2], c[i + 3]]);
+            [f(0), f(4), f(8)]
+        })
+        .collect())
+}
+
+/// Encodes points as packed f32le triplets.
+pub fn encode_points(points: &[Point]) -> Vec<u8> {
+    points
+        .iter()
+        .flat_map(|p| p.iter().flat_map(|c| c.to_le_bytes()))
+        .collect()
+}
+
+/// Request options from their message.
+fn options_of(options: Option<proto::aranet::Options>) -> Result<RequestOptions, ServeError> {
+    let Some(o) = options else {
+        return Ok(RequestOptions::default());
+    };
+    let sampling = match o.sampling.as_str() {
+        "" => None,
+        "fps" => Some(Sampling::Fps),
+        "random" => Some(Sampling::Random),
+        other => {
+            return Err(ServeError::InvalidArgument(format!(
+                "unknown sampling `{other}` (fps or random)"
+            )));
+        }
+    };
+    Ok(RequestOptions {
+        timeout_ms: o.timeout_ms,
+        sampling,
+        seed: o.seed,
+    })
+}
+
+/// The body parser of a gRPC completion: points, reference and options from their fields.
+fn parse_scan(
+    points: &[u8],
+    reference: &[u8],
+    options: Option<proto::aranet::Options>,
+) -> Result<CompletionRequest, ServeError> {
+    Ok(CompletionRequest {
+        points: decode_points(points, "points")?,
+        reference: if reference.is_empty() {
+            None
+        } else {
+            Some(decode_points(reference, "reference")?)
+        },
+        options: options_of(options)?,
+    })
+}
+
+/// The answer message of a completion.
+fn response_of(c: Completion) -> CompleteResponse {
+    use proto::aranet::{Expected, Quality, ReferenceMetrics, Sampling, Timing};
+    let q = c.quality;
+    CompleteResponse {
+        model: c.model,
+        version: c.version,
+        request_id: c.request_id,
+        points: encode_points(&c.points),
+        source: c.source,
+        predicted: encode_points(&c.predicted),
+        sampling: Some(Sampling {
+            input_points: c.sampling.input_points as u64,
+            model_points: c.sampling.model_points as u64,
+            method: c.sampling.method.name().to_string(),
+        }),
+        timing_ms: Some(Timing {
+            queue: c.timing_ms.queue,
+            preprocess: c.timing_ms.preprocess,
+            inference: c.timing_ms.inference,
+            postprocess: c.timing_ms.postprocess,
+            total: c.timing_ms.total,
+        }),
+        batch_size: c.batch_size as u32,
+        quality: Some(Quality {
+            basis: q.basis.name().to_string(),
+            reference: q.reference.map(|r| ReferenceMetrics {
+                gt_to_pre: r.gt_to_pre,
+                pre_to_gt: r.pre_to_gt,
+                chamfer_l2: r.chamfer_l2,
+                chamfer_l1: r.chamfer_l1,
+                f_score: r.f_score,
+                hausdorff: r.hausdorff,
+            }),
+            seam_gap: q.signals.seam_gap,
+            density_cv: q.signals.density_cv,
+            missing_ratio_estimate: q.signals.missing_ratio_estimate,
+            coarse_fine_consistency: q.signals.coarse_fine_consistency,
+            plausibility: q.plausibility.map(f64::from),
+            expected_gt_to_pre: q.expected_gt_to_pre.map(|e| Expected {
+                value: e.value,
+                low: e.low,
+                high: e.high,
+            }),
+        }),
+    }
+}
+
+/// The serde name of a unit enum value (`resample`, `missing_region`, …).
+pub fn serde_name<T: serde::Serialize>(value: &T) -> String {
+    serde_json::to_value(value)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_string))
+        .unwrap_or_default()
+}
+
+/// A model's description as a message.
+fn model_info_of(info: ModelInfo) -> proto::aranet::ModelInfo {
+    proto::aranet::ModelInfo {
+        input_mode: serde_name(&info.input_mode),
+        output_mode: serde_name(&info.output_mode),
+        input_points: info.input_points.iter().map(|&n| n as u64).collect(),
+        output_points: info.output_points as u64,
+        calibrated: info.calibrated,
+        discriminator: info.discriminator,
+        default: info.default,
+        name: info.name,
+        arch: info.arch.name().to_string(),
+        version: info.version,
+    }
+}
+
+/// `aranet.v1.CompletionService` over the core.
+#[derive(Clone)]
+pub struct Completions {
+    service: Arc<Service>,
+}
+
+impl Completions {
+    /// The service over `service`.
+    pub fn new(service: Arc<Service>) -> Self {
+        Self { service }
+    }
+}
+
+/// A scan being received on a stream.
+#[derive(Default)]
+struct Assembly {
+    model: String,
+    options: Option<proto::aranet::Options>,
+    points: Vec<u8>,
+    reference: Vec<u8>,
+}
+
+/// The error result of one scan on a stream.
+fn scan_error(scan_id: String, e: ServeError) -> StreamResult {
+    let error_code = e.code().to_string();
+    let status = Status::from(e);
+    StreamResult {
+        scan_id,
+        outcome: Some(stream_result::Outcome::Error(ScanError {
+            code: status.code() as i32,
+            error_code,
+            message: status.message().to_string(),
+        })),
+    }
+}
+
+/// Reads one `CompleteStream`: assembles chunks per `scan_id`, runs each finished scan as its
+/// own task, and sends results as they complete. Stops (aborting running scans) when the
+/// client goes away.
+async fn pump_stream(
+    service: Arc<Service>,
+    metadata: MetadataMap,
+    mut inbound: Streaming<ScanChunk>,
+    tx: mpsc::Sender<Result<StreamResult, Status>>,
+) {
+    let mut open: HashMap<String, Assembly> = HashMap::new();
+    let mut running: JoinSet<()> = JoinSet::new();
+    let max_bytes = service.limits().max_body_bytes;
+    loop {
+        let chunk = tokio::select! {
+            chunk = inbound.message() => chunk,
+            () = tx.closed() => return,
+            Some(_) = running.join_next(), if !running.is_empty() => continue,
+        };
+        let chunk = match chunk {
+            Ok(Some(c)) => c,
+            Ok(None) => break,
+            Err(status) => {
+                tracing::info!(%status, "stream ended by the client");
+                return;
+            }
+        };
+        if !open.contains_key(&chunk.scan_id) && open.len() + running.len() >= MAX_SCANS_PER_STREAM
+        {
+            let e = ServeError::Overloaded {
+                what: "this stream's scans in flight",
+                retry_after: Duration::from_secs(1),
+            };
+            let _ = tx.send(Ok(scan_error(chunk.scan_id, e))).await;
+            continue;
+        }
+        let scan = open.entry(chunk.scan_id.clone()).or_default();
+        if scan.model.is_empty() {
+            scan.model = chunk.model;
+        }
+        if chunk.options.is_some() {
+            scan.options = chunk.options;
+        }
+        scan.points.extend_from_slice(&chunk.points);
+        scan.reference.extend_from_slice(&chunk.reference);
+        if scan.points.len() + scan.reference.len() > max_bytes {
+            open.remove(&chunk.scan_id);
+            let e = ServeError::TooLarge(format!(
+                "scan `{}` is over the {max_bytes}-byte limit",
+                chunk.scan_id
+            ));
+            let _ = tx.send(Ok(scan_error(chunk.scan_id, e))).await;
+            continue;
+        }
+        if !chunk.last {
+            continue;
+        }
+        let Some(scan) = open.remove(&chunk.scan_id) else {
+            continue;
+        };
+        let (service, tx, scan_id) = (Arc::clone(&service), tx.clone(), chunk.scan_id);
+        let call = call_of(&metadata, &scan.model);
+        running.spawn(async move {
+            let result = service
+                .complete(call, move |_| {
+                    parse_scan(&scan.points, &scan.reference, scan.options)
+                })
+                .await;
+            let message = match result {
+                Ok(c) => StreamResult {
+                    scan_id,
+                    outcome: Some(stream_result::Outcome::Completion(response_of(c))),
+                },
+                Err(e) => scan_error(scan_id, e),
+            };
+            let _ = tx.send(Ok(message)).await;
+        });
+    }
+    for (scan_id, _) in open {
+        let e = ServeError::InvalidArgument(format!(
+            "scan `{scan_id}` ended with the stream before a chunk with `last`"
+        ));
+        let _ = tx.send(Ok(scan_error(scan_id, e))).await;
+    }
+    loop {
+        tokio::select! {
+            done = running.join_next() => if done.is_none() { break },
+            () = tx.closed() => return,
+        }
+    }
+}
+
+/// Echoes the request id on a response.
+fn with_request_id<T>(mut response: Response<T>, id: &str) -> Response<T> {
+    if let Ok(v) = MetadataValue::try_from(id) {
+        response.metadata_mut().insert(REQUEST_ID, v);
+    }
+    response
+}
+
+#[tonic::async_trait]
+impl CompletionService for Completions {
+    async fn complete(
+        &self,
+        request: Request<CompleteRequest>,
+    ) -> Result<Response<CompleteResponse>, Status> {
+        let (metadata, _, message) = request.into_parts();
+        let call = call_of(&metadata, &message.model);
+        let id = call.request_id.clone();
+        let completion = self
+            .service
+            .complete(call, move |_| {
+                parse_scan(&message.points, &message.reference, message.options)
+            })
+            .await?;
+        Ok(with_request_id(Response::new(response_of(completion)), &id))
+    }
+
+    type CompleteStreamStream =
+        Pin<Box<dyn Stream<Item = Result<StreamResult, Status>> + Send + 'static>>;
+
+    async fn complete_stream(
+        &self,
+        request: Request<Streaming<ScanChunk>>,
+    ) -> Result<Response<Self::CompleteStreamStream>, Status> {
+        let (metadata, _, inbound) = request.into_parts();
+        let (tx, rx) = mpsc::channel(MAX_SCANS_PER_STREAM);
+        tokio::spawn(pump_stream(
+            Arc::clone(&self.service),
+            metadata,
+            inbound,
+            tx,
+        ));
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+
+    async fn list_models(
+        &self,
+        _request: Request<ListModelsRequest>,
+    ) -> Result<Response<ListModelsResponse>, Status> {
+        let models = self
+            .service
+            .repository()
+            .list()
+            .into_iter()
+            .map(model_info_of)
+            .collect();
+        Ok(Response::new(ListModelsResponse { models }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tonic::Code;
+
+    #[test]
+    fn grpc_timeout_units_parse_and_junk_is_refused() {
+        assert_eq!(parse_grpc_timeout("250m"), Some(Duration::from_millis(250)));
+        assert_eq!(parse_grpc_timeout("2S"), Some(Duration::from_secs(2)));
+        assert_eq!(parse_grpc_timeout("1H"), Some(Duration::from_secs(3600)));
+        assert_eq!(parse_grpc_timeout("10u"), Some(Duration::from_micros(10)));
+        assert_eq!(parse_grpc_timeout("m"), None);
+        assert_eq!(parse_grpc_timeout(""), None);
+        assert_eq!(parse_grpc_timeout("123456789S"), None);
+        assert_eq!(parse_grpc_timeout("5x"), None);
+    }
+
+    #[test]
+    fn points_round_trip_and_ragged_bytes_are_refused() {
+        let points = vec![[1.0, -2.5, 3.25], [0.0, f32::MIN_POSITIVE, 7.0]];
+        let bytes = encode_points(&points);
+        assert_eq!(bytes.len(), 24);
+        assert_eq!(decode_points(&bytes, "points").unwrap(), points);
+        let err = decode_points(&bytes[..23], "points").unwrap_err();
+        assert!(matches!(err, ServeError::InvalidArgument(_)), "{err}");
+    }
+
+    #[test]
+    fn every_error_class_maps_to_its_table_code() {
+        let cases = [
+            (
+                ServeError::InvalidArgument("x".into()),
+                Code::InvalidArgument,
+            ),
+            (ServeError::TooLarge("x".into()), Code::ResourceExhausted),
+            (ServeError::UnknownModel("m".into()), Code::NotFound),
+            (
+                ServeError::Overloaded {
+                    what: "q",
+                    retry_after: Duration::from_secs(1),
+                },
+                Code::ResourceExhausted,
+            ),
+            (ServeError::DeadlineExceeded(5), Code::DeadlineExceeded),
+            (ServeError::Unavailable("x".into()), Code::Unavailable),
+            (ServeError::Unauthenticated, Code::Unauthenticated),
+            (ServeError::Internal("x".into()), Code::Internal),
+        ];
+        for (e, code) in cases {
+            let status = Status::from(e);
+            assert_eq!(status.code(), code);
+        }
+    }
+}

@@ -1,0 +1,276 @@
+//! aranet-serve, the inference service: a model repository with one dynamic batcher per model,
+//! a transport-independent core ([`service::Service`]) and the transports over it (REST, gRPC and
+//! the Open Inference Protocol v2), with telemetry, API keys and graceful shutdown. Models come
+//! in through aranet-core's [`ModelLoader`]; this crate never sees Burn (docs/architecture.md).
+//!
+//! [`run`] is `aranet serve`: it loads the repository, binds the listeners, prints one JSON
+//! line naming the bound addresses on stdout (tests bind port 0 and read it), and serves until
+//! SIGTERM/SIGINT, then drains.
+
+pub mod auth;
+pub mod batcher;
+pub mod config;
+pub mod error;
+pub mod grpc;
+pub mod oip;
+pub mod openapi;
+pub mod repository;
+pub mod rest;
+pub mod service;
+pub mod shutdown;
+pub mod telemetry;
+
+use std::future::IntoFuture;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use thiserror::Error;
+use tokio::net::TcpListener;
+use tokio::sync::watch;
+
+use aranet_core::{Limits, ModelLoader};
+use auth::ApiKeys;
+use batcher::BatchPolicy;
+use config::ServeConfig;
+use repository::ModelRepository;
+use rest::AppState;
+use service::Service;
+use telemetry::Metrics;
+
+/// Why the service could not start.
+#[derive(Debug, Error)]
+pub enum StartError {
+    /// The metrics registry refused a metric (a bug).
+    #[error("metrics: {0}")]
+    Metrics(#[from] prometheus::Error),
+    /// The model repository folder could not be read.
+    #[error("model repository {dir}: {source}")]
+    Models {
+        /// The folder.
+        dir: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The API key file could not be read.
+    #[error("API keys: {0}")]
+    Keys(std::io::Error),
+    /// The reflection service could not read the descriptor set (a build fault).
+    #[error("gRPC reflection: {0}")]
+    Reflection(#[from] tonic_reflection::server::Error),
+    /// A listener could not be bound.
+    #[error("cannot listen on {addr}: {source}")]
+    Bind {
+        /// The address.
+        addr: SocketAddr,
+        /// The OS error.
+        source: std::io::Error,
+    },
+}
+
+/// A random 128-bit request id in hex, for requests that bring none.
+pub fn new_request_id() -> String {
+    format!("{:032x}", rand::random::<u128>())
+}
+
+/// Awaits a server and logs how it ended.
+async fn log_exit<E: std::fmt::Display>(
+    name: &'static str,
+    server: impl Future<Output = Result<(), E>>,
+) {
+    if let Err(e) = server.await {
+        tracing::error!(server = name, error = %e, "server failed");
+    }
+}
+
+/// The gRPC services: aranet's and OIP's behind the API key check (with the body limit, plus
+/// room for the message envelope), health and reflection open. Served by axum (HTTP/2) rather
+/// than tonic's transport server, so that our handlers, not tonic's timeout layer, answer an
+/// expired `grpc-timeout` with DEADLINE_EXCEEDED (D-serve-9). Returns the health reporter, which
+/// drain flips to NOT_SERVING.
+async fn grpc_router(
+    service: &Arc<Service>,
+    state: &AppState,
+    max_body_bytes: usize,
+) -> Result<(tonic_health::server::HealthReporter, axum::Router), StartError> {
+    use tonic::service::interceptor::InterceptedService;
+    let (health, health_service) = tonic_health::server::health_reporter();
+    health
+        .set_serving::<grpc::CompletionServiceServer<grpc::Completions>>()
+        .await;
+    health
+        .set_serving::<oip::GrpcInferenceServiceServer<oip::Inference>>()
+        .await;
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(grpc::proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()?;
+    let max_message = max_body_bytes.saturating_add(64 * 1024);
+    let keys = Arc::clone(&state.keys);
+    let auth = move |request| grpc::authorize(&keys, request);
+    let completions =
+        grpc::CompletionServiceServer::new(grpc::Completions::new(Arc::clone(service)))
+            .max_decoding_message_size(max_message);
+    let inference = oip::GrpcInferenceServiceServer::new(oip::Inference::new(Arc::clone(service)))
+        .max_decoding_message_size(max_message);
+    let routes = tonic::service::Routes::new(health_service)
+        .add_service(reflection)
+        .add_service(InterceptedService::new(completions, auth.clone()))
+        .add_service(InterceptedService::new(inference, auth));
+    Ok((health, routes.prepare().into_axum_router()))
+}
+
+/// Binds `addr`.
+async fn bind(addr: SocketAddr) -> Result<TcpListener, StartError> {
+    TcpListener::bind(addr)
+        .await
+        .map_err(|source| StartError::Bind { addr, source })
+}
+
+/// Runs the service with `config` until SIGTERM/SIGINT; `keys_env` is the value of
+/// [`auth::KEYS_ENV`]; `loader` opens the model directories. Returns once queued work has
+/// finished (or the grace period ran out).
+pub async fn run(
+    config: ServeConfig,
+    keys_env: Option<String>,
+    loader: Arc<dyn ModelLoader>,
+) -> Result<(), StartError> {
+    let metrics = Metrics::new()?;
+    let keys = ApiKeys::load(keys_env.as_deref(), config.api_keys_file.as_deref())
+        .map_err(StartError::Keys)?;
+    let policy = BatchPolicy {
+        max_queue: config.max_queue,
+        max_batch: config.max_batch,
+        max_queue_delay: Duration::from_millis(config.max_queue_delay_ms),
+        workers: config.workers,
+    };
+    let models = config.models.clone();
+    let default = config.default_model.clone();
+    let repo_metrics = metrics.clone();
+    let backend = config.backend;
+    let repo = tokio::task::spawn_blocking(move || {
+        ModelRepository::load(
+            loader.as_ref(),
+            &models,
+            default.as_deref(),
+            policy,
+            &repo_metrics,
+            backend,
+        )
+    })
+    .await
+    .map_err(|e| StartError::Models {
+        dir: config.models.display().to_string(),
+        source: std::io::Error::other(e.to_string()),
+    })?
+    .map_err(|source| StartError::Models {
+        dir: config.models.display().to_string(),
+        source,
+    })?;
+    let limits = Limits {
+        max_body_bytes: config.max_body_bytes,
+        max_points: config.max_points,
+    };
+    let timeout =
+        (config.default_timeout_ms > 0).then(|| Duration::from_millis(config.default_timeout_ms));
+    let service = Arc::new(Service::new(
+        repo,
+        metrics,
+        limits,
+        config.max_concurrency,
+        timeout,
+    ));
+    let state = AppState {
+        service: Arc::clone(&service),
+        keys: Arc::new(keys),
+    };
+
+    let http = bind(config.http).await?;
+    let http_addr = http.local_addr().map_err(|source| StartError::Bind {
+        addr: config.http,
+        source,
+    })?;
+    let grpc_listener = bind(config.grpc).await?;
+    let grpc_addr = grpc_listener
+        .local_addr()
+        .map_err(|source| StartError::Bind {
+            addr: config.grpc,
+            source,
+        })?;
+    let metrics_listener = match config.metrics {
+        Some(addr) => Some(bind(addr).await?),
+        None => None,
+    };
+    let metrics_addr = match &metrics_listener {
+        Some(l) => l.local_addr().ok(),
+        None => Some(http_addr),
+    };
+    println!(
+        "{}",
+        serde_json::json!({"event": "listening", "http": http_addr.to_string(),
+                           "grpc": grpc_addr.to_string(),
+                           "metrics": metrics_addr.map(|a| a.to_string())})
+    );
+    tracing::info!(%http_addr, %grpc_addr, models = service.repository().list().len(),
+        failed = service.repository().failures().len(), "serving");
+
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let stopped = |mut rx: watch::Receiver<bool>| async move {
+        let _ = rx.wait_for(|s| *s).await;
+    };
+    let app = rest::router(state.clone(), config.metrics.is_none());
+    let mut servers = tokio::task::JoinSet::new();
+    servers.spawn(log_exit(
+        "http",
+        axum::serve(http, app)
+            .with_graceful_shutdown(stopped(stop_rx.clone()))
+            .into_future(),
+    ));
+    if let Some(listener) = metrics_listener {
+        servers.spawn(log_exit(
+            "metrics",
+            axum::serve(listener, rest::metrics_router(state.clone()))
+                .with_graceful_shutdown(stopped(stop_rx.clone()))
+                .into_future(),
+        ));
+    }
+    let (health, grpc_server) = grpc_router(&service, &state, config.max_body_bytes).await?;
+    servers.spawn(log_exit(
+        "grpc",
+        axum::serve(grpc_listener, grpc_server)
+            .with_graceful_shutdown(stopped(stop_rx.clone()))
+            .into_future(),
+    ));
+
+    shutdown::signal().await;
+    health
+        .set_service_status("", tonic_health::ServingStatus::NotServing)
+        .await;
+    health
+        .set_not_serving::<grpc::CompletionServiceServer<grpc::Completions>>()
+        .await;
+    health
+        .set_not_serving::<oip::GrpcInferenceServiceServer<oip::Inference>>()
+        .await;
+    let grace = Duration::from_secs_f64(config.shutdown_grace_s);
+    tracing::info!(grace_s = config.shutdown_grace_s, "draining");
+    service.drain();
+    let until = Instant::now() + grace;
+    while service.metrics().inflight.get() > 0 && Instant::now() < until {
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let _ = stop_tx.send(true);
+    let remaining = until.saturating_duration_since(Instant::now());
+    if tokio::time::timeout(remaining, async {
+        while servers.join_next().await.is_some() {}
+    })
+    .await
+    .is_err()
+    {
+        tracing::warn!("grace period over with connections still open");
+    }
+    let svc = Arc::clone(&service);
+    let _ = tokio::task::spawn_blocking(move || svc.repository().shutdown()).await;
+    tracing::info!("stopped");
+    Ok(())
+}

@@ -1,0 +1,980 @@
+//! The Open Inference Protocol v2 (KServe / Triton) over the core, REST and gRPC, so stock
+//! clients (`tritonclient[http,grpc]`) complete clouds unchanged.
+//!
+//! A model reads one tensor `points` (FP32, shape `[N, 3]` or `[1, N, 3]`, caller units) and
+//! optionally `reference` (same form); request parameters `timeout_ms`, `sampling`, `seed` are
+//! the completion options. It answers `completed` (FP32 `[K, 3]`, observed ∪ predicted),
+//! `source` (UINT8 `[K]`: 0 observed, 1 predicted), `predicted` (FP32 `[P, 3]`) and `report`
+//! (BYTES `[1]`: the JSON of the quality block, timings, batch size and sampling). REST takes
+//! JSON tensors and the binary tensor extension (`Inference-Header-Content-Length`).
+
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::Instant;
+
+use axum::body::{Body, Bytes};
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{Path, State};
+use axum::http::{HeaderMap, HeaderName, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Extension, Json, Router};
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+use tonic::{Request as GrpcRequest, Response as GrpcResponse, Status};
+
+use super::error::ServeError;
+use super::grpc::call_of;
+use super::grpc::proto::inference as pb;
+use super::repository::ModelEntry;
+use super::rest::{AppState, RequestId};
+use super::service::{Call, Service};
+use super::telemetry::Protocol;
+use aranet_core::pipeline::Sampling;
+use aranet_core::{Completion, CompletionRequest, RequestOptions};
+use aranet_geometry::cloud::Point;
+
+pub use pb::grpc_inference_service_server::GrpcInferenceServiceServer;
+
+/// Header giving the length of the JSON part of a binary-extension body.
+pub const HEADER_LENGTH: HeaderName = HeaderName::from_static("inference-header-content-length");
+
+/// The `platform` every model reports.
+const PLATFORM: &str = "aranet_burn";
+
+/// Element data of a tensor.
+#[derive(Debug, Clone, PartialEq)]
+enum Data {
+    F32(Vec<f32>),
+    U8(Vec<u8>),
+    Bytes(Vec<Vec<u8>>),
+}
+
+impl Data {
+    fn datatype(&self) -> &'static str {
+        match self {
+            Data::F32(_) => "FP32",
+            Data::U8(_) => "UINT8",
+            Data::Bytes(_) => "BYTES",
+        }
+    }
+
+    /// The raw little-endian form (BYTES elements are length-prefixed, as the protocol says).
+    fn to_raw(&self) -> Vec<u8> {
+        match self {
+            Data::F32(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            Data::U8(v) => v.clone(),
+            Data::Bytes(items) => items
+                .iter()
+                .flat_map(|b| (b.len() as u32).to_le_bytes().into_iter().chain(b.clone()))
+                .collect(),
+        }
+    }
+
+    /// The JSON `data` form.
+    fn to_json(&self) -> Value {
+        match self {
+            Data::F32(v) => json!(v),
+            Data::U8(v) => json!(v),
+            Data::Bytes(items) => json!(
+                items
+                    .iter()
+                    .map(|b| String::from_utf8_lossy(b).into_owned())
+                    .collect::<Vec<_>>()
+            ),
+        }
+    }
+}
+
+/// A named output tensor.
+struct Output {
+    name: &'static str,
+    shape: Vec<i64>,
+    data: Data,
+}
+
+/// A decoded input tensor.
+struct InputTensor {
+    name: String,
+    datatype: String,
+    shape: Vec<i64>,
+    values: Vec<f32>,
+}
+
+/// Name, datatype and shape of a tensor in model metadata.
+type TensorSpec = (&'static str, &'static str, Vec<i64>);
+
+/// The input tensors a model reads: (name, required).
+const INPUTS: [(&str, bool); 2] = [("points", true), ("reference", false)];
+/// The output tensors a model answers, with their datatype.
+const OUTPUTS: [(&str, &str); 4] = [
+    ("completed", "FP32"),
+    ("source", "UINT8"),
+    ("predicted", "FP32"),
+    ("report", "BYTES"),
+];
+
+fn invalid(message: impl Into<String>) -> ServeError {
+    ServeError::InvalidArgument(message.into())
+}
+
+/// Points from an FP32 tensor of shape `[N, 3]` or `[1, N, 3]`.
+fn points_of(
+    name: &str,
+    datatype: &str,
+    shape: &[i64],
+    data: Vec<f32>,
+) -> Result<Vec<Point>, ServeError> {
+    if datatype != "FP32" {
+        return Err(invalid(format!(
+            "input `{name}` must be FP32, not {datatype}"
+        )));
+    }
+    let n = match shape {
+        [n, 3] | [1, n, 3] if *n >= 0 => *n as usize,
+        [b, _, 3] if *b > 1 => {
+            return Err(invalid(format!(
+                "input `{name}`: send one scan per request (batch {b}); the server batches requests itself"
+            )));
+        }
+        _ => {
+            return Err(invalid(format!(
+                "input `{name}` must have shape [N, 3] or [1, N, 3], not {shape:?}"
+            )));
+        }
+    };
+    if n.checked_mul(3) != Some(data.len()) {
+        return Err(invalid(format!(
+            "input `{name}`: shape {shape:?} needs {} values, got {}",
+            n.saturating_mul(3),
+            data.len()
+        )));
+    }
+    Ok(data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+}
+
+/// f32 values from raw little-endian bytes.
+fn f32_of_raw(name: &str, raw: &[u8]) -> Result<Vec<f32>, ServeError> {
+    if !raw.len().is_multiple_of(4) {
+        return Err(invalid(format!(
+            "input `{name}`: {} raw bytes is not a whole number of FP32",
+            raw.len()
+        )));
+    }
+    Ok(raw
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect())
+}
+
+/// Completion options from the request parameters.
+fn options_of(params: &HashMap<String, Param>) -> Result<RequestOptions, ServeError> {
+    let mut options = RequestOptions::default();
+    for (key, value) in params {
+        match (key.as_str(), value) {
+            ("timeout_ms", Param::Int(v)) if *v >= 0 => options.timeout_ms = Some(*v as u64),
+            ("seed", Param::Int(v)) if *v >= 0 => options.seed = Some(*v as u64),
+            ("sampling", Param::Str(s)) => {
+                options.sampling = Some(match s.as_str() {
+                    "fps" => Sampling::Fps,
+                    "random" => Sampling::Random,
+                    other => {
+                        return Err(invalid(format!(
+                            "unknown sampling `{other}` (fps or random)"
+                        )));
+                    }
+                })
+            }
+            ("timeout_ms" | "seed" | "sampling", _) => {
+                return Err(invalid(format!("parameter `{key}` has the wrong type")));
+            }
+            // Client bookkeeping parameters (binary_data_output, priority, …) are not ours.
+            _ => {}
+        }
+    }
+    Ok(options)
+}
+
+/// A request parameter value.
+#[derive(Debug, Clone, PartialEq)]
+enum Param {
+    Bool(bool),
+    Int(i64),
+    Str(String),
+    Float(f64),
+}
+
+impl Param {
+    fn from_json(v: &Value) -> Option<Self> {
+        match v {
+            Value::Bool(b) => Some(Param::Bool(*b)),
+            Value::Number(n) => n
+                .as_i64()
+                .map(Param::Int)
+                .or_else(|| n.as_f64().map(Param::Float)),
+            Value::String(s) => Some(Param::Str(s.clone())),
+            _ => None,
+        }
+    }
+
+    fn from_pb(p: &pb::InferParameter) -> Option<Self> {
+        use pb::infer_parameter::ParameterChoice as C;
+        Some(match p.parameter_choice.as_ref()? {
+            C::BoolParam(b) => Param::Bool(*b),
+            C::Int64Param(i) => Param::Int(*i),
+            C::StringParam(s) => Param::Str(s.clone()),
+            C::DoubleParam(d) => Param::Float(*d),
+            C::Uint64Param(u) => Param::Int(i64::try_from(*u).ok()?),
+        })
+    }
+}
+
+/// A completion request from decoded input tensors: (name, datatype, shape, values).
+fn request_of(
+    inputs: Vec<InputTensor>,
+    params: &HashMap<String, Param>,
+) -> Result<CompletionRequest, ServeError> {
+    let mut request = CompletionRequest {
+        options: options_of(params)?,
+        ..Default::default()
+    };
+    let mut seen_points = false;
+    for InputTensor {
+        name,
+        datatype,
+        shape,
+        values,
+    } in inputs
+    {
+        let points = points_of(&name, &datatype, &shape, values)?;
+        match name.as_str() {
+            "points" if !seen_points => {
+                request.points = points;
+                seen_points = true;
+            }
+            "reference" if request.reference.is_none() => request.reference = Some(points),
+            "points" | "reference" => return Err(invalid(format!("input `{name}` given twice"))),
+            other => {
+                return Err(invalid(format!(
+                    "unknown input `{other}` (points, reference)"
+                )));
+            }
+        }
+    }
+    if !seen_points {
+        return Err(invalid("input `points` is required"));
+    }
+    Ok(request)
+}
+
+/// The output tensors of a completion, in `OUTPUTS` order, limited to `requested` when given.
+fn outputs_of(c: Completion, requested: &[String]) -> Result<Vec<Output>, ServeError> {
+    for name in requested {
+        if !OUTPUTS.iter().any(|(n, _)| n == name) {
+            return Err(invalid(format!(
+                "unknown output `{name}` (completed, source, predicted, report)"
+            )));
+        }
+    }
+    let flat = |p: &[Point]| Data::F32(p.iter().flatten().copied().collect());
+    let report = json!({
+        "model": c.model, "version": c.version, "request_id": c.request_id,
+        "sampling": c.sampling, "timing_ms": c.timing_ms, "batch_size": c.batch_size,
+        "quality": c.quality,
+    });
+    let all = [
+        Output {
+            name: "completed",
+            shape: vec![c.points.len() as i64, 3],
+            data: flat(&c.points),
+        },
+        Output {
+            name: "source",
+            shape: vec![c.source.len() as i64],
+            data: Data::U8(c.source),
+        },
+        Output {
+            name: "predicted",
+            shape: vec![c.predicted.len() as i64, 3],
+            data: flat(&c.predicted),
+        },
+        Output {
+            name: "report",
+            shape: vec![1],
+            data: Data::Bytes(vec![report.to_string().into_bytes()]),
+        },
+    ];
+    Ok(all
+        .into_iter()
+        .filter(|o| requested.is_empty() || requested.iter().any(|r| r == o.name))
+        .collect())
+}
+
+/// Tensor metadata of a model, as (name, datatype, shape).
+fn tensor_metadata() -> (Vec<TensorSpec>, Vec<TensorSpec>) {
+    let inputs = INPUTS
+        .iter()
+        .map(|(n, _)| (*n, "FP32", vec![-1, 3]))
+        .collect();
+    let outputs = OUTPUTS
+        .iter()
+        .map(|(n, t)| {
+            let shape = match *n {
+                "source" => vec![-1],
+                "report" => vec![1],
+                _ => vec![-1, 3],
+            };
+            (*n, *t, shape)
+        })
+        .collect();
+    (inputs, outputs)
+}
+
+/// The model of an OIP path, checking the version when the path names one.
+fn model_at(
+    service: &Service,
+    name: &str,
+    version: Option<&str>,
+) -> Result<Arc<ModelEntry>, ServeError> {
+    let entry = service.repository().get(Some(name))?;
+    match version {
+        Some(v) if !v.is_empty() && v != entry.info.version => {
+            Err(ServeError::UnknownModel(format!("{name} version {v}")))
+        }
+        _ => Ok(entry),
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// REST
+
+/// The OIP REST routes (behind the same API key check as `/v1`, except health).
+pub fn routes() -> Router<AppState> {
+    Router::new()
+        .route("/v2", get(server_metadata))
+        .route("/v2/models/{name}", get(model_metadata))
+        .route(
+            "/v2/models/{name}/versions/{version}",
+            get(model_metadata_versioned),
+        )
+        .route("/v2/models/{name}/ready", get(model_ready))
+        .route(
+            "/v2/models/{name}/versions/{version}/ready",
+            get(model_ready_versioned),
+        )
+        .route("/v2/models/{name}/infer", post(infer))
+        .route(
+            "/v2/models/{name}/versions/{version}/infer",
+            post(infer_versioned),
+        )
+}
+
+/// The open OIP health routes.
+pub fn health_routes() -> Router<AppState> {
+    Router::new()
+        .route(
+            "/v2/health/live",
+            get(|| async { Json(json!({"live": true})) }),
+        )
+        .route("/v2/health/ready", get(server_ready))
+}
+
+/// An error in the OIP REST form: the table's status and headers (`Retry-After`,
+/// `WWW-Authenticate`) with the body `{"error": "message"}` that OIP clients read.
+fn oip_error(e: ServeError) -> Response {
+    let text = e.to_string();
+    let mut response = e.into_response();
+    *response.body_mut() = Body::from(json!({ "error": text }).to_string());
+    response
+}
+
+async fn server_ready(State(state): State<AppState>) -> Response {
+    let ready = state.service.ready();
+    let status = if ready {
+        StatusCode::OK
+    } else {
+        StatusCode::SERVICE_UNAVAILABLE
+    };
+    (status, Json(json!({"ready": ready}))).into_response()
+}
+
+fn server_metadata_json() -> Value {
+    json!({"name": "aranet", "version": env!("CARGO_PKG_VERSION"), "extensions": ["binary_tensor_data"]})
+}
+
+async fn server_metadata() -> Json<Value> {
+    Json(server_metadata_json())
+}
+
+fn model_metadata_json(entry: &ModelEntry) -> Value {
+    let (inputs, outputs) = tensor_metadata();
+    let t = |v: Vec<TensorSpec>| -> Vec<Value> {
+        v.into_iter()
+            .map(|(n, d, s)| json!({"name": n, "datatype": d, "shape": s}))
+            .collect()
+    };
+    json!({"name": entry.info.name, "versions": [entry.info.version], "platform": PLATFORM,
+           "inputs": t(inputs), "outputs": t(outputs)})
+}
+
+async fn model_metadata(State(state): State<AppState>, Path(model): Path<String>) -> Response {
+    match model_at(&state.service, &model, None) {
+        Ok(entry) => Json(model_metadata_json(&entry)).into_response(),
+        Err(e) => oip_error(e),
+    }
+}
+
+async fn model_metadata_versioned(
+    State(state): State<AppState>,
+    Path((model, version)): Path<(String, String)>,
+) -> Response {
+    match model_at(&state.service, &model, Some(&version)) {
+        Ok(entry) => Json(model_metadata_json(&entry)).into_response(),
+        Err(e) => oip_error(e),
+    }
+}
+
+fn ready_response(state: &AppState, model: &str, version: Option<&str>) -> Response {
+    match model_at(&state.service, model, version) {
+        Ok(_) if state.service.ready() => {
+            Json(json!({"name": model, "ready": true})).into_response()
+        }
+        Ok(_) => oip_error(ServeError::Unavailable("not ready".into())),
+        Err(e) => oip_error(e),
+    }
+}
+
+async fn model_ready(State(state): State<AppState>, Path(model): Path<String>) -> Response {
+    ready_response(&state, &model, None)
+}
+
+async fn model_ready_versioned(
+    State(state): State<AppState>,
+    Path((model, version)): Path<(String, String)>,
+) -> Response {
+    ready_response(&state, &model, Some(&version))
+}
+
+/// An input tensor of a REST request.
+#[derive(Deserialize)]
+struct RestInput {
+    name: String,
+    shape: Vec<i64>,
+    datatype: String,
+    #[serde(default)]
+    parameters: HashMap<String, Value>,
+    #[serde(default)]
+    data: Option<Value>,
+}
+
+/// A requested output of a REST request.
+#[derive(Deserialize)]
+struct RestOutput {
+    name: String,
+    #[serde(default)]
+    parameters: HashMap<String, Value>,
+}
+
+/// A REST inference request (the JSON part).
+#[derive(Deserialize)]
+struct RestRequest {
+    #[serde(default)]
+    id: Option<String>,
+    #[serde(default)]
+    parameters: HashMap<String, Value>,
+    inputs: Vec<RestInput>,
+    #[serde(default)]
+    outputs: Vec<RestOutput>,
+}
+
+/// An output tensor of a REST answer.
+#[derive(Serialize)]
+struct RestOutputTensor {
+    name: &'static str,
+    datatype: &'static str,
+    shape: Vec<i64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    parameters: Option<Value>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    data: Option<Value>,
+}
+
+/// Flattens nested JSON arrays of numbers into f32 values.
+fn flatten_numbers(v: &Value, out: &mut Vec<f32>) -> Result<(), ServeError> {
+    match v {
+        Value::Array(items) => items.iter().try_for_each(|i| flatten_numbers(i, out)),
+        Value::Number(n) => {
+            out.push(
+                n.as_f64()
+                    .ok_or_else(|| invalid("tensor data must be numbers"))? as f32,
+            );
+            Ok(())
+        }
+        _ => Err(invalid("FP32 tensor data must be numbers")),
+    }
+}
+
+/// The parsed REST body: the JSON part, then the binary blobs.
+struct ParsedRest {
+    request: RestRequest,
+    inputs: Vec<InputTensor>,
+}
+
+/// Parses a REST inference body (JSON, or JSON + binary tensors).
+fn parse_rest(body: &[u8], header_length: Option<usize>) -> Result<ParsedRest, ServeError> {
+    let json_len = header_length.unwrap_or(body.len());
+    if json_len > body.len() {
+        return Err(invalid(format!(
+            "Inference-Header-Content-Length {json_len} is longer than the body ({} bytes)",
+            body.len()
+        )));
+    }
+    let (head, mut binary) = body.split_at(json_len);
+    let mut request: RestRequest = serde_json::from_slice(head)
+        .map_err(|e| invalid(format!("invalid inference request: {e}")))?;
+    let mut inputs = Vec::with_capacity(request.inputs.len());
+    for input in &mut request.inputs {
+        let values = match input.parameters.get("binary_data_size") {
+            Some(size) => {
+                let size = size
+                    .as_u64()
+                    .and_then(|s| usize::try_from(s).ok())
+                    .ok_or_else(|| invalid("binary_data_size must be a non-negative integer"))?;
+                if size > binary.len() {
+                    return Err(invalid(format!(
+                        "input `{}` declares {size} binary bytes, {} remain in the body",
+                        input.name,
+                        binary.len()
+                    )));
+                }
+                let (raw, rest) = binary.split_at(size);
+                binary = rest;
+                f32_of_raw(&input.name, raw)?
+            }
+            None => {
+                let mut values = Vec::new();
+                let data = input.data.take().ok_or_else(|| {
+                    invalid(format!(
+                        "input `{}` has neither data nor binary_data_size",
+                        input.name
+                    ))
+                })?;
+                flatten_numbers(&data, &mut values)?;
+                values
+            }
+        };
+        inputs.push(InputTensor {
+            name: input.name.clone(),
+            datatype: input.datatype.clone(),
+            shape: input.shape.clone(),
+            values,
+        });
+    }
+    if !binary.is_empty() {
+        return Err(invalid(format!(
+            "{} binary bytes follow the tensors",
+            binary.len()
+        )));
+    }
+    Ok(ParsedRest { request, inputs })
+}
+
+fn json_params(map: &HashMap<String, Value>) -> HashMap<String, Param> {
+    map.iter()
+        .filter_map(|(k, v)| Param::from_json(v).map(|p| (k.clone(), p)))
+        .collect()
+}
+
+async fn infer(
+    State(state): State<AppState>,
+    Path(model): Path<String>,
+    Extension(id): Extension<RequestId>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    infer_rest(state, model, None, id, headers, body).await
+}
+
+async fn infer_versioned(
+    State(state): State<AppState>,
+    Path((model, version)): Path<(String, String)>,
+    Extension(id): Extension<RequestId>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    infer_rest(state, model, Some(version), id, headers, body).await
+}
+
+async fn infer_rest(
+    state: AppState,
+    model: String,
+    version: Option<String>,
+    RequestId(request_id): RequestId,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    match infer_rest_inner(state, model, version, request_id, headers, body).await {
+        Ok(r) => r,
+        Err(e) => oip_error(e),
+    }
+}
+
+async fn infer_rest_inner(
+    state: AppState,
+    model: String,
+    version: Option<String>,
+    request_id: String,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<Response, ServeError> {
+    let started = Instant::now();
+    let body = body?;
+    let header_length = headers
+        .get(&HEADER_LENGTH)
+        .map(|v| {
+            v.to_str()
+                .ok()
+                .and_then(|s| s.trim().parse::<usize>().ok())
+                .ok_or_else(|| invalid("Inference-Header-Content-Length must be an integer"))
+        })
+        .transpose()?;
+    model_at(&state.service, &model, version.as_deref())?;
+    let timeout = super::rest::header_timeout(&headers)?;
+    // Parsing runs inside the core's preprocessing stage; what the answer needs of the request
+    // (id, requested outputs, binary flags) comes back through this channel.
+    let (meta_tx, meta_rx) = std::sync::mpsc::channel();
+    let call = Call {
+        model: Some(model),
+        protocol: Protocol::Rest,
+        request_id,
+        timeout,
+        started,
+    };
+    let completion = state
+        .service
+        .complete(call, move |_| {
+            let parsed = parse_rest(&body, header_length)?;
+            let params = json_params(&parsed.request.parameters);
+            let request = request_of(parsed.inputs, &params)?;
+            let _ = meta_tx.send((
+                parsed.request.id,
+                parsed.request.parameters,
+                parsed.request.outputs,
+            ));
+            Ok(request)
+        })
+        .await?;
+    let (id, params, outputs) = meta_rx
+        .try_recv()
+        .map_err(|_| ServeError::Internal("the request's metadata was lost".into()))?;
+    let binary_default = params
+        .get("binary_data_output")
+        .and_then(Value::as_bool)
+        .unwrap_or(false);
+    let requested: Vec<String> = outputs.iter().map(|o| o.name.clone()).collect();
+    let binary_of = |name: &str| {
+        outputs
+            .iter()
+            .find(|o| o.name == name)
+            .and_then(|o| o.parameters.get("binary_data").and_then(Value::as_bool))
+            .unwrap_or(binary_default)
+    };
+    let (model_name, model_version) = (completion.model.clone(), completion.version.clone());
+    let mut blobs = Vec::new();
+    let tensors: Vec<RestOutputTensor> = outputs_of(completion, &requested)?
+        .into_iter()
+        .map(|o| {
+            if binary_of(o.name) {
+                let raw = o.data.to_raw();
+                let t = RestOutputTensor {
+                    name: o.name,
+                    datatype: o.data.datatype(),
+                    shape: o.shape,
+                    parameters: Some(json!({"binary_data_size": raw.len()})),
+                    data: None,
+                };
+                blobs.push(raw);
+                t
+            } else {
+                RestOutputTensor {
+                    name: o.name,
+                    datatype: o.data.datatype(),
+                    shape: o.shape,
+                    parameters: None,
+                    data: Some(o.data.to_json()),
+                }
+            }
+        })
+        .collect();
+    let mut head =
+        json!({"model_name": model_name, "model_version": model_version, "outputs": tensors});
+    if let Some(id) = id {
+        head["id"] = json!(id);
+    }
+    let head = head.to_string().into_bytes();
+    if blobs.is_empty() {
+        return Ok(([(header::CONTENT_TYPE, "application/json")], head).into_response());
+    }
+    let head_len = head.len();
+    let mut body = head;
+    for b in blobs {
+        body.extend_from_slice(&b);
+    }
+    Ok((
+        [
+            (header::CONTENT_TYPE, "application/octet-stream".to_string()),
+            (HEADER_LENGTH, head_len.to_string()),
+        ],
+        body,
+    )
+        .into_response())
+}
+
+// ---------------------------------------------------------------------------------------------
+// gRPC
+
+/// `inference.GRPCInferenceService` over the core.
+#[derive(Clone)]
+pub struct Inference {
+    service: Arc<Service>,
+}
+
+impl Inference {
+    /// The service over `service`.
+    pub fn new(service: Arc<Service>) -> Self {
+        Self { service }
+    }
+}
+
+/// Decodes the input tensors of a gRPC request (typed contents or raw).
+fn grpc_inputs(
+    inputs: Vec<pb::model_infer_request::InferInputTensor>,
+    raw: Vec<Vec<u8>>,
+) -> Result<Vec<InputTensor>, ServeError> {
+    if !raw.is_empty() && raw.len() != inputs.len() {
+        return Err(invalid(format!(
+            "{} raw_input_contents for {} inputs",
+            raw.len(),
+            inputs.len()
+        )));
+    }
+    let mut raw = raw.into_iter();
+    inputs
+        .into_iter()
+        .map(|t| {
+            let values = match raw.next() {
+                Some(bytes) => f32_of_raw(&t.name, &bytes)?,
+                None => t.contents.map(|c| c.fp32_contents).unwrap_or_default(),
+            };
+            Ok(InputTensor {
+                name: t.name,
+                datatype: t.datatype,
+                shape: t.shape,
+                values,
+            })
+        })
+        .collect()
+}
+
+#[tonic::async_trait]
+impl pb::grpc_inference_service_server::GrpcInferenceService for Inference {
+    async fn server_live(
+        &self,
+        _: GrpcRequest<pb::ServerLiveRequest>,
+    ) -> Result<GrpcResponse<pb::ServerLiveResponse>, Status> {
+        Ok(GrpcResponse::new(pb::ServerLiveResponse { live: true }))
+    }
+
+    async fn server_ready(
+        &self,
+        _: GrpcRequest<pb::ServerReadyRequest>,
+    ) -> Result<GrpcResponse<pb::ServerReadyResponse>, Status> {
+        Ok(GrpcResponse::new(pb::ServerReadyResponse {
+            ready: self.service.ready(),
+        }))
+    }
+
+    async fn model_ready(
+        &self,
+        request: GrpcRequest<pb::ModelReadyRequest>,
+    ) -> Result<GrpcResponse<pb::ModelReadyResponse>, Status> {
+        let r = request.into_inner();
+        let ready =
+            model_at(&self.service, &r.name, Some(&r.version)).is_ok() && self.service.ready();
+        Ok(GrpcResponse::new(pb::ModelReadyResponse { ready }))
+    }
+
+    async fn server_metadata(
+        &self,
+        _: GrpcRequest<pb::ServerMetadataRequest>,
+    ) -> Result<GrpcResponse<pb::ServerMetadataResponse>, Status> {
+        Ok(GrpcResponse::new(pb::ServerMetadataResponse {
+            name: "aranet".into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            extensions: vec!["binary_tensor_data".into()],
+        }))
+    }
+
+    async fn model_metadata(
+        &self,
+        request: GrpcRequest<pb::ModelMetadataRequest>,
+    ) -> Result<GrpcResponse<pb::ModelMetadataResponse>, Status> {
+        use pb::model_metadata_response::TensorMetadata;
+        let r = request.into_inner();
+        let entry = model_at(&self.service, &r.name, Some(&r.version))?;
+        let (inputs, outputs) = tensor_metadata();
+        let t = |v: Vec<TensorSpec>| -> Vec<TensorMetadata> {
+            v.into_iter()
+                .map(|(n, d, s)| TensorMetadata {
+                    name: n.into(),
+                    datatype: d.into(),
+                    shape: s,
+                })
+                .collect()
+        };
+        Ok(GrpcResponse::new(pb::ModelMetadataResponse {
+            name: entry.info.name.clone(),
+            versions: vec![entry.info.version.clone()],
+            platform: PLATFORM.into(),
+            inputs: t(inputs),
+            outputs: t(outputs),
+        }))
+    }
+
+    async fn model_infer(
+        &self,
+        request: GrpcRequest<pb::ModelInferRequest>,
+    ) -> Result<GrpcResponse<pb::ModelInferResponse>, Status> {
+        let (metadata, _, r) = request.into_parts();
+        model_at(&self.service, &r.model_name, Some(&r.model_version))?;
+        let call = call_of(&metadata, &r.model_name);
+        let requested: Vec<String> = r.outputs.iter().map(|o| o.name.clone()).collect();
+        let id = r.id.clone();
+        let params: HashMap<String, Param> = r
+            .parameters
+            .iter()
+            .filter_map(|(k, v)| Param::from_pb(v).map(|p| (k.clone(), p)))
+            .collect();
+        let (inputs, raw) = (r.inputs, r.raw_input_contents);
+        let completion = self
+            .service
+            .complete(call, move |_| {
+                request_of(grpc_inputs(inputs, raw)?, &params)
+            })
+            .await?;
+        let (model_name, model_version) = (completion.model.clone(), completion.version.clone());
+        let outputs = outputs_of(completion, &requested)?;
+        let mut response = pb::ModelInferResponse {
+            model_name,
+            model_version,
+            id,
+            ..Default::default()
+        };
+        for o in outputs {
+            response.raw_output_contents.push(o.data.to_raw());
+            response
+                .outputs
+                .push(pb::model_infer_response::InferOutputTensor {
+                    name: o.name.into(),
+                    datatype: o.data.datatype().into(),
+                    shape: o.shape,
+                    ..Default::default()
+                });
+        }
+        Ok(GrpcResponse::new(response))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn binary_body_splits_into_json_and_tensors() {
+        let points: Vec<f32> = (0..192).map(|i| i as f32 * 0.01).collect();
+        let raw: Vec<u8> = points.iter().flat_map(|x| x.to_le_bytes()).collect();
+        let head = json!({"inputs": [{"name": "points", "shape": [1, 64, 3], "datatype": "FP32",
+                                       "parameters": {"binary_data_size": raw.len()}}],
+                          "parameters": {"timeout_ms": 500, "sampling": "random"}})
+        .to_string();
+        let mut body = head.clone().into_bytes();
+        body.extend_from_slice(&raw);
+        let parsed = parse_rest(&body, Some(head.len())).unwrap();
+        let params = json_params(&parsed.request.parameters);
+        let request = request_of(parsed.inputs, &params).unwrap();
+        assert_eq!(request.points.len(), 64);
+        assert_eq!(request.points[1], [points[3], points[4], points[5]]);
+        assert_eq!(request.options.timeout_ms, Some(500));
+        assert_eq!(request.options.sampling, Some(Sampling::Random));
+    }
+
+    #[test]
+    fn bad_tensors_are_invalid_arguments() {
+        let cases = [
+            json!({"inputs": [{"name": "points", "shape": [4, 3], "datatype": "FP32", "data": [1, 2, 3]}]}),
+            json!({"inputs": [{"name": "points", "shape": [1, 3], "datatype": "INT32", "data": [1, 2, 3]}]}),
+            json!({"inputs": [{"name": "points", "shape": [3], "datatype": "FP32", "data": [1, 2, 3]}]}),
+            json!({"inputs": [{"name": "points", "shape": [2, 1, 3], "datatype": "FP32", "data": [1, 2, 3, 4, 5, 6]}]}),
+            json!({"inputs": [{"name": "colour", "shape": [1, 3], "datatype": "FP32", "data": [1, 2, 3]}]}),
+            json!({"inputs": [{"name": "points", "shape": [1, 3], "datatype": "FP32", "data": ["a", 2, 3]}]}),
+            json!({"inputs": [{"name": "points", "shape": [1, 3], "datatype": "FP32",
+                               "parameters": {"binary_data_size": 1000}}]}),
+            json!({"inputs": []}),
+        ];
+        for case in cases {
+            let body = case.to_string().into_bytes();
+            let result = parse_rest(&body, None).and_then(|p| {
+                let params = json_params(&p.request.parameters);
+                request_of(p.inputs, &params)
+            });
+            assert!(
+                matches!(result, Err(ServeError::InvalidArgument(_))),
+                "{case}: {result:?}"
+            );
+        }
+        assert!(parse_rest(b"{}", Some(10)).is_err());
+    }
+
+    #[test]
+    fn mutated_bodies_never_panic_the_parser() {
+        use rand::{Rng, SeedableRng};
+        let raw: Vec<u8> = (0..192).flat_map(|i| (i as f32).to_le_bytes()).collect();
+        let head = json!({"id": "x", "inputs": [{"name": "points", "shape": [64, 3],
+            "datatype": "FP32", "parameters": {"binary_data_size": raw.len()}}],
+            "outputs": [{"name": "completed", "parameters": {"binary_data": true}}]})
+        .to_string();
+        let mut body = head.clone().into_bytes();
+        body.extend_from_slice(&raw);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for _ in 0..3000 {
+            let mut b = body.clone();
+            for _ in 0..rng.random_range(1..8) {
+                let i = rng.random_range(0..b.len());
+                match rng.random_range(0..3) {
+                    0 => b[i] = rng.random(),
+                    1 => b.truncate(i),
+                    _ => b.insert(i, rng.random()),
+                }
+                if b.is_empty() {
+                    break;
+                }
+            }
+            let length = rng
+                .random_bool(0.5)
+                .then(|| rng.random_range(0..=b.len() + 4));
+            // Any outcome but a panic is fine; errors must be invalid arguments.
+            if let Err(e) = parse_rest(&b, length.or(Some(head.len()))).and_then(|p| {
+                let params = json_params(&p.request.parameters);
+                request_of(p.inputs, &params)
+            }) {
+                assert!(matches!(e, ServeError::InvalidArgument(_)), "{e}");
+            }
+        }
+    }
+
+    #[test]
+    fn bytes_tensors_are_length_prefixed() {
+        let raw = Data::Bytes(vec![b"ab".to_vec()]).to_raw();
+        assert_eq!(raw, vec![2, 0, 0, 0, b'a', b'b']);
+    }
+}

@@ -1,0 +1,292 @@
+//! The REST transport (axum): routes, typed extractors and the translation of bodies to
+//! [`CompletionRequest`]s and of [`Completion`]s to JSON or PLY. Everything else — limits,
+//! batching, errors — belongs to the core.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use axum::body::{Body, Bytes};
+use axum::extract::rejection::{BytesRejection, QueryRejection};
+use axum::extract::{DefaultBodyLimit, Path, Query, Request, State};
+use axum::http::{HeaderMap, HeaderName, HeaderValue, Version, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Extension, Json, Router};
+use serde::Deserialize;
+use serde_json::json;
+
+use super::auth::ApiKeys;
+use super::error::ServeError;
+use super::service::{Call, Service};
+use super::telemetry::Protocol;
+use super::{oip, openapi};
+use aranet_core::{CompletionRequest, Limits, RequestOptions};
+use aranet_geometry::cloud::Point;
+use aranet_geometry::io::{Format, ReadLimits};
+
+/// Request and response header carrying the request id.
+pub const REQUEST_ID: HeaderName = HeaderName::from_static("x-request-id");
+/// Request header carrying a deadline in milliseconds.
+pub const TIMEOUT_HEADER: HeaderName = HeaderName::from_static("x-request-timeout-ms");
+
+/// State of every handler.
+#[derive(Clone)]
+pub struct AppState {
+    /// The core.
+    pub service: Arc<Service>,
+    /// API keys (none configured = open).
+    pub keys: Arc<ApiKeys>,
+}
+
+/// The request id of a request, put there by the request-id middleware.
+#[derive(Debug, Clone)]
+pub struct RequestId(pub String);
+
+/// The REST router: completion and model routes behind the API key check, health, readiness,
+/// metrics and the OpenAPI document open.
+pub fn router(state: AppState, with_metrics: bool) -> Router {
+    let max_body = state.service.limits().max_body_bytes;
+    let api = Router::new()
+        .route("/v1/complete", post(complete_default))
+        .route("/v1/models/{name}/complete", post(complete_named))
+        .route("/v1/models", get(list_models))
+        .route("/v1/models/{name}", get(model_info))
+        .merge(oip::routes())
+        .route_layer(middleware::from_fn_with_state(state.clone(), require_key));
+    let mut open = Router::new()
+        .route("/healthz", get(healthz))
+        .route("/readyz", get(readyz))
+        .route("/openapi.json", get(openapi_json))
+        .merge(oip::health_routes());
+    if with_metrics {
+        open = open.route("/metrics", get(metrics));
+    }
+    api.merge(open)
+        .layer(DefaultBodyLimit::max(max_body))
+        .layer(middleware::from_fn(request_id))
+        .with_state(state)
+}
+
+/// The router of a separate metrics listener.
+pub fn metrics_router(state: AppState) -> Router {
+    Router::new()
+        .route("/metrics", get(metrics))
+        .with_state(state)
+}
+
+/// Takes `x-request-id` from the request (or makes one), runs the request in a span named by
+/// it, and echoes it on the response.
+async fn request_id(mut req: Request, next: Next) -> Response {
+    let id = req
+        .headers()
+        .get(&REQUEST_ID)
+        .and_then(|v| v.to_str().ok())
+        .filter(|v| !v.is_empty() && v.len() <= 128)
+        .map_or_else(super::new_request_id, str::to_string);
+    req.extensions_mut().insert(RequestId(id.clone()));
+    let span = tracing::info_span!("request", request_id = %id, method = %req.method(), path = %req.uri().path());
+    let mut response = tracing::Instrument::instrument(next.run(req), span).await;
+    if let Ok(v) = HeaderValue::from_str(&id) {
+        response.headers_mut().insert(REQUEST_ID, v);
+    }
+    response
+}
+
+/// Refuses the request with 401 when keys are configured and it carries none of them. The
+/// body of a refused request is never read, so an HTTP/1 connection is closed after the answer
+/// (`Connection: close`) rather than left with unread bytes for the client's next request.
+async fn require_key(State(state): State<AppState>, req: Request, next: Next) -> Response {
+    let presented = req
+        .headers()
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok());
+    if state.keys.admits(presented) {
+        return next.run(req).await;
+    }
+    let mut response = ServeError::Unauthenticated.into_response();
+    if req.version() <= Version::HTTP_11 {
+        response
+            .headers_mut()
+            .insert(header::CONNECTION, HeaderValue::from_static("close"));
+    }
+    response
+}
+
+async fn healthz() -> &'static str {
+    "ok"
+}
+
+async fn readyz(State(state): State<AppState>) -> Response {
+    if state.service.ready() {
+        "ready".into_response()
+    } else {
+        ServeError::Unavailable("not ready".into()).into_response()
+    }
+}
+
+async fn metrics(State(state): State<AppState>) -> Response {
+    (
+        [(
+            header::CONTENT_TYPE,
+            "text/plain; version=0.0.4; charset=utf-8",
+        )],
+        state.service.metrics().render(),
+    )
+        .into_response()
+}
+
+async fn openapi_json() -> Json<serde_json::Value> {
+    Json(openapi::document())
+}
+
+async fn list_models(State(state): State<AppState>) -> Json<serde_json::Value> {
+    let repo = state.service.repository();
+    Json(json!({ "models": repo.list(), "failed": repo.failures() }))
+}
+
+async fn model_info(
+    State(state): State<AppState>,
+    Path(name): Path<String>,
+) -> Result<Json<serde_json::Value>, ServeError> {
+    let entry = state.service.repository().get(Some(&name))?;
+    Ok(Json(json!(entry.info)))
+}
+
+async fn complete_default(
+    State(state): State<AppState>,
+    Extension(id): Extension<RequestId>,
+    headers: HeaderMap,
+    query: Result<Query<RequestOptions>, QueryRejection>,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<Response, ServeError> {
+    complete(state, None, id, headers, query, body).await
+}
+
+async fn complete_named(
+    State(state): State<AppState>,
+    Path(name): Path<String>,
+    Extension(id): Extension<RequestId>,
+    headers: HeaderMap,
+    query: Result<Query<RequestOptions>, QueryRejection>,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<Response, ServeError> {
+    complete(state, Some(name), id, headers, query, body).await
+}
+
+/// Shared body of the two completion routes.
+async fn complete(
+    state: AppState,
+    model: Option<String>,
+    RequestId(request_id): RequestId,
+    headers: HeaderMap,
+    query: Result<Query<RequestOptions>, QueryRejection>,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<Response, ServeError> {
+    let started = Instant::now();
+    let body = body?;
+    let Query(query) = query.map_err(|e| ServeError::InvalidArgument(e.body_text()))?;
+    let media = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("application/json")
+        .to_string();
+    let answer_ply = wants_ply(&headers);
+    let call = Call {
+        model,
+        protocol: Protocol::Rest,
+        request_id,
+        timeout: header_timeout(&headers)?,
+        started,
+    };
+    let completion = state
+        .service
+        .complete(call, move |limits| parse_body(&body, &media, query, limits))
+        .await?;
+    if answer_ply {
+        let ply = completion.to_ply()?;
+        Ok((
+            [(header::CONTENT_TYPE, "application/x-ply")],
+            Body::from(ply),
+        )
+            .into_response())
+    } else {
+        Ok(Json(completion).into_response())
+    }
+}
+
+/// The `X-Request-Timeout-Ms` header, if any.
+pub(super) fn header_timeout(headers: &HeaderMap) -> Result<Option<Duration>, ServeError> {
+    headers
+        .get(&TIMEOUT_HEADER)
+        .map(|v| {
+            v.to_str()
+                .ok()
+                .and_then(|s| s.trim().parse::<u64>().ok())
+                .map(Duration::from_millis)
+                .ok_or_else(|| {
+                    ServeError::InvalidArgument("X-Request-Timeout-Ms must be an integer".into())
+                })
+        })
+        .transpose()
+}
+
+/// True when `Accept` prefers PLY.
+fn wants_ply(headers: &HeaderMap) -> bool {
+    headers
+        .get(header::ACCEPT)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|a| {
+            a.split(',')
+                .any(|m| matches!(Format::from_media_type(m), Some(Format::Ply(_))))
+        })
+}
+
+/// A JSON completion body.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct JsonBody {
+    points: Vec<Point>,
+    #[serde(default)]
+    reference: Option<Vec<Point>>,
+    #[serde(default)]
+    options: Option<RequestOptions>,
+}
+
+/// Parses a body by its media type: JSON, or a cloud file in any format `io` reads. Options of
+/// a JSON body override those of the query string.
+fn parse_body(
+    body: &[u8],
+    media: &str,
+    query: RequestOptions,
+    limits: Limits,
+) -> Result<CompletionRequest, ServeError> {
+    let essence = media
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .trim()
+        .to_ascii_lowercase();
+    if essence == "application/json" {
+        let parsed: JsonBody = serde_json::from_slice(body)
+            .map_err(|e| ServeError::InvalidArgument(format!("invalid JSON body: {e}")))?;
+        return Ok(CompletionRequest {
+            points: parsed.points,
+            reference: parsed.reference,
+            options: parsed.options.unwrap_or(query),
+        });
+    }
+    let format = Format::from_media_type(&essence).ok_or_else(|| {
+        ServeError::InvalidArgument(format!("unsupported Content-Type `{media}`"))
+    })?;
+    let read_limits = ReadLimits {
+        max_points: limits.max_points,
+        max_bytes: limits.max_body_bytes,
+    };
+    let cloud = aranet_geometry::io::read(body, format, &read_limits)?;
+    Ok(CompletionRequest {
+        points: cloud.points,
+        reference: None,
+        options: query,
+    })
+}

@@ -1,0 +1,229 @@
+//! The transport-independent core: one [`Service`] holds the repository, the limits and the
+//! metrics, and runs a completion from a body parser to the answer — parsing and
+//! pre-processing on the blocking pool, inference in the model's batcher, post-processing on
+//! the blocking pool again — so REST and gRPC handlers only translate.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use aranet_core::MultiScaleCloud;
+use aranet_core::completion::{
+    Completion, CompletionRequest, Limits, Timing, finish_request, ms, prepare_request,
+};
+use tokio::sync::Semaphore;
+
+use super::batcher::queue_full;
+use super::error::ServeError;
+use super::repository::ModelRepository;
+use super::telemetry::{Metrics, Protocol};
+
+/// Where a request came from and what it asked for, outside its body.
+#[derive(Debug, Clone)]
+pub struct Call {
+    /// Model name; the default model when `None`.
+    pub model: Option<String>,
+    /// The transport (the `protocol` label).
+    pub protocol: Protocol,
+    /// The request id (`x-request-id`).
+    pub request_id: String,
+    /// Deadline from the transport (`X-Request-Timeout-Ms`, `grpc-timeout`).
+    pub timeout: Option<Duration>,
+    /// When the request arrived.
+    pub started: Instant,
+}
+
+/// The service core shared by every transport.
+pub struct Service {
+    repo: ModelRepository,
+    metrics: Metrics,
+    limits: Limits,
+    default_timeout: Option<Duration>,
+    permits: Semaphore,
+    draining: AtomicBool,
+}
+
+impl Service {
+    /// A service over `repo`, admitting `max_concurrency` requests at once.
+    pub fn new(
+        repo: ModelRepository,
+        metrics: Metrics,
+        limits: Limits,
+        max_concurrency: usize,
+        default_timeout: Option<Duration>,
+    ) -> Self {
+        metrics.ready.set(i64::from(!repo.is_empty()));
+        Self {
+            repo,
+            metrics,
+            limits,
+            default_timeout,
+            permits: Semaphore::new(max_concurrency),
+            draining: AtomicBool::new(false),
+        }
+    }
+
+    /// The model repository.
+    pub fn repository(&self) -> &ModelRepository {
+        &self.repo
+    }
+
+    /// The metrics.
+    pub fn metrics(&self) -> &Metrics {
+        &self.metrics
+    }
+
+    /// The limits.
+    pub fn limits(&self) -> Limits {
+        self.limits
+    }
+
+    /// Ready: models loaded and not draining.
+    pub fn ready(&self) -> bool {
+        !self.repo.is_empty() && !self.draining.load(Ordering::SeqCst)
+    }
+
+    /// Starts draining: readiness goes false and new work is refused with 503.
+    pub fn drain(&self) {
+        self.draining.store(true, Ordering::SeqCst);
+        self.metrics.ready.set(0);
+    }
+
+    /// Runs one completion: `parse` turns the body into a request on the blocking pool.
+    /// Counts the outcome in `aranet_requests_total` whatever it is.
+    pub async fn complete<F>(&self, call: Call, parse: F) -> Result<Completion, ServeError>
+    where
+        F: FnOnce(Limits) -> Result<CompletionRequest, ServeError> + Send + 'static,
+    {
+        let label = call.model.clone().unwrap_or_default();
+        let protocol = call.protocol;
+        let started = call.started;
+        self.metrics.inflight.inc();
+        let result = self.run(call, parse).await;
+        self.metrics.inflight.dec();
+        let model = match &result {
+            Ok(c) => c.model.as_str(),
+            Err(ServeError::UnknownModel(_)) => "",
+            Err(_) => label.as_str(),
+        };
+        // D-ops-2: numeric HTTP status for REST, canonical status name for gRPC.
+        let code = match &result {
+            Ok(_) => protocol.ok_label(),
+            Err(e) => e.class().label(protocol),
+        };
+        self.metrics
+            .requests
+            .with_label_values(&[model, protocol.label(), code])
+            .inc();
+        self.metrics
+            .request_duration
+            .with_label_values(&[model, protocol.label()])
+            .observe(started.elapsed().as_secs_f64());
+        if let Err(e) = &result {
+            tracing::info!(code = e.code(), error = %e, "request failed");
+        }
+        result
+    }
+
+    async fn run<F>(&self, call: Call, parse: F) -> Result<Completion, ServeError>
+    where
+        F: FnOnce(Limits) -> Result<CompletionRequest, ServeError> + Send + 'static,
+    {
+        if self.draining.load(Ordering::SeqCst) {
+            return Err(ServeError::Unavailable(
+                "the server is shutting down".into(),
+            ));
+        }
+        let _permit = self
+            .permits
+            .try_acquire()
+            .map_err(|_| ServeError::Overloaded {
+                what: "the server's concurrency limit",
+                retry_after: Duration::from_secs(1),
+            })?;
+        let entry = self.repo.get(call.model.as_deref())?;
+        if entry.batcher.is_full() {
+            return Err(queue_full());
+        }
+        let model = entry.info.name.clone();
+        let limits = self.limits;
+        let spec = entry.spec.clone();
+        let pre_start = Instant::now();
+        let (request, mut prepared) =
+            blocking(move || Ok(prepare_request(parse(limits)?, &spec, limits)?)).await?;
+        let preprocess = pre_start.elapsed();
+        self.metrics
+            .preprocess_duration
+            .with_label_values(&[&model])
+            .observe(preprocess.as_secs_f64());
+        self.metrics
+            .points
+            .with_label_values(&["in"])
+            .inc_by(request.points.len() as u64);
+
+        let timeout = [
+            call.timeout,
+            request.options.timeout_ms.map(Duration::from_millis),
+            self.default_timeout,
+        ]
+        .into_iter()
+        .flatten()
+        .min();
+        let deadline = timeout.map(|t| call.started + t);
+        let input = MultiScaleCloud {
+            scales: std::mem::take(&mut prepared.input.scales),
+        };
+        let rx = entry.batcher.submit(input, deadline)?;
+        let expired = || ServeError::DeadlineExceeded(timeout.map_or(0, |t| t.as_millis() as u64));
+        let inferred = match deadline {
+            Some(d) => tokio::time::timeout_at(d.into(), rx)
+                .await
+                .map_err(|_| expired())?,
+            None => rx.await,
+        }
+        .map_err(|_| ServeError::Internal("the inference worker stopped".into()))??;
+
+        let post_start = Instant::now();
+        let calibration = entry.calibration.clone();
+        let prediction = inferred.prediction;
+        let (request, prepared, done) = blocking(move || {
+            let done = finish_request(&request, &prepared, &prediction, calibration.as_ref())?;
+            Ok((request, prepared, done))
+        })
+        .await?;
+        drop(request);
+        let postprocess = post_start.elapsed();
+        self.metrics
+            .postprocess_duration
+            .with_label_values(&[&model])
+            .observe(postprocess.as_secs_f64());
+        self.metrics
+            .points
+            .with_label_values(&["out"])
+            .inc_by(done.points.len() as u64);
+        self.metrics
+            .observe_quality(&model, &done.quality.signals, done.quality.plausibility);
+        Ok(Completion::new(
+            (&model, &entry.info.version),
+            call.request_id,
+            prepared.sampling,
+            done,
+            Timing {
+                queue: ms(inferred.queue),
+                preprocess: ms(preprocess),
+                inference: ms(inferred.inference),
+                postprocess: ms(postprocess),
+                total: ms(call.started.elapsed()),
+            },
+            inferred.batch_size,
+        ))
+    }
+}
+
+/// Runs CPU work on the blocking pool; a panic there becomes an internal error.
+async fn blocking<T: Send + 'static>(
+    f: impl FnOnce() -> Result<T, ServeError> + Send + 'static,
+) -> Result<T, ServeError> {
+    tokio::task::spawn_blocking(f)
+        .await
+        .map_err(|e| ServeError::Internal(format!("a processing task failed: {e}")))?
+}

@@ -1,0 +1,264 @@
+//! Telemetry: the Prometheus metrics of the service in one registry (docs/operations.md lists
+//! them), and the `tracing` subscriber (pretty or JSON lines).
+
+use prometheus::{
+    Encoder, HistogramOpts, HistogramVec, IntCounterVec, IntGauge, IntGaugeVec, Opts, Registry,
+    TextEncoder,
+};
+
+use aranet_geometry::metrics::quality::FreeSignals;
+
+use super::config::LogFormat;
+
+/// The transport a request came in on: the `protocol` label.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Protocol {
+    /// HTTP: REST and OIP v2 over HTTP.
+    Rest,
+    /// gRPC: `aranet.v1` and OIP v2 over gRPC.
+    Grpc,
+}
+
+impl Protocol {
+    /// The label value (`rest`, `grpc`).
+    pub fn label(self) -> &'static str {
+        match self {
+            Protocol::Rest => "rest",
+            Protocol::Grpc => "grpc",
+        }
+    }
+
+    /// The `code` label of a request answered without error.
+    pub fn ok_label(self) -> &'static str {
+        match self {
+            Protocol::Rest => "200",
+            Protocol::Grpc => "OK",
+        }
+    }
+}
+
+/// Latency buckets in seconds, 1 ms to 30 s.
+const LATENCY_BUCKETS: &[f64] = &[
+    0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0,
+];
+/// Batch-size buckets.
+const BATCH_BUCKETS: &[f64] = &[1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 32.0, 64.0];
+/// Buckets of the distance-like quality signals (normalised units).
+const DISTANCE_BUCKETS: &[f64] = &[1e-4, 3e-4, 1e-3, 3e-3, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0];
+/// Buckets of the ratio-like quality signals.
+const RATIO_BUCKETS: &[f64] = &[0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 2.0];
+
+/// Every metric the service exports.
+#[derive(Clone)]
+pub struct Metrics {
+    registry: Registry,
+    /// Requests answered, by model, protocol and outcome code (`ok` or an error code).
+    pub requests: IntCounterVec,
+    /// End-to-end request latency, by model and protocol.
+    pub request_duration: HistogramVec,
+    /// Time from enqueue to the start of the batch's inference, by model.
+    pub queue_duration: HistogramVec,
+    /// Duration of one batched inference call, by model.
+    pub inference_duration: HistogramVec,
+    /// Pre-processing time per request, by model.
+    pub preprocess_duration: HistogramVec,
+    /// Post-processing time per request, by model.
+    pub postprocess_duration: HistogramVec,
+    /// Requests per inference call, by model.
+    pub batch_size: HistogramVec,
+    /// Requests waiting in each model's queue.
+    pub queue_depth: IntGaugeVec,
+    /// Capacity of each model's queue (`max_queue`), so alerts need no hard-coded threshold.
+    pub queue_capacity: IntGaugeVec,
+    /// 1 while ready (models loaded, not draining), else 0.
+    pub ready: IntGauge,
+    /// Requests being handled.
+    pub inflight: IntGauge,
+    /// Points received (`in`) and returned (`out`).
+    pub points: IntCounterVec,
+    /// Reference-free quality signals, one histogram each, by model.
+    pub quality: [HistogramVec; 5],
+    /// 1 for each loaded model and version.
+    pub model_info: IntGaugeVec,
+}
+
+/// Names of the quality histograms, in the order of [`Metrics::quality`].
+const QUALITY: [(&str, &str, &[f64]); 5] = [
+    (
+        "aranet_quality_seam_gap",
+        "Seam gap of completions (normalised units).",
+        DISTANCE_BUCKETS,
+    ),
+    (
+        "aranet_quality_density_cv",
+        "Density coefficient of variation of completions.",
+        RATIO_BUCKETS,
+    ),
+    (
+        "aranet_quality_missing_ratio_estimate",
+        "Estimated missing fraction of the scans.",
+        RATIO_BUCKETS,
+    ),
+    (
+        "aranet_quality_coarse_fine_consistency",
+        "Chamfer L2 between coarse and fine decoder levels.",
+        DISTANCE_BUCKETS,
+    ),
+    (
+        "aranet_quality_plausibility",
+        "Discriminator plausibility of completions.",
+        RATIO_BUCKETS,
+    ),
+];
+
+impl Metrics {
+    /// Creates and registers every metric, process metrics included.
+    pub fn new() -> Result<Self, prometheus::Error> {
+        let registry = Registry::new();
+        let histogram = |name: &str, help: &str, labels: &[&str], buckets: &[f64]| {
+            let h = HistogramVec::new(
+                HistogramOpts::new(name, help).buckets(buckets.to_vec()),
+                labels,
+            )?;
+            registry.register(Box::new(h.clone()))?;
+            Ok::<_, prometheus::Error>(h)
+        };
+        let request_duration = histogram(
+            "aranet_request_duration_seconds",
+            "End-to-end request latency.",
+            &["model", "protocol"],
+            LATENCY_BUCKETS,
+        )?;
+        let queue_duration = histogram(
+            "aranet_queue_duration_seconds",
+            "Time requests waited in the batch queue.",
+            &["model"],
+            LATENCY_BUCKETS,
+        )?;
+        let inference_duration = histogram(
+            "aranet_inference_duration_seconds",
+            "Duration of one batched inference call.",
+            &["model"],
+            LATENCY_BUCKETS,
+        )?;
+        let preprocess_duration = histogram(
+            "aranet_preprocess_duration_seconds",
+            "Pre-processing time per request.",
+            &["model"],
+            LATENCY_BUCKETS,
+        )?;
+        let postprocess_duration = histogram(
+            "aranet_postprocess_duration_seconds",
+            "Post-processing time per request.",
+            &["model"],
+            LATENCY_BUCKETS,
+        )?;
+        let batch_size = histogram(
+            "aranet_batch_size",
+            "Requests per inference call.",
+            &["model"],
+            BATCH_BUCKETS,
+        )?;
+        let [q0, q1, q2, q3, q4] = QUALITY;
+        let quality = [
+            histogram(q0.0, q0.1, &["model"], q0.2)?,
+            histogram(q1.0, q1.1, &["model"], q1.2)?,
+            histogram(q2.0, q2.1, &["model"], q2.2)?,
+            histogram(q3.0, q3.1, &["model"], q3.2)?,
+            histogram(q4.0, q4.1, &["model"], q4.2)?,
+        ];
+        let requests = IntCounterVec::new(
+            Opts::new(
+                "aranet_requests_total",
+                "Requests answered, by outcome code.",
+            ),
+            &["model", "protocol", "code"],
+        )?;
+        let points = IntCounterVec::new(
+            Opts::new("aranet_points_total", "Points received and returned."),
+            &["direction"],
+        )?;
+        let queue_depth = IntGaugeVec::new(
+            Opts::new("aranet_queue_depth", "Requests waiting in the batch queue."),
+            &["model"],
+        )?;
+        let queue_capacity = IntGaugeVec::new(
+            Opts::new(
+                "aranet_queue_capacity",
+                "Capacity of the batch queue (max_queue).",
+            ),
+            &["model"],
+        )?;
+        let ready = IntGauge::new("aranet_ready", "1 while the server is ready, else 0.")?;
+        let inflight = IntGauge::new("aranet_inflight_requests", "Requests being handled.")?;
+        let model_info = IntGaugeVec::new(
+            Opts::new("aranet_model_info", "Loaded models (value 1)."),
+            &["model", "version"],
+        )?;
+        registry.register(Box::new(requests.clone()))?;
+        registry.register(Box::new(points.clone()))?;
+        registry.register(Box::new(queue_depth.clone()))?;
+        registry.register(Box::new(queue_capacity.clone()))?;
+        registry.register(Box::new(ready.clone()))?;
+        registry.register(Box::new(inflight.clone()))?;
+        registry.register(Box::new(model_info.clone()))?;
+        registry.register(Box::new(
+            prometheus::process_collector::ProcessCollector::for_self(),
+        ))?;
+        Ok(Self {
+            registry,
+            requests,
+            request_duration,
+            queue_duration,
+            inference_duration,
+            preprocess_duration,
+            postprocess_duration,
+            batch_size,
+            queue_depth,
+            queue_capacity,
+            ready,
+            inflight,
+            points,
+            quality,
+            model_info,
+        })
+    }
+
+    /// Records one answer's quality signals.
+    pub fn observe_quality(&self, model: &str, signals: &FreeSignals, plausibility: Option<f32>) {
+        let values = [
+            Some(signals.seam_gap),
+            Some(signals.density_cv),
+            Some(signals.missing_ratio_estimate),
+            Some(signals.coarse_fine_consistency),
+            plausibility.map(f64::from),
+        ];
+        for (h, v) in self.quality.iter().zip(values) {
+            if let Some(v) = v.filter(|v| v.is_finite()) {
+                h.with_label_values(&[model]).observe(v);
+            }
+        }
+    }
+
+    /// The Prometheus text exposition of every metric.
+    pub fn render(&self) -> String {
+        let mut out = Vec::new();
+        // Encoding into a Vec only fails on metric families the registry already refused.
+        let _ = TextEncoder::new().encode(&self.registry.gather(), &mut out);
+        String::from_utf8_lossy(&out).into_owned()
+    }
+}
+
+/// Installs the global `tracing` subscriber (`RUST_LOG` filters, `info` by default).
+pub fn init_tracing(format: LogFormat) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    // A second install (tests run several servers in one process) keeps the first.
+    let _ = match format {
+        LogFormat::Json => builder.json().try_init(),
+        LogFormat::Pretty => builder.try_init(),
+    };
+}

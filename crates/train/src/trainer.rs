@@ -1,0 +1,781 @@
+//! `aranet train`: PF-Net's protocol for PF-Net / ARaNet generators (with the local
+//! discriminator), PCN's for PCN, with checkpoints that resume exactly.
+//!
+//! Per step (generator): the discriminator is updated on real missing regions (label 1) and
+//! detached predictions (label 0) with BCE-with-logits; then the generator on
+//! `0.05 · BCE(D(fine), 1) + 0.95 · 100 · [CD(fine, T) + α₁ CD(coarse, FPS(T)) + α₂ CD(medium,
+//! FPS(T))]` (+ `100 · w_emd · EMD(fine, T)` when asked), α from [`pfnet_alphas`]. PCN:
+//! `100 · [CD(coarse, T) + α CD(fine, T)]`, α from [`pcn_alpha`]. Adam(lr, β 0.9/0.999, ε 1e-5,
+//! L2 weight decay) for both networks, the learning rate by [`step_lr`] per epoch.
+//!
+//! Determinism: weights are seeded ([`init_seeded`]); the order of epoch `e` is a ChaCha8
+//! shuffle seeded from (seed, e); FPS starts at index 0. Nothing else draws random numbers, so
+//! a checkpoint (weights, Adam state with its step counters, epoch and batch position) is all a
+//! resumed run needs to continue exactly.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use burn::module::Module;
+use burn::optim::decay::WeightDecayConfig;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::data::{Batch, Item, Shapes, SplitName, SynthDataset, Target, prepare};
+use super::loss::{
+    LOSS_SCALE, bce_with_logits, chamfer, emd_matched, pcn_alpha, pfnet_alphas, scalar, step_lr,
+};
+use super::plot::write_loss_curve;
+use super::{TrainError, io_err};
+use aranet_core::{Arch, Backend, InputMode, OutputKind};
+use aranet_geometry::metrics::{MetricOptions, reference_metrics};
+use aranet_models::package::Manifest;
+use aranet_models::{
+    ArchModules, DiscriminatorConfig, Generator, GeneratorConfig, LocalDiscriminator, OutputMode,
+    Pcn, PcnConfig, init_seeded, load_weights, save_weights, tensor_to_clouds,
+};
+
+/// Weight of the adversarial term in the generator loss (PF-Net's `1 − wtl2`).
+pub const ADVERSARIAL_WEIGHT: f64 = 0.05;
+
+/// Everything that defines a training run; stored in the checkpoint.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// Architecture name (`aranet-compact`, `pfnet`, `pcn`, …).
+    pub arch: Arch,
+    /// Generator configuration (the architecture's preset unless overridden).
+    pub generator: Option<GeneratorConfig>,
+    /// PCN configuration (for `pcn`).
+    pub pcn: Option<PcnConfig>,
+    /// Epochs to train in total.
+    pub epochs: usize,
+    /// Batch size.
+    pub batch: usize,
+    /// Seed of the weights and the epoch orders.
+    pub seed: u64,
+    /// Initial learning rate (PF-Net: 1e-4).
+    pub lr: f64,
+    /// Adam's L2 weight decay (PF-Net: 1e-3).
+    pub weight_decay: f64,
+    /// StepLR step in epochs (40) …
+    pub lr_step: usize,
+    /// … and factor (0.2).
+    pub lr_gamma: f64,
+    /// Train the local discriminator and add the adversarial term (generators only).
+    pub adversarial: bool,
+    /// Weight of the optional EMD term on the final level (0 = off).
+    pub emd_weight: f64,
+    /// Validation samples scored per epoch (the first of the val split).
+    pub val_samples: usize,
+    /// What the final level predicts (PCN: always the complete shape).
+    pub output: OutputKind,
+    /// Points PCN reads per scan (generators read their configuration's finest scale).
+    pub pcn_input_points: usize,
+}
+
+impl TrainConfig {
+    /// PF-Net's protocol for `arch` with its preset configuration for `output`.
+    pub fn new(arch: Arch, output: OutputKind) -> Result<Self, TrainError> {
+        let output = if arch == Arch::Pcn {
+            OutputKind::Complete
+        } else {
+            output
+        };
+        let (generator, pcn) = match arch {
+            Arch::Pcn => (None, Some(PcnConfig::new())),
+            Arch::PfNetDiscriminator => {
+                return Err(TrainError::Config(
+                    "the discriminator is trained alongside a generator, not alone".into(),
+                ));
+            }
+            g => (g.generator_config(OutputMode::from(output)), None),
+        };
+        Ok(Self {
+            arch,
+            generator,
+            pcn,
+            epochs: 100,
+            batch: 8,
+            seed: 0,
+            lr: 1e-4,
+            weight_decay: 1e-3,
+            lr_step: 40,
+            lr_gamma: 0.2,
+            adversarial: arch != Arch::Pcn,
+            emd_weight: 0.0,
+            val_samples: 64,
+            output,
+            pcn_input_points: PCN_INPUT_POINTS,
+        })
+    }
+
+    /// The architecture, checked.
+    pub fn arch(&self) -> Result<Arch, TrainError> {
+        Ok(self.arch)
+    }
+
+    /// Input and target sizes of the model.
+    pub fn shapes(&self) -> Result<Shapes, TrainError> {
+        if let Some(g) = &self.generator {
+            g.validate()?;
+            return Ok(Shapes {
+                scales: g.point_scales.clone(),
+                coarse: g.coarse_points,
+                medium: Some(g.medium_points),
+                fine: g.fine_points,
+                target: match self.output {
+                    OutputKind::MissingRegion => Target::MissingRegion,
+                    OutputKind::Complete => Target::Complete,
+                },
+            });
+        }
+        let p = self
+            .pcn
+            .as_ref()
+            .ok_or_else(|| TrainError::Config("no generator or PCN configuration".into()))?;
+        Ok(Shapes {
+            scales: vec![self.input_points()?],
+            coarse: p.num_coarse,
+            medium: None,
+            // PCN's fine level (16 per coarse point) is scored against the complete cloud at
+            // the input's size: targets are never up-sampled beyond it.
+            fine: (p.num_coarse * p.grid_size * p.grid_size).min(self.input_points()?),
+            target: Target::Complete,
+        })
+    }
+
+    /// Points the model reads at its finest scale.
+    fn input_points(&self) -> Result<usize, TrainError> {
+        match &self.generator {
+            Some(g) => Ok(g.point_scales[0]),
+            None if self.pcn_input_points > 0 => Ok(self.pcn_input_points),
+            None => Err(TrainError::Config(
+                "PCN needs at least one input point".into(),
+            )),
+        }
+    }
+
+    fn check(&self) -> Result<(), TrainError> {
+        self.arch()?;
+        if self.batch == 0 || self.epochs == 0 {
+            return Err(TrainError::Config("epochs and batch must be ≥ 1".into()));
+        }
+        if !(self.lr > 0.0 && self.lr.is_finite()) {
+            return Err(TrainError::Config(format!("bad learning rate {}", self.lr)));
+        }
+        self.shapes().map(|_| ())
+    }
+}
+
+/// Points PCN reads by default (the synthetic clouds' default size).
+pub const PCN_INPUT_POINTS: usize = 2048;
+
+/// Where a run stands; stored in the checkpoint.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
+pub struct Progress {
+    /// Current epoch (0-based); equals `epochs` when training is finished.
+    pub epoch: usize,
+    /// Batches of the current epoch already done.
+    pub batch: usize,
+    /// Optimiser steps done in total.
+    pub step: u64,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct CheckpointState {
+    config: TrainConfig,
+    progress: Progress,
+    dataset_sha256: String,
+}
+
+/// Losses of one step (unscaled Chamfer terms; `loss_g`, `loss_d` as optimised).
+#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
+pub struct StepLosses {
+    /// The generator's (or PCN's) total loss.
+    pub loss_g: f64,
+    /// The discriminator's loss (0 without one).
+    pub loss_d: f64,
+    /// CD(fine, target), squared, unscaled.
+    pub cd_fine: f64,
+    /// CD(coarse, FPS target).
+    pub cd_coarse: f64,
+    /// CD(medium, FPS target) (0 for PCN).
+    pub cd_medium: f64,
+    /// BCE of D on the prediction, labelled real (0 without a discriminator).
+    pub adversarial: f64,
+    /// The EMD term, unscaled (0 when off).
+    pub emd: f64,
+}
+
+/// What the progress callback sees after each step.
+#[derive(Debug, Clone, Copy)]
+pub struct StepReport {
+    /// Position after the step.
+    pub progress: Progress,
+    /// Batches per epoch.
+    pub batches_per_epoch: usize,
+    /// Total epochs.
+    pub epochs: usize,
+    /// The step's losses.
+    pub losses: StepLosses,
+    /// Learning rate of the step.
+    pub lr: f64,
+}
+
+/// Validation of one epoch, on the first `val_samples` of the val split (normalised units).
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq)]
+pub struct Validation {
+    /// Samples scored.
+    pub samples: usize,
+    /// Mean Gt→Pre of the final level against its target.
+    pub gt_to_pre: f64,
+    /// Mean Pre→Gt.
+    pub pre_to_gt: f64,
+    /// Mean F-score at 0.01.
+    pub f_score: f64,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outcome {
+    /// Where it stopped.
+    pub progress: Progress,
+    /// True when stopped by the stop flag before the last epoch ended.
+    pub interrupted: bool,
+    /// Last epoch's validation, if any ran.
+    pub validation: Option<Validation>,
+}
+
+/// The network being trained, on the autodiff device.
+#[derive(Debug, Clone)]
+enum Net {
+    Generator(Box<Generator>),
+    Pcn(Pcn),
+    /// Held by the optimiser during a step.
+    Taken,
+}
+
+/// A training run bound to its output directory.
+pub struct Trainer {
+    config: TrainConfig,
+    shapes: Shapes,
+    device: Device,
+    out: PathBuf,
+    net: Net,
+    disc: Option<LocalDiscriminator>,
+    opt_g: ModuleOptimizer,
+    opt_d: ModuleOptimizer,
+    progress: Progress,
+    train: Vec<Item>,
+    val: Vec<Item>,
+    dataset_sha256: String,
+}
+
+/// Files of a run's output directory.
+pub mod files {
+    /// Checkpoint directory.
+    pub const CHECKPOINT: &str = "checkpoint";
+    /// JSONL log of steps and epochs.
+    pub const LOG: &str = "train_log.jsonl";
+    /// Loss curve.
+    pub const LOSS_PNG: &str = "loss.png";
+    /// Discriminator weights beside the model's.
+    pub const DISCRIMINATOR: &str = "discriminator.bpk";
+    /// Generator weights (the model's).
+    pub const WEIGHTS: &str = "weights.bpk";
+}
+
+fn adam(config: &TrainConfig) -> ModuleOptimizer {
+    AdamConfig::new()
+        .with_beta_1(0.9)
+        .with_beta_2(0.999)
+        .with_epsilon(1e-5)
+        .with_weight_decay(
+            (config.weight_decay > 0.0).then(|| WeightDecayConfig::new(config.weight_decay as f32)),
+        )
+        .init()
+}
+
+fn load_items(
+    data: &SynthDataset,
+    split: SplitName,
+    shapes: &Shapes,
+    limit: usize,
+) -> Result<Vec<Item>, TrainError> {
+    let mut items = Vec::new();
+    for id in data.split(split) {
+        if items.len() >= limit {
+            break;
+        }
+        let s = data.load(id)?;
+        if let Some(item) = prepare(&s.partial, &s.complete, &s.missing, shapes)? {
+            items.push(item);
+        }
+    }
+    Ok(items)
+}
+
+/// The order of epoch `epoch`'s samples.
+fn epoch_order(seed: u64, epoch: usize, n: usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..n).collect();
+    let mut rng =
+        ChaCha8Rng::seed_from_u64(seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    order.shuffle(&mut rng);
+    order
+}
+
+impl Trainer {
+    /// Starts a new run of `config` on the dataset at `data`, writing into `out`.
+    pub fn new(config: TrainConfig, data: &Path, out: &Path) -> Result<Self, TrainError> {
+        config.check()?;
+        let dataset = SynthDataset::open(data)?;
+        let device = Device::flex().autodiff();
+        let seed = config.seed;
+        let net = match (&config.generator, &config.pcn) {
+            (Some(g), _) => Net::Generator(Box::new(init_seeded(&device, seed, |d| g.init(d))?)),
+            (None, Some(p)) => Net::Pcn(init_seeded(&device, seed, |d| p.init(d))?),
+            (None, None) => return Err(TrainError::Config("no model configuration".into())),
+        };
+        let disc = match (&net, config.adversarial) {
+            (Net::Generator(_), true) => Some(init_seeded(&device, seed ^ 0x5eed, |d| {
+                DiscriminatorConfig::new().init(d)
+            })?),
+            _ => None,
+        };
+        Self::assemble(
+            config,
+            &dataset,
+            data,
+            out,
+            (device, net, disc),
+            Progress::default(),
+        )
+    }
+
+    /// Resumes the run checkpointed in `out` (its stored configuration, with `epochs` replaced
+    /// when given) on the dataset at `data`.
+    pub fn resume(data: &Path, out: &Path, epochs: Option<usize>) -> Result<Self, TrainError> {
+        let dir = out.join(files::CHECKPOINT);
+        let state_path = dir.join("state.json");
+        let text = std::fs::read(&state_path).map_err(|e| io_err(&state_path, e))?;
+        let mut state: CheckpointState = serde_json::from_slice(&text)
+            .map_err(|e| TrainError::Checkpoint(format!("{}: {e}", state_path.display())))?;
+        if let Some(e) = epochs {
+            state.config.epochs = e;
+        }
+        state.config.check()?;
+        let dataset = SynthDataset::open(data)?;
+        let device = Device::flex().autodiff();
+        let config = state.config;
+        let net = match (&config.generator, &config.pcn) {
+            (Some(g), _) => Net::Generator(Box::new(load_weights(
+                g.init(&device)?,
+                &dir.join("net.bpk"),
+            )?)),
+            (None, Some(p)) => Net::Pcn(load_weights(p.init(&device)?, &dir.join("net.bpk"))?),
+            (None, None) => return Err(TrainError::Config("no model configuration".into())),
+        };
+        let disc = match &net {
+            Net::Generator(_) if config.adversarial => Some(load_weights(
+                DiscriminatorConfig::new().init(&device)?,
+                &dir.join("disc.bpk"),
+            )?),
+            _ => None,
+        };
+        let mut trainer = Self::assemble(
+            config,
+            &dataset,
+            data,
+            out,
+            (device, net, disc),
+            state.progress,
+        )?;
+        if trainer.dataset_sha256 != state.dataset_sha256 {
+            return Err(TrainError::Checkpoint(format!(
+                "the checkpoint was trained on dataset {} but {} is {}",
+                state.dataset_sha256,
+                data.display(),
+                trainer.dataset_sha256
+            )));
+        }
+        let load_opt = |opt: ModuleOptimizer, name: &str| {
+            let path = dir.join(name);
+            opt.load(&path)
+                .map_err(|e| TrainError::Checkpoint(format!("{}: {e}", path.display())))
+        };
+        trainer.opt_g = load_opt(trainer.opt_g, "optim_g.bpk")?;
+        if trainer.disc.is_some() {
+            trainer.opt_d = load_opt(trainer.opt_d, "optim_d.bpk")?;
+        }
+        trainer.trim_log()?;
+        Ok(trainer)
+    }
+
+    fn assemble(
+        config: TrainConfig,
+        dataset: &SynthDataset,
+        data: &Path,
+        out: &Path,
+        (device, net, disc): (Device, Net, Option<LocalDiscriminator>),
+        progress: Progress,
+    ) -> Result<Self, TrainError> {
+        let shapes = config.shapes()?;
+        let train = load_items(dataset, SplitName::Train, &shapes, usize::MAX)?;
+        if train.is_empty() {
+            return Err(TrainError::Data(format!(
+                "{}: the train split has no usable sample",
+                data.display()
+            )));
+        }
+        let val = load_items(dataset, SplitName::Val, &shapes, config.val_samples)?;
+        std::fs::create_dir_all(out).map_err(|e| io_err(out, e))?;
+        Ok(Self {
+            opt_g: adam(&config),
+            opt_d: adam(&config),
+            config,
+            shapes,
+            device,
+            out: out.to_path_buf(),
+            net,
+            disc,
+            progress,
+            train,
+            val,
+            dataset_sha256: dataset.sha256().to_string(),
+        })
+    }
+
+    /// The run's configuration.
+    pub fn config(&self) -> &TrainConfig {
+        &self.config
+    }
+
+    /// Where the run stands.
+    pub fn progress(&self) -> Progress {
+        self.progress
+    }
+
+    /// Batches per epoch: the train split in whole batches (the last partial one is dropped,
+    /// as batch norm needs ≥ 2 samples), or one batch of everything when it is smaller.
+    pub fn batches_per_epoch(&self) -> usize {
+        (self.train.len() / self.config.batch).max(1)
+    }
+
+    /// Trains until the last epoch ends or `stop` is raised (checked after every step),
+    /// checkpointing after every epoch and on stop; `max_steps` ends the run early after that
+    /// many steps of this call (for timing), also with a checkpoint.
+    pub fn run(
+        &mut self,
+        stop: &Arc<AtomicBool>,
+        max_steps: Option<u64>,
+        mut report: impl FnMut(&StepReport),
+    ) -> Result<Outcome, TrainError> {
+        let mut log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(self.out.join(files::LOG))
+            .map_err(|e| io_err(&self.out.join(files::LOG), e))?;
+        let per_epoch = self.batches_per_epoch();
+        let mut validation = None;
+        let mut steps_here = 0u64;
+        while self.progress.epoch < self.config.epochs {
+            let epoch = self.progress.epoch;
+            let lr = step_lr(
+                self.config.lr,
+                epoch,
+                self.config.lr_step,
+                self.config.lr_gamma,
+            );
+            let order = epoch_order(self.config.seed, epoch, self.train.len());
+            while self.progress.batch < per_epoch {
+                let start = self.progress.batch * self.config.batch;
+                let idx = &order[start..(start + self.config.batch).min(order.len())];
+                let t0 = std::time::Instant::now();
+                let losses = self.step(idx, lr)?;
+                let ms = t0.elapsed().as_secs_f64() * 1e3;
+                self.progress.batch += 1;
+                self.progress.step += 1;
+                steps_here += 1;
+                let line = serde_json::json!({
+                    "type": "step", "epoch": epoch, "batch": self.progress.batch - 1,
+                    "step": self.progress.step, "lr": lr, "ms": ms, "losses": losses,
+                });
+                writeln!(log, "{line}").map_err(|e| io_err(&self.out.join(files::LOG), e))?;
+                report(&StepReport {
+                    progress: self.progress,
+                    batches_per_epoch: per_epoch,
+                    epochs: self.config.epochs,
+                    losses,
+                    lr,
+                });
+                let limit = max_steps.is_some_and(|m| steps_here >= m);
+                if (stop.load(Ordering::SeqCst) || limit) && self.progress.batch < per_epoch {
+                    self.checkpoint()?;
+                    return Ok(Outcome {
+                        progress: self.progress,
+                        interrupted: true,
+                        validation,
+                    });
+                }
+            }
+            let v = self.validate()?;
+            let line = serde_json::json!({"type": "epoch", "epoch": epoch, "step": self.progress.step, "val": v});
+            writeln!(log, "{line}").map_err(|e| io_err(&self.out.join(files::LOG), e))?;
+            validation = Some(v);
+            self.progress.epoch += 1;
+            self.progress.batch = 0;
+            self.checkpoint()?;
+            if stop.load(Ordering::SeqCst) || max_steps.is_some_and(|m| steps_here >= m) {
+                return Ok(Outcome {
+                    progress: self.progress,
+                    interrupted: self.progress.epoch < self.config.epochs,
+                    validation,
+                });
+            }
+        }
+        Ok(Outcome {
+            progress: self.progress,
+            interrupted: false,
+            validation,
+        })
+    }
+
+    fn step(&mut self, idx: &[usize], lr: f64) -> Result<StepLosses, TrainError> {
+        let items: Vec<&Item> = idx.iter().map(|&i| &self.train[i]).collect();
+        let batch = Batch::new(&items, &self.device);
+        let mut l = StepLosses::default();
+        let loss = match &self.net {
+            Net::Taken => return Err(TrainError::Config("the network is missing".into())),
+            Net::Generator(g) => {
+                let [s0, s1, s2] = three(batch.scales)?;
+                let out = g.forward([s0, s1, s2]);
+                let mut adversarial = None;
+                if let Some(d) = self.disc.take() {
+                    let real = bce_with_logits(d.forward(batch.fine.clone()), 1.0);
+                    let fake = bce_with_logits(d.forward(out.fine.clone().detach()), 0.0);
+                    let loss_d = real + fake;
+                    l.loss_d = scalar(loss_d.clone())?;
+                    let grads = GradientsParams::from_grads(loss_d.backward(), &d);
+                    let d = self.opt_d.step(lr, d, grads);
+                    adversarial = Some(bce_with_logits(d.forward(out.fine.clone()), 1.0));
+                    self.disc = Some(d);
+                }
+                let (a1, a2) = pfnet_alphas(self.progress.epoch);
+                let medium = batch
+                    .medium
+                    .ok_or_else(|| TrainError::Config("no medium targets".into()))?;
+                let cd_f = chamfer(out.fine.clone(), batch.fine.clone());
+                let cd_c = chamfer(out.coarse, batch.coarse);
+                let cd_m = chamfer(out.medium, medium);
+                l.cd_fine = scalar(cd_f.clone())?;
+                l.cd_coarse = scalar(cd_c.clone())?;
+                l.cd_medium = scalar(cd_m.clone())?;
+                let mut rec = (cd_f + cd_c * a1 + cd_m * a2) * LOSS_SCALE;
+                if self.config.emd_weight > 0.0 {
+                    let e = emd_matched(out.fine, batch.fine)?;
+                    l.emd = scalar(e.clone())?;
+                    rec = rec + e * (self.config.emd_weight * LOSS_SCALE);
+                }
+                match adversarial {
+                    Some(adv) => {
+                        l.adversarial = scalar(adv.clone())?;
+                        adv * ADVERSARIAL_WEIGHT + rec * (1.0 - ADVERSARIAL_WEIGHT)
+                    }
+                    None => rec,
+                }
+            }
+            Net::Pcn(p) => {
+                let input = batch
+                    .scales
+                    .into_iter()
+                    .next()
+                    .ok_or_else(|| TrainError::Config("PCN needs one input scale".into()))?;
+                let out = p.forward(input);
+                let alpha = pcn_alpha(self.progress.step);
+                let cd_c = chamfer(out.coarse, batch.coarse);
+                let cd_f = chamfer(out.fine.clone(), batch.fine.clone());
+                l.cd_coarse = scalar(cd_c.clone())?;
+                l.cd_fine = scalar(cd_f.clone())?;
+                let mut loss = (cd_c + cd_f * alpha) * LOSS_SCALE;
+                if self.config.emd_weight > 0.0 {
+                    let n = batch.fine.dims()[1];
+                    let e = emd_matched(out.fine.narrow(1, 0, n), batch.fine)?;
+                    l.emd = scalar(e.clone())?;
+                    loss = loss + e * (self.config.emd_weight * LOSS_SCALE);
+                }
+                loss
+            }
+        };
+        l.loss_g = scalar(loss.clone())?;
+        if !l.loss_g.is_finite() {
+            return Err(TrainError::Diverged(self.progress.step + 1));
+        }
+        let grads = loss.backward();
+        self.net = match std::mem::replace(&mut self.net, Net::Taken) {
+            Net::Generator(g) => {
+                let grads = GradientsParams::from_grads(grads, &*g);
+                Net::Generator(Box::new(self.opt_g.step(lr, *g, grads)))
+            }
+            Net::Pcn(p) => {
+                let grads = GradientsParams::from_grads(grads, &p);
+                Net::Pcn(self.opt_g.step(lr, p, grads))
+            }
+            Net::Taken => return Err(TrainError::Config("the network is missing".into())),
+        };
+        Ok(l)
+    }
+
+    /// Scores the first `val_samples` of the val split with the inference-mode network.
+    pub fn validate(&self) -> Result<Validation, TrainError> {
+        let mut v = Validation::default();
+        for chunk in self.val.chunks(self.config.batch.max(1)) {
+            let batch = Batch::new(
+                &chunk.iter().collect::<Vec<_>>(),
+                &self.device.clone().inner(),
+            );
+            let fine = match &self.net {
+                Net::Taken => return Err(TrainError::Config("the network is missing".into())),
+                Net::Generator(g) => g.valid().forward(three(batch.scales)?).fine,
+                Net::Pcn(p) => {
+                    p.valid()
+                        .forward(batch.scales.into_iter().next().ok_or_else(|| {
+                            TrainError::Config("PCN needs one input scale".into())
+                        })?)
+                        .fine
+                }
+            };
+            for (pred, item) in tensor_to_clouds(fine)?.iter().zip(chunk) {
+                let gt = match self.shapes.target {
+                    Target::MissingRegion => &item.missing,
+                    Target::Complete => &item.complete,
+                };
+                let m = reference_metrics(pred, gt, &MetricOptions::default())?;
+                v.gt_to_pre += m.gt_to_pre;
+                v.pre_to_gt += m.pre_to_gt;
+                v.f_score += m.f_score;
+                v.samples += 1;
+            }
+        }
+        if v.samples > 0 {
+            let n = v.samples as f64;
+            v.gt_to_pre /= n;
+            v.pre_to_gt /= n;
+            v.f_score /= n;
+        }
+        Ok(v)
+    }
+
+    /// The model directory's manifest for this run.
+    pub fn manifest(&self) -> Result<Manifest, TrainError> {
+        let name = self
+            .out
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| self.config.arch.name().to_string());
+        Ok(Manifest {
+            name,
+            arch: self.config.arch,
+            version: format!("epoch-{}", self.progress.epoch),
+            input_points: self.shapes.scales[0],
+            input_mode: InputMode::Resample,
+            output_mode: self.config.output,
+            weights: files::WEIGHTS.into(),
+            discriminator: self.disc.as_ref().map(|_| files::DISCRIMINATOR.into()),
+            training_data_hash: Some(self.dataset_sha256.clone()),
+            generator: self.config.generator.clone(),
+            pcn: self.config.pcn.clone(),
+            calibration: None,
+            backend: Backend::default(),
+        })
+    }
+
+    /// Writes the checkpoint (into a fresh directory renamed over the old one, so an
+    /// interruption never leaves half a checkpoint) and the loadable model directory.
+    pub fn checkpoint(&self) -> Result<(), TrainError> {
+        let dir = self.out.join(files::CHECKPOINT);
+        let tmp = self.out.join("checkpoint.tmp");
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(|e| io_err(&tmp, e))?;
+        }
+        std::fs::create_dir_all(&tmp).map_err(|e| io_err(&tmp, e))?;
+        let save_opt = |opt: &ModuleOptimizer, name: &str| {
+            let path = tmp.join(name);
+            opt.save(&path)
+                .map_err(|e| TrainError::Checkpoint(format!("{}: {e}", path.display())))
+        };
+        match &self.net {
+            Net::Generator(g) => save_weights(&**g, &tmp.join("net.bpk"))?,
+            Net::Pcn(p) => save_weights(p, &tmp.join("net.bpk"))?,
+            Net::Taken => return Err(TrainError::Config("the network is missing".into())),
+        }
+        save_opt(&self.opt_g, "optim_g.bpk")?;
+        if let Some(d) = &self.disc {
+            save_weights(d, &tmp.join("disc.bpk"))?;
+            save_opt(&self.opt_d, "optim_d.bpk")?;
+        }
+        let state = CheckpointState {
+            config: self.config.clone(),
+            progress: self.progress,
+            dataset_sha256: self.dataset_sha256.clone(),
+        };
+        let json =
+            serde_json::to_vec_pretty(&state).map_err(|e| TrainError::Checkpoint(e.to_string()))?;
+        std::fs::write(tmp.join("state.json"), json).map_err(|e| io_err(&tmp, e))?;
+        if dir.exists() {
+            std::fs::remove_dir_all(&dir).map_err(|e| io_err(&dir, e))?;
+        }
+        std::fs::rename(&tmp, &dir).map_err(|e| io_err(&dir, e))?;
+        self.write_model()?;
+        write_loss_curve(&self.out.join(files::LOG), &self.out.join(files::LOSS_PNG))
+    }
+
+    /// Writes `model.toml`, `weights.bpk` (and `discriminator.bpk`) into the output directory.
+    fn write_model(&self) -> Result<(), TrainError> {
+        let copy = |from: &str, to: &str| {
+            let (a, b) = (
+                self.out.join(files::CHECKPOINT).join(from),
+                self.out.join(to),
+            );
+            std::fs::copy(&a, &b).map(|_| ()).map_err(|e| io_err(&b, e))
+        };
+        copy("net.bpk", files::WEIGHTS)?;
+        if self.disc.is_some() {
+            copy("disc.bpk", files::DISCRIMINATOR)?;
+        }
+        Ok(self.manifest()?.write(&self.out)?)
+    }
+
+    /// Drops log lines past the checkpoint (written after it by a run that then died).
+    fn trim_log(&self) -> Result<(), TrainError> {
+        let path = self.out.join(files::LOG);
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            return Ok(());
+        };
+        let keep: Vec<&str> = text
+            .lines()
+            .filter(|line| {
+                serde_json::from_str::<serde_json::Value>(line)
+                    .ok()
+                    .and_then(|v| v.get("step").and_then(serde_json::Value::as_u64))
+                    .is_some_and(|s| s <= self.progress.step)
+            })
+            .collect();
+        let mut body = keep.join("\n");
+        if !body.is_empty() {
+            body.push('\n');
+        }
+        std::fs::write(&path, body).map_err(|e| io_err(&path, e))
+    }
+}
+
+/// Splits the three generator scales out of a list.
+fn three(scales: Vec<Tensor<3>>) -> Result<[Tensor<3>; 3], TrainError> {
+    <[Tensor<3>; 3]>::try_from(scales)
+        .map_err(|s| TrainError::Config(format!("the generator reads 3 scales, got {}", s.len())))
+}

@@ -1,0 +1,20 @@
+//! The `aranet` binary's integration tests, linked as one test binary: each module is one
+//! area (the CLI, the service over REST, gRPC and OIP, its metrics, training, the shipped
+//! model). They run the real binary; the servers listen on 127.0.0.1 only.
+
+#[path = "../support/python.rs"]
+mod python;
+
+mod common;
+mod serve_support;
+
+mod backend_choice;
+mod cli;
+mod model_parity;
+mod serve_cli;
+mod serve_grpc;
+mod serve_metrics;
+mod serve_oip;
+mod serve_rest;
+mod shipped_model;
+mod train_cli;

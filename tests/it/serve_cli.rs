@@ -1,0 +1,78 @@
+//! `aranet complete` runs the service's pipeline offline: for the same scan and model its
+//! answer equals the server's (timing, request id and batch size aside).
+
+use std::process::Command;
+
+use crate::serve_support::{Server, client, lower_half, repository, sphere};
+use aranet_geometry::cloud::PointCloud;
+use aranet_geometry::io::ReadLimits;
+use aranet_geometry::io::ply::{PlyEncoding, read_ply_with_comments, write_ply};
+use serde_json::Value;
+
+#[test]
+fn the_cli_answer_equals_the_servers_for_the_same_input_and_model() {
+    let repo = repository();
+    let dir = tempfile::tempdir().unwrap();
+    let scan = lower_half(&sphere(2400, 30.0, [10.0, 20.0, 30.0]), 20.0);
+    let reference = sphere(1500, 30.0, [10.0, 20.0, 30.0]);
+    let write = |name: &str, points: &[[f32; 3]]| {
+        let path = dir.path().join(name);
+        let mut bytes = Vec::new();
+        write_ply(
+            &PointCloud::from_points(points.to_vec()),
+            PlyEncoding::BinaryLittleEndian,
+            &[],
+            &mut bytes,
+        )
+        .unwrap();
+        std::fs::write(&path, bytes).unwrap();
+        path
+    };
+    let input = write("scan.ply", &scan);
+    let reference_path = write("reference.ply", &reference);
+    let out = dir.path().join("done.ply");
+    let json = dir.path().join("done.json");
+    let status = Command::new(env!("CARGO_BIN_EXE_aranet"))
+        .arg("complete")
+        .arg(&input)
+        .arg("--out")
+        .arg(&out)
+        .arg("--model")
+        .arg(repo.path().join("rail"))
+        .arg("--reference")
+        .arg(&reference_path)
+        .arg("--json")
+        .arg(&json)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let offline: Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+
+    let server = Server::start(repo.path(), &[], &[]);
+    let online: Value = client()
+        .post(server.url("/v1/models/rail/complete"))
+        .json(&serde_json::json!({ "points": scan, "reference": reference }))
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
+    for key in [
+        "model",
+        "version",
+        "points",
+        "source",
+        "predicted",
+        "sampling",
+        "quality",
+    ] {
+        assert_eq!(offline[key], online[key], "{key}");
+    }
+    assert_eq!(offline["predicted"].as_array().unwrap().len(), 512);
+
+    let (cloud, comments) =
+        read_ply_with_comments(&std::fs::read(&out).unwrap(), &ReadLimits::default()).unwrap();
+    assert_eq!(cloud.len(), scan.len() + 512);
+    let source = cloud.attribute("source").unwrap();
+    assert_eq!(source.values.iter().filter(|&&v| v == 1.0).count(), 512);
+    assert!(comments.iter().any(|c| c.starts_with("quality ")));
+}

@@ -1,0 +1,197 @@
+//! Helpers of the service integration tests: small seeded model directories, the real
+//! `aranet serve` binary on 127.0.0.1 with ephemeral ports (killed on drop), test scans.
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use aranet_core::{Arch, InputMode, OutputKind};
+use aranet_models::package::{Manifest, write_seeded};
+use aranet_models::{GeneratorConfig, OutputMode};
+use burn::tensor::Device;
+
+/// A tiny ARaNet (compact topology, narrow widths, 256/128/64 input scales).
+pub fn tiny_manifest(name: &str, version: &str) -> Manifest {
+    Manifest {
+        name: name.into(),
+        arch: Arch::AranetCompact,
+        version: version.into(),
+        input_points: 256,
+        input_mode: InputMode::Resample,
+        output_mode: OutputKind::MissingRegion,
+        weights: "weights.bpk".into(),
+        discriminator: None,
+        training_data_hash: Some("seeded-test".into()),
+        generator: Some(GeneratorConfig {
+            point_scales: vec![256, 128, 64],
+            encoder_channels: vec![8, 8, 16, 16, 32, 32],
+            trunk_channels: vec![64, 32, 32],
+            medium_channels: 8,
+            fine_channels: vec![16, 8],
+            refinement_channels: Some(vec![8, 16]),
+            ..GeneratorConfig::aranet_compact(OutputMode::MissingRegion)
+        }),
+        pcn: None,
+        calibration: None,
+        backend: Default::default(),
+    }
+}
+
+/// Writes `manifest` with weights from `seed` as `root/<dir>`.
+pub fn add_model(root: &Path, dir: &str, manifest: &Manifest, seed: u64) -> PathBuf {
+    let path = root.join(dir);
+    write_seeded(&path, manifest, seed, &Device::flex()).expect("write a seeded model");
+    path
+}
+
+/// A repository with one tiny model called `rail`.
+pub fn repository() -> tempfile::TempDir {
+    let root = tempfile::tempdir().unwrap();
+    add_model(root.path(), "rail", &tiny_manifest("rail", "1"), 7);
+    root
+}
+
+/// A running `aranet serve`, killed when dropped.
+pub struct Server {
+    child: Child,
+    /// `http://127.0.0.1:PORT`.
+    pub base: String,
+    /// `http://127.0.0.1:PORT` of the gRPC listener.
+    pub grpc: String,
+    /// Where its logs go.
+    pub log: PathBuf,
+    _logdir: tempfile::TempDir,
+}
+
+impl Server {
+    /// Starts `aranet serve --models MODELS --http 127.0.0.1:0` plus `extra` flags and `env`.
+    pub fn start(models: &Path, extra: &[&str], env: &[(&str, &str)]) -> Server {
+        let logdir = tempfile::tempdir().unwrap();
+        let log = logdir.path().join("server.log");
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_aranet"));
+        cmd.arg("serve")
+            .arg("--models")
+            .arg(models)
+            .args(["--http", "127.0.0.1:0", "--grpc", "127.0.0.1:0"])
+            .args(extra)
+            .env_remove("ARANET_API_KEYS")
+            .envs(env.iter().copied())
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(std::fs::File::create(&log).unwrap());
+        let mut child = cmd.spawn().expect("spawn aranet serve");
+        let stdout = child.stdout.take().unwrap();
+        let mut line = String::new();
+        BufReader::new(stdout).read_line(&mut line).unwrap();
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(&line) else {
+            let _ = child.kill();
+            panic!(
+                "server did not start: {line:?}\n{}",
+                std::fs::read_to_string(&log).unwrap_or_default()
+            );
+        };
+        Server {
+            base: format!("http://{}", v["http"].as_str().unwrap()),
+            grpc: format!("http://{}", v["grpc"].as_str().unwrap()),
+            child,
+            log,
+            _logdir: logdir,
+        }
+    }
+
+    /// `base + path`.
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    /// GETs `path` and parses the JSON answer, whatever its status.
+    pub fn get_json(&self, path: &str) -> serde_json::Value {
+        client().get(self.url(path)).send().unwrap().json().unwrap()
+    }
+
+    /// POSTs `body` as JSON to `path` and parses the JSON answer, whatever its status.
+    pub fn post_json(&self, path: &str, body: &serde_json::Value) -> serde_json::Value {
+        client()
+            .post(self.url(path))
+            .json(body)
+            .send()
+            .unwrap()
+            .json()
+            .unwrap()
+    }
+
+    /// Sends SIGTERM.
+    pub fn terminate(&self) {
+        let status = Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(status.success());
+    }
+
+    /// Waits for the process to exit (up to `limit`) and returns its exit code.
+    pub fn wait(&mut self, limit: Duration) -> Option<i32> {
+        let until = std::time::Instant::now() + limit;
+        while std::time::Instant::now() < until {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                return s.code();
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        None
+    }
+
+    /// The server's peak resident set size (`VmHWM`), in KiB.
+    pub fn peak_rss_kib(&self) -> u64 {
+        let status = std::fs::read_to_string(format!("/proc/{}/status", self.child.id())).unwrap();
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix("VmHWM:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+            .expect("VmHWM in /proc/PID/status")
+    }
+
+    /// The server's log so far.
+    pub fn logs(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// `n` points on a sphere of `radius` around `centre` (a scanner's millimetres).
+pub fn sphere(n: usize, radius: f32, centre: [f32; 3]) -> Vec<[f32; 3]> {
+    let golden = std::f32::consts::PI * (3.0 - 5f32.sqrt());
+    (0..n)
+        .map(|i| {
+            let y = 1.0 - 2.0 * (i as f32 + 0.5) / n as f32;
+            let r = (1.0 - y * y).sqrt();
+            let t = golden * i as f32;
+            [
+                centre[0] + radius * r * t.cos(),
+                centre[1] + radius * y,
+                centre[2] + radius * r * t.sin(),
+            ]
+        })
+        .collect()
+}
+
+/// The half of `points` with y below the centre's (a scan missing its top).
+pub fn lower_half(points: &[[f32; 3]], centre_y: f32) -> Vec<[f32; 3]> {
+    points.iter().copied().filter(|p| p[1] < centre_y).collect()
+}
+
+/// A blocking HTTP client with a generous timeout.
+pub fn client() -> reqwest::blocking::Client {
+    reqwest::blocking::Client::builder()
+        .timeout(Duration::from_secs(60))
+        .build()
+        .unwrap()
+}

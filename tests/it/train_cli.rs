@@ -1,0 +1,482 @@
+//! `aranet train` and `aranet eval` end to end on tiny models and a tiny synthetic dataset:
+//! the loss falls, resume is exact, SIGINT leaves a loadable checkpoint, the reports have the
+//! right rows, and bad input fails with one line.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use crate::common::{aranet, ok};
+use aranet_core::MultiScaleCloud;
+use aranet_models::package::ModelPackage;
+use burn::tensor::Device;
+
+const TINY_ARANET: &str = r#"
+[generator]
+point_scales = [256, 128, 64]
+encoder_channels = [8, 8, 16, 16, 32, 32]
+attention_reduction = 2
+trunk_channels = [64, 32, 32]
+medium_channels = 8
+fine_channels = [16, 8]
+decoder_bn = true
+refinement_channels = [8, 16]
+coarse_points = 16
+medium_points = 32
+fine_points = 64
+"#;
+
+const TINY_PCN: &str = r#"
+[pcn]
+first_channels = [16, 32]
+second_channels = [32, 64]
+mlp_channels = [64]
+folding_channels = [32]
+num_coarse = 32
+grid_size = 2
+grid_scale = 0.05
+"#;
+
+/// The JSON file at `path`.
+fn read_json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+/// The string field `key` of every object in the JSON array `rows`.
+fn strings<'a>(rows: &'a serde_json::Value, key: &str) -> Vec<&'a str> {
+    rows.as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r[key].as_str().unwrap())
+        .collect()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+/// `aranet CMD --model MODEL --data DATA --out OUT` (`eval`, `calibrate`).
+fn model_job<'a>(cmd: &'a str, model: &'a Path, data: &'a Path, out: &'a Path) -> Vec<&'a str> {
+    vec![cmd, "--model", s(model), "--data", s(data), "--out", s(out)]
+}
+
+/// 20 parts of 256 points (16 train, 2 val, 2 test) and a tiny config file.
+fn fixture(dir: &Path, config: &str) -> (PathBuf, PathBuf) {
+    let data = dir.join("data");
+    ok(&[
+        "synth",
+        "--out",
+        s(&data),
+        "--per-family",
+        "10",
+        "--points",
+        "256",
+        "--families",
+        "i_beam,bracket",
+        "--corruptions",
+        "viewpoint_crop,sparsity",
+        "--previews",
+        "0",
+        "--seed",
+        "5",
+    ]);
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(&cfg, config).unwrap();
+    (data, cfg)
+}
+
+fn log_lines(out: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(out.join("train_log.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+fn train_args<'a>(data: &'a Path, cfg: &'a Path, out: &'a Path, epochs: &'a str) -> Vec<&'a str> {
+    vec![
+        "train",
+        "--arch",
+        "aranet-compact",
+        "--config",
+        s(cfg),
+        "--data",
+        s(data),
+        "--out",
+        s(out),
+        "--epochs",
+        epochs,
+        "--batch",
+        "4",
+        "--seed",
+        "3",
+        "--lr",
+        "1e-3",
+    ]
+}
+
+fn predict(model: &Path) -> Vec<[f32; 3]> {
+    let pkg = ModelPackage::load(model, &Device::flex()).expect("loadable model directory");
+    let scales = pkg
+        .completer
+        .input_scales()
+        .iter()
+        .map(|&n| {
+            (0..n)
+                .map(|i| {
+                    let t = i as f32 * 0.37;
+                    [t.sin() * 0.8, t.cos() * 0.6, (t * 0.3).sin() * 0.4]
+                })
+                .collect()
+        })
+        .collect();
+    pkg.completer
+        .complete(&[MultiScaleCloud { scales }])
+        .unwrap()
+        .fine
+        .remove(0)
+}
+
+#[test]
+fn loss_decreases_and_resume_is_exact() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, cfg) = fixture(dir.path(), TINY_ARANET);
+    let straight = dir.path().join("straight");
+    ok(&train_args(&data, &cfg, &straight, "6"));
+    for f in [
+        "model.toml",
+        "weights.bpk",
+        "discriminator.bpk",
+        "loss.png",
+        "checkpoint/state.json",
+    ] {
+        assert!(straight.join(f).exists(), "{f} missing");
+    }
+    let log = log_lines(&straight);
+    let cd: Vec<(u64, f64)> = log
+        .iter()
+        .filter(|v| v["type"] == "step")
+        .map(|v| {
+            (
+                v["epoch"].as_u64().unwrap(),
+                v["losses"]["cd_fine"].as_f64().unwrap(),
+            )
+        })
+        .collect();
+    let mean = |e: u64| {
+        let v: Vec<f64> = cd.iter().filter(|c| c.0 == e).map(|c| c.1).collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    assert_eq!(cd.len(), 6 * 4);
+    assert!(
+        mean(5) < 0.8 * mean(0),
+        "CD did not fall: {} → {}",
+        mean(0),
+        mean(5)
+    );
+    assert_eq!(log.iter().filter(|v| v["type"] == "epoch").count(), 6);
+
+    let resumed = dir.path().join("resumed");
+    ok(&train_args(&data, &cfg, &resumed, "3"));
+    ok(&[
+        "train",
+        "--resume",
+        "--data",
+        s(&data),
+        "--out",
+        s(&resumed),
+        "--epochs",
+        "6",
+    ]);
+    let a: Vec<_> = log.iter().map(|v| v["losses"].clone()).collect();
+    let b: Vec<_> = log_lines(&resumed)
+        .iter()
+        .map(|v| v["losses"].clone())
+        .collect();
+    assert_eq!(a, b, "the resumed run's losses differ");
+    assert_eq!(predict(&straight), predict(&resumed));
+}
+
+#[test]
+fn sigint_leaves_a_loadable_checkpoint_that_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, cfg) = fixture(dir.path(), TINY_ARANET);
+    let out = dir.path().join("run");
+    let child = Command::new(env!("CARGO_BIN_EXE_aranet"))
+        .args(train_args(&data, &cfg, &out, "100000"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while !out.join("train_log.jsonl").exists()
+        || std::fs::read_to_string(out.join("train_log.jsonl"))
+            .unwrap()
+            .lines()
+            .count()
+            < 3
+    {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "training did not start"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let result = child.wait_with_output().unwrap();
+    assert!(!result.status.success());
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(stderr.contains("--resume"), "{stderr}");
+    predict(&out);
+    let state = read_json(&out.join("checkpoint/state.json"));
+    let epoch = state["progress"]["epoch"].as_u64().unwrap();
+    let step = state["progress"]["step"].as_u64().unwrap();
+    assert!(step >= 3);
+    let next = (epoch + 1).to_string();
+    ok(&[
+        "train",
+        "--resume",
+        "--data",
+        s(&data),
+        "--out",
+        s(&out),
+        "--epochs",
+        &next,
+    ]);
+    let steps = log_lines(&out)
+        .iter()
+        .filter(|v| v["type"] == "step")
+        .count() as u64;
+    assert_eq!(steps, (epoch + 1) * 4);
+}
+
+#[test]
+fn eval_writes_table1_resilience_and_criteria() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, cfg) = fixture(dir.path(), TINY_ARANET);
+    let model = dir.path().join("model");
+    ok(&train_args(&data, &cfg, &model, "1"));
+    let out = dir.path().join("eval");
+    let mut args = model_job("eval", &model, &data, &out);
+    args.extend(["--resilience-samples", "2"]);
+    ok(&args);
+    let report = read_json(&out.join("report.json"));
+    let families = strings(&report["table"], "family");
+    assert_eq!(families, ["bracket", "i_beam", "all"]);
+    let cells = report["resilience"].as_array().unwrap();
+    assert_eq!(cells.len(), 25);
+    assert!(
+        cells
+            .iter()
+            .all(|c| c["samples"] == 2 && c["chamfer_l2"].as_f64().unwrap() > 0.0)
+    );
+    let names = strings(&report["criteria"], "name");
+    assert_eq!(names, ["cd_at_30_50", "latency", "degradation"]);
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for row in ["| i_beam |", "| occlusion |", "| combined |", "| latency |"] {
+        assert!(md.contains(row), "{row} missing from report.md");
+    }
+    assert!(out.join("figures/error_vs_missing_ratio.png").exists());
+    assert!(out.join("figures/i_beam.png").exists());
+}
+
+#[test]
+fn calibrate_fits_on_val_scores_test_and_answers_vary_with_the_signals() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, cfg) = fixture(dir.path(), TINY_ARANET);
+    let model = dir.path().join("model");
+    ok(&train_args(&data, &cfg, &model, "1"));
+    let out = dir.path().join("cal");
+    // Two val parts alone are fewer than the map has terms: one clear line, nothing written.
+    let few_out = dir.path().join("few");
+    let mut few_args = model_job("calibrate", &model, &data, &few_out);
+    few_args.extend(["--no-recorrupt", "--write"]);
+    let few = aranet(&few_args);
+    assert!(!few.status.success());
+    let stderr = String::from_utf8_lossy(&few.stderr);
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains("at least 6 held-out completions"),
+        "{stderr}"
+    );
+    let untouched = aranet_models::package::Manifest::read(&model).unwrap();
+    assert!(untouched.calibration.is_none());
+    let mut args = model_job("calibrate", &model, &data, &out);
+    args.push("--write");
+    let line = ok(&args);
+    assert!(line.contains("coverage"), "{line}");
+    let report = read_json(&out.join("calibration.json"));
+    let manifest = read_json(&data.join("manifest.json"));
+    let (val, test) = (
+        manifest["splits"]["val"].as_array().unwrap().len(),
+        manifest["splits"]["test"].as_array().unwrap().len(),
+    );
+    assert!(val >= 2, "{val} val samples");
+    // Each part's dataset scan and its 25 fresh corruptions (5 patterns × 5 ratios).
+    assert_eq!(report["calibration"]["samples"], val * 26);
+    assert_eq!(report["test"]["samples"], test * 26);
+    assert_eq!(report["test_dataset"]["samples"], test);
+    assert_eq!(report["test_samples"].as_array().unwrap().len(), test);
+    let coverage = report["test"]["coverage"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&coverage));
+    let families = strings(&report["test_families"], "family");
+    assert_eq!(families, ["bracket", "i_beam", "all"]);
+    let md = std::fs::read_to_string(out.join("calibration.md")).unwrap();
+    assert!(md.contains("| test, dataset scans | constant |"), "{md}");
+    let written = aranet_models::package::Manifest::read(&model).unwrap();
+    assert!(written.calibration.unwrap().signal_map.is_some());
+
+    // The served answer carries the calibrated expectation, and the recorded Gt→Pre of each
+    // test scan is the one `aranet complete` gives for it.
+    let mut values = Vec::new();
+    for sample in report["test_samples"].as_array().unwrap().iter().take(2) {
+        let id = sample["id"].as_str().unwrap();
+        let json = dir.path().join("answer.json");
+        ok(&[
+            "complete",
+            s(&data.join(id).join("partial.bin")),
+            "--out",
+            s(&dir.path().join("answer.ply")),
+            "--model",
+            s(&model),
+            "--reference",
+            s(&data.join(id).join("complete.bin")),
+            "--json",
+            s(&json),
+        ]);
+        let answer = read_json(&json);
+        let q = &answer["quality"];
+        assert_eq!(q["reference"]["gt_to_pre"], sample["gt_to_pre"], "{id}");
+        let e = &q["expected_gt_to_pre"];
+        let (lo, v, hi) = (
+            e["low"].as_f64().unwrap(),
+            e["value"].as_f64().unwrap(),
+            e["high"].as_f64().unwrap(),
+        );
+        assert!(lo <= v && v <= hi && v > 0.0, "{e}");
+        values.push(v);
+    }
+    assert_ne!(values[0], values[1], "the expectation follows the signals");
+}
+
+#[test]
+fn eval_on_a_shapenet_part_fixture_and_pcn_training() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, cfg) = fixture(dir.path(), TINY_PCN);
+    let model = dir.path().join("pcn");
+    ok(&[
+        "train",
+        "--arch",
+        "pcn",
+        "--config",
+        s(&cfg),
+        "--data",
+        s(&data),
+        "--out",
+        s(&model),
+        "--epochs",
+        "1",
+        "--batch",
+        "4",
+        "--input-points",
+        "256",
+    ]);
+    assert_eq!(predict(&model).len(), 128);
+
+    let root = dir.path().join("shapenet");
+    std::fs::create_dir_all(root.join("train_test_split")).unwrap();
+    std::fs::write(
+        root.join("synsetoffset2category.txt"),
+        "Chair\t03001627\nAirplane\t02691156\n",
+    )
+    .unwrap();
+    let mut entries = Vec::new();
+    for (synset, ids) in [("02691156", ["a1", "a2"]), ("03001627", ["c1", "c2"])] {
+        std::fs::create_dir_all(root.join(synset).join("points")).unwrap();
+        for (k, id) in ids.iter().enumerate() {
+            let pts: String = (0..300)
+                .map(|i| {
+                    let t = i as f32 * 0.21 + k as f32;
+                    format!("{} {} {}\n", t.sin(), t.cos() * 0.5, (t * 0.7).sin() * 0.3)
+                })
+                .collect();
+            std::fs::write(
+                root.join(synset).join("points").join(format!("{id}.pts")),
+                pts,
+            )
+            .unwrap();
+            entries.push(format!("\"shape_data/{synset}/{id}\""));
+        }
+    }
+    std::fs::write(
+        root.join("train_test_split/shuffled_test_file_list.json"),
+        format!("[{}]", entries.join(",")),
+    )
+    .unwrap();
+    let aranet_model = dir.path().join("aranet");
+    std::fs::write(&cfg, TINY_ARANET).unwrap();
+    ok(&train_args(&data, &cfg, &aranet_model, "1"));
+    let out = dir.path().join("eval");
+    ok(&[
+        "eval",
+        "--model",
+        s(&aranet_model),
+        "--dataset",
+        "shapenet-part",
+        "--root",
+        s(&root),
+        "--out",
+        s(&out),
+    ]);
+    let report = read_json(&out.join("report.json"));
+    let rows = report["table"].as_array().unwrap();
+    let names: Vec<&str> = rows.iter().map(|r| r["family"].as_str().unwrap()).collect();
+    assert_eq!(names, ["Airplane", "Chair", "all"]);
+    assert_eq!(rows[2]["samples"], 4);
+}
+
+#[test]
+fn bad_input_fails_with_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nope");
+    for args in [
+        vec![
+            "train",
+            "--arch",
+            "aranet-compact",
+            "--data",
+            s(&missing),
+            "--out",
+            s(dir.path()),
+        ],
+        vec![
+            "train",
+            "--arch",
+            "resnet",
+            "--data",
+            s(dir.path()),
+            "--out",
+            s(dir.path()),
+        ],
+        vec![
+            "train",
+            "--resume",
+            "--data",
+            s(dir.path()),
+            "--out",
+            s(&missing),
+        ],
+        model_job("eval", &missing, dir.path(), dir.path()),
+        model_job("calibrate", &missing, dir.path(), dir.path()),
+    ] {
+        let out = aranet(&args);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(stderr.trim().lines().count(), 1, "{args:?}: {stderr}");
+        assert!(stderr.starts_with("aranet: "), "{stderr}");
+    }
+}
