@@ -3,7 +3,7 @@
   check.py k8s RENDERED.yaml         the rendered kustomize output of one overlay
   check.py compose                   compose.yaml's build context and bind-mount sources exist
   check.py dashboard-rules OUT.yml   every dashboard query as a recording rule, for promtool
-  check.py metric-names              every aranet_* name used in deploy/ is one DESIGN §5 defines
+  check.py metric-names              every aranet_* name used in deploy/ is one the service exports (docs/operations.md)
 
 Exits non-zero with one line per problem.
 """
@@ -19,7 +19,7 @@ import yaml
 DEPLOY = Path(__file__).resolve().parent
 COMPOSE = DEPLOY / "compose"
 DASHBOARD = COMPOSE / "grafana" / "dashboards" / "aranet.json"
-# DESIGN.md §5 "Metrics"; aranet_quality_* is a family of histograms.
+# The metrics of crates/serve/src/telemetry.rs (docs/operations.md); aranet_quality_* is a family of histograms.
 METRICS = {
     "aranet_requests_total", "aranet_request_duration_seconds", "aranet_queue_duration_seconds",
     "aranet_inference_duration_seconds", "aranet_preprocess_duration_seconds",
@@ -131,7 +131,7 @@ def check_metric_names():
         for name in sorted(set(re.findall(r"\baranet_[a-z0-9_]+", f.read_text()))):
             base = re.sub(r"_(bucket|sum|count)$", "", name)
             if base not in METRICS and not base.startswith("aranet_quality_"):
-                problems.append(f"{f.relative_to(DEPLOY)}: {name} is not a metric of DESIGN §5")
+                problems.append(f"{f.relative_to(DEPLOY)}: {name} is not a metric the service exports")
     return problems
 
 

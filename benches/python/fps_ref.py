@@ -1,4 +1,4 @@
-"""Times fpsample (PyPI) on the inputs `cargo bench --bench fps` wrote, for BENCHMARKS.md.
+"""Times fpsample (PyPI) on the inputs `cargo bench -p aranet-geometry --bench fps` wrote, for BENCHMARKS.md.
 
 Usage: .venv/bin/python benches/python/fps_ref.py [target/bench-inputs]
 Prints one line per input size: the best and median of repeated runs in ms.

@@ -1,5 +1,5 @@
 //! Compiles the gRPC protos in `proto/` without a system `protoc`: protox parses them in Rust
-//! and tonic-prost-build generates the messages and services (DESIGN §5). The descriptor set is
+//! and tonic-prost-build generates the messages and services (docs/api.md). The descriptor set is
 //! also written out for server reflection.
 
 use std::path::PathBuf;

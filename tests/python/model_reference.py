@@ -1,6 +1,6 @@
 """PyTorch reference of aranet's networks, for the Burn parity test (tests/model_parity.rs).
 
-Each class re-implements one Burn module of src/model/ with the same parameter names, so the
+Each class re-implements one Burn module of crates/models/src/ with the same parameter names, so the
 state dict it saves is what `aranet import` reads:
 
 - `Generator`: PF-Net's `_netG` (official layout of model_PFNet.py) and ARaNet (the same module

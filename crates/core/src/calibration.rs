@@ -1,4 +1,4 @@
-//! Calibration of the reference-free signals to an expected Gt→Pre (DESIGN §5
+//! Calibration of the reference-free signals to an expected Gt→Pre (docs/api.md, D-train-6
 //! `expected_gt_to_pre`): a log-linear least-squares map
 //! `ln(Gt→Pre + ε) ≈ intercept + Σ wᵢ·signalᵢ` over the four [`FreeSignals`], fitted on
 //! held-out completions whose true Gt→Pre is known, with an interval from the empirical

@@ -1,4 +1,4 @@
-//! Service configuration, layered as DESIGN §5 asks: command-line flags over `ARANET_*`
+//! Service configuration, layered (docs/operations.md): command-line flags over `ARANET_*`
 //! environment variables over a TOML file over the defaults. Every layer is a flat TOML table
 //! of the same keys; they are merged key by key and deserialised once, so a key means the same
 //! thing in every layer (`max_batch` in the file is `ARANET_MAX_BATCH` in the environment and

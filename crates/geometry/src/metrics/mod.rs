@@ -1,4 +1,4 @@
-//! Completion quality against a reference cloud (DESIGN §2): PF-Net's Gt→Pre and Pre→Gt,
+//! Completion quality against a reference cloud (docs/metrics.md): PF-Net's Gt→Pre and Pre→Gt,
 //! Chamfer L1/L2, F-score@τ, Hausdorff and the Earth Mover's Distance.
 //!
 //! On a prediction P and a ground truth G, with d(x, Y) = min_{y∈Y} ‖x−y‖:
@@ -84,7 +84,7 @@ fn check(points: &[Point], role: Role) -> Result<(), MetricsError> {
     knn::check_points(points).map_err(|source| MetricsError::Cloud { role, source })
 }
 
-/// The reference-based quality block of a response (DESIGN §5), in the clouds' units.
+/// The reference-based quality block of a response (docs/api.md), in the clouds' units.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ReferenceMetrics {
     /// mean over G of the squared distance to the nearest point of P.

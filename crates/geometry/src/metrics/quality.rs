@@ -1,4 +1,4 @@
-//! Reference-free confidence signals of a completion (DESIGN §5 `quality`): how well the
+//! Reference-free confidence signals of a completion (the answer's `quality` block, docs/api.md): how well the
 //! predicted region joins the observed scan, how even the completed cloud is, how much of the
 //! shape the model had to invent, and how well its decoder levels agree. All take clouds in
 //! the normalised frame (unit sphere of the input) and answer in its units.

@@ -1,5 +1,5 @@
 //! Procedural rail-vehicle parts and scanner corruption models: the training and evaluation
-//! data of `aranet` (DESIGN.md §3), since no real dataset can be downloaded here.
+//! data of `aranet` (docs/synth.md), since no real dataset can be downloaded here.
 //!
 //! * [`parts`]: eight parametric part families ([`PartFamily`]), each a params struct sampled
 //!   from seeded ranges in millimetres and built into a [`TriangleMesh`](crate::cloud::mesh::TriangleMesh)
