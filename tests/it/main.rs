@@ -1,6 +1,7 @@
 //! The `aranet` binary's integration tests, linked as one test binary: each module is one
-//! area (the CLI, the service over REST, gRPC and OIP, its metrics, training, the shipped
-//! model). They run the real binary; the servers listen on 127.0.0.1 only.
+//! area (the CLI; the service over REST, gRPC and OIP, its metrics and the golden file of the
+//! names it shows; training; the shipped model). They run the real binary; the servers listen
+//! on 127.0.0.1 only.
 
 #[path = "../support/python.rs"]
 mod python;
@@ -12,6 +13,7 @@ mod backend_choice;
 mod cli;
 mod model_parity;
 mod serve_cli;
+mod serve_golden;
 mod serve_grpc;
 mod serve_metrics;
 mod serve_oip;
