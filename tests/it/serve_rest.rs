@@ -621,3 +621,160 @@ fn every_path_of_the_openapi_document_is_served_with_its_method() {
         }
     }
 }
+
+/// Validates an OpenAPI document (argv 1) with openapi-spec-validator, then each recorded
+/// answer (argv 2: path, method, status, body) against the schema its path and status give,
+/// as JSON Schema 2020-12 (OpenAPI 3.1's dialect) with the document's `$ref`s resolved.
+const VALIDATE_OPENAPI: &str = r##"
+import json, sys
+from jsonschema import Draft202012Validator
+from openapi_spec_validator import validate
+from referencing import Registry, Resource
+from referencing.jsonschema import DRAFT202012
+
+doc = json.load(open(sys.argv[1]))
+validate(doc)
+base = "urn:aranet:openapi"
+registry = Registry().with_resource(
+    base, Resource.from_contents(doc, default_specification=DRAFT202012))
+
+def escape(key):
+    return key.replace("~", "~0").replace("/", "~1")
+
+failures = []
+for a in json.load(open(sys.argv[2])):
+    pointer = "/paths/%s/%s/responses/%d" % (escape(a["path"]), a["method"], a["status"])
+    response = doc["paths"][a["path"]][a["method"]]["responses"][str(a["status"])]
+    if "$ref" in response:
+        pointer = response["$ref"][1:]
+        response = doc
+        for part in pointer.strip("/").split("/"):
+            response = response[part.replace("~1", "/").replace("~0", "~")]
+    assert "application/json" in response["content"], (a["url"], response)
+    schema = {"$ref": base + "#" + pointer + "/content/application~1json/schema"}
+    validator = Draft202012Validator(schema, registry=registry)
+    for error in validator.iter_errors(a["body"]):
+        failures.append("%s %s %d: %s at %s" % (
+            a["method"], a["url"], a["status"], error.message, list(error.absolute_path)))
+if failures:
+    sys.exit("\n".join(failures))
+print(len(json.load(open(sys.argv[2]))))
+"##;
+
+/// One checked call: the document's path, method, URL, JSON body, with the key, expected status.
+type Call<'a> = (&'a str, &'a str, &'a str, Option<Value>, bool, u16);
+
+#[test]
+fn the_openapi_document_is_valid_and_the_answers_match_its_schemas() {
+    let repo = repository();
+    let server = Server::start(repo.path(), &[], &[("ARANET_API_KEYS", "k1")]);
+    let c = client();
+    let doc_text = c
+        .get(server.url("/openapi.json"))
+        .send()
+        .unwrap()
+        .text()
+        .unwrap();
+    let doc: Value = serde_json::from_str(&doc_text).unwrap();
+    let points = scan();
+    let reference = sphere(2000, RADIUS, CENTRE);
+    let flat = |p: &[Point]| p.iter().flatten().copied().collect::<Vec<f32>>();
+    let infer = json!({"id": "r1", "parameters": {"sampling": "random", "seed": 3},
+        "inputs": [{"name": "points", "shape": [points.len(), 3], "datatype": "FP32",
+                    "data": flat(&points)},
+                   {"name": "reference", "shape": [1, reference.len(), 3], "datatype": "FP32",
+                    "data": flat(&reference)}],
+        "outputs": [{"name": "source"}, {"name": "report"}]});
+    let few = json!({ "points": points[..10] });
+    #[rustfmt::skip]
+    let calls: Vec<Call> = vec![
+        ("/v1/complete", "post", "/v1/complete", Some(json!({ "points": points })), true, 200),
+        ("/v1/models/{name}/complete", "post", "/v1/models/rail/complete",
+            Some(json!({"points": points, "reference": reference,
+                        "options": {"sampling": "random", "seed": 3, "timeout_ms": 60000}})), true, 200),
+        ("/v1/complete", "post", "/v1/complete", Some(few.clone()), true, 400),
+        ("/v1/complete", "post", "/v1/complete", Some(few.clone()), false, 401),
+        ("/v1/models/{name}/complete", "post", "/v1/models/absent/complete",
+            Some(json!({ "points": points })), true, 404),
+        ("/v1/models", "get", "/v1/models", None, true, 200),
+        ("/v1/models", "get", "/v1/models", None, false, 401),
+        ("/v1/models/{name}", "get", "/v1/models/rail", None, true, 200),
+        ("/v1/models/{name}", "get", "/v1/models/absent", None, true, 404),
+        ("/v2/health/live", "get", "/v2/health/live", None, false, 200),
+        ("/v2/health/ready", "get", "/v2/health/ready", None, false, 200),
+        ("/v2", "get", "/v2", None, true, 200),
+        ("/v2/models/{name}", "get", "/v2/models/rail", None, true, 200),
+        ("/v2/models/{name}", "get", "/v2/models/absent", None, true, 404),
+        ("/v2/models/{name}/versions/{version}", "get", "/v2/models/rail/versions/1", None, true, 200),
+        ("/v2/models/{name}/versions/{version}", "get", "/v2/models/rail/versions/7", None, true, 404),
+        ("/v2/models/{name}/ready", "get", "/v2/models/rail/ready", None, true, 200),
+        ("/v2/models/{name}/versions/{version}/ready", "get", "/v2/models/rail/versions/1/ready", None, true, 200),
+        ("/v2/models/{name}/ready", "get", "/v2/models/absent/ready", None, true, 404),
+        ("/v2/models/{name}/infer", "post", "/v2/models/rail/infer", Some(infer.clone()), true, 200),
+        ("/v2/models/{name}/versions/{version}/infer", "post", "/v2/models/rail/versions/1/infer",
+            Some(json!({"inputs": []})), true, 400),
+        ("/v2/models/{name}/infer", "post", "/v2/models/rail/infer", Some(infer), false, 401),
+    ];
+    let mut answers = Vec::new();
+    for (path, method, url, body, keyed, status) in calls {
+        let request = match &body {
+            Some(b) => c.post(server.url(url)).json(b),
+            None => c.get(server.url(url)),
+        };
+        let request = if keyed {
+            request.header("authorization", "Bearer k1")
+        } else {
+            request
+        };
+        let r = request.send().unwrap();
+        assert_eq!(r.status().as_u16(), status, "{method} {url}");
+        let media = r.headers()["content-type"].to_str().unwrap().to_string();
+        assert!(
+            media.starts_with("application/json"),
+            "{method} {url}: {media}"
+        );
+        let body: Value = r.json().unwrap();
+        answers.push(
+            json!({"path": path, "method": method, "url": url, "status": status,
+                            "body": body}),
+        );
+    }
+    // Every path that answers JSON has an answer checked here (but the document's own).
+    for (path, ops) in doc["paths"].as_object().unwrap() {
+        let json_answers = ops.as_object().unwrap().values().any(|op| {
+            op["responses"]["200"]["content"]
+                .get("application/json")
+                .is_some()
+        });
+        if json_answers && path != "/openapi.json" {
+            assert!(
+                answers.iter().any(|a| a["path"] == *path),
+                "no answer of {path} is checked"
+            );
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (doc_path, answers_path) = (
+        dir.path().join("openapi.json"),
+        dir.path().join("answers.json"),
+    );
+    std::fs::write(&doc_path, &doc_text).unwrap();
+    std::fs::write(&answers_path, serde_json::to_vec(&answers).unwrap()).unwrap();
+    let out = crate::common::python()
+        .arg("-c")
+        .arg(VALIDATE_OPENAPI)
+        .arg(&doc_path)
+        .arg(&answers_path)
+        .output()
+        .expect("run the OpenAPI validator");
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stderr),
+        String::from_utf8_lossy(&out.stdout)
+    );
+    assert_eq!(
+        String::from_utf8_lossy(&out.stdout).trim(),
+        answers.len().to_string()
+    );
+}

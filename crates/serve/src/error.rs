@@ -10,11 +10,11 @@ use aranet_geometry::io::IoError;
 use axum::Json;
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use serde::Serialize;
 use thiserror::Error;
 use tonic::Code;
 
 use super::telemetry::Protocol;
+use super::wire::{ErrorBody, ErrorDetail};
 
 /// The classes of error a request can end in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -240,18 +240,6 @@ impl From<axum::extract::rejection::BytesRejection> for ServeError {
     }
 }
 
-/// `{"error": {"code": …, "message": …}}`.
-#[derive(Serialize)]
-struct ErrorBody {
-    error: ErrorDetail,
-}
-
-#[derive(Serialize)]
-struct ErrorDetail {
-    code: &'static str,
-    message: String,
-}
-
 impl IntoResponse for ServeError {
     fn into_response(self) -> Response {
         let status = self.http_status();
@@ -261,7 +249,7 @@ impl IntoResponse for ServeError {
         };
         let body = ErrorBody {
             error: ErrorDetail {
-                code: self.code(),
+                code: self.code().into(),
                 message: self.to_string(),
             },
         };

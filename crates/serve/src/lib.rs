@@ -19,6 +19,7 @@ pub mod rest;
 pub mod service;
 pub mod shutdown;
 pub mod telemetry;
+pub mod wire;
 
 use std::future::IntoFuture;
 use std::net::SocketAddr;

@@ -19,7 +19,6 @@ use axum::http::{HeaderMap, HeaderName, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Extension, Json, Router};
-use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use tonic::{Request as GrpcRequest, Response as GrpcResponse, Status};
 
@@ -30,6 +29,10 @@ use super::repository::ModelEntry;
 use super::rest::{AppState, RequestId};
 use super::service::{Call, Service};
 use super::telemetry::Protocol;
+use super::wire::{
+    self, Binary, ErrorResponse, OipErrorResponse, OipInferRequest, OipInferResponse,
+    OipOutputTensor, OipTensorMetadata,
+};
 use aranet_core::pipeline::Sampling;
 use aranet_core::{Completion, CompletionRequest, RequestOptions};
 use aranet_geometry::cloud::Point;
@@ -277,10 +280,12 @@ fn outputs_of(c: Completion, requested: &[String]) -> Result<Vec<Output>, ServeE
         }
     }
     let flat = |p: &[Point]| Data::F32(p.iter().flatten().copied().collect());
+    // Built through `Value` (sorted keys), as it always was.
     let report = json!({
         "model": c.model, "version": c.version, "request_id": c.request_id,
-        "sampling": c.sampling, "timing_ms": c.timing_ms, "batch_size": c.batch_size,
-        "quality": c.quality,
+        "sampling": wire::SamplingReport::from(c.sampling),
+        "timing_ms": wire::Timing::from(c.timing_ms), "batch_size": c.batch_size,
+        "quality": wire::Quality::from(c.quality),
     });
     let all = [
         Output {
@@ -372,22 +377,30 @@ pub fn routes() -> Router<AppState> {
 /// The open OIP health routes.
 pub fn health_routes() -> Router<AppState> {
     Router::new()
-        .route(
-            "/v2/health/live",
-            get(|| async { Json(json!({"live": true})) }),
-        )
+        .route("/v2/health/live", get(server_live))
         .route("/v2/health/ready", get(server_ready))
 }
 
 /// An error in the OIP REST form: the table's status and headers (`Retry-After`,
 /// `WWW-Authenticate`) with the body `{"error": "message"}` that OIP clients read.
 fn oip_error(e: ServeError) -> Response {
-    let text = e.to_string();
+    let body = wire::OipError {
+        error: e.to_string(),
+    };
     let mut response = e.into_response();
-    *response.body_mut() = Body::from(json!({ "error": text }).to_string());
+    *response.body_mut() = Body::from(serde_json::to_vec(&body).unwrap_or_default());
     response
 }
 
+#[utoipa::path(get, path = "/v2/health/live", summary = "OIP liveness",
+    responses((status = 200, description = "Live", body = wire::OipLive)))]
+async fn server_live() -> Json<wire::OipLive> {
+    Json(wire::OipLive { live: true })
+}
+
+#[utoipa::path(get, path = "/v2/health/ready", summary = "OIP readiness",
+    responses((status = 200, description = "Ready", body = wire::OipReady),
+        (status = 503, description = "Not ready", body = wire::OipReady)))]
 async fn server_ready(State(state): State<AppState>) -> Response {
     let ready = state.service.ready();
     let status = if ready {
@@ -395,108 +408,98 @@ async fn server_ready(State(state): State<AppState>) -> Response {
     } else {
         StatusCode::SERVICE_UNAVAILABLE
     };
-    (status, Json(json!({"ready": ready}))).into_response()
+    (status, Json(wire::OipReady { ready })).into_response()
 }
 
-fn server_metadata_json() -> Value {
-    json!({"name": "aranet", "version": env!("CARGO_PKG_VERSION"), "extensions": ["binary_tensor_data"]})
+#[utoipa::path(get, path = "/v2", summary = "OIP server metadata",
+    responses((status = 200, description = "Server metadata", body = wire::OipServerMetadata)))]
+async fn server_metadata() -> Json<wire::OipServerMetadata> {
+    Json(wire::OipServerMetadata {
+        extensions: vec!["binary_tensor_data".into()],
+        name: "aranet".into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+    })
 }
 
-async fn server_metadata() -> Json<Value> {
-    Json(server_metadata_json())
-}
-
-fn model_metadata_json(entry: &ModelEntry) -> Value {
+fn model_metadata_of(entry: &ModelEntry) -> wire::OipModelMetadata {
     let (inputs, outputs) = tensor_metadata();
-    let t = |v: Vec<TensorSpec>| -> Vec<Value> {
+    let t = |v: Vec<TensorSpec>| -> Vec<OipTensorMetadata> {
         v.into_iter()
-            .map(|(n, d, s)| json!({"name": n, "datatype": d, "shape": s}))
+            .map(|(n, d, s)| OipTensorMetadata {
+                datatype: d.into(),
+                name: n.into(),
+                shape: s,
+            })
             .collect()
     };
-    json!({"name": entry.info.name, "versions": [entry.info.version], "platform": PLATFORM,
-           "inputs": t(inputs), "outputs": t(outputs)})
+    wire::OipModelMetadata {
+        inputs: t(inputs),
+        name: entry.info.name.clone(),
+        outputs: t(outputs),
+        platform: PLATFORM.into(),
+        versions: vec![entry.info.version.clone()],
+    }
 }
 
+#[utoipa::path(get, path = "/v2/models/{name}",
+    summary = "OIP model metadata: tensors `points`, `reference` in; `completed`, `source`, `predicted`, `report` out",
+    params(("name" = String, Path, description = "The model")),
+    responses((status = 200, description = "Model metadata", body = wire::OipModelMetadata),
+        (status = 404, response = OipErrorResponse)))]
 async fn model_metadata(State(state): State<AppState>, Path(model): Path<String>) -> Response {
     match model_at(&state.service, &model, None) {
-        Ok(entry) => Json(model_metadata_json(&entry)).into_response(),
+        Ok(entry) => Json(model_metadata_of(&entry)).into_response(),
         Err(e) => oip_error(e),
     }
 }
 
+#[utoipa::path(get, path = "/v2/models/{name}/versions/{version}",
+    summary = "OIP model metadata: tensors `points`, `reference` in; `completed`, `source`, `predicted`, `report` out",
+    params(("name" = String, Path, description = "The model"),
+        ("version" = String, Path, description = "Its version")),
+    responses((status = 200, description = "Model metadata", body = wire::OipModelMetadata),
+        (status = 404, response = OipErrorResponse)))]
 async fn model_metadata_versioned(
     State(state): State<AppState>,
     Path((model, version)): Path<(String, String)>,
 ) -> Response {
     match model_at(&state.service, &model, Some(&version)) {
-        Ok(entry) => Json(model_metadata_json(&entry)).into_response(),
+        Ok(entry) => Json(model_metadata_of(&entry)).into_response(),
         Err(e) => oip_error(e),
     }
 }
 
 fn ready_response(state: &AppState, model: &str, version: Option<&str>) -> Response {
     match model_at(&state.service, model, version) {
-        Ok(_) if state.service.ready() => {
-            Json(json!({"name": model, "ready": true})).into_response()
-        }
+        Ok(_) if state.service.ready() => Json(wire::OipModelReady {
+            name: model.to_string(),
+            ready: true,
+        })
+        .into_response(),
         Ok(_) => oip_error(ServeError::Unavailable("not ready".into())),
         Err(e) => oip_error(e),
     }
 }
 
+#[utoipa::path(get, path = "/v2/models/{name}/ready", summary = "OIP model readiness",
+    params(("name" = String, Path, description = "The model")),
+    responses((status = 200, description = "Ready", body = wire::OipModelReady),
+        (status = 404, response = OipErrorResponse), (status = 503, response = OipErrorResponse)))]
 async fn model_ready(State(state): State<AppState>, Path(model): Path<String>) -> Response {
     ready_response(&state, &model, None)
 }
 
+#[utoipa::path(get, path = "/v2/models/{name}/versions/{version}/ready",
+    summary = "OIP model readiness",
+    params(("name" = String, Path, description = "The model"),
+        ("version" = String, Path, description = "Its version")),
+    responses((status = 200, description = "Ready", body = wire::OipModelReady),
+        (status = 404, response = OipErrorResponse), (status = 503, response = OipErrorResponse)))]
 async fn model_ready_versioned(
     State(state): State<AppState>,
     Path((model, version)): Path<(String, String)>,
 ) -> Response {
     ready_response(&state, &model, Some(&version))
-}
-
-/// An input tensor of a REST request.
-#[derive(Deserialize)]
-struct RestInput {
-    name: String,
-    shape: Vec<i64>,
-    datatype: String,
-    #[serde(default)]
-    parameters: HashMap<String, Value>,
-    #[serde(default)]
-    data: Option<Value>,
-}
-
-/// A requested output of a REST request.
-#[derive(Deserialize)]
-struct RestOutput {
-    name: String,
-    #[serde(default)]
-    parameters: HashMap<String, Value>,
-}
-
-/// A REST inference request (the JSON part).
-#[derive(Deserialize)]
-struct RestRequest {
-    #[serde(default)]
-    id: Option<String>,
-    #[serde(default)]
-    parameters: HashMap<String, Value>,
-    inputs: Vec<RestInput>,
-    #[serde(default)]
-    outputs: Vec<RestOutput>,
-}
-
-/// An output tensor of a REST answer.
-#[derive(Serialize)]
-struct RestOutputTensor {
-    name: &'static str,
-    datatype: &'static str,
-    shape: Vec<i64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    parameters: Option<Value>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    data: Option<Value>,
 }
 
 /// Flattens nested JSON arrays of numbers into f32 values.
@@ -516,7 +519,7 @@ fn flatten_numbers(v: &Value, out: &mut Vec<f32>) -> Result<(), ServeError> {
 
 /// The parsed REST body: the JSON part, then the binary blobs.
 struct ParsedRest {
-    request: RestRequest,
+    request: OipInferRequest,
     inputs: Vec<InputTensor>,
 }
 
@@ -530,7 +533,7 @@ fn parse_rest(body: &[u8], header_length: Option<usize>) -> Result<ParsedRest, S
         )));
     }
     let (head, mut binary) = body.split_at(json_len);
-    let mut request: RestRequest = serde_json::from_slice(head)
+    let mut request: OipInferRequest = serde_json::from_slice(head)
         .map_err(|e| invalid(format!("invalid inference request: {e}")))?;
     let mut inputs = Vec::with_capacity(request.inputs.len());
     for input in &mut request.inputs {
@@ -585,6 +588,20 @@ fn json_params(map: &HashMap<String, Value>) -> HashMap<String, Param> {
         .collect()
 }
 
+#[utoipa::path(post, path = "/v2/models/{name}/infer",
+    summary = "OIP inference (JSON tensors or the binary tensor extension)",
+    params(("name" = String, Path, description = "The model"),
+        ("Inference-Header-Content-Length" = Option<u64>, Header, nullable = false,
+            description = "Length of the JSON part of a binary-extension body")),
+    request_body(content((OipInferRequest = "application/json"),
+        (inline(Binary) = "application/octet-stream"))),
+    responses(
+        (status = 200, description = "Output tensors", content((OipInferResponse = "application/json"),
+            (inline(Binary) = "application/octet-stream"))),
+        (status = 400, response = OipErrorResponse), (status = 401, response = ErrorResponse),
+        (status = 404, response = OipErrorResponse), (status = 413, response = OipErrorResponse),
+        (status = 429, response = OipErrorResponse), (status = 503, response = OipErrorResponse),
+        (status = 504, response = OipErrorResponse)))]
 async fn infer(
     State(state): State<AppState>,
     Path(model): Path<String>,
@@ -595,6 +612,21 @@ async fn infer(
     infer_rest(state, model, None, id, headers, body).await
 }
 
+#[utoipa::path(post, path = "/v2/models/{name}/versions/{version}/infer",
+    summary = "OIP inference (JSON tensors or the binary tensor extension)",
+    params(("name" = String, Path, description = "The model"),
+        ("version" = String, Path, description = "Its version"),
+        ("Inference-Header-Content-Length" = Option<u64>, Header, nullable = false,
+            description = "Length of the JSON part of a binary-extension body")),
+    request_body(content((OipInferRequest = "application/json"),
+        (inline(Binary) = "application/octet-stream"))),
+    responses(
+        (status = 200, description = "Output tensors", content((OipInferResponse = "application/json"),
+            (inline(Binary) = "application/octet-stream"))),
+        (status = 400, response = OipErrorResponse), (status = 401, response = ErrorResponse),
+        (status = 404, response = OipErrorResponse), (status = 413, response = OipErrorResponse),
+        (status = 429, response = OipErrorResponse), (status = 503, response = OipErrorResponse),
+        (status = 504, response = OipErrorResponse)))]
 async fn infer_versioned(
     State(state): State<AppState>,
     Path((model, version)): Path<(String, String)>,
@@ -681,37 +713,41 @@ async fn infer_rest_inner(
     };
     let (model_name, model_version) = (completion.model.clone(), completion.version.clone());
     let mut blobs = Vec::new();
-    let tensors: Vec<RestOutputTensor> = outputs_of(completion, &requested)?
+    let outputs: Vec<OipOutputTensor> = outputs_of(completion, &requested)?
         .into_iter()
         .map(|o| {
             if binary_of(o.name) {
                 let raw = o.data.to_raw();
-                let t = RestOutputTensor {
-                    name: o.name,
-                    datatype: o.data.datatype(),
-                    shape: o.shape,
-                    parameters: Some(json!({"binary_data_size": raw.len()})),
+                let t = OipOutputTensor {
                     data: None,
+                    datatype: o.data.datatype().into(),
+                    name: o.name.into(),
+                    parameters: Some(wire::OipOutputParameters {
+                        binary_data_size: raw.len(),
+                    }),
+                    shape: o.shape,
                 };
                 blobs.push(raw);
                 t
             } else {
-                RestOutputTensor {
-                    name: o.name,
-                    datatype: o.data.datatype(),
-                    shape: o.shape,
-                    parameters: None,
+                OipOutputTensor {
                     data: Some(o.data.to_json()),
+                    datatype: o.data.datatype().into(),
+                    name: o.name.into(),
+                    parameters: None,
+                    shape: o.shape,
                 }
             }
         })
         .collect();
-    let mut head =
-        json!({"model_name": model_name, "model_version": model_version, "outputs": tensors});
-    if let Some(id) = id {
-        head["id"] = json!(id);
-    }
-    let head = head.to_string().into_bytes();
+    let head = OipInferResponse {
+        id,
+        model_name,
+        model_version,
+        outputs,
+    };
+    let head = serde_json::to_vec(&head)
+        .map_err(|e| ServeError::Internal(format!("cannot encode the answer: {e}")))?;
     if blobs.is_empty() {
         return Ok(([(header::CONTENT_TYPE, "application/json")], head).into_response());
     }

@@ -6,8 +6,6 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
 
-use serde::Serialize;
-
 use aranet_core::calibration::Calibration;
 use aranet_core::pipeline::InputSpec;
 use aranet_core::{Arch, Backend, InputMode, ModelLoader, OutputKind};
@@ -16,8 +14,8 @@ use super::batcher::{BatchPolicy, Batcher};
 use super::error::ServeError;
 use super::telemetry::Metrics;
 
-/// What `GET /v1/models` says about a model.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// What `GET /v1/models` says about a model (its JSON form is [`crate::wire::ModelInfo`]).
+#[derive(Debug, Clone, PartialEq)]
 pub struct ModelInfo {
     /// Name it is served under.
     pub name: String,
@@ -55,8 +53,8 @@ pub struct ModelEntry {
     pub batcher: Batcher,
 }
 
-/// A model directory that could not be loaded.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// A model directory that could not be loaded (its JSON form is [`crate::wire::LoadFailure`]).
+#[derive(Debug, Clone, PartialEq)]
 pub struct LoadFailure {
     /// The directory.
     pub dir: String,

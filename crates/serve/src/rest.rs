@@ -13,16 +13,14 @@ use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Extension, Json, Router};
-use serde::Deserialize;
-use serde_json::json;
 
 use super::auth::ApiKeys;
 use super::error::ServeError;
 use super::service::{Call, Service};
 use super::telemetry::Protocol;
+use super::wire::{self, Binary, ErrorResponse};
 use super::{oip, openapi};
 use aranet_core::{CompletionRequest, Limits, RequestOptions};
-use aranet_geometry::cloud::Point;
 use aranet_geometry::io::{Format, ReadLimits};
 
 /// Request and response header carrying the request id.
@@ -113,10 +111,17 @@ async fn require_key(State(state): State<AppState>, req: Request, next: Next) ->
     response
 }
 
+/// Liveness.
+#[utoipa::path(get, path = "/healthz", summary = "Liveness",
+    responses((status = 200, description = "alive", body = String, content_type = "text/plain")))]
 async fn healthz() -> &'static str {
     "ok"
 }
 
+/// Readiness.
+#[utoipa::path(get, path = "/readyz", summary = "Readiness: models loaded, not draining",
+    responses((status = 200, description = "ready", body = String, content_type = "text/plain"),
+        (status = 503, response = ErrorResponse)))]
 async fn readyz(State(state): State<AppState>) -> Response {
     if state.service.ready() {
         "ready".into_response()
@@ -125,6 +130,10 @@ async fn readyz(State(state): State<AppState>) -> Response {
     }
 }
 
+/// The Prometheus exposition.
+#[utoipa::path(get, path = "/metrics", summary = "Prometheus metrics",
+    responses((status = 200, description = "text exposition", body = String,
+        content_type = "text/plain")))]
 async fn metrics(State(state): State<AppState>) -> Response {
     (
         [(
@@ -136,39 +145,89 @@ async fn metrics(State(state): State<AppState>) -> Response {
         .into_response()
 }
 
-async fn openapi_json() -> Json<serde_json::Value> {
+/// This document.
+#[utoipa::path(get, path = "/openapi.json", summary = "This document",
+    responses((status = 200, description = "OpenAPI 3", body = Object,
+        content_type = "application/json")))]
+async fn openapi_json() -> Json<&'static utoipa::openapi::OpenApi> {
     Json(openapi::document())
 }
 
-async fn list_models(State(state): State<AppState>) -> Json<serde_json::Value> {
+/// The served models and the directories that failed to load.
+#[utoipa::path(get, path = "/v1/models", summary = "List the served models",
+    responses((status = 200, description = "Models and load failures", body = wire::ModelList),
+        (status = 401, response = ErrorResponse)))]
+async fn list_models(State(state): State<AppState>) -> Json<wire::ModelList> {
     let repo = state.service.repository();
-    Json(json!({ "models": repo.list(), "failed": repo.failures() }))
+    Json(wire::ModelList {
+        failed: repo.failures().iter().cloned().map(Into::into).collect(),
+        models: repo.list().into_iter().map(Into::into).collect(),
+    })
 }
 
+/// One served model.
+#[utoipa::path(get, path = "/v1/models/{name}", summary = "Describe one model",
+    params(("name" = String, Path, description = "The model")),
+    responses((status = 200, description = "The model", body = wire::ModelInfo),
+        (status = 401, response = ErrorResponse), (status = 404, response = ErrorResponse)))]
 async fn model_info(
     State(state): State<AppState>,
     Path(name): Path<String>,
-) -> Result<Json<serde_json::Value>, ServeError> {
+) -> Result<Json<wire::ModelInfo>, ServeError> {
     let entry = state.service.repository().get(Some(&name))?;
-    Ok(Json(json!(entry.info)))
+    Ok(Json(entry.info.clone().into()))
 }
 
+/// A completion with the default model.
+#[utoipa::path(post, path = "/v1/complete", summary = "Complete a partial scan",
+    params(wire::RequestOptions,
+        ("X-Request-Timeout-Ms" = Option<u64>, Header, nullable = false, description = "Deadline for queue and run, in ms"),
+        ("x-request-id" = Option<String>, Header, nullable = false, description = "Request id (echoed; made when absent)")),
+    request_body(description = "The scan: a JSON body, or a cloud file in any format the service reads",
+        content((inline(Binary) = "application/x-ply"), (inline(Binary) = "application/x-pcd"),
+            (inline(Binary) = "text/plain"), (inline(Binary) = "text/csv"),
+            (inline(Binary) = "application/octet-stream"),
+            (wire::CompletionRequest = "application/json"))),
+    responses(
+        (status = 200, description = "The completion (PLY when `Accept` asks for it)",
+            content((wire::Completion = "application/json"), (inline(Binary) = "application/x-ply"))),
+        (status = 400, response = ErrorResponse), (status = 401, response = ErrorResponse),
+        (status = 404, response = ErrorResponse), (status = 413, response = ErrorResponse),
+        (status = 429, response = ErrorResponse), (status = 503, response = ErrorResponse),
+        (status = 504, response = ErrorResponse)))]
 async fn complete_default(
     State(state): State<AppState>,
     Extension(id): Extension<RequestId>,
     headers: HeaderMap,
-    query: Result<Query<RequestOptions>, QueryRejection>,
+    query: Result<Query<wire::RequestOptions>, QueryRejection>,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Response, ServeError> {
     complete(state, None, id, headers, query, body).await
 }
 
+/// A completion with a named model.
+#[utoipa::path(post, path = "/v1/models/{name}/complete", summary = "Complete a partial scan",
+    params(("name" = String, Path, description = "The model"), wire::RequestOptions,
+        ("X-Request-Timeout-Ms" = Option<u64>, Header, nullable = false, description = "Deadline for queue and run, in ms"),
+        ("x-request-id" = Option<String>, Header, nullable = false, description = "Request id (echoed; made when absent)")),
+    request_body(description = "The scan: a JSON body, or a cloud file in any format the service reads",
+        content((inline(Binary) = "application/x-ply"), (inline(Binary) = "application/x-pcd"),
+            (inline(Binary) = "text/plain"), (inline(Binary) = "text/csv"),
+            (inline(Binary) = "application/octet-stream"),
+            (wire::CompletionRequest = "application/json"))),
+    responses(
+        (status = 200, description = "The completion (PLY when `Accept` asks for it)",
+            content((wire::Completion = "application/json"), (inline(Binary) = "application/x-ply"))),
+        (status = 400, response = ErrorResponse), (status = 401, response = ErrorResponse),
+        (status = 404, response = ErrorResponse), (status = 413, response = ErrorResponse),
+        (status = 429, response = ErrorResponse), (status = 503, response = ErrorResponse),
+        (status = 504, response = ErrorResponse)))]
 async fn complete_named(
     State(state): State<AppState>,
     Path(name): Path<String>,
     Extension(id): Extension<RequestId>,
     headers: HeaderMap,
-    query: Result<Query<RequestOptions>, QueryRejection>,
+    query: Result<Query<wire::RequestOptions>, QueryRejection>,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Response, ServeError> {
     complete(state, Some(name), id, headers, query, body).await
@@ -180,12 +239,13 @@ async fn complete(
     model: Option<String>,
     RequestId(request_id): RequestId,
     headers: HeaderMap,
-    query: Result<Query<RequestOptions>, QueryRejection>,
+    query: Result<Query<wire::RequestOptions>, QueryRejection>,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Response, ServeError> {
     let started = Instant::now();
     let body = body?;
     let Query(query) = query.map_err(|e| ServeError::InvalidArgument(e.body_text()))?;
+    let query = RequestOptions::from(query);
     let media = headers
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
@@ -211,7 +271,7 @@ async fn complete(
         )
             .into_response())
     } else {
-        Ok(Json(completion).into_response())
+        Ok(Json(wire::Completion::from(completion)).into_response())
     }
 }
 
@@ -242,17 +302,6 @@ fn wants_ply(headers: &HeaderMap) -> bool {
         })
 }
 
-/// A JSON completion body.
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct JsonBody {
-    points: Vec<Point>,
-    #[serde(default)]
-    reference: Option<Vec<Point>>,
-    #[serde(default)]
-    options: Option<RequestOptions>,
-}
-
 /// Parses a body by its media type: JSON, or a cloud file in any format `io` reads. Options of
 /// a JSON body override those of the query string.
 fn parse_body(
@@ -268,12 +317,12 @@ fn parse_body(
         .trim()
         .to_ascii_lowercase();
     if essence == "application/json" {
-        let parsed: JsonBody = serde_json::from_slice(body)
+        let parsed: wire::CompletionRequest = serde_json::from_slice(body)
             .map_err(|e| ServeError::InvalidArgument(format!("invalid JSON body: {e}")))?;
         return Ok(CompletionRequest {
             points: parsed.points,
             reference: parsed.reference,
-            options: parsed.options.unwrap_or(query),
+            options: parsed.options.map_or(query, Into::into),
         });
     }
     let format = Format::from_media_type(&essence).ok_or_else(|| {

@@ -1,0 +1,1134 @@
+//! The JSON wire types of the REST API and of the OIP v2 REST routes, apart from the core's
+//! result types: what the handlers parse and send, and what [`crate::openapi`] describes. Each
+//! one derives its schema ([`utoipa::ToSchema`]); the answers are built from the core's types
+//! by `From`, which destructure them whole, so a field added to the core fails to compile here
+//! until the wire form (and with it the document) says what to do with it.
+//!
+//! The bytes are those the service sent before these types existed, and the tests below hold
+//! them to that: a completion is serialised field by field in the core's order (the quality
+//! block's four reference-free signals inline, as the core's `#[serde(flatten)]` wrote them);
+//! the model list, model info and the OIP objects were built through `serde_json::Value`, whose
+//! objects sort their keys, so those types declare their fields in alphabetical order.
+
+use std::borrow::Cow;
+use std::collections::HashMap;
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use utoipa::openapi::schema::{
+    AnyOfBuilder, ArrayBuilder, KnownFormat, ObjectBuilder, Schema, SchemaFormat, SchemaType, Type,
+};
+use utoipa::openapi::{ContentBuilder, Ref, RefOr, ResponseBuilder, response::Response};
+use utoipa::{IntoParams, PartialSchema, ToResponse, ToSchema};
+
+use aranet_core::calibration as core_calibration;
+use aranet_core::pipeline as core_pipeline;
+use aranet_geometry::cloud::Point as CorePoint;
+use aranet_geometry::metrics as core_metrics;
+
+use super::error::ErrorClass;
+use super::repository;
+
+// ---------------------------------------------------------------------------------------------
+// Schema helpers
+
+/// A point, `[x, y, z]` (f32), in the caller's units. Only a schema: the wire types hold
+/// `[f32; 3]`, the core's [`CorePoint`].
+pub struct Point;
+
+impl PartialSchema for Point {
+    fn schema() -> RefOr<Schema> {
+        ArrayBuilder::new()
+            .items(
+                ObjectBuilder::new()
+                    .schema_type(Type::Number)
+                    .format(Some(SchemaFormat::KnownFormat(KnownFormat::Float))),
+            )
+            .min_items(Some(3))
+            .max_items(Some(3))
+            .description(Some("A point `[x, y, z]`, in the caller's units"))
+            .into()
+    }
+}
+
+impl ToSchema for Point {}
+
+/// A body of bytes (a cloud file, a PLY answer, OIP's binary tensor form). Only a schema,
+/// always inlined.
+pub struct Binary;
+
+impl PartialSchema for Binary {
+    fn schema() -> RefOr<Schema> {
+        ObjectBuilder::new()
+            .schema_type(Type::String)
+            .format(Some(SchemaFormat::KnownFormat(KnownFormat::Binary)))
+            .into()
+    }
+}
+
+impl ToSchema for Binary {}
+
+/// `source`: 0 observed, 1 predicted, per point.
+fn source_schema() -> ArrayBuilder {
+    ArrayBuilder::new()
+        .items(
+            ObjectBuilder::new()
+                .schema_type(Type::Integer)
+                .enum_values(Some([0, 1])),
+        )
+        .description(Some("0 observed, 1 predicted, per point of `points`."))
+}
+
+/// The error codes of the table in `error.rs`, in table order.
+fn error_code_schema() -> ObjectBuilder {
+    ObjectBuilder::new()
+        .schema_type(Type::String)
+        .enum_values(Some(ErrorClass::ALL.map(|c| c.row().code)))
+        .description(Some("The class of the error (docs/api.md \"Errors\")."))
+}
+
+// ---------------------------------------------------------------------------------------------
+// The completion request
+
+/// How a scan larger than the model's input is reduced to it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Sampling {
+    /// Farthest point sampling (deterministic, even coverage; the default).
+    Fps,
+    /// Uniform random subset (seeded, faster on huge scans).
+    Random,
+}
+
+impl From<Sampling> for core_pipeline::Sampling {
+    fn from(s: Sampling) -> Self {
+        match s {
+            Sampling::Fps => core_pipeline::Sampling::Fps,
+            Sampling::Random => core_pipeline::Sampling::Random,
+        }
+    }
+}
+
+/// Per-request options: the JSON body's `options`, or the query string of a file upload.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct RequestOptions {
+    /// Deadline for queue and run, in ms.
+    #[param(nullable = false)]
+    pub timeout_ms: Option<u64>,
+    /// How to reduce a large scan to the model's input (default `fps`).
+    #[param(nullable = false, inline)]
+    pub sampling: Option<Sampling>,
+    /// Seed of random sampling (default 0).
+    #[param(nullable = false)]
+    pub seed: Option<u64>,
+}
+
+impl From<RequestOptions> for aranet_core::RequestOptions {
+    fn from(o: RequestOptions) -> Self {
+        let RequestOptions {
+            timeout_ms,
+            sampling,
+            seed,
+        } = o;
+        Self {
+            timeout_ms,
+            sampling: sampling.map(Into::into),
+            seed,
+        }
+    }
+}
+
+/// A JSON completion body. (Its parse errors call it `struct JsonBody`, as they always did.)
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields, expecting = "struct JsonBody")]
+pub struct CompletionRequest {
+    /// The scan, in the caller's units.
+    #[schema(value_type = Vec<Point>, min_items = 64)]
+    pub points: Vec<CorePoint>,
+    /// A reference (CAD or ground truth) in the same units; the answer's quality block then
+    /// holds the metrics against it.
+    #[serde(default)]
+    #[schema(value_type = Option<Vec<Point>>)]
+    pub reference: Option<Vec<CorePoint>>,
+    /// Options; they override those of the query string.
+    #[serde(default)]
+    pub options: Option<RequestOptions>,
+}
+
+// ---------------------------------------------------------------------------------------------
+// The completion answer
+
+/// How a scan was brought to the model's input size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum SamplingMethod {
+    /// Down-sampled by farthest point sampling.
+    Fps,
+    /// Down-sampled by a seeded uniform subset.
+    Random,
+    /// Padded by repeating points in FPS order.
+    Repeat,
+    /// Padded with points at the origin.
+    ZeroFill,
+    /// Already the model's size.
+    None,
+}
+
+impl From<core_pipeline::SamplingMethod> for SamplingMethod {
+    fn from(m: core_pipeline::SamplingMethod) -> Self {
+        use core_pipeline::SamplingMethod as M;
+        match m {
+            M::Fps => Self::Fps,
+            M::Random => Self::Random,
+            M::Repeat => Self::Repeat,
+            M::ZeroFill => Self::ZeroFill,
+            M::None => Self::None,
+        }
+    }
+}
+
+/// How the scan became the model's input (`sampling`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SamplingReport {
+    /// Points the caller sent.
+    pub input_points: usize,
+    /// Points the model read at its finest scale.
+    pub model_points: usize,
+    /// How it got there.
+    pub method: SamplingMethod,
+}
+
+impl From<core_pipeline::SamplingReport> for SamplingReport {
+    fn from(r: core_pipeline::SamplingReport) -> Self {
+        let core_pipeline::SamplingReport {
+            input_points,
+            model_points,
+            method,
+        } = r;
+        Self {
+            input_points,
+            model_points,
+            method: method.into(),
+        }
+    }
+}
+
+/// Stage timings in ms (`timing_ms`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Timing {
+    /// Waiting in the batch queue.
+    pub queue: f64,
+    /// Parsing, validation, normalisation and sampling.
+    pub preprocess: f64,
+    /// The batch's inference call.
+    pub inference: f64,
+    /// Denormalisation, union and quality signals.
+    pub postprocess: f64,
+    /// Arrival to answer.
+    pub total: f64,
+}
+
+impl From<aranet_core::completion::Timing> for Timing {
+    fn from(t: aranet_core::completion::Timing) -> Self {
+        let aranet_core::completion::Timing {
+            queue,
+            preprocess,
+            inference,
+            postprocess,
+            total,
+        } = t;
+        Self {
+            queue,
+            preprocess,
+            inference,
+            postprocess,
+            total,
+        }
+    }
+}
+
+/// What the quality block is based on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum QualityBasis {
+    /// A reference cloud was sent; its metrics fill `reference`.
+    Reference,
+    /// No reference: only the reference-free signals.
+    ReferenceFree,
+}
+
+impl From<core_pipeline::QualityBasis> for QualityBasis {
+    fn from(b: core_pipeline::QualityBasis) -> Self {
+        match b {
+            core_pipeline::QualityBasis::Reference => Self::Reference,
+            core_pipeline::QualityBasis::ReferenceFree => Self::ReferenceFree,
+        }
+    }
+}
+
+/// Metrics of the completion against the caller's reference, in normalised units.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ReferenceMetrics {
+    /// Mean over the reference of the squared distance to the nearest completed point.
+    pub gt_to_pre: f64,
+    /// Mean over the completion of the squared distance to the nearest reference point.
+    pub pre_to_gt: f64,
+    /// `gt_to_pre + pre_to_gt`.
+    pub chamfer_l2: f64,
+    /// Mean of the two directed mean (unsquared) nearest distances, halved (PCN's CD-L1).
+    pub chamfer_l1: f64,
+    /// F-score at the service's threshold.
+    pub f_score: f64,
+    /// Symmetric Hausdorff distance.
+    pub hausdorff: f64,
+    /// Euclidean-cost EMD; absent unless computed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(nullable = false)]
+    pub emd: Option<f64>,
+}
+
+impl From<core_metrics::ReferenceMetrics> for ReferenceMetrics {
+    fn from(m: core_metrics::ReferenceMetrics) -> Self {
+        let core_metrics::ReferenceMetrics {
+            gt_to_pre,
+            pre_to_gt,
+            chamfer_l2,
+            chamfer_l1,
+            f_score,
+            hausdorff,
+            emd,
+        } = m;
+        Self {
+            gt_to_pre,
+            pre_to_gt,
+            chamfer_l2,
+            chamfer_l1,
+            f_score,
+            hausdorff,
+            emd,
+        }
+    }
+}
+
+/// A calibrated expectation: central value and interval.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Expected {
+    /// Central estimate.
+    pub value: f64,
+    /// Lower end of the interval.
+    pub low: f64,
+    /// Upper end of the interval.
+    pub high: f64,
+}
+
+impl From<core_calibration::Expected> for Expected {
+    fn from(e: core_calibration::Expected) -> Self {
+        let core_calibration::Expected { value, low, high } = e;
+        Self { value, low, high }
+    }
+}
+
+/// The quality block (`quality`), distances in normalised units. The four reference-free
+/// signals sit in the block itself (the core's `FreeSignals`, flattened).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Quality {
+    /// What the block is based on.
+    pub basis: QualityBasis,
+    /// Metrics against the caller's reference; null without one.
+    #[schema(required = true)]
+    pub reference: Option<ReferenceMetrics>,
+    /// Mean distance to the observed scan of the predicted points nearest to it (the seam).
+    pub seam_gap: f64,
+    /// Coefficient of variation of nearest-neighbour spacing over the completed cloud.
+    pub density_cv: f64,
+    /// Estimated fraction of the completed shape that no observed point covers.
+    pub missing_ratio_estimate: f64,
+    /// Chamfer L2 between the coarsest and the finest decoder level.
+    pub coarse_fine_consistency: f64,
+    /// Discriminator score in [0, 1]; null when the model has no discriminator.
+    #[schema(required = true, minimum = 0, maximum = 1)]
+    pub plausibility: Option<f32>,
+    /// Calibrated expectation of Gt→Pre; null when the model carries no calibration.
+    #[schema(required = true)]
+    pub expected_gt_to_pre: Option<Expected>,
+}
+
+impl From<core_pipeline::Quality> for Quality {
+    fn from(q: core_pipeline::Quality) -> Self {
+        let core_pipeline::Quality {
+            basis,
+            reference,
+            signals,
+            plausibility,
+            expected_gt_to_pre,
+        } = q;
+        let core_metrics::quality::FreeSignals {
+            seam_gap,
+            density_cv,
+            missing_ratio_estimate,
+            coarse_fine_consistency,
+        } = signals;
+        Self {
+            basis: basis.into(),
+            reference: reference.map(Into::into),
+            seam_gap,
+            density_cv,
+            missing_ratio_estimate,
+            coarse_fine_consistency,
+            plausibility,
+            expected_gt_to_pre: expected_gt_to_pre.map(Into::into),
+        }
+    }
+}
+
+/// The answer to a completion.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Completion {
+    /// Model name.
+    pub model: String,
+    /// Model version.
+    pub version: String,
+    /// The request id (`x-request-id`).
+    pub request_id: String,
+    /// Observed ∪ predicted, in the caller's units.
+    #[schema(value_type = Vec<Point>)]
+    pub points: Vec<CorePoint>,
+    /// 0 observed, 1 predicted, per point of `points`.
+    #[schema(schema_with = source_schema)]
+    pub source: Vec<u8>,
+    /// The predicted points alone.
+    #[schema(value_type = Vec<Point>)]
+    pub predicted: Vec<CorePoint>,
+    /// How the scan was sampled to the model's input.
+    pub sampling: SamplingReport,
+    /// Stage timings.
+    pub timing_ms: Timing,
+    /// Requests in the inference call.
+    pub batch_size: usize,
+    /// The quality block.
+    pub quality: Quality,
+}
+
+impl From<aranet_core::Completion> for Completion {
+    fn from(c: aranet_core::Completion) -> Self {
+        let aranet_core::Completion {
+            model,
+            version,
+            request_id,
+            points,
+            source,
+            predicted,
+            sampling,
+            timing_ms,
+            batch_size,
+            quality,
+        } = c;
+        Self {
+            model,
+            version,
+            request_id,
+            points,
+            source,
+            predicted,
+            sampling: sampling.into(),
+            timing_ms: timing_ms.into(),
+            batch_size,
+            quality: quality.into(),
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Models
+
+/// A network architecture.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+pub enum Arch {
+    /// PF-Net's generator.
+    #[serde(rename = "pfnet")]
+    PfNet,
+    /// PF-Net's local discriminator.
+    #[serde(rename = "pfnet-discriminator")]
+    PfNetDiscriminator,
+    /// PCN at its published size.
+    #[serde(rename = "pcn")]
+    Pcn,
+    /// ARaNet at the paper's size.
+    #[serde(rename = "aranet-full")]
+    AranetFull,
+    /// ARaNet, same topology, CPU-trainable widths.
+    #[serde(rename = "aranet-compact")]
+    AranetCompact,
+}
+
+impl From<aranet_core::Arch> for Arch {
+    fn from(a: aranet_core::Arch) -> Self {
+        use aranet_core::Arch as A;
+        match a {
+            A::PfNet => Self::PfNet,
+            A::PfNetDiscriminator => Self::PfNetDiscriminator,
+            A::Pcn => Self::Pcn,
+            A::AranetFull => Self::AranetFull,
+            A::AranetCompact => Self::AranetCompact,
+        }
+    }
+}
+
+/// How a scan smaller than the model's input is padded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum InputMode {
+    /// Repeat points (FPS order) up to the input size.
+    Resample,
+    /// Points at the origin fill the missing places (PF-Net's training input).
+    ZeroFill,
+}
+
+impl From<aranet_core::InputMode> for InputMode {
+    fn from(m: aranet_core::InputMode) -> Self {
+        match m {
+            aranet_core::InputMode::Resample => Self::Resample,
+            aranet_core::InputMode::ZeroFill => Self::ZeroFill,
+        }
+    }
+}
+
+/// What a model predicts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum OutputMode {
+    /// The missing region only.
+    MissingRegion,
+    /// The complete shape.
+    Complete,
+}
+
+impl From<aranet_core::OutputKind> for OutputMode {
+    fn from(k: aranet_core::OutputKind) -> Self {
+        match k {
+            aranet_core::OutputKind::MissingRegion => Self::MissingRegion,
+            aranet_core::OutputKind::Complete => Self::Complete,
+        }
+    }
+}
+
+/// A served model (fields in alphabetical order, as the service has always sent them).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[schema(as = Model)]
+pub struct ModelInfo {
+    /// Architecture.
+    pub arch: Arch,
+    /// Whether answers carry `expected_gt_to_pre`.
+    pub calibrated: bool,
+    /// Whether this is the model `/v1/complete` uses.
+    pub default: bool,
+    /// Whether answers carry a plausibility score.
+    pub discriminator: bool,
+    /// How smaller scans are padded.
+    pub input_mode: InputMode,
+    /// Points per input scale, finest first.
+    pub input_points: Vec<usize>,
+    /// Name it is served under.
+    pub name: String,
+    /// What the model predicts.
+    pub output_mode: OutputMode,
+    /// Points the model predicts per scan.
+    pub output_points: usize,
+    /// Hash of the training data; null when the manifest records none.
+    #[schema(required = true)]
+    pub training_data_hash: Option<String>,
+    /// Version.
+    pub version: String,
+}
+
+impl From<repository::ModelInfo> for ModelInfo {
+    fn from(i: repository::ModelInfo) -> Self {
+        let repository::ModelInfo {
+            name,
+            arch,
+            version,
+            input_mode,
+            output_mode,
+            input_points,
+            output_points,
+            calibrated,
+            discriminator,
+            training_data_hash,
+            default,
+        } = i;
+        Self {
+            arch: arch.into(),
+            calibrated,
+            default,
+            discriminator,
+            input_mode: input_mode.into(),
+            input_points,
+            name,
+            output_mode: output_mode.into(),
+            output_points,
+            training_data_hash,
+            version,
+        }
+    }
+}
+
+/// A model directory that could not be loaded.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct LoadFailure {
+    /// The directory.
+    pub dir: String,
+    /// Why.
+    pub error: String,
+}
+
+impl From<repository::LoadFailure> for LoadFailure {
+    fn from(f: repository::LoadFailure) -> Self {
+        let repository::LoadFailure { dir, error } = f;
+        Self { dir, error }
+    }
+}
+
+/// `GET /v1/models`: the served models and the directories that failed to load.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ModelList {
+    /// Directories that could not be loaded.
+    pub failed: Vec<LoadFailure>,
+    /// The served models, by name.
+    pub models: Vec<ModelInfo>,
+}
+
+// ---------------------------------------------------------------------------------------------
+// Errors
+
+/// The error body of the REST API, `{"error": {"code": …, "message": …}}`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[schema(as = Error)]
+pub struct ErrorBody {
+    /// The error.
+    pub error: ErrorDetail,
+}
+
+/// The class and text of an error.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ErrorDetail {
+    /// The class of the error (docs/api.md "Errors").
+    #[schema(schema_with = error_code_schema)]
+    pub code: Cow<'static, str>,
+    /// What went wrong.
+    pub message: String,
+}
+
+/// The error body of the OIP REST routes, `{"error": "message"}` (what OIP clients read). A
+/// refused API key is answered with the REST [`ErrorBody`] there too.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct OipError {
+    /// What went wrong.
+    pub error: String,
+}
+
+/// A JSON response whose content is the schema `schema` (a reusable response of the document).
+fn json_response(description: &str, schema: &str) -> Response {
+    ResponseBuilder::new()
+        .description(description)
+        .content(
+            "application/json",
+            ContentBuilder::new()
+                .schema(Some(Ref::from_schema_name(schema)))
+                .build(),
+        )
+        .build()
+}
+
+/// The reusable response `Error` (REST error body).
+pub struct ErrorResponse;
+
+impl<'r> ToResponse<'r> for ErrorResponse {
+    fn response() -> (&'r str, RefOr<Response>) {
+        ("Error", json_response("An error", "Error").into())
+    }
+}
+
+/// The reusable response `OipError` (OIP error body).
+pub struct OipErrorResponse;
+
+impl<'r> ToResponse<'r> for OipErrorResponse {
+    fn response() -> (&'r str, RefOr<Response>) {
+        ("OipError", json_response("An OIP error", "OipError").into())
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Open Inference Protocol v2 (REST)
+
+/// A request parameter value: OIP allows booleans, numbers and strings.
+pub struct OipParameter;
+
+impl PartialSchema for OipParameter {
+    fn schema() -> RefOr<Schema> {
+        ObjectBuilder::new()
+            .schema_type(SchemaType::Array(vec![
+                Type::Boolean,
+                Type::Number,
+                Type::String,
+            ]))
+            .into()
+    }
+}
+
+impl ToSchema for OipParameter {}
+
+/// Tensor data in the JSON form: numbers (FP32, UINT8) or strings (BYTES), row-major, flat or
+/// nested.
+pub struct OipTensorData;
+
+impl PartialSchema for OipTensorData {
+    fn schema() -> RefOr<Schema> {
+        ArrayBuilder::new()
+            .items(
+                AnyOfBuilder::new()
+                    .item(ObjectBuilder::new().schema_type(Type::Number))
+                    .item(ObjectBuilder::new().schema_type(Type::String))
+                    .item(Ref::from_schema_name("OipTensorData")),
+            )
+            .into()
+    }
+}
+
+impl ToSchema for OipTensorData {}
+
+/// `GET /v2/health/live`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct OipLive {
+    /// Always true while the server answers.
+    pub live: bool,
+}
+
+/// `GET /v2/health/ready` (200 when true, 503 when false).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct OipReady {
+    /// Models loaded and not draining.
+    pub ready: bool,
+}
+
+/// `GET /v2/models/{name}/ready`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct OipModelReady {
+    /// The model.
+    pub name: String,
+    /// Whether it takes requests.
+    pub ready: bool,
+}
+
+/// `GET /v2`: server metadata (fields in alphabetical order, as always sent).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct OipServerMetadata {
+    /// Protocol extensions (`binary_tensor_data`).
+    pub extensions: Vec<String>,
+    /// `aranet`.
+    pub name: String,
+    /// The server's version.
+    pub version: String,
+}
+
+/// Name, datatype and shape of a model's tensor (-1: any size).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct OipTensorMetadata {
+    /// `FP32`, `UINT8` or `BYTES`.
+    pub datatype: String,
+    /// The tensor's name.
+    pub name: String,
+    /// Its shape.
+    pub shape: Vec<i64>,
+}
+
+/// `GET /v2/models/{name}`: model metadata (fields in alphabetical order, as always sent).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct OipModelMetadata {
+    /// Inputs: `points` (required), `reference`.
+    pub inputs: Vec<OipTensorMetadata>,
+    /// The model.
+    pub name: String,
+    /// Outputs: `completed`, `source`, `predicted`, `report`.
+    pub outputs: Vec<OipTensorMetadata>,
+    /// `aranet_burn`.
+    pub platform: String,
+    /// Its one version.
+    pub versions: Vec<String>,
+}
+
+/// An input tensor of an inference request.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct OipInferInput {
+    /// `points` or `reference`.
+    pub name: String,
+    /// `[N, 3]` or `[1, N, 3]`.
+    pub shape: Vec<i64>,
+    /// `FP32`.
+    pub datatype: String,
+    /// `binary_data_size` when the data follows the JSON in the binary extension.
+    #[serde(default)]
+    #[schema(value_type = HashMap<String, OipParameter>)]
+    pub parameters: HashMap<String, Value>,
+    /// The values, when not binary.
+    #[serde(default)]
+    #[schema(value_type = Option<OipTensorData>, nullable = false)]
+    pub data: Option<Value>,
+}
+
+/// A requested output of an inference request.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct OipRequestedOutput {
+    /// `completed`, `source`, `predicted` or `report`.
+    pub name: String,
+    /// `binary_data` asks for the binary form of this output.
+    #[serde(default)]
+    #[schema(value_type = HashMap<String, OipParameter>)]
+    pub parameters: HashMap<String, Value>,
+}
+
+/// An inference request (the JSON part of a binary-extension body).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct OipInferRequest {
+    /// Echoed in the answer.
+    #[serde(default)]
+    #[schema(nullable = false)]
+    pub id: Option<String>,
+    /// `timeout_ms`, `sampling` (`fps`, `random`), `seed`, `binary_data_output`; others are
+    /// ignored.
+    #[serde(default)]
+    #[schema(value_type = HashMap<String, OipParameter>)]
+    pub parameters: HashMap<String, Value>,
+    /// The input tensors.
+    pub inputs: Vec<OipInferInput>,
+    /// The outputs to answer (all when empty).
+    #[serde(default)]
+    pub outputs: Vec<OipRequestedOutput>,
+}
+
+/// Parameters of an output tensor sent in binary.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct OipOutputParameters {
+    /// Bytes of this tensor in the binary part of the body.
+    pub binary_data_size: usize,
+}
+
+/// An output tensor of an inference answer (fields in alphabetical order, as always sent).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct OipOutputTensor {
+    /// The values, unless sent in binary.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<OipTensorData>, nullable = false)]
+    pub data: Option<Value>,
+    /// `FP32`, `UINT8` or `BYTES`.
+    pub datatype: String,
+    /// `completed`, `source`, `predicted` or `report`.
+    pub name: String,
+    /// Present when the tensor is sent in binary.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(nullable = false)]
+    pub parameters: Option<OipOutputParameters>,
+    /// Its shape.
+    pub shape: Vec<i64>,
+}
+
+/// An inference answer (the JSON part of a binary-extension body; fields in alphabetical order,
+/// as always sent).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct OipInferResponse {
+    /// The request's `id`, when it had one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(nullable = false)]
+    pub id: Option<String>,
+    /// The model.
+    pub model_name: String,
+    /// Its version.
+    pub model_version: String,
+    /// The output tensors.
+    pub outputs: Vec<OipOutputTensor>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde::Serialize;
+    use serde_json::json;
+
+    /// Serialised directly, as the handlers do.
+    fn text<T: Serialize>(v: &T) -> String {
+        serde_json::to_string(v).unwrap()
+    }
+
+    /// Serialised through `Value`, as the handlers did for the model and OIP objects (sorted
+    /// keys); equal to [`text`] only when the fields are declared in alphabetical order.
+    fn through_value<T: Serialize>(v: &T) -> String {
+        serde_json::to_value(v).unwrap().to_string()
+    }
+
+    fn core_completion(reference: bool, calibrated: bool) -> aranet_core::Completion {
+        use aranet_core::pipeline::{Quality as Q, QualityBasis as B};
+        aranet_core::Completion {
+            model: "rail".into(),
+            version: "1".into(),
+            request_id: "abc".into(),
+            points: vec![[0.1, -2.5, 3.0], [1e-7, 4.25, -0.3]],
+            source: vec![0, 1],
+            predicted: vec![[1e-7, 4.25, -0.3]],
+            sampling: core_pipeline::SamplingReport {
+                input_points: 1000,
+                model_points: 2048,
+                method: core_pipeline::SamplingMethod::ZeroFill,
+            },
+            timing_ms: aranet_core::completion::Timing {
+                queue: 0.25,
+                preprocess: 1.0 / 3.0,
+                inference: 12.5,
+                postprocess: 0.1,
+                total: 14.0,
+            },
+            batch_size: 3,
+            quality: Q {
+                basis: if reference {
+                    B::Reference
+                } else {
+                    B::ReferenceFree
+                },
+                reference: reference.then_some(core_metrics::ReferenceMetrics {
+                    gt_to_pre: 0.001,
+                    pre_to_gt: 0.002,
+                    chamfer_l2: 0.003,
+                    chamfer_l1: 0.04,
+                    f_score: 0.9,
+                    hausdorff: 0.2,
+                    emd: calibrated.then_some(0.05),
+                }),
+                signals: core_metrics::quality::FreeSignals {
+                    seam_gap: 0.01,
+                    density_cv: 0.3,
+                    missing_ratio_estimate: 0.25,
+                    coarse_fine_consistency: 0.002,
+                },
+                plausibility: calibrated.then_some(0.7314f32),
+                expected_gt_to_pre: calibrated.then_some(core_calibration::Expected {
+                    value: 0.001,
+                    low: 0.0005,
+                    high: 0.002,
+                }),
+            },
+        }
+    }
+
+    #[test]
+    fn a_completion_is_sent_byte_for_byte_as_the_core_serialises_it() {
+        for (reference, calibrated) in [(false, false), (true, false), (false, true), (true, true)]
+        {
+            let core = core_completion(reference, calibrated);
+            let wire = Completion::from(core.clone());
+            assert_eq!(
+                text(&wire),
+                text(&core),
+                "reference {reference}, calibrated {calibrated}"
+            );
+            // The OIP report goes through `Value`: the same there too.
+            assert_eq!(
+                through_value(&wire.quality),
+                through_value(&core.quality),
+                "report quality"
+            );
+            let back: Completion = serde_json::from_str(&text(&wire)).unwrap();
+            assert_eq!(back, wire);
+        }
+    }
+
+    #[test]
+    fn wire_enums_carry_the_core_names() {
+        for a in aranet_core::Arch::ALL {
+            assert_eq!(json!(Arch::from(a)), json!(a));
+        }
+        for m in [
+            aranet_core::InputMode::Resample,
+            aranet_core::InputMode::ZeroFill,
+        ] {
+            assert_eq!(json!(InputMode::from(m)), json!(m));
+        }
+        for k in [
+            aranet_core::OutputKind::MissingRegion,
+            aranet_core::OutputKind::Complete,
+        ] {
+            assert_eq!(json!(OutputMode::from(k)), json!(k));
+        }
+        use core_pipeline::SamplingMethod as M;
+        for m in [M::Fps, M::Random, M::Repeat, M::ZeroFill, M::None] {
+            assert_eq!(json!(SamplingMethod::from(m)), json!(m));
+        }
+        for b in [
+            core_pipeline::QualityBasis::Reference,
+            core_pipeline::QualityBasis::ReferenceFree,
+        ] {
+            assert_eq!(json!(QualityBasis::from(b)), json!(b));
+        }
+        for s in [
+            core_pipeline::Sampling::Fps,
+            core_pipeline::Sampling::Random,
+        ] {
+            let wire: Sampling = serde_json::from_value(json!(s)).unwrap();
+            assert_eq!(core_pipeline::Sampling::from(wire), s);
+        }
+    }
+
+    #[test]
+    fn request_bodies_parse_as_before() {
+        let body: CompletionRequest = serde_json::from_str(
+            r#"{"points": [[1, 2, 3]], "options": {"timeout_ms": 50, "sampling": "random", "seed": 7}}"#,
+        )
+        .unwrap();
+        assert_eq!(body.points, vec![[1.0, 2.0, 3.0]]);
+        assert_eq!(body.reference, None);
+        assert_eq!(
+            aranet_core::RequestOptions::from(body.options.unwrap()),
+            aranet_core::RequestOptions {
+                timeout_ms: Some(50),
+                sampling: Some(core_pipeline::Sampling::Random),
+                seed: Some(7),
+            }
+        );
+        let unknown = serde_json::from_str::<CompletionRequest>(r#"{"points": [], "colour": 1}"#);
+        assert!(
+            unknown
+                .unwrap_err()
+                .to_string()
+                .contains("unknown field `colour`")
+        );
+        let option = serde_json::from_str::<CompletionRequest>(
+            r#"{"points": [], "options": {"sampling": "best"}}"#,
+        );
+        assert!(
+            option
+                .unwrap_err()
+                .to_string()
+                .contains("unknown variant `best`, expected `fps` or `random`")
+        );
+        // Serde's name of the body, in its errors, is the one it always had.
+        let shape = serde_json::from_str::<CompletionRequest>("[]").unwrap_err();
+        assert!(shape.to_string().contains("struct JsonBody"), "{shape}");
+    }
+
+    #[test]
+    fn models_and_errors_are_sent_as_through_a_sorted_value() {
+        let info = repository::ModelInfo {
+            name: "rail".into(),
+            arch: aranet_core::Arch::AranetCompact,
+            version: "1".into(),
+            input_mode: aranet_core::InputMode::ZeroFill,
+            output_mode: aranet_core::OutputKind::MissingRegion,
+            input_points: vec![2048, 1024, 512],
+            output_points: 512,
+            calibrated: true,
+            discriminator: false,
+            training_data_hash: None,
+            default: true,
+        };
+        let list = ModelList {
+            failed: vec![LoadFailure::from(repository::LoadFailure {
+                dir: "/m/broken".into(),
+                error: "no model.toml".into(),
+            })],
+            models: vec![info.into()],
+        };
+        let expected = concat!(
+            r#"{"failed":[{"dir":"/m/broken","error":"no model.toml"}],"models":[{"arch":"aranet-compact","#,
+            r#""calibrated":true,"default":true,"discriminator":false,"input_mode":"zero_fill","#,
+            r#""input_points":[2048,1024,512],"name":"rail","output_mode":"missing_region","#,
+            r#""output_points":512,"training_data_hash":null,"version":"1"}]}"#
+        );
+        assert_eq!(text(&list), expected);
+        assert_eq!(through_value(&list), expected);
+        let error = ErrorBody {
+            error: ErrorDetail {
+                code: "not_found".into(),
+                message: "unknown model `x`".into(),
+            },
+        };
+        assert_eq!(
+            text(&error),
+            r#"{"error":{"code":"not_found","message":"unknown model `x`"}}"#
+        );
+        assert_eq!(
+            text(&OipError { error: "m".into() }),
+            json!({"error": "m"}).to_string()
+        );
+    }
+
+    #[test]
+    fn oip_objects_are_sent_as_the_json_values_they_were_built_as() {
+        let t = |n: &str, d: &str, s: Vec<i64>| OipTensorMetadata {
+            datatype: d.into(),
+            name: n.into(),
+            shape: s,
+        };
+        let metadata = OipModelMetadata {
+            inputs: vec![t("points", "FP32", vec![-1, 3])],
+            name: "rail".into(),
+            outputs: vec![
+                t("source", "UINT8", vec![-1]),
+                t("report", "BYTES", vec![1]),
+            ],
+            platform: "aranet_burn".into(),
+            versions: vec!["1".into()],
+        };
+        let old = json!({"name": "rail", "versions": ["1"], "platform": "aranet_burn",
+            "inputs": [{"name": "points", "datatype": "FP32", "shape": [-1, 3]}],
+            "outputs": [{"name": "source", "datatype": "UINT8", "shape": [-1]},
+                        {"name": "report", "datatype": "BYTES", "shape": [1]}]});
+        assert_eq!(text(&metadata), old.to_string());
+        let server = OipServerMetadata {
+            extensions: vec!["binary_tensor_data".into()],
+            name: "aranet".into(),
+            version: "9".into(),
+        };
+        let old = json!({"name": "aranet", "version": "9", "extensions": ["binary_tensor_data"]});
+        assert_eq!(text(&server), old.to_string());
+        assert_eq!(
+            text(&OipModelReady {
+                name: "rail".into(),
+                ready: true
+            }),
+            json!({"name": "rail", "ready": true}).to_string()
+        );
+        let data = json!([0.1f32, 2.0f32]);
+        for id in [None, Some("req-1".to_string())] {
+            let answer = OipInferResponse {
+                id: id.clone(),
+                model_name: "rail".into(),
+                model_version: "1".into(),
+                outputs: vec![
+                    OipOutputTensor {
+                        data: Some(data.clone()),
+                        datatype: "FP32".into(),
+                        name: "completed".into(),
+                        parameters: None,
+                        shape: vec![2, 3],
+                    },
+                    OipOutputTensor {
+                        data: None,
+                        datatype: "BYTES".into(),
+                        name: "report".into(),
+                        parameters: Some(OipOutputParameters {
+                            binary_data_size: 10,
+                        }),
+                        shape: vec![1],
+                    },
+                ],
+            };
+            let mut old = json!({"model_name": "rail", "model_version": "1", "outputs": [
+                {"name": "completed", "datatype": "FP32", "shape": [2, 3], "data": data},
+                {"name": "report", "datatype": "BYTES", "shape": [1],
+                 "parameters": {"binary_data_size": 10}}]});
+            if let Some(id) = id {
+                old["id"] = json!(id);
+            }
+            assert_eq!(text(&answer), old.to_string());
+        }
+    }
+}
