@@ -107,6 +107,14 @@ pub enum Corruption {
         /// Share of points removed, in [0, 1] (PF-Net: 0.25 = 512 of 2048).
         ratio: f64,
     },
+    /// PF-Net's crop seen from any direction: removes the `ratio` share of points nearest to
+    /// `centre` (a point on the unit sphere). Its kind is [`CorruptionKind::ViewpointCrop`].
+    PointCrop {
+        /// The point the crop is nearest to.
+        centre: [f64; 3],
+        /// Share of points removed, in [0, 1].
+        ratio: f64,
+    },
     /// Removes the points inside `boxes` boxes centred on random surface points.
     FixtureOcclusion {
         /// Number of boxes.
@@ -256,7 +264,9 @@ impl Corruption {
     /// The corruption's kind.
     pub fn kind(&self) -> CorruptionKind {
         match self {
-            Corruption::ViewpointCrop { .. } => CorruptionKind::ViewpointCrop,
+            Corruption::ViewpointCrop { .. } | Corruption::PointCrop { .. } => {
+                CorruptionKind::ViewpointCrop
+            }
             Corruption::FixtureOcclusion { .. } => CorruptionKind::FixtureOcclusion,
             Corruption::SelfOcclusion { .. } => CorruptionKind::SelfOcclusion,
             Corruption::WeldingSpatter { .. } => CorruptionKind::WeldingSpatter,
@@ -278,6 +288,11 @@ impl Corruption {
                 }
                 if !unit(*ratio) {
                     return bad("crop ratio must be in [0, 1]");
+                }
+            }
+            Corruption::PointCrop { centre, ratio } => {
+                if !finite3(centre) || !unit(*ratio) {
+                    return bad("crop centre must be finite and the ratio in [0, 1]");
                 }
             }
             Corruption::FixtureOcclusion { half_extent, .. } => {
@@ -370,26 +385,10 @@ impl Corruption {
         let n = work.points.len();
         match self {
             Corruption::ViewpointCrop { viewpoint, ratio } => {
-                let index = Attribute {
-                    name: "index".into(),
-                    kind: ScalarKind::U32,
-                    values: (0..n).map(|i| i as f32).collect(),
-                };
-                let cloud = PointCloud {
-                    points: work.points.iter().map(|p| p.map(|c| c as f32)).collect(),
-                    attributes: vec![index],
-                };
-                let crop = viewpoint_crop(
-                    &cloud,
-                    PFNET_VIEWPOINTS[*viewpoint],
-                    (ratio * n as f64).round() as usize,
-                );
-                let keep: Vec<usize> = crop.partial.attributes[0]
-                    .values
-                    .iter()
-                    .map(|&v| v as usize)
-                    .collect();
-                work.retain_indices(&keep);
+                work.crop_nearest(PFNET_VIEWPOINTS[*viewpoint], *ratio);
+            }
+            Corruption::PointCrop { centre, ratio } => {
+                work.crop_nearest(centre.map(|c| c as f32), *ratio);
             }
             Corruption::FixtureOcclusion { boxes, half_extent } => {
                 let boxes: Vec<(V3, V3)> = (0..*boxes)
@@ -537,6 +536,14 @@ impl fmt::Display for Corruption {
                     .copied()
                     .unwrap_or_default()
             ),
+            Corruption::PointCrop { centre, ratio } => write!(
+                f,
+                "point crop: {:.1}% nearest to [{:.3}, {:.3}, {:.3}]",
+                100.0 * ratio,
+                centre[0],
+                centre[1],
+                centre[2]
+            ),
             Corruption::FixtureOcclusion { boxes, half_extent } => {
                 write!(
                     f,
@@ -602,6 +609,27 @@ impl Work {
     fn retain_indices(&mut self, idx: &[usize]) {
         self.points = idx.iter().map(|&i| self.points[i]).collect();
         self.origin = idx.iter().map(|&i| self.origin[i]).collect();
+    }
+
+    /// Removes the `ratio` share of points nearest to `centre` ([`viewpoint_crop`]).
+    fn crop_nearest(&mut self, centre: [f32; 3], ratio: f64) {
+        let n = self.points.len();
+        let index = Attribute {
+            name: "index".into(),
+            kind: ScalarKind::U32,
+            values: (0..n).map(|i| i as f32).collect(),
+        };
+        let cloud = PointCloud {
+            points: self.points.iter().map(|p| p.map(|c| c as f32)).collect(),
+            attributes: vec![index],
+        };
+        let crop = viewpoint_crop(&cloud, centre, (ratio * n as f64).round() as usize);
+        let keep: Vec<usize> = crop.partial.attributes[0]
+            .values
+            .iter()
+            .map(|&v| v as usize)
+            .collect();
+        self.retain_indices(&keep);
     }
 }
 
@@ -787,6 +815,21 @@ mod tests {
         assert_eq!(c.missing.len(), 512);
         // Viewpoint +x: the missing cap is the +x side of the sphere (centre x = 100).
         assert!(c.missing.points.iter().all(|p| p[0] > 100.0));
+        // A point crop from the same direction is the same crop; from -z, the bottom cap.
+        let rng = &mut ChaCha8Rng::seed_from_u64(0);
+        let same = Corruption::PointCrop {
+            centre: [1.0, 0.0, 0.0],
+            ratio: 0.25,
+        };
+        assert_eq!(same.apply(&cloud, rng).unwrap().missing, c.missing);
+        let below = Corruption::PointCrop {
+            centre: [0.0, 0.0, -1.0],
+            ratio: 0.25,
+        };
+        let b = below.apply(&cloud, rng).unwrap();
+        assert_eq!(b.missing.len(), 512);
+        assert!(b.missing.points.iter().all(|p| p[2] < 300.0));
+        assert_eq!(below.kind(), CorruptionKind::ViewpointCrop);
     }
 
     #[test]

@@ -136,8 +136,8 @@ fn create_dir(path: &Path) -> Result<(), SynthError> {
     })
 }
 
-/// SplitMix64 finaliser: decorrelates the per-sample seeds.
-fn mix(mut z: u64) -> u64 {
+/// SplitMix64's finaliser: decorrelates the seeds of sub-streams from their parent's.
+pub(crate) fn mix(mut z: u64) -> u64 {
     z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);

@@ -7,6 +7,8 @@
 //! * [`corrupt`]: viewpoint crop, fixture occlusion, self-occlusion, welding spatter, jitter,
 //!   non-uniform density, sparsity and combinations, each from a severity in [0, 1].
 //! * [`dataset`]: writes a seeded, byte-for-byte reproducible dataset with a manifest.
+//! * [`stream`]: training samples generated on the fly, a fresh part and corruption for every
+//!   (seed, split, epoch, index), from a weighted mix of holes.
 //! * [`preview`]: renders clouds to PNG.
 //!
 //! Axes: x along the track (or the part's length), y across, z up; units are millimetres.
@@ -16,6 +18,7 @@ pub mod dataset;
 pub mod parts;
 pub mod preview;
 pub mod shapes;
+pub mod stream;
 
 pub use corrupt::{Corrupted, Corruption, CorruptionKind};
 pub use dataset::{DatasetSpec, Progress, generate};
@@ -64,7 +67,7 @@ pub enum SynthError {
 }
 
 /// A closed range `[lo, hi]` a parameter is drawn from, uniformly.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Span(pub f64, pub f64);
 
 impl Span {

@@ -13,7 +13,7 @@ use super::{Span, SynthError};
 use crate::cloud::PointCloud;
 use crate::cloud::mesh::TriangleMesh;
 use rand::Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::fmt;
 use std::str::FromStr;
@@ -22,7 +22,7 @@ use std::str::FromStr;
 const SEGMENTS: usize = 48;
 
 /// The procedural part families.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PartFamily {
     /// Car-body shell section: underframe, side walls with window cut-outs, curved roof.

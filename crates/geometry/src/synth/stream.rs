@@ -1,0 +1,490 @@
+//! Training samples generated on the fly: a fresh part and a fresh corruption for every
+//! (seed, split, epoch, index), so a run never sees the same (part, corruption) twice and a
+//! resumed run sees exactly the samples it would have seen (docs/training.md, "Data").
+//!
+//! The corruption of a sample is drawn from a [`CorruptionMix`]: a table of shares over the
+//! kinds of [`Hole`] — weighted towards localised holes (PF-Net's viewpoint crops, crops from
+//! random directions, fixture and self-occlusion), scattered removals rare — and, on a share
+//! of the samples, an input-only [`InputNoise`] on top (jitter, spatter or a density change),
+//! which alters the scan but never the target. The target is the hole's removed points.
+//!
+//! Validation and test parts do not depend on the epoch: they are fixed per index, with their
+//! own seed streams. [`SampleStream::pfnet_crop`] cuts them by PF-Net's protocol (one of its
+//! five viewpoints, a fixed share of the points).
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, UnitSphere};
+use serde::{Deserialize, Serialize};
+
+use super::corrupt::{Corrupted, Corruption, CorruptionKind};
+use super::dataset::mix;
+use super::parts::{PartFamily, sample_part};
+use super::{Span, SynthError};
+use crate::cloud::PointCloud;
+use crate::cloud::crop::PFNET_VIEWPOINTS;
+
+/// The generator's version: it changes whenever the samples drawn for a seed change, so the
+/// version and the seed name a stream's data as a dataset's SHA-256 names a directory's.
+pub const STREAM_VERSION: &str = "aranet-synth-stream/1";
+
+/// Fewest removed points a generated sample has; a draw that removes fewer is drawn again.
+pub const MIN_HOLE_POINTS: usize = 8;
+
+/// Draws per sample before [`SampleStream::sample`] gives up on reaching [`MIN_HOLE_POINTS`].
+const MAX_DRAWS: usize = 16;
+
+/// How a generated sample's hole is made.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Hole {
+    /// PF-Net's crop: the points nearest to one of its five viewpoints.
+    PfnetCrop,
+    /// The same crop from a uniformly random direction.
+    RandomCrop,
+    /// Fixture or clamp boxes hiding parts of the surface.
+    FixtureOcclusion,
+    /// Surfaces the scanner stations cannot see.
+    SelfOcclusion,
+    /// Points missing all over: sparsity or non-uniform density, no hole.
+    Scattered,
+}
+
+impl Hole {
+    /// Every kind, in a fixed order.
+    pub const ALL: [Hole; 5] = [
+        Hole::PfnetCrop,
+        Hole::RandomCrop,
+        Hole::FixtureOcclusion,
+        Hole::SelfOcclusion,
+        Hole::Scattered,
+    ];
+
+    /// The kind's name (`pfnet_crop`, …).
+    pub fn name(self) -> &'static str {
+        match self {
+            Hole::PfnetCrop => "pfnet_crop",
+            Hole::RandomCrop => "random_crop",
+            Hole::FixtureOcclusion => "fixture_occlusion",
+            Hole::SelfOcclusion => "self_occlusion",
+            Hole::Scattered => "scattered",
+        }
+    }
+}
+
+/// An input-only change on top of a hole.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InputNoise {
+    /// Gaussian vibration jitter.
+    Jitter,
+    /// Welding-spatter outliers.
+    Spatter,
+    /// Density falling away from a scanner.
+    Density,
+}
+
+impl InputNoise {
+    /// Every kind, in a fixed order (drawn uniformly).
+    pub const ALL: [InputNoise; 3] = [InputNoise::Jitter, InputNoise::Spatter, InputNoise::Density];
+
+    fn corruption_kind(self) -> CorruptionKind {
+        match self {
+            InputNoise::Jitter => CorruptionKind::VibrationJitter,
+            InputNoise::Spatter => CorruptionKind::WeldingSpatter,
+            InputNoise::Density => CorruptionKind::NonUniformDensity,
+        }
+    }
+}
+
+/// One row of the mix: a kind of hole and its share of the samples.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct HoleShare {
+    /// The kind of hole.
+    pub hole: Hole,
+    /// Its share of the samples (the shares sum to 1).
+    pub share: f64,
+}
+
+/// What corruption a generated sample gets; [`Default`] is the table of docs/training.md.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CorruptionMix {
+    /// The kinds of hole and their shares.
+    pub holes: Vec<HoleShare>,
+    /// Share of the points a crop removes (PF-Net's and random ones), drawn uniformly.
+    pub crop_ratio: Span,
+    /// Severity of fixture and self-occlusion and of scattered removals
+    /// ([`Corruption::with_severity`]).
+    pub severity: Span,
+    /// Share of the samples that get an input-only noise on top of their hole.
+    pub noise_share: f64,
+    /// Severity of the input-only noise.
+    pub noise_severity: Span,
+}
+
+impl Default for CorruptionMix {
+    fn default() -> Self {
+        let row = |hole, share| HoleShare { hole, share };
+        Self {
+            holes: vec![
+                row(Hole::PfnetCrop, 0.40),
+                row(Hole::RandomCrop, 0.25),
+                row(Hole::FixtureOcclusion, 0.15),
+                row(Hole::SelfOcclusion, 0.15),
+                row(Hole::Scattered, 0.05),
+            ],
+            crop_ratio: Span(0.1, 0.5),
+            severity: Span(0.4, 1.0),
+            noise_share: 0.3,
+            noise_severity: Span(0.1, 0.5),
+        }
+    }
+}
+
+/// One drawn corruption: the hole and, maybe, the noise on top.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Draw {
+    /// The kind of hole.
+    pub hole: Hole,
+    /// The corruption that makes it (applied to the complete part).
+    pub corruption: Corruption,
+    /// The input-only noise and its corruption (applied to the scan alone).
+    pub noise: Option<(InputNoise, Corruption)>,
+}
+
+impl CorruptionMix {
+    /// Checks that the shares are finite, ≥ 0 and sum to 1, and the ranges lie in [0, 1].
+    pub fn validate(&self) -> Result<(), SynthError> {
+        let bad = |m: &str| Err(SynthError::InvalidSpec(m.to_string()));
+        let sum: f64 = self.holes.iter().map(|h| h.share).sum();
+        if self.holes.iter().any(|h| h.share.is_nan() || h.share < 0.0) || (sum - 1.0).abs() > 1e-6
+        {
+            return bad("hole shares must be ≥ 0 and sum to 1");
+        }
+        let unit = |s: Span| (0.0..=1.0).contains(&s.0) && (0.0..=1.0).contains(&s.1) && s.0 <= s.1;
+        if ![self.crop_ratio, self.severity, self.noise_severity]
+            .into_iter()
+            .all(unit)
+            || !(0.0..=1.0).contains(&self.noise_share)
+        {
+            return bad("crop ratio, severities and the noise share must lie in [0, 1]");
+        }
+        Ok(())
+    }
+
+    /// Draws one corruption.
+    pub fn draw<R: Rng + ?Sized>(&self, rng: &mut R) -> Result<Draw, SynthError> {
+        let u: f64 = rng.random();
+        let mut below = 0.0;
+        let hole = self
+            .holes
+            .iter()
+            .find(|h| {
+                below += h.share;
+                u < below
+            })
+            .or(self.holes.last())
+            .ok_or_else(|| SynthError::InvalidSpec("the mix has no holes".into()))?
+            .hole;
+        let corruption = match hole {
+            Hole::PfnetCrop => Corruption::ViewpointCrop {
+                viewpoint: rng.random_range(0..PFNET_VIEWPOINTS.len()),
+                ratio: self.crop_ratio.sample(rng),
+            },
+            Hole::RandomCrop => Corruption::PointCrop {
+                centre: UnitSphere.sample(rng),
+                ratio: self.crop_ratio.sample(rng),
+            },
+            Hole::FixtureOcclusion | Hole::SelfOcclusion | Hole::Scattered => {
+                let kind = match hole {
+                    Hole::FixtureOcclusion => CorruptionKind::FixtureOcclusion,
+                    Hole::SelfOcclusion => CorruptionKind::SelfOcclusion,
+                    _ if rng.random_bool(0.5) => CorruptionKind::Sparsity,
+                    _ => CorruptionKind::NonUniformDensity,
+                };
+                let severity = self.severity.sample(rng);
+                Corruption::with_severity(kind, severity, rng)?
+            }
+        };
+        let noise = if rng.random_bool(self.noise_share) {
+            let kind = InputNoise::ALL[rng.random_range(0..InputNoise::ALL.len())];
+            let severity = self.noise_severity.sample(rng);
+            let c = Corruption::with_severity(kind.corruption_kind(), severity, rng)?;
+            Some((kind, c))
+        } else {
+            None
+        };
+        Ok(Draw {
+            hole,
+            corruption,
+            noise,
+        })
+    }
+}
+
+/// Which seed stream a sample comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum StreamSplit {
+    /// Training parts: fresh for every epoch.
+    Train,
+    /// Validation parts: fixed per index.
+    Val,
+    /// Test parts: fixed per index.
+    Test,
+}
+
+impl StreamSplit {
+    fn salt(self) -> u64 {
+        match self {
+            StreamSplit::Train => 1,
+            StreamSplit::Val => 2,
+            StreamSplit::Test => 3,
+        }
+    }
+}
+
+/// A generated sample, in millimetres.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StreamSample {
+    /// The part's family.
+    pub family: PartFamily,
+    /// The complete part.
+    pub complete: PointCloud,
+    /// What the scanner delivers: the part less its hole, with the input noise on top.
+    pub partial: PointCloud,
+    /// The hole's points (the target of a missing-region model).
+    pub missing: PointCloud,
+    /// The kind of hole.
+    pub hole: Hole,
+    /// The input-only noise, if any.
+    pub noise: Option<InputNoise>,
+}
+
+/// The parts and corruptions of a run, drawn from a seed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SampleStream {
+    /// The stream's seed.
+    pub seed: u64,
+    /// Families, cycled over the sample index (sample `i` is of `families[i % len]`).
+    pub families: Vec<PartFamily>,
+    /// Points per complete part (PF-Net: 2048).
+    pub points: usize,
+    /// The corruptions.
+    pub mix: CorruptionMix,
+}
+
+impl SampleStream {
+    /// A stream of `points`-point parts of every family, with the default mix.
+    pub fn new(seed: u64, points: usize) -> Self {
+        Self {
+            seed,
+            families: PartFamily::ALL.to_vec(),
+            points,
+            mix: CorruptionMix::default(),
+        }
+    }
+
+    /// Checks the families, point count and mix.
+    pub fn validate(&self) -> Result<(), SynthError> {
+        if self.points == 0 {
+            return Err(SynthError::ZeroPoints);
+        }
+        if self.families.is_empty() {
+            return Err(SynthError::InvalidSpec("a stream needs a family".into()));
+        }
+        self.mix.validate()
+    }
+
+    /// Names the stream's data: the generator's version, the seed, and the families, point
+    /// count and mix (as JSON) — what a dataset's SHA-256 is to a directory.
+    pub fn fingerprint(&self) -> String {
+        let setup = serde_json::json!({"families": self.families, "points": self.points,
+            "mix": self.mix});
+        format!("{STREAM_VERSION} seed {} {setup}", self.seed)
+    }
+
+    /// The random stream of sample `index` of `split` in `epoch` (ignored but for training).
+    fn rng(&self, split: StreamSplit, epoch: u64, index: u64) -> ChaCha8Rng {
+        let epoch = if split == StreamSplit::Train {
+            epoch
+        } else {
+            0
+        };
+        let seed = mix(mix(mix(mix(self.seed) ^ split.salt()) ^ epoch) ^ index);
+        ChaCha8Rng::seed_from_u64(seed)
+    }
+
+    fn family(&self, index: u64) -> PartFamily {
+        self.families[(index % self.families.len() as u64) as usize]
+    }
+
+    /// Sample `index` of `split` in `epoch`: a fresh part, a corruption from the mix (drawn
+    /// again while it removes fewer than [`MIN_HOLE_POINTS`] points), the noise on the scan.
+    pub fn sample(
+        &self,
+        split: StreamSplit,
+        epoch: u64,
+        index: u64,
+    ) -> Result<StreamSample, SynthError> {
+        self.validate()?;
+        let mut rng = self.rng(split, epoch, index);
+        let family = self.family(index);
+        let complete = sample_part(family, self.points, &mut rng)?.cloud;
+        for _ in 0..MAX_DRAWS {
+            let draw = self.mix.draw(&mut rng)?;
+            let holed = draw.corruption.apply(&complete, &mut rng)?;
+            if holed.missing.len() < MIN_HOLE_POINTS {
+                continue;
+            }
+            let partial = match &draw.noise {
+                Some((_, noise)) => noise.apply(&holed.partial, &mut rng)?.partial,
+                None => holed.partial,
+            };
+            return Ok(StreamSample {
+                family,
+                complete,
+                partial,
+                missing: holed.missing,
+                hole: draw.hole,
+                noise: draw.noise.map(|(kind, _)| kind),
+            });
+        }
+        Err(SynthError::InvalidSpec(format!(
+            "no draw of {MAX_DRAWS} removed {MIN_HOLE_POINTS} points of {family} part {index}"
+        )))
+    }
+
+    /// Part `index` of `split` cut by PF-Net's protocol: the `ratio` share of its points
+    /// nearest to viewpoint `index % 5` removed, nothing else changed.
+    pub fn pfnet_crop(
+        &self,
+        split: StreamSplit,
+        index: u64,
+        ratio: f64,
+    ) -> Result<(PartFamily, PointCloud, Corrupted), SynthError> {
+        self.validate()?;
+        let mut rng = self.rng(split, 0, index);
+        let family = self.family(index);
+        let complete = sample_part(family, self.points, &mut rng)?.cloud;
+        let crop = Corruption::ViewpointCrop {
+            viewpoint: (index % PFNET_VIEWPOINTS.len() as u64) as usize,
+            ratio,
+        };
+        let corrupted = crop.apply(&complete, &mut rng)?;
+        Ok((family, complete, corrupted))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::HashMap;
+
+    #[test]
+    fn ten_thousand_draws_follow_the_table() {
+        let mix = CorruptionMix::default();
+        mix.validate().unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let n = 10_000;
+        let mut holes: HashMap<Hole, usize> = HashMap::new();
+        let mut noise: HashMap<InputNoise, usize> = HashMap::new();
+        for _ in 0..n {
+            let d = mix.draw(&mut rng).unwrap();
+            *holes.entry(d.hole).or_default() += 1;
+            match &d.corruption {
+                Corruption::ViewpointCrop { ratio, .. } | Corruption::PointCrop { ratio, .. } => {
+                    assert!(mix.crop_ratio.contains(*ratio), "{ratio}");
+                    assert!(matches!(d.hole, Hole::PfnetCrop | Hole::RandomCrop));
+                }
+                Corruption::FixtureOcclusion { .. } => assert_eq!(d.hole, Hole::FixtureOcclusion),
+                Corruption::SelfOcclusion { .. } => assert_eq!(d.hole, Hole::SelfOcclusion),
+                Corruption::Sparsity { .. } | Corruption::NonUniformDensity { .. } => {
+                    assert_eq!(d.hole, Hole::Scattered)
+                }
+                other => panic!("a hole made by {other}"),
+            }
+            if let Some((kind, _)) = d.noise {
+                *noise.entry(kind).or_default() += 1;
+            }
+        }
+        // Each count within 4 standard errors of its share.
+        let near = |count: usize, share: f64| {
+            let sd = (n as f64 * share * (1.0 - share)).sqrt();
+            (count as f64 - n as f64 * share).abs() <= 4.0 * sd
+        };
+        for row in &mix.holes {
+            let c = holes.get(&row.hole).copied().unwrap_or(0);
+            assert!(near(c, row.share), "{}: {c} of {n}", row.hole.name());
+        }
+        let noisy: usize = noise.values().sum();
+        assert!(near(noisy, mix.noise_share), "noise on {noisy} of {n}");
+        for kind in InputNoise::ALL {
+            let c = noise.get(&kind).copied().unwrap_or(0);
+            assert!(near(c, mix.noise_share / 3.0), "{kind:?}: {c}");
+        }
+        // Localised holes dominate; scattered removals are rare.
+        let scattered = holes.get(&Hole::Scattered).copied().unwrap_or(0);
+        assert!(scattered * 10 < n, "{scattered}");
+    }
+
+    #[test]
+    fn samples_are_fresh_per_epoch_fixed_per_seed_and_hold_their_hole() {
+        let stream = SampleStream::new(9, 512);
+        let a = stream.sample(StreamSplit::Train, 0, 3).unwrap();
+        assert_eq!(a, stream.sample(StreamSplit::Train, 0, 3).unwrap());
+        let b = stream.sample(StreamSplit::Train, 1, 3).unwrap();
+        assert_eq!(a.family, b.family, "the family follows the index");
+        assert_ne!(a.complete, b.complete, "a new epoch draws a new part");
+        let v0 = stream.sample(StreamSplit::Val, 0, 3).unwrap();
+        assert_eq!(v0, stream.sample(StreamSplit::Val, 7, 3).unwrap());
+        assert_ne!(v0.complete, a.complete);
+        assert_ne!(
+            SampleStream::new(10, 512)
+                .sample(StreamSplit::Train, 0, 3)
+                .unwrap()
+                .complete,
+            a.complete
+        );
+        for i in 0..16 {
+            let s = stream.sample(StreamSplit::Train, 2, i).unwrap();
+            assert_eq!(s.family, PartFamily::ALL[i as usize % 8]);
+            assert!(s.missing.len() >= MIN_HOLE_POINTS);
+            assert_eq!(s.complete.len(), 512);
+            if s.noise.is_none() {
+                // Without noise the scan and the hole are the part, split.
+                assert_eq!(s.partial.len() + s.missing.len(), 512);
+            }
+        }
+    }
+
+    #[test]
+    fn pfnet_crops_cut_the_share_nearest_to_the_cycled_viewpoint() {
+        let stream = SampleStream::new(1, 2048);
+        for index in 0..5 {
+            let (family, complete, cut) = stream.pfnet_crop(StreamSplit::Val, index, 0.25).unwrap();
+            assert_eq!(family, PartFamily::ALL[index as usize]);
+            assert_eq!(cut.missing.len(), 512);
+            assert_eq!(cut.partial.len() + 512, complete.len());
+        }
+        let (_, again, _) = stream.pfnet_crop(StreamSplit::Val, 2, 0.5).unwrap();
+        assert_eq!(
+            again,
+            stream.pfnet_crop(StreamSplit::Val, 2, 0.25).unwrap().1
+        );
+    }
+
+    #[test]
+    fn bad_mixes_are_refused() {
+        let mut m = CorruptionMix::default();
+        m.holes[0].share = 0.9;
+        assert!(m.validate().is_err());
+        let m = CorruptionMix {
+            crop_ratio: Span(0.6, 0.2),
+            ..CorruptionMix::default()
+        };
+        assert!(m.validate().is_err());
+        let mut s = SampleStream::new(0, 64);
+        s.families.clear();
+        assert!(s.sample(StreamSplit::Train, 0, 0).is_err());
+    }
+}
