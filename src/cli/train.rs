@@ -1,6 +1,7 @@
-//! `aranet train`: trains a completion model on an `aranet synth` dataset with PF-Net's
-//! protocol (PCN's for `pcn`), writing a loadable model directory, checkpoints, a JSONL log
-//! and a loss curve into `--out` (see docs/training.md).
+//! `aranet train`: trains a completion model on an `aranet synth` dataset, or on samples
+//! generated on the fly (`--stream`), with PF-Net's protocol (PCN's for `pcn`), writing a
+//! loadable model directory, checkpoints, a JSONL log and a loss curve into `--out` (see
+//! docs/training.md).
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -8,6 +9,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, bail};
 use aranet_core::{Arch, OutputKind};
+use aranet_geometry::synth::stream::SampleStream;
 use aranet_models::{GeneratorConfig, PcnConfig};
 use aranet_train::{TrainConfig, Trainer};
 use serde::Deserialize;
@@ -18,9 +20,23 @@ pub struct Args {
     /// Architecture: aranet-compact, aranet-full, pfnet or pcn (not needed with --resume).
     #[arg(long)]
     arch: Option<String>,
-    /// Dataset directory written by `aranet synth`.
-    #[arg(long)]
-    data: PathBuf,
+    /// Dataset directory written by `aranet synth` (not needed with --stream, nor to resume a
+    /// stream's run).
+    #[arg(long, required_unless_present_any = ["stream", "resume"])]
+    data: Option<PathBuf>,
+    /// Train on samples generated on the fly: a fresh part and corruption for every sample
+    /// of every epoch (docs/training.md, "Data"), instead of a stored dataset.
+    #[arg(long, conflicts_with = "data")]
+    stream: bool,
+    /// Seed of the generated parts and corruptions (with --stream).
+    #[arg(long, default_value_t = 1)]
+    stream_seed: u64,
+    /// Points per generated part (with --stream).
+    #[arg(long, default_value_t = 2048)]
+    stream_points: usize,
+    /// Generated training samples per epoch (with --stream).
+    #[arg(long, default_value_t = 4000)]
+    epoch_samples: usize,
     /// Output directory: model.toml + weights, checkpoint/, train_log.jsonl, loss.png.
     #[arg(long)]
     out: PathBuf,
@@ -109,15 +125,19 @@ fn config(args: &Args) -> anyhow::Result<TrainConfig> {
     c.emd_weight = args.emd_weight;
     c.val_samples = args.val_samples;
     c.pcn_input_points = args.input_points;
+    if args.stream {
+        c.stream = Some(SampleStream::new(args.stream_seed, args.stream_points));
+        c.stream_epoch_samples = args.epoch_samples;
+    }
     Ok(c)
 }
 
 /// Trains with a progress bar; Ctrl-C finishes the current step and checkpoints.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut trainer = if args.resume {
-        Trainer::resume(&args.data, &args.out, args.epochs)?
+        Trainer::resume(args.data.as_deref(), &args.out, args.epochs)?
     } else {
-        Trainer::new(config(&args)?, &args.data, &args.out)?
+        Trainer::new(config(&args)?, args.data.as_deref(), &args.out)?
     };
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();

@@ -197,6 +197,54 @@ fn loss_decreases_and_resume_is_exact() {
     assert_eq!(predict(&straight), predict(&resumed));
 }
 
+/// `aranet train --stream` on 256-point parts: `epochs` epochs of two batches of 4.
+fn stream_args<'a>(cfg: &'a Path, out: &'a Path, epochs: &'a str) -> Vec<&'a str> {
+    let mut args = train_args(Path::new(""), cfg, out, epochs);
+    let data = args.iter().position(|a| *a == "--data").unwrap();
+    args.drain(data..data + 2);
+    args.extend([
+        "--stream",
+        "--stream-seed",
+        "4",
+        "--stream-points",
+        "256",
+        "--epoch-samples",
+        "8",
+        "--val-samples",
+        "4",
+    ]);
+    args
+}
+
+#[test]
+fn a_stream_run_trains_on_fresh_samples_and_resumes_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("tiny.toml");
+    std::fs::write(&cfg, TINY_ARANET).unwrap();
+    let straight = dir.path().join("straight");
+    ok(&stream_args(&cfg, &straight, "3"));
+    let log = log_lines(&straight);
+    let steps: Vec<_> = log.iter().filter(|v| v["type"] == "step").collect();
+    assert_eq!(steps.len(), 3 * 2);
+    assert!(steps.iter().all(|v| v["data_ms"].as_f64().unwrap() > 0.0));
+    let manifest = std::fs::read_to_string(straight.join("model.toml")).unwrap();
+    assert!(
+        manifest.contains("training_data_hash = \"aranet-synth-stream/1 seed 4 "),
+        "{manifest}"
+    );
+
+    let resumed = dir.path().join("resumed");
+    ok(&stream_args(&cfg, &resumed, "1"));
+    ok(&["train", "--resume", "--out", s(&resumed), "--epochs", "3"]);
+    let a: Vec<_> = log.iter().map(|v| v["losses"].clone()).collect();
+    let b: Vec<_> = log_lines(&resumed)
+        .iter()
+        .map(|v| v["losses"].clone())
+        .collect();
+    assert_eq!(a, b, "the resumed stream run's losses differ");
+    assert_eq!(predict(&straight), predict(&resumed));
+}
+
 #[test]
 fn sigint_leaves_a_loadable_checkpoint_that_resumes() {
     let dir = tempfile::tempdir().unwrap();

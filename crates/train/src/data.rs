@@ -19,6 +19,7 @@ use super::TrainError;
 use aranet_geometry::cloud::Point;
 use aranet_geometry::cloud::fps::farthest_point_sample;
 use aranet_geometry::cloud::normalize::Transform;
+use aranet_geometry::synth::stream::StreamSample;
 
 /// A dataset split of `manifest.json`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -193,7 +194,8 @@ pub struct Shapes {
 }
 
 /// Fewest missing points a sample needs to train or score a missing-region model.
-pub const MIN_MISSING: usize = 8;
+/// (A generated sample always has them: the stream redraws a hole with fewer.)
+pub const MIN_MISSING: usize = aranet_geometry::synth::stream::MIN_HOLE_POINTS;
 
 /// One sample ready for a model, every cloud in the partial scan's normalised frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -272,6 +274,22 @@ pub fn prepare(
         complete,
         missing,
     }))
+}
+
+/// [`prepare`] for a generated sample, whose hole always has points to learn from.
+pub fn prepare_stream(sample: &StreamSample, shapes: &Shapes) -> Result<Item, TrainError> {
+    let (partial, complete, missing) = (
+        &sample.partial.points,
+        &sample.complete.points,
+        &sample.missing.points,
+    );
+    prepare(partial, complete, missing, shapes)?.ok_or_else(|| {
+        TrainError::Data(format!(
+            "a generated {} sample has {} missing points, fewer than {MIN_MISSING}",
+            sample.family,
+            missing.len()
+        ))
+    })
 }
 
 /// Stacks equally sized point lists into a `(B, N, 3)` tensor.

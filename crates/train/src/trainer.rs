@@ -8,10 +8,15 @@
 //! `100 · [CD(coarse, T) + α CD(fine, T)]`, α from [`pcn_alpha`]. Adam(lr, β 0.9/0.999, ε 1e-5,
 //! L2 weight decay) for both networks, the learning rate by [`step_lr`] per epoch.
 //!
-//! Determinism: weights are seeded ([`init_seeded`]); the order of epoch `e` is a ChaCha8
-//! shuffle seeded from (seed, e); FPS starts at index 0. Nothing else draws random numbers, so
-//! a checkpoint (weights, Adam state with its step counters, epoch and batch position) is all a
-//! resumed run needs to continue exactly.
+//! Data: a stored `aranet synth` dataset (the same samples every epoch), or a
+//! [`SampleStream`] (`TrainConfig::stream`), whose sample `k` of epoch `e` is a fresh part
+//! with a fresh corruption drawn from (stream seed, e, k).
+//!
+//! Determinism: weights are seeded ([`init_seeded`]); the order of a stored dataset's epoch `e`
+//! is a ChaCha8 shuffle seeded from (seed, e); a stream's samples are functions of their
+//! (epoch, index); FPS starts at index 0. Nothing else draws random numbers, so a checkpoint
+//! (weights, Adam state with its step counters, epoch and batch position) is all a resumed run
+//! needs to continue exactly.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -25,9 +30,10 @@ use burn::tensor::{Device, Tensor};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::data::{Batch, Item, Shapes, SplitName, SynthDataset, Target, prepare};
+use super::data::{Batch, Item, Shapes, SplitName, SynthDataset, Target, prepare, prepare_stream};
 use super::loss::{
     LOSS_SCALE, bce_with_logits, chamfer, emd_matched, pcn_alpha, pfnet_alphas, scalar, step_lr,
 };
@@ -35,6 +41,7 @@ use super::plot::write_loss_curve;
 use super::{TrainError, io_err};
 use aranet_core::{Arch, Backend, InputMode, OutputKind};
 use aranet_geometry::metrics::{MetricOptions, reference_metrics};
+use aranet_geometry::synth::stream::{SampleStream, StreamSplit};
 use aranet_models::package::Manifest;
 use aranet_models::{
     ArchModules, DiscriminatorConfig, Generator, GeneratorConfig, LocalDiscriminator, OutputMode,
@@ -77,6 +84,12 @@ pub struct TrainConfig {
     pub output: OutputKind,
     /// Points PCN reads per scan (generators read their configuration's finest scale).
     pub pcn_input_points: usize,
+    /// Samples generated on the fly instead of a stored dataset (none: a dataset directory).
+    #[serde(default)]
+    pub stream: Option<SampleStream>,
+    /// Training samples per epoch of a stream, each a fresh part.
+    #[serde(default)]
+    pub stream_epoch_samples: usize,
 }
 
 impl TrainConfig {
@@ -112,6 +125,8 @@ impl TrainConfig {
             val_samples: 64,
             output,
             pcn_input_points: PCN_INPUT_POINTS,
+            stream: None,
+            stream_epoch_samples: 0,
         })
     }
 
@@ -169,6 +184,14 @@ impl TrainConfig {
         if !(self.lr > 0.0 && self.lr.is_finite()) {
             return Err(TrainError::Config(format!("bad learning rate {}", self.lr)));
         }
+        if let Some(stream) = &self.stream {
+            stream.validate()?;
+            if self.stream_epoch_samples < self.batch {
+                return Err(TrainError::Config(
+                    "a stream's epoch needs at least one batch of samples".into(),
+                ));
+            }
+        }
         self.shapes().map(|_| ())
     }
 }
@@ -191,6 +214,7 @@ pub struct Progress {
 struct CheckpointState {
     config: TrainConfig,
     progress: Progress,
+    /// The data's identity: a dataset's SHA-256 or a stream's fingerprint.
     dataset_sha256: String,
 }
 
@@ -272,9 +296,44 @@ pub struct Trainer {
     opt_g: ModuleOptimizer,
     opt_d: ModuleOptimizer,
     progress: Progress,
-    train: Vec<Item>,
+    train: TrainSamples,
     val: Vec<Item>,
-    dataset_sha256: String,
+    /// The data's identity: a dataset's SHA-256 or a stream's fingerprint.
+    data_id: String,
+}
+
+/// Where the training batches come from.
+enum TrainSamples {
+    /// A dataset's train split, shuffled per epoch.
+    Stored(Vec<Item>),
+    /// A stream and its samples per epoch.
+    Stream(SampleStream, usize),
+}
+
+/// The data a run reads: a stored dataset, or a stream (in the configuration).
+enum RunData {
+    Stored(SynthDataset),
+    Stream(SampleStream),
+}
+
+impl RunData {
+    /// The stream of `config`, else the dataset at `data`.
+    fn open(config: &TrainConfig, data: Option<&Path>) -> Result<Self, TrainError> {
+        match (&config.stream, data) {
+            (Some(stream), _) => Ok(Self::Stream(stream.clone())),
+            (None, Some(dir)) => Ok(Self::Stored(SynthDataset::open(dir)?)),
+            (None, None) => Err(TrainError::Config(
+                "a run needs a dataset directory or a sample stream".into(),
+            )),
+        }
+    }
+
+    fn id(&self) -> String {
+        match self {
+            Self::Stored(d) => d.sha256().to_string(),
+            Self::Stream(s) => s.fingerprint(),
+        }
+    }
 }
 
 /// Files of a run's output directory.
@@ -331,10 +390,11 @@ fn epoch_order(seed: u64, epoch: usize, n: usize) -> Vec<usize> {
 }
 
 impl Trainer {
-    /// Starts a new run of `config` on the dataset at `data`, writing into `out`.
-    pub fn new(config: TrainConfig, data: &Path, out: &Path) -> Result<Self, TrainError> {
+    /// Starts a new run of `config` on its stream or else the dataset at `data`, writing into
+    /// `out`.
+    pub fn new(config: TrainConfig, data: Option<&Path>, out: &Path) -> Result<Self, TrainError> {
         config.check()?;
-        let dataset = SynthDataset::open(data)?;
+        let dataset = RunData::open(&config, data)?;
         let device = Device::flex().autodiff();
         let seed = config.seed;
         let net = match (&config.generator, &config.pcn) {
@@ -351,7 +411,6 @@ impl Trainer {
         Self::assemble(
             config,
             &dataset,
-            data,
             out,
             (device, net, disc),
             Progress::default(),
@@ -359,8 +418,12 @@ impl Trainer {
     }
 
     /// Resumes the run checkpointed in `out` (its stored configuration, with `epochs` replaced
-    /// when given) on the dataset at `data`.
-    pub fn resume(data: &Path, out: &Path, epochs: Option<usize>) -> Result<Self, TrainError> {
+    /// when given) on its stream, or else the dataset at `data`.
+    pub fn resume(
+        data: Option<&Path>,
+        out: &Path,
+        epochs: Option<usize>,
+    ) -> Result<Self, TrainError> {
         let dir = out.join(files::CHECKPOINT);
         let state_path = dir.join("state.json");
         let text = std::fs::read(&state_path).map_err(|e| io_err(&state_path, e))?;
@@ -370,7 +433,7 @@ impl Trainer {
             state.config.epochs = e;
         }
         state.config.check()?;
-        let dataset = SynthDataset::open(data)?;
+        let dataset = RunData::open(&state.config, data)?;
         let device = Device::flex().autodiff();
         let config = state.config;
         let net = match (&config.generator, &config.pcn) {
@@ -388,20 +451,12 @@ impl Trainer {
             )?),
             _ => None,
         };
-        let mut trainer = Self::assemble(
-            config,
-            &dataset,
-            data,
-            out,
-            (device, net, disc),
-            state.progress,
-        )?;
-        if trainer.dataset_sha256 != state.dataset_sha256 {
+        let mut trainer =
+            Self::assemble(config, &dataset, out, (device, net, disc), state.progress)?;
+        if trainer.data_id != state.dataset_sha256 {
             return Err(TrainError::Checkpoint(format!(
-                "the checkpoint was trained on dataset {} but {} is {}",
-                state.dataset_sha256,
-                data.display(),
-                trainer.dataset_sha256
+                "the checkpoint was trained on data {} but this is {}",
+                state.dataset_sha256, trainer.data_id
             )));
         }
         let load_opt = |opt: ModuleOptimizer, name: &str| {
@@ -419,21 +474,32 @@ impl Trainer {
 
     fn assemble(
         config: TrainConfig,
-        dataset: &SynthDataset,
-        data: &Path,
+        data: &RunData,
         out: &Path,
         (device, net, disc): (Device, Net, Option<LocalDiscriminator>),
         progress: Progress,
     ) -> Result<Self, TrainError> {
         let shapes = config.shapes()?;
-        let train = load_items(dataset, SplitName::Train, &shapes, usize::MAX)?;
-        if train.is_empty() {
-            return Err(TrainError::Data(format!(
-                "{}: the train split has no usable sample",
-                data.display()
-            )));
-        }
-        let val = load_items(dataset, SplitName::Val, &shapes, config.val_samples)?;
+        let (train, val) = match data {
+            RunData::Stored(dataset) => {
+                let train = load_items(dataset, SplitName::Train, &shapes, usize::MAX)?;
+                if train.is_empty() {
+                    return Err(TrainError::Data(
+                        "the dataset's train split has no usable sample".into(),
+                    ));
+                }
+                let val = load_items(dataset, SplitName::Val, &shapes, config.val_samples)?;
+                (TrainSamples::Stored(train), val)
+            }
+            RunData::Stream(stream) => {
+                let val = (0..config.val_samples as u64)
+                    .into_par_iter()
+                    .map(|i| prepare_stream(&stream.sample(StreamSplit::Val, 0, i)?, &shapes))
+                    .collect::<Result<_, _>>()?;
+                let per_epoch = config.stream_epoch_samples;
+                (TrainSamples::Stream(stream.clone(), per_epoch), val)
+            }
+        };
         std::fs::create_dir_all(out).map_err(|e| io_err(out, e))?;
         Ok(Self {
             opt_g: adam(&config),
@@ -447,7 +513,7 @@ impl Trainer {
             progress,
             train,
             val,
-            dataset_sha256: dataset.sha256().to_string(),
+            data_id: data.id(),
         })
     }
 
@@ -461,10 +527,37 @@ impl Trainer {
         self.progress
     }
 
-    /// Batches per epoch: the train split in whole batches (the last partial one is dropped,
-    /// as batch norm needs ≥ 2 samples), or one batch of everything when it is smaller.
+    /// Batches per epoch: the train split (or a stream's samples per epoch) in whole batches
+    /// (the last partial one is dropped, as batch norm needs ≥ 2 samples), or one batch of
+    /// everything when it is smaller.
     pub fn batches_per_epoch(&self) -> usize {
-        (self.train.len() / self.config.batch).max(1)
+        let samples = match &self.train {
+            TrainSamples::Stored(items) => items.len(),
+            TrainSamples::Stream(_, per_epoch) => *per_epoch,
+        };
+        (samples / self.config.batch).max(1)
+    }
+
+    /// The items of batch `batch` of epoch `epoch`: a slice of the epoch's shuffle of a
+    /// stored split, or a stream's samples `batch·B … batch·B + B − 1`, generated in parallel.
+    fn batch_items(&self, epoch: usize, batch: usize) -> Result<Vec<Item>, TrainError> {
+        let b = self.config.batch;
+        match &self.train {
+            TrainSamples::Stored(items) => {
+                let order = epoch_order(self.config.seed, epoch, items.len());
+                let start = batch * b;
+                let picked = &order[start..(start + b).min(order.len())];
+                Ok(picked.iter().map(|&i| items[i].clone()).collect())
+            }
+            TrainSamples::Stream(stream, _) => (0..b)
+                .into_par_iter()
+                .map(|j| {
+                    let index = (batch * b + j) as u64;
+                    let sample = stream.sample(StreamSplit::Train, epoch as u64, index)?;
+                    prepare_stream(&sample, &self.shapes)
+                })
+                .collect(),
+        }
     }
 
     /// Trains until the last epoch ends or `stop` is raised (checked after every step),
@@ -492,19 +585,19 @@ impl Trainer {
                 self.config.lr_step,
                 self.config.lr_gamma,
             );
-            let order = epoch_order(self.config.seed, epoch, self.train.len());
             while self.progress.batch < per_epoch {
-                let start = self.progress.batch * self.config.batch;
-                let idx = &order[start..(start + self.config.batch).min(order.len())];
                 let t0 = std::time::Instant::now();
-                let losses = self.step(idx, lr)?;
+                let items = self.batch_items(epoch, self.progress.batch)?;
+                let data_ms = t0.elapsed().as_secs_f64() * 1e3;
+                let losses = self.step(&items, lr)?;
                 let ms = t0.elapsed().as_secs_f64() * 1e3;
                 self.progress.batch += 1;
                 self.progress.step += 1;
                 steps_here += 1;
                 let line = serde_json::json!({
                     "type": "step", "epoch": epoch, "batch": self.progress.batch - 1,
-                    "step": self.progress.step, "lr": lr, "ms": ms, "losses": losses,
+                    "step": self.progress.step, "lr": lr, "ms": ms, "data_ms": data_ms,
+                    "losses": losses,
                 });
                 writeln!(log, "{line}").map_err(|e| io_err(&self.out.join(files::LOG), e))?;
                 report(&StepReport {
@@ -546,9 +639,8 @@ impl Trainer {
         })
     }
 
-    fn step(&mut self, idx: &[usize], lr: f64) -> Result<StepLosses, TrainError> {
-        let items: Vec<&Item> = idx.iter().map(|&i| &self.train[i]).collect();
-        let batch = Batch::new(&items, &self.device);
+    fn step(&mut self, items: &[Item], lr: f64) -> Result<StepLosses, TrainError> {
+        let batch = Batch::new(&items.iter().collect::<Vec<_>>(), &self.device);
         let mut l = StepLosses::default();
         let loss = match &self.net {
             Net::Taken => return Err(TrainError::Config("the network is missing".into())),
@@ -687,7 +779,7 @@ impl Trainer {
             output_mode: self.config.output,
             weights: files::WEIGHTS.into(),
             discriminator: self.disc.as_ref().map(|_| files::DISCRIMINATOR.into()),
-            training_data_hash: Some(self.dataset_sha256.clone()),
+            training_data_hash: Some(self.data_id.clone()),
             generator: self.config.generator.clone(),
             pcn: self.config.pcn.clone(),
             calibration: None,
@@ -722,7 +814,7 @@ impl Trainer {
         let state = CheckpointState {
             config: self.config.clone(),
             progress: self.progress,
-            dataset_sha256: self.dataset_sha256.clone(),
+            dataset_sha256: self.data_id.clone(),
         };
         let json =
             serde_json::to_vec_pretty(&state).map_err(|e| TrainError::Checkpoint(e.to_string()))?;

@@ -16,6 +16,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, UnitSphere};
 use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
 
 use super::corrupt::{Corrupted, Corruption, CorruptionKind};
 use super::dataset::mix;
@@ -295,12 +296,15 @@ impl SampleStream {
         self.mix.validate()
     }
 
-    /// Names the stream's data: the generator's version, the seed, and the families, point
-    /// count and mix (as JSON) — what a dataset's SHA-256 is to a directory.
+    /// Names the stream's data, as a dataset's SHA-256 names a directory: the generator's
+    /// version, the seed, and the first 16 hex digits of the SHA-256 of the families, point
+    /// count and mix (as JSON).
     pub fn fingerprint(&self) -> String {
         let setup = serde_json::json!({"families": self.families, "points": self.points,
             "mix": self.mix});
-        format!("{STREAM_VERSION} seed {} {setup}", self.seed)
+        let digest = Sha256::digest(setup.to_string().as_bytes());
+        let hex: String = digest[..8].iter().map(|b| format!("{b:02x}")).collect();
+        format!("{STREAM_VERSION} seed {} setup {hex}", self.seed)
     }
 
     /// The random stream of sample `index` of `split` in `epoch` (ignored but for training).
@@ -435,6 +439,13 @@ mod tests {
         let b = stream.sample(StreamSplit::Train, 1, 3).unwrap();
         assert_eq!(a.family, b.family, "the family follows the index");
         assert_ne!(a.complete, b.complete, "a new epoch draws a new part");
+        let other_points = SampleStream::new(9, 256);
+        assert_ne!(stream.fingerprint(), other_points.fingerprint());
+        assert!(
+            stream
+                .fingerprint()
+                .starts_with("aranet-synth-stream/1 seed 9 setup ")
+        );
         let v0 = stream.sample(StreamSplit::Val, 0, 3).unwrap();
         assert_eq!(v0, stream.sample(StreamSplit::Val, 7, 3).unwrap());
         assert_ne!(v0.complete, a.complete);
