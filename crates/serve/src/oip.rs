@@ -30,8 +30,8 @@ use super::rest::{AppState, RequestId};
 use super::service::{Call, Service};
 use super::telemetry::Protocol;
 use super::wire::{
-    self, Binary, ErrorResponse, OipErrorResponse, OipInferRequest, OipInferResponse,
-    OipOutputTensor, OipTensorMetadata,
+    self, Binary, OipErrorResponse, OipInferHeaders, OipInferRequest, OipInferResponse,
+    OipInferResponses, OipOutputTensor, OipTensorMetadata,
 };
 use aranet_core::pipeline::Sampling;
 use aranet_core::{Completion, CompletionRequest, RequestOptions};
@@ -591,17 +591,10 @@ fn json_params(map: &HashMap<String, Value>) -> HashMap<String, Param> {
 #[utoipa::path(post, path = "/v2/models/{name}/infer",
     summary = "OIP inference (JSON tensors or the binary tensor extension)",
     params(("name" = String, Path, description = "The model"),
-        ("Inference-Header-Content-Length" = Option<u64>, Header, nullable = false,
-            description = "Length of the JSON part of a binary-extension body")),
+        OipInferHeaders),
     request_body(content((OipInferRequest = "application/json"),
         (inline(Binary) = "application/octet-stream"))),
-    responses(
-        (status = 200, description = "Output tensors", content((OipInferResponse = "application/json"),
-            (inline(Binary) = "application/octet-stream"))),
-        (status = 400, response = OipErrorResponse), (status = 401, response = ErrorResponse),
-        (status = 404, response = OipErrorResponse), (status = 413, response = OipErrorResponse),
-        (status = 429, response = OipErrorResponse), (status = 503, response = OipErrorResponse),
-        (status = 504, response = OipErrorResponse)))]
+    responses(OipInferResponses))]
 async fn infer(
     State(state): State<AppState>,
     Path(model): Path<String>,
@@ -616,17 +609,10 @@ async fn infer(
     summary = "OIP inference (JSON tensors or the binary tensor extension)",
     params(("name" = String, Path, description = "The model"),
         ("version" = String, Path, description = "Its version"),
-        ("Inference-Header-Content-Length" = Option<u64>, Header, nullable = false,
-            description = "Length of the JSON part of a binary-extension body")),
+        OipInferHeaders),
     request_body(content((OipInferRequest = "application/json"),
         (inline(Binary) = "application/octet-stream"))),
-    responses(
-        (status = 200, description = "Output tensors", content((OipInferResponse = "application/json"),
-            (inline(Binary) = "application/octet-stream"))),
-        (status = 400, response = OipErrorResponse), (status = 401, response = ErrorResponse),
-        (status = 404, response = OipErrorResponse), (status = 413, response = OipErrorResponse),
-        (status = 429, response = OipErrorResponse), (status = 503, response = OipErrorResponse),
-        (status = 504, response = OipErrorResponse)))]
+    responses(OipInferResponses))]
 async fn infer_versioned(
     State(state): State<AppState>,
     Path((model, version)): Path<(String, String)>,

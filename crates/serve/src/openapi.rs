@@ -6,10 +6,15 @@
 use std::sync::LazyLock;
 
 use utoipa::openapi::OpenApi as Document;
+use utoipa::openapi::request_body::RequestBodyBuilder;
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
-use utoipa::{Modify, OpenApi};
+use utoipa::openapi::{ContentBuilder, Ref};
+use utoipa::{Modify, OpenApi, PartialSchema};
 
-use super::wire::{ErrorBody, ErrorResponse, OipError, OipErrorResponse};
+use super::wire::{
+    Binary, Completion, CompletionRequest, ErrorBody, ErrorResponse, OipError, OipErrorResponse,
+    OipInferResponse,
+};
 use super::{oip, rest};
 
 /// The document's definition: its paths are the handlers', its schemas those the paths name.
@@ -38,10 +43,14 @@ use super::{oip, rest};
         oip::infer,
         oip::infer_versioned,
     ),
-    // The schemas the paths name are collected from them; the two error bodies are named by
-    // the reusable responses only.
-    components(schemas(ErrorBody, OipError), responses(ErrorResponse, OipErrorResponse)),
-    modifiers(&Bearer),
+    // The schemas the paths name are collected from them; the error bodies are named by the
+    // reusable responses only, and the answers of completion and inference by
+    // `CompletionResponses` and `OipInferResponses`, which refer to them by name.
+    components(
+        schemas(ErrorBody, OipError, Completion, CompletionRequest, OipInferResponse),
+        responses(ErrorResponse, OipErrorResponse)
+    ),
+    modifiers(&Bearer, &ScanBody),
     security(("bearer" = []), ())
 )]
 struct ApiDoc;
@@ -56,6 +65,42 @@ impl Modify for Bearer {
             "bearer",
             SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build()),
         );
+    }
+}
+
+/// The body of both completion routes: a JSON request, or a cloud file in any format the
+/// service reads.
+struct ScanBody;
+
+impl Modify for ScanBody {
+    fn modify(&self, openapi: &mut Document) {
+        let file = || ContentBuilder::new().schema(Some(Binary::schema())).build();
+        let mut body = RequestBodyBuilder::new()
+            .description(Some(
+                "The scan: a JSON body, or a cloud file in any format the service reads",
+            ))
+            .required(Some(utoipa::openapi::Required::True));
+        for media in [
+            "application/x-ply",
+            "application/x-pcd",
+            "text/plain",
+            "text/csv",
+            "application/octet-stream",
+        ] {
+            body = body.content(media, file());
+        }
+        let json = ContentBuilder::new().schema(Some(Ref::from_schema_name("CompletionRequest")));
+        let body = body.content("application/json", json.build()).build();
+        for path in ["/v1/complete", "/v1/models/{name}/complete"] {
+            let post = openapi
+                .paths
+                .paths
+                .get_mut(path)
+                .and_then(|p| p.post.as_mut());
+            if let Some(post) = post {
+                post.request_body = Some(body.clone());
+            }
+        }
     }
 }
 

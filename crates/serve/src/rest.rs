@@ -18,7 +18,7 @@ use super::auth::ApiKeys;
 use super::error::ServeError;
 use super::service::{Call, Service};
 use super::telemetry::Protocol;
-use super::wire::{self, Binary, ErrorResponse};
+use super::wire::{self, ErrorResponse};
 use super::{oip, openapi};
 use aranet_core::{CompletionRequest, Limits, RequestOptions};
 use aranet_geometry::io::{Format, ReadLimits};
@@ -179,22 +179,14 @@ async fn model_info(
 }
 
 /// A completion with the default model.
-#[utoipa::path(post, path = "/v1/complete", summary = "Complete a partial scan",
-    params(wire::RequestOptions,
-        ("X-Request-Timeout-Ms" = Option<u64>, Header, nullable = false, description = "Deadline for queue and run, in ms"),
-        ("x-request-id" = Option<String>, Header, nullable = false, description = "Request id (echoed; made when absent)")),
-    request_body(description = "The scan: a JSON body, or a cloud file in any format the service reads",
-        content((inline(Binary) = "application/x-ply"), (inline(Binary) = "application/x-pcd"),
-            (inline(Binary) = "text/plain"), (inline(Binary) = "text/csv"),
-            (inline(Binary) = "application/octet-stream"),
-            (wire::CompletionRequest = "application/json"))),
-    responses(
-        (status = 200, description = "The completion (PLY when `Accept` asks for it)",
-            content((wire::Completion = "application/json"), (inline(Binary) = "application/x-ply"))),
-        (status = 400, response = ErrorResponse), (status = 401, response = ErrorResponse),
-        (status = 404, response = ErrorResponse), (status = 413, response = ErrorResponse),
-        (status = 429, response = ErrorResponse), (status = 503, response = ErrorResponse),
-        (status = 504, response = ErrorResponse)))]
+// Both completion routes' body (the scan) is set by `openapi::ScanBody`.
+#[utoipa::path(
+    post,
+    path = "/v1/complete",
+    summary = "Complete a partial scan",
+    params(wire::RequestOptions, wire::CompletionHeaders),
+    responses(wire::CompletionResponses)
+)]
 async fn complete_default(
     State(state): State<AppState>,
     Extension(id): Extension<RequestId>,
@@ -208,20 +200,8 @@ async fn complete_default(
 /// A completion with a named model.
 #[utoipa::path(post, path = "/v1/models/{name}/complete", summary = "Complete a partial scan",
     params(("name" = String, Path, description = "The model"), wire::RequestOptions,
-        ("X-Request-Timeout-Ms" = Option<u64>, Header, nullable = false, description = "Deadline for queue and run, in ms"),
-        ("x-request-id" = Option<String>, Header, nullable = false, description = "Request id (echoed; made when absent)")),
-    request_body(description = "The scan: a JSON body, or a cloud file in any format the service reads",
-        content((inline(Binary) = "application/x-ply"), (inline(Binary) = "application/x-pcd"),
-            (inline(Binary) = "text/plain"), (inline(Binary) = "text/csv"),
-            (inline(Binary) = "application/octet-stream"),
-            (wire::CompletionRequest = "application/json"))),
-    responses(
-        (status = 200, description = "The completion (PLY when `Accept` asks for it)",
-            content((wire::Completion = "application/json"), (inline(Binary) = "application/x-ply"))),
-        (status = 400, response = ErrorResponse), (status = 401, response = ErrorResponse),
-        (status = 404, response = ErrorResponse), (status = 413, response = ErrorResponse),
-        (status = 429, response = ErrorResponse), (status = 503, response = ErrorResponse),
-        (status = 504, response = ErrorResponse)))]
+        wire::CompletionHeaders),
+    responses(wire::CompletionResponses))]
 async fn complete_named(
     State(state): State<AppState>,
     Path(name): Path<String>,

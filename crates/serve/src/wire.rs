@@ -11,15 +11,16 @@
 //! objects sort their keys, so those types declare their fields in alphabetical order.
 
 use std::borrow::Cow;
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
+use utoipa::openapi::path::{Parameter, ParameterBuilder, ParameterIn};
 use utoipa::openapi::schema::{
     AnyOfBuilder, ArrayBuilder, KnownFormat, ObjectBuilder, Schema, SchemaFormat, SchemaType, Type,
 };
-use utoipa::openapi::{ContentBuilder, Ref, RefOr, ResponseBuilder, response::Response};
-use utoipa::{IntoParams, PartialSchema, ToResponse, ToSchema};
+use utoipa::openapi::{ContentBuilder, Ref, RefOr, Required, ResponseBuilder, response::Response};
+use utoipa::{IntoParams, IntoResponses, PartialSchema, ToResponse, ToSchema};
 
 use aranet_core::calibration as core_calibration;
 use aranet_core::pipeline as core_pipeline;
@@ -656,6 +657,100 @@ pub struct OipErrorResponse;
 impl<'r> ToResponse<'r> for OipErrorResponse {
     fn response() -> (&'r str, RefOr<Response>) {
         ("OipError", json_response("An OIP error", "OipError").into())
+    }
+}
+
+/// A 200 answer: `schema` (a component) as JSON, or `binary` bytes.
+fn ok_response(description: &str, schema: &str, binary: &str) -> RefOr<Response> {
+    ResponseBuilder::new()
+        .description(description)
+        .content(
+            "application/json",
+            ContentBuilder::new()
+                .schema(Some(Ref::from_schema_name(schema)))
+                .build(),
+        )
+        .content(
+            binary,
+            ContentBuilder::new().schema(Some(Binary::schema())).build(),
+        )
+        .build()
+        .into()
+}
+
+/// `ok` as the 200 answer and, per status, a reference to a reusable error response.
+fn with_errors(ok: RefOr<Response>, errors: &[(u16, &str)]) -> BTreeMap<String, RefOr<Response>> {
+    let refs = errors
+        .iter()
+        .map(|&(status, response)| (status.to_string(), Ref::from_response_name(response).into()));
+    std::iter::once(("200".to_string(), ok))
+        .chain(refs)
+        .collect()
+}
+
+/// The answers of both completion routes.
+pub struct CompletionResponses;
+
+impl IntoResponses for CompletionResponses {
+    fn responses() -> BTreeMap<String, RefOr<Response>> {
+        let ok = ok_response(
+            "The completion (PLY when `Accept` asks for it)",
+            "Completion",
+            "application/x-ply",
+        );
+        let errors = [400, 401, 404, 413, 429, 503, 504].map(|s| (s, "Error"));
+        with_errors(ok, &errors)
+    }
+}
+
+/// The answers of both OIP inference routes (a refused API key gets the REST error body).
+pub struct OipInferResponses;
+
+impl IntoResponses for OipInferResponses {
+    fn responses() -> BTreeMap<String, RefOr<Response>> {
+        let ok = ok_response(
+            "Output tensors",
+            "OipInferResponse",
+            "application/octet-stream",
+        );
+        let errors = [400, 401, 404, 413, 429, 503, 504]
+            .map(|s| (s, if s == 401 { "Error" } else { "OipError" }));
+        with_errors(ok, &errors)
+    }
+}
+
+/// An optional request header of schema `T`.
+fn header<T: PartialSchema>(name: &str, description: &str) -> Parameter {
+    ParameterBuilder::new()
+        .name(name)
+        .parameter_in(ParameterIn::Header)
+        .required(Required::False)
+        .description(Some(description))
+        .schema(Some(T::schema()))
+        .build()
+}
+
+/// The request headers of both completion routes.
+pub struct CompletionHeaders;
+
+impl IntoParams for CompletionHeaders {
+    fn into_params(_: impl Fn() -> Option<ParameterIn>) -> Vec<Parameter> {
+        vec![
+            header::<u64>("X-Request-Timeout-Ms", "Deadline for queue and run, in ms"),
+            header::<String>("x-request-id", "Request id (echoed; made when absent)"),
+        ]
+    }
+}
+
+/// The request header of both OIP inference routes.
+pub struct OipInferHeaders;
+
+impl IntoParams for OipInferHeaders {
+    fn into_params(_: impl Fn() -> Option<ParameterIn>) -> Vec<Parameter> {
+        vec![header::<u64>(
+            "Inference-Header-Content-Length",
+            "Length of the JSON part of a binary-extension body",
+        )]
     }
 }
 
