@@ -227,6 +227,13 @@ fn a_stream_run_trains_on_fresh_samples_and_resumes_exactly() {
     let steps: Vec<_> = log.iter().filter(|v| v["type"] == "step").collect();
     assert_eq!(steps.len(), 3 * 2);
     assert!(steps.iter().all(|v| v["data_ms"].as_f64().unwrap() > 0.0));
+    // Each epoch also scores the fixed 25 % and 50 % PF-Net crops of the val parts.
+    for epoch in log.iter().filter(|v| v["type"] == "epoch") {
+        for key in ["val", "val_pfnet_25", "val_pfnet_50"] {
+            assert_eq!(epoch[key]["samples"], 4, "{key}: {epoch}");
+            assert!(epoch[key]["gt_to_pre"].as_f64().unwrap() > 0.0, "{key}");
+        }
+    }
     let manifest = std::fs::read_to_string(straight.join("model.toml")).unwrap();
     assert!(
         manifest.contains("training_data_hash = \"aranet-synth-stream/1 seed 4 "),

@@ -48,6 +48,10 @@ use aranet_models::{
     Pcn, PcnConfig, init_seeded, load_weights, save_weights, tensor_to_clouds,
 };
 
+/// Shares of the points removed by the fixed PF-Net-protocol crops of a stream's val parts,
+/// scored after every epoch (`val_pfnet_25`, `val_pfnet_50` in the log).
+pub const VAL_CROP_RATIOS: [f64; 2] = [0.25, 0.5];
+
 /// Weight of the adversarial term in the generator loss (PF-Net's `1 − wtl2`).
 pub const ADVERSARIAL_WEIGHT: f64 = 0.05;
 
@@ -298,6 +302,8 @@ pub struct Trainer {
     progress: Progress,
     train: TrainSamples,
     val: Vec<Item>,
+    /// A stream's fixed PF-Net-protocol crops of its val parts, per share removed.
+    val_crops: Vec<(f64, Vec<Item>)>,
     /// The data's identity: a dataset's SHA-256 or a stream's fingerprint.
     data_id: String,
 }
@@ -500,6 +506,29 @@ impl Trainer {
                 (TrainSamples::Stream(stream.clone(), per_epoch), val)
             }
         };
+        let val_crops = match data {
+            RunData::Stored(_) => Vec::new(),
+            RunData::Stream(stream) => VAL_CROP_RATIOS
+                .iter()
+                .map(|&ratio| {
+                    let items = (0..config.val_samples as u64)
+                        .into_par_iter()
+                        .map(|i| {
+                            let (_, complete, cut) =
+                                stream.pfnet_crop(StreamSplit::Val, i, ratio)?;
+                            prepare(
+                                &cut.partial.points,
+                                &complete.points,
+                                &cut.missing.points,
+                                &shapes,
+                            )?
+                            .ok_or_else(|| TrainError::Data("an empty PF-Net crop".into()))
+                        })
+                        .collect::<Result<_, TrainError>>()?;
+                    Ok((ratio, items))
+                })
+                .collect::<Result<_, TrainError>>()?,
+        };
         std::fs::create_dir_all(out).map_err(|e| io_err(out, e))?;
         Ok(Self {
             opt_g: adam(&config),
@@ -513,6 +542,7 @@ impl Trainer {
             progress,
             train,
             val,
+            val_crops,
             data_id: data.id(),
         })
     }
@@ -618,7 +648,12 @@ impl Trainer {
                 }
             }
             let v = self.validate()?;
-            let line = serde_json::json!({"type": "epoch", "epoch": epoch, "step": self.progress.step, "val": v});
+            let mut line = serde_json::json!({"type": "epoch", "epoch": epoch, "step": self.progress.step, "val": v});
+            for (ratio, items) in &self.val_crops {
+                line[format!("val_pfnet_{}", (ratio * 100.0).round())] =
+                    serde_json::to_value(self.score(items)?)
+                        .map_err(|e| TrainError::Data(e.to_string()))?;
+            }
             writeln!(log, "{line}").map_err(|e| io_err(&self.out.join(files::LOG), e))?;
             validation = Some(v);
             self.progress.epoch += 1;
@@ -725,8 +760,13 @@ impl Trainer {
 
     /// Scores the first `val_samples` of the val split with the inference-mode network.
     pub fn validate(&self) -> Result<Validation, TrainError> {
+        self.score(&self.val)
+    }
+
+    /// Scores `items` with the inference-mode network.
+    fn score(&self, items: &[Item]) -> Result<Validation, TrainError> {
         let mut v = Validation::default();
-        for chunk in self.val.chunks(self.config.batch.max(1)) {
+        for chunk in items.chunks(self.config.batch.max(1)) {
             let batch = Batch::new(
                 &chunk.iter().collect::<Vec<_>>(),
                 &self.device.clone().inner(),
