@@ -525,6 +525,27 @@ fn bad_input_fails_with_one_line() {
             "--out",
             s(&missing),
         ],
+        // A stream's epoch shorter than a batch, and parts of no points.
+        vec![
+            "train",
+            "--arch",
+            "aranet-compact",
+            "--stream",
+            "--epoch-samples",
+            "2",
+            "--out",
+            s(dir.path()),
+        ],
+        vec![
+            "train",
+            "--arch",
+            "aranet-compact",
+            "--stream",
+            "--stream-points",
+            "0",
+            "--out",
+            s(dir.path()),
+        ],
         model_job("eval", &missing, dir.path(), dir.path()),
         model_job("calibrate", &missing, dir.path(), dir.path()),
     ] {

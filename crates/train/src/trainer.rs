@@ -41,7 +41,8 @@ use super::plot::write_loss_curve;
 use super::{TrainError, io_err};
 use aranet_core::{Arch, Backend, InputMode, OutputKind};
 use aranet_geometry::metrics::{MetricOptions, reference_metrics};
-use aranet_geometry::synth::stream::{SampleStream, StreamSplit};
+use aranet_geometry::synth::SynthError;
+use aranet_geometry::synth::stream::{SampleStream, StreamSample, StreamSplit};
 use aranet_models::package::Manifest;
 use aranet_models::{
     ArchModules, DiscriminatorConfig, Generator, GeneratorConfig, LocalDiscriminator, OutputMode,
@@ -486,7 +487,7 @@ impl Trainer {
         progress: Progress,
     ) -> Result<Self, TrainError> {
         let shapes = config.shapes()?;
-        let (train, val) = match data {
+        let (train, val, val_crops) = match data {
             RunData::Stored(dataset) => {
                 let train = load_items(dataset, SplitName::Train, &shapes, usize::MAX)?;
                 if train.is_empty() {
@@ -495,39 +496,25 @@ impl Trainer {
                     ));
                 }
                 let val = load_items(dataset, SplitName::Val, &shapes, config.val_samples)?;
-                (TrainSamples::Stored(train), val)
+                (TrainSamples::Stored(train), val, Vec::new())
             }
             RunData::Stream(stream) => {
-                let val = (0..config.val_samples as u64)
-                    .into_par_iter()
-                    .map(|i| prepare_stream(&stream.sample(StreamSplit::Val, 0, i)?, &shapes))
-                    .collect::<Result<_, _>>()?;
-                let per_epoch = config.stream_epoch_samples;
-                (TrainSamples::Stream(stream.clone(), per_epoch), val)
-            }
-        };
-        let val_crops = match data {
-            RunData::Stored(_) => Vec::new(),
-            RunData::Stream(stream) => VAL_CROP_RATIOS
-                .iter()
-                .map(|&ratio| {
-                    let items = (0..config.val_samples as u64)
+                // The first `val_samples` val parts: as the mix corrupts them, then cut by
+                // PF-Net's protocol at each of `VAL_CROP_RATIOS`.
+                let items = |draw: &(dyn Fn(u64) -> Result<StreamSample, SynthError> + Sync)| {
+                    (0..config.val_samples as u64)
                         .into_par_iter()
-                        .map(|i| {
-                            let (_, complete, cut) =
-                                stream.pfnet_crop(StreamSplit::Val, i, ratio)?;
-                            prepare(
-                                &cut.partial.points,
-                                &complete.points,
-                                &cut.missing.points,
-                                &shapes,
-                            )?
-                            .ok_or_else(|| TrainError::Data("an empty PF-Net crop".into()))
-                        })
-                        .collect::<Result<_, TrainError>>()?;
-                    Ok((ratio, items))
-                })
-                .collect::<Result<_, TrainError>>()?,
+                        .map(|i| prepare_stream(&draw(i)?, &shapes))
+                        .collect::<Result<Vec<_>, TrainError>>()
+                };
+                let val = items(&|i| stream.sample(StreamSplit::Val, 0, i))?;
+                let crops = VAL_CROP_RATIOS
+                    .iter()
+                    .map(|&r| Ok((r, items(&|i| stream.pfnet_crop(StreamSplit::Val, i, r))?)))
+                    .collect::<Result<_, TrainError>>()?;
+                let per_epoch = config.stream_epoch_samples;
+                (TrainSamples::Stream(stream.clone(), per_epoch), val, crops)
+            }
         };
         std::fs::create_dir_all(out).map_err(|e| io_err(out, e))?;
         Ok(Self {

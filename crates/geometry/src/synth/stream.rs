@@ -358,14 +358,15 @@ impl SampleStream {
         )))
     }
 
-    /// Part `index` of `split` cut by PF-Net's protocol: the `ratio` share of its points
-    /// nearest to viewpoint `index % 5` removed, nothing else changed.
+    /// Part `index` of `split` (the part [`Self::sample`] gives there) cut by PF-Net's
+    /// protocol: the `ratio` share of its points nearest to viewpoint `index % 5` removed,
+    /// nothing else changed.
     pub fn pfnet_crop(
         &self,
         split: StreamSplit,
         index: u64,
         ratio: f64,
-    ) -> Result<(PartFamily, PointCloud, Corrupted), SynthError> {
+    ) -> Result<StreamSample, SynthError> {
         self.validate()?;
         let mut rng = self.rng(split, 0, index);
         let family = self.family(index);
@@ -374,8 +375,17 @@ impl SampleStream {
             viewpoint: (index % PFNET_VIEWPOINTS.len() as u64) as usize,
             ratio,
         };
-        let corrupted = crop.apply(&complete, &mut rng)?;
-        Ok((family, complete, corrupted))
+        let Corrupted {
+            partial, missing, ..
+        } = crop.apply(&complete, &mut rng)?;
+        Ok(StreamSample {
+            family,
+            complete,
+            partial,
+            missing,
+            hole: Hole::PfnetCrop,
+            noise: None,
+        })
     }
 }
 
@@ -472,16 +482,25 @@ mod tests {
     fn pfnet_crops_cut_the_share_nearest_to_the_cycled_viewpoint() {
         let stream = SampleStream::new(1, 2048);
         for index in 0..5 {
-            let (family, complete, cut) = stream.pfnet_crop(StreamSplit::Val, index, 0.25).unwrap();
-            assert_eq!(family, PartFamily::ALL[index as usize]);
+            let cut = stream.pfnet_crop(StreamSplit::Val, index, 0.25).unwrap();
+            assert_eq!(cut.family, PartFamily::ALL[index as usize]);
             assert_eq!(cut.missing.len(), 512);
-            assert_eq!(cut.partial.len() + 512, complete.len());
+            assert_eq!(cut.partial.len() + 512, cut.complete.len());
+            assert_eq!((cut.hole, cut.noise), (Hole::PfnetCrop, None));
         }
-        let (_, again, _) = stream.pfnet_crop(StreamSplit::Val, 2, 0.5).unwrap();
+        let again = stream
+            .pfnet_crop(StreamSplit::Val, 2, 0.5)
+            .unwrap()
+            .complete;
         assert_eq!(
             again,
-            stream.pfnet_crop(StreamSplit::Val, 2, 0.25).unwrap().1
+            stream
+                .pfnet_crop(StreamSplit::Val, 2, 0.25)
+                .unwrap()
+                .complete
         );
+        let mixed = stream.sample(StreamSplit::Val, 0, 2).unwrap().complete;
+        assert_eq!(again, mixed, "the crop cuts the val part the stream gives");
     }
 
     #[test]
