@@ -34,16 +34,15 @@ struct Reference {
 }
 
 impl Reference {
-    fn generate(arch: Arch, variants: bool) -> Self {
+    /// Runs model_reference.py for `arch` with extra `flags` (`--variants`, `--grads`).
+    fn generate(arch: Arch, flags: &[&str]) -> Self {
         let dir = tempfile::tempdir().expect("tempdir");
         let started = Instant::now();
         let mut cmd = crate::common::torch_python();
         cmd.arg(crate::common::python_script("model_reference.py"))
             .arg(arch.name())
             .arg(dir.path());
-        if variants {
-            cmd.arg("--variants");
-        }
+        cmd.args(flags);
         let out = cmd.output().expect("spawn the PyTorch python");
         assert!(
             out.status.success(),
@@ -86,18 +85,21 @@ impl Reference {
         (values, shape)
     }
 
+    /// A `{file, shape}` entry of rank 3 as a tensor on `device`.
+    fn tensor3(&self, entry: &Value, device: &Device) -> Tensor<3> {
+        let (values, shape) = self.array(entry);
+        Tensor::from_data(
+            TensorData::new(values, [shape[0], shape[1], shape[2]]),
+            device,
+        )
+    }
+
     fn inputs(&self, device: &Device) -> Vec<Tensor<3>> {
         self.meta["inputs"]
             .as_array()
             .expect("inputs")
             .iter()
-            .map(|entry| {
-                let (values, shape) = self.array(entry);
-                Tensor::from_data(
-                    TensorData::new(values, [shape[0], shape[1], shape[2]]),
-                    device,
-                )
-            })
+            .map(|entry| self.tensor3(entry, device))
             .collect()
     }
 
@@ -166,7 +168,7 @@ fn import_both<M: Module>(reference: &Reference, arch: Arch, build: impl Fn() ->
 /// Imports `arch`'s reference weights (from both files) on both backends, runs the forward
 /// and checks every level.
 fn check_parity(arch: Arch) {
-    let reference = Reference::generate(arch, false);
+    let reference = Reference::generate(arch, &[]);
     let mut worst = 0.0f32;
     for (backend, device) in backends() {
         let started = Instant::now();
@@ -259,7 +261,7 @@ fn variant<'a>(reference: &'a Reference, name: &str) -> (PathBuf, &'a Value) {
 
 #[test]
 fn import_errors_name_the_tensor_and_wrappers_are_removed() {
-    let reference = Reference::generate(Arch::Pcn, true);
+    let reference = Reference::generate(Arch::Pcn, &["--variants"]);
 
     // One tensor removed: the error names it by its PyTorch key (Sequential numbering).
     let (path, entry) = variant(&reference, "missing");
@@ -344,7 +346,7 @@ fn write_xyz(path: &Path, values: &[f32], points: usize) {
 
 #[test]
 fn import_cli_writes_a_model_directory_that_loads_by_path() {
-    let reference = Reference::generate(Arch::AranetCompact, false);
+    let reference = Reference::generate(Arch::AranetCompact, &[]);
     let work = tempfile::tempdir().unwrap();
     let model = work.path().join("aranet-imported");
     let weights = reference.weights("safetensors");
@@ -437,4 +439,144 @@ fn import_cli_writes_a_model_directory_that_loads_by_path() {
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(err.contains("latentfeature."), "{err}");
     assert!(!wrong.exists());
+}
+
+/// Every parameter's gradient of one training step, by its PyTorch state-dict name, as a
+/// row-major `[out, in]` (Linear weights transposed back from Burn's `[in, out]`).
+struct NamedGrads<'a> {
+    grads: &'a burn::optim::GradientsParams,
+    path: Vec<String>,
+    linear: Vec<bool>,
+    found: std::collections::HashMap<String, (Vec<f32>, Vec<usize>)>,
+}
+
+impl burn::module::ModuleVisitor for NamedGrads<'_> {
+    fn enter_module(&mut self, name: &str, container_type: &str) {
+        self.path.push(name.to_string());
+        self.linear.push(container_type == "Struct:Linear");
+    }
+
+    fn exit_module(&mut self, _name: &str, _container_type: &str) {
+        self.path.pop();
+        self.linear.pop();
+    }
+
+    fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+        let Some(grad) = self.grads.get::<D>(param.id) else {
+            return;
+        };
+        let mut path = self.path.clone();
+        if let Some(last) = path.last_mut() {
+            match last.as_str() {
+                "gamma" => *last = "weight".into(),
+                "beta" => *last = "bias".into(),
+                _ => {}
+            }
+        }
+        // The container of a parameter is the struct whose field it is.
+        let grad = if self.linear.last() == Some(&true) && D == 2 {
+            grad.transpose()
+        } else {
+            grad
+        };
+        let shape = grad.dims().to_vec();
+        let values = grad
+            .into_data()
+            .convert::<f32>()
+            .try_to_vec::<f32>()
+            .expect("f32 gradient");
+        self.found.insert(path.join("."), (values, shape));
+    }
+}
+
+/// How far a training gradient may be from PyTorch's, relative to the parameter's largest
+/// PyTorch gradient (at least 1). Burn's own autodiff of the module form is 1.1e-2 away on this
+/// reference, the host encoders 1.3e-2, at the same first-layer weight; most parameters are
+/// within 1e-3 (D-train-8).
+const GRADIENT_TOLERANCE: f32 = 2.5e-2;
+
+/// ARaNet-compact in training as `aranet train` runs it (the encoders on the host, train-mode
+/// BatchNorm, B 8): the training loss equals PyTorch's within 1e-3, and every parameter's
+/// gradient of a smooth probe of the three levels (Σ mean(level · R), R fixed) is within
+/// [`GRADIENT_TOLERANCE`]. The Chamfer's own gradients are not compared: its nearest-point
+/// choices flip under f32 rounding (D-train-8).
+#[test]
+fn training_gradients_match_pytorch() {
+    let arch = Arch::AranetCompact;
+    let reference = Reference::generate(arch, &["--grads", "--batch", "8"]);
+    let device = Device::flex().autodiff();
+    let config = arch.generator_config(OutputMode::MissingRegion).unwrap();
+    let (g, _) = import_weights(
+        config.init(&device).unwrap(),
+        &reference.weights("pytorch"),
+        arch,
+    )
+    .unwrap();
+    let [s0, s1, s2]: [Tensor<3>; 3] = reference.inputs(&device).try_into().unwrap();
+    let forward = aranet_train::encoder::forward_train(&g, [s0, s1, s2]).unwrap();
+    let entry = |kind: &str, level: &str| reference.tensor3(&reference.meta[kind][level], &device);
+    let terms = aranet_train::loss::reconstruction(
+        &forward.out,
+        [
+            entry("targets", "fine"),
+            entry("targets", "coarse"),
+            entry("targets", "medium"),
+        ],
+        aranet_train::loss::pfnet_alphas(0),
+    );
+    let loss = aranet_train::loss::scalar(terms.loss).unwrap();
+    let expected = reference.meta["loss"].as_f64().unwrap();
+    assert!(
+        (loss - expected).abs() <= 1e-3 * expected.max(1.0),
+        "loss {loss} against PyTorch's {expected}"
+    );
+    let out = &forward.out;
+    let probe = [
+        (out.coarse.clone(), "coarse"),
+        (out.medium.clone(), "medium"),
+        (out.fine.clone(), "fine"),
+    ]
+    .into_iter()
+    .map(|(level, name)| (level * entry("probes", name)).mean())
+    .reduce(|a, b| a + b)
+    .unwrap();
+    let grads = aranet_train::trainer::generator_gradients(&g, &forward, probe.backward()).unwrap();
+    let mut named = NamedGrads {
+        grads: &grads,
+        path: Vec::new(),
+        linear: Vec::new(),
+        found: Default::default(),
+    };
+    g.visit(&mut named);
+    let wanted = reference.meta["grads"].as_object().unwrap();
+    assert_eq!(
+        named.found.len(),
+        wanted.len(),
+        "gradients: {:?}",
+        named.found.keys()
+    );
+    let mut worst = (String::new(), 0.0f32);
+    for (name, entry) in wanted {
+        let (expected, shape) = reference.array(entry);
+        let (got, got_shape) = named
+            .found
+            .get(name)
+            .unwrap_or_else(|| panic!("no gradient for {name}"));
+        assert_eq!(got_shape, &shape, "{name} shape");
+        let scale = expected.iter().map(|g| g.abs()).fold(1.0f32, f32::max);
+        let diff = got
+            .iter()
+            .zip(&expected)
+            .map(|(a, b)| (a - b).abs() / scale)
+            .fold(0.0f32, f32::max);
+        assert!(diff.is_finite(), "{name}: non-finite gradient");
+        if diff > worst.1 {
+            worst = (name.clone(), diff);
+        }
+    }
+    eprintln!(
+        "largest relative gradient difference: {} {:.2e}",
+        worst.0, worst.1
+    );
+    assert!(worst.1 <= GRADIENT_TOLERANCE, "{}: {:.2e}", worst.0, worst.1);
 }

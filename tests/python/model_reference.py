@@ -361,6 +361,35 @@ def write_f32(path, t):
     t.detach().to(torch.float32).contiguous().numpy().astype("<f4").tofile(path)
 
 
+def chamfer(pred, gt):
+    """PF-Net's symmetric squared Chamfer, ½(mean_P min_G ‖p−g‖² + mean_G min_P ‖g−p‖²) averaged
+    over the batch, from ‖a‖² + ‖b‖² − 2a·b clamped at 0 (crates/train/src/loss.rs)."""
+    d = (
+        (pred * pred).sum(2, keepdim=True)
+        + (gt * gt).sum(2).unsqueeze(1)
+        - 2.0 * pred.bmm(gt.transpose(1, 2))
+    ).clamp_min(0.0)
+    return 0.5 * (d.min(2).values.mean() + d.min(1).values.mean())
+
+
+def training_loss(out, targets, alphas=(0.01, 0.02)):
+    """`aranet train --no-adversarial`'s generator loss: 100 · (CD_fine + α₁ CD_coarse + α₂
+    CD_medium), α of PF-Net's first stage."""
+    return 100.0 * (
+        chamfer(out["fine"], targets["fine"])
+        + alphas[0] * chamfer(out["coarse"], targets["coarse"])
+        + alphas[1] * chamfer(out["medium"], targets["medium"])
+    )
+
+
+def training_targets(gen, batch, fine_points):
+    """Missing-region targets: a (B, fine, 3) cloud, its first 64 and 128 points as the coarse
+    and medium targets (timing and gradients do not need FPS here)."""
+    fine = inputs(gen, batch, [fine_points])[0]
+    return {"fine": fine, "coarse": fine[:, :64].contiguous(),
+            "medium": fine[:, :128].contiguous()}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("arch", choices=sorted(GENERATORS) + ["pcn"])
@@ -369,6 +398,8 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--output-mode", choices=sorted(FINE_POINTS), default="missing_region")
     ap.add_argument("--variants", action="store_true")
+    ap.add_argument("--grads", action="store_true",
+                    help="also the training loss and train-mode parameter gradients (generators)")
     args = ap.parse_args()
 
     torch.manual_seed(args.seed)
@@ -412,6 +443,30 @@ def main():
         name = f"{level}.f32"
         write_f32(os.path.join(args.out, name), y)
         meta["outputs"][level] = {"file": name, "shape": list(y.shape)}
+
+    if args.grads:
+        # Train mode: the training loss's value, and the gradients of a smooth probe of the
+        # three levels, Σ mean(level · R) with fixed Gaussian R (the Chamfer's nearest-point
+        # choices flip under f32 rounding, so its gradients are no fixed-tolerance reference).
+        model.train()
+        targets = training_targets(gen, args.batch, FINE_POINTS[args.output_mode])
+        out = run(model, xs)
+        meta["loss"] = training_loss(out, targets).item()
+        probes = {level: torch.randn(out[level].shape, generator=gen)
+                  for level in ("coarse", "medium", "fine")}
+        sum((out[level] * r).mean() for level, r in probes.items()).backward()
+        meta["targets"] = {}
+        meta["probes"] = {}
+        for kind, tensors in (("targets", targets), ("probes", probes)):
+            for level, t in tensors.items():
+                name = f"{kind}_{level}.f32"
+                write_f32(os.path.join(args.out, name), t)
+                meta[kind][level] = {"file": name, "shape": list(t.shape)}
+        meta["grads"] = {}
+        for i, (key, p) in enumerate(model.named_parameters()):
+            name = f"grad{i}.f32"
+            write_f32(os.path.join(args.out, name), p.grad)
+            meta["grads"][key] = {"file": name, "shape": list(p.grad.shape)}
 
     if args.variants:
         keys = [k for k in state if not k.endswith("num_batches_tracked")]

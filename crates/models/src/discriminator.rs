@@ -89,7 +89,7 @@ pub struct LocalDiscriminator {
 impl LocalDiscriminator {
     /// `(B, N, 3)` points → `(B, 1)` logits (real > 0); apply a sigmoid for a probability.
     pub fn forward(&self, points: Tensor<3>) -> Tensor<2> {
-        let x = conv_bn_relu(&self.conv1, &self.bn1, points.unsqueeze_dim(1));
+        let x = conv_bn_relu(&self.conv1, &self.bn1, points.swap_dims(1, 2));
         let x64 = conv_bn_relu(&self.conv2, &self.bn2, x);
         let x128 = conv_bn_relu(&self.conv3, &self.bn3, x64.clone());
         let x256 = conv_bn_relu(&self.conv4, &self.bn4, x128.clone());

@@ -22,7 +22,8 @@ use serde::{Deserialize, Serialize};
 
 use super::ModelError;
 use super::layers::{
-    ChannelAttention, batch_norm, bn_relu, conv_bn_relu, conv1x1, conv2d, global_max, linear,
+    ChannelAttention, batch_norm, bn_relu, conv_bn_relu, conv1d_pointwise, conv1x1, conv2d,
+    global_max, linear, pointwise,
 };
 
 /// What the fine branch predicts.
@@ -273,11 +274,12 @@ impl Convlayer {
 
     /// `(B, N, 3)` points → `(B, C₆ + C₅ + C₄ + C₃)` pooled features.
     pub fn forward(&self, points: Tensor<3>) -> Tensor<2> {
-        let attend = |ca: &Option<ChannelAttention>, x: Tensor<4>| match ca {
+        let attend = |ca: &Option<ChannelAttention>, x: Tensor<3>| match ca {
             Some(ca) => ca.forward(x),
             None => x,
         };
-        let x = conv_bn_relu(&self.conv1, &self.bn1, points.unsqueeze_dim(1));
+        // The (1, 3) embedding reads each point's x, y, z as three channels.
+        let x = conv_bn_relu(&self.conv1, &self.bn1, points.swap_dims(1, 2));
         let x = conv_bn_relu(&self.conv2, &self.bn2, x);
         let x3 = attend(&self.ca3, conv_bn_relu(&self.conv3, &self.bn3, x));
         let x4 = attend(&self.ca4, conv_bn_relu(&self.conv4, &self.bn4, x3.clone()));
@@ -325,17 +327,27 @@ impl Latentfeature {
     /// Three `(B, Nᵢ, 3)` scales → `(B, L)` latent.
     pub fn forward(&self, scales: [Tensor<3>; 3]) -> Tensor<2> {
         let [s1, s2, s3] = scales;
-        let per_scale = [
+        let pooled = [
             (&self.Convlayers1, s1),
             (&self.Convlayers2, s2),
             (&self.Convlayers3, s3),
         ]
         .into_iter()
         .flat_map(|(layers, x)| layers.iter().map(move |l| l.forward(x.clone())))
-        .map(|f| f.unsqueeze_dim::<3>(1))
         .collect();
-        let stacked: Tensor<3> = Tensor::cat(per_scale, 1);
-        let fused = relu(self.bn1.forward(self.conv1.forward(stacked)));
+        self.fuse(pooled)
+    }
+
+    /// The scales' pooled features, each `(B, L)`, finest first → the fused `(B, L)` latent.
+    pub fn fuse(&self, pooled: Vec<Tensor<2>>) -> Tensor<2> {
+        let stacked: Tensor<3> = Tensor::cat(
+            pooled
+                .into_iter()
+                .map(|f| f.unsqueeze_dim::<3>(1))
+                .collect(),
+            1,
+        );
+        let fused = relu(self.bn1.forward(conv1d_pointwise(&self.conv1, stacked)));
         fused.flatten(1, 2)
     }
 }
@@ -370,9 +382,13 @@ impl Refinement {
     /// `(B, P, 3)` points → `(B, P, 3)` points + offsets.
     pub fn forward(&self, points: Tensor<3>) -> Tensor<3> {
         let x = points.clone().swap_dims(1, 2);
-        let x = relu(self.bn1.forward(self.deconv.forward(x)));
-        let x = relu(self.bn2.forward(self.conv1.forward(x)));
-        points + self.conv2.forward(x).swap_dims(1, 2)
+        // A kernel-1 transposed convolution is `Wᵀ x` with its `(C_in, C_out, 1)` weight.
+        let [c_in, c_out, _] = self.deconv.weight.dims();
+        let lift = self.deconv.weight.val().reshape([c_in, c_out]).transpose();
+        let x = pointwise(lift, self.deconv.bias.as_ref().map(|b| b.val()), x);
+        let x = relu(self.bn1.forward(x));
+        let x = relu(self.bn2.forward(conv1d_pointwise(&self.conv1, x)));
+        points + conv1d_pointwise(&self.conv2, x).swap_dims(1, 2)
     }
 }
 
@@ -440,7 +456,11 @@ fn grow(centres: Tensor<3>, offsets: Tensor<3>) -> Tensor<3> {
 impl Generator {
     /// Forward pass on the three input scales (each `(B, Nᵢ, 3)`, finest first).
     pub fn forward(&self, scales: [Tensor<3>; 3]) -> GeneratorOutput {
-        let latent = self.latentfeature.forward(scales);
+        self.decode(self.latentfeature.forward(scales))
+    }
+
+    /// The decoder levels from the fused latent `(B, L)`.
+    pub fn decode(&self, latent: Tensor<2>) -> GeneratorOutput {
         let x1 = bn_relu(self.bn1.as_ref(), self.fc1.forward(latent));
         let x2 = bn_relu(self.bn2.as_ref(), self.fc2.forward(x1.clone()));
         let x3 = bn_relu(self.bn3.as_ref(), self.fc3.forward(x2.clone()));
@@ -452,18 +472,23 @@ impl Generator {
 
         let medium_feat = relu(self.fc2_1.forward(x2));
         let m_in = medium_feat.dims()[1] / n_coarse;
-        let medium_offsets = self
-            .conv2_1
-            .forward(medium_feat.reshape([b, m_in, n_coarse]));
+        let medium_offsets =
+            conv1d_pointwise(&self.conv2_1, medium_feat.reshape([b, m_in, n_coarse]));
         let medium = grow(coarse.clone(), medium_offsets);
         let n_medium = medium.dims()[1];
 
         let fine_feat = relu(self.fc1_1.forward(x1));
         let f_in = fine_feat.dims()[1] / n_medium;
         let fine_feat = fine_feat.reshape([b, f_in, n_medium]);
-        let fine_feat = bn_relu(self.bn1_.as_ref(), self.conv1_1.forward(fine_feat));
-        let fine_feat = bn_relu(self.bn2_.as_ref(), self.conv1_2.forward(fine_feat));
-        let fine_offsets = self.conv1_3.forward(fine_feat);
+        let fine_feat = bn_relu(
+            self.bn1_.as_ref(),
+            conv1d_pointwise(&self.conv1_1, fine_feat),
+        );
+        let fine_feat = bn_relu(
+            self.bn2_.as_ref(),
+            conv1d_pointwise(&self.conv1_2, fine_feat),
+        );
+        let fine_offsets = conv1d_pointwise(&self.conv1_3, fine_feat);
 
         let (refined, centres) = match &self.refine {
             Some(refine) => {

@@ -28,9 +28,40 @@ pub(crate) fn batch_norm(c: usize, device: &Device) -> BatchNorm {
     BatchNormConfig::new(c).init(device)
 }
 
-/// `relu(bn(conv(x)))` on a `(B, C, N, 1)` point feature map.
-pub(crate) fn conv_bn_relu(conv: &Conv2d, bn: &BatchNorm, x: Tensor<4>) -> Tensor<4> {
-    relu(bn.forward(conv.forward(x)))
+/// `W · x + b` on a channel-first `(B, C_in, N)` map: a convolution whose kernel covers all of
+/// its input at each point (a 1×1 `Conv1d`/`Conv2d`, or PF-Net's (1, 3) embedding read as three
+/// channels), as one batched matrix product with the weight `(C_out, C_in·k)`.
+///
+/// The same function as the layer's own forward; its backward is two GEMMs, where Burn's
+/// convolution backward builds the weight gradient as a convolution with the output gradient
+/// as its kernel (im2col, then matrix–vector products): a third of a training step
+/// (docs/training.md, "Step time").
+pub(crate) fn pointwise(weight: Tensor<2>, bias: Option<Tensor<1>>, x: Tensor<3>) -> Tensor<3> {
+    let [c_out, _] = weight.dims();
+    let y = weight.unsqueeze::<3>().matmul(x);
+    match bias {
+        Some(b) => y + b.reshape([1, c_out, 1]),
+        None => y,
+    }
+}
+
+/// A `Conv2d` with a kernel as wide as its input rows, on `(B, C_in·k, N)` ([`pointwise`]).
+pub(crate) fn conv2d_pointwise(conv: &Conv2d, x: Tensor<3>) -> Tensor<3> {
+    let [c_out, c_in, kh, kw] = conv.weight.dims();
+    let weight = conv.weight.val().reshape([c_out, c_in * kh * kw]);
+    pointwise(weight, conv.bias.as_ref().map(|b| b.val()), x)
+}
+
+/// A 1×1 `Conv1d` on `(B, C_in, N)` ([`pointwise`]).
+pub(crate) fn conv1d_pointwise(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
+    let [c_out, c_in, k] = conv.weight.dims();
+    let weight = conv.weight.val().reshape([c_out, c_in * k]);
+    pointwise(weight, conv.bias.as_ref().map(|b| b.val()), x)
+}
+
+/// `relu(bn(conv(x)))` on a channel-first `(B, C, N)` point feature map.
+pub(crate) fn conv_bn_relu(conv: &Conv2d, bn: &BatchNorm, x: Tensor<3>) -> Tensor<3> {
+    relu(bn.forward(conv2d_pointwise(conv, x)))
 }
 
 /// `relu(bn(x))`, or `relu(x)` when the layer has no batch norm.
@@ -41,9 +72,9 @@ pub(crate) fn bn_relu<const D: usize>(bn: Option<&BatchNorm>, x: Tensor<D>) -> T
     })
 }
 
-/// Max over points of a `(B, C, N, 1)` map: `(B, C)`.
-pub(crate) fn global_max(x: Tensor<4>) -> Tensor<2> {
-    x.max_dim(2).flatten(1, 3)
+/// Max over points of a `(B, C, N)` map: `(B, C)`.
+pub(crate) fn global_max(x: Tensor<3>) -> Tensor<2> {
+    x.max_dim(2).flatten(1, 2)
 }
 
 /// CBAM channel attention `x · σ(MLP(avgpool x) + MLP(maxpool x))`, MLP `C → C/r → C` with
@@ -66,13 +97,13 @@ impl ChannelAttention {
         }
     }
 
-    /// Reweights the channels of a `(B, C, N, 1)` map.
-    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let [b, c, _, _] = x.dims();
+    /// Reweights the channels of a `(B, C, N)` map.
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let [b, c, _] = x.dims();
         let avg = x.clone().mean_dim(2).reshape([b, c]);
         let max = x.clone().max_dim(2).reshape([b, c]);
         let mlp = |v: Tensor<2>| self.fc2.forward(relu(self.fc1.forward(v)));
-        let weights = sigmoid(mlp(avg) + mlp(max)).reshape([b, c, 1, 1]);
+        let weights = sigmoid(mlp(avg) + mlp(max)).reshape([b, c, 1]);
         x * weights
     }
 }

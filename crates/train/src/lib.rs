@@ -7,6 +7,7 @@
 
 pub mod calibrate;
 pub mod data;
+pub mod encoder;
 pub mod eval;
 pub mod loss;
 pub mod plot;

@@ -16,7 +16,7 @@ use burn::tensor::{Int, Tensor, TensorData};
 
 use super::TrainError;
 use aranet_geometry::metrics::{EmdCost, emd};
-use aranet_models::tensor_to_clouds;
+use aranet_models::{GeneratorOutput, tensor_to_clouds};
 
 /// PF-Net multiplies every Chamfer term by 100.
 pub const LOSS_SCALE: f64 = 100.0;
@@ -36,6 +36,37 @@ pub fn chamfer(pred: Tensor<3>, gt: Tensor<3>) -> Tensor<1> {
     let p_to_g = d.clone().min_dim(2).mean();
     let g_to_p = d.min_dim(1).mean();
     (p_to_g + g_to_p) * 0.5
+}
+
+/// PF-Net's multi-level reconstruction loss of a generator and its unscaled terms.
+#[derive(Debug, Clone)]
+pub struct Reconstruction {
+    /// `100 · (CD(fine) + α₁ CD(coarse) + α₂ CD(medium))`.
+    pub loss: Tensor<1>,
+    /// Chamfer of the fine level against the missing region.
+    pub fine: Tensor<1>,
+    /// Chamfer of the coarse level against its FPS subsample.
+    pub coarse: Tensor<1>,
+    /// Chamfer of the medium level against its FPS subsample.
+    pub medium: Tensor<1>,
+}
+
+/// The reconstruction loss of `out` against the fine, coarse and medium targets, with PF-Net's
+/// level weights `(α₁, α₂)` ([`pfnet_alphas`]).
+pub fn reconstruction(
+    out: &GeneratorOutput,
+    [fine, coarse, medium]: [Tensor<3>; 3],
+    (a1, a2): (f64, f64),
+) -> Reconstruction {
+    let fine = chamfer(out.fine.clone(), fine);
+    let coarse = chamfer(out.coarse.clone(), coarse);
+    let medium = chamfer(out.medium.clone(), medium);
+    Reconstruction {
+        loss: (fine.clone() + coarse.clone() * a1 + medium.clone() * a2) * LOSS_SCALE,
+        fine,
+        coarse,
+        medium,
+    }
 }
 
 /// Mean binary cross-entropy of `logits` against a constant label (1 real, 0 fake):

@@ -26,7 +26,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use burn::module::Module;
 use burn::optim::decay::WeightDecayConfig;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Gradients, Tensor};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -34,8 +34,10 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::data::{Batch, Item, Shapes, SplitName, SynthDataset, Target, prepare, prepare_stream};
+use super::encoder::{TrainForward, forward_train};
 use super::loss::{
-    LOSS_SCALE, bce_with_logits, chamfer, emd_matched, pcn_alpha, pfnet_alphas, scalar, step_lr,
+    LOSS_SCALE, bce_with_logits, chamfer, emd_matched, pcn_alpha, pfnet_alphas, reconstruction,
+    scalar, step_lr,
 };
 use super::plot::write_loss_curve;
 use super::{TrainError, io_err};
@@ -664,11 +666,14 @@ impl Trainer {
     fn step(&mut self, items: &[Item], lr: f64) -> Result<StepLosses, TrainError> {
         let batch = Batch::new(&items.iter().collect::<Vec<_>>(), &self.device);
         let mut l = StepLosses::default();
+        // A generator's encoders run on the host (their gradients come from this tape).
+        let mut tape = None;
         let loss = match &self.net {
             Net::Taken => return Err(TrainError::Config("the network is missing".into())),
             Net::Generator(g) => {
                 let [s0, s1, s2] = three(batch.scales)?;
-                let out = g.forward([s0, s1, s2]);
+                let forward = forward_train(g, [s0, s1, s2])?;
+                let out = &forward.out;
                 let mut adversarial = None;
                 if let Some(d) = self.disc.take() {
                     let real = bce_with_logits(d.forward(batch.fine.clone()), 1.0);
@@ -680,29 +685,32 @@ impl Trainer {
                     adversarial = Some(bce_with_logits(d.forward(out.fine.clone()), 1.0));
                     self.disc = Some(d);
                 }
-                let (a1, a2) = pfnet_alphas(self.progress.epoch);
                 let medium = batch
                     .medium
                     .ok_or_else(|| TrainError::Config("no medium targets".into()))?;
-                let cd_f = chamfer(out.fine.clone(), batch.fine.clone());
-                let cd_c = chamfer(out.coarse, batch.coarse);
-                let cd_m = chamfer(out.medium, medium);
-                l.cd_fine = scalar(cd_f.clone())?;
-                l.cd_coarse = scalar(cd_c.clone())?;
-                l.cd_medium = scalar(cd_m.clone())?;
-                let mut rec = (cd_f + cd_c * a1 + cd_m * a2) * LOSS_SCALE;
+                let terms = reconstruction(
+                    out,
+                    [batch.fine.clone(), batch.coarse, medium],
+                    pfnet_alphas(self.progress.epoch),
+                );
+                l.cd_fine = scalar(terms.fine)?;
+                l.cd_coarse = scalar(terms.coarse)?;
+                l.cd_medium = scalar(terms.medium)?;
+                let mut rec = terms.loss;
                 if self.config.emd_weight > 0.0 {
-                    let e = emd_matched(out.fine, batch.fine)?;
+                    let e = emd_matched(out.fine.clone(), batch.fine)?;
                     l.emd = scalar(e.clone())?;
                     rec = rec + e * (self.config.emd_weight * LOSS_SCALE);
                 }
-                match adversarial {
+                let loss = match adversarial {
                     Some(adv) => {
                         l.adversarial = scalar(adv.clone())?;
                         adv * ADVERSARIAL_WEIGHT + rec * (1.0 - ADVERSARIAL_WEIGHT)
                     }
                     None => rec,
-                }
+                };
+                tape = Some(forward);
+                loss
             }
             Net::Pcn(p) => {
                 let input = batch
@@ -733,7 +741,8 @@ impl Trainer {
         let grads = loss.backward();
         self.net = match std::mem::replace(&mut self.net, Net::Taken) {
             Net::Generator(g) => {
-                let grads = GradientsParams::from_grads(grads, &*g);
+                let tape = tape.ok_or_else(|| TrainError::Config("no encoder tape".into()))?;
+                let grads = generator_gradients(&g, &tape, grads)?;
                 Net::Generator(Box::new(self.opt_g.step(lr, *g, grads)))
             }
             Net::Pcn(p) => {
@@ -894,6 +903,27 @@ impl Trainer {
 }
 
 /// Splits the three generator scales out of a list.
+/// Every parameter's gradient of a generator step: Burn's for the graph from the pooled
+/// features on, the host encoders' ([`TrainForward::encoder_gradients`]) for the encoders.
+pub fn generator_gradients(
+    generator: &Generator,
+    tape: &TrainForward,
+    grads: Gradients,
+) -> Result<GradientsParams, TrainError> {
+    let encoder = tape.encoder_gradients(generator, &grads)?;
+    let mut params = GradientsParams::from_grads(grads, generator);
+    for (id, g) in encoder.rank1 {
+        params.register(id, g);
+    }
+    for (id, g) in encoder.rank2 {
+        params.register(id, g);
+    }
+    for (id, g) in encoder.rank4 {
+        params.register(id, g);
+    }
+    Ok(params)
+}
+
 fn three(scales: Vec<Tensor<3>>) -> Result<[Tensor<3>; 3], TrainError> {
     <[Tensor<3>; 3]>::try_from(scales)
         .map_err(|s| TrainError::Config(format!("the generator reads 3 scales, got {}", s.len())))

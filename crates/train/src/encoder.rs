@@ -1,0 +1,853 @@
+//! The training form's per-scale point encoders ([`Convlayer`]) on the host: the forward in
+//! train mode (BatchNorm on batch statistics, running statistics updated as Burn's BatchNorm
+//! does) and its backward written out, for `aranet train` (docs/training.md, "Step time").
+//!
+//! Through Burn's tensor ops each encoder layer is a dozen ops, each a pass over a fresh
+//! `(B, C, N)` map, their backward as many again, much of it on one thread. Here a layer is
+//! one GEMM per sample and two passes; the backward is the same. The pooled features the
+//! encoders produce enter Burn's graph as leaves ([`forward_train`]); after Burn's
+//! backward, [`TrainForward::encoder_gradients`] turns their gradients into the encoder
+//! parameters' gradients. The function is the module's own `forward` (parity tests against
+//! PyTorch, forward and gradients, in tests/it/model_parity.rs).
+//!
+//! Maps are channel-first per sample, `(B, C, N)` row-major; the first layer reads the points
+//! as three channels.
+
+use burn::module::{Param, ParamId};
+use burn::nn::conv::Conv2d;
+use burn::nn::{BatchNorm, Linear};
+use burn::tensor::{Device, Gradients, Tensor, TensorData};
+use gemm::{Parallelism, gemm};
+use rayon::prelude::*;
+
+use aranet_models::{ChannelAttention, Convlayer, Generator, GeneratorOutput};
+
+use super::TrainError;
+
+/// A generator's forward in train mode with the encoders on the host.
+pub struct TrainForward {
+    /// The decoder levels, in Burn's autodiff graph.
+    pub out: GeneratorOutput,
+    /// What the encoders' backward needs, one per scale.
+    tapes: Vec<(Tensor<2>, ScaleTape)>,
+}
+
+/// Gradients of the encoder parameters, by rank, for the optimiser.
+#[derive(Default)]
+pub struct EncoderGrads {
+    /// Biases, BatchNorm γ and β.
+    pub rank1: Vec<(ParamId, Tensor<1>)>,
+    /// Attention MLP weights.
+    pub rank2: Vec<(ParamId, Tensor<2>)>,
+    /// Convolution weights.
+    pub rank4: Vec<(ParamId, Tensor<4>)>,
+}
+
+/// A generator's forward in training: the encoders of the three scales (each `(B, Nᵢ, 3)`, on
+/// an autodiff device) on the host, the rest in Burn's graph from their pooled features.
+pub fn forward_train(
+    generator: &Generator,
+    scales: [Tensor<3>; 3],
+) -> Result<TrainForward, TrainError> {
+    let lf = &generator.latentfeature;
+    let encoders = [&lf.Convlayers1, &lf.Convlayers2, &lf.Convlayers3];
+    let mut tapes = Vec::with_capacity(3);
+    for (layers, points) in encoders.into_iter().zip(scales) {
+        let layer = layers
+            .first()
+            .ok_or_else(|| TrainError::Config("an encoder scale has no layers".into()))?;
+        let device = points.device();
+        let [b, n, _] = points.dims();
+        let data = points
+            .into_data()
+            .convert::<f32>()
+            .try_to_vec::<f32>()
+            .map_err(|e| TrainError::Config(format!("input points: {e:?}")))?;
+        let encoder = HostEncoder::of(layer)?;
+        let (pooled, tape) = encoder.forward(&data, b, n);
+        encoder.update_running_stats(layer, &tape);
+        let width = pooled.len() / b.max(1);
+        let leaf =
+            Tensor::<2>::from_data(TensorData::new(pooled, [b, width]), &device).require_grad();
+        tapes.push((leaf, tape));
+    }
+    let pooled = tapes.iter().map(|(leaf, _)| leaf.clone()).collect();
+    let out = generator.decode(lf.fuse(pooled));
+    Ok(TrainForward { out, tapes })
+}
+
+impl TrainForward {
+    /// The encoder parameters' gradients from Burn's gradients of a loss of [`Self::out`].
+    pub fn encoder_gradients(
+        &self,
+        generator: &Generator,
+        grads: &Gradients,
+    ) -> Result<EncoderGrads, TrainError> {
+        let lf = &generator.latentfeature;
+        let encoders = [&lf.Convlayers1, &lf.Convlayers2, &lf.Convlayers3];
+        let mut all = EncoderGrads::default();
+        for (layers, (leaf, tape)) in encoders.into_iter().zip(&self.tapes) {
+            let layer = layers
+                .first()
+                .ok_or_else(|| TrainError::Config("an encoder scale has no layers".into()))?;
+            let device = leaf.device().inner();
+            let d_pooled = match leaf.grad(grads) {
+                Some(g) => g
+                    .into_data()
+                    .convert::<f32>()
+                    .try_to_vec::<f32>()
+                    .map_err(|e| TrainError::Config(format!("pooled gradient: {e:?}")))?,
+                None => vec![0.0; tape.b * tape.pooled_width()],
+            };
+            let encoder = HostEncoder::of(layer)?;
+            register(encoder.backward(tape, &d_pooled), layer, &device, &mut all);
+        }
+        Ok(all)
+    }
+}
+
+/// One matrix operand: element (i, j) at `data[i * rs + j * cs]`.
+#[derive(Clone, Copy)]
+struct Mat<'a> {
+    data: &'a [f32],
+    rs: usize,
+    cs: usize,
+}
+
+impl<'a> Mat<'a> {
+    /// A row-major matrix with `cols` columns.
+    fn rows(data: &'a [f32], cols: usize) -> Self {
+        Self {
+            data,
+            rs: cols,
+            cs: 1,
+        }
+    }
+
+    /// The transpose of a row-major matrix with `cols` columns.
+    fn transposed(data: &'a [f32], cols: usize) -> Self {
+        Self {
+            data,
+            rs: 1,
+            cs: cols,
+        }
+    }
+}
+
+/// `dst (m × n, row-major) = [dst +] lhs (m × k) · rhs (k × n)`.
+fn matmul(m: usize, n: usize, k: usize, dst: &mut [f32], accumulate: bool, lhs: Mat, rhs: Mat) {
+    assert_eq!(dst.len(), m * n, "destination is not {m} × {n}");
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            dst.fill(0.0);
+        }
+        return;
+    }
+    let last = |a: Mat, r: usize, c: usize| (r - 1) * a.rs + (c - 1) * a.cs;
+    assert!(last(lhs, m, k) < lhs.data.len(), "left operand too short");
+    assert!(last(rhs, k, n) < rhs.data.len(), "right operand too short");
+    // SAFETY: `dst` holds m × n elements (row stride n, column stride 1); every lhs offset
+    // i·rs + p·cs (i < m, p < k) and rhs offset p·rs + j·cs (p < k, j < n) is at most the
+    // `last` asserted inside its slice. `dst` is a unique borrow, so nothing aliases it.
+    unsafe {
+        gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            accumulate,
+            lhs.data.as_ptr(),
+            lhs.cs as isize,
+            lhs.rs as isize,
+            rhs.data.as_ptr(),
+            rhs.cs as isize,
+            rhs.rs as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            Parallelism::None,
+        );
+    }
+}
+
+/// Values of a parameter tensor.
+fn values<const D: usize>(p: &Param<Tensor<D>>) -> Result<Vec<f32>, TrainError> {
+    p.val()
+        .into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .map_err(|e| TrainError::Config(format!("parameter: {e:?}")))
+}
+
+/// A linear layer's weight `[in, out]` (Burn's layout) and bias.
+struct Dense {
+    w: Vec<f32>,
+    b: Vec<f32>,
+    d_in: usize,
+    d_out: usize,
+}
+
+impl Dense {
+    fn of(l: &Linear) -> Result<Self, TrainError> {
+        let [d_in, d_out] = l.weight.dims();
+        let b = match &l.bias {
+            Some(b) => values(b)?,
+            None => vec![0.0; d_out],
+        };
+        Ok(Self {
+            w: values(&l.weight)?,
+            b,
+            d_in,
+            d_out,
+        })
+    }
+
+    /// `x (rows × in) W + b`.
+    fn forward(&self, x: &[f32], rows: usize) -> Vec<f32> {
+        let mut y = vec![0.0; rows * self.d_out];
+        matmul(
+            rows,
+            self.d_out,
+            self.d_in,
+            &mut y,
+            false,
+            Mat::rows(x, self.d_in),
+            Mat::rows(&self.w, self.d_out),
+        );
+        for row in y.chunks_exact_mut(self.d_out) {
+            row.iter_mut().zip(&self.b).for_each(|(v, b)| *v += b);
+        }
+        y
+    }
+}
+
+/// One encoder layer: `relu(bn(W x + b))`, then channel attention on the last four.
+struct HostLayer {
+    w: Vec<f32>,
+    bias: Vec<f32>,
+    gamma: Vec<f32>,
+    beta: Vec<f32>,
+    epsilon: f64,
+    momentum: f64,
+    c_in: usize,
+    c_out: usize,
+    attention: Option<[Dense; 2]>,
+}
+
+/// A scale's encoder, its parameters read from the module.
+struct HostEncoder {
+    layers: Vec<HostLayer>,
+}
+
+/// What one layer's backward needs.
+struct LayerTape {
+    /// The normalised pre-activation `(Z − μ) / σ`, `(B, C, N)`.
+    xhat: Vec<f32>,
+    /// `relu(γ x̂ + β)`, `(B, C, N)`.
+    act: Vec<f32>,
+    /// `1 / σ` per channel.
+    inv_std: Vec<f32>,
+    /// Batch mean and (biased) variance per channel, for the running statistics.
+    mean: Vec<f32>,
+    var: Vec<f32>,
+    /// Per (sample, channel): the point of the largest activation.
+    argmax: Vec<usize>,
+    /// Attention's saved values (layers 3–6 of ARaNet).
+    attention: Option<AttentionTape>,
+}
+
+/// Channel attention's saved values, per sample.
+struct AttentionTape {
+    avg: Vec<f32>,
+    max: Vec<f32>,
+    /// Hidden pre-activations of the MLP on the average and on the maximum, `(B, H)`.
+    u_avg: Vec<f32>,
+    u_max: Vec<f32>,
+    /// The channel weights σ(·), `(B, C)`.
+    weights: Vec<f32>,
+    /// The reweighted map `act · w`, the next layer's input, `(B, C, N)`.
+    output: Vec<f32>,
+}
+
+impl LayerTape {
+    /// The map the next layer reads.
+    fn output(&self) -> &[f32] {
+        self.attention.as_ref().map_or(&self.act, |a| &a.output)
+    }
+}
+
+/// A scale's saved forward.
+struct ScaleTape {
+    b: usize,
+    n: usize,
+    /// The points as three channels, `(B, 3, N)`.
+    input: Vec<f32>,
+    layers: Vec<LayerTape>,
+}
+
+impl ScaleTape {
+    /// Width of the pooled feature: the last four layers' channels.
+    fn pooled_width(&self) -> usize {
+        self.layers[2..].iter().map(|l| l.inv_std.len()).sum()
+    }
+}
+
+/// One layer's parameter gradients, in the layouts of the module's parameters.
+struct LayerGrads {
+    w: Vec<f32>,
+    bias: Vec<f32>,
+    gamma: Vec<f32>,
+    beta: Vec<f32>,
+    /// fc1 (weight `[C, H]`, bias), fc2 (weight `[H, C]`, bias).
+    attention: Option<[(Vec<f32>, Vec<f32>); 2]>,
+}
+
+impl HostEncoder {
+    fn of(layer: &Convlayer) -> Result<Self, TrainError> {
+        let convs: [(&Conv2d, &BatchNorm, Option<&ChannelAttention>); 6] = [
+            (&layer.conv1, &layer.bn1, None),
+            (&layer.conv2, &layer.bn2, None),
+            (&layer.conv3, &layer.bn3, layer.ca3.as_ref()),
+            (&layer.conv4, &layer.bn4, layer.ca4.as_ref()),
+            (&layer.conv5, &layer.bn5, layer.ca5.as_ref()),
+            (&layer.conv6, &layer.bn6, layer.ca6.as_ref()),
+        ];
+        let layers = convs
+            .into_iter()
+            .map(|(conv, bn, ca)| {
+                let [c_out, c_in, kh, kw] = conv.weight.dims();
+                let bias = match &conv.bias {
+                    Some(b) => values(b)?,
+                    None => vec![0.0; c_out],
+                };
+                let attention = match ca {
+                    Some(ca) => Some([Dense::of(&ca.fc1)?, Dense::of(&ca.fc2)?]),
+                    None => None,
+                };
+                Ok(HostLayer {
+                    w: values(&conv.weight)?,
+                    bias,
+                    gamma: values(&bn.gamma)?,
+                    beta: values(&bn.beta)?,
+                    epsilon: bn.epsilon,
+                    momentum: bn.momentum,
+                    c_in: c_in * kh * kw,
+                    c_out,
+                    attention,
+                })
+            })
+            .collect::<Result<Vec<_>, TrainError>>()?;
+        Ok(Self { layers })
+    }
+
+    /// `(B, N, 3)` points → the pooled features `(B, C₆ + C₅ + C₄ + C₃)` and the tape.
+    fn forward(&self, points: &[f32], b: usize, n: usize) -> (Vec<f32>, ScaleTape) {
+        let mut input = vec![0.0; b * 3 * n];
+        for (sample, pts) in input
+            .chunks_exact_mut(3 * n)
+            .zip(points.chunks_exact(3 * n))
+        {
+            for (j, p) in pts.chunks_exact(3).enumerate() {
+                for (c, &v) in p.iter().enumerate() {
+                    sample[c * n + j] = v;
+                }
+            }
+        }
+        let mut tapes: Vec<LayerTape> = Vec::with_capacity(self.layers.len());
+        for layer in &self.layers {
+            let x = tapes.last().map_or(&input[..], |t| t.output());
+            let tape = layer.forward(x, b, n);
+            tapes.push(tape);
+        }
+        let tape = ScaleTape {
+            b,
+            n,
+            input,
+            layers: tapes,
+        };
+        let width = tape.pooled_width();
+        let mut pooled = vec![0.0; b * width];
+        for s in 0..b {
+            let mut at = s * width;
+            for l in tape.layers[2..].iter().rev() {
+                let c = l.inv_std.len();
+                for ch in 0..c {
+                    let k = s * c + ch;
+                    pooled[at + ch] = l.output()[k * n + l.argmax[k]];
+                }
+                at += c;
+            }
+        }
+        (pooled, tape)
+    }
+
+    /// Burn BatchNorm's update: `running ← (1 − m) running + m · batch` (biased variance).
+    fn update_running_stats(&self, layer: &Convlayer, tape: &ScaleTape) {
+        let bns = [
+            &layer.bn1, &layer.bn2, &layer.bn3, &layer.bn4, &layer.bn5, &layer.bn6,
+        ];
+        for ((bn, host), t) in bns.into_iter().zip(&self.layers).zip(&tape.layers) {
+            let device = bn.gamma.val().device();
+            let m = host.momentum;
+            let blend = |running: Tensor<1>, batch: &[f32]| {
+                let batch =
+                    Tensor::<1>::from_data(TensorData::new(batch.to_vec(), [batch.len()]), &device);
+                running
+                    .mul_scalar(1.0 - m)
+                    .add(batch.mul_scalar(m))
+                    .detach()
+            };
+            let mean = blend(bn.running_mean.value_sync().to_device(&device), &t.mean);
+            let var = blend(bn.running_var.value_sync().to_device(&device), &t.var);
+            bn.running_mean.update(mean);
+            bn.running_var.update(var);
+        }
+    }
+
+    /// The parameter gradients from the pooled features' gradient `(B, width)`.
+    fn backward(&self, tape: &ScaleTape, d_pooled: &[f32]) -> Vec<LayerGrads> {
+        let (b, n) = (tape.b, tape.n);
+        let width = tape.pooled_width();
+        // Where each of the last four layers' channels sit in the pooled vector (widest first).
+        let mut offsets = vec![0usize; self.layers.len()];
+        let mut at = 0;
+        for l in (2..self.layers.len()).rev() {
+            offsets[l] = at;
+            at += self.layers[l].c_out;
+        }
+        let mut grads = Vec::with_capacity(self.layers.len());
+        let mut upstream: Option<Vec<f32>> = None;
+        for l in (0..self.layers.len()).rev() {
+            let layer = &self.layers[l];
+            let t = &tape.layers[l];
+            let c = layer.c_out;
+            let mut g = upstream.take().unwrap_or_else(|| vec![0.0; b * c * n]);
+            if l >= 2 {
+                for s in 0..b {
+                    for ch in 0..c {
+                        let k = s * c + ch;
+                        g[k * n + t.argmax[k]] += d_pooled[s * width + offsets[l] + ch];
+                    }
+                }
+            }
+            let x = if l == 0 {
+                &tape.input[..]
+            } else {
+                tape.layers[l - 1].output()
+            };
+            let (layer_grads, dx) = layer.backward(t, x, g, b, n, l > 0);
+            grads.push(layer_grads);
+            upstream = dx;
+        }
+        grads.reverse();
+        grads
+    }
+}
+
+/// Row `(sample s, channel ch)` of a `(B, C, N)` map is chunk `s·C + ch` of length N.
+fn rows_mut(map: &mut [f32], n: usize) -> rayon::slice::ChunksExactMut<'_, f32> {
+    map.par_chunks_exact_mut(n.max(1))
+}
+
+impl HostLayer {
+    fn forward(&self, x: &[f32], b: usize, n: usize) -> LayerTape {
+        let (c, k) = (self.c_out, self.c_in);
+        let mut z = vec![0.0f32; b * c * n];
+        z.par_chunks_exact_mut(c * n)
+            .zip(x.par_chunks_exact(k * n))
+            .for_each(|(zs, xs)| {
+                matmul(c, n, k, zs, false, Mat::rows(&self.w, k), Mat::rows(xs, n));
+            });
+        // Batch statistics per channel over (B, N), in f64 (two passes, as Burn's).
+        let count = (b * n) as f64;
+        let stats: Vec<(f64, f64)> = (0..c)
+            .into_par_iter()
+            .map(|ch| {
+                let row = |s: usize| &z[(s * c + ch) * n..(s * c + ch + 1) * n];
+                let bias = f64::from(self.bias[ch]);
+                let sum: f64 = (0..b)
+                    .map(|s| row(s).iter().map(|&v| f64::from(v)).sum::<f64>())
+                    .sum();
+                let mean = sum / count + bias;
+                let sq: f64 = (0..b)
+                    .map(|s| {
+                        row(s)
+                            .iter()
+                            .map(|&v| (f64::from(v) + bias - mean).powi(2))
+                            .sum::<f64>()
+                    })
+                    .sum();
+                (mean, sq / count)
+            })
+            .collect();
+        let mean: Vec<f32> = stats.iter().map(|s| s.0 as f32).collect();
+        let var: Vec<f32> = stats.iter().map(|s| s.1 as f32).collect();
+        let inv_std: Vec<f32> = stats
+            .iter()
+            .map(|s| (1.0 / (s.1 + self.epsilon).sqrt()) as f32)
+            .collect();
+        // x̂ = (Wx + b − μ) / σ in place, then act = relu(γ x̂ + β), and each row's argmax.
+        let mut act = vec![0.0f32; b * c * n];
+        let mut argmax = vec![0usize; b * c];
+        rows_mut(&mut z, n)
+            .zip(rows_mut(&mut act, n))
+            .zip(argmax.par_iter_mut())
+            .enumerate()
+            .for_each(|(k, ((xhat, a), best))| {
+                let ch = k % c;
+                let shift = self.bias[ch] - mean[ch];
+                let (is, g, be) = (inv_std[ch], self.gamma[ch], self.beta[ch]);
+                let mut top = f32::NEG_INFINITY;
+                for (j, (h, y)) in xhat.iter_mut().zip(a.iter_mut()).enumerate() {
+                    *h = (*h + shift) * is;
+                    *y = (g * *h + be).max(0.0);
+                    if *y > top {
+                        top = *y;
+                        *best = j;
+                    }
+                }
+            });
+        let attention = self
+            .attention
+            .as_ref()
+            .map(|mlp| attend(mlp, &act, &argmax, b, c, n));
+        LayerTape {
+            xhat: z,
+            act,
+            inv_std,
+            mean,
+            var,
+            argmax,
+            attention,
+        }
+    }
+
+    /// Gradients of this layer's parameters and (if `need_dx`) of its input, from the
+    /// gradient `g` of its output map.
+    fn backward(
+        &self,
+        t: &LayerTape,
+        x: &[f32],
+        mut g: Vec<f32>,
+        b: usize,
+        n: usize,
+        need_dx: bool,
+    ) -> (LayerGrads, Option<Vec<f32>>) {
+        let (c, k) = (self.c_out, self.c_in);
+        let attention = match (&self.attention, &t.attention) {
+            (Some(mlp), Some(at)) => {
+                Some(attend_backward(mlp, at, &t.act, &t.argmax, &mut g, b, c, n))
+            }
+            _ => None,
+        };
+        // g is now dL/d act; through the ReLU, then BatchNorm.
+        let sums: Vec<(f64, f64)> = (0..c)
+            .into_par_iter()
+            .map(|ch| {
+                let (mut dbeta, mut dgamma) = (0.0f64, 0.0f64);
+                for s in 0..b {
+                    let r = (s * c + ch) * n..(s * c + ch + 1) * n;
+                    for ((&dg, &a), &h) in
+                        g[r.clone()].iter().zip(&t.act[r.clone()]).zip(&t.xhat[r])
+                    {
+                        if a > 0.0 {
+                            dbeta += f64::from(dg);
+                            dgamma += f64::from(dg) * f64::from(h);
+                        }
+                    }
+                }
+                (dbeta, dgamma)
+            })
+            .collect();
+        let count = (b * n) as f64;
+        // dZ = γ/σ · (dY − mean dY − x̂ · mean(dY x̂)), dY = g where act > 0.
+        rows_mut(&mut g, n).enumerate().for_each(|(row, dz)| {
+            let ch = row % c;
+            let r = row * n..(row + 1) * n;
+            let scale = self.gamma[ch] * t.inv_std[ch];
+            let mean_dy = (sums[ch].0 / count) as f32;
+            let mean_dyx = (sums[ch].1 / count) as f32;
+            for ((d, &a), &h) in dz.iter_mut().zip(&t.act[r.clone()]).zip(&t.xhat[r]) {
+                let dy = if a > 0.0 { *d } else { 0.0 };
+                *d = scale * (dy - mean_dy - h * mean_dyx);
+            }
+        });
+        let dz = g;
+        let bias: Vec<f32> = (0..c)
+            .into_par_iter()
+            .map(|ch| {
+                (0..b)
+                    .map(|s| {
+                        dz[(s * c + ch) * n..(s * c + ch + 1) * n]
+                            .iter()
+                            .map(|&v| f64::from(v))
+                            .sum::<f64>()
+                    })
+                    .sum::<f64>() as f32
+            })
+            .collect();
+        // dW = Σ_s dZ_s X_sᵀ: one partial sum per sample, added up.
+        let partial: Vec<Vec<f32>> = dz
+            .par_chunks_exact(c * n)
+            .zip(x.par_chunks_exact(k * n))
+            .map(|(dzs, xs)| {
+                let mut dw = vec![0.0f32; c * k];
+                matmul(
+                    c,
+                    k,
+                    n,
+                    &mut dw,
+                    false,
+                    Mat::rows(dzs, n),
+                    Mat::transposed(xs, n),
+                );
+                dw
+            })
+            .collect();
+        let mut w = vec![0.0f32; c * k];
+        for p in &partial {
+            w.iter_mut().zip(p).for_each(|(a, v)| *a += v);
+        }
+        let dx = need_dx.then(|| {
+            let mut dx = vec![0.0f32; b * k * n];
+            dx.par_chunks_exact_mut(k * n)
+                .zip(dz.par_chunks_exact(c * n))
+                .for_each(|(dxs, dzs)| {
+                    matmul(
+                        k,
+                        n,
+                        c,
+                        dxs,
+                        false,
+                        Mat::transposed(&self.w, k),
+                        Mat::rows(dzs, n),
+                    );
+                });
+            dx
+        });
+        let grads = LayerGrads {
+            w,
+            bias,
+            gamma: sums.iter().map(|s| s.1 as f32).collect(),
+            beta: sums.iter().map(|s| s.0 as f32).collect(),
+            attention,
+        };
+        (grads, dx)
+    }
+}
+
+/// Channel attention on `act` `(B, C, N)`: `w = σ(MLP(avg) + MLP(max))`, output `act · w`.
+fn attend(
+    mlp: &[Dense; 2],
+    act: &[f32],
+    argmax: &[usize],
+    b: usize,
+    c: usize,
+    n: usize,
+) -> AttentionTape {
+    let avg: Vec<f32> = act
+        .par_chunks_exact(n)
+        .map(|row| (row.iter().map(|&v| f64::from(v)).sum::<f64>() / n as f64) as f32)
+        .collect();
+    let max: Vec<f32> = (0..b * c).map(|k| act[k * n + argmax[k]]).collect();
+    let [fc1, fc2] = mlp;
+    let u_avg = fc1.forward(&avg, b);
+    let u_max = fc1.forward(&max, b);
+    let relu = |u: &[f32]| u.iter().map(|&v| v.max(0.0)).collect::<Vec<f32>>();
+    let s_avg = fc2.forward(&relu(&u_avg), b);
+    let s_max = fc2.forward(&relu(&u_max), b);
+    let weights: Vec<f32> = s_avg
+        .iter()
+        .zip(&s_max)
+        .map(|(a, m)| 1.0 / (1.0 + (-(a + m)).exp()))
+        .collect();
+    let mut output = act.to_vec();
+    rows_mut(&mut output, n)
+        .zip(weights.par_iter())
+        .for_each(|(row, &w)| row.iter_mut().for_each(|v| *v *= w));
+    AttentionTape {
+        avg,
+        max,
+        u_avg,
+        u_max,
+        weights,
+        output,
+    }
+}
+
+/// Attention's backward: turns `g` (dL/d output) into dL/d act in place and returns the MLP's
+/// gradients (fc1 weight `[C, H]` and bias, fc2 weight `[H, C]` and bias).
+#[allow(clippy::too_many_arguments)]
+fn attend_backward(
+    mlp: &[Dense; 2],
+    at: &AttentionTape,
+    act: &[f32],
+    argmax: &[usize],
+    g: &mut [f32],
+    b: usize,
+    c: usize,
+    n: usize,
+) -> [(Vec<f32>, Vec<f32>); 2] {
+    let [fc1, fc2] = mlp;
+    let h = fc1.d_out;
+    // dw = Σ_n g · act; ds = dw · w (1 − w).
+    let ds: Vec<f32> = g
+        .par_chunks_exact(n)
+        .zip(act.par_chunks_exact(n))
+        .zip(at.weights.par_iter())
+        .map(|((gr, ar), &w)| {
+            let dw: f64 = gr
+                .iter()
+                .zip(ar)
+                .map(|(&a, &v)| f64::from(a) * f64::from(v))
+                .sum();
+            dw as f32 * w * (1.0 - w)
+        })
+        .collect();
+    // Through fc2 (applied to both hidden vectors): s = relu(u) W₂ + b₂, twice.
+    let hidden = |u: &[f32]| u.iter().map(|&v| v.max(0.0)).collect::<Vec<f32>>();
+    let (h_avg, h_max) = (hidden(&at.u_avg), hidden(&at.u_max));
+    let mut fc2_w = vec![0.0f32; h * c];
+    matmul(
+        h,
+        c,
+        b,
+        &mut fc2_w,
+        false,
+        Mat::transposed(&h_avg, h),
+        Mat::rows(&ds, c),
+    );
+    matmul(
+        h,
+        c,
+        b,
+        &mut fc2_w,
+        true,
+        Mat::transposed(&h_max, h),
+        Mat::rows(&ds, c),
+    );
+    let fc2_b: Vec<f32> = (0..c)
+        .map(|ch| 2.0 * (0..b).map(|s| ds[s * c + ch]).sum::<f32>())
+        .collect();
+    let mut dh = vec![0.0f32; b * h];
+    matmul(
+        b,
+        h,
+        c,
+        &mut dh,
+        false,
+        Mat::rows(&ds, c),
+        Mat::transposed(&fc2.w, c),
+    );
+    let masked = |u: &[f32]| -> Vec<f32> {
+        dh.iter()
+            .zip(u)
+            .map(|(&d, &v)| if v > 0.0 { d } else { 0.0 })
+            .collect()
+    };
+    let (du_avg, du_max) = (masked(&at.u_avg), masked(&at.u_max));
+    // Through fc1: u = v W₁ + b₁ for v = avg and v = max.
+    let mut fc1_w = vec![0.0f32; c * h];
+    matmul(
+        c,
+        h,
+        b,
+        &mut fc1_w,
+        false,
+        Mat::transposed(&at.avg, c),
+        Mat::rows(&du_avg, h),
+    );
+    matmul(
+        c,
+        h,
+        b,
+        &mut fc1_w,
+        true,
+        Mat::transposed(&at.max, c),
+        Mat::rows(&du_max, h),
+    );
+    let fc1_b: Vec<f32> = (0..h)
+        .map(|j| {
+            (0..b)
+                .map(|s| du_avg[s * h + j] + du_max[s * h + j])
+                .sum::<f32>()
+        })
+        .collect();
+    let mut d_avg = vec![0.0f32; b * c];
+    matmul(
+        b,
+        c,
+        h,
+        &mut d_avg,
+        false,
+        Mat::rows(&du_avg, h),
+        Mat::transposed(&fc1.w, h),
+    );
+    let mut d_max = vec![0.0f32; b * c];
+    matmul(
+        b,
+        c,
+        h,
+        &mut d_max,
+        false,
+        Mat::rows(&du_max, h),
+        Mat::transposed(&fc1.w, h),
+    );
+    // dL/d act = g · w + d_avg / N + d_max at the argmax.
+    let inv_n = 1.0 / n as f32;
+    rows_mut(g, n).enumerate().for_each(|(k, row)| {
+        let w = at.weights[k];
+        let spread = d_avg[k] * inv_n;
+        row.iter_mut().for_each(|v| *v = *v * w + spread);
+        row[argmax[k]] += d_max[k];
+    });
+    [(fc1_w, fc1_b), (fc2_w, fc2_b)]
+}
+
+/// Hands one scale's layer gradients to `all` under their parameters' ids, in the shapes of
+/// the parameters, on `device`.
+fn register(grads: Vec<LayerGrads>, layer: &Convlayer, device: &Device, all: &mut EncoderGrads) {
+    let rank1 = |v: Vec<f32>| {
+        let len = v.len();
+        Tensor::<1>::from_data(TensorData::new(v, [len]), device)
+    };
+    let parts: [(&Conv2d, &BatchNorm, Option<&ChannelAttention>); 6] = [
+        (&layer.conv1, &layer.bn1, None),
+        (&layer.conv2, &layer.bn2, None),
+        (&layer.conv3, &layer.bn3, layer.ca3.as_ref()),
+        (&layer.conv4, &layer.bn4, layer.ca4.as_ref()),
+        (&layer.conv5, &layer.bn5, layer.ca5.as_ref()),
+        (&layer.conv6, &layer.bn6, layer.ca6.as_ref()),
+    ];
+    for ((conv, bn, ca), g) in parts.into_iter().zip(grads) {
+        let shape = conv.weight.dims();
+        all.rank4.push((
+            conv.weight.id,
+            Tensor::<4>::from_data(TensorData::new(g.w, shape), device),
+        ));
+        if let Some(b) = &conv.bias {
+            all.rank1.push((b.id, rank1(g.bias)));
+        }
+        all.rank1.push((bn.gamma.id, rank1(g.gamma)));
+        all.rank1.push((bn.beta.id, rank1(g.beta)));
+        if let (Some(ca), Some(mlp)) = (ca, g.attention) {
+            for (fc, (w, b)) in [&ca.fc1, &ca.fc2].into_iter().zip(mlp) {
+                let shape = fc.weight.dims();
+                all.rank2.push((
+                    fc.weight.id,
+                    Tensor::<2>::from_data(TensorData::new(w, shape), device),
+                ));
+                if let Some(bias) = &fc.bias {
+                    all.rank1.push((bias.id, rank1(b)));
+                }
+            }
+        }
+    }
+}
