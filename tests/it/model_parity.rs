@@ -578,5 +578,10 @@ fn training_gradients_match_pytorch() {
         "largest relative gradient difference: {} {:.2e}",
         worst.0, worst.1
     );
-    assert!(worst.1 <= GRADIENT_TOLERANCE, "{}: {:.2e}", worst.0, worst.1);
+    assert!(
+        worst.1 <= GRADIENT_TOLERANCE,
+        "{}: {:.2e}",
+        worst.0,
+        worst.1
+    );
 }
