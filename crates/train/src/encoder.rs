@@ -209,6 +209,41 @@ impl Dense {
         })
     }
 
+    /// Backward of [`Self::forward`] for one input `x`: adds `xᵀ dy` to `dw` and the row sums
+    /// of `dy` to `db`, and returns `dy Wᵀ`.
+    fn backward(
+        &self,
+        x: &[f32],
+        dy: &[f32],
+        rows: usize,
+        (dw, db): (&mut [f32], &mut [f32]),
+    ) -> Vec<f32> {
+        let (d_in, d_out) = (self.d_in, self.d_out);
+        matmul(
+            d_in,
+            d_out,
+            rows,
+            dw,
+            true,
+            Mat::transposed(x, d_in),
+            Mat::rows(dy, d_out),
+        );
+        for row in dy.chunks_exact(d_out) {
+            db.iter_mut().zip(row).for_each(|(a, v)| *a += v);
+        }
+        let mut dx = vec![0.0; rows * d_in];
+        matmul(
+            rows,
+            d_in,
+            d_out,
+            &mut dx,
+            false,
+            Mat::rows(dy, d_out),
+            Mat::transposed(&self.w, d_out),
+        );
+        dx
+    }
+
     /// `x (rows × in) W + b`.
     fn forward(&self, x: &[f32], rows: usize) -> Vec<f32> {
         let mut y = vec![0.0; rows * self.d_out];
@@ -711,95 +746,22 @@ fn attend_backward(
             dw as f32 * w * (1.0 - w)
         })
         .collect();
-    // Through fc2 (applied to both hidden vectors): s = relu(u) W₂ + b₂, twice.
-    let hidden = |u: &[f32]| u.iter().map(|&v| v.max(0.0)).collect::<Vec<f32>>();
-    let (h_avg, h_max) = (hidden(&at.u_avg), hidden(&at.u_max));
-    let mut fc2_w = vec![0.0f32; h * c];
-    matmul(
-        h,
-        c,
-        b,
-        &mut fc2_w,
-        false,
-        Mat::transposed(&h_avg, h),
-        Mat::rows(&ds, c),
-    );
-    matmul(
-        h,
-        c,
-        b,
-        &mut fc2_w,
-        true,
-        Mat::transposed(&h_max, h),
-        Mat::rows(&ds, c),
-    );
-    let fc2_b: Vec<f32> = (0..c)
-        .map(|ch| 2.0 * (0..b).map(|s| ds[s * c + ch]).sum::<f32>())
-        .collect();
-    let mut dh = vec![0.0f32; b * h];
-    matmul(
-        b,
-        h,
-        c,
-        &mut dh,
-        false,
-        Mat::rows(&ds, c),
-        Mat::transposed(&fc2.w, c),
-    );
-    let masked = |u: &[f32]| -> Vec<f32> {
-        dh.iter()
+    // Through fc2, then fc1, each applied to the average and to the maximum with shared
+    // weights: s = relu(v W₁ + b₁) W₂ + b₂, summed over v ∈ {avg, max}.
+    let (mut fc2_w, mut fc2_b) = (vec![0.0f32; h * c], vec![0.0f32; c]);
+    let (mut fc1_w, mut fc1_b) = (vec![0.0f32; c * h], vec![0.0f32; h]);
+    let mut through = |v: &[f32], u: &[f32]| {
+        let hidden: Vec<f32> = u.iter().map(|&x| x.max(0.0)).collect();
+        let dh = fc2.backward(&hidden, &ds, b, (&mut fc2_w, &mut fc2_b));
+        let du: Vec<f32> = dh
+            .iter()
             .zip(u)
-            .map(|(&d, &v)| if v > 0.0 { d } else { 0.0 })
-            .collect()
+            .map(|(&d, &x)| if x > 0.0 { d } else { 0.0 })
+            .collect();
+        fc1.backward(v, &du, b, (&mut fc1_w, &mut fc1_b))
     };
-    let (du_avg, du_max) = (masked(&at.u_avg), masked(&at.u_max));
-    // Through fc1: u = v W₁ + b₁ for v = avg and v = max.
-    let mut fc1_w = vec![0.0f32; c * h];
-    matmul(
-        c,
-        h,
-        b,
-        &mut fc1_w,
-        false,
-        Mat::transposed(&at.avg, c),
-        Mat::rows(&du_avg, h),
-    );
-    matmul(
-        c,
-        h,
-        b,
-        &mut fc1_w,
-        true,
-        Mat::transposed(&at.max, c),
-        Mat::rows(&du_max, h),
-    );
-    let fc1_b: Vec<f32> = (0..h)
-        .map(|j| {
-            (0..b)
-                .map(|s| du_avg[s * h + j] + du_max[s * h + j])
-                .sum::<f32>()
-        })
-        .collect();
-    let mut d_avg = vec![0.0f32; b * c];
-    matmul(
-        b,
-        c,
-        h,
-        &mut d_avg,
-        false,
-        Mat::rows(&du_avg, h),
-        Mat::transposed(&fc1.w, h),
-    );
-    let mut d_max = vec![0.0f32; b * c];
-    matmul(
-        b,
-        c,
-        h,
-        &mut d_max,
-        false,
-        Mat::rows(&du_max, h),
-        Mat::transposed(&fc1.w, h),
-    );
+    let d_avg = through(&at.avg, &at.u_avg);
+    let d_max = through(&at.max, &at.u_max);
     // dL/d act = g · w + d_avg / N + d_max at the argmax.
     let inv_n = 1.0 / n as f32;
     rows_mut(g, n).enumerate().for_each(|(k, row)| {
