@@ -346,15 +346,7 @@ struct LayerGrads {
 
 impl HostEncoder {
     fn of(layer: &Convlayer) -> Result<Self, TrainError> {
-        let convs: [(&Conv2d, &BatchNorm, Option<&ChannelAttention>); 6] = [
-            (&layer.conv1, &layer.bn1, None),
-            (&layer.conv2, &layer.bn2, None),
-            (&layer.conv3, &layer.bn3, layer.ca3.as_ref()),
-            (&layer.conv4, &layer.bn4, layer.ca4.as_ref()),
-            (&layer.conv5, &layer.bn5, layer.ca5.as_ref()),
-            (&layer.conv6, &layer.bn6, layer.ca6.as_ref()),
-        ];
-        let layers = convs
+        let layers = stages(layer)
             .into_iter()
             .map(|(conv, bn, ca)| {
                 let [c_out, c_in, kh, kw] = conv.weight.dims();
@@ -425,9 +417,7 @@ impl HostEncoder {
 
     /// Burn BatchNorm's update: `running ← (1 − m) running + m · batch` (biased variance).
     fn update_running_stats(&self, layer: &Convlayer, tape: &ScaleTape) {
-        let bns = [
-            &layer.bn1, &layer.bn2, &layer.bn3, &layer.bn4, &layer.bn5, &layer.bn6,
-        ];
+        let bns = stages(layer).map(|(_, bn, _)| bn);
         for ((bn, host), t) in bns.into_iter().zip(&self.layers).zip(&tape.layers) {
             let device = bn.gamma.val().device();
             let m = host.momentum;
@@ -773,6 +763,22 @@ fn attend_backward(
     [(fc1_w, fc1_b), (fc2_w, fc2_b)]
 }
 
+/// One encoder layer's modules: its convolution, BatchNorm and (layers 3–6 of ARaNet)
+/// channel attention.
+type Stage<'a> = (&'a Conv2d, &'a BatchNorm, Option<&'a ChannelAttention>);
+
+/// The six layers of a scale's encoder, first to last.
+fn stages(layer: &Convlayer) -> [Stage<'_>; 6] {
+    [
+        (&layer.conv1, &layer.bn1, None),
+        (&layer.conv2, &layer.bn2, None),
+        (&layer.conv3, &layer.bn3, layer.ca3.as_ref()),
+        (&layer.conv4, &layer.bn4, layer.ca4.as_ref()),
+        (&layer.conv5, &layer.bn5, layer.ca5.as_ref()),
+        (&layer.conv6, &layer.bn6, layer.ca6.as_ref()),
+    ]
+}
+
 /// Hands one scale's layer gradients to `all` under their parameters' ids, in the shapes of
 /// the parameters, on `device`.
 fn register(grads: Vec<LayerGrads>, layer: &Convlayer, device: &Device, all: &mut EncoderGrads) {
@@ -780,15 +786,7 @@ fn register(grads: Vec<LayerGrads>, layer: &Convlayer, device: &Device, all: &mu
         let len = v.len();
         Tensor::<1>::from_data(TensorData::new(v, [len]), device)
     };
-    let parts: [(&Conv2d, &BatchNorm, Option<&ChannelAttention>); 6] = [
-        (&layer.conv1, &layer.bn1, None),
-        (&layer.conv2, &layer.bn2, None),
-        (&layer.conv3, &layer.bn3, layer.ca3.as_ref()),
-        (&layer.conv4, &layer.bn4, layer.ca4.as_ref()),
-        (&layer.conv5, &layer.bn5, layer.ca5.as_ref()),
-        (&layer.conv6, &layer.bn6, layer.ca6.as_ref()),
-    ];
-    for ((conv, bn, ca), g) in parts.into_iter().zip(grads) {
+    for ((conv, bn, ca), g) in stages(layer).into_iter().zip(grads) {
         let shape = conv.weight.dims();
         all.rank4.push((
             conv.weight.id,
