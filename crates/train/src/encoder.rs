@@ -28,8 +28,9 @@ use super::TrainError;
 pub struct TrainForward {
     /// The decoder levels, in Burn's autodiff graph.
     pub out: GeneratorOutput,
-    /// What the encoders' backward needs, one per scale.
-    tapes: Vec<(Tensor<2>, ScaleTape)>,
+    /// Per scale: the pooled leaf, the encoder's weights as the forward read them, and what
+    /// its backward needs.
+    tapes: Vec<(Tensor<2>, HostEncoder, ScaleTape)>,
 }
 
 /// Gradients of the encoder parameters, by rank, for the optimiser.
@@ -69,9 +70,9 @@ pub fn forward_train(
         let width = pooled.len() / b.max(1);
         let leaf =
             Tensor::<2>::from_data(TensorData::new(pooled, [b, width]), &device).require_grad();
-        tapes.push((leaf, tape));
+        tapes.push((leaf, encoder, tape));
     }
-    let pooled = tapes.iter().map(|(leaf, _)| leaf.clone()).collect();
+    let pooled = tapes.iter().map(|(leaf, _, _)| leaf.clone()).collect();
     let out = generator.decode(lf.fuse(pooled));
     Ok(TrainForward { out, tapes })
 }
@@ -86,7 +87,7 @@ impl TrainForward {
         let lf = &generator.latentfeature;
         let encoders = [&lf.Convlayers1, &lf.Convlayers2, &lf.Convlayers3];
         let mut all = EncoderGrads::default();
-        for (layers, (leaf, tape)) in encoders.into_iter().zip(&self.tapes) {
+        for (layers, (leaf, encoder, tape)) in encoders.into_iter().zip(&self.tapes) {
             let layer = layers
                 .first()
                 .ok_or_else(|| TrainError::Config("an encoder scale has no layers".into()))?;
@@ -99,7 +100,6 @@ impl TrainForward {
                     .map_err(|e| TrainError::Config(format!("pooled gradient: {e:?}")))?,
                 None => vec![0.0; tape.b * tape.pooled_width()],
             };
-            let encoder = HostEncoder::of(layer)?;
             register(encoder.backward(tape, &d_pooled), layer, &device, &mut all);
         }
         Ok(all)
