@@ -11,6 +11,7 @@ use anyhow::{Context, bail};
 use aranet_core::{Arch, OutputKind};
 use aranet_geometry::synth::stream::SampleStream;
 use aranet_models::{GeneratorConfig, PcnConfig};
+use aranet_train::schedule::Schedule;
 use aranet_train::{TrainConfig, Trainer};
 use serde::Deserialize;
 
@@ -50,12 +51,23 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Continue the run checkpointed in --out exactly (its stored settings are used; --epochs
-    /// may extend it).
+    /// and the schedule flags may re-plan it, the flags not given taking their defaults).
     #[arg(long)]
     resume: bool,
     /// Initial learning rate.
     #[arg(long, default_value_t = 1e-4)]
     lr: f64,
+    /// Fractions of the total steps from which the learning rate is multiplied once more by
+    /// --lr-gamma, comma-separated (default PF-Net's StepLR: 40, 80, 120, 160 of 201 epochs).
+    #[arg(long, value_delimiter = ',')]
+    lr_decay_at: Option<Vec<f64>>,
+    /// Factor of each learning-rate decay (default 0.2).
+    #[arg(long)]
+    lr_gamma: Option<f64>,
+    /// Two fractions of the total steps from which PF-Net's second and third α pairs apply
+    /// (default PF-Net's epochs 30 and 80 of 201).
+    #[arg(long, value_delimiter = ',', num_args = 2)]
+    alpha_at: Option<Vec<f64>>,
     /// Adam's L2 weight decay.
     #[arg(long, default_value_t = 1e-3)]
     weight_decay: f64,
@@ -91,6 +103,24 @@ struct Overrides {
     pcn: Option<PcnConfig>,
 }
 
+/// The schedule the flags ask for (`None` when no schedule flag is given).
+fn schedule(args: &Args) -> anyhow::Result<Option<Schedule>> {
+    if args.lr_decay_at.is_none() && args.lr_gamma.is_none() && args.alpha_at.is_none() {
+        return Ok(None);
+    }
+    let default = Schedule::default();
+    let alpha_at = match args.alpha_at.as_deref() {
+        None => default.alpha_at,
+        Some(&[a, b]) => [a, b],
+        Some(_) => bail!("--alpha-at takes two fractions"),
+    };
+    Ok(Some(Schedule {
+        lr_decay_at: args.lr_decay_at.clone().unwrap_or(default.lr_decay_at),
+        lr_gamma: args.lr_gamma.unwrap_or(default.lr_gamma),
+        alpha_at,
+    }))
+}
+
 fn config(args: &Args) -> anyhow::Result<TrainConfig> {
     let Some(name) = &args.arch else {
         bail!("--arch is required unless --resume is given");
@@ -121,6 +151,7 @@ fn config(args: &Args) -> anyhow::Result<TrainConfig> {
     c.seed = args.seed;
     c.lr = args.lr;
     c.weight_decay = args.weight_decay;
+    c.schedule = schedule(args)?.unwrap_or_default();
     c.adversarial &= !args.no_adversarial;
     c.emd_weight = args.emd_weight;
     c.val_samples = args.val_samples;
@@ -135,7 +166,7 @@ fn config(args: &Args) -> anyhow::Result<TrainConfig> {
 /// Trains with a progress bar; Ctrl-C finishes the current step and checkpoints.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut trainer = if args.resume {
-        Trainer::resume(args.data.as_deref(), &args.out, args.epochs)?
+        Trainer::resume(args.data.as_deref(), &args.out, args.epochs, schedule(&args)?)?
     } else {
         Trainer::new(config(&args)?, args.data.as_deref(), &args.out)?
     };

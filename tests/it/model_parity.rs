@@ -522,7 +522,7 @@ fn training_gradients_match_pytorch() {
             entry("targets", "coarse"),
             entry("targets", "medium"),
         ],
-        aranet_train::loss::pfnet_alphas(0),
+        aranet_train::schedule::PFNET_ALPHAS[0],
     );
     let loss = aranet_train::loss::scalar(terms.loss).unwrap();
     let expected = reference.meta["loss"].as_f64().unwrap();

@@ -115,6 +115,28 @@ fn train_args<'a>(data: &'a Path, cfg: &'a Path, out: &'a Path, epochs: &'a str)
     ]
 }
 
+/// Runs `args` with `--max-steps steps` and asserts it stopped early with a checkpoint to
+/// resume.
+fn stopped_early(args: &[&str], steps: &str) {
+    let mut args = args.to_vec();
+    args.extend(["--max-steps", steps]);
+    let out = aranet(&args);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("--resume"),
+        "{stderr}"
+    );
+}
+
+/// The learning rate of every step in a run's log.
+fn learning_rates(out: &Path) -> Vec<f64> {
+    log_lines(out)
+        .iter()
+        .filter(|v| v["type"] == "step")
+        .map(|v| v["lr"].as_f64().unwrap())
+        .collect()
+}
+
 fn predict(model: &Path) -> Vec<[f32; 3]> {
     let pkg = ModelPackage::load(model, &Device::flex()).expect("loadable model directory");
     let scales = pkg
@@ -176,18 +198,10 @@ fn loss_decreases_and_resume_is_exact() {
     );
     assert_eq!(log.iter().filter(|v| v["type"] == "epoch").count(), 6);
 
+    // A run cut after 3 of its 6 epochs continues exactly.
     let resumed = dir.path().join("resumed");
-    ok(&train_args(&data, &cfg, &resumed, "3"));
-    ok(&[
-        "train",
-        "--resume",
-        "--data",
-        s(&data),
-        "--out",
-        s(&resumed),
-        "--epochs",
-        "6",
-    ]);
+    stopped_early(&train_args(&data, &cfg, &resumed, "6"), "12");
+    ok(&["train", "--resume", "--data", s(&data), "--out", s(&resumed)]);
     let a: Vec<_> = log.iter().map(|v| v["losses"].clone()).collect();
     let b: Vec<_> = log_lines(&resumed)
         .iter()
@@ -221,8 +235,14 @@ fn a_stream_run_trains_on_fresh_samples_and_resumes_exactly() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = dir.path().join("tiny.toml");
     std::fs::write(&cfg, TINY_ARANET).unwrap();
+    let schedule = ["--lr-decay-at", "0.5", "--lr-gamma", "0.1"];
     let straight = dir.path().join("straight");
-    ok(&stream_args(&cfg, &straight, "3"));
+    ok(&[stream_args(&cfg, &straight, "3"), schedule.to_vec()].concat());
+    // The decay sits at half of the 6 steps.
+    let lr = learning_rates(&straight);
+    assert_eq!(lr.len(), 6);
+    assert!(lr[..3].iter().all(|&r| r == 1e-3), "{lr:?}");
+    assert!(lr[3..].iter().all(|&r| (r - 1e-4).abs() < 1e-12), "{lr:?}");
     let log = log_lines(&straight);
     let steps: Vec<_> = log.iter().filter(|v| v["type"] == "step").collect();
     assert_eq!(steps.len(), 3 * 2);
@@ -241,8 +261,8 @@ fn a_stream_run_trains_on_fresh_samples_and_resumes_exactly() {
     );
 
     let resumed = dir.path().join("resumed");
-    ok(&stream_args(&cfg, &resumed, "1"));
-    ok(&["train", "--resume", "--out", s(&resumed), "--epochs", "3"]);
+    stopped_early(&[stream_args(&cfg, &resumed, "3"), schedule.to_vec()].concat(), "2");
+    ok(&["train", "--resume", "--out", s(&resumed)]);
     let a: Vec<_> = log.iter().map(|v| v["losses"].clone()).collect();
     let b: Vec<_> = log_lines(&resumed)
         .iter()
@@ -250,6 +270,23 @@ fn a_stream_run_trains_on_fresh_samples_and_resumes_exactly() {
         .collect();
     assert_eq!(a, b, "the resumed stream run's losses differ");
     assert_eq!(predict(&straight), predict(&resumed));
+
+    // Re-planned on resume: 4 epochs (8 steps), the default factor 0.2 from a quarter on.
+    let replanned = dir.path().join("replanned");
+    stopped_early(&stream_args(&cfg, &replanned, "3"), "2");
+    ok(&[
+        "train",
+        "--resume",
+        "--out",
+        s(&replanned),
+        "--epochs",
+        "4",
+        "--lr-decay-at",
+        "0.25",
+    ]);
+    let lr = learning_rates(&replanned);
+    assert_eq!(lr.len(), 8);
+    assert!(lr[2..].iter().all(|&r| (r - 2e-4).abs() < 1e-12), "{lr:?}");
 }
 
 #[test]

@@ -11,6 +11,7 @@ pub mod encoder;
 pub mod eval;
 pub mod loss;
 pub mod plot;
+pub mod schedule;
 pub mod trainer;
 
 use std::path::{Path, PathBuf};

@@ -9,7 +9,7 @@
 //!   auction EMD of [`aranet_geometry::metrics::emd`] (squared cost) computed on the detached points,
 //!   and the loss is the mean squared distance of the matched pairs, differentiable in the
 //!   predicted points for that fixed matching.
-//! * [`pfnet_alphas`], [`pcn_alpha`], [`step_lr`]: the schedules.
+//! * [`pcn_alpha`]: PCN's schedule (PF-Net's is [`crate::schedule::Schedule`]).
 
 use burn::tensor::activation::relu;
 use burn::tensor::{Int, Tensor, TensorData};
@@ -52,7 +52,7 @@ pub struct Reconstruction {
 }
 
 /// The reconstruction loss of `out` against the fine, coarse and medium targets, with PF-Net's
-/// level weights `(α₁, α₂)` ([`pfnet_alphas`]).
+/// level weights `(α₁, α₂)` ([`crate::schedule::Schedule::alphas`]).
 pub fn reconstruction(
     out: &GeneratorOutput,
     [fine, coarse, medium]: [Tensor<3>; 3],
@@ -94,16 +94,6 @@ pub fn emd_matched(pred: Tensor<3>, gt: Tensor<3>) -> Result<Tensor<1>, TrainErr
     Ok((diff.clone() * diff).sum_dim(2).mean())
 }
 
-/// PF-Net's weights (α₁ coarse, α₂ medium) of the multi-level loss in `epoch` (0-based):
-/// 0.01 / 0.02 before epoch 30, 0.05 / 0.1 before 80, then 0.1 / 0.2 (Train_PFNet.py).
-pub fn pfnet_alphas(epoch: usize) -> (f64, f64) {
-    match epoch {
-        0..30 => (0.01, 0.02),
-        30..80 => (0.05, 0.1),
-        _ => (0.1, 0.2),
-    }
-}
-
 /// PCN's weight of the fine term at global `step`: 0.01, then 0.1 from 10k, 0.5 from 20k and
 /// 1.0 from 50k steps (pcn's train.py boundaries).
 pub fn pcn_alpha(step: u64) -> f64 {
@@ -113,11 +103,6 @@ pub fn pcn_alpha(step: u64) -> f64 {
         20_000..50_000 => 0.5,
         _ => 1.0,
     }
-}
-
-/// `torch.optim.lr_scheduler.StepLR(step_size, gamma)`: the learning rate of `epoch`.
-pub fn step_lr(base: f64, epoch: usize, step_size: usize, gamma: f64) -> f64 {
-    base * gamma.powi((epoch / step_size.max(1)) as i32)
 }
 
 /// Reads a one-element tensor.
@@ -198,13 +183,8 @@ mod tests {
     }
 
     #[test]
-    fn schedules_follow_pfnet_and_pcn() {
-        assert_eq!(pfnet_alphas(0), (0.01, 0.02));
-        assert_eq!(pfnet_alphas(30), (0.05, 0.1));
-        assert_eq!(pfnet_alphas(80), (0.1, 0.2));
+    fn pcn_schedule_follows_its_boundaries() {
         assert_eq!(pcn_alpha(9_999), 0.01);
         assert_eq!(pcn_alpha(50_000), 1.0);
-        assert!((step_lr(1e-4, 39, 40, 0.2) - 1e-4).abs() < 1e-12);
-        assert!((step_lr(1e-4, 80, 40, 0.2) - 4e-6).abs() < 1e-12);
     }
 }

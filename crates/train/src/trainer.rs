@@ -4,9 +4,9 @@
 //! Per step (generator): the discriminator is updated on real missing regions (label 1) and
 //! detached predictions (label 0) with BCE-with-logits; then the generator on
 //! `0.05 · BCE(D(fine), 1) + 0.95 · 100 · [CD(fine, T) + α₁ CD(coarse, FPS(T)) + α₂ CD(medium,
-//! FPS(T))]` (+ `100 · w_emd · EMD(fine, T)` when asked), α from [`pfnet_alphas`]. PCN:
+//! FPS(T))]` (+ `100 · w_emd · EMD(fine, T)` when asked), α from the run's [`Schedule`]. PCN:
 //! `100 · [CD(coarse, T) + α CD(fine, T)]`, α from [`pcn_alpha`]. Adam(lr, β 0.9/0.999, ε 1e-5,
-//! L2 weight decay) for both networks, the learning rate by [`step_lr`] per epoch.
+//! L2 weight decay) for both networks, the learning rate decayed by the [`Schedule`] per step.
 //!
 //! Data: a stored `aranet synth` dataset (the same samples every epoch), or a
 //! [`SampleStream`] (`TrainConfig::stream`), whose sample `k` of epoch `e` is a fresh part
@@ -36,9 +36,9 @@ use serde::{Deserialize, Serialize};
 use super::data::{Batch, Item, Shapes, SplitName, SynthDataset, Target, prepare, prepare_stream};
 use super::encoder::{TrainForward, forward_train};
 use super::loss::{
-    LOSS_SCALE, bce_with_logits, chamfer, emd_matched, pcn_alpha, pfnet_alphas, reconstruction,
-    scalar, step_lr,
+    LOSS_SCALE, bce_with_logits, chamfer, emd_matched, pcn_alpha, reconstruction, scalar,
 };
+use super::schedule::Schedule;
 use super::plot::write_loss_curve;
 use super::{TrainError, io_err};
 use aranet_core::{Arch, Backend, InputMode, OutputKind};
@@ -77,10 +77,9 @@ pub struct TrainConfig {
     pub lr: f64,
     /// Adam's L2 weight decay (PF-Net: 1e-3).
     pub weight_decay: f64,
-    /// StepLR step in epochs (40) …
-    pub lr_step: usize,
-    /// … and factor (0.2).
-    pub lr_gamma: f64,
+    /// Learning-rate decay and α stages as fractions of the total steps (PF-Net's by default).
+    #[serde(default)]
+    pub schedule: Schedule,
     /// Train the local discriminator and add the adversarial term (generators only).
     pub adversarial: bool,
     /// Weight of the optional EMD term on the final level (0 = off).
@@ -125,8 +124,7 @@ impl TrainConfig {
             seed: 0,
             lr: 1e-4,
             weight_decay: 1e-3,
-            lr_step: 40,
-            lr_gamma: 0.2,
+            schedule: Schedule::default(),
             adversarial: arch != Arch::Pcn,
             emd_weight: 0.0,
             val_samples: 64,
@@ -191,6 +189,7 @@ impl TrainConfig {
         if !(self.lr > 0.0 && self.lr.is_finite()) {
             return Err(TrainError::Config(format!("bad learning rate {}", self.lr)));
         }
+        self.schedule.check()?;
         if let Some(stream) = &self.stream {
             stream.validate()?;
             if self.stream_epoch_samples < self.batch {
@@ -426,12 +425,14 @@ impl Trainer {
         )
     }
 
-    /// Resumes the run checkpointed in `out` (its stored configuration, with `epochs` replaced
-    /// when given) on its stream, or else the dataset at `data`.
+    /// Resumes the run checkpointed in `out` (its stored configuration, with `epochs` and the
+    /// schedule replaced when given: a run re-planned on its validation curve) on its stream,
+    /// or else the dataset at `data`.
     pub fn resume(
         data: Option<&Path>,
         out: &Path,
         epochs: Option<usize>,
+        schedule: Option<Schedule>,
     ) -> Result<Self, TrainError> {
         let dir = out.join(files::CHECKPOINT);
         let state_path = dir.join("state.json");
@@ -440,6 +441,9 @@ impl Trainer {
             .map_err(|e| TrainError::Checkpoint(format!("{}: {e}", state_path.display())))?;
         if let Some(e) = epochs {
             state.config.epochs = e;
+        }
+        if let Some(s) = schedule {
+            state.config.schedule = s;
         }
         state.config.check()?;
         let dataset = RunData::open(&state.config, data)?;
@@ -546,6 +550,11 @@ impl Trainer {
         self.progress
     }
 
+    /// Steps of the whole run: epochs × batches per epoch (the schedule's 100 %).
+    pub fn total_steps(&self) -> u64 {
+        (self.config.epochs * self.batches_per_epoch()) as u64
+    }
+
     /// Batches per epoch: the train split (or a stream's samples per epoch) in whole batches
     /// (the last partial one is dropped, as batch norm needs ≥ 2 samples), or one batch of
     /// everything when it is smaller.
@@ -594,17 +603,13 @@ impl Trainer {
             .open(self.out.join(files::LOG))
             .map_err(|e| io_err(&self.out.join(files::LOG), e))?;
         let per_epoch = self.batches_per_epoch();
+        let total = self.total_steps();
         let mut validation = None;
         let mut steps_here = 0u64;
         while self.progress.epoch < self.config.epochs {
             let epoch = self.progress.epoch;
-            let lr = step_lr(
-                self.config.lr,
-                epoch,
-                self.config.lr_step,
-                self.config.lr_gamma,
-            );
             while self.progress.batch < per_epoch {
+                let lr = self.config.schedule.lr(self.config.lr, self.progress.step, total);
                 let t0 = std::time::Instant::now();
                 let items = self.batch_items(epoch, self.progress.batch)?;
                 let data_ms = t0.elapsed().as_secs_f64() * 1e3;
@@ -691,7 +696,9 @@ impl Trainer {
                 let terms = reconstruction(
                     out,
                     [batch.fine.clone(), batch.coarse, medium],
-                    pfnet_alphas(self.progress.epoch),
+                    self.config
+                        .schedule
+                        .alphas(self.progress.step, self.total_steps()),
                 );
                 l.cd_fine = scalar(terms.fine)?;
                 l.cd_coarse = scalar(terms.coarse)?;
