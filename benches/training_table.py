@@ -32,13 +32,17 @@ def load(run):
     }
 
 
+def table1(report):
+    """Table 1's rows in the scan's frame (what the service sees): the first table."""
+    return [dict(r["scan"], family=r["family"]) for r in report["tables"][0]["rows"]]
+
+
 def overall(report):
-    return next(r for r in report["table"] if r["family"] == "all")
+    return next(r for r in table1(report) if r["family"] == "all")
 
 
 def sem(row):
-    """' ± s.e.' when the report has the standard error (aranet eval since session 3)."""
-    return f' ± {row["gt_to_pre_sem_x1000"]:.3f}' if "gt_to_pre_sem_x1000" in row else ""
+    return f' ± {row["gt_to_pre_sem_x1000"]:.3f}'
 
 
 def criterion(report, name):
@@ -61,12 +65,12 @@ def main(runs):
         print(
             f'| {r["name"]} | {r["mb"]:.1f} | {r["val"]["epoch"] + 1} / {len(steps)} | '
             f'{sorted(steps)[len(steps) // 2] / 1e3:.2f} | {r["val"]["val"]["gt_to_pre"]:.4f} | '
-            f'{a["gt_to_pre_x1000"]:.3f}{sem(a)} | {a["pre_to_gt_x1000"]:.3f} | {a["f_score"]:.3f} | '
+            f'{a["gt_to_pre_x1000"]:.3f}{sem(a)} | {a["pre_to_gt_x1000"]:.3f} | {a["f_score"][0]:.3f} | '
             f'{a["gt_to_pre_x1000"] / first["gt_to_pre_x1000"]:.2f}× | '
             f'{criterion(r["report"], "cd_at_30_50")} | {criterion(r["report"], "degradation")} | '
             f'{criterion(r["report"], "latency")} |'
         )
-    families = [f["family"] for f in rows[0]["report"]["table"]]
+    families = [f["family"] for f in table1(rows[0]["report"])]
     print()
     print("Test Gt→Pre ×1000 per family (Table 1, the prediction against the missing region):")
     print()
@@ -75,7 +79,7 @@ def main(runs):
     for fam in families:
         cells = []
         for r in rows:
-            row = next(x for x in r["report"]["table"] if x["family"] == fam)
+            row = next(x for x in table1(r["report"]) if x["family"] == fam)
             cells.append(f'{row["gt_to_pre_x1000"]:.3f}')
         print(f"| {fam} | " + " | ".join(cells) + " |")
     print()

@@ -1,14 +1,19 @@
-//! `aranet eval`: scores a model directory on a synthetic test split (Table 1, resilience,
-//! the paper's criteria, figures) or on ShapeNet-Part, writing report.json and report.md.
+//! `aranet eval`: scores a model directory on generated test parts (PF-Net's protocol and the
+//! training mix), a synthetic test split, or ShapeNet-Part — tables, resilience, the paper's
+//! criteria, figures — writing report.json and report.md.
 
 use std::path::PathBuf;
 
 use anyhow::bail;
+use aranet_geometry::synth::stream::SampleStream;
+use aranet_train::eval::stream::{StreamEvalOptions, evaluate_stream};
 use aranet_train::eval::{EvalOptions, evaluate_shapenet, evaluate_synth};
 
 /// Benchmark datasets `--dataset` knows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum Benchmark {
+    /// Test parts generated on the fly (`--stream-seed`, `--parts-per-family`).
+    Stream,
     /// An `aranet synth` directory (`--data`).
     Synthetic,
     /// ShapeNet-Part (`--root`), PF-Net's benchmark protocol.
@@ -33,7 +38,16 @@ pub struct Args {
     /// Where report.json, report.md and figures/ go.
     #[arg(long)]
     out: PathBuf,
-    /// Test parts per resilience cell (0: no resilience table).
+    /// Seed of the generated parts (with `--dataset stream`; their test split).
+    #[arg(long, default_value_t = 1)]
+    stream_seed: u64,
+    /// Points per generated part (with `--dataset stream`).
+    #[arg(long, default_value_t = 2048)]
+    stream_points: usize,
+    /// Generated test parts per family in each table (with `--dataset stream`).
+    #[arg(long, default_value_t = 200)]
+    parts_per_family: usize,
+    /// Test parts per resilience cell, families cycled (0: no resilience table).
     #[arg(long, default_value_t = 16)]
     resilience_samples: usize,
     /// Test samples of Table 1 at most.
@@ -55,15 +69,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         seed: args.seed,
     };
     let figures = args.out.join("figures");
+    if !args.no_figures {
+        std::fs::create_dir_all(&figures)?;
+    }
+    let figures = (!args.no_figures).then_some(figures.as_path());
     let report = match args.dataset {
+        Benchmark::Stream => {
+            let options = StreamEvalOptions {
+                stream: SampleStream::new(args.stream_seed, args.stream_points),
+                parts_per_family: args.parts_per_family,
+                resilience_parts: args.resilience_samples,
+                seed: args.seed,
+            };
+            evaluate_stream(&args.model, &options, figures)?
+        }
         Benchmark::Synthetic => {
             let Some(data) = &args.data else {
                 bail!("--data DIR is required for the synthetic dataset");
             };
-            if !args.no_figures {
-                std::fs::create_dir_all(&figures)?;
-            }
-            let figures = (!args.no_figures).then_some(figures.as_path());
             evaluate_synth(&args.model, data, &options, figures)?
         }
         Benchmark::ShapenetPart => {

@@ -166,7 +166,12 @@ fn config(args: &Args) -> anyhow::Result<TrainConfig> {
 /// Trains with a progress bar; Ctrl-C finishes the current step and checkpoints.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut trainer = if args.resume {
-        Trainer::resume(args.data.as_deref(), &args.out, args.epochs, schedule(&args)?)?
+        Trainer::resume(
+            args.data.as_deref(),
+            &args.out,
+            args.epochs,
+            schedule(&args)?,
+        )?
     } else {
         Trainer::new(config(&args)?, args.data.as_deref(), &args.out)?
     };

@@ -201,7 +201,14 @@ fn loss_decreases_and_resume_is_exact() {
     // A run cut after 3 of its 6 epochs continues exactly.
     let resumed = dir.path().join("resumed");
     stopped_early(&train_args(&data, &cfg, &resumed, "6"), "12");
-    ok(&["train", "--resume", "--data", s(&data), "--out", s(&resumed)]);
+    ok(&[
+        "train",
+        "--resume",
+        "--data",
+        s(&data),
+        "--out",
+        s(&resumed),
+    ]);
     let a: Vec<_> = log.iter().map(|v| v["losses"].clone()).collect();
     let b: Vec<_> = log_lines(&resumed)
         .iter()
@@ -261,7 +268,10 @@ fn a_stream_run_trains_on_fresh_samples_and_resumes_exactly() {
     );
 
     let resumed = dir.path().join("resumed");
-    stopped_early(&[stream_args(&cfg, &resumed, "3"), schedule.to_vec()].concat(), "2");
+    stopped_early(
+        &[stream_args(&cfg, &resumed, "3"), schedule.to_vec()].concat(),
+        "2",
+    );
     ok(&["train", "--resume", "--out", s(&resumed)]);
     let a: Vec<_> = log.iter().map(|v| v["losses"].clone()).collect();
     let b: Vec<_> = log_lines(&resumed)
@@ -357,7 +367,7 @@ fn eval_writes_table1_resilience_and_criteria() {
     args.extend(["--resilience-samples", "2"]);
     ok(&args);
     let report = read_json(&out.join("report.json"));
-    let families = strings(&report["table"], "family");
+    let families = strings(&report["tables"][0]["rows"], "family");
     assert_eq!(families, ["bracket", "i_beam", "all"]);
     let cells = report["resilience"].as_array().unwrap();
     assert_eq!(cells.len(), 25);
@@ -456,6 +466,96 @@ fn calibrate_fits_on_val_scores_test_and_answers_vary_with_the_signals() {
 }
 
 #[test]
+fn eval_on_generated_parts_follows_pfnet_protocol_in_both_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("tiny.toml");
+    std::fs::write(&cfg, TINY_ARANET).unwrap();
+    let model = dir.path().join("model");
+    ok(&stream_args(&cfg, &model, "1"));
+    let out = dir.path().join("eval");
+    ok(&[
+        "eval",
+        "--model",
+        s(&model),
+        "--dataset",
+        "stream",
+        "--stream-points",
+        "256",
+        "--parts-per-family",
+        "2",
+        "--resilience-samples",
+        "8",
+        "--out",
+        s(&out),
+    ]);
+    let report = read_json(&out.join("report.json"));
+    let tables = report["tables"].as_array().unwrap();
+    assert_eq!(
+        strings(&report["tables"], "name"),
+        ["pfnet_25", "pfnet_50", "mixed"]
+    );
+    for t in tables {
+        let rows = t["rows"].as_array().unwrap();
+        assert_eq!(rows.len(), 9, "8 families and all");
+        assert_eq!(rows[8]["family"], "all");
+        assert_eq!(rows[8]["samples"], 16);
+        for r in rows {
+            for frame in ["scan", "part"] {
+                let f = &r[frame];
+                assert!(f["gt_to_pre_x1000"].as_f64().unwrap() > 0.0, "{r}");
+                assert!(f["pre_to_gt_sem_x1000"].as_f64().unwrap() >= 0.0, "{r}");
+                let fs: Vec<f64> = f["f_score"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|v| v.as_f64().unwrap())
+                    .collect();
+                // F-score cannot fall as τ grows (0.01, 0.02, 0.05).
+                assert!(fs.len() == 3 && fs[0] <= fs[1] && fs[1] <= fs[2], "{r}");
+            }
+            // The scan covers less than the part: its frame is smaller, distances larger.
+            assert_ne!(r["scan"]["gt_to_pre_x1000"], r["part"]["gt_to_pre_x1000"]);
+        }
+    }
+    // Half cut: fewer points seen and more to find than a quarter.
+    let all = |t: usize| {
+        tables[t]["rows"][8]["part"]["gt_to_pre_x1000"]
+            .as_f64()
+            .unwrap()
+    };
+    assert!(all(1) > all(0), "{} vs {}", all(1), all(0));
+    // Resilience covers every family once (8 parts) and carries the oracle's floor.
+    let cells = report["resilience"].as_array().unwrap();
+    assert_eq!(cells.len(), 25);
+    for c in cells {
+        assert_eq!(c["samples"], 8);
+        let (cd, floor) = (
+            c["chamfer_l2"].as_f64().unwrap(),
+            c["floor_chamfer_l2"].as_f64().unwrap(),
+        );
+        assert!(floor >= 0.0 && floor < cd, "{c}");
+    }
+    // One figure per family, two views stacked.
+    let figures: Vec<_> = std::fs::read_dir(out.join("figures"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    assert_eq!(
+        figures
+            .iter()
+            .filter(|f| f != &"error_vs_missing_ratio.png")
+            .count(),
+        8,
+        "{figures:?}"
+    );
+    let png = std::fs::read(out.join("figures/coupler.png")).unwrap();
+    let height = u32::from_be_bytes(png[20..24].try_into().unwrap());
+    assert_eq!(height, 2 * 256);
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("the complete part's unit sphere"), "{md}");
+}
+
+#[test]
 fn eval_on_a_shapenet_part_fixture_and_pcn_training() {
     let dir = tempfile::tempdir().unwrap();
     let (data, cfg) = fixture(dir.path(), TINY_PCN);
@@ -525,7 +625,7 @@ fn eval_on_a_shapenet_part_fixture_and_pcn_training() {
         s(&out),
     ]);
     let report = read_json(&out.join("report.json"));
-    let rows = report["table"].as_array().unwrap();
+    let rows = report["tables"][0]["rows"].as_array().unwrap();
     let names: Vec<&str> = rows.iter().map(|r| r["family"].as_str().unwrap()).collect();
     assert_eq!(names, ["Airplane", "Chair", "all"]);
     assert_eq!(rows[2]["samples"], 4);

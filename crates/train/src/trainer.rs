@@ -38,8 +38,8 @@ use super::encoder::{TrainForward, forward_train};
 use super::loss::{
     LOSS_SCALE, bce_with_logits, chamfer, emd_matched, pcn_alpha, reconstruction, scalar,
 };
-use super::schedule::Schedule;
 use super::plot::write_loss_curve;
+use super::schedule::Schedule;
 use super::{TrainError, io_err};
 use aranet_core::{Arch, Backend, InputMode, OutputKind};
 use aranet_geometry::metrics::{MetricOptions, reference_metrics};
@@ -609,7 +609,10 @@ impl Trainer {
         while self.progress.epoch < self.config.epochs {
             let epoch = self.progress.epoch;
             while self.progress.batch < per_epoch {
-                let lr = self.config.schedule.lr(self.config.lr, self.progress.step, total);
+                let lr = self
+                    .config
+                    .schedule
+                    .lr(self.config.lr, self.progress.step, total);
                 let t0 = std::time::Instant::now();
                 let items = self.batch_items(epoch, self.progress.batch)?;
                 let data_ms = t0.elapsed().as_secs_f64() * 1e3;

@@ -59,6 +59,23 @@ pub struct Image {
 }
 
 impl Image {
+    /// The images one below the other, on the background, each left-aligned.
+    pub fn stack(images: &[Image]) -> Image {
+        let width = images.iter().map(|i| i.width).max().unwrap_or(0);
+        let height = images.iter().map(|i| i.height).sum();
+        let row = width as usize * 3;
+        let mut rgb = vec![248u8; row * height as usize];
+        let mut y0 = 0;
+        for image in images {
+            let w = image.width as usize * 3;
+            for (y, line) in image.rgb.chunks_exact(w.max(1)).enumerate() {
+                rgb[(y0 + y) * row..][..w].copy_from_slice(line);
+            }
+            y0 += image.height as usize;
+        }
+        Image { width, height, rgb }
+    }
+
     /// Writes the image as an 8-bit RGB PNG.
     pub fn write_png(&self, path: &Path) -> Result<(), SynthError> {
         let io = |source| SynthError::Io {
@@ -163,5 +180,26 @@ pub fn render(panels: &[Vec<Layer<'_>>], size: u32, view: View) -> Image {
         width: width as u32,
         height: size,
         rgb,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stacked_images_keep_their_pixels() {
+        let solid = |width, height, v| Image {
+            width,
+            height,
+            rgb: vec![v; (width * height * 3) as usize],
+        };
+        let s = Image::stack(&[solid(4, 2, 10), solid(3, 1, 20)]);
+        assert_eq!((s.width, s.height), (4, 3));
+        assert_eq!(s.rgb.len(), 4 * 3 * 3);
+        assert!(s.rgb[..4 * 2 * 3].iter().all(|&v| v == 10));
+        let last = &s.rgb[4 * 2 * 3..];
+        assert!(last[..9].iter().all(|&v| v == 20));
+        assert!(last[9..].iter().all(|&v| v == 248));
     }
 }

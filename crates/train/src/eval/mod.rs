@@ -1,17 +1,24 @@
-//! `aranet eval`: scores a model directory on an `aranet synth` test split or on ShapeNet-Part,
-//! and writes `report.json`, `report.md` and PNG figures.
+//! `aranet eval`: scores a model directory on generated test parts (`stream`), an `aranet synth`
+//! test split or ShapeNet-Part, and writes `report.json`, `report.md` and PNG figures.
 //!
-//! * **Table 1** (per part family, or ShapeNet category): the final level against its target
-//!   (the missing region for missing-region models, the complete cloud for complete models),
-//!   Gt→Pre and Pre→Gt ×1000 (squared distances, PF-Net's `show_CD`) and F-score@0.01, in the
-//!   normalised frame of the input scan. Samples whose missing region has fewer than
-//!   [`MIN_MISSING`] points (jitter, spatter) are left out of a missing-region model's table.
-//! * **Resilience** (synthetic only): each of the first `resilience_samples` test parts is
-//!   corrupted afresh by [`ResilienceKind`] at missing ratios 10–50 %, completed end to end, and
-//!   the completed cloud (observed ∪ predicted, what the service answers) is scored against the
-//!   complete cloud: Chamfer-L2 = Gt→Pre + Pre→Gt.
+//! * **Tables** (per part family, or ShapeNet category; [`score`]): the final level against its
+//!   target (the missing region for missing-region models, the complete cloud for complete
+//!   models), Gt→Pre and Pre→Gt ×1000 (squared distances, PF-Net's `show_CD`) with standard
+//!   errors and F-score at 0.01 / 0.02 / 0.05, each in the scan's normalised frame and in the
+//!   complete part's unit sphere. On generated parts ([`stream`]): PF-Net's protocol at 25 %
+//!   and 50 % and the training mix of corruptions. Samples whose missing region has fewer
+//!   than [`MIN_MISSING`] points are left out of a missing-region model's table.
+//! * **Resilience**: test parts stratified over the families, corrupted afresh by
+//!   [`ResilienceKind`] at missing ratios 10–50 %, completed end to end; the completed cloud
+//!   (observed ∪ predicted, what the service answers) is scored against the complete cloud
+//!   (Chamfer-L2 = Gt→Pre + Pre→Gt), beside the floor an oracle gets (observed ∪ the true
+//!   missing points).
 //! * **Criteria** (the paper's, made precise in docs/training.md): CD < 0.01 at 30–50 %,
-//!   end-to-end p95 latency < 250 ms, degradation < 15 % across occlusion, noise and sparsity.
+//!   end-to-end p95 latency < 250 ms, degradation above the floor < 15 % across occlusion,
+//!   noise and sparsity.
+
+pub mod score;
+pub mod stream;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -25,6 +32,7 @@ use serde::Serialize;
 use aranet_core::pipeline::{InputSpec, Sampling, prepare, pyramid};
 use aranet_core::{Arch, InputMode, OutputKind};
 
+use self::score::{Accumulator, F_THRESHOLDS, FamilyRow, FrameScores, Frames};
 use super::data::{MIN_MISSING, SplitName, SynthDataset, fps};
 use super::plot::{Series, chart};
 use super::{TrainError, io_err};
@@ -35,9 +43,10 @@ use aranet_geometry::cloud::{Point, PointCloud};
 use aranet_geometry::io::ReadLimits;
 use aranet_geometry::io::datasets::Split;
 use aranet_geometry::io::datasets::shapenet_part::ShapeNetPart;
-use aranet_geometry::metrics::{MetricOptions, ReferenceMetrics, reference_metrics};
+use aranet_geometry::metrics::{MetricOptions, reference_metrics};
 use aranet_geometry::synth::corrupt::{Corrupted, Corruption};
-use aranet_geometry::synth::preview::{Layer, View, colors, render};
+use aranet_geometry::synth::parts::PartFamily;
+use aranet_geometry::synth::preview::{Image, Layer, View, colors, render};
 use aranet_models::package::ModelPackage;
 
 /// Missing ratios of the resilience table.
@@ -185,21 +194,17 @@ impl Default for EvalOptions {
     }
 }
 
-/// One row of Table 1.
-#[derive(Debug, Clone, Default, Serialize, PartialEq)]
-pub struct FamilyRow {
-    /// Part family (or ShapeNet category); `all` for the mean over every sample.
-    pub family: String,
-    /// Samples scored.
-    pub samples: usize,
-    /// Mean Gt→Pre ×1000.
-    pub gt_to_pre_x1000: f64,
-    /// Standard error of that mean ×1000 (sample standard deviation / √n; 0 below 2 samples).
-    pub gt_to_pre_sem_x1000: f64,
-    /// Mean Pre→Gt ×1000.
-    pub pre_to_gt_x1000: f64,
-    /// Mean F-score at τ = 0.01.
-    pub f_score: f64,
+/// One table: its rows and what it measures.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Table {
+    /// Short name (`pfnet_25`, `pfnet_50`, `mixed`, `test`).
+    pub name: String,
+    /// What the scans are and what is scored.
+    pub caption: String,
+    /// One row per family, then `all`.
+    pub rows: Vec<FamilyRow>,
+    /// Samples left out (too few missing points).
+    pub skipped: usize,
 }
 
 /// One cell of the resilience table.
@@ -215,6 +220,9 @@ pub struct ResilienceCell {
     pub samples: usize,
     /// Mean Chamfer-L2 (Gt→Pre + Pre→Gt) of the completed cloud against the complete one.
     pub chamfer_l2: f64,
+    /// The same for the oracle's completion (observed ∪ the true missing points): the floor
+    /// the scan's own noise and outliers leave.
+    pub floor_chamfer_l2: f64,
     /// Mean F-score@0.01 of the completed cloud.
     pub f_score: f64,
 }
@@ -255,10 +263,8 @@ pub struct Report {
     pub arch: Arch,
     /// `synthetic` or `shapenet-part`, and its path.
     pub dataset: String,
-    /// Table 1 rows, then `all`.
-    pub table: Vec<FamilyRow>,
-    /// Samples left out of the table (too few missing points).
-    pub skipped: usize,
+    /// The tables (Table 1 first).
+    pub tables: Vec<Table>,
     /// Resilience cells, kind-major.
     pub resilience: Vec<ResilienceCell>,
     /// Latency.
@@ -277,7 +283,7 @@ struct Model {
 impl Model {
     /// Completes one scan in mm; returns the normalised observed and predicted points, the
     /// transform and the wall time.
-    fn complete(&self, partial: &[Point]) -> Result<Completion, TrainError> {
+    fn complete(&self, partial: &[Point]) -> Result<ScanCompletion, TrainError> {
         let t0 = Instant::now();
         let prepared = prepare(partial, &self.spec(), Sampling::Fps, 0)?;
         let transform = prepared.transform;
@@ -287,7 +293,7 @@ impl Model {
         // The way back to the caller's units is part of the end-to-end time.
         let mm: Vec<Point> = predicted.iter().map(|&p| transform.invert(p)).collect();
         std::hint::black_box(mm);
-        Ok(Completion {
+        Ok(ScanCompletion {
             transform,
             observed,
             predicted,
@@ -312,69 +318,16 @@ impl Model {
     }
 }
 
-struct Completion {
-    transform: Transform,
-    observed: Vec<Point>,
-    predicted: Vec<Point>,
-    ms: f64,
-}
-
-#[derive(Default)]
-struct Acc {
-    n: usize,
-    g2p: f64,
-    g2p_sq: f64,
-    p2g: f64,
-    f: f64,
-}
-
-impl Acc {
-    fn add(&mut self, m: &ReferenceMetrics) {
-        self.n += 1;
-        self.g2p += m.gt_to_pre;
-        self.g2p_sq += m.gt_to_pre * m.gt_to_pre;
-        self.p2g += m.pre_to_gt;
-        self.f += m.f_score;
-    }
-
-    fn merge(&mut self, other: &Acc) {
-        self.n += other.n;
-        self.g2p += other.g2p;
-        self.g2p_sq += other.g2p_sq;
-        self.p2g += other.p2g;
-        self.f += other.f;
-    }
-
-    fn row(&self, family: &str) -> FamilyRow {
-        let n = self.n.max(1) as f64;
-        let mean = self.g2p / n;
-        let sem = if self.n > 1 {
-            ((self.g2p_sq - n * mean * mean).max(0.0) / (n - 1.0) / n).sqrt()
-        } else {
-            0.0
-        };
-        FamilyRow {
-            family: family.to_string(),
-            samples: self.n,
-            gt_to_pre_x1000: 1e3 * mean,
-            gt_to_pre_sem_x1000: 1e3 * sem,
-            pre_to_gt_x1000: 1e3 * self.p2g / n,
-            f_score: self.f / n,
-        }
-    }
-}
-
-fn rows(acc: &BTreeMap<String, Acc>) -> Vec<FamilyRow> {
-    let mut all = Acc::default();
-    let mut out: Vec<FamilyRow> = acc
-        .iter()
-        .map(|(k, a)| {
-            all.merge(a);
-            a.row(k)
-        })
-        .collect();
-    out.push(all.row("all"));
-    out
+/// One scan completed: the scan's frame, its points and the prediction in that frame.
+pub struct ScanCompletion {
+    /// The normalisation fitted to the scan.
+    pub transform: Transform,
+    /// Every point sent, normalised.
+    pub observed: Vec<Point>,
+    /// The prediction, normalised.
+    pub predicted: Vec<Point>,
+    /// Wall time of the completion, ms.
+    pub ms: f64,
 }
 
 fn latency(mut ms: Vec<f64>) -> Latency {
@@ -409,6 +362,93 @@ fn union(a: &[Point], b: &[Point]) -> Vec<Point> {
     a.iter().chain(b).copied().collect()
 }
 
+/// The first `per_family` entries of each family, interleaved family by family (so that a
+/// resilience table covers every family a test split holds).
+fn stratified<T: Clone>(items: &[(String, T)], per_family: usize) -> Vec<(String, T)> {
+    let mut by_family: BTreeMap<&str, Vec<&T>> = BTreeMap::new();
+    for (family, item) in items {
+        let v = by_family.entry(family).or_default();
+        if v.len() < per_family {
+            v.push(item);
+        }
+    }
+    (0..per_family)
+        .flat_map(|k| {
+            by_family
+                .iter()
+                .filter_map(move |(f, v)| v.get(k).map(|&t| (f.to_string(), t.clone())))
+        })
+        .collect()
+}
+
+/// The resilience table: each complete part (caller's units) corrupted by every kind at every
+/// ratio and completed by `complete`; the completed cloud and the oracle's (observed ∪ the
+/// true missing points) scored against the complete part in the scan's frame.
+pub fn resilience(
+    parts: &[Vec<Point>],
+    seed: u64,
+    times: &mut Vec<f64>,
+    mut complete: impl FnMut(&Corrupted) -> Result<ScanCompletion, TrainError>,
+) -> Result<Vec<ResilienceCell>, TrainError> {
+    let opts = MetricOptions::default();
+    let mut cells = Vec::new();
+    for kind in ResilienceKind::ALL {
+        for ratio in RATIOS {
+            let mut cell = ResilienceCell {
+                kind,
+                ratio,
+                achieved_ratio: 0.0,
+                samples: 0,
+                chamfer_l2: 0.0,
+                floor_chamfer_l2: 0.0,
+                f_score: 0.0,
+            };
+            for (i, part) in parts.iter().enumerate() {
+                let cloud = PointCloud::from_points(part.clone());
+                let corrupted = resilience_scan(kind, ratio, &cloud, i, seed)?;
+                let c = complete(&corrupted)?;
+                times.push(c.ms);
+                let norm =
+                    |v: &[Point]| v.iter().map(|&p| c.transform.apply(p)).collect::<Vec<_>>();
+                let gt = norm(part);
+                let m = reference_metrics(&union(&c.observed, &c.predicted), &gt, &opts)?;
+                let oracle = union(&c.observed, &norm(&corrupted.missing.points));
+                cell.floor_chamfer_l2 += reference_metrics(&oracle, &gt, &opts)?.chamfer_l2;
+                cell.samples += 1;
+                cell.achieved_ratio += corrupted.missing_ratio;
+                cell.chamfer_l2 += m.chamfer_l2;
+                cell.f_score += m.f_score;
+            }
+            if cell.samples > 0 {
+                let n = cell.samples as f64;
+                cell.achieved_ratio /= n;
+                cell.chamfer_l2 /= n;
+                cell.floor_chamfer_l2 /= n;
+                cell.f_score /= n;
+                cells.push(cell);
+            }
+        }
+    }
+    Ok(cells)
+}
+
+/// The resilience cells, their criteria and their figure, as every dataset's report has them.
+fn resilience_report(
+    cells: Vec<ResilienceCell>,
+    times: Vec<f64>,
+    figures: Option<&Path>,
+) -> Result<(Vec<ResilienceCell>, Latency, Vec<Criterion>), TrainError> {
+    let latency = latency(times);
+    if cells.is_empty() {
+        return Ok((cells, latency, Vec::new()));
+    }
+    if let Some(dir) = figures {
+        error_vs_ratio(&cells, &dir.join("error_vs_missing_ratio.png"))?;
+    }
+    let criteria = criteria(&cells, &latency);
+    Ok((cells, latency, criteria))
+}
+
 /// Evaluates the model in `model_dir` on the synthetic dataset at `data` (test split),
 /// writing PNG figures into `figures` when given.
 pub fn evaluate_synth(
@@ -426,90 +466,55 @@ pub fn evaluate_synth(
             data.display()
         )));
     }
-    let opts = MetricOptions::default();
-    let mut acc: BTreeMap<String, Acc> = BTreeMap::new();
+    let mut acc = Accumulator::default();
     let mut times = Vec::new();
     let mut skipped = 0;
     let mut completes: Vec<(String, Vec<Point>)> = Vec::new();
     let mut pictured = std::collections::BTreeSet::new();
     for id in ids.iter().take(options.max_samples) {
         let s = dataset.load(id)?;
-        if completes.len() < options.resilience_samples {
-            completes.push((s.family.clone(), s.complete.clone()));
-        }
+        completes.push((s.family.clone(), s.complete.clone()));
         if model.output == OutputKind::MissingRegion && s.missing.len() < MIN_MISSING {
             skipped += 1;
             continue;
         }
         let c = model.complete(&s.partial)?;
         times.push(c.ms);
-        let norm = |v: &[Point]| v.iter().map(|&p| c.transform.apply(p)).collect::<Vec<_>>();
-        let target = match model.output {
-            OutputKind::MissingRegion => norm(&s.missing),
-            OutputKind::Complete => norm(&s.complete),
+        let frames = Frames {
+            scan: c.transform,
+            part: Transform::fit(&s.complete)?,
         };
-        acc.entry(s.family.clone())
-            .or_default()
-            .add(&reference_metrics(&c.predicted, &target, &opts)?);
+        let target = match model.output {
+            OutputKind::MissingRegion => &s.missing,
+            OutputKind::Complete => &s.complete,
+        };
+        acc.add(&s.family, &frames.score(&c.predicted, target)?);
         if let Some(dir) = figures
             && pictured.insert(s.family.clone())
         {
-            side_by_side(
-                &c,
-                &norm(&s.complete),
-                &dir.join(format!("{}.png", s.family)),
-            )?;
+            side_by_side(&c, &s.complete, &dir.join(format!("{}.png", s.family)))?;
         }
     }
-    let mut resilience = Vec::new();
-    for kind in ResilienceKind::ALL {
-        for ratio in RATIOS {
-            let mut cell = ResilienceCell {
-                kind,
-                ratio,
-                achieved_ratio: 0.0,
-                samples: 0,
-                chamfer_l2: 0.0,
-                f_score: 0.0,
-            };
-            for (i, (_, complete)) in completes.iter().enumerate() {
-                let cloud = PointCloud::from_points(complete.clone());
-                let corrupted = resilience_scan(kind, ratio, &cloud, i, options.seed)?;
-                let c = model.complete(&corrupted.partial.points)?;
-                times.push(c.ms);
-                let gt: Vec<Point> = complete.iter().map(|&p| c.transform.apply(p)).collect();
-                let m = reference_metrics(&union(&c.observed, &c.predicted), &gt, &opts)?;
-                cell.samples += 1;
-                cell.achieved_ratio += corrupted.missing_ratio;
-                cell.chamfer_l2 += m.chamfer_l2;
-                cell.f_score += m.f_score;
-            }
-            if cell.samples > 0 {
-                let n = cell.samples as f64;
-                cell.achieved_ratio /= n;
-                cell.chamfer_l2 /= n;
-                cell.f_score /= n;
-                resilience.push(cell);
-            }
-        }
-    }
-    let latency = latency(times);
-    let criteria = if resilience.is_empty() {
-        Vec::new()
-    } else {
-        criteria(&resilience, &latency)
-    };
-    if let Some(dir) = figures
-        && !resilience.is_empty()
-    {
-        error_vs_ratio(&resilience, &dir.join("error_vs_missing_ratio.png"))?;
-    }
+    let per_family = options.resilience_samples.div_ceil(PartFamily::ALL.len());
+    let parts: Vec<Vec<Point>> = stratified(&completes, per_family)
+        .into_iter()
+        .take(options.resilience_samples)
+        .map(|(_, p)| p)
+        .collect();
+    let cells = resilience(&parts, options.seed, &mut times, |c| {
+        model.complete(&c.partial.points)
+    })?;
+    let (resilience, latency, criteria) = resilience_report(cells, times, figures)?;
     Ok(Report {
         model: name,
         arch,
         dataset: format!("synthetic ({})", data.display()),
-        table: rows(&acc),
-        skipped,
+        tables: vec![Table {
+            name: "test".into(),
+            caption: "the dataset's test split with its stored corruptions".into(),
+            rows: acc.rows(),
+            skipped,
+        }],
         resilience,
         latency,
         criteria,
@@ -529,7 +534,7 @@ pub fn criteria(cells: &[ResilienceCell], latency: &Latency) -> Vec<Criterion> {
         .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))));
     let mut spread: Option<f64> = None;
     for ratio in RATIOS {
-        let v: Vec<f64> = cells
+        let v: Vec<&ResilienceCell> = cells
             .iter()
             .filter(|c| {
                 (c.ratio - ratio).abs() < 1e-9
@@ -540,17 +545,9 @@ pub fn criteria(cells: &[ResilienceCell], latency: &Latency) -> Vec<Criterion> {
                             | ResilienceKind::Sparsity
                     )
             })
-            .map(|c| c.chamfer_l2)
             .collect();
         if v.len() == 3 {
-            let (lo, hi) = v
-                .iter()
-                .fold((f64::INFINITY, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
-            let s = if lo > 0.0 {
-                hi / lo - 1.0
-            } else {
-                f64::INFINITY
-            };
+            let s = degradation(&v);
             spread = Some(spread.map_or(s, |m| m.max(s)));
         }
     }
@@ -576,18 +573,32 @@ pub fn criteria(cells: &[ResilienceCell], latency: &Latency) -> Vec<Criterion> {
         ),
         crit(
             "degradation",
-            "largest relative spread max/min − 1 of mean Chamfer-L2 across occlusion, noise and sparsity at the same missing ratio (10–50 %)",
+            "largest spread (max − min) across occlusion, noise and sparsity of the Chamfer-L2 above the oracle's floor, over the mean Chamfer-L2 of the three, at the same missing ratio (10–50 %)",
             spread,
             DEGRADATION_LIMIT,
         ),
     ]
 }
 
+/// Spread of the cells' excess over their floors, relative to their mean Chamfer-L2 (0 when
+/// every cell is perfect): `(max Eₖ − min Eₖ) / mean CDₖ`, `Eₖ = CDₖ − floorₖ` (docs/training.md).
+fn degradation(cells: &[&ResilienceCell]) -> f64 {
+    let excess: Vec<f64> = cells
+        .iter()
+        .map(|c| (c.chamfer_l2 - c.floor_chamfer_l2).max(0.0))
+        .collect();
+    let (lo, hi) = excess
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
+    let mean = cells.iter().map(|c| c.chamfer_l2).sum::<f64>() / cells.len().max(1) as f64;
+    if mean > 0.0 { (hi - lo) / mean } else { 0.0 }
+}
+
 /// Evaluates on a ShapeNet-Part tree with PF-Net's protocol: each test shape resampled to the
 /// model's input size by FPS and normalised (PF-Net's `pc_normalize` of the whole shape), the
 /// quarter nearest to one of the five viewpoints (cycled) cropped away (512 of 2048), the
 /// rest fed to the model (zero-filled or FPS-resampled as the model's `input_mode` says),
-/// and the prediction scored against the cropped region.
+/// and the prediction scored against the cropped region (both frames are the shape's).
 pub fn evaluate_shapenet(
     model_dir: &Path,
     root: &Path,
@@ -604,8 +615,11 @@ pub fn evaluate_shapenet(
     }
     let spec = model.spec();
     let n = spec.scales[0];
-    let opts = MetricOptions::default();
-    let mut acc: BTreeMap<String, Acc> = BTreeMap::new();
+    let frames = Frames {
+        scan: Transform::IDENTITY,
+        part: Transform::IDENTITY,
+    };
+    let mut acc = Accumulator::default();
     let mut times = Vec::new();
     for (i, sample) in samples.iter().enumerate().take(options.max_samples) {
         let cloud = ds.load(sample, &ReadLimits::default())?;
@@ -622,44 +636,55 @@ pub fn evaluate_shapenet(
             OutputKind::MissingRegion => &crop.missing.points,
             OutputKind::Complete => &norm.points,
         };
-        acc.entry(sample.category.clone())
-            .or_default()
-            .add(&reference_metrics(&predicted, target, &opts)?);
+        acc.add(&sample.category, &frames.score(&predicted, target)?);
     }
     Ok(Report {
         model: name,
         arch,
         dataset: format!("shapenet-part ({})", root.display()),
-        table: rows(&acc),
-        skipped: 0,
+        tables: vec![Table {
+            name: "pfnet_25".into(),
+            caption: "PF-Net's protocol: a quarter cropped, the scan in the shape's frame".into(),
+            rows: acc.rows(),
+            skipped: 0,
+        }],
         resilience: Vec::new(),
         latency: latency(times),
         criteria: Vec::new(),
     })
 }
 
-/// partial | predicted over partial | ground truth, one shared framing.
-fn side_by_side(c: &Completion, complete: &[Point], path: &Path) -> Result<(), TrainError> {
+/// Two views (rows) of partial | predicted over partial | ground truth, one framing per view.
+fn side_by_side(c: &ScanCompletion, complete: &[Point], path: &Path) -> Result<(), TrainError> {
+    let norm = |v: &[Point]| v.iter().map(|&p| c.transform.apply(p)).collect::<Vec<_>>();
     let partial = PointCloud::from_points(c.observed.clone());
     let predicted = PointCloud::from_points(c.predicted.clone());
-    let gt = PointCloud::from_points(complete.to_vec());
+    let gt = PointCloud::from_points(norm(complete));
     let layer = |cloud, color| Layer { cloud, color };
-    let image = render(
-        &[
-            vec![layer(&partial, colors::PARTIAL)],
-            vec![
-                layer(&partial, colors::CONTEXT),
-                layer(&predicted, colors::MISSING),
-            ],
-            vec![layer(&gt, colors::COMPLETE)],
+    let panels = [
+        vec![layer(&partial, colors::PARTIAL)],
+        vec![
+            layer(&partial, colors::CONTEXT),
+            layer(&predicted, colors::MISSING),
         ],
-        256,
-        View::default(),
-    );
-    Ok(image.write_png(path)?)
+        vec![layer(&gt, colors::COMPLETE)],
+    ];
+    let views = FIGURE_VIEWS.map(|view| render(&panels, 256, view));
+    Ok(Image::stack(&views).write_png(path)?)
 }
 
-/// Mean Chamfer-L2 against missing ratio, one series per corruption pattern.
+/// The two viewpoints of every figure: the default and one from the opposite side, below.
+const FIGURE_VIEWS: [View; 2] = [
+    View {
+        azimuth_deg: -65.0,
+        elevation_deg: 32.0,
+    },
+    View {
+        azimuth_deg: 115.0,
+        elevation_deg: -20.0,
+    },
+];
+
 fn error_vs_ratio(cells: &[ResilienceCell], path: &Path) -> Result<(), TrainError> {
     let palette = [
         [30, 80, 200],
@@ -684,31 +709,58 @@ fn error_vs_ratio(cells: &[ResilienceCell], path: &Path) -> Result<(), TrainErro
     chart(&series, path)
 }
 
+impl Table {
+    /// The table as Markdown, one block per frame.
+    fn markdown(&self) -> String {
+        let mut s = format!("## Table `{}`: {}\n\n", self.name, self.caption);
+        type Pick = fn(&FamilyRow) -> &FrameScores;
+        let frames: [(&str, Pick); 2] = [
+            ("the scan's normalised frame", |r| &r.scan),
+            ("the complete part's unit sphere", |r| &r.part),
+        ];
+        for (frame, pick) in frames {
+            s += &format!("In {frame}:\n\n| family | samples | Gt→Pre ×1000 | Pre→Gt ×1000 |");
+            for t in F_THRESHOLDS {
+                s += &format!(" F@{t} |");
+            }
+            s += "\n|---|---:|---:|---:|---:|---:|---:|\n";
+            for r in &self.rows {
+                let f = pick(r);
+                s += &format!(
+                    "| {} | {} | {:.2} ± {:.2} | {:.2} ± {:.2} | {:.3} | {:.3} | {:.3} |\n",
+                    r.family,
+                    r.samples,
+                    f.gt_to_pre_x1000,
+                    f.gt_to_pre_sem_x1000,
+                    f.pre_to_gt_x1000,
+                    f.pre_to_gt_sem_x1000,
+                    f.f_score[0],
+                    f.f_score[1],
+                    f.f_score[2]
+                );
+            }
+            s += "\n";
+        }
+        if self.skipped > 0 {
+            s += &format!(
+                "{} samples with fewer than {MIN_MISSING} missing points are not in this table.\n\n",
+                self.skipped
+            );
+        }
+        s
+    }
+}
+
 impl Report {
-    /// The report as Markdown: Table 1, the resilience table, latency and the criteria.
+    /// The report as Markdown: the tables (± one standard error), the resilience table,
+    /// latency and the criteria.
     pub fn markdown(&self) -> String {
         let mut s = format!(
             "# Evaluation of {}\n\nArchitecture `{}`, dataset {}.\n\n",
             self.model, self.arch, self.dataset
         );
-        s += "## Table 1: prediction against its target (normalised units)\n\n";
-        s += "| family | samples | Gt→Pre ×1000 | ± s.e. | Pre→Gt ×1000 | F-score@0.01 |\n|---|---:|---:|---:|---:|---:|\n";
-        for r in &self.table {
-            s += &format!(
-                "| {} | {} | {:.3} | {:.3} | {:.3} | {:.3} |\n",
-                r.family,
-                r.samples,
-                r.gt_to_pre_x1000,
-                r.gt_to_pre_sem_x1000,
-                r.pre_to_gt_x1000,
-                r.f_score
-            );
-        }
-        if self.skipped > 0 {
-            s += &format!(
-                "\n{} samples with fewer than {MIN_MISSING} missing points (jitter, spatter) are not in this table.\n",
-                self.skipped
-            );
+        for t in &self.tables {
+            s += &t.markdown();
         }
         if !self.resilience.is_empty() {
             s += "\n## Resilience: completed cloud against the complete part, Chamfer-L2 (normalised)\n\n| pattern |";
@@ -728,8 +780,9 @@ impl Report {
                     {
                         Some(c) => {
                             s += &format!(
-                                " {:.5} ({:.0} %) |",
+                                " {:.5} / {:.5} ({:.0} %) |",
                                 c.chamfer_l2,
+                                c.floor_chamfer_l2,
                                 100.0 * c.achieved_ratio
                             )
                         }
@@ -738,7 +791,7 @@ impl Report {
                 }
                 s += "\n";
             }
-            s += "\nIn brackets: the missing ratio the corruptions achieved.\n";
+            s += "\nModel / oracle floor (observed ∪ the true missing points); in brackets: the missing ratio the corruptions achieved.\n";
         }
         s += &format!(
             "\n## Latency\n\n{} scans, median {:.1} ms, p95 {:.1} ms (end to end, B = 1).\n",
@@ -776,32 +829,7 @@ impl Report {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn table_rows_carry_the_standard_error_of_the_mean() {
-        let metric = |g: f64| ReferenceMetrics {
-            gt_to_pre: g,
-            pre_to_gt: 0.0,
-            chamfer_l2: g,
-            chamfer_l1: 0.0,
-            f_score: 0.5,
-            hausdorff: 0.0,
-            emd: None,
-        };
-        let mut acc: BTreeMap<String, Acc> = BTreeMap::new();
-        for g in [0.001, 0.003] {
-            acc.entry("a".into()).or_default().add(&metric(g));
-        }
-        acc.entry("b".into()).or_default().add(&metric(0.005));
-        let table = rows(&acc);
-        // a: mean 2, sample sd √2, s.e. 1 (×1000); b: one sample, no spread.
-        assert!((table[0].gt_to_pre_x1000 - 2.0).abs() < 1e-9);
-        assert!((table[0].gt_to_pre_sem_x1000 - 1.0).abs() < 1e-9);
-        assert_eq!(table[1].gt_to_pre_sem_x1000, 0.0);
-        // all: 1, 3, 5 → mean 3, sd 2, s.e. 2/√3.
-        assert_eq!(table[2].family, "all");
-        assert!((table[2].gt_to_pre_sem_x1000 - 2.0 / 3f64.sqrt()).abs() < 1e-9);
-    }
+    use aranet_geometry::synth::parts::sample_part;
 
     #[test]
     fn resilience_corruptions_hit_their_ratios() {
@@ -835,6 +863,11 @@ mod tests {
             achieved_ratio: ratio,
             samples: 1,
             chamfer_l2: cd,
+            floor_chamfer_l2: if kind == ResilienceKind::Noise {
+                0.0004
+            } else {
+                0.0
+            },
             f_score: 0.5,
         };
         let mut cells = Vec::new();
@@ -853,7 +886,45 @@ mod tests {
         assert_eq!(c[0].value, Some(0.02));
         assert!(!c[0].pass);
         assert!(!c[1].pass);
-        assert!((c[2].value.unwrap() - 0.1).abs() < 1e-9);
+        // Above the floors: 0.005, 0.0051, 0.0051; spread 0.0001 over the mean 0.0052.
+        assert!((c[2].value.unwrap() - 0.0001 / 0.0052).abs() < 1e-9);
         assert!(c[2].pass);
+    }
+
+    #[test]
+    fn an_oracle_completer_passes_every_criterion() {
+        // Returns the true missing points: the completed cloud is the scan's own points plus
+        // the hole, so what is left is the scan's noise and outliers — the floor.
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let parts: Vec<Vec<Point>> = PartFamily::ALL
+            .iter()
+            .map(|&f| sample_part(f, 512, &mut rng).unwrap().cloud.points)
+            .collect();
+        let mut times = Vec::new();
+        let cells = resilience(&parts, 0, &mut times, |c| {
+            let t0 = Instant::now();
+            let transform = Transform::fit(&c.partial.points)?;
+            let norm = |v: &[Point]| v.iter().map(|&p| transform.apply(p)).collect::<Vec<_>>();
+            Ok(ScanCompletion {
+                transform,
+                observed: norm(&c.partial.points),
+                predicted: norm(&c.missing.points),
+                ms: t0.elapsed().as_secs_f64() * 1e3,
+            })
+        })
+        .unwrap();
+        assert_eq!(cells.len(), ResilienceKind::ALL.len() * RATIOS.len());
+        for c in &cells {
+            assert!((c.chamfer_l2 - c.floor_chamfer_l2).abs() < 1e-12, "{c:?}");
+        }
+        // Noise leaves a floor: the old max/min spread would call the oracle degraded.
+        assert!(
+            cells
+                .iter()
+                .any(|c| c.kind == ResilienceKind::Noise && c.floor_chamfer_l2 > 0.0)
+        );
+        for c in criteria(&cells, &latency(times)) {
+            assert!(c.pass, "{c:?}");
+        }
     }
 }
