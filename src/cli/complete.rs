@@ -34,6 +34,10 @@ pub struct Args {
     /// Seed of random sampling.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Surface filter: drop predicted points within K median scan spacings of an observed
+    /// point (0 keeps all; default the model's `surface_k`).
+    #[arg(long, value_name = "K")]
+    surface_k: Option<f32>,
     /// CPU backend (flex or ndarray); default: the one model.toml names (flex if none).
     #[arg(long)]
     backend: Option<Backend>,
@@ -71,6 +75,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 SamplingArg::Random => Sampling::Random,
             }),
             seed: Some(args.seed),
+            surface_k: args.surface_k,
         },
     };
     let limits = Limits {

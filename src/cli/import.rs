@@ -110,6 +110,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         generator: None,
         pcn: None,
         calibration: None,
+        surface_k: None,
         backend: Default::default(),
     };
     let reports = write_imported(

@@ -69,6 +69,36 @@ fn the_cli_answer_equals_the_servers_for_the_same_input_and_model() {
     }
     assert_eq!(offline["predicted"].as_array().unwrap().len(), 512);
 
+    // With the surface filter: the same answer too, and it says what it kept.
+    let filtered = dir.path().join("filtered.json");
+    let status = Command::new(env!("CARGO_BIN_EXE_aranet"))
+        .arg("complete")
+        .arg(&input)
+        .arg("--out")
+        .arg(dir.path().join("filtered.ply"))
+        .arg("--model")
+        .arg(repo.path().join("rail"))
+        .args(["--surface-k", "20"])
+        .arg("--json")
+        .arg(&filtered)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let offline: Value = serde_json::from_slice(&std::fs::read(&filtered).unwrap()).unwrap();
+    let online: Value = client()
+        .post(server.url("/v1/models/rail/complete"))
+        .json(&serde_json::json!({ "points": scan, "options": { "surface_k": 20 } }))
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
+    for key in ["points", "source", "predicted", "quality"] {
+        assert_eq!(offline[key], online[key], "{key}");
+    }
+    let kept = offline["quality"]["surface"]["kept"].as_u64().unwrap();
+    assert!(kept < 512);
+    assert_eq!(offline["predicted"].as_array().unwrap().len() as u64, kept);
+
     let (cloud, comments) =
         read_ply_with_comments(&std::fs::read(&out).unwrap(), &ReadLimits::default()).unwrap();
     assert_eq!(cloud.len(), scan.len() + 512);

@@ -48,6 +48,10 @@ fn unary_completion_equals_the_rest_answer_and_models_are_listed() {
     let repo = repository();
     let server = Server::start(repo.path(), &[], &[]);
     let rest = server.post_json("/v1/complete", &json!({ "points": scan() }));
+    let rest_filtered = server.post_json(
+        "/v1/complete",
+        &json!({ "points": scan(), "options": { "surface_k": 20.0 } }),
+    );
     runtime().block_on(async {
         let mut c = connect(&server).await;
         let mut req = tonic::Request::new(request(&scan()));
@@ -85,6 +89,30 @@ fn unary_completion_equals_the_rest_answer_and_models_are_listed() {
         let q = r.quality.unwrap();
         assert_eq!(q.basis, "reference");
         assert!(q.reference.unwrap().gt_to_pre > 0.0);
+
+        // The surface filter: the same points and counts as REST with the same option.
+        let filtered = CompleteRequest {
+            options: Some(Options {
+                surface_k: Some(20.0),
+                ..Default::default()
+            }),
+            ..request(&scan())
+        };
+        let r = c.complete(filtered).await.unwrap().into_inner();
+        let s = r.quality.unwrap().surface.unwrap();
+        assert_eq!(s.k, 20.0);
+        assert_eq!(
+            json!({"k": s.k, "kept": s.kept, "dropped": s.dropped}),
+            rest_filtered["quality"]["surface"]
+        );
+        assert!(s.kept < 512 && s.kept + s.dropped == 512, "{s:?}");
+        let predicted = decode_points(&r.predicted, "predicted").unwrap();
+        assert_eq!(predicted.len() as u64, s.kept);
+        assert_eq!(
+            predicted,
+            serde_json::from_value::<Vec<Point>>(rest_filtered["predicted"].clone()).unwrap()
+        );
+        assert_eq!(r.source.iter().filter(|&&b| b == 1).count() as u64, s.kept);
 
         let models = c
             .list_models(ListModelsRequest {})

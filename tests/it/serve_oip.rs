@@ -36,8 +36,35 @@ fn tritonclient_completes_a_cloud_over_http_and_grpc() {
     let report: Value = serde_json::from_slice(&out.stdout).unwrap();
     let rest = server.post_json("/v1/complete", &json!({ "points": scan }));
     let expected: Vec<Point> = serde_json::from_value(rest["predicted"].clone()).unwrap();
+    let filtered = server.post_json(
+        "/v1/complete",
+        &json!({ "points": scan, "options": { "surface_k": 20.0 } }),
+    );
+    let kept = filtered["quality"]["surface"]["kept"].as_u64().unwrap();
+    assert!(kept < 512, "{}", filtered["quality"]);
+    let read_points = |name: &str| -> Vec<Point> {
+        std::fs::read(dir.path().join(name))
+            .unwrap()
+            .chunks_exact(12)
+            .map(|b| {
+                let f = |i: usize| f32::from_le_bytes(b[i..i + 4].try_into().unwrap());
+                [f(0), f(4), f(8)]
+            })
+            .collect()
+    };
     for protocol in ["http", "grpc"] {
         let r = &report[protocol];
+        // The same filter over OIP: the same block, the same kept points.
+        assert_eq!(
+            r["filtered"]["surface"], filtered["quality"]["surface"],
+            "{protocol}"
+        );
+        assert_eq!(r["filtered"]["predicted_shape"], json!([kept, 3]));
+        let got = read_points(&format!("{protocol}-filtered.f32"));
+        assert_eq!(
+            got,
+            serde_json::from_value::<Vec<Point>>(filtered["predicted"].clone()).unwrap()
+        );
         assert_eq!(r["live"], true, "{r}");
         assert_eq!(r["ready"], true);
         assert_eq!(r["model_ready"], true);
@@ -64,14 +91,7 @@ fn tritonclient_completes_a_cloud_over_http_and_grpc() {
             assert_eq!(c["predicted_shape"], json!([512, 3]));
             assert_eq!(c["basis"], "reference_free");
             assert_eq!(c["id"], format!("{protocol}-{case}"));
-            let bytes = std::fs::read(dir.path().join(format!("{protocol}-{case}.f32"))).unwrap();
-            let got: Vec<Point> = bytes
-                .chunks_exact(12)
-                .map(|b| {
-                    let f = |i: usize| f32::from_le_bytes(b[i..i + 4].try_into().unwrap());
-                    [f(0), f(4), f(8)]
-                })
-                .collect();
+            let got = read_points(&format!("{protocol}-{case}.f32"));
             assert_eq!(got, expected, "{protocol} {case} differs from /v1/complete");
         }
         assert!(r["too_few_error"].as_str().unwrap().contains("64"), "{r}");

@@ -206,7 +206,7 @@ fn file_bodies_by_content_type_and_a_ply_answer_with_the_source_property() {
         ("text/plain", xyz.into_bytes()),
     ] {
         let r = client()
-            .post(server.url("/v1/complete?sampling=random&seed=3"))
+            .post(server.url("/v1/complete?sampling=random&seed=3&surface_k=2.5"))
             .header("content-type", media)
             .body(body)
             .send()
@@ -215,6 +215,11 @@ fn file_bodies_by_content_type_and_a_ply_answer_with_the_source_property() {
         let v: Value = r.json().unwrap();
         assert_eq!(v["sampling"]["method"], "random", "{media}");
         assert_eq!(v["sampling"]["input_points"], observed.len(), "{media}");
+        let surface = &v["quality"]["surface"];
+        assert_eq!(surface["k"], 2.5, "{media}");
+        let kept = surface["kept"].as_u64().unwrap();
+        assert_eq!(kept + surface["dropped"].as_u64().unwrap(), 512);
+        assert_eq!(v["predicted"].as_array().unwrap().len() as u64, kept);
     }
 }
 
@@ -295,6 +300,9 @@ fn every_error_class_of_the_table_has_its_status_and_code() {
         .send()
         .unwrap();
     expect(bad_option, bad, "invalid_argument");
+    let negative_k =
+        json!({ "points": sphere(100, 1.0, [0.0; 3]), "options": { "surface_k": -1 } }).to_string();
+    expect(post_json(&negative_k), bad, "invalid_argument");
 
     let big_body = vec![0u8; 500_000];
     let r = c

@@ -35,6 +35,7 @@ pub fn tiny_manifest(name: &str, version: &str) -> Manifest {
         }),
         pcn: None,
         calibration: None,
+        surface_k: None,
         backend: Default::default(),
     }
 }

@@ -72,6 +72,16 @@ def run(module, url, scan, out_dir, tag):
             "batch_size": quality["batch_size"],
             "id": result.get_response()["id"] if module is httpclient else result.get_response().id,
         }
+    # The surface filter as a request parameter.
+    inp = module.InferInput("points", list(scan.shape), "FP32")
+    inp.set_data_from_numpy(scan)
+    result = client.infer("rail", [inp], parameters={"surface_k": 20.0})
+    predicted = result.as_numpy("predicted")
+    predicted.astype("<f4").tofile(os.path.join(out_dir, f"{tag}-filtered.f32"))
+    report["filtered"] = {
+        "predicted_shape": list(predicted.shape),
+        "surface": json.loads(result.as_numpy("report")[0])["quality"]["surface"],
+    }
     bad = module.InferInput("points", [1, 3], "FP32")
     bad.set_data_from_numpy(np.zeros((1, 3), dtype=np.float32))
     report["too_few_error"] = expect_error(lambda: client.infer("rail", [bad]))

@@ -9,10 +9,9 @@ use aranet_geometry::cloud::{Attribute, Point, PointCloud, ScalarKind};
 use aranet_geometry::io::ply::{PlyEncoding, write_ply};
 use serde::{Deserialize, Serialize};
 
-use crate::calibration::Calibration;
 use crate::completer::{ItemPrediction, MultiScaleCloud};
 use crate::error::CompletionError;
-use crate::model::LoadedModel;
+use crate::model::{LoadedModel, ModelCard};
 use crate::pipeline::{self, Completed, InputSpec, Prepared, Quality, Sampling, SamplingReport};
 
 /// Per-request options (the JSON body's `options`, or the query string of a file upload).
@@ -25,6 +24,9 @@ pub struct RequestOptions {
     pub sampling: Option<Sampling>,
     /// Seed of random sampling.
     pub seed: Option<u64>,
+    /// Surface filter factor: predicted points within this many median scan spacings of an
+    /// observed point are dropped (0 keeps all; default the model's).
+    pub surface_k: Option<f32>,
 }
 
 /// A parsed completion request.
@@ -166,6 +168,13 @@ pub fn prepare_request(
     limits: Limits,
 ) -> Result<(CompletionRequest, Prepared), CompletionError> {
     pipeline::validate(&request.points, "the scan", limits.max_points)?;
+    if let Some(k) = request.options.surface_k
+        && !(k.is_finite() && k >= 0.0)
+    {
+        return Err(CompletionError::InvalidArgument(format!(
+            "surface_k must be a finite number ≥ 0, not {k}"
+        )));
+    }
     if let Some(r) = &request.reference {
         pipeline::validate(r, "the reference", limits.max_points)?;
     }
@@ -175,19 +184,21 @@ pub fn prepare_request(
     Ok((request, prepared))
 }
 
-/// The post-processing stage: back to caller units, union, quality.
+/// The post-processing stage for a model described by `card`: surface filter (the request's
+/// `surface_k`, else the model's), back to caller units, union, quality.
 pub fn finish_request(
     request: &CompletionRequest,
     prepared: &Prepared,
     prediction: &ItemPrediction,
-    calibration: Option<&Calibration>,
+    card: &ModelCard,
 ) -> Result<Completed, CompletionError> {
     pipeline::finish(
         &request.points,
         prepared,
         prediction,
         request.reference.as_deref(),
-        calibration,
+        card.calibration.as_ref(),
+        request.options.surface_k.unwrap_or(card.surface_k),
     )
 }
 
@@ -213,12 +224,7 @@ pub fn complete_offline(
         .pop()
         .ok_or_else(|| CompletionError::Internal("the model gave no prediction".into()))?;
     let post_start = Instant::now();
-    let done = finish_request(
-        &request,
-        &prepared,
-        &prediction,
-        model.card.calibration.as_ref(),
-    )?;
+    let done = finish_request(&request, &prepared, &prediction, &model.card)?;
     let postprocess = post_start.elapsed();
     Ok(Completion::new(
         (&model.card.name, &model.card.version),

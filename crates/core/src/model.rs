@@ -57,6 +57,8 @@ pub struct ModelCard {
     pub discriminator: bool,
     /// Hash of the training data, when recorded.
     pub training_data_hash: Option<String>,
+    /// Default surface-filter factor of its answers (0: keep every predicted point).
+    pub surface_k: f32,
 }
 
 /// A model ready to serve: its card and its completer.

@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use aranet_geometry::cloud::fps::farthest_point_sample;
 use aranet_geometry::cloud::normalize::Transform;
+use aranet_geometry::cloud::surface::off_surface;
 use aranet_geometry::cloud::{CloudError, Point};
 use aranet_geometry::metrics::quality::{FreeSignals, free_signals};
 use aranet_geometry::metrics::{MetricOptions, MetricsError, ReferenceMetrics, reference_metrics};
@@ -244,6 +245,20 @@ pub struct Quality {
     pub plausibility: Option<f32>,
     /// Calibrated expectation of Gt→Pre; null when the model carries no calibration.
     pub expected_gt_to_pre: Option<Expected>,
+    /// How many predicted points the surface filter kept.
+    pub surface: SurfaceFilter,
+}
+
+/// What the surface filter did: predicted points within `k` × the scan's median neighbour
+/// spacing of an observed point are dropped (`k = 0`: none), as they add nothing to the scan.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SurfaceFilter {
+    /// The factor used (the request's `surface_k`, else the model's).
+    pub k: f32,
+    /// Predicted points in the answer.
+    pub kept: usize,
+    /// Predicted points dropped as lying on the observed surface.
+    pub dropped: usize,
 }
 
 /// The completed cloud in the caller's units.
@@ -259,20 +274,32 @@ pub struct Completed {
     pub quality: Quality,
 }
 
-/// Maps the prediction back to the caller's units, joins it to the scan and scores it.
+/// Drops the predicted points on the scan's surface ([`off_surface`] with `surface_k`), maps
+/// the rest back to the caller's units, joins them to the scan and scores the answer; the
+/// reference-free signals read the whole prediction (what the calibration was fitted on).
 pub fn finish(
     scan: &[Point],
     prepared: &Prepared,
     prediction: &ItemPrediction,
     reference: Option<&[Point]>,
     calibration: Option<&Calibration>,
+    surface_k: f32,
 ) -> Result<Completed, CompletionError> {
     let internal = |e: MetricsError| CompletionError::Internal(e.to_string());
-    let predicted: Vec<Point> = prediction
+    let off = off_surface(&prepared.observed, &prediction.fine, surface_k)
+        .map_err(|e| CompletionError::Internal(e.to_string()))?;
+    let kept: Vec<Point> = prediction
         .fine
         .iter()
-        .map(|&p| prepared.transform.invert(p))
+        .zip(&off)
+        .filter_map(|(&p, &off)| off.then_some(p))
         .collect();
+    let surface = SurfaceFilter {
+        k: surface_k.max(0.0),
+        kept: kept.len(),
+        dropped: prediction.fine.len() - kept.len(),
+    };
+    let predicted: Vec<Point> = kept.iter().map(|&p| prepared.transform.invert(p)).collect();
     let signals =
         free_signals(&prepared.observed, &prediction.fine, &prediction.coarse).map_err(internal)?;
     let reference = match reference {
@@ -282,7 +309,7 @@ pub fn finish(
             let completed: Vec<Point> = scan
                 .iter()
                 .map(|&p| prepared.transform.apply(p))
-                .chain(prediction.fine.iter().copied())
+                .chain(kept.iter().copied())
                 .collect();
             Some(reference_metrics(&completed, &gt, &MetricOptions::default()).map_err(internal)?)
         }
@@ -307,6 +334,7 @@ pub fn finish(
             signals,
             plausibility: prediction.plausibility,
             expected_gt_to_pre: calibration.map(|c| c.expect(&signals)),
+            surface,
         },
     })
 }
@@ -412,7 +440,7 @@ mod tests {
             fine,
             plausibility: Some(0.7),
         };
-        let done = finish(&scan, &p, &prediction, Some(&scan), None).unwrap();
+        let done = finish(&scan, &p, &prediction, Some(&scan), None, 0.0).unwrap();
         assert_eq!(done.points.len(), 300 + 128);
         assert_eq!(done.source.iter().filter(|&&s| s == 1).count(), 128);
         assert_eq!(&done.points[..300], &scan[..]);
@@ -426,5 +454,51 @@ mod tests {
         assert_eq!(done.quality.basis, QualityBasis::Reference);
         assert_eq!(done.quality.plausibility, Some(0.7));
         assert!(done.quality.expected_gt_to_pre.is_none());
+    }
+
+    #[test]
+    fn the_surface_filter_drops_predicted_points_on_the_scan() {
+        let scan = sphere(300, 40.0, [500.0, 0.0, 0.0]);
+        let p = prepare(&scan, &spec(InputMode::Resample), Sampling::Fps, 0).unwrap();
+        // 64 predicted points on the scan's own surface, 64 on a sphere half its radius.
+        let on: Vec<Point> = p.input.scales[2].clone();
+        let inside: Vec<Point> = on.iter().map(|q| q.map(|c| 0.5 * c)).collect();
+        let prediction = ItemPrediction {
+            coarse: inside[..16].to_vec(),
+            fine: [on, inside].concat(),
+            plausibility: None,
+        };
+        let all = finish(&scan, &p, &prediction, Some(&scan), None, 0.0).unwrap();
+        let kept = finish(&scan, &p, &prediction, Some(&scan), None, 1.0).unwrap();
+        assert_eq!(
+            all.quality.surface,
+            SurfaceFilter {
+                k: 0.0,
+                kept: 128,
+                dropped: 0
+            }
+        );
+        assert_eq!(
+            kept.quality.surface,
+            SurfaceFilter {
+                k: 1.0,
+                kept: 64,
+                dropped: 64
+            }
+        );
+        assert_eq!(kept.predicted.len(), 64);
+        assert_eq!(kept.points.len(), 300 + 64);
+        assert_eq!(kept.source.iter().filter(|&&s| s == 1).count(), 64);
+        for q in &kept.predicted {
+            let r = ((q[0] - 500.0).powi(2) + q[1].powi(2) + q[2].powi(2)).sqrt();
+            assert!((r - 20.0).abs() < 0.05, "{r}");
+        }
+        // The signals read the whole prediction either way; the reference scores the answer.
+        assert_eq!(all.quality.signals, kept.quality.signals);
+        let (a, k) = (
+            all.quality.reference.unwrap(),
+            kept.quality.reference.unwrap(),
+        );
+        assert!(k.pre_to_gt > a.pre_to_gt, "{a:?} {k:?}");
     }
 }

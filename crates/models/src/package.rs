@@ -67,6 +67,10 @@ pub struct Manifest {
     /// Held-out calibration.
     #[serde(default)]
     pub calibration: Option<Calibration>,
+    /// Default surface-filter factor (`RequestOptions::surface_k`), chosen on val for the
+    /// model; absent: 0, every predicted point kept.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub surface_k: Option<f32>,
     /// CPU backend the model runs on (`flex`, the default, or `ndarray`); `--backend` and the
     /// service's `backend` key override it.
     #[serde(default, skip_serializing_if = "is_default_backend")]
@@ -199,6 +203,7 @@ impl ModelPackage {
             calibration: m.calibration.clone(),
             discriminator: m.discriminator.is_some(),
             training_data_hash: m.training_data_hash.clone(),
+            surface_k: m.surface_k.unwrap_or(0.0),
         })
     }
 

@@ -162,6 +162,7 @@ fn options_of(options: Option<proto::aranet::Options>) -> Result<RequestOptions,
         timeout_ms: o.timeout_ms,
         sampling,
         seed: o.seed,
+        surface_k: o.surface_k,
     })
 }
 
@@ -184,7 +185,7 @@ fn parse_scan(
 
 /// The answer message of a completion.
 fn response_of(c: Completion) -> CompleteResponse {
-    use proto::aranet::{Expected, Quality, ReferenceMetrics, Sampling, Timing};
+    use proto::aranet::{Expected, Quality, ReferenceMetrics, Sampling, SurfaceFilter, Timing};
     let q = c.quality;
     CompleteResponse {
         model: c.model,
@@ -225,6 +226,11 @@ fn response_of(c: Completion) -> CompleteResponse {
                 value: e.value,
                 low: e.low,
                 high: e.high,
+            }),
+            surface: Some(SurfaceFilter {
+                k: q.surface.k,
+                kept: q.surface.kept as u64,
+                dropped: q.surface.dropped as u64,
             }),
         }),
     }

@@ -188,7 +188,9 @@ fn options_of(params: &HashMap<String, Param>) -> Result<RequestOptions, ServeEr
                     }
                 })
             }
-            ("timeout_ms" | "seed" | "sampling", _) => {
+            ("surface_k", Param::Int(v)) => options.surface_k = Some(*v as f32),
+            ("surface_k", Param::Float(v)) => options.surface_k = Some(*v as f32),
+            ("timeout_ms" | "seed" | "sampling" | "surface_k", _) => {
                 return Err(invalid(format!("parameter `{key}` has the wrong type")));
             }
             // Client bookkeeping parameters (binary_data_output, priority, …) are not ours.

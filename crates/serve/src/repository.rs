@@ -6,9 +6,8 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
 
-use aranet_core::calibration::Calibration;
 use aranet_core::pipeline::InputSpec;
-use aranet_core::{Arch, Backend, InputMode, ModelLoader, OutputKind};
+use aranet_core::{Arch, Backend, InputMode, ModelCard, ModelLoader, OutputKind};
 
 use super::batcher::{BatchPolicy, Batcher};
 use super::error::ServeError;
@@ -47,8 +46,8 @@ pub struct ModelEntry {
     pub info: ModelInfo,
     /// What its input looks like.
     pub spec: InputSpec,
-    /// Its calibration, if any.
-    pub calibration: Option<Calibration>,
+    /// Its card (calibration and surface filter for the post-processing).
+    pub card: ModelCard,
     /// Its queue and inference threads.
     pub batcher: Batcher,
 }
@@ -208,7 +207,7 @@ fn load_entry(
             default: false,
         },
         spec,
-        calibration: card.calibration.clone(),
+        card: card.clone(),
         batcher,
     })
 }

@@ -183,10 +183,10 @@ impl Service {
         .map_err(|_| ServeError::Internal("the inference worker stopped".into()))??;
 
         let post_start = Instant::now();
-        let calibration = entry.calibration.clone();
+        let card = entry.card.clone();
         let prediction = inferred.prediction;
         let (request, prepared, done) = blocking(move || {
-            let done = finish_request(&request, &prepared, &prediction, calibration.as_ref())?;
+            let done = finish_request(&request, &prepared, &prediction, &card)?;
             Ok((request, prepared, done))
         })
         .await?;

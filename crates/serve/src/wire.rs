@@ -124,6 +124,11 @@ pub struct RequestOptions {
     /// Seed of random sampling (default 0).
     #[param(nullable = false)]
     pub seed: Option<u64>,
+    /// Surface filter: predicted points within this many median scan spacings of an observed
+    /// point are dropped (0 keeps all; default the model's, `GET /v1/models`).
+    #[param(nullable = false, minimum = 0)]
+    #[schema(minimum = 0)]
+    pub surface_k: Option<f32>,
 }
 
 impl From<RequestOptions> for aranet_core::RequestOptions {
@@ -132,11 +137,13 @@ impl From<RequestOptions> for aranet_core::RequestOptions {
             timeout_ms,
             sampling,
             seed,
+            surface_k,
         } = o;
         Self {
             timeout_ms,
             sampling: sampling.map(Into::into),
             seed,
+            surface_k,
         }
     }
 }
@@ -354,6 +361,27 @@ pub struct Quality {
     /// Calibrated expectation of Gt→Pre; null when the model carries no calibration.
     #[schema(required = true)]
     pub expected_gt_to_pre: Option<Expected>,
+    /// What the surface filter kept.
+    pub surface: SurfaceFilter,
+}
+
+/// What the surface filter did (`quality.surface`): predicted points within `k` × the scan's
+/// median neighbour spacing of an observed point are dropped.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SurfaceFilter {
+    /// The factor used (the request's `surface_k`, else the model's; 0 keeps all).
+    pub k: f32,
+    /// Predicted points in the answer.
+    pub kept: usize,
+    /// Predicted points dropped as lying on the observed surface.
+    pub dropped: usize,
+}
+
+impl From<core_pipeline::SurfaceFilter> for SurfaceFilter {
+    fn from(f: core_pipeline::SurfaceFilter) -> Self {
+        let core_pipeline::SurfaceFilter { k, kept, dropped } = f;
+        Self { k, kept, dropped }
+    }
 }
 
 impl From<core_pipeline::Quality> for Quality {
@@ -364,6 +392,7 @@ impl From<core_pipeline::Quality> for Quality {
             signals,
             plausibility,
             expected_gt_to_pre,
+            surface,
         } = q;
         let core_metrics::quality::FreeSignals {
             seam_gap,
@@ -380,6 +409,7 @@ impl From<core_pipeline::Quality> for Quality {
             coarse_fine_consistency,
             plausibility,
             expected_gt_to_pre: expected_gt_to_pre.map(Into::into),
+            surface: surface.into(),
         }
     }
 }
@@ -890,8 +920,8 @@ pub struct OipInferRequest {
     #[serde(default)]
     #[schema(nullable = false)]
     pub id: Option<String>,
-    /// `timeout_ms`, `sampling` (`fps`, `random`), `seed`, `binary_data_output`; others are
-    /// ignored.
+    /// `timeout_ms`, `sampling` (`fps`, `random`), `seed`, `surface_k`, `binary_data_output`;
+    /// others are ignored.
     #[serde(default)]
     #[schema(value_type = HashMap<String, OipParameter>)]
     pub parameters: HashMap<String, Value>,
@@ -1010,6 +1040,11 @@ mod tests {
                     low: 0.0005,
                     high: 0.002,
                 }),
+                surface: core_pipeline::SurfaceFilter {
+                    k: 1.5,
+                    kept: 1,
+                    dropped: 511,
+                },
             },
         }
     }
@@ -1075,7 +1110,7 @@ mod tests {
     #[test]
     fn request_bodies_parse_as_before() {
         let body: CompletionRequest = serde_json::from_str(
-            r#"{"points": [[1, 2, 3]], "options": {"timeout_ms": 50, "sampling": "random", "seed": 7}}"#,
+            r#"{"points": [[1, 2, 3]], "options": {"timeout_ms": 50, "sampling": "random", "seed": 7, "surface_k": 1.5}}"#,
         )
         .unwrap();
         assert_eq!(body.points, vec![[1.0, 2.0, 3.0]]);
@@ -1086,6 +1121,7 @@ mod tests {
                 timeout_ms: Some(50),
                 sampling: Some(core_pipeline::Sampling::Random),
                 seed: Some(7),
+                surface_k: Some(1.5),
             }
         );
         let unknown = serde_json::from_str::<CompletionRequest>(r#"{"points": [], "colour": 1}"#);

@@ -829,6 +829,7 @@ impl Trainer {
             generator: self.config.generator.clone(),
             pcn: self.config.pcn.clone(),
             calibration: None,
+            surface_k: None,
             backend: Backend::default(),
         })
     }
