@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use anyhow::bail;
-use aranet_geometry::synth::stream::SampleStream;
+use aranet_geometry::synth::stream::{SampleStream, StreamSplit};
 use aranet_train::eval::stream::{StreamEvalOptions, evaluate_stream};
 use aranet_train::eval::{EvalOptions, evaluate_shapenet, evaluate_synth};
 
@@ -18,6 +18,15 @@ enum Benchmark {
     Synthetic,
     /// ShapeNet-Part (`--root`), PF-Net's benchmark protocol.
     ShapenetPart,
+}
+
+/// The generated split `--split` picks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum SplitArg {
+    /// Validation parts (for choices such as the surface factor).
+    Val,
+    /// Test parts (for the reported numbers).
+    Test,
 }
 
 /// Arguments of `aranet eval`.
@@ -44,6 +53,9 @@ pub struct Args {
     /// Points per generated part (with `--dataset stream`).
     #[arg(long, default_value_t = 2048)]
     stream_points: usize,
+    /// Which generated parts (with `--dataset stream`): `test` to report, `val` to choose.
+    #[arg(long, value_enum, default_value = "test")]
+    split: SplitArg,
     /// Generated test parts per family in each table (with `--dataset stream`).
     #[arg(long, default_value_t = 200)]
     parts_per_family: usize,
@@ -77,6 +89,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Benchmark::Stream => {
             let options = StreamEvalOptions {
                 stream: SampleStream::new(args.stream_seed, args.stream_points),
+                split: match args.split {
+                    SplitArg::Val => StreamSplit::Val,
+                    SplitArg::Test => StreamSplit::Test,
+                },
                 parts_per_family: args.parts_per_family,
                 resilience_parts: args.resilience_samples,
                 seed: args.seed,

@@ -551,8 +551,23 @@ fn eval_on_generated_parts_follows_pfnet_protocol_in_both_frames() {
     let png = std::fs::read(out.join("figures/coupler.png")).unwrap();
     let height = u32::from_be_bytes(png[20..24].try_into().unwrap());
     assert_eq!(height, 2 * 256);
+    // The surface sweep: k = 0 keeps everything; larger factors keep no more.
+    let sweep = report["surface"].as_array().unwrap();
+    assert_eq!(sweep.len(), 7);
+    assert_eq!(sweep[0]["k"], 0.0);
+    assert_eq!(sweep[0]["complete_kept"], 1.0);
+    assert_eq!(sweep[0]["crop_kept"], 1.0);
+    for w in sweep.windows(2) {
+        for key in ["complete_kept", "crop_kept"] {
+            assert!(
+                w[1][key].as_f64().unwrap() <= w[0][key].as_f64().unwrap(),
+                "{key}: {w:?}"
+            );
+        }
+    }
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("the complete part's unit sphere"), "{md}");
+    assert!(md.contains("## Surface filter"), "{md}");
 }
 
 #[test]

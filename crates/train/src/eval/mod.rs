@@ -271,6 +271,9 @@ pub struct Report {
     pub latency: Latency,
     /// The criteria (empty without a resilience table).
     pub criteria: Vec<Criterion>,
+    /// The surface filter at each factor tried (generated parts only).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub surface: Vec<stream::SurfaceRow>,
 }
 
 /// A loaded model and what it predicts.
@@ -518,6 +521,7 @@ pub fn evaluate_synth(
         resilience,
         latency,
         criteria,
+        surface: Vec::new(),
     })
 }
 
@@ -651,6 +655,7 @@ pub fn evaluate_shapenet(
         resilience: Vec::new(),
         latency: latency(times),
         criteria: Vec::new(),
+        surface: Vec::new(),
     })
 }
 
@@ -797,6 +802,9 @@ impl Report {
             "\n## Latency\n\n{} scans, median {:.1} ms, p95 {:.1} ms (end to end, B = 1).\n",
             self.latency.samples, self.latency.median_ms, self.latency.p95_ms
         );
+        if !self.surface.is_empty() {
+            s += &stream::surface_markdown(&self.surface);
+        }
         if !self.criteria.is_empty() {
             s += "\n## The paper's criteria\n\n| criterion | measured | limit | result | definition |\n|---|---:|---:|---|---|\n";
             for c in &self.criteria {

@@ -11,14 +11,18 @@
 use std::path::Path;
 
 use super::score::{Accumulator, Frames};
+use serde::Serialize;
+
 use super::{
-    Report, ScanCompletion, Table, load_model, resilience, resilience_report, side_by_side,
+    Model, Report, ScanCompletion, Table, load_model, resilience, resilience_report, side_by_side,
 };
 use crate::TrainError;
 use crate::data::MIN_MISSING;
 use aranet_core::OutputKind;
 use aranet_geometry::cloud::normalize::Transform;
+use aranet_geometry::cloud::surface::off_surface;
 use aranet_geometry::cloud::{Point, PointCloud};
+use aranet_geometry::metrics::NearestDistances;
 use aranet_geometry::synth::SynthError;
 use aranet_geometry::synth::stream::{SampleStream, StreamSample, StreamSplit};
 
@@ -29,11 +33,20 @@ pub const CALLER_OFFSET_MM: Point = [1500.0, -800.0, 300.0];
 /// Shares of the part PF-Net's protocol cuts, one table each.
 pub const PFNET_RATIOS: [f64; 2] = [0.25, 0.5];
 
+/// Factors the surface-filter sweep tries (0: the filter off).
+pub const SURFACE_KS: [f32; 7] = [0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0];
+
+/// A kept predicted point of a complete scan counts as a blob farther than this from the
+/// part (its unit sphere).
+pub const BLOB_DISTANCE: f64 = 0.03;
+
 /// How many generated test parts to score.
 #[derive(Debug, Clone)]
 pub struct StreamEvalOptions {
     /// The parts' generator (its seed, families, size and mix).
     pub stream: SampleStream,
+    /// Which split's parts: `Test` to report, `Val` to choose (the surface factor).
+    pub split: StreamSplit,
     /// Test parts per family in each table.
     pub parts_per_family: usize,
     /// Test parts of the resilience table, families cycled (0 skips it).
@@ -69,6 +82,7 @@ pub fn evaluate_stream(
 ) -> Result<Report, TrainError> {
     let (model, name, arch) = load_model(model_dir)?;
     let stream = &options.stream;
+    let split = options.split;
     stream.validate()?;
     let n = (options.parts_per_family * stream.families.len()) as u64;
     let mut times = Vec::new();
@@ -77,7 +91,7 @@ pub fn evaluate_stream(
     let mut kinds: Vec<(String, String, Draw)> = PFNET_RATIOS
         .iter()
         .map(|&r| {
-            let draw: Draw = Box::new(move |i| stream.pfnet_crop(StreamSplit::Test, i, r));
+            let draw: Draw = Box::new(move |i| stream.pfnet_crop(split, i, r));
             (
                 format!("pfnet_{:.0}", r * 100.0),
                 format!(
@@ -92,7 +106,7 @@ pub fn evaluate_stream(
         "mixed".into(),
         "the training mix of corruptions (holes, occlusions, input noise) on the same test parts"
             .into(),
-        Box::new(|i| stream.sample(StreamSplit::Test, 0, i)),
+        Box::new(|i| stream.sample(split, 0, i)),
     ));
     for (t, (table, caption, draw)) in kinds.iter().enumerate() {
         let mut acc = Accumulator::default();
@@ -143,12 +157,14 @@ pub fn evaluate_stream(
         &mut times,
         |c| -> Result<ScanCompletion, _> { model.complete(&c.partial.points) },
     )?;
+    let surface = surface_sweep(&model, stream, split, n)?;
     let (resilience, latency, criteria) = resilience_report(cells, times, figures)?;
     Ok(Report {
         model: name,
         arch,
         dataset: format!(
-            "generated test parts ({}, {} per family)",
+            "generated {:?} parts ({}, {} per family)",
+            split,
             stream.fingerprint(),
             options.parts_per_family
         ),
@@ -156,5 +172,124 @@ pub fn evaluate_stream(
         resilience,
         latency,
         criteria,
+        surface,
     })
+}
+
+/// The surface filter at one factor, on complete scans and on PF-Net's 25 % crops.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct SurfaceRow {
+    /// The factor (× the scan's median neighbour spacing).
+    pub k: f32,
+    /// Complete scans: mean share of the predicted points kept.
+    pub complete_kept: f64,
+    /// Complete scans: share of all kept points farther than [`BLOB_DISTANCE`] from the part
+    /// (0 when none is kept).
+    pub complete_blob: f64,
+    /// 25 % crops: mean share of the predicted points kept.
+    pub crop_kept: f64,
+    /// 25 % crops: mean Gt→Pre ×1000 of the kept points against the cut (part's frame; a
+    /// scan whose every point was dropped scores the cut against the scan itself).
+    pub crop_gt_to_pre_x1000: f64,
+    /// 25 % crops: mean Pre→Gt ×1000 of the kept points (over scans that kept any).
+    pub crop_pre_to_gt_x1000: f64,
+}
+
+/// Completes `n` parts of `split` twice — whole (nothing missing) and cut by PF-Net's 25 % —
+/// and applies the surface filter at every factor of [`SURFACE_KS`] to the same predictions.
+fn surface_sweep(
+    model: &Model,
+    stream: &SampleStream,
+    split: StreamSplit,
+    n: u64,
+) -> Result<Vec<SurfaceRow>, TrainError> {
+    #[derive(Default, Clone)]
+    struct Sums {
+        complete_kept: f64,
+        blob: usize,
+        kept_points: usize,
+        crop_kept: f64,
+        g2p: f64,
+        p2g: f64,
+        p2g_scans: usize,
+    }
+    let mut sums = vec![Sums::default(); SURFACE_KS.len()];
+    for i in 0..n {
+        let s = shifted(stream.pfnet_crop(split, i, 0.25)?);
+        let part = Transform::fit(&s.complete.points)?;
+        let in_part = |c: &ScanCompletion, v: &[Point]| -> Vec<Point> {
+            v.iter()
+                .map(|&p| part.apply(c.transform.invert(p)))
+                .collect()
+        };
+        let whole = model.complete(&s.complete.points)?;
+        let crop = model.complete(&s.partial.points)?;
+        let truth: Vec<Point> = s.complete.points.iter().map(|&p| part.apply(p)).collect();
+        let cut: Vec<Point> = s.missing.points.iter().map(|&p| part.apply(p)).collect();
+        let seen: Vec<Point> = s.partial.points.iter().map(|&p| part.apply(p)).collect();
+        for (k, sum) in SURFACE_KS.iter().zip(sums.iter_mut()) {
+            let kept = |c: &ScanCompletion| -> Result<Vec<Point>, TrainError> {
+                let off = off_surface(&c.observed, &c.predicted, *k)
+                    .map_err(|e| TrainError::Data(e.to_string()))?;
+                let v: Vec<Point> = c
+                    .predicted
+                    .iter()
+                    .zip(off)
+                    .filter(|p| p.1)
+                    .map(|p| *p.0)
+                    .collect();
+                Ok(in_part(c, &v))
+            };
+            let w = kept(&whole)?;
+            sum.complete_kept += w.len() as f64 / whole.predicted.len().max(1) as f64;
+            if !w.is_empty() {
+                let d = NearestDistances::compute(&w, &truth)?;
+                let far = BLOB_DISTANCE * BLOB_DISTANCE;
+                sum.blob += d.pred_to_gt.iter().filter(|&&x| f64::from(x) > far).count();
+                sum.kept_points += w.len();
+            }
+            let c = kept(&crop)?;
+            sum.crop_kept += c.len() as f64 / crop.predicted.len().max(1) as f64;
+            if c.is_empty() {
+                sum.g2p += NearestDistances::compute(&seen, &cut)?.gt_to_pre();
+            } else {
+                let d = NearestDistances::compute(&c, &cut)?;
+                sum.g2p += d.gt_to_pre();
+                sum.p2g += d.pre_to_gt();
+                sum.p2g_scans += 1;
+            }
+        }
+    }
+    let n = n.max(1) as f64;
+    Ok(SURFACE_KS
+        .iter()
+        .zip(sums)
+        .map(|(&k, s)| SurfaceRow {
+            k,
+            complete_kept: s.complete_kept / n,
+            complete_blob: s.blob as f64 / s.kept_points.max(1) as f64,
+            crop_kept: s.crop_kept / n,
+            crop_gt_to_pre_x1000: 1e3 * s.g2p / n,
+            crop_pre_to_gt_x1000: 1e3 * s.p2g / s.p2g_scans.max(1) as f64,
+        })
+        .collect())
+}
+
+/// The surface sweep as Markdown.
+pub(super) fn surface_markdown(rows: &[SurfaceRow]) -> String {
+    let mut s = format!(
+        "\n## Surface filter (`surface_k`)\n\nThe same predictions filtered at each factor. Complete scans (nothing missing): share of predicted points kept, and share of the kept points farther than {BLOB_DISTANCE} from the part. PF-Net 25 % crops: share kept, and the kept points against the cut (×1000, the part's unit sphere).\n\n| k | complete: kept | complete: kept > {BLOB_DISTANCE} | crop: kept | crop: Gt→Pre | crop: Pre→Gt |\n|---:|---:|---:|---:|---:|---:|\n"
+    );
+    for r in rows {
+        s += &format!(
+            "| {} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} |\n",
+            r.k,
+            r.complete_kept,
+            r.complete_blob,
+            r.crop_kept,
+            r.crop_gt_to_pre_x1000,
+            r.crop_pre_to_gt_x1000
+        );
+    }
+    s
 }
