@@ -476,6 +476,27 @@ impl HostEncoder {
     }
 }
 
+/// `Σᵢ term(rows[0][i], …, rows[M−1][i])` in f64 over eight independent accumulators: one
+/// running f64 sum is a chain of dependent adds, eight let the compiler keep them in vector
+/// lanes (BatchNorm's statistics and sums were a quarter of a step as scalar chains).
+fn lane_sum<const M: usize>(rows: [&[f32]; M], term: impl Fn([f32; M]) -> f64) -> f64 {
+    let n = rows.iter().map(|r| r.len()).min().unwrap_or(0);
+    let rows = rows.map(|r| &r[..n]);
+    let full = n - n % LANES;
+    let mut acc = [0.0f64; LANES];
+    for i in (0..full).step_by(LANES) {
+        let chunk = rows.map(|r| &r[i..i + LANES]);
+        for (l, a) in acc.iter_mut().enumerate() {
+            *a += term(chunk.map(|c| c[l]));
+        }
+    }
+    let tail: f64 = (full..n).map(|i| term(rows.map(|r| r[i]))).sum();
+    acc.iter().sum::<f64>() + tail
+}
+
+/// Accumulators of [`lane_sum`].
+const LANES: usize = 8;
+
 /// Row `(sample s, channel ch)` of a `(B, C, N)` map is chunk `s·C + ch` of length N.
 fn rows_mut(map: &mut [f32], n: usize) -> rayon::slice::ChunksExactMut<'_, f32> {
     map.par_chunks_exact_mut(n.max(1))
@@ -497,17 +518,11 @@ impl HostLayer {
             .map(|ch| {
                 let row = |s: usize| &z[(s * c + ch) * n..(s * c + ch + 1) * n];
                 let bias = f64::from(self.bias[ch]);
-                let sum: f64 = (0..b)
-                    .map(|s| row(s).iter().map(|&v| f64::from(v)).sum::<f64>())
-                    .sum();
+                let sum: f64 = (0..b).map(|s| lane_sum([row(s)], |[v]| f64::from(v))).sum();
                 let mean = sum / count + bias;
+                let shift = bias - mean;
                 let sq: f64 = (0..b)
-                    .map(|s| {
-                        row(s)
-                            .iter()
-                            .map(|&v| (f64::from(v) + bias - mean).powi(2))
-                            .sum::<f64>()
-                    })
+                    .map(|s| lane_sum([row(s)], |[v]| (f64::from(v) + shift).powi(2)))
                     .sum();
                 (mean, sq / count)
             })
@@ -579,14 +594,10 @@ impl HostLayer {
                 let (mut dbeta, mut dgamma) = (0.0f64, 0.0f64);
                 for s in 0..b {
                     let r = (s * c + ch) * n..(s * c + ch + 1) * n;
-                    for ((&dg, &a), &h) in
-                        g[r.clone()].iter().zip(&t.act[r.clone()]).zip(&t.xhat[r])
-                    {
-                        if a > 0.0 {
-                            dbeta += f64::from(dg);
-                            dgamma += f64::from(dg) * f64::from(h);
-                        }
-                    }
+                    let rows = [&g[r.clone()], &t.act[r.clone()], &t.xhat[r]];
+                    let live = |d: f32, a: f32| if a > 0.0 { f64::from(d) } else { 0.0 };
+                    dbeta += lane_sum(rows, |[d, a, _]| live(d, a));
+                    dgamma += lane_sum(rows, |[d, a, h]| live(d, a) * f64::from(h));
                 }
                 (dbeta, dgamma)
             })
@@ -610,10 +621,9 @@ impl HostLayer {
             .map(|ch| {
                 (0..b)
                     .map(|s| {
-                        dz[(s * c + ch) * n..(s * c + ch + 1) * n]
-                            .iter()
-                            .map(|&v| f64::from(v))
-                            .sum::<f64>()
+                        lane_sum([&dz[(s * c + ch) * n..(s * c + ch + 1) * n]], |[v]| {
+                            f64::from(v)
+                        })
                     })
                     .sum::<f64>() as f32
             })
@@ -679,7 +689,7 @@ fn attend(
 ) -> AttentionTape {
     let avg: Vec<f32> = act
         .par_chunks_exact(n)
-        .map(|row| (row.iter().map(|&v| f64::from(v)).sum::<f64>() / n as f64) as f32)
+        .map(|row| (lane_sum([row], |[v]| f64::from(v)) / n as f64) as f32)
         .collect();
     let max: Vec<f32> = (0..b * c).map(|k| act[k * n + argmax[k]]).collect();
     let [fc1, fc2] = mlp;
@@ -728,11 +738,7 @@ fn attend_backward(
         .zip(act.par_chunks_exact(n))
         .zip(at.weights.par_iter())
         .map(|((gr, ar), &w)| {
-            let dw: f64 = gr
-                .iter()
-                .zip(ar)
-                .map(|(&a, &v)| f64::from(a) * f64::from(v))
-                .sum();
+            let dw = lane_sum([gr, ar], |[a, v]| f64::from(a) * f64::from(v));
             dw as f32 * w * (1.0 - w)
         })
         .collect();
@@ -808,6 +814,30 @@ fn register(grads: Vec<LayerGrads>, layer: &Convlayer, device: &Device, all: &mu
                     all.rank1.push((bias.id, rank1(b)));
                 }
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lane_sums_equal_the_plain_sums() {
+        for n in [0, 1, 7, 8, 9, 100, 2048] {
+            let a: Vec<f32> = (0..n).map(|i| (i as f32 * 0.37).sin()).collect();
+            let b: Vec<f32> = (0..n).map(|i| (i as f32 * 1.3).cos()).collect();
+            let plain: f64 = a
+                .iter()
+                .zip(&b)
+                .map(|(&x, &y)| f64::from(x) * f64::from(y))
+                .sum();
+            let lanes = lane_sum([&a, &b], |[x, y]| f64::from(x) * f64::from(y));
+            assert!(
+                (plain - lanes).abs() <= 1e-12 * (1.0 + plain.abs()),
+                "{n}: {plain} {lanes}"
+            );
+            assert_eq!(lane_sum([&a], |_| 1.0), n as f64);
         }
     }
 }
