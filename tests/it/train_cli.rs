@@ -261,6 +261,31 @@ fn a_stream_run_trains_on_fresh_samples_and_resumes_exactly() {
             assert!(epoch[key]["gt_to_pre"].as_f64().unwrap() > 0.0, "{key}");
         }
     }
+    // The chosen epoch: the lowest mean Chamfer over the two crops, its model in best/.
+    let epochs: Vec<_> = log.iter().filter(|v| v["type"] == "epoch").collect();
+    let chamfer = |v: &serde_json::Value| v["selection_chamfer"].as_f64().unwrap();
+    for e in &epochs {
+        let crops = ["val_pfnet_25", "val_pfnet_50"]
+            .map(|k| e[k]["gt_to_pre"].as_f64().unwrap() + e[k]["pre_to_gt"].as_f64().unwrap());
+        assert!(
+            (chamfer(e) - (crops[0] + crops[1]) / 2.0).abs() < 1e-12,
+            "{e}"
+        );
+    }
+    let chosen = epochs
+        .iter()
+        .min_by(|a, b| chamfer(a).total_cmp(&chamfer(b)))
+        .unwrap();
+    assert_eq!(epochs[0]["best"], true);
+    let state = read_json(&straight.join("checkpoint/state.json"));
+    assert_eq!(state["best"]["epoch"], chosen["epoch"], "{state}");
+    let best = std::fs::read_to_string(straight.join("best/model.toml")).unwrap();
+    let done = chosen["epoch"].as_u64().unwrap() + 1;
+    assert!(
+        best.contains(&format!("version = \"epoch-{done}\"")),
+        "{best}"
+    );
+    predict(&straight.join("best"));
     let manifest = std::fs::read_to_string(straight.join("model.toml")).unwrap();
     assert!(
         manifest.contains("training_data_hash = \"aranet-synth-stream/1 seed 4 "),

@@ -222,6 +222,22 @@ struct CheckpointState {
     progress: Progress,
     /// The data's identity: a dataset's SHA-256 or a stream's fingerprint.
     dataset_sha256: String,
+    /// The epoch chosen so far (`OUT/best/`).
+    #[serde(default)]
+    best: Option<Best>,
+}
+
+/// The epoch whose model is in `OUT/best/`: the lowest selection Chamfer so far — the mean
+/// Gt→Pre + Pre→Gt over a stream's fixed PF-Net-protocol val crops (25 % and 50 %), or over
+/// the val split of a stored dataset.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct Best {
+    /// The epoch (0-based) at whose end the model was taken.
+    pub epoch: usize,
+    /// Steps done then.
+    pub step: u64,
+    /// Its selection Chamfer.
+    pub chamfer: f64,
 }
 
 /// Losses of one step (unscaled Chamfer terms; `loss_g`, `loss_d` as optimised).
@@ -308,6 +324,8 @@ pub struct Trainer {
     val_crops: Vec<(f64, Vec<Item>)>,
     /// The data's identity: a dataset's SHA-256 or a stream's fingerprint.
     data_id: String,
+    /// The epoch chosen so far.
+    best: Option<Best>,
 }
 
 /// Where the training batches come from.
@@ -356,6 +374,8 @@ pub mod files {
     pub const DISCRIMINATOR: &str = "discriminator.bpk";
     /// Generator weights (the model's).
     pub const WEIGHTS: &str = "weights.bpk";
+    /// The chosen epoch's model directory (lowest selection Chamfer on val).
+    pub const BEST: &str = "best";
 }
 
 fn adam(config: &TrainConfig) -> ModuleOptimizer {
@@ -472,6 +492,7 @@ impl Trainer {
                 state.dataset_sha256, trainer.data_id
             )));
         }
+        trainer.best = state.best;
         let load_opt = |opt: ModuleOptimizer, name: &str| {
             let path = dir.join(name);
             opt.load(&path)
@@ -537,6 +558,7 @@ impl Trainer {
             val,
             val_crops,
             data_id: data.id(),
+            best: None,
         })
     }
 
@@ -646,15 +668,33 @@ impl Trainer {
             }
             let v = self.validate()?;
             let mut line = serde_json::json!({"type": "epoch", "epoch": epoch, "step": self.progress.step, "val": v});
+            let mut crops = Vec::new();
             for (ratio, items) in &self.val_crops {
+                let c = self.score(items)?;
                 line[format!("val_pfnet_{}", (ratio * 100.0).round())] =
-                    serde_json::to_value(self.score(items)?)
-                        .map_err(|e| TrainError::Data(e.to_string()))?;
+                    serde_json::to_value(c).map_err(|e| TrainError::Data(e.to_string()))?;
+                crops.push(c);
             }
+            let chamfer = if crops.is_empty() {
+                v.gt_to_pre + v.pre_to_gt
+            } else {
+                crops.iter().map(|c| c.gt_to_pre + c.pre_to_gt).sum::<f64>() / crops.len() as f64
+            };
+            let improved = self.best.is_none_or(|b| chamfer < b.chamfer);
+            line["selection_chamfer"] = chamfer.into();
+            line["best"] = improved.into();
             writeln!(log, "{line}").map_err(|e| io_err(&self.out.join(files::LOG), e))?;
             validation = Some(v);
             self.progress.epoch += 1;
             self.progress.batch = 0;
+            if improved {
+                self.best = Some(Best {
+                    epoch,
+                    step: self.progress.step,
+                    chamfer,
+                });
+                self.write_best()?;
+            }
             self.checkpoint()?;
             if stop.load(Ordering::SeqCst) || max_steps.is_some_and(|m| steps_here >= m) {
                 return Ok(Outcome {
@@ -862,6 +902,7 @@ impl Trainer {
             config: self.config.clone(),
             progress: self.progress,
             dataset_sha256: self.data_id.clone(),
+            best: self.best,
         };
         let json =
             serde_json::to_vec_pretty(&state).map_err(|e| TrainError::Checkpoint(e.to_string()))?;
@@ -872,6 +913,22 @@ impl Trainer {
         std::fs::rename(&tmp, &dir).map_err(|e| io_err(&dir, e))?;
         self.write_model()?;
         write_loss_curve(&self.out.join(files::LOG), &self.out.join(files::LOSS_PNG))
+    }
+
+    /// Writes the current model as the chosen one into `OUT/best/` (before the checkpoint
+    /// that records it, so a resumed run that redoes the epoch writes the same files).
+    fn write_best(&self) -> Result<(), TrainError> {
+        let dir = self.out.join(files::BEST);
+        std::fs::create_dir_all(&dir).map_err(|e| io_err(&dir, e))?;
+        match &self.net {
+            Net::Generator(g) => save_weights(&**g, &dir.join(files::WEIGHTS))?,
+            Net::Pcn(p) => save_weights(p, &dir.join(files::WEIGHTS))?,
+            Net::Taken => return Err(TrainError::Config("the network is missing".into())),
+        }
+        if let Some(d) = &self.disc {
+            save_weights(d, &dir.join(files::DISCRIMINATOR))?;
+        }
+        Ok(self.manifest()?.write(&dir)?)
     }
 
     /// Writes `model.toml`, `weights.bpk` (and `discriminator.bpk`) into the output directory.
