@@ -66,7 +66,7 @@ pub struct Args {
     lr_gamma: Option<f64>,
     /// Two fractions of the total steps from which PF-Net's second and third α pairs apply
     /// (default PF-Net's epochs 30 and 80 of 201).
-    #[arg(long, value_delimiter = ',', num_args = 2)]
+    #[arg(long, value_delimiter = ',')]
     alpha_at: Option<Vec<f64>>,
     /// Adam's L2 weight decay.
     #[arg(long, default_value_t = 1e-3)]

@@ -306,7 +306,8 @@ fn a_stream_run_trains_on_fresh_samples_and_resumes_exactly() {
     assert_eq!(a, b, "the resumed stream run's losses differ");
     assert_eq!(predict(&straight), predict(&resumed));
 
-    // Re-planned on resume: 4 epochs (8 steps), the default factor 0.2 from a quarter on.
+    // Re-planned on resume: 4 epochs (8 steps), the default factor 0.2 from a quarter on
+    // (and the α stages moved).
     let replanned = dir.path().join("replanned");
     stopped_early(&stream_args(&cfg, &replanned, "3"), "2");
     ok(&[
@@ -318,6 +319,8 @@ fn a_stream_run_trains_on_fresh_samples_and_resumes_exactly() {
         "4",
         "--lr-decay-at",
         "0.25",
+        "--alpha-at",
+        "0.5,0.75",
     ]);
     let lr = learning_rates(&replanned);
     assert_eq!(lr.len(), 8);
