@@ -253,7 +253,12 @@ mod tests {
             "text/csv",
             "text/plain",
         ];
-        let options = ["query:timeout_ms", "query:sampling", "query:seed"];
+        let options = [
+            "query:timeout_ms",
+            "query:sampling",
+            "query:seed",
+            "query:surface_k",
+        ];
         let headers = ["header:X-Request-Timeout-Ms", "header:x-request-id"];
         let complete: Vec<&str> = options.iter().chain(&headers).copied().collect();
         let named: Vec<&str> = std::iter::once("path:name")
