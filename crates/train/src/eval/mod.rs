@@ -32,7 +32,7 @@ use serde::Serialize;
 use aranet_core::pipeline::{InputSpec, Sampling, prepare, pyramid};
 use aranet_core::{Arch, InputMode, OutputKind};
 
-use self::score::{Accumulator, F_THRESHOLDS, FamilyRow, FrameScores, Frames};
+use self::score::{Accumulator, F_THRESHOLDS, FamilyRow, FrameScores, Frames, Sample};
 use super::data::{MIN_MISSING, SplitName, SynthDataset, fps};
 use super::plot::{Series, chart};
 use super::{TrainError, io_err};
@@ -304,6 +304,31 @@ impl Model {
         })
     }
 
+    /// Completes `partial` and scores the prediction against its target (the missing region
+    /// or the complete part) in both frames; `None` when a missing-region model's target has
+    /// fewer than [`MIN_MISSING`] points. Clouds in the caller's units.
+    fn score(
+        &self,
+        partial: &[Point],
+        complete: &[Point],
+        missing: &[Point],
+    ) -> Result<Option<(ScanCompletion, [Sample; 2])>, TrainError> {
+        if self.output == OutputKind::MissingRegion && missing.len() < MIN_MISSING {
+            return Ok(None);
+        }
+        let c = self.complete(partial)?;
+        let frames = Frames {
+            scan: c.transform,
+            part: Transform::fit(complete)?,
+        };
+        let target = match self.output {
+            OutputKind::MissingRegion => missing,
+            OutputKind::Complete => complete,
+        };
+        let scores = frames.score(&c.predicted, target)?;
+        Ok(Some((c, scores)))
+    }
+
     /// What the model reads.
     fn spec(&self) -> InputSpec {
         InputSpec {
@@ -477,21 +502,12 @@ pub fn evaluate_synth(
     for id in ids.iter().take(options.max_samples) {
         let s = dataset.load(id)?;
         completes.push((s.family.clone(), s.complete.clone()));
-        if model.output == OutputKind::MissingRegion && s.missing.len() < MIN_MISSING {
+        let Some((c, scores)) = model.score(&s.partial, &s.complete, &s.missing)? else {
             skipped += 1;
             continue;
-        }
-        let c = model.complete(&s.partial)?;
+        };
         times.push(c.ms);
-        let frames = Frames {
-            scan: c.transform,
-            part: Transform::fit(&s.complete)?,
-        };
-        let target = match model.output {
-            OutputKind::MissingRegion => &s.missing,
-            OutputKind::Complete => &s.complete,
-        };
-        acc.add(&s.family, &frames.score(&c.predicted, target)?);
+        acc.add(&s.family, &scores);
         if let Some(dir) = figures
             && pictured.insert(s.family.clone())
         {

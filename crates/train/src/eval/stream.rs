@@ -10,15 +10,13 @@
 
 use std::path::Path;
 
-use super::score::{Accumulator, Frames};
+use super::score::Accumulator;
 use serde::Serialize;
 
 use super::{
     Model, Report, ScanCompletion, Table, load_model, resilience, resilience_report, side_by_side,
 };
 use crate::TrainError;
-use crate::data::MIN_MISSING;
-use aranet_core::OutputKind;
 use aranet_geometry::cloud::normalize::Transform;
 use aranet_geometry::cloud::surface::off_surface;
 use aranet_geometry::cloud::{Point, PointCloud};
@@ -114,21 +112,14 @@ pub fn evaluate_stream(
         for i in 0..n {
             let s = shifted(draw(i)?);
             let family = s.family.to_string();
-            if model.output == OutputKind::MissingRegion && s.missing.len() < MIN_MISSING {
+            let Some((c, scores)) =
+                model.score(&s.partial.points, &s.complete.points, &s.missing.points)?
+            else {
                 skipped += 1;
                 continue;
-            }
-            let c = model.complete(&s.partial.points)?;
+            };
             times.push(c.ms);
-            let frames = Frames {
-                scan: c.transform,
-                part: Transform::fit(&s.complete.points)?,
-            };
-            let target = match model.output {
-                OutputKind::MissingRegion => &s.missing.points,
-                OutputKind::Complete => &s.complete.points,
-            };
-            acc.add(&family, &frames.score(&c.predicted, target)?);
+            acc.add(&family, &scores);
             if let Some(dir) = figures
                 && t == 0
                 && i < stream.families.len() as u64
