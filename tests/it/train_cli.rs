@@ -705,6 +705,27 @@ fn bad_input_fails_with_one_line() {
             "--out",
             s(&missing),
         ],
+        // A schedule with one α fraction, and one out of order.
+        vec![
+            "train",
+            "--arch",
+            "aranet-compact",
+            "--stream",
+            "--alpha-at",
+            "0.5",
+            "--out",
+            s(dir.path()),
+        ],
+        vec![
+            "train",
+            "--arch",
+            "aranet-compact",
+            "--stream",
+            "--lr-decay-at",
+            "0.8,0.4",
+            "--out",
+            s(dir.path()),
+        ],
         // A stream's epoch shorter than a batch, and parts of no points.
         vec![
             "train",
