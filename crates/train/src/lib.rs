@@ -5,6 +5,7 @@
 //! calibration of `expected_gt_to_pre` on held-out scans (`aranet calibrate`). See
 //! docs/training.md.
 
+pub mod adam;
 pub mod calibrate;
 pub mod data;
 pub mod encoder;
