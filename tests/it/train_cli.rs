@@ -578,7 +578,11 @@ fn eval_on_generated_parts_follows_pfnet_protocol_in_both_frames() {
     );
     let png = std::fs::read(out.join("figures/coupler.png")).unwrap();
     let height = u32::from_be_bytes(png[20..24].try_into().unwrap());
-    assert_eq!(height, 2 * 256);
+    assert_eq!(
+        height,
+        44 + 2 * 256,
+        "a 44-pixel header above two 256-pixel views"
+    );
     // The surface sweep: k = 0 keeps everything; larger factors keep no more.
     let sweep = report["surface"].as_array().unwrap();
     assert_eq!(sweep.len(), 7);

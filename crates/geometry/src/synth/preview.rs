@@ -59,6 +59,49 @@ pub struct Image {
 }
 
 impl Image {
+    /// A `width × height` image of one colour.
+    pub fn filled(width: u32, height: u32, color: [u8; 3]) -> Image {
+        Image {
+            width,
+            height,
+            rgb: color.repeat(width as usize * height as usize),
+        }
+    }
+
+    /// Sets one pixel; pixels outside the image are ignored.
+    pub fn put(&mut self, x: i64, y: i64, color: [u8; 3]) {
+        if (0..i64::from(self.width)).contains(&x) && (0..i64::from(self.height)).contains(&y) {
+            let i = (y as usize * self.width as usize + x as usize) * 3;
+            self.rgb[i..i + 3].copy_from_slice(&color);
+        }
+    }
+
+    /// Draws `text` in an 8 × 8 bitmap font magnified `scale` times, its top-left corner at
+    /// (x, y); characters the font lacks are left blank. Returns the width drawn in pixels.
+    pub fn text(&mut self, x: i64, y: i64, text: &str, scale: u32, color: [u8; 3]) -> i64 {
+        use font8x8::UnicodeFonts;
+        let s = i64::from(scale.max(1));
+        let mut cursor = x;
+        for ch in text.chars() {
+            let glyph = font8x8::BASIC_FONTS
+                .get(ch)
+                .or_else(|| font8x8::LATIN_FONTS.get(ch))
+                .or_else(|| font8x8::GREEK_FONTS.get(ch))
+                .unwrap_or([0; 8]);
+            for (row, bits) in (0i64..).zip(glyph) {
+                for col in 0..8 {
+                    if bits & (1 << col) != 0 {
+                        for (dy, dx) in (0..s).flat_map(|dy| (0..s).map(move |dx| (dy, dx))) {
+                            self.put(cursor + col * s + dx, y + row * s + dy, color);
+                        }
+                    }
+                }
+            }
+            cursor += 8 * s;
+        }
+        cursor - x
+    }
+
     /// The images one below the other, on the background, each left-aligned.
     pub fn stack(images: &[Image]) -> Image {
         let width = images.iter().map(|i| i.width).max().unwrap_or(0);
@@ -186,6 +229,27 @@ pub fn render(panels: &[Vec<Layer<'_>>], size: u32, view: View) -> Image {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn text_draws_its_glyphs_and_skips_what_falls_outside() {
+        let mut image = Image::filled(40, 12, [255; 3]);
+        let width = image.text(2, 2, "A1", 1, [0; 3]);
+        assert_eq!(width, 16);
+        let dark = |image: &Image, x0: usize, x1: usize| {
+            (0..12)
+                .flat_map(|y| (x0..x1).map(move |x| (y, x)))
+                .filter(|&(y, x)| image.rgb[(y * 40 + x) * 3] == 0)
+                .count()
+        };
+        // Both glyphs have ink, each inside its own 8-pixel cell; nothing right of them.
+        assert!(dark(&image, 2, 10) > 5 && dark(&image, 10, 18) > 5);
+        assert_eq!(dark(&image, 18, 40), 0);
+        // A space draws nothing; text off the edge neither panics nor wraps.
+        let mut blank = Image::filled(40, 12, [255; 3]);
+        blank.text(0, 0, " ", 2, [0; 3]);
+        blank.text(36, -4, "WW", 3, [0; 3]);
+        assert_eq!(dark(&blank, 0, 36), 0);
+    }
 
     #[test]
     fn stacked_images_keep_their_pixels() {

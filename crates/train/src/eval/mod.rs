@@ -34,7 +34,7 @@ use aranet_core::{Arch, InputMode, OutputKind};
 
 use self::score::{Accumulator, F_THRESHOLDS, FamilyRow, FrameScores, Frames, Sample};
 use super::data::{MIN_MISSING, SplitName, SynthDataset, fps};
-use super::plot::{Series, chart};
+use super::plot::{Labels, Series, chart};
 use super::{TrainError, io_err};
 use aranet_core::{Completer, MultiScaleCloud};
 use aranet_geometry::cloud::crop::{PFNET_VIEWPOINTS, viewpoint_crop};
@@ -511,7 +511,13 @@ pub fn evaluate_synth(
         if let Some(dir) = figures
             && pictured.insert(s.family.clone())
         {
-            side_by_side(&c, &s.complete, &dir.join(format!("{}.png", s.family)))?;
+            let title = format!("{}: a held-out scan and its completion", s.family);
+            side_by_side(
+                &c,
+                &s.complete,
+                &title,
+                &dir.join(format!("{}.png", s.family)),
+            )?;
         }
     }
     let per_family = options.resilience_samples.div_ceil(PartFamily::ALL.len());
@@ -675,8 +681,14 @@ pub fn evaluate_shapenet(
     })
 }
 
-/// Two views (rows) of partial | predicted over partial | ground truth, one framing per view.
-fn side_by_side(c: &ScanCompletion, complete: &[Point], path: &Path) -> Result<(), TrainError> {
+/// Two views (rows) of partial | predicted over partial | ground truth, one framing per view,
+/// under a header naming the figure, each panel and each colour.
+fn side_by_side(
+    c: &ScanCompletion,
+    complete: &[Point],
+    title: &str,
+    path: &Path,
+) -> Result<(), TrainError> {
     let norm = |v: &[Point]| v.iter().map(|&p| c.transform.apply(p)).collect::<Vec<_>>();
     let partial = PointCloud::from_points(c.observed.clone());
     let predicted = PointCloud::from_points(c.predicted.clone());
@@ -690,9 +702,32 @@ fn side_by_side(c: &ScanCompletion, complete: &[Point], path: &Path) -> Result<(
         ],
         vec![layer(&gt, colors::COMPLETE)],
     ];
-    let views = FIGURE_VIEWS.map(|view| render(&panels, 256, view));
-    Ok(Image::stack(&views).write_png(path)?)
+    let views = FIGURE_VIEWS.map(|view| {
+        let mut image = render(&panels, FIGURE_PANEL, view);
+        let caption = format!(
+            "view: azimuth {}°, elevation {}°",
+            view.azimuth_deg, view.elevation_deg
+        );
+        image.text(6, 6, &caption, 1, [110, 110, 110]);
+        image
+    });
+    let mut header = Image::filled(views[0].width, 44, [248; 3]);
+    header.text(6, 4, title, 1, [40, 40, 40]);
+    let captions = [
+        ("scan (observed points)", colors::PARTIAL),
+        ("prediction (red), scan (grey)", colors::MISSING),
+        ("complete part (truth)", colors::COMPLETE),
+    ];
+    for (i, (caption, color)) in (0i64..).zip(captions) {
+        let x = i * (i64::from(FIGURE_PANEL) + 4) + 6;
+        header.text(x, 26, caption, 1, color);
+    }
+    let [first, second] = views;
+    Ok(Image::stack(&[header, first, second]).write_png(path)?)
 }
+
+/// Pixels per panel side of a figure.
+const FIGURE_PANEL: u32 = 256;
 
 /// The two viewpoints of every figure: the default and one from the opposite side, below.
 const FIGURE_VIEWS: [View; 2] = [
@@ -725,9 +760,15 @@ fn error_vs_ratio(cells: &[ResilienceCell], path: &Path) -> Result<(), TrainErro
                 .collect(),
             color,
             lines: true,
+            label: k.name().into(),
         })
         .collect();
-    chart(&series, path)
+    let labels = Labels {
+        title: "Completed cloud against the complete part, per corruption pattern",
+        x: "share of the part missing",
+        y: "Chamfer-L2 (Gt->Pre + Pre->Gt), log scale",
+    };
+    chart(&series, &labels, path)
 }
 
 impl Table {

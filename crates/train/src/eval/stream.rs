@@ -124,7 +124,16 @@ pub fn evaluate_stream(
                 && t == 0
                 && i < stream.families.len() as u64
             {
-                side_by_side(&c, &s.complete.points, &dir.join(format!("{family}.png")))?;
+                let title = format!(
+                    "{family}, {split:?} part {i}: table {table}, {:.0} % missing",
+                    100.0 * s.missing.len() as f64 / s.complete.len().max(1) as f64
+                );
+                side_by_side(
+                    &c,
+                    &s.complete.points,
+                    &title,
+                    &dir.join(format!("{family}.png")),
+                )?;
             }
         }
         tables.push(Table {
