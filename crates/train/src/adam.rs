@@ -5,7 +5,8 @@
 //! most on one thread: on the 5.4 M parameters of ARaNet-compact that was a fifth of a
 //! training step (docs/training.md, "Step time"). [`FusedAdam`] computes the same update, in
 //! the same order of f32 operations, in one parallel pass, reading and writing the tensors'
-//! buffers in place when Burn hands them over unshared. Its state is Burn's own
+//! buffers in place when Burn hands them over unshared, with moments and gradients too small to
+//! move a parameter flushed to zero ([`TINY_MOMENT`]). Its state is Burn's own
 //! [`AdamState`], so checkpoints written by either load into the other.
 
 use burn::optim::{AdamState, AdaptiveMomentumState, LearningRate, ModuleOptimizer, Optimizer};
@@ -14,6 +15,22 @@ use rayon::prelude::*;
 
 /// Elements per parallel task: below this a tensor is updated on the calling thread.
 const CHUNK: usize = 1 << 15;
+
+/// Moments below this are treated as zero, and gradients below [`TINY_GRADIENT`]: the products
+/// of the update then never leave f32's normal range. A subnormal operand or result costs x86
+/// a microcode assist of about a hundred cycles; the first moments of parameters whose
+/// gradient has died decay by β₁ per step into that range, and there a tenth of them made the
+/// update 15× slower (session 11: 278 against 18 ms for 5.4 M parameters). What is dropped
+/// moves no parameter: a moment of 1e-30 is a step of lr · 1e-25 against ε = 1e-5.
+const TINY_MOMENT: f32 = 1e-30;
+
+/// Gradients below this are treated as zero, so that `g²` stays above [`TINY_MOMENT`].
+const TINY_GRADIENT: f32 = 1e-15;
+
+/// `v`, or 0 where `|v| < tiny`.
+fn flush(v: f32, tiny: f32) -> f32 {
+    if v.abs() < tiny { 0.0 } else { v }
+}
 
 /// Adam (β₁, β₂, ε, optional L2 weight decay added to the gradient), as Burn's `Adam`
 /// defines it, applied in one pass per parameter.
@@ -75,8 +92,9 @@ impl Coefficients {
             } else {
                 g
             };
-            *m1 = *m1 * self.beta_1 + g * self.one_minus_beta_1;
-            *m2 = *m2 * self.beta_2 + g * g * self.one_minus_beta_2;
+            let g = flush(g, TINY_GRADIENT);
+            *m1 = flush(*m1, TINY_MOMENT) * self.beta_1 + g * self.one_minus_beta_1;
+            *m2 = flush(*m2, TINY_MOMENT) * self.beta_2 + g * g * self.one_minus_beta_2;
             let step = *m1 * self.combined / (m2.sqrt() + self.epsilon);
             *p -= step * self.lr;
         }
@@ -231,6 +249,36 @@ mod tests {
         let (plain, _, _) = run(fused(0.0), model.clone(), &input, 2);
         let (decayed, _, _) = run(fused(0.5), model, &input, 2);
         assert!(max_abs_diff(&plain[1], &decayed[1]) > 1e-6);
+    }
+
+    #[test]
+    fn moments_too_small_to_move_a_parameter_are_flushed_to_zero() {
+        let adam = Coefficients::new(
+            &FusedAdam {
+                beta_1: 0.9,
+                beta_2: 0.999,
+                epsilon: 1e-5,
+                weight_decay: 0.0,
+            },
+            100,
+            1e-3,
+        );
+        let subnormal = f32::MIN_POSITIVE / 4.0;
+        let (mut p, g) = (vec![0.5, 0.5, 0.5], vec![0.0, subnormal, 1e-3]);
+        let (mut m1, mut m2) = (vec![subnormal, 1e-31, 1e-4], vec![subnormal, 1e-31, 1e-6]);
+        adam.apply(&mut p, &g, &mut m1, &mut m2);
+        // Nothing tiny survives, and nothing tiny moved its parameter.
+        assert_eq!((m1[0], m1[1], m2[0], m2[1]), (0.0, 0.0, 0.0, 0.0));
+        assert_eq!((p[0], p[1]), (0.5, 0.5));
+        // An ordinary gradient still updates as Adam does.
+        assert!((m1[2] - (1e-4 * 0.9 + 1e-3 * 0.1)).abs() < 1e-9);
+        assert!(p[2] < 0.5);
+        assert!(
+            m1.iter()
+                .chain(&m2)
+                .chain(&p)
+                .all(|v| *v == 0.0 || v.is_normal())
+        );
     }
 
     #[test]
