@@ -99,6 +99,25 @@ fn the_cli_answer_equals_the_servers_for_the_same_input_and_model() {
     assert!(kept < 512);
     assert_eq!(offline["predicted"].as_array().unwrap().len() as u64, kept);
 
+    // A factor the service refuses, the CLI refuses too: one line naming it, exit ≠ 0.
+    for bad in ["-1", "NaN", "inf"] {
+        let output = Command::new(env!("CARGO_BIN_EXE_aranet"))
+            .arg("complete")
+            .arg(&input)
+            .arg("--out")
+            .arg(dir.path().join("refused.ply"))
+            .arg("--model")
+            .arg(repo.path().join("rail"))
+            .arg(format!("--surface-k={bad}"))
+            .output()
+            .unwrap();
+        assert!(!output.status.success(), "--surface-k={bad} was accepted");
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+        assert!(stderr.contains("surface_k"), "{stderr}");
+        assert!(!dir.path().join("refused.ply").exists());
+    }
+
     let (cloud, comments) =
         read_ply_with_comments(&std::fs::read(&out).unwrap(), &ReadLimits::default()).unwrap();
     assert_eq!(cloud.len(), scan.len() + 512);
