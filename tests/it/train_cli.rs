@@ -288,7 +288,7 @@ fn a_stream_run_trains_on_fresh_samples_and_resumes_exactly() {
     predict(&straight.join("best"));
     let manifest = std::fs::read_to_string(straight.join("model.toml")).unwrap();
     assert!(
-        manifest.contains("training_data_hash = \"aranet-synth-stream/1 seed 4 "),
+        manifest.contains("training_data_hash = \"aranet-synth-stream/2 seed 4 "),
         "{manifest}"
     );
 

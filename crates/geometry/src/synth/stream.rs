@@ -27,7 +27,7 @@ use crate::cloud::crop::PFNET_VIEWPOINTS;
 
 /// The generator's version: it changes whenever the samples drawn for a seed change, so the
 /// version and the seed name a stream's data as a dataset's SHA-256 names a directory's.
-pub const STREAM_VERSION: &str = "aranet-synth-stream/1";
+pub const STREAM_VERSION: &str = "aranet-synth-stream/2";
 
 /// Fewest removed points a generated sample has; a draw that removes fewer is drawn again.
 pub const MIN_HOLE_POINTS: usize = 8;
@@ -49,16 +49,21 @@ pub enum Hole {
     SelfOcclusion,
     /// Points missing all over: sparsity or non-uniform density, no hole.
     Scattered,
+    /// Nothing missing: the whole part is scanned, and the target is the part itself, so a
+    /// missing-region model learns to put its points on the surface of a complete scan, where
+    /// the service's surface filter drops them (docs/decisions.md, D-train-11).
+    Whole,
 }
 
 impl Hole {
     /// Every kind, in a fixed order.
-    pub const ALL: [Hole; 5] = [
+    pub const ALL: [Hole; 6] = [
         Hole::PfnetCrop,
         Hole::RandomCrop,
         Hole::FixtureOcclusion,
         Hole::SelfOcclusion,
         Hole::Scattered,
+        Hole::Whole,
     ];
 
     /// The kind's name (`pfnet_crop`, …).
@@ -69,6 +74,7 @@ impl Hole {
             Hole::FixtureOcclusion => "fixture_occlusion",
             Hole::SelfOcclusion => "self_occlusion",
             Hole::Scattered => "scattered",
+            Hole::Whole => "whole",
         }
     }
 }
@@ -128,11 +134,12 @@ impl Default for CorruptionMix {
         let row = |hole, share| HoleShare { hole, share };
         Self {
             holes: vec![
-                row(Hole::PfnetCrop, 0.40),
-                row(Hole::RandomCrop, 0.25),
-                row(Hole::FixtureOcclusion, 0.15),
-                row(Hole::SelfOcclusion, 0.15),
+                row(Hole::PfnetCrop, 0.38),
+                row(Hole::RandomCrop, 0.24),
+                row(Hole::FixtureOcclusion, 0.14),
+                row(Hole::SelfOcclusion, 0.14),
                 row(Hole::Scattered, 0.05),
+                row(Hole::Whole, 0.05),
             ],
             crop_ratio: Span(0.1, 0.5),
             severity: Span(0.4, 1.0),
@@ -147,8 +154,8 @@ impl Default for CorruptionMix {
 pub struct Draw {
     /// The kind of hole.
     pub hole: Hole,
-    /// The corruption that makes it (applied to the complete part).
-    pub corruption: Corruption,
+    /// The corruption that makes it (applied to the complete part); none for [`Hole::Whole`].
+    pub corruption: Option<Corruption>,
     /// The input-only noise and its corruption (applied to the scan alone).
     pub noise: Option<(InputNoise, Corruption)>,
 }
@@ -188,14 +195,14 @@ impl CorruptionMix {
             .ok_or_else(|| SynthError::InvalidSpec("the mix has no holes".into()))?
             .hole;
         let corruption = match hole {
-            Hole::PfnetCrop => Corruption::ViewpointCrop {
+            Hole::PfnetCrop => Some(Corruption::ViewpointCrop {
                 viewpoint: rng.random_range(0..PFNET_VIEWPOINTS.len()),
                 ratio: self.crop_ratio.sample(rng),
-            },
-            Hole::RandomCrop => Corruption::PointCrop {
+            }),
+            Hole::RandomCrop => Some(Corruption::PointCrop {
                 centre: UnitSphere.sample(rng),
                 ratio: self.crop_ratio.sample(rng),
-            },
+            }),
             Hole::FixtureOcclusion | Hole::SelfOcclusion | Hole::Scattered => {
                 let kind = match hole {
                     Hole::FixtureOcclusion => CorruptionKind::FixtureOcclusion,
@@ -204,8 +211,9 @@ impl CorruptionMix {
                     _ => CorruptionKind::NonUniformDensity,
                 };
                 let severity = self.severity.sample(rng);
-                Corruption::with_severity(kind, severity, rng)?
+                Some(Corruption::with_severity(kind, severity, rng)?)
             }
+            Hole::Whole => None,
         };
         let noise = if rng.random_bool(self.noise_share) {
             let kind = InputNoise::ALL[rng.random_range(0..InputNoise::ALL.len())];
@@ -253,7 +261,8 @@ pub struct StreamSample {
     pub complete: PointCloud,
     /// What the scanner delivers: the part less its hole, with the input noise on top.
     pub partial: PointCloud,
-    /// The hole's points (the target of a missing-region model).
+    /// The hole's points (the target of a missing-region model); the whole part for
+    /// [`Hole::Whole`].
     pub missing: PointCloud,
     /// The kind of hole.
     pub hole: Hole,
@@ -336,19 +345,25 @@ impl SampleStream {
         let complete = sample_part(family, self.points, &mut rng)?.cloud;
         for _ in 0..MAX_DRAWS {
             let draw = self.mix.draw(&mut rng)?;
-            let holed = draw.corruption.apply(&complete, &mut rng)?;
-            if holed.missing.len() < MIN_HOLE_POINTS {
+            let (scan, missing) = match &draw.corruption {
+                Some(hole) => {
+                    let holed = hole.apply(&complete, &mut rng)?;
+                    (holed.partial, holed.missing)
+                }
+                None => (complete.clone(), complete.clone()),
+            };
+            if missing.len() < MIN_HOLE_POINTS {
                 continue;
             }
             let partial = match &draw.noise {
-                Some((_, noise)) => noise.apply(&holed.partial, &mut rng)?.partial,
-                None => holed.partial,
+                Some((_, noise)) => noise.apply(&scan, &mut rng)?.partial,
+                None => scan,
             };
             return Ok(StreamSample {
                 family,
                 complete,
                 partial,
-                missing: holed.missing,
+                missing,
                 hole: draw.hole,
                 noise: draw.noise.map(|(kind, _)| kind),
             });
@@ -406,16 +421,21 @@ mod tests {
             let d = mix.draw(&mut rng).unwrap();
             *holes.entry(d.hole).or_default() += 1;
             match &d.corruption {
-                Corruption::ViewpointCrop { ratio, .. } | Corruption::PointCrop { ratio, .. } => {
+                Some(
+                    Corruption::ViewpointCrop { ratio, .. } | Corruption::PointCrop { ratio, .. },
+                ) => {
                     assert!(mix.crop_ratio.contains(*ratio), "{ratio}");
                     assert!(matches!(d.hole, Hole::PfnetCrop | Hole::RandomCrop));
                 }
-                Corruption::FixtureOcclusion { .. } => assert_eq!(d.hole, Hole::FixtureOcclusion),
-                Corruption::SelfOcclusion { .. } => assert_eq!(d.hole, Hole::SelfOcclusion),
-                Corruption::Sparsity { .. } | Corruption::NonUniformDensity { .. } => {
+                Some(Corruption::FixtureOcclusion { .. }) => {
+                    assert_eq!(d.hole, Hole::FixtureOcclusion)
+                }
+                Some(Corruption::SelfOcclusion { .. }) => assert_eq!(d.hole, Hole::SelfOcclusion),
+                Some(Corruption::Sparsity { .. } | Corruption::NonUniformDensity { .. }) => {
                     assert_eq!(d.hole, Hole::Scattered)
                 }
-                other => panic!("a hole made by {other}"),
+                Some(other) => panic!("a hole made by {other}"),
+                None => assert_eq!(d.hole, Hole::Whole),
             }
             if let Some((kind, _)) = d.noise {
                 *noise.entry(kind).or_default() += 1;
@@ -436,9 +456,11 @@ mod tests {
             let c = noise.get(&kind).copied().unwrap_or(0);
             assert!(near(c, mix.noise_share / 3.0), "{kind:?}: {c}");
         }
-        // Localised holes dominate; scattered removals are rare.
-        let scattered = holes.get(&Hole::Scattered).copied().unwrap_or(0);
-        assert!(scattered * 10 < n, "{scattered}");
+        // Localised holes dominate; scattered removals and whole scans are rare.
+        for rare in [Hole::Scattered, Hole::Whole] {
+            let c = holes.get(&rare).copied().unwrap_or(0);
+            assert!(c > 0 && c * 10 < n, "{}: {c}", rare.name());
+        }
     }
 
     #[test]
@@ -454,7 +476,7 @@ mod tests {
         assert!(
             stream
                 .fingerprint()
-                .starts_with("aranet-synth-stream/1 seed 9 setup ")
+                .starts_with("aranet-synth-stream/2 seed 9 setup ")
         );
         let v0 = stream.sample(StreamSplit::Val, 0, 3).unwrap();
         assert_eq!(v0, stream.sample(StreamSplit::Val, 7, 3).unwrap());
@@ -471,10 +493,19 @@ mod tests {
             assert_eq!(s.family, PartFamily::ALL[i as usize % 8]);
             assert!(s.missing.len() >= MIN_HOLE_POINTS);
             assert_eq!(s.complete.len(), 512);
-            if s.noise.is_none() {
+            if s.noise.is_none() && s.hole != Hole::Whole {
                 // Without noise the scan and the hole are the part, split.
                 assert_eq!(s.partial.len() + s.missing.len(), 512);
             }
+        }
+        // A whole scan: nothing removed, the target is the part itself.
+        let whole = (0..400)
+            .map(|i| stream.sample(StreamSplit::Train, 0, i).unwrap())
+            .find(|s| s.hole == Hole::Whole)
+            .expect("a whole scan among 400 draws");
+        assert_eq!(whole.missing, whole.complete);
+        if whole.noise.is_none() {
+            assert_eq!(whole.partial, whole.complete);
         }
     }
 
