@@ -590,13 +590,37 @@ fn eval_on_generated_parts_follows_pfnet_protocol_in_both_frames() {
     assert_eq!(sweep[0]["complete_kept"], 1.0);
     assert_eq!(sweep[0]["crop_kept"], 1.0);
     for w in sweep.windows(2) {
-        for key in ["complete_kept", "crop_kept"] {
+        for key in ["complete_kept", "crop_kept", "complete_far"] {
             assert!(
                 w[1][key].as_f64().unwrap() <= w[0][key].as_f64().unwrap(),
                 "{key}: {w:?}"
             );
         }
     }
+    // The far kept points over all predicted points: at most their share of the kept ones,
+    // and at most the kept share itself.
+    for row in sweep {
+        let [far, of_kept, kept] =
+            ["complete_far", "complete_blob", "complete_kept"].map(|k| row[k].as_f64().unwrap());
+        assert!(far <= of_kept + 1e-12 && far <= kept + 1e-12, "{row}");
+    }
+    // At k = 0 nothing is dropped: the sweep's crop row is the pfnet_25 table's part frame.
+    let table = report["tables"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["name"] == "pfnet_25")
+        .unwrap();
+    let all = &table["rows"][8];
+    assert_eq!(all["family"], "all");
+    let (want, got) = (
+        all["part"]["gt_to_pre_x1000"].as_f64().unwrap(),
+        sweep[0]["crop_gt_to_pre_x1000"].as_f64().unwrap(),
+    );
+    assert!(
+        (want - got).abs() <= 1e-6 * want.abs().max(1.0),
+        "{want} vs {got}"
+    );
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("the complete part's unit sphere"), "{md}");
     assert!(md.contains("## Surface filter"), "{md}");

@@ -106,6 +106,8 @@ pub fn evaluate_stream(
             .into(),
         Box::new(|i| stream.sample(split, 0, i)),
     ));
+    // The first table's completions (PF-Net's 25 % crops), kept for the surface sweep.
+    let mut quarter_crops: Vec<Option<ScanCompletion>> = Vec::new();
     for (t, (table, caption, draw)) in kinds.iter().enumerate() {
         let mut acc = Accumulator::default();
         let mut skipped = 0;
@@ -116,6 +118,9 @@ pub fn evaluate_stream(
                 model.score(&s.partial.points, &s.complete.points, &s.missing.points)?
             else {
                 skipped += 1;
+                if t == 0 {
+                    quarter_crops.push(None);
+                }
                 continue;
             };
             times.push(c.ms);
@@ -134,6 +139,9 @@ pub fn evaluate_stream(
                     &title,
                     &dir.join(format!("{family}.png")),
                 )?;
+            }
+            if t == 0 {
+                quarter_crops.push(Some(c));
             }
         }
         tables.push(Table {
@@ -157,7 +165,7 @@ pub fn evaluate_stream(
         &mut times,
         |c| -> Result<ScanCompletion, _> { model.complete(&c.partial.points) },
     )?;
-    let surface = surface_sweep(&model, stream, split, n)?;
+    let surface = surface_sweep(&model, stream, split, &quarter_crops)?;
     let (resilience, latency, criteria) = resilience_report(cells, times, figures)?;
     Ok(Report {
         model: name,
@@ -186,6 +194,9 @@ pub struct SurfaceRow {
     /// Complete scans: share of all kept points farther than [`BLOB_DISTANCE`] from the part
     /// (0 when none is kept).
     pub complete_blob: f64,
+    /// Complete scans: share of all predicted points that are kept and farther than
+    /// [`BLOB_DISTANCE`] from the part (what the filter lets through of a blob).
+    pub complete_far: f64,
     /// 25 % crops: mean share of the predicted points kept.
     pub crop_kept: f64,
     /// 25 % crops: mean Gt→Pre ×1000 of the kept points against the cut (part's frame; a
@@ -195,27 +206,30 @@ pub struct SurfaceRow {
     pub crop_pre_to_gt_x1000: f64,
 }
 
-/// Completes `n` parts of `split` twice — whole (nothing missing) and cut by PF-Net's 25 % —
-/// and applies the surface filter at every factor of [`SURFACE_KS`] to the same predictions.
+/// Completes the first `crops.len()` parts of `split` whole (nothing missing) and takes their
+/// PF-Net 25 % crops' completions from the `pfnet_25` table (`crops`, completing those the
+/// table skipped), and applies the surface filter at every factor of [`SURFACE_KS`] to the same
+/// predictions.
 fn surface_sweep(
     model: &Model,
     stream: &SampleStream,
     split: StreamSplit,
-    n: u64,
+    crops: &[Option<ScanCompletion>],
 ) -> Result<Vec<SurfaceRow>, TrainError> {
     #[derive(Default, Clone)]
     struct Sums {
         complete_kept: f64,
         blob: usize,
         kept_points: usize,
+        predicted_points: usize,
         crop_kept: f64,
         g2p: f64,
         p2g: f64,
         p2g_scans: usize,
     }
     let mut sums = vec![Sums::default(); SURFACE_KS.len()];
-    for i in 0..n {
-        let s = shifted(stream.pfnet_crop(split, i, 0.25)?);
+    for (i, table_crop) in (0..).zip(crops) {
+        let s = shifted(stream.pfnet_crop(split, i, PFNET_RATIOS[0])?);
         let part = Transform::fit(&s.complete.points)?;
         let in_part = |c: &ScanCompletion, v: &[Point]| -> Vec<Point> {
             v.iter()
@@ -223,7 +237,14 @@ fn surface_sweep(
                 .collect()
         };
         let whole = model.complete(&s.complete.points)?;
-        let crop = model.complete(&s.partial.points)?;
+        let completed;
+        let crop = match table_crop {
+            Some(c) => c,
+            None => {
+                completed = model.complete(&s.partial.points)?;
+                &completed
+            }
+        };
         let truth: Vec<Point> = s.complete.points.iter().map(|&p| part.apply(p)).collect();
         let cut: Vec<Point> = s.missing.points.iter().map(|&p| part.apply(p)).collect();
         let seen: Vec<Point> = s.partial.points.iter().map(|&p| part.apply(p)).collect();
@@ -242,13 +263,14 @@ fn surface_sweep(
             };
             let w = kept(&whole)?;
             sum.complete_kept += w.len() as f64 / whole.predicted.len().max(1) as f64;
+            sum.predicted_points += whole.predicted.len();
             if !w.is_empty() {
                 let d = NearestDistances::compute(&w, &truth)?;
                 let far = BLOB_DISTANCE * BLOB_DISTANCE;
                 sum.blob += d.pred_to_gt.iter().filter(|&&x| f64::from(x) > far).count();
                 sum.kept_points += w.len();
             }
-            let c = kept(&crop)?;
+            let c = kept(crop)?;
             sum.crop_kept += c.len() as f64 / crop.predicted.len().max(1) as f64;
             if c.is_empty() {
                 sum.g2p += NearestDistances::compute(&seen, &cut)?.gt_to_pre();
@@ -260,7 +282,7 @@ fn surface_sweep(
             }
         }
     }
-    let n = n.max(1) as f64;
+    let n = crops.len().max(1) as f64;
     Ok(SURFACE_KS
         .iter()
         .zip(sums)
@@ -268,6 +290,7 @@ fn surface_sweep(
             k,
             complete_kept: s.complete_kept / n,
             complete_blob: s.blob as f64 / s.kept_points.max(1) as f64,
+            complete_far: s.blob as f64 / s.predicted_points.max(1) as f64,
             crop_kept: s.crop_kept / n,
             crop_gt_to_pre_x1000: 1e3 * s.g2p / n,
             crop_pre_to_gt_x1000: 1e3 * s.p2g / s.p2g_scans.max(1) as f64,
@@ -278,14 +301,15 @@ fn surface_sweep(
 /// The surface sweep as Markdown.
 pub(super) fn surface_markdown(rows: &[SurfaceRow]) -> String {
     let mut s = format!(
-        "\n## Surface filter (`surface_k`)\n\nThe same predictions filtered at each factor. Complete scans (nothing missing): share of predicted points kept, and share of the kept points farther than {BLOB_DISTANCE} from the part. PF-Net 25 % crops: share kept, and the kept points against the cut (×1000, the part's unit sphere).\n\n| k | complete: kept | complete: kept > {BLOB_DISTANCE} | crop: kept | crop: Gt→Pre | crop: Pre→Gt |\n|---:|---:|---:|---:|---:|---:|\n"
+        "\n## Surface filter (`surface_k`)\n\nThe same predictions filtered at each factor. Complete scans (nothing missing): share of predicted points kept, share of the kept points farther than {BLOB_DISTANCE} from the part, and share of all predicted points that are kept and that far. PF-Net 25 % crops: share kept, and the kept points against the cut (×1000, the part's unit sphere).\n\n| k | complete: kept | complete: kept > {BLOB_DISTANCE}, of kept | of all | crop: kept | crop: Gt→Pre | crop: Pre→Gt |\n|---:|---:|---:|---:|---:|---:|---:|\n"
     );
     for r in rows {
         s += &format!(
-            "| {} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} |\n",
+            "| {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} |\n",
             r.k,
             r.complete_kept,
             r.complete_blob,
+            r.complete_far,
             r.crop_kept,
             r.crop_gt_to_pre_x1000,
             r.crop_pre_to_gt_x1000
