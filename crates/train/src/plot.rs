@@ -85,13 +85,15 @@ pub struct Labels<'a> {
     pub y: &'a str,
 }
 
-/// A tick value in at most six characters: `1e-3`, `0.01`, `250`, `12k`.
+/// A tick value in at most six characters: `1e-3`, `0.01`, `2.5`, `126`, `12.5k`.
 fn tick(v: f64) -> String {
     let a = v.abs();
     if a == 0.0 {
         "0".into()
     } else if a >= 1e4 {
-        format!("{}k", (v / 1e3).round())
+        format!("{}k", (v / 1e2).round() / 10.0)
+    } else if a >= 100.0 {
+        format!("{}", v.round())
     } else if a >= 1.0 {
         format!("{}", (v * 10.0).round() / 10.0)
     } else if a >= 0.01 {
@@ -294,4 +296,26 @@ pub fn write_loss_curve(log: &Path, png: &Path) -> Result<(), TrainError> {
         },
         png,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::tick;
+
+    #[test]
+    fn ticks_are_short_and_round() {
+        let cases = [
+            (0.0, "0"),
+            (0.001, "1e-3"),
+            (0.0125, "0.013"),
+            (2.5, "2.5"),
+            (125.8, "126"),
+            (6250.0, "6250"),
+            (12_500.0, "12.5k"),
+            (25_000.0, "25k"),
+        ];
+        for (v, want) in cases {
+            assert_eq!(tick(v), want, "{v}");
+        }
+    }
 }
