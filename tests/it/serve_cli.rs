@@ -32,13 +32,19 @@ fn the_cli_answer_equals_the_servers_for_the_same_input_and_model() {
     let reference_path = write("reference.ply", &reference);
     let out = dir.path().join("done.ply");
     let json = dir.path().join("done.json");
-    let status = Command::new(env!("CARGO_BIN_EXE_aranet"))
-        .arg("complete")
-        .arg(&input)
-        .arg("--out")
-        .arg(&out)
-        .arg("--model")
-        .arg(repo.path().join("rail"))
+    // `aranet complete` of the scan with the test model, writing `out`.
+    let complete = |out: &std::path::Path| {
+        let mut command = Command::new(env!("CARGO_BIN_EXE_aranet"));
+        command
+            .arg("complete")
+            .arg(&input)
+            .arg("--out")
+            .arg(out)
+            .arg("--model")
+            .arg(repo.path().join("rail"));
+        command
+    };
+    let status = complete(&out)
         .arg("--reference")
         .arg(&reference_path)
         .arg("--json")
@@ -71,13 +77,7 @@ fn the_cli_answer_equals_the_servers_for_the_same_input_and_model() {
 
     // With the surface filter: the same answer too, and it says what it kept.
     let filtered = dir.path().join("filtered.json");
-    let status = Command::new(env!("CARGO_BIN_EXE_aranet"))
-        .arg("complete")
-        .arg(&input)
-        .arg("--out")
-        .arg(dir.path().join("filtered.ply"))
-        .arg("--model")
-        .arg(repo.path().join("rail"))
+    let status = complete(&dir.path().join("filtered.ply"))
         .args(["--surface-k", "20"])
         .arg("--json")
         .arg(&filtered)
@@ -101,13 +101,7 @@ fn the_cli_answer_equals_the_servers_for_the_same_input_and_model() {
 
     // A factor the service refuses, the CLI refuses too: one line naming it, exit ≠ 0.
     for bad in ["-1", "NaN", "inf"] {
-        let output = Command::new(env!("CARGO_BIN_EXE_aranet"))
-            .arg("complete")
-            .arg(&input)
-            .arg("--out")
-            .arg(dir.path().join("refused.ply"))
-            .arg("--model")
-            .arg(repo.path().join("rail"))
+        let output = complete(&dir.path().join("refused.ply"))
             .arg(format!("--surface-k={bad}"))
             .output()
             .unwrap();
