@@ -23,6 +23,9 @@ use rayon::prelude::*;
 use aranet_models::{ChannelAttention, Convlayer, Generator, GeneratorOutput};
 
 use super::TrainError;
+use scratch::Buffer;
+
+mod scratch;
 
 /// A generator's forward in train mode with the encoders on the host.
 pub struct TrainForward {
@@ -284,9 +287,9 @@ struct HostEncoder {
 /// What one layer's backward needs.
 struct LayerTape {
     /// The normalised pre-activation `(Z − μ) / σ`, `(B, C, N)`.
-    xhat: Vec<f32>,
+    xhat: Buffer,
     /// `relu(γ x̂ + β)`, `(B, C, N)`.
-    act: Vec<f32>,
+    act: Buffer,
     /// `1 / σ` per channel.
     inv_std: Vec<f32>,
     /// Batch mean and (biased) variance per channel, for the running statistics.
@@ -308,7 +311,7 @@ struct AttentionTape {
     /// The channel weights σ(·), `(B, C)`.
     weights: Vec<f32>,
     /// The reweighted map `act · w`, the next layer's input, `(B, C, N)`.
-    output: Vec<f32>,
+    output: Buffer,
 }
 
 impl LayerTape {
@@ -448,12 +451,12 @@ impl HostEncoder {
             at += self.layers[l].c_out;
         }
         let mut grads = Vec::with_capacity(self.layers.len());
-        let mut upstream: Option<Vec<f32>> = None;
+        let mut upstream: Option<Buffer> = None;
         for l in (0..self.layers.len()).rev() {
             let layer = &self.layers[l];
             let t = &tape.layers[l];
             let c = layer.c_out;
-            let mut g = upstream.take().unwrap_or_else(|| vec![0.0; b * c * n]);
+            let mut g = upstream.take().unwrap_or_else(|| Buffer::zeroed(b * c * n));
             if l >= 2 {
                 for s in 0..b {
                     for ch in 0..c {
@@ -505,7 +508,7 @@ fn rows_mut(map: &mut [f32], n: usize) -> rayon::slice::ChunksExactMut<'_, f32> 
 impl HostLayer {
     fn forward(&self, x: &[f32], b: usize, n: usize) -> LayerTape {
         let (c, k) = (self.c_out, self.c_in);
-        let mut z = vec![0.0f32; b * c * n];
+        let mut z = Buffer::reused(b * c * n);
         z.par_chunks_exact_mut(c * n)
             .zip(x.par_chunks_exact(k * n))
             .for_each(|(zs, xs)| {
@@ -534,7 +537,7 @@ impl HostLayer {
             .map(|s| (1.0 / (s.1 + self.epsilon).sqrt()) as f32)
             .collect();
         // x̂ = (Wx + b − μ) / σ in place, then act = relu(γ x̂ + β), and each row's argmax.
-        let mut act = vec![0.0f32; b * c * n];
+        let mut act = Buffer::reused(b * c * n);
         let mut argmax = vec![0usize; b * c];
         rows_mut(&mut z, n)
             .zip(rows_mut(&mut act, n))
@@ -575,11 +578,11 @@ impl HostLayer {
         &self,
         t: &LayerTape,
         x: &[f32],
-        mut g: Vec<f32>,
+        mut g: Buffer,
         b: usize,
         n: usize,
         need_dx: bool,
-    ) -> (LayerGrads, Option<Vec<f32>>) {
+    ) -> (LayerGrads, Option<Buffer>) {
         let (c, k) = (self.c_out, self.c_in);
         let attention = match (&self.attention, &t.attention) {
             (Some(mlp), Some(at)) => {
@@ -651,7 +654,7 @@ impl HostLayer {
             w.iter_mut().zip(p).for_each(|(a, v)| *a += v);
         }
         let dx = need_dx.then(|| {
-            let mut dx = vec![0.0f32; b * k * n];
+            let mut dx = Buffer::reused(b * k * n);
             dx.par_chunks_exact_mut(k * n)
                 .zip(dz.par_chunks_exact(c * n))
                 .for_each(|(dxs, dzs)| {
@@ -703,10 +706,11 @@ fn attend(
         .zip(&s_max)
         .map(|(a, m)| 1.0 / (1.0 + (-(a + m)).exp()))
         .collect();
-    let mut output = act.to_vec();
+    let mut output = Buffer::reused(act.len());
     rows_mut(&mut output, n)
+        .zip(act.par_chunks_exact(n.max(1)))
         .zip(weights.par_iter())
-        .for_each(|(row, &w)| row.iter_mut().for_each(|v| *v *= w));
+        .for_each(|((row, a), &w)| row.iter_mut().zip(a).for_each(|(v, &a)| *v = a * w));
     AttentionTape {
         avg,
         max,
@@ -821,6 +825,64 @@ fn register(grads: Vec<LayerGrads>, layer: &Convlayer, device: &Device, all: &mu
 #[cfg(test)]
 mod tests {
     use super::*;
+    use aranet_models::GeneratorConfig;
+    use burn::tensor::Distribution;
+
+    /// Every encoder parameter's gradient of `Σ fine` for fixed weights and points.
+    fn gradients(g: &Generator, scales: &[Tensor<3>; 3]) -> Vec<Vec<f32>> {
+        let forward = forward_train(g, scales.clone()).unwrap();
+        let grads = forward.out.fine.clone().sum().backward();
+        let all = forward.encoder_gradients(g, &grads).unwrap();
+        let flat = |d: TensorData| d.convert::<f32>().to_vec::<f32>().unwrap();
+        let mut out: Vec<Vec<f32>> = all
+            .rank1
+            .into_iter()
+            .map(|(_, t)| flat(t.into_data()))
+            .collect();
+        out.extend(all.rank2.into_iter().map(|(_, t)| flat(t.into_data())));
+        out.extend(all.rank4.into_iter().map(|(_, t)| flat(t.into_data())));
+        out
+    }
+
+    #[test]
+    fn recycled_buffers_do_not_leak_into_the_gradients() {
+        let device = Device::flex().autodiff();
+        let config = GeneratorConfig {
+            point_scales: vec![256, 128, 64],
+            encoder_channels: vec![8, 8, 16, 16, 32, 32],
+            attention_reduction: Some(2),
+            trunk_channels: vec![64, 32, 32],
+            medium_channels: 8,
+            fine_channels: vec![16, 8],
+            decoder_bn: true,
+            refinement_channels: Some(vec![8, 16]),
+            coarse_points: 16,
+            medium_points: 32,
+            fine_points: 64,
+        };
+        let g = config.init(&device).unwrap();
+        let scales = [256, 128, 64]
+            .map(|n| Tensor::<3>::random([2, n, 3], Distribution::Uniform(-1.0, 1.0), &device));
+        let first = gradients(&g, &scales);
+        // Every map the next pass asks for now comes from a buffer full of NaN.
+        let poison: Vec<Buffer> = (0..64)
+            .map(|_| {
+                let mut b = Buffer::reused(2 * 32 * 256);
+                b.fill(f32::NAN);
+                b
+            })
+            .collect();
+        drop(poison);
+        let second = gradients(&g, &scales);
+        assert_eq!(first.len(), second.len());
+        for (a, b) in first.iter().zip(&second) {
+            assert!(
+                b.iter().all(|v| v.is_finite()),
+                "a stale value reached a gradient"
+            );
+            assert_eq!(a, b);
+        }
+    }
 
     #[test]
     fn lane_sums_equal_the_plain_sums() {
