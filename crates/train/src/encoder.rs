@@ -833,7 +833,7 @@ mod tests {
         let forward = forward_train(g, scales.clone()).unwrap();
         let grads = forward.out.fine.clone().sum().backward();
         let all = forward.encoder_gradients(g, &grads).unwrap();
-        let flat = |d: TensorData| d.convert::<f32>().to_vec::<f32>().unwrap();
+        let flat = |d: TensorData| d.convert::<f32>().try_to_vec::<f32>().unwrap();
         let mut out: Vec<Vec<f32>> = all
             .rank1
             .into_iter()
