@@ -11,9 +11,14 @@ use aranet_geometry::io::{ReadLimits, read_path};
 use serde_json::{Value, json};
 
 /// Margin over the model card's per-family mean Gt→Pre: a single scan spreads around its
-/// family's mean, so the bound is the family's mean times this, or its largest test value,
-/// whichever is larger.
+/// family's mean, so the bound is the family's mean times this, or its largest test value
+/// (with [`SLACK`]), whichever is larger.
 const MARGIN: f64 = 1.5;
+
+/// Slack on the family's largest test value: the fixture is one of the card's test scans and
+/// may be the largest itself, recomputed here by another build (summation order in parallel
+/// reductions may differ in the last bits).
+const SLACK: f64 = 1.01;
 
 /// The first ```sh block after the README's "Run" paragraph.
 fn readme_run_command() -> String {
@@ -60,7 +65,8 @@ fn the_readme_serves_aranet_rail_and_held_out_scans_meet_the_model_card() {
             .iter()
             .find(|r| r["family"] == family.as_str())
             .unwrap_or_else(|| panic!("the model card has no row for {family}"));
-        let bound = (MARGIN * row["mean"].as_f64().unwrap()).max(row["max"].as_f64().unwrap());
+        let bound =
+            (MARGIN * row["mean"].as_f64().unwrap()).max(SLACK * row["max"].as_f64().unwrap());
         let answer = server.post_json(
             "/v1/complete",
             &json!({
