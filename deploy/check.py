@@ -25,7 +25,8 @@ METRICS = {
     "aranet_inference_duration_seconds", "aranet_preprocess_duration_seconds",
     "aranet_postprocess_duration_seconds", "aranet_batch_size", "aranet_queue_depth",
     "aranet_inflight_requests", "aranet_points_total", "aranet_model_info",
-    "aranet_queue_capacity", "aranet_ready",
+    "aranet_queue_capacity", "aranet_ready", "aranet_connections_open",
+    "aranet_connections_refused_total", "aranet_connection_closes_total",
 }
 LIVENESS, READINESS = "/healthz", "/readyz"
 

@@ -89,6 +89,58 @@ pub struct Args {
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     api_keys_file: Option<PathBuf>,
+    /// Most open connections over the HTTP and gRPC listeners (0 = no cap).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    max_connections: Option<usize>,
+    /// Time for a request head, also the HTTP/1 keep-alive idle time, in ms (0 = none).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    header_read_timeout_ms: Option<u64>,
+    /// Idle time after which a connection is closed gracefully, in ms (0 = never).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    idle_timeout_ms: Option<u64>,
+    /// Time for a whole REST body to arrive, in ms (0 = none).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    body_read_timeout_ms: Option<u64>,
+    /// Longest pause inside a gRPC request stream, in ms (0 = none).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    grpc_body_idle_timeout_ms: Option<u64>,
+    /// Age after which a connection is closed gracefully, in s (0 = never).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    max_connection_age_s: Option<f64>,
+    /// Seconds a graceful close of one connection may take.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    connection_drain_grace_s: Option<f64>,
+    /// Largest request head in bytes.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    max_header_bytes: Option<u32>,
+    /// Most concurrent HTTP/2 streams per connection.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    http2_max_concurrent_streams: Option<u32>,
+    /// Most HTTP/2 streams a client may reset before we accept them.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    http2_max_pending_accept_reset_streams: Option<usize>,
+    /// Most HTTP/2 streams reset for a client's errors before closing.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    http2_max_local_error_reset_streams: Option<usize>,
+    /// HTTP/2 keep-alive ping interval, in ms (0 = off).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    http2_keepalive_interval_ms: Option<u64>,
+    /// How long a keep-alive ping may go unanswered, in ms.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    http2_keepalive_timeout_ms: Option<u64>,
 }
 
 /// Assembles the configuration and serves until SIGTERM/SIGINT.

@@ -13,6 +13,7 @@ mod backend_choice;
 mod cli;
 mod model_parity;
 mod serve_cli;
+mod serve_connections;
 mod serve_golden;
 mod serve_grpc;
 mod serve_metrics;

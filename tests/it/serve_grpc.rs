@@ -258,26 +258,18 @@ fn api_keys_guard_grpc_calls_but_not_health() {
     });
 }
 
-#[test]
-fn reflection_lists_our_services() {
-    use tonic_reflection::pb::v1::ServerReflectionRequest;
-    use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
-    use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
-    use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
-    let repo = repository();
-    let server = Server::start(repo.path(), &[], &[]);
-    runtime().block_on(async {
-        let channel = Channel::from_shared(server.grpc.clone())
-            .unwrap()
-            .connect()
-            .await
-            .unwrap();
-        let mut c = ServerReflectionClient::new(channel);
+/// The services a reflection client of protocol version `$v` (`v1`, `v1alpha`) lists.
+macro_rules! reflected_services {
+    ($v:ident, $channel:expr) => {{
+        use tonic_reflection::pb::$v::ServerReflectionRequest;
+        use tonic_reflection::pb::$v::server_reflection_client::ServerReflectionClient;
+        use tonic_reflection::pb::$v::server_reflection_request::MessageRequest;
+        use tonic_reflection::pb::$v::server_reflection_response::MessageResponse;
         let request = ServerReflectionRequest {
             host: String::new(),
             message_request: Some(MessageRequest::ListServices(String::new())),
         };
-        let mut answers = c
+        let mut answers = ServerReflectionClient::new($channel)
             .server_reflection_info(tokio_stream::once(request))
             .await
             .unwrap()
@@ -286,14 +278,48 @@ fn reflection_lists_our_services() {
         let Some(MessageResponse::ListServicesResponse(list)) = answer.message_response else {
             panic!("unexpected reflection answer {answer:?}");
         };
-        let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
-        for expected in [
-            "aranet.v1.CompletionService",
-            "inference.GRPCInferenceService",
-            "grpc.health.v1.Health",
-        ] {
-            assert!(names.iter().any(|n| n == expected), "{names:?}");
+        list.service
+            .into_iter()
+            .map(|s| s.name)
+            .collect::<Vec<String>>()
+    }};
+}
+
+#[test]
+fn reflection_lists_our_services_in_v1_and_v1alpha() {
+    let repo = repository();
+    let server = Server::start(repo.path(), &[], &[]);
+    runtime().block_on(async {
+        let channel = Channel::from_shared(server.grpc.clone())
+            .unwrap()
+            .connect()
+            .await
+            .unwrap();
+        let v1 = reflected_services!(v1, channel.clone());
+        let v1alpha = reflected_services!(v1alpha, channel);
+        for names in [&v1, &v1alpha] {
+            for expected in [
+                "aranet.v1.CompletionService",
+                "inference.GRPCInferenceService",
+                "grpc.health.v1.Health",
+            ] {
+                assert!(names.iter().any(|n| n == expected), "{names:?}");
+            }
         }
+        // The same services, each version naming its own reflection service.
+        let others = |names: &[String]| -> Vec<String> {
+            names
+                .iter()
+                .filter(|n| !n.starts_with("grpc.reflection."))
+                .cloned()
+                .collect()
+        };
+        assert_eq!(others(&v1), others(&v1alpha));
+        assert!(
+            v1alpha
+                .iter()
+                .any(|n| n == "grpc.reflection.v1alpha.ServerReflection")
+        );
     });
 }
 

@@ -13,6 +13,7 @@ use std::time::{Duration, Instant};
 use tokio::sync::oneshot;
 
 use aranet_core::{Completer, ItemPrediction, MultiScaleCloud};
+use aranet_geometry::cloud::Point;
 
 use super::error::ServeError;
 use super::telemetry::Metrics;
@@ -98,14 +99,29 @@ impl Batcher {
             metrics,
             model: model.to_string(),
         });
-        let workers = (0..policy.workers.max(1))
+        let (warm_tx, warm_rx) = std::sync::mpsc::channel();
+        let count = policy.workers.max(1);
+        let workers = (0..count)
             .map(|i| {
                 let shared = Arc::clone(&shared);
+                let warm = warm_tx.clone();
                 std::thread::Builder::new()
                     .name(format!("infer-{model}-{i}"))
-                    .spawn(move || worker(&shared))
+                    .spawn(move || {
+                        warm_up(&shared);
+                        let _ = warm.send(());
+                        drop(warm);
+                        worker(&shared);
+                    })
             })
             .collect::<std::io::Result<Vec<_>>>()?;
+        drop(warm_tx);
+        // Every worker is warm (or gone: its sender dropped) before the model is served.
+        for _ in 0..count {
+            if warm_rx.recv().is_err() {
+                break;
+            }
+        }
         Ok(Self {
             shared,
             workers: Mutex::new(workers),
@@ -190,6 +206,45 @@ fn set_depth(shared: &Shared, depth: usize) {
         .queue_depth
         .with_label_values(&[&shared.model])
         .set(i64::try_from(depth).unwrap_or(i64::MAX));
+}
+
+/// Completes batches of a synthetic scan (a sphere at each input scale) at every batch size
+/// this worker will serve, 1 to `max_batch`, before it serves, so the first requests do not pay
+/// for first-call allocations, buffers sized by the batch and lazy set-up (≈ 2× a warm forward
+/// otherwise). Not counted in the metrics; a failure is logged and the worker serves anyway
+/// (requests will then report the error).
+fn warm_up(shared: &Shared) {
+    let scales = shared.completer.input_scales();
+    let input = MultiScaleCloud {
+        scales: scales.iter().map(|&n| sphere(n)).collect(),
+    };
+    let started = Instant::now();
+    for size in 1..=shared.policy.max_batch.max(1) {
+        let batch = vec![input.clone(); size];
+        let result = catch_unwind(AssertUnwindSafe(|| shared.completer.complete(&batch)));
+        let failure = match result {
+            Ok(Ok(_)) => continue,
+            Ok(Err(e)) => e.to_string(),
+            Err(_) => "panicked".to_string(),
+        };
+        tracing::warn!(model = %shared.model, size, error = %failure, "warm-up failed");
+        return;
+    }
+    let ms = started.elapsed().as_secs_f64() * 1e3;
+    tracing::debug!(model = %shared.model, ms, "worker warm");
+}
+
+/// `n` points spread evenly over the unit sphere (a golden-angle spiral).
+fn sphere(n: usize) -> Vec<Point> {
+    let golden = std::f32::consts::PI * (3.0 - 5f32.sqrt());
+    (0..n)
+        .map(|i| {
+            let y = 1.0 - 2.0 * (i as f32 + 0.5) / n as f32;
+            let r = (1.0 - y * y).max(0.0).sqrt();
+            let t = golden * i as f32;
+            [r * t.cos(), y, r * t.sin()]
+        })
+        .collect()
 }
 
 /// An inference thread: batches until the queue is closed and empty.
@@ -335,6 +390,13 @@ mod tests {
         }
     }
 
+    impl Recording {
+        /// The batches of requests, without the warm-up batches (`max_batch` per worker).
+        fn served(&self, policy: BatchPolicy) -> Vec<Vec<Point>> {
+            self.batches.lock().unwrap()[policy.workers * policy.max_batch..].to_vec()
+        }
+    }
+
     fn input(id: f32) -> MultiScaleCloud {
         MultiScaleCloud {
             scales: vec![vec![[id, 0.0, 0.0]]],
@@ -360,8 +422,30 @@ mod tests {
     }
 
     #[test]
+    fn start_returns_once_every_worker_has_completed_its_warm_up_scan() {
+        let policy = BatchPolicy {
+            workers: 3,
+            ..policy(4, 4, 0)
+        };
+        let (_b, rec) = batcher(policy, Duration::from_millis(50));
+        // Nothing submitted yet: every batch is a warm-up, each worker's of sizes 1 to 4.
+        let mut sizes: Vec<usize> = rec.batches.lock().unwrap().iter().map(Vec::len).collect();
+        sizes.sort_unstable();
+        assert_eq!(sizes, [1, 1, 1, 2, 2, 2, 3, 3, 3, 4, 4, 4]);
+        assert!(
+            rec.batches
+                .lock()
+                .unwrap()
+                .iter()
+                .flatten()
+                .all(|p| *p == sphere(1)[0])
+        );
+    }
+
+    #[test]
     fn requests_arriving_within_the_delay_share_a_batch_of_at_most_max_batch() {
-        let (b, rec) = batcher(policy(16, 4, 200), Duration::ZERO);
+        let p = policy(16, 4, 200);
+        let (b, rec) = batcher(p, Duration::ZERO);
         let rxs: Vec<_> = (0..6)
             .map(|i| b.submit(input(i as f32), None).unwrap())
             .collect();
@@ -376,7 +460,7 @@ mod tests {
                 "answers match requests"
             );
         }
-        let batches = rec.batches.lock().unwrap().clone();
+        let batches = rec.served(p);
         assert_eq!(batches.iter().map(Vec::len).collect::<Vec<_>>(), [4, 2]);
         assert_eq!(answers[0].batch_size, 4);
         assert_eq!(answers[5].batch_size, 2);
@@ -384,7 +468,8 @@ mod tests {
 
     #[test]
     fn gone_callers_and_expired_deadlines_never_reach_the_model() {
-        let (b, rec) = batcher(policy(16, 8, 150), Duration::ZERO);
+        let p = policy(16, 8, 150);
+        let (b, rec) = batcher(p, Duration::ZERO);
         let kept = b.submit(input(1.0), None).unwrap();
         let gone = b.submit(input(2.0), None).unwrap();
         drop(gone);
@@ -398,8 +483,7 @@ mod tests {
         assert!(in_time.blocking_recv().unwrap().is_ok());
         let err = expired.blocking_recv().unwrap().unwrap_err();
         assert!(matches!(err, ServeError::DeadlineExceeded(_)), "{err}");
-        let batches = rec.batches.lock().unwrap().clone();
-        assert_eq!(batches, vec![vec![[1.0, 0.0, 0.0], [4.0, 0.0, 0.0]]]);
+        assert_eq!(rec.served(p), vec![vec![[1.0, 0.0, 0.0], [4.0, 0.0, 0.0]]]);
     }
 
     #[test]

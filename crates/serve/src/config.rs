@@ -64,6 +64,35 @@ pub struct ServeConfig {
     pub shutdown_grace_s: f64,
     /// File of API keys, one per line; keys also come from `ARANET_API_KEYS` (comma-separated).
     pub api_keys_file: Option<PathBuf>,
+    /// Most connections open at once over the HTTP and gRPC listeners; over it a new one is
+    /// reset at once (0 = no cap). The metrics listener has its own cap of 64.
+    pub max_connections: usize,
+    /// Time for a request head to arrive, on a new connection and between HTTP/1 requests
+    /// (the HTTP/1 keep-alive idle time), in ms (0 = none).
+    pub header_read_timeout_ms: u64,
+    /// A connection with no request in flight this long is closed gracefully, in ms (0 = never).
+    pub idle_timeout_ms: u64,
+    /// Time for a whole REST request body to arrive after its head, in ms (0 = none); 408.
+    pub body_read_timeout_ms: u64,
+    /// Longest pause inside a gRPC request stream, in ms (0 = none); DEADLINE_EXCEEDED.
+    pub grpc_body_idle_timeout_ms: u64,
+    /// Connections older than this (±10 %) are closed gracefully, in s (0 = never): lets
+    /// long-lived gRPC clients re-balance across replicas.
+    pub max_connection_age_s: f64,
+    /// How long a graceful close of one connection may take before it is cut, in s.
+    pub connection_drain_grace_s: f64,
+    /// Largest request head in bytes (HTTP/2 header list; HTTP/1 read buffer, at least 8192).
+    pub max_header_bytes: u32,
+    /// Most concurrent HTTP/2 streams per connection.
+    pub http2_max_concurrent_streams: u32,
+    /// Most HTTP/2 streams a client may reset before we accept them (rapid-reset guard).
+    pub http2_max_pending_accept_reset_streams: usize,
+    /// Most HTTP/2 streams we reset for a client's errors before closing its connection.
+    pub http2_max_local_error_reset_streams: usize,
+    /// HTTP/2 keep-alive ping interval, in ms (0 = no pings).
+    pub http2_keepalive_interval_ms: u64,
+    /// How long a keep-alive ping may go unanswered before the connection is closed, in ms.
+    pub http2_keepalive_timeout_ms: u64,
 }
 
 impl Default for ServeConfig {
@@ -87,6 +116,19 @@ impl Default for ServeConfig {
             default_timeout_ms: 0,
             shutdown_grace_s: 30.0,
             api_keys_file: None,
+            max_connections: 4096,
+            header_read_timeout_ms: 30_000,
+            idle_timeout_ms: 120_000,
+            body_read_timeout_ms: 60_000,
+            grpc_body_idle_timeout_ms: 0,
+            max_connection_age_s: 0.0,
+            connection_drain_grace_s: 30.0,
+            max_header_bytes: 16 * 1024,
+            http2_max_concurrent_streams: 200,
+            http2_max_pending_accept_reset_streams: 20,
+            http2_max_local_error_reset_streams: 1024,
+            http2_keepalive_interval_ms: 30_000,
+            http2_keepalive_timeout_ms: 20_000,
         }
     }
 }
@@ -173,9 +215,29 @@ impl ServeConfig {
         if let Some((name, _)) = positive.iter().find(|(_, v)| *v == 0) {
             return Err(ConfigError::Range(format!("{name} must be at least 1")));
         }
-        if !(self.shutdown_grace_s.is_finite() && self.shutdown_grace_s >= 0.0) {
+        let seconds = [
+            ("shutdown_grace_s", self.shutdown_grace_s),
+            ("max_connection_age_s", self.max_connection_age_s),
+            ("connection_drain_grace_s", self.connection_drain_grace_s),
+        ];
+        if let Some((name, _)) = seconds.iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
+            return Err(ConfigError::Range(format!(
+                "{name} must be a non-negative number"
+            )));
+        }
+        if self.max_header_bytes < 1024 {
             return Err(ConfigError::Range(
-                "shutdown_grace_s must be a non-negative number".into(),
+                "max_header_bytes must be at least 1024".into(),
+            ));
+        }
+        if self.http2_max_concurrent_streams == 0 {
+            return Err(ConfigError::Range(
+                "http2_max_concurrent_streams must be at least 1".into(),
+            ));
+        }
+        if self.http2_keepalive_interval_ms > 0 && self.http2_keepalive_timeout_ms == 0 {
+            return Err(ConfigError::Range(
+                "http2_keepalive_timeout_ms must be at least 1 when pings are on".into(),
             ));
         }
         Ok(())

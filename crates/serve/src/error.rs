@@ -13,6 +13,7 @@ use axum::response::{IntoResponse, Response};
 use thiserror::Error;
 use tonic::Code;
 
+use super::listener::BodyTimedOut;
 use super::telemetry::Protocol;
 use super::wire::{ErrorBody, ErrorDetail};
 
@@ -29,6 +30,8 @@ pub enum ErrorClass {
     Overloaded,
     /// The deadline passed.
     DeadlineExceeded,
+    /// The request body did not arrive in time.
+    RequestTimeout,
     /// Draining, or no model loaded.
     Unavailable,
     /// No or a wrong API key.
@@ -52,12 +55,13 @@ pub struct ClassRow {
 
 impl ErrorClass {
     /// Every class, in table order.
-    pub const ALL: [ErrorClass; 8] = [
+    pub const ALL: [ErrorClass; 9] = [
         ErrorClass::InvalidArgument,
         ErrorClass::TooLarge,
         ErrorClass::NotFound,
         ErrorClass::Overloaded,
         ErrorClass::DeadlineExceeded,
+        ErrorClass::RequestTimeout,
         ErrorClass::Unavailable,
         ErrorClass::Unauthenticated,
         ErrorClass::Internal,
@@ -93,6 +97,12 @@ impl ErrorClass {
             ErrorClass::DeadlineExceeded => (
                 "deadline_exceeded",
                 StatusCode::GATEWAY_TIMEOUT,
+                Code::DeadlineExceeded,
+                "DEADLINE_EXCEEDED",
+            ),
+            ErrorClass::RequestTimeout => (
+                "request_timeout",
+                StatusCode::REQUEST_TIMEOUT,
                 Code::DeadlineExceeded,
                 "DEADLINE_EXCEEDED",
             ),
@@ -141,6 +151,7 @@ fn http_label(status: StatusCode) -> &'static str {
         400 => "400",
         401 => "401",
         404 => "404",
+        408 => "408",
         413 => "413",
         429 => "429",
         503 => "503",
@@ -172,6 +183,9 @@ pub enum ServeError {
     /// The request's deadline passed before its answer was ready.
     #[error("deadline of {0} ms exceeded")]
     DeadlineExceeded(u64),
+    /// The request body did not arrive within `body_read_timeout_ms`.
+    #[error("the request body did not arrive within {0} ms")]
+    BodyTimeout(u64),
     /// Draining for shutdown, or no model loaded.
     #[error("{0}")]
     Unavailable(String),
@@ -192,6 +206,7 @@ impl ServeError {
             ServeError::UnknownModel(_) => ErrorClass::NotFound,
             ServeError::Overloaded { .. } => ErrorClass::Overloaded,
             ServeError::DeadlineExceeded(_) => ErrorClass::DeadlineExceeded,
+            ServeError::BodyTimeout(_) => ErrorClass::RequestTimeout,
             ServeError::Unavailable(_) => ErrorClass::Unavailable,
             ServeError::Unauthenticated => ErrorClass::Unauthenticated,
             ServeError::Internal(_) => ErrorClass::Internal,
@@ -231,8 +246,16 @@ impl From<IoError> for ServeError {
 }
 
 impl From<axum::extract::rejection::BytesRejection> for ServeError {
-    /// A body axum could not read: over `max_body_bytes` (413), or otherwise malformed (400).
+    /// A body axum could not read: over `max_body_bytes` (413), too slow (408, the accept
+    /// loop's body deadline), or otherwise malformed (400).
     fn from(e: axum::extract::rejection::BytesRejection) -> Self {
+        let mut source: Option<&(dyn std::error::Error + 'static)> = Some(&e);
+        while let Some(s) = source {
+            if let Some(t) = s.downcast_ref::<BodyTimedOut>() {
+                return ServeError::BodyTimeout(t.0);
+            }
+            source = s.source();
+        }
         match e.status() {
             StatusCode::PAYLOAD_TOO_LARGE => ServeError::TooLarge(e.body_text()),
             _ => ServeError::InvalidArgument(e.body_text()),
@@ -258,6 +281,13 @@ impl IntoResponse for ServeError {
             response
                 .headers_mut()
                 .insert(header::RETRY_AFTER, HeaderValue::from(secs));
+        }
+        if matches!(self, ServeError::BodyTimeout(_)) {
+            // The rest of the body is still on its way: this connection cannot carry another
+            // request (HTTP/2 drops the header; its stream is simply reset).
+            response
+                .headers_mut()
+                .insert(header::CONNECTION, HeaderValue::from_static("close"));
         }
         if matches!(self, ServeError::Unauthenticated) {
             response

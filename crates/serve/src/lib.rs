@@ -12,6 +12,7 @@ pub mod batcher;
 pub mod config;
 pub mod error;
 pub mod grpc;
+pub mod listener;
 pub mod oip;
 pub mod openapi;
 pub mod repository;
@@ -21,19 +22,19 @@ pub mod shutdown;
 pub mod telemetry;
 pub mod wire;
 
-use std::future::IntoFuture;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use thiserror::Error;
 use tokio::net::TcpListener;
-use tokio::sync::watch;
+use tokio::sync::{Semaphore, watch};
 
 use aranet_core::{Limits, ModelLoader};
 use auth::ApiKeys;
 use batcher::BatchPolicy;
 use config::ServeConfig;
+use listener::{ConnectionMetrics, ConnectionPolicy};
 use repository::ModelRepository;
 use rest::AppState;
 use service::Service;
@@ -69,23 +70,16 @@ pub enum StartError {
     },
 }
 
+/// Connections the separate metrics listener keeps open at most (scrapers and probes).
+const METRICS_CONNECTIONS: usize = 64;
+
 /// A random 128-bit request id in hex, for requests that bring none.
 pub fn new_request_id() -> String {
     format!("{:032x}", rand::random::<u128>())
 }
 
-/// Awaits a server and logs how it ended.
-async fn log_exit<E: std::fmt::Display>(
-    name: &'static str,
-    server: impl Future<Output = Result<(), E>>,
-) {
-    if let Err(e) = server.await {
-        tracing::error!(server = name, error = %e, "server failed");
-    }
-}
-
 /// The gRPC services: aranet's and OIP's behind the API key check (with the body limit, plus
-/// room for the message envelope), health and reflection open. Served by axum (HTTP/2) rather
+/// room for the message envelope), health and reflection (v1 and v1alpha) open. Served by axum (HTTP/2) rather
 /// than tonic's transport server, so that our handlers, not tonic's timeout layer, answer an
 /// expired `grpc-timeout` with DEADLINE_EXCEEDED (D-serve-9). Returns the health reporter, which
 /// drain flips to NOT_SERVING.
@@ -102,10 +96,15 @@ async fn grpc_router(
     health
         .set_serving::<oip::GrpcInferenceServiceServer<oip::Inference>>()
         .await;
-    let reflection = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(grpc::proto::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()?;
+    // Reflection in both versions: grpcurl speaks v1, Python's grpcio-reflection and older
+    // tools still v1alpha.
+    let reflection = || {
+        tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(grpc::proto::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    };
+    let reflection_v1 = reflection().build_v1()?;
+    let reflection_v1alpha = reflection().build_v1alpha()?;
     let max_message = max_body_bytes.saturating_add(64 * 1024);
     let keys = Arc::clone(&state.keys);
     let auth = move |request| grpc::authorize(&keys, request);
@@ -115,7 +114,8 @@ async fn grpc_router(
     let inference = oip::GrpcInferenceServiceServer::new(oip::Inference::new(Arc::clone(service)))
         .max_decoding_message_size(max_message);
     let routes = tonic::service::Routes::new(health_service)
-        .add_service(reflection)
+        .add_service(reflection_v1)
+        .add_service(reflection_v1alpha)
         .add_service(InterceptedService::new(completions, auth.clone()))
         .add_service(InterceptedService::new(inference, auth));
     Ok((health, routes.prepare().into_axum_router()))
@@ -216,31 +216,37 @@ pub async fn run(
         failed = service.repository().failures().len(), "serving");
 
     let (stop_tx, stop_rx) = watch::channel(false);
-    let stopped = |mut rx: watch::Receiver<bool>| async move {
-        let _ = rx.wait_for(|s| *s).await;
-    };
     let app = rest::router(state.clone(), config.metrics.is_none());
+    let connection_metrics = ConnectionMetrics::from(service.metrics());
+    let cap =
+        (config.max_connections > 0).then(|| Arc::new(Semaphore::new(config.max_connections)));
     let mut servers = tokio::task::JoinSet::new();
-    servers.spawn(log_exit(
-        "http",
-        axum::serve(http, app)
-            .with_graceful_shutdown(stopped(stop_rx.clone()))
-            .into_future(),
+    servers.spawn(listener::serve(
+        http,
+        app,
+        ConnectionPolicy::rest(&config),
+        cap.clone(),
+        connection_metrics.clone(),
+        stop_rx.clone(),
     ));
-    if let Some(listener) = metrics_listener {
-        servers.spawn(log_exit(
-            "metrics",
-            axum::serve(listener, rest::metrics_router(state.clone()))
-                .with_graceful_shutdown(stopped(stop_rx.clone()))
-                .into_future(),
+    if let Some(l) = metrics_listener {
+        servers.spawn(listener::serve(
+            l,
+            rest::metrics_router(state.clone()),
+            ConnectionPolicy::metrics(&config),
+            Some(Arc::new(Semaphore::new(METRICS_CONNECTIONS))),
+            connection_metrics.clone(),
+            stop_rx.clone(),
         ));
     }
     let (health, grpc_server) = grpc_router(&service, &state, config.max_body_bytes).await?;
-    servers.spawn(log_exit(
-        "grpc",
-        axum::serve(grpc_listener, grpc_server)
-            .with_graceful_shutdown(stopped(stop_rx.clone()))
-            .into_future(),
+    servers.spawn(listener::serve(
+        grpc_listener,
+        grpc_server,
+        ConnectionPolicy::grpc(&config),
+        cap,
+        connection_metrics,
+        stop_rx,
     ));
 
     shutdown::signal().await;
@@ -269,6 +275,7 @@ pub async fn run(
     .is_err()
     {
         tracing::warn!("grace period over with connections still open");
+        servers.shutdown().await;
     }
     let svc = Arc::clone(&service);
     let _ = tokio::task::spawn_blocking(move || svc.repository().shutdown()).await;

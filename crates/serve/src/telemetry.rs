@@ -80,6 +80,12 @@ pub struct Metrics {
     pub quality: [HistogramVec; 5],
     /// 1 for each loaded model and version.
     pub model_info: IntGaugeVec,
+    /// Open connections, by listener.
+    pub connections_open: IntGaugeVec,
+    /// Connections reset at once at the connection cap, by listener.
+    pub connections_refused: IntCounterVec,
+    /// Connections closed (and graceful closes started), by listener and reason.
+    pub connection_closes: IntCounterVec,
 }
 
 /// Names of the quality histograms, in the order of [`Metrics::quality`].
@@ -195,6 +201,27 @@ impl Metrics {
             Opts::new("aranet_model_info", "Loaded models (value 1)."),
             &["model", "version"],
         )?;
+        let connections_open = IntGaugeVec::new(
+            Opts::new("aranet_connections_open", "Open connections."),
+            &["listener"],
+        )?;
+        let connections_refused = IntCounterVec::new(
+            Opts::new(
+                "aranet_connections_refused_total",
+                "Connections reset at once because max_connections were open.",
+            ),
+            &["listener"],
+        )?;
+        let connection_closes = IntCounterVec::new(
+            Opts::new(
+                "aranet_connection_closes_total",
+                "Connections closed, and graceful closes started, by reason.",
+            ),
+            &["listener", "reason"],
+        )?;
+        registry.register(Box::new(connections_open.clone()))?;
+        registry.register(Box::new(connections_refused.clone()))?;
+        registry.register(Box::new(connection_closes.clone()))?;
         registry.register(Box::new(requests.clone()))?;
         registry.register(Box::new(points.clone()))?;
         registry.register(Box::new(queue_depth.clone()))?;
@@ -221,6 +248,9 @@ impl Metrics {
             points,
             quality,
             model_info,
+            connections_open,
+            connections_refused,
+            connection_closes,
         })
     }
 
