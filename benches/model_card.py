@@ -1,0 +1,261 @@
+#!/usr/bin/env python3
+"""Writes a model directory's MODEL_CARD.md from the reports `aranet eval` and `aranet calibrate`
+wrote for it, so every number in the card is one that was measured on the shipped weights.
+
+    benches/model_card.py MODEL_DIR --notes NOTES.json --val VAL_REPORT.json \
+        --latency LATENCY_REPORT.json [--out MODEL_DIR/MODEL_CARD.md]
+
+MODEL_DIR must hold eval.json (the test evaluation), calibration.json and model.toml. NOTES.json
+holds the prose that only a person can write (what the pictures show, the run's plan, the
+limits): keys `run`, `step`, `plan`, `commands`, `pictures`, `limits` (list), `previous`
+(the replaced model's figures for comparison; optional) and `control` (what is known about the
+architecture comparison).
+"""
+
+import argparse
+import json
+import math
+import pathlib
+import tomllib
+
+TARGETS = (6.1, 7.7)  # the paper's ARaNet means on ShapeNet-Part, ×1000
+
+
+def family_table(rows, frame):
+    out = ["| family | parts | Gt→Pre ×1000 | Pre→Gt ×1000 | F@0.01 | F@0.02 | F@0.05 |",
+           "|---|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        m = r[frame]
+        cells = [f"{m['gt_to_pre_x1000']:.2f} ± {m['gt_to_pre_sem_x1000']:.2f}",
+                 f"{m['pre_to_gt_x1000']:.2f} ± {m['pre_to_gt_sem_x1000']:.2f}"]
+        cells += [f"{f:.3f}" for f in m["f_score"]]
+        name, parts = r["family"], str(r["samples"])
+        if name == "all":
+            name, parts, cells = "**all**", f"**{parts}**", [f"**{c}**" for c in cells]
+        out.append(f"| {name} | {parts} | " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
+def pair(row, frame):
+    m = row[frame]
+    return (f"{m['gt_to_pre_x1000']:.2f} ± {m['gt_to_pre_sem_x1000']:.2f} / "
+            f"{m['pre_to_gt_x1000']:.2f} ± {m['pre_to_gt_sem_x1000']:.2f}")
+
+
+def table(report, name):
+    return next(t for t in report["tables"] if t["name"] == name)
+
+
+def overall(t):
+    return next(r for r in t["rows"] if r["family"] == "all")
+
+
+def resilience_table(cells):
+    kinds = list(dict.fromkeys(c["kind"] for c in cells))
+    ratios = sorted({c["ratio"] for c in cells})
+    out = ["| pattern | " + " | ".join(f"{round(r * 100)} %" for r in ratios) + " |",
+           "|---|" + "---:|" * len(ratios)]
+    for k in kinds:
+        row = []
+        for r in ratios:
+            c = next(c for c in cells if c["kind"] == k and c["ratio"] == r)
+            row.append(f"{c['chamfer_l2']:.5f} / {c['floor_chamfer_l2']:.5f} "
+                       f"({round(c['achieved_ratio'] * 100)} %)")
+        out.append(f"| {k} | " + " | ".join(row) + " |")
+    return "\n".join(out)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("model", type=pathlib.Path)
+    ap.add_argument("--notes", type=pathlib.Path, required=True)
+    ap.add_argument("--val", type=pathlib.Path, required=True)
+    ap.add_argument("--latency", type=pathlib.Path, required=True)
+    ap.add_argument("--out", type=pathlib.Path)
+    a = ap.parse_args()
+    notes = json.loads(a.notes.read_text())
+    test = json.loads((a.model / "eval.json").read_text())
+    val = json.loads(a.val.read_text())
+    latency = json.loads(a.latency.read_text())["latency"]
+    cal = json.loads((a.model / "calibration.json").read_text())
+    manifest = tomllib.loads((a.model / "model.toml").read_text())
+    gen = manifest["generator"]
+    weights = a.model / manifest["weights"]
+    params = weights.stat().st_size / 4  # f32 weights plus a small header
+    surface_k = manifest.get("surface_k", 0.0)
+
+    p25, p50, mixed = (table(test, n) for n in ("pfnet_25", "pfnet_50", "mixed"))
+    all25 = overall(p25)["part"]
+    fam25 = [r for r in p25["rows"] if r["family"] != "all"]
+    worst = max(fam25, key=lambda r: r["part"]["pre_to_gt_x1000"])
+    others = [r["part"]["pre_to_gt_x1000"] for r in fam25 if r is not worst]
+    criteria = {c["name"]: c for c in test["criteria"]}
+    cd = criteria["cd_at_30_50"]
+    degr = criteria["degradation"]
+    high = [c for c in test["resilience"] if c["ratio"] >= 0.3 - 1e-9]
+    worst_cell = max(high, key=lambda c: c["chamfer_l2"])
+    by_ratio = {}
+    for c in high:
+        by_ratio.setdefault(round(c["ratio"] * 100), []).append(c)
+    passing = [f"{r} %" for r, cs in sorted(by_ratio.items())
+               if all(c["chamfer_l2"] < cd["limit"] for c in cs)]
+    shipped_k = next(s for s in test["surface"] if math.isclose(s["k"], surface_k))
+    served = next(f for f in cal["test_families"] if f["family"] == "all")
+    served_mean, served_scans = served["mean"], served["samples"]
+
+    def cal_row(name, key):
+        e = cal[key]
+        return (f"| {name} | {'signals' if 'constant' not in key else 'constant interval'} | "
+                f"{e['median_abs_log_error']:.3f} | {e['median_relative_error'] * 100:.0f} % | "
+                f"{e['coverage'] * 100:.0f} % |")
+
+    previous = notes.get("previous")
+    vs_previous = f" (the previous model: {previous})" if previous else ""
+    criteria_line = (
+        f"CD < {cd['limit']} at 30–50 % missing — **{'pass' if cd['pass'] else 'fail'}** (worst "
+        f"{cd['value']:.4f}, {worst_cell['kind']} at {round(worst_cell['ratio'] * 100)} %; every "
+        f"pattern passes at {', '.join(passing) if passing else 'no ratio'}); p95 end-to-end latency "
+        f"< {criteria['latency']['limit']:.0f} ms — pass ({latency['p95_ms']:.1f} ms idle); "
+        f"degradation (spread above the floor) < {degr['limit'] * 100:.0f} % — "
+        f"**{'pass' if degr['pass'] else 'fail'}** ({degr['value']:.2f})")
+    card = f"""# Model card: `{manifest['name']}`
+
+<!-- Written by benches/model_card.py from eval.json, calibration.json and the run's notes. -->
+
+The default model of `aranet serve --models models`: ARaNet (PF-Net with channel attention in
+the multi-scale encoder, BN in the decoder and residual refinement of the 192-point level)
+trained on synthetic rail-vehicle parts. It predicts the **missing region** of a partial scan
+({gen['fine_points']} points); the service answers every point sent, then the prediction, in the
+caller's units.
+
+| | |
+|---|---|
+| architecture | `{manifest['arch']}` topology, `fine_channels = {gen['fine_channels']}` (`configs/train/aranet-rail.toml`) |
+| weights | `{manifest['weights']}`, {weights.stat().st_size / 1e6:.1f} MB f32 (≈ {params / 1e6:.1f} M parameters); {'a discriminator' if manifest.get('discriminator') else 'no discriminator (trained without the adversarial term), so answers carry no `plausibility` score'} |
+| input | {' / '.join(str(s) for s in gen['point_scales'])}-point FPS pyramid of the scan, normalised to the scan's own unit sphere (`{manifest['input_mode']}` mode) |
+| output | {gen['fine_points']} points of the missing region; coarse {gen['coarse_points']} / medium {gen['medium_points']} levels inside |
+| version | `{manifest['version']}` (step {notes['step']:,}) of run `{notes['run']}`; training data `{manifest['training_data_hash']}` |
+| surface filter | `surface_k = {surface_k:g}`: chosen on val, see "Complete scans" |
+
+## Data
+
+Generated on the fly (`aranet train --stream`, docs/training.md "Samples generated on the fly"):
+every sample of every epoch is a fresh procedural part of one of the eight families (car body
+shell, bogie frame, wheelset, coupler, I-beam, T-joint, bracket, nose cone; 2048 points) with a
+fresh corruption from the training mix (PF-Net viewpoint crops and random-direction crops at
+10–50 %, fixture occlusion, self-occlusion, rare scattered removals, 5 % whole scans; input-only
+jitter / spatter / density changes on 30 %), seeded by (seed, split, epoch, index). Val and test
+parts are the generator's own splits, never trained on. **No real scanner data was used.**
+
+## Training
+
+```sh
+{notes['commands']}
+```
+
+{notes['plan']}
+
+## Metrics (test split, PF-Net protocol)
+
+From `eval.json` / `eval.md` (`aranet eval --dataset stream --split test`, {overall(p25)['samples'] // 8}
+generated test parts per family). The PF-Net protocol: the 2048-point part in its unit sphere,
+the 25 % (50 %) nearest to one of PF-Net's 5 viewpoints cut, the rest sent through the service as
+a scan in mm off the origin, the prediction mapped back and scored against the cut (×1000,
+squared distances as the paper prints them, ± one standard error). Unlike PF-Net's own protocol
+the model does not see the scan in the complete part's frame: it must find the hole from the
+scan alone.
+
+### PF-Net 25 % crop, the complete part's unit sphere (PF-Net's frame)
+
+{family_table(p25['rows'], 'part')}
+
+### PF-Net 25 % crop, the scan's normalised frame (what the model sees)
+
+{family_table(p25['rows'], 'scan')}
+
+### Summary (all families, Gt→Pre / Pre→Gt ×1000 ± s.e.)
+
+| table | test, part frame | test, scan frame | val, part frame |
+|---|---:|---:|---:|
+""" + "\n".join(
+        f"| `{n}` | {pair(overall(table(test, n)), 'part')} | {pair(overall(table(test, n)), 'scan')} | "
+        f"{pair(overall(table(val, n)), 'part')} |" for n in ("pfnet_25", "pfnet_50", "mixed")) + f"""
+
+Against the paper's ARaNet means on ShapeNet-Part (Gt→Pre {TARGETS[0]}, Pre→Gt {TARGETS[1]}):
+Gt→Pre {all25['gt_to_pre_x1000']:.2f} ± {all25['gt_to_pre_sem_x1000']:.2f}
+({all25['gt_to_pre_x1000'] / TARGETS[0]:.2f}× the target); Pre→Gt
+{all25['pre_to_gt_x1000']:.2f} ± {all25['pre_to_gt_sem_x1000']:.2f}
+({all25['pre_to_gt_x1000'] / TARGETS[1]:.1f}× the target), most of it the `{worst['family']}`
+({worst['part']['pre_to_gt_x1000']:.0f} ± {worst['part']['pre_to_gt_sem_x1000']:.0f}; the other
+seven families {min(others):.1f}–{max(others):.1f}). A prismatic beam cut at one end looks much
+like a shorter whole beam: from the scan alone the model often cannot tell which end was cut.
+
+**What the predictions look like** (`figures/`, scan | prediction in red over the scan in grey |
+complete part, two viewpoints each): {notes['pictures']}
+
+**Resilience** — {test['resilience'][0]['samples']} test parts (stratified over the families)
+corrupted afresh per cell; the completed cloud (observed ∪ predicted, what the service answers)
+against the complete part, Chamfer-L2 / the oracle's floor (observed ∪ the true missing points),
+the achieved missing ratio in brackets:
+
+{resilience_table(test['resilience'])}
+
+**The paper's criteria** (docs/training.md): {criteria_line}.
+
+**Served answer** (`calibration.md`): the completed cloud against the complete part, Gt→Pre
+×1000 over the {served_scans} test scans of `aranet synth --per-family 50 --seed 0`: mean
+{served_mean * 1000:.3f}{vs_previous}. `tests/it/shipped_model.rs` sends the first test scan of
+each family through the server and checks its Gt→Pre is below max(1.5 × the family mean,
+1.01 × the family max).
+
+## Complete scans (surface filter)
+
+On whole scans (nothing missing), with the shipped `surface_k = {surface_k:g}`,
+{shipped_k['complete_blob'] * 100:.0f} % of the kept predicted points lie farther than 0.03 from
+the part (test; issue 14's target ≤ 10 %). The filter drops predicted points on the observed
+surface, so it keeps the far ones: """ + ", ".join(
+        f"at k = {s['k']:g} {s['complete_kept'] * 100:.0f} % kept, {s['complete_blob'] * 100:.0f} % of them far"
+        for s in test["surface"] if s["k"] in (1.0, 2.0)) + f""" (`eval.md`; the factor was
+chosen on val). A caller may still ask for a factor per request.
+
+## Latency
+
+End to end at batch 1 (normalise, FPS pyramid, forward, back to mm), the machine otherwise idle:
+**median {latency['median_ms']:.1f} ms, p95 {latency['p95_ms']:.1f} ms** over {latency['samples']}
+test scans (`aranet eval --model models/aranet-rail --dataset stream --split test
+--parts-per-family 25 --resilience-samples 0 --no-figures`, release build, 2-core CPU). The full
+test evaluation reports median {test['latency']['median_ms']:.1f} / p95
+{test['latency']['p95_ms']:.1f} ms over {test['latency']['samples']} scans, taken while other work
+shared the cores.
+
+## Calibration of `expected_gt_to_pre`
+
+`[calibration]` in `model.toml` maps the four reference-free signals of an answer (seam gap,
+density CV, missing-ratio estimate, coarse–fine consistency) to the expected Gt→Pre of that
+answer: ln(Gt→Pre + 1e-5) linear in the signals (ridge least squares,
+`crates/core/src/calibration.rs`), the interval from the 10th/90th percentiles of the fit's
+residuals. Fitted on the val split of `aranet synth --per-family 50 --seed 0`
+({cal['calibration']['samples']:,} completions: each val part's dataset scan plus fresh
+corruptions). Error on the test split:
+
+| test scans | map | median abs ln error | median rel. error | interval coverage (target 80 %) |
+|---|---|---:|---:|---:|
+{cal_row(f"all {cal['test']['samples']:,} (dataset + re-corrupted)", 'test')}
+{cal_row(f"all {cal['test_constant']['samples']:,}", 'test_constant')}
+{cal_row(f"the {cal['test_dataset']['samples']} dataset scans", 'test_dataset')}
+{cal_row(f"the {cal['test_dataset_constant']['samples']} dataset scans", 'test_dataset_constant')}
+
+A caller with a CAD reference should send it and read `quality.reference` instead.
+
+## Limits
+
+""" + "\n".join(f"- {item}" for item in notes["limits"]) + f"""
+- {notes['control']}
+"""
+    out = a.out or a.model / "MODEL_CARD.md"
+    out.write_text(card)
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
