@@ -18,7 +18,12 @@ workers=${WORKERS:-2}
 http=127.0.0.1:18490
 grpc=127.0.0.1:18491
 mkdir -p "$out"
-ulimit -n $((idle * 2 + 4096))
+# The server and the holder each need one descriptor per idle connection and some to spare.
+ulimit -n "$(ulimit -Hn)"
+if [ "$(ulimit -n)" != unlimited ] && [ "$(ulimit -n)" -lt $((idle + 1024)) ]; then
+  echo "open-file limit $(ulimit -n) is below IDLE + 1024" >&2
+  exit 1
+fi
 # shellcheck source=benches/lib/server.sh
 . benches/lib/server.sh
 # The idle connections must outlive the run: timeouts above its length, a cap above their count.
