@@ -48,13 +48,9 @@ fn complete_once(server: &Server) -> reqwest::StatusCode {
 
 /// The value of one sample line of `/metrics` (0 when absent).
 fn metric(server: &Server, sample: &str) -> f64 {
-    let text = client()
-        .get(server.url("/metrics"))
-        .send()
-        .unwrap()
-        .text()
-        .unwrap();
-    text.lines()
+    server
+        .metrics_text()
+        .lines()
         .find_map(|l| l.strip_prefix(sample)?.trim().parse().ok())
         .unwrap_or(0.0)
 }

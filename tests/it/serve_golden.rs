@@ -160,15 +160,6 @@ fn reduce(exposition: &str) -> BTreeSet<String> {
         .collect()
 }
 
-fn metrics(server: &Server) -> String {
-    client()
-        .get(server.url("/metrics"))
-        .send()
-        .unwrap()
-        .text()
-        .unwrap()
-}
-
 fn runtime() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -250,7 +241,7 @@ fn main_server(seen: &mut Seen) -> BTreeSet<String> {
         let expired = g.complete(req(&scan(), "", Some(0))).await;
         seen.grpc(expired, Code::DeadlineExceeded);
     });
-    reduce(&metrics(&server))
+    reduce(&server.metrics_text())
 }
 
 /// Overloaded and unavailable: one request waits 3 s for company in a one-slot queue, so the
@@ -278,7 +269,10 @@ fn draining_server(seen: &mut Seen) -> BTreeSet<String> {
                 .status()
         });
         let until = Instant::now() + Duration::from_secs(30);
-        while !metrics(&server).contains("aranet_queue_depth{model=\"rail\"} 1") {
+        while !server
+            .metrics_text()
+            .contains("aranet_queue_depth{model=\"rail\"} 1")
+        {
             assert!(Instant::now() < until, "the first request never queued");
             std::thread::sleep(Duration::from_millis(10));
         }
@@ -303,7 +297,7 @@ fn draining_server(seen: &mut Seen) -> BTreeSet<String> {
         );
         let refused = rt.block_on(g.complete(authed(grpc_request(&scan(), "", None))));
         seen.grpc(refused, Code::Unavailable);
-        let names = reduce(&metrics(&server));
+        let names = reduce(&server.metrics_text());
         assert_eq!(
             held.join().unwrap(),
             StatusCode::OK,

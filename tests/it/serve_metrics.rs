@@ -26,12 +26,7 @@ fn metrics_parse_with_a_real_prometheus_parser_and_pass_promtool() {
         .send()
         .unwrap();
     assert_eq!(bad.status(), 404);
-    let text = client()
-        .get(server.url("/metrics"))
-        .send()
-        .unwrap()
-        .text()
-        .unwrap();
+    let text = server.metrics_text();
 
     let mut py = crate::common::python()
         .arg(crate::common::python_script("serve_metrics.py"))

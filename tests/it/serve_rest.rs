@@ -440,12 +440,7 @@ fn a_full_queue_answers_429_with_retry_after_and_concurrent_load_batches() {
     assert!(!full.is_empty(), "{statuses:?}");
     assert!(full.iter().all(|(_, retry, _)| retry.is_some()));
     assert!(ok.iter().any(|(_, _, b)| b.unwrap() > 1), "{statuses:?}");
-    let metrics = client()
-        .get(server.url("/metrics"))
-        .send()
-        .unwrap()
-        .text()
-        .unwrap();
+    let metrics = server.metrics_text();
     assert!(metrics.contains("aranet_batch_size_bucket"), "{metrics}");
     assert!(metrics.contains("code=\"429\""), "{metrics}");
     std::thread::sleep(Duration::from_millis(10));

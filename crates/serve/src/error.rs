@@ -13,7 +13,7 @@ use axum::response::{IntoResponse, Response};
 use thiserror::Error;
 use tonic::Code;
 
-use super::listener::BodyTimedOut;
+use super::listener::{BodyTimedOut, find_source};
 use super::telemetry::Protocol;
 use super::wire::{ErrorBody, ErrorDetail};
 
@@ -249,12 +249,8 @@ impl From<axum::extract::rejection::BytesRejection> for ServeError {
     /// A body axum could not read: over `max_body_bytes` (413), too slow (408, the accept
     /// loop's body deadline), or otherwise malformed (400).
     fn from(e: axum::extract::rejection::BytesRejection) -> Self {
-        let mut source: Option<&(dyn std::error::Error + 'static)> = Some(&e);
-        while let Some(s) = source {
-            if let Some(t) = s.downcast_ref::<BodyTimedOut>() {
-                return ServeError::BodyTimeout(t.0);
-            }
-            source = s.source();
+        if let Some(t) = find_source::<BodyTimedOut>(&e) {
+            return ServeError::BodyTimeout(t.0);
         }
         match e.status() {
             StatusCode::PAYLOAD_TOO_LARGE => ServeError::TooLarge(e.body_text()),

@@ -313,12 +313,9 @@ async fn until(at: Option<Instant>) {
     }
 }
 
-/// `d` shortened or lengthened by up to 10 %, from the clock's low bits.
+/// `d` shortened or lengthened by up to 10 %, at random.
 fn jittered(d: Duration) -> Duration {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |t| t.subsec_nanos());
-    d.mul_f64(0.9 + 0.2 * f64::from(nanos % 1000) / 1000.0)
+    d.mul_f64(rand::random_range(0.9..=1.1))
 }
 
 /// Serves one connection until it ends, closing it gracefully on idle, age or drain.
@@ -393,16 +390,14 @@ impl Drop for OpenConnection {
 
 /// Whether a connection's error is hyper's header-read timeout.
 fn is_header_timeout(e: &(dyn std::error::Error + 'static)) -> bool {
-    let mut source = Some(e);
-    while let Some(e) = source {
-        if e.downcast_ref::<hyper::Error>()
-            .is_some_and(hyper::Error::is_timeout)
-        {
-            return true;
-        }
-        source = e.source();
-    }
-    false
+    find_source::<hyper::Error>(e).is_some_and(hyper::Error::is_timeout)
+}
+
+/// The first error of type `T` in `e`'s source chain, `e` included.
+pub fn find_source<'a, T: std::error::Error + 'static>(
+    e: &'a (dyn std::error::Error + 'static),
+) -> Option<&'a T> {
+    std::iter::successors(Some(e), |e| e.source()).find_map(|e| e.downcast_ref::<T>())
 }
 
 /// Requests in flight on one connection, and since when it has been idle.
