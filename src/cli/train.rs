@@ -10,6 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use anyhow::{Context, bail};
 use aranet_core::{Arch, OutputKind};
 use aranet_geometry::synth::stream::SampleStream;
+use aranet_models::package::Manifest;
 use aranet_models::{GeneratorConfig, PcnConfig};
 use aranet_train::schedule::Schedule;
 use aranet_train::{TrainConfig, Trainer};
@@ -54,6 +55,11 @@ pub struct Args {
     /// and the schedule flags may re-plan it, the flags not given taking their defaults).
     #[arg(long)]
     resume: bool,
+    /// Start from the weights of this model directory (e.g. the shipped `models/aranet-rail`)
+    /// on a new plan: fresh Adam state, step 0; its architecture and sizes unless --arch or
+    /// --config say otherwise.
+    #[arg(long, conflicts_with = "resume")]
+    init_from: Option<PathBuf>,
     /// Initial learning rate.
     #[arg(long, default_value_t = 1e-4)]
     lr: f64,
@@ -122,16 +128,27 @@ fn schedule(args: &Args) -> anyhow::Result<Option<Schedule>> {
 }
 
 fn config(args: &Args) -> anyhow::Result<TrainConfig> {
-    let Some(name) = &args.arch else {
-        bail!("--arch is required unless --resume is given");
+    let init = match &args.init_from {
+        Some(dir) => Some(Manifest::read(dir)?),
+        None => None,
     };
-    let arch: Arch = name.parse()?;
-    let output = if args.complete {
-        OutputKind::Complete
-    } else {
-        OutputKind::MissingRegion
+    let arch: Arch = match (&args.arch, &init) {
+        (Some(name), _) => name.parse()?,
+        (None, Some(m)) => m.arch,
+        (None, None) => bail!("--arch is required unless --resume or --init-from is given"),
+    };
+    let output = match (&init, args.complete) {
+        (_, true) => OutputKind::Complete,
+        (Some(m), false) => m.output_mode,
+        (None, false) => OutputKind::MissingRegion,
     };
     let mut c = TrainConfig::new(arch, output)?;
+    // The directory's sizes for its own architecture; another one fails in `Trainer::new`.
+    if let Some(m) = init.filter(|m| m.arch == arch) {
+        c.generator = m.generator.or(c.generator);
+        c.pcn = m.pcn.or(c.pcn);
+    }
+    c.init_from = args.init_from.clone();
     if let Some(path) = &args.config {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read {}", path.display()))?;

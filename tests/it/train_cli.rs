@@ -216,6 +216,29 @@ fn loss_decreases_and_resume_is_exact() {
         .collect();
     assert_eq!(a, b, "the resumed run's losses differ");
     assert_eq!(predict(&straight), predict(&resumed));
+
+    // A run started from the trained model's weights (at a rate too small to move them) scores
+    // on the first epoch's batches what the trained model scores, not what a fresh one does.
+    let continued = dir.path().join("continued");
+    let mut args = train_args(&data, &cfg, &continued, "1");
+    let lr = args.iter().position(|a| *a == "--lr").unwrap();
+    args[lr + 1] = "1e-12";
+    args.extend(["--init-from", s(&straight)]);
+    ok(&args);
+    let first: Vec<f64> = log_lines(&continued)
+        .iter()
+        .filter(|v| v["type"] == "step")
+        .map(|v| v["losses"]["cd_fine"].as_f64().unwrap())
+        .collect();
+    let first = first.iter().sum::<f64>() / first.len() as f64;
+    assert!(
+        first < 0.5 * (mean(0) + mean(5)),
+        "the continuation starts at {first}, a fresh run at {} and the trained one ends at {}",
+        mean(0),
+        mean(5)
+    );
+    let state = read_json(&continued.join("checkpoint/state.json"));
+    assert_eq!(state["config"]["init_from"], s(&straight));
 }
 
 /// `aranet train --stream` on 256-point parts: `epochs` epochs of two batches of 4.
@@ -732,6 +755,25 @@ fn bad_input_fails_with_one_line() {
             s(dir.path()),
             "--out",
             s(&missing),
+        ],
+        // A continuation of no model, and of a model of another architecture.
+        vec![
+            "train",
+            "--stream",
+            "--init-from",
+            s(&missing),
+            "--out",
+            s(dir.path()),
+        ],
+        vec![
+            "train",
+            "--arch",
+            "pcn",
+            "--stream",
+            "--init-from",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/models/aranet-rail"),
+            "--out",
+            s(dir.path()),
         ],
         // A schedule with one α fraction, and one out of order.
         vec![

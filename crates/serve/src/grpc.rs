@@ -4,7 +4,6 @@
 //! and server reflection. Handlers translate messages to the core's types; errors map to
 //! status codes in one place ([`From<ServeError> for Status`]).
 
-use std::collections::HashMap;
 use std::pin::Pin;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -42,6 +41,9 @@ pub mod proto {
         include_bytes!(concat!(env!("OUT_DIR"), "/aranet_descriptor.bin"));
 }
 
+pub mod assembly;
+
+use assembly::{Step, StreamAssembler};
 use proto::aranet::completion_service_server::CompletionService;
 pub use proto::aranet::completion_service_server::CompletionServiceServer;
 use proto::aranet::{
@@ -273,15 +275,6 @@ impl Completions {
     }
 }
 
-/// A scan being received on a stream.
-#[derive(Default)]
-struct Assembly {
-    model: String,
-    options: Option<proto::aranet::Options>,
-    points: Vec<u8>,
-    reference: Vec<u8>,
-}
-
 /// The error result of one scan on a stream.
 fn scan_error(scan_id: String, e: ServeError) -> StreamResult {
     let error_code = e.code().to_string();
@@ -305,9 +298,8 @@ async fn pump_stream(
     mut inbound: Streaming<ScanChunk>,
     tx: mpsc::Sender<Result<StreamResult, Status>>,
 ) {
-    let mut open: HashMap<String, Assembly> = HashMap::new();
+    let mut scans = StreamAssembler::new(service.limits().max_body_bytes);
     let mut running: JoinSet<()> = JoinSet::new();
-    let max_bytes = service.limits().max_body_bytes;
     loop {
         let chunk = tokio::select! {
             chunk = inbound.message() => chunk,
@@ -322,47 +314,18 @@ async fn pump_stream(
                 return;
             }
         };
-        if !open.contains_key(&chunk.scan_id) && open.len() + running.len() >= MAX_SCANS_PER_STREAM
-        {
-            let e = ServeError::Overloaded {
-                what: "this stream's scans in flight",
-                retry_after: Duration::from_secs(1),
-            };
-            let _ = tx.send(Ok(scan_error(chunk.scan_id, e))).await;
-            continue;
-        }
-        let scan = open.entry(chunk.scan_id.clone()).or_default();
-        if scan.model.is_empty() {
-            scan.model = chunk.model;
-        }
-        if chunk.options.is_some() {
-            scan.options = chunk.options;
-        }
-        scan.points.extend_from_slice(&chunk.points);
-        scan.reference.extend_from_slice(&chunk.reference);
-        if scan.points.len() + scan.reference.len() > max_bytes {
-            open.remove(&chunk.scan_id);
-            let e = ServeError::TooLarge(format!(
-                "scan `{}` is over the {max_bytes}-byte limit",
-                chunk.scan_id
-            ));
-            let _ = tx.send(Ok(scan_error(chunk.scan_id, e))).await;
-            continue;
-        }
-        if !chunk.last {
-            continue;
-        }
-        let Some(scan) = open.remove(&chunk.scan_id) else {
-            continue;
+        let (scan_id, scan) = match scans.push(chunk, running.len()) {
+            Step::Pending => continue,
+            Step::Refused(scan_id, e) => {
+                let _ = tx.send(Ok(scan_error(scan_id, e))).await;
+                continue;
+            }
+            Step::Whole(scan_id, scan) => (scan_id, scan),
         };
-        let (service, tx, scan_id) = (Arc::clone(&service), tx.clone(), chunk.scan_id);
+        let (service, tx) = (Arc::clone(&service), tx.clone());
         let call = call_of(&metadata, &scan.model);
         running.spawn(async move {
-            let result = service
-                .complete(call, move |_| {
-                    parse_scan(&scan.points, &scan.reference, scan.options)
-                })
-                .await;
+            let result = service.complete(call, move |_| scan.parse()).await;
             let message = match result {
                 Ok(c) => StreamResult {
                     scan_id,
@@ -373,10 +336,7 @@ async fn pump_stream(
             let _ = tx.send(Ok(message)).await;
         });
     }
-    for (scan_id, _) in open {
-        let e = ServeError::InvalidArgument(format!(
-            "scan `{scan_id}` ended with the stream before a chunk with `last`"
-        ));
+    for (scan_id, e) in scans.finish() {
         let _ = tx.send(Ok(scan_error(scan_id, e))).await;
     }
     loop {

@@ -11,6 +11,7 @@ pub mod auth;
 pub mod batcher;
 pub mod config;
 pub mod error;
+pub mod fuzzing;
 pub mod grpc;
 pub mod listener;
 pub mod oip;

@@ -584,6 +584,31 @@ fn parse_rest(body: &[u8], header_length: Option<usize>) -> Result<ParsedRest, S
     Ok(ParsedRest { request, inputs })
 }
 
+/// The REST body parser: the completion request, and the JSON header the answer reads (id,
+/// parameters, requested outputs).
+pub(crate) fn parse_rest_request(
+    body: &[u8],
+    header_length: Option<usize>,
+) -> Result<(CompletionRequest, OipInferRequest), ServeError> {
+    let parsed = parse_rest(body, header_length)?;
+    let params = json_params(&parsed.request.parameters);
+    Ok((request_of(parsed.inputs, &params)?, parsed.request))
+}
+
+/// The gRPC body parser: the completion request of a `ModelInfer` message's inputs, raw
+/// contents and parameters.
+pub(crate) fn parse_grpc_request(
+    inputs: Vec<pb::model_infer_request::InferInputTensor>,
+    raw: Vec<Vec<u8>>,
+    parameters: &HashMap<String, pb::InferParameter>,
+) -> Result<CompletionRequest, ServeError> {
+    let params: HashMap<String, Param> = parameters
+        .iter()
+        .filter_map(|(k, v)| Param::from_pb(v).map(|p| (k.clone(), p)))
+        .collect();
+    request_of(grpc_inputs(inputs, raw)?, &params)
+}
+
 fn json_params(map: &HashMap<String, Value>) -> HashMap<String, Param> {
     map.iter()
         .filter_map(|(k, v)| Param::from_json(v).map(|p| (k.clone(), p)))
@@ -673,14 +698,8 @@ async fn infer_rest_inner(
     let completion = state
         .service
         .complete(call, move |_| {
-            let parsed = parse_rest(&body, header_length)?;
-            let params = json_params(&parsed.request.parameters);
-            let request = request_of(parsed.inputs, &params)?;
-            let _ = meta_tx.send((
-                parsed.request.id,
-                parsed.request.parameters,
-                parsed.request.outputs,
-            ));
+            let (request, header) = parse_rest_request(&body, header_length)?;
+            let _ = meta_tx.send((header.id, header.parameters, header.outputs));
             Ok(request)
         })
         .await?;
@@ -874,17 +893,10 @@ impl pb::grpc_inference_service_server::GrpcInferenceService for Inference {
         let call = call_of(&metadata, &r.model_name);
         let requested: Vec<String> = r.outputs.iter().map(|o| o.name.clone()).collect();
         let id = r.id.clone();
-        let params: HashMap<String, Param> = r
-            .parameters
-            .iter()
-            .filter_map(|(k, v)| Param::from_pb(v).map(|p| (k.clone(), p)))
-            .collect();
-        let (inputs, raw) = (r.inputs, r.raw_input_contents);
+        let (inputs, raw, parameters) = (r.inputs, r.raw_input_contents, r.parameters);
         let completion = self
             .service
-            .complete(call, move |_| {
-                request_of(grpc_inputs(inputs, raw)?, &params)
-            })
+            .complete(call, move |_| parse_grpc_request(inputs, raw, &parameters))
             .await?;
         let (model_name, model_version) = (completion.model.clone(), completion.version.clone());
         let outputs = outputs_of(completion, &requested)?;
@@ -923,9 +935,7 @@ mod tests {
         .to_string();
         let mut body = head.clone().into_bytes();
         body.extend_from_slice(&raw);
-        let parsed = parse_rest(&body, Some(head.len())).unwrap();
-        let params = json_params(&parsed.request.parameters);
-        let request = request_of(parsed.inputs, &params).unwrap();
+        let (request, _) = parse_rest_request(&body, Some(head.len())).unwrap();
         assert_eq!(request.points.len(), 64);
         assert_eq!(request.points[1], [points[3], points[4], points[5]]);
         assert_eq!(request.options.timeout_ms, Some(500));
@@ -947,10 +957,7 @@ mod tests {
         ];
         for case in cases {
             let body = case.to_string().into_bytes();
-            let result = parse_rest(&body, None).and_then(|p| {
-                let params = json_params(&p.request.parameters);
-                request_of(p.inputs, &params)
-            });
+            let result = parse_rest_request(&body, None);
             assert!(
                 matches!(result, Err(ServeError::InvalidArgument(_))),
                 "{case}: {result:?}"
@@ -987,10 +994,7 @@ mod tests {
                 .random_bool(0.5)
                 .then(|| rng.random_range(0..=b.len() + 4));
             // Any outcome but a panic is fine; errors must be invalid arguments.
-            if let Err(e) = parse_rest(&b, length.or(Some(head.len()))).and_then(|p| {
-                let params = json_params(&p.request.parameters);
-                request_of(p.inputs, &params)
-            }) {
+            if let Err(e) = parse_rest_request(&b, length.or(Some(head.len()))) {
                 assert!(matches!(e, ServeError::InvalidArgument(_)), "{e}");
             }
         }

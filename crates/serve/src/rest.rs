@@ -284,7 +284,7 @@ fn wants_ply(headers: &HeaderMap) -> bool {
 
 /// Parses a body by its media type: JSON, or a cloud file in any format `io` reads. Options of
 /// a JSON body override those of the query string.
-fn parse_body(
+pub(crate) fn parse_body(
     body: &[u8],
     media: &str,
     query: RequestOptions,

@@ -96,6 +96,10 @@ pub struct TrainConfig {
     /// Training samples per epoch of a stream, each a fresh part.
     #[serde(default)]
     pub stream_epoch_samples: usize,
+    /// Model directory whose weights start the run instead of a seeded initialisation (a
+    /// shipped model continued on a new plan: fresh Adam state, step 0).
+    #[serde(default)]
+    pub init_from: Option<PathBuf>,
 }
 
 impl TrainConfig {
@@ -132,6 +136,7 @@ impl TrainConfig {
             pcn_input_points: PCN_INPUT_POINTS,
             stream: None,
             stream_epoch_samples: 0,
+            init_from: None,
         })
     }
 
@@ -418,9 +423,24 @@ fn epoch_order(seed: u64, epoch: usize, n: usize) -> Vec<usize> {
 
 impl Trainer {
     /// Starts a new run of `config` on its stream or else the dataset at `data`, writing into
-    /// `out`.
+    /// `out`, from the weights of `config.init_from` when it names a model directory.
     pub fn new(config: TrainConfig, data: Option<&Path>, out: &Path) -> Result<Self, TrainError> {
         config.check()?;
+        let init = match &config.init_from {
+            Some(dir) => {
+                let manifest = Manifest::read(dir)?;
+                if manifest.arch != config.arch {
+                    return Err(TrainError::Config(format!(
+                        "{} is a {} model, the run trains {}",
+                        dir.display(),
+                        manifest.arch.name(),
+                        config.arch.name()
+                    )));
+                }
+                Some(manifest)
+            }
+            None => None,
+        };
         let dataset = RunData::open(&config, data)?;
         let device = Device::flex().autodiff();
         let seed = config.seed;
@@ -429,11 +449,25 @@ impl Trainer {
             (None, Some(p)) => Net::Pcn(init_seeded(&device, seed, |d| p.init(d))?),
             (None, None) => return Err(TrainError::Config("no model configuration".into())),
         };
-        let disc = match (&net, config.adversarial) {
+        let mut disc = match (&net, config.adversarial) {
             (Net::Generator(_), true) => Some(init_seeded(&device, seed ^ 0x5eed, |d| {
                 DiscriminatorConfig::new().init(d)
             })?),
             _ => None,
+        };
+        let net = match (&config.init_from, init) {
+            (Some(dir), Some(manifest)) => {
+                if let (Some(d), Some(file)) = (disc.take(), &manifest.discriminator) {
+                    disc = Some(load_weights(d, &dir.join(file))?);
+                }
+                let weights = dir.join(&manifest.weights);
+                match net {
+                    Net::Generator(g) => Net::Generator(Box::new(load_weights(*g, &weights)?)),
+                    Net::Pcn(p) => Net::Pcn(load_weights(p, &weights)?),
+                    Net::Taken => Net::Taken,
+                }
+            }
+            _ => net,
         };
         Self::assemble(
             config,

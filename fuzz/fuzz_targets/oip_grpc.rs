@@ -1,0 +1,9 @@
+//! Fuzzes the Open Inference Protocol's gRPC `ModelInfer` body (the encoded message), then the
+//! pre-processing a parsed request meets: any input must end in requests ready for a model or
+//! client errors (never a panic, never an internal error).
+#![no_main]
+
+use aranet_serve::fuzzing::{assert_client_errors, oip_grpc};
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| assert_client_errors(&oip_grpc(data)));
