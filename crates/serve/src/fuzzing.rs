@@ -10,8 +10,8 @@ use super::grpc::assembly::{Step, StreamAssembler};
 use super::grpc::proto::aranet::ScanChunk;
 use super::grpc::proto::inference::ModelInferRequest;
 use super::oip;
-use aranet_core::pipeline::InputSpec;
 use aranet_core::completion::prepare_request;
+use aranet_core::pipeline::InputSpec;
 use aranet_core::{CompletionRequest, InputMode, Limits, RequestOptions};
 
 /// Limits small enough for a fuzzer's inputs to reach them.
@@ -71,7 +71,9 @@ pub fn oip_rest(data: &[u8]) -> Outcome {
         return Vec::new();
     };
     let header_length = (cut != 0).then(|| cut as usize * (body.len() + 8) / 255);
-    vec![prepare(oip::parse_rest_request(body, header_length).map(|r| r.0))]
+    vec![prepare(
+        oip::parse_rest_request(body, header_length).map(|r| r.0),
+    )]
 }
 
 /// The Open Inference Protocol's gRPC `ModelInfer` message, encoded.
