@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Writes the seed inputs of the transport fuzz targets into fuzz/seeds/<target>/: one valid
-request of each shape the parser reads, so the fuzzer starts inside the format. Python's
+request of each shape the parser reads (clouds above the service's 64-point minimum), so the
+fuzzer starts inside the format and reaches the pre-processing. Python's
 standard library only; the protobuf messages are encoded by hand (wire types 0 and 2, packed
 repeated fields). Run from anywhere: python3 fuzz/seeds.py"""
 
@@ -52,10 +53,10 @@ def write(target, name, data):
 def rest_body():
     # First byte picks the media type (crates/serve/src/fuzzing.rs: JSON, JSON; charset, PLY,
     # PCD, XYZ text, CSV, raw f32).
-    pts = cloud(40)
+    pts = cloud(80)
     write("rest_body", "json", b"\x00" + json.dumps({"points": pts}).encode())
     write("rest_body", "json-options", b"\x01" + json.dumps({
-        "points": pts, "reference": cloud(50),
+        "points": pts, "reference": cloud(90),
         "options": {"timeout_ms": 500, "sampling": "random", "seed": 3, "surface_k": 1.5}}).encode())
     ply = "ply\nformat ascii 1.0\nelement vertex %d\nproperty float x\nproperty float y\nproperty float z\nend_header\n" % len(pts)
     ply += "".join("%f %f %f\n" % tuple(p) for p in pts)
@@ -72,7 +73,7 @@ def rest_body():
 
 def oip_rest():
     # First byte 0: JSON only; otherwise it sets the header length (crates/serve/src/fuzzing.rs).
-    pts = cloud(40)
+    pts = cloud(80)
     flat = [c for p in pts for c in p]
     body = {"id": "seed", "inputs": [{"name": "points", "shape": [1, len(pts), 3],
                                       "datatype": "FP32", "data": flat}],
@@ -82,10 +83,15 @@ def oip_rest():
     head = json.dumps({"inputs": [{"name": "points", "shape": [len(pts), 3], "datatype": "FP32",
                                    "parameters": {"binary_data_size": len(raw)}}],
                        "parameters": {"sampling": "random", "binary_data_output": True}}).encode()
-    body = head + raw
-    # The target cuts at cut * (len(body) + 8) // 255: pick the byte that lands on the header.
-    cut = next(c for c in range(1, 256) if c * (len(body) + 8) // 255 >= len(head))
-    write("oip_rest", "binary", bytes([cut]) + body)
+    # The target cuts at cut * (len(body) + 8) // 255: pad the header with JSON whitespace until
+    # some byte lands exactly on its end.
+    while True:
+        body = head + raw
+        cut = [c for c in range(1, 256) if c * (len(body) + 8) // 255 == len(head)]
+        if cut:
+            break
+        head += b" "
+    write("oip_rest", "binary", bytes([cut[0]]) + body)
 
 
 def infer_parameter(value):
@@ -95,7 +101,7 @@ def infer_parameter(value):
 
 
 def oip_grpc():
-    pts = cloud(40)
+    pts = cloud(80)
     raw = f32le(pts)
     shape = varint(3 << 3 | 2) + varint(len(varint(1) + varint(len(pts)) + varint(3))) + \
         varint(1) + varint(len(pts)) + varint(3)
@@ -116,10 +122,10 @@ def grpc_stream():
         if last:
             m += field(6, True)
         return varint(len(m)) + m
-    a, b = f32le(cloud(40)), f32le(cloud(30, 2.0))
+    a, b = f32le(cloud(80)), f32le(cloud(70, 2.0))
     options = field(1, 500) + field(2, "fps") + field(3, 7)
-    stream = chunk("a", a[:240], False, options) + chunk("b", b[:120], False) + \
-        chunk("a", a[240:], True) + chunk("b", b[120:], True) + chunk("c", a[:36], False)
+    stream = chunk("a", a[:480], False, options) + chunk("b", b[:240], False) + \
+        chunk("a", a[480:], True) + chunk("b", b[240:], True) + chunk("c", a[:36], False)
     write("grpc_stream", "interleaved", stream)
 
 
