@@ -27,6 +27,7 @@ METRICS = {
     "aranet_inflight_requests", "aranet_points_total", "aranet_model_info",
     "aranet_queue_capacity", "aranet_ready", "aranet_connections_open",
     "aranet_connections_refused_total", "aranet_connection_closes_total",
+    "aranet_memory_budget_bytes", "aranet_memory_reserved_bytes", "aranet_memory_refusals_total",
 }
 LIVENESS, READINESS = "/healthz", "/readyz"
 

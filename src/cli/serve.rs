@@ -141,6 +141,18 @@ pub struct Args {
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     http2_keepalive_timeout_ms: Option<u64>,
+    /// Request memory allowed in total, in bytes (0 = no budget; default: from the cgroup).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    memory_budget_bytes: Option<usize>,
+    /// Share of the free memory the automatic budget takes.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    memory_budget_share: Option<f64>,
+    /// How long a request waits for memory before it is refused, in ms.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    memory_wait_ms: Option<u64>,
 }
 
 /// Assembles the configuration and serves until SIGTERM/SIGINT.

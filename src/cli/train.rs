@@ -9,7 +9,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, bail};
 use aranet_core::{Arch, OutputKind};
-use aranet_geometry::synth::stream::SampleStream;
+use aranet_geometry::synth::parts::PartFamily;
+use aranet_geometry::synth::stream::{CorruptionMix, SampleStream};
 use aranet_models::package::Manifest;
 use aranet_models::{GeneratorConfig, PcnConfig};
 use aranet_train::schedule::Schedule;
@@ -78,7 +79,8 @@ pub struct Args {
     #[arg(long, default_value_t = 1e-3)]
     weight_decay: f64,
     /// TOML file with a `[generator]` table (a full GeneratorConfig) or a `[pcn]` table
-    /// (PcnConfig fields) replacing the architecture's sizes.
+    /// (PcnConfig fields) replacing the architecture's sizes, and with --stream an optional
+    /// `[stream]` table (`families`, a full `mix`) replacing the generated data's defaults.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Predict the complete shape instead of the missing region (generators).
@@ -107,6 +109,17 @@ pub struct Args {
 struct Overrides {
     generator: Option<GeneratorConfig>,
     pcn: Option<PcnConfig>,
+    stream: Option<StreamOverrides>,
+}
+
+/// The `[stream]` table of the `--config` file: what replaces [`SampleStream::new`]'s defaults.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StreamOverrides {
+    /// Families cycled over the sample index (a family listed twice gets twice the share).
+    families: Option<Vec<PartFamily>>,
+    /// The corruption mix.
+    mix: Option<CorruptionMix>,
 }
 
 /// The schedule the flags ask for (`None` when no schedule flag is given).
@@ -149,12 +162,20 @@ fn config(args: &Args) -> anyhow::Result<TrainConfig> {
         c.pcn = m.pcn.or(c.pcn);
     }
     c.init_from = args.init_from.clone();
-    if let Some(path) = &args.config {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read {}", path.display()))?;
-        let o: Overrides = toml::from_str(&text).map_err(|e| {
-            anyhow::anyhow!("{}: {}", path.display(), e.message().replace('\n', " "))
-        })?;
+    let overrides = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            let o: Overrides = toml::from_str(&text).map_err(|e| {
+                anyhow::anyhow!("{}: {}", path.display(), e.message().replace('\n', " "))
+            })?;
+            Some((path, o))
+        }
+        None => None,
+    };
+    let mut stream_overrides = None;
+    if let Some((path, o)) = overrides {
+        stream_overrides = o.stream;
         match (arch, o.generator, o.pcn) {
             (Arch::Pcn, None, Some(p)) => c.pcn = Some(p),
             (Arch::Pcn, Some(_), _) => bail!("{}: pcn takes a [pcn] table", path.display()),
@@ -173,9 +194,19 @@ fn config(args: &Args) -> anyhow::Result<TrainConfig> {
     c.emd_weight = args.emd_weight;
     c.val_samples = args.val_samples;
     c.pcn_input_points = args.input_points;
-    if args.stream {
-        c.stream = Some(SampleStream::new(args.stream_seed, args.stream_points));
-        c.stream_epoch_samples = args.epoch_samples;
+    match (args.stream, stream_overrides) {
+        (true, overrides) => {
+            let mut stream = SampleStream::new(args.stream_seed, args.stream_points);
+            if let Some(o) = overrides {
+                stream.families = o.families.unwrap_or(stream.families);
+                stream.mix = o.mix.unwrap_or(stream.mix);
+            }
+            stream.validate()?;
+            c.stream = Some(stream);
+            c.stream_epoch_samples = args.epoch_samples;
+        }
+        (false, Some(_)) => bail!("a [stream] table needs --stream"),
+        (false, None) => {}
     }
     Ok(c)
 }

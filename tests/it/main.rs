@@ -16,6 +16,7 @@ mod serve_cli;
 mod serve_connections;
 mod serve_golden;
 mod serve_grpc;
+mod serve_memory;
 mod serve_metrics;
 mod serve_oip;
 mod serve_rest;

@@ -331,8 +331,14 @@ fn a_stream_run_trains_on_fresh_samples_and_resumes_exactly() {
 
     // Re-planned on resume: 4 epochs (8 steps), the default factor 0.2 from a quarter on
     // (and the α stages moved).
+    // This run also reads a `[stream]` table: its families replace the default eight.
     let replanned = dir.path().join("replanned");
-    stopped_early(&stream_args(&cfg, &replanned, "3"), "2");
+    let weighted = dir.path().join("weighted.toml");
+    let families = r#"[stream]
+families = ["i_beam", "i_beam", "bracket"]
+"#;
+    std::fs::write(&weighted, format!("{TINY_ARANET}\n{families}")).unwrap();
+    stopped_early(&stream_args(&weighted, &replanned, "3"), "2");
     ok(&[
         "train",
         "--resume",
@@ -348,6 +354,11 @@ fn a_stream_run_trains_on_fresh_samples_and_resumes_exactly() {
     let lr = learning_rates(&replanned);
     assert_eq!(lr.len(), 8);
     assert!(lr[2..].iter().all(|&r| (r - 2e-4).abs() < 1e-12), "{lr:?}");
+    let state = read_json(&replanned.join("checkpoint/state.json"));
+    assert_eq!(
+        state["config"]["stream"]["families"],
+        serde_json::json!(["i_beam", "i_beam", "bracket"])
+    );
 }
 
 #[test]
@@ -729,6 +740,17 @@ fn eval_on_a_shapenet_part_fixture_and_pcn_training() {
 fn bad_input_fails_with_one_line() {
     let dir = tempfile::tempdir().unwrap();
     let missing = dir.path().join("nope");
+    let stream_table = dir.path().join("stream.toml");
+    std::fs::write(&stream_table, "[stream]\nfamilies = [\"i_beam\"]\n").unwrap();
+    let bad_mix = dir.path().join("mix.toml");
+    let mix = r#"[stream.mix]
+holes = [{ hole = "whole", share = 0.5 }]
+crop_ratio = [0.1, 0.5]
+severity = [0.4, 1.0]
+noise_share = 0.3
+noise_severity = [0.1, 0.5]
+"#;
+    std::fs::write(&bad_mix, mix).unwrap();
     for args in [
         vec![
             "train",
@@ -814,6 +836,28 @@ fn bad_input_fails_with_one_line() {
             "--stream",
             "--stream-points",
             "0",
+            "--out",
+            s(dir.path()),
+        ],
+        // A `[stream]` table without --stream, and a mix whose shares do not sum to 1.
+        vec![
+            "train",
+            "--arch",
+            "aranet-compact",
+            "--data",
+            s(dir.path()),
+            "--config",
+            s(&stream_table),
+            "--out",
+            s(dir.path()),
+        ],
+        vec![
+            "train",
+            "--arch",
+            "aranet-compact",
+            "--stream",
+            "--config",
+            s(&bad_mix),
             "--out",
             s(dir.path()),
         ],

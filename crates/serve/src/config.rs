@@ -93,6 +93,15 @@ pub struct ServeConfig {
     pub http2_keepalive_interval_ms: u64,
     /// How long a keep-alive ping may go unanswered before the connection is closed, in ms.
     pub http2_keepalive_timeout_ms: u64,
+    /// Request memory (bodies, parsed clouds, queued work, answers) allowed in total, in
+    /// bytes; 0 = no budget; unset = `memory_budget_share` of what the cgroup limit (else the
+    /// machine's memory) leaves above the process with its models loaded.
+    pub memory_budget_bytes: Option<usize>,
+    /// Share of the free memory the automatic budget takes, in (0, 1].
+    pub memory_budget_share: f64,
+    /// How long a request waits for memory before it is refused (429 / RESOURCE_EXHAUSTED),
+    /// in ms (0 = refused at once).
+    pub memory_wait_ms: u64,
 }
 
 impl Default for ServeConfig {
@@ -129,6 +138,9 @@ impl Default for ServeConfig {
             http2_max_local_error_reset_streams: 1024,
             http2_keepalive_interval_ms: 30_000,
             http2_keepalive_timeout_ms: 20_000,
+            memory_budget_bytes: None,
+            memory_budget_share: 0.5,
+            memory_wait_ms: 200,
         }
     }
 }
@@ -233,6 +245,11 @@ impl ServeConfig {
         if self.http2_max_concurrent_streams == 0 {
             return Err(ConfigError::Range(
                 "http2_max_concurrent_streams must be at least 1".into(),
+            ));
+        }
+        if !(self.memory_budget_share > 0.0 && self.memory_budget_share <= 1.0) {
+            return Err(ConfigError::Range(
+                "memory_budget_share must lie in (0, 1]".into(),
             ));
         }
         if self.http2_keepalive_interval_ms > 0 && self.http2_keepalive_timeout_ms == 0 {

@@ -14,6 +14,7 @@ use thiserror::Error;
 use tonic::Code;
 
 use super::listener::{BodyTimedOut, find_source};
+use super::memory::MemoryExhausted;
 use super::telemetry::Protocol;
 use super::wire::{ErrorBody, ErrorDetail};
 
@@ -241,6 +242,24 @@ impl From<IoError> for ServeError {
                 ServeError::TooLarge(e.to_string())
             }
             other => ServeError::InvalidArgument(other.to_string()),
+        }
+    }
+}
+
+impl From<MemoryExhausted> for ServeError {
+    /// Memory that is in use now: retry (429); memory the budget can never give: too large.
+    fn from(e: MemoryExhausted) -> Self {
+        if e.never {
+            ServeError::TooLarge(format!(
+                "the request needs {} bytes of memory, more than the memory budget of {} bytes \
+                 allows one request",
+                e.needed, e.limit
+            ))
+        } else {
+            ServeError::Overloaded {
+                what: "the memory budget",
+                retry_after: Duration::from_secs(1),
+            }
         }
     }
 }

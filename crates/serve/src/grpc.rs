@@ -12,11 +12,13 @@ use tokio::sync::mpsc;
 use tokio::task::JoinSet;
 use tokio_stream::Stream;
 use tokio_stream::wrappers::ReceiverStream;
+use tonic::Extensions;
 use tonic::metadata::{MetadataMap, MetadataValue};
 use tonic::{Request, Response, Status, Streaming};
 
 use super::auth::ApiKeys;
 use super::error::ServeError;
+use super::memory::{CLOUD_BYTES_PER_POINT, Reservation};
 use super::repository::ModelInfo;
 use super::service::{Call, Service};
 use super::telemetry::Protocol;
@@ -67,6 +69,24 @@ impl From<ServeError> for Status {
             );
         }
         status
+    }
+}
+
+/// The call's memory reservation, put into its extensions by the accept loop (none without a
+/// budget).
+pub(crate) fn reservation_of(extensions: &Extensions) -> Option<Arc<Reservation>> {
+    extensions.get::<Arc<Reservation>>().cloned()
+}
+
+/// Charges the cloud that `bytes` of packed `f32` triplets become to `memory`, waiting for
+/// memory as a REST body does.
+pub(crate) async fn charge_cloud(
+    memory: Option<&Arc<Reservation>>,
+    bytes: usize,
+) -> Result<(), ServeError> {
+    match memory {
+        Some(r) => Ok(r.grow(bytes / 12 * CLOUD_BYTES_PER_POINT).await?),
+        None => Ok(()),
     }
 }
 
@@ -295,10 +315,11 @@ fn scan_error(scan_id: String, e: ServeError) -> StreamResult {
 async fn pump_stream(
     service: Arc<Service>,
     metadata: MetadataMap,
+    memory: Option<Arc<Reservation>>,
     mut inbound: Streaming<ScanChunk>,
     tx: mpsc::Sender<Result<StreamResult, Status>>,
 ) {
-    let mut scans = StreamAssembler::new(service.limits().max_body_bytes);
+    let mut scans = StreamAssembler::with_memory(service.limits().max_body_bytes, memory);
     let mut running: JoinSet<()> = JoinSet::new();
     loop {
         let chunk = tokio::select! {
@@ -310,7 +331,10 @@ async fn pump_stream(
             Ok(Some(c)) => c,
             Ok(None) => break,
             Err(status) => {
-                tracing::info!(%status, "stream ended by the client");
+                // The client's own end, or our accept loop's (a body deadline, the memory
+                // budget): the client learns which.
+                tracing::info!(%status, "stream ended");
+                let _ = tx.send(Err(status)).await;
                 return;
             }
         };
@@ -325,7 +349,13 @@ async fn pump_stream(
         let (service, tx) = (Arc::clone(&service), tx.clone());
         let call = call_of(&metadata, &scan.model);
         running.spawn(async move {
-            let result = service.complete(call, move |_| scan.parse()).await;
+            let mut scan = scan;
+            // The scan's memory, held until its answer is sent.
+            let memory = scan.memory.take().map(Arc::new);
+            let result = match charge_cloud(memory.as_ref(), scan.len()).await {
+                Ok(()) => service.complete(call, move |_| scan.parse()).await,
+                Err(e) => Err(e),
+            };
             let message = match result {
                 Ok(c) => StreamResult {
                     scan_id,
@@ -361,9 +391,11 @@ impl CompletionService for Completions {
         &self,
         request: Request<CompleteRequest>,
     ) -> Result<Response<CompleteResponse>, Status> {
-        let (metadata, _, message) = request.into_parts();
+        let (metadata, extensions, message) = request.into_parts();
         let call = call_of(&metadata, &message.model);
         let id = call.request_id.clone();
+        let packed = message.points.len() + message.reference.len();
+        charge_cloud(reservation_of(&extensions).as_ref(), packed).await?;
         let completion = self
             .service
             .complete(call, move |_| {
@@ -380,11 +412,12 @@ impl CompletionService for Completions {
         &self,
         request: Request<Streaming<ScanChunk>>,
     ) -> Result<Response<Self::CompleteStreamStream>, Status> {
-        let (metadata, _, inbound) = request.into_parts();
+        let (metadata, extensions, inbound) = request.into_parts();
         let (tx, rx) = mpsc::channel(MAX_SCANS_PER_STREAM);
         tokio::spawn(pump_stream(
             Arc::clone(&self.service),
             metadata,
+            reservation_of(&extensions),
             inbound,
             tx,
         ));

@@ -9,11 +9,13 @@
 
 pub mod auth;
 pub mod batcher;
+pub mod body;
 pub mod config;
 pub mod error;
 pub mod fuzzing;
 pub mod grpc;
 pub mod listener;
+pub mod memory;
 pub mod oip;
 pub mod openapi;
 pub mod repository;
@@ -36,6 +38,7 @@ use auth::ApiKeys;
 use batcher::BatchPolicy;
 use config::ServeConfig;
 use listener::{ConnectionMetrics, ConnectionPolicy};
+use memory::{MemoryBudget, ProcFiles, automatic_budget, memory_limit, resident_bytes};
 use repository::ModelRepository;
 use rest::AppState;
 use service::Service;
@@ -106,7 +109,7 @@ async fn grpc_router(
     };
     let reflection_v1 = reflection().build_v1()?;
     let reflection_v1alpha = reflection().build_v1alpha()?;
-    let max_message = max_body_bytes.saturating_add(64 * 1024);
+    let max_message = listener::grpc_max_message(max_body_bytes);
     let keys = Arc::clone(&state.keys);
     let auth = move |request| grpc::authorize(&keys, request);
     let completions =
@@ -120,6 +123,49 @@ async fn grpc_router(
         .add_service(InterceptedService::new(completions, auth.clone()))
         .add_service(InterceptedService::new(inference, auth));
     Ok((health, routes.prepare().into_axum_router()))
+}
+
+/// The memory budget `config` asks for (`None`: no budget), logged once and exported; the
+/// automatic one is measured now, with the models loaded and warm.
+fn memory_budget(config: &ServeConfig, metrics: &Metrics) -> Option<Arc<MemoryBudget>> {
+    let limit = match config.memory_budget_bytes {
+        Some(0) => None,
+        Some(bytes) => {
+            tracing::info!(bytes, "memory budget (memory_budget_bytes)");
+            Some(bytes)
+        }
+        None => match (memory_limit(&ProcFiles), resident_bytes(&ProcFiles)) {
+            (Some((limit, source)), Some(baseline)) => {
+                let bytes = automatic_budget(limit, baseline, config.memory_budget_share);
+                tracing::info!(
+                    bytes,
+                    share = config.memory_budget_share,
+                    limit,
+                    source = source.label(),
+                    baseline,
+                    "memory budget = share × (limit − resident after load)"
+                );
+                Some(bytes)
+            }
+            _ => {
+                tracing::warn!("no memory limit or resident size readable: no memory budget");
+                None
+            }
+        },
+    }?;
+    metrics.memory_budget.set(limit as i64);
+    if config.max_body_bytes > limit - limit / 8 {
+        tracing::warn!(
+            max_body_bytes = config.max_body_bytes,
+            budget = limit,
+            "bodies over 7/8 of the memory budget will be refused as too large"
+        );
+    }
+    Some(MemoryBudget::new(
+        limit,
+        Duration::from_millis(config.memory_wait_ms),
+        metrics.memory(),
+    ))
 }
 
 /// Binds `addr`.
@@ -216,6 +262,7 @@ pub async fn run(
     tracing::info!(%http_addr, %grpc_addr, models = service.repository().list().len(),
         failed = service.repository().failures().len(), "serving");
 
+    let memory = memory_budget(&config, service.metrics());
     let (stop_tx, stop_rx) = watch::channel(false);
     let app = rest::router(state.clone(), config.metrics.is_none());
     let connection_metrics = ConnectionMetrics::from(service.metrics());
@@ -228,6 +275,7 @@ pub async fn run(
         ConnectionPolicy::rest(&config),
         cap.clone(),
         connection_metrics.clone(),
+        memory.clone(),
         stop_rx.clone(),
     ));
     if let Some(l) = metrics_listener {
@@ -237,6 +285,7 @@ pub async fn run(
             ConnectionPolicy::metrics(&config),
             Some(Arc::new(Semaphore::new(METRICS_CONNECTIONS))),
             connection_metrics.clone(),
+            None,
             stop_rx.clone(),
         ));
     }
@@ -247,6 +296,7 @@ pub async fn run(
         ConnectionPolicy::grpc(&config),
         cap,
         connection_metrics,
+        memory,
         stop_rx,
     ));
 

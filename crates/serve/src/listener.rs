@@ -37,6 +37,7 @@ use tokio::time::{Instant, Sleep, sleep_until};
 use tower::ServiceExt;
 
 use super::config::ServeConfig;
+use super::memory::{MemoryBudget, MeteredMessages, Reservation};
 use super::telemetry::Metrics;
 
 /// How long a request body may take to arrive.
@@ -79,6 +80,15 @@ pub struct ConnectionPolicy {
     pub keepalive_interval: Option<Duration>,
     /// How long a keep-alive ping may wait for its answer.
     pub keepalive_timeout: Duration,
+    /// gRPC framing: request bodies are length-prefixed messages of at most this many bytes,
+    /// each charged to the memory budget from its prefix. `None`: REST bodies, charged by
+    /// the handlers that read them.
+    pub grpc_max_message: Option<usize>,
+}
+
+/// The largest gRPC message tonic decodes: the body limit plus room for the envelope.
+pub fn grpc_max_message(max_body_bytes: usize) -> usize {
+    max_body_bytes.saturating_add(64 * 1024)
 }
 
 /// A duration in ms from the configuration, 0 meaning none.
@@ -96,7 +106,10 @@ impl ConnectionPolicy {
     /// The gRPC listener's policy: request streams may pause `grpc_body_idle_timeout_ms`.
     pub fn grpc(c: &ServeConfig) -> Self {
         let body = millis(c.grpc_body_idle_timeout_ms).map_or(BodyTimeout::None, BodyTimeout::Idle);
-        Self::from_config("grpc", c, body)
+        Self {
+            grpc_max_message: Some(grpc_max_message(c.max_body_bytes)),
+            ..Self::from_config("grpc", c, body)
+        }
     }
 
     /// The metrics listener's policy: the REST one under its own name.
@@ -122,6 +135,7 @@ impl ConnectionPolicy {
             max_local_error_reset_streams: c.http2_max_local_error_reset_streams,
             keepalive_interval: millis(c.http2_keepalive_interval_ms),
             keepalive_timeout: Duration::from_millis(c.http2_keepalive_timeout_ms),
+            grpc_max_message: None,
         }
     }
 
@@ -219,28 +233,32 @@ impl Drain {
     }
 }
 
-/// A listener's shared state: its policy, builder, cap and metrics.
+/// A listener's shared state: its policy, builder, metrics and memory budget.
 struct Setup {
     policy: ConnectionPolicy,
     builder: auto::Builder<TokioExecutor>,
     metrics: ConnectionMetrics,
+    memory: Option<Arc<MemoryBudget>>,
 }
 
 /// Serves `app` on `listener` until `stop` turns true, then closes every connection gracefully
 /// (each within its `drain_grace`) and returns once all are gone. `cap` bounds the open
-/// connections (shared between listeners when the same semaphore is passed).
+/// connections (shared between listeners when the same semaphore is passed); with `memory`,
+/// every request gets a [`Reservation`] of it in its extensions, held until its answer is sent.
 pub async fn serve(
     listener: TcpListener,
     app: Router,
     policy: ConnectionPolicy,
     cap: Option<Arc<Semaphore>>,
     metrics: ConnectionMetrics,
+    memory: Option<Arc<MemoryBudget>>,
     mut stop: watch::Receiver<bool>,
 ) {
     let setup = Arc::new(Setup {
         builder: policy.builder(),
         policy,
         metrics,
+        memory,
     });
     let name = setup.policy.name;
     setup.metrics.open.with_label_values(&[name]);
@@ -333,6 +351,8 @@ async fn connection(
         app,
         activity: Arc::clone(&activity),
         body: setup.policy.body,
+        memory: setup.memory.clone(),
+        grpc_max_message: setup.policy.grpc_max_message,
     };
     let conn = setup.builder.serve_connection(
         TokioIo::new(tcp),
@@ -457,13 +477,15 @@ impl Drop for ActiveGuard {
     }
 }
 
-/// The per-request service of one connection: the body limit, activity tracking and the
-/// router.
+/// The per-request service of one connection: the body limit, activity tracking, the memory
+/// reservation and the router.
 #[derive(Clone)]
 struct ConnectionService {
     app: Router,
     activity: Arc<Activity>,
     body: BodyTimeout,
+    memory: Option<Arc<MemoryBudget>>,
+    grpc_max_message: Option<usize>,
 }
 
 impl ConnectionService {
@@ -473,7 +495,22 @@ impl ConnectionService {
     ) -> impl Future<Output = Result<Response<Body>, Infallible>> + Send + use<> {
         let guard = self.activity.begin();
         let http1 = req.version() <= Version::HTTP_11;
-        let req = req.map(|b| Body::new(TimedBody::new(b, self.body)));
+        let protocol = if self.grpc_max_message.is_some() {
+            "grpc"
+        } else {
+            "rest"
+        };
+        let reservation = self.memory.as_ref().map(|m| Arc::new(m.reserve(protocol)));
+        let mut req = req.map(|b| {
+            let timed = TimedBody::new(b, self.body);
+            match (&reservation, self.grpc_max_message) {
+                (Some(r), Some(max)) => Body::new(MeteredMessages::new(timed, Arc::clone(r), max)),
+                _ => Body::new(timed),
+            }
+        });
+        if let Some(r) = &reservation {
+            req.extensions_mut().insert(Arc::clone(r));
+        }
         let app = self.app.clone();
         let activity = Arc::clone(&self.activity);
         async move {
@@ -488,16 +525,19 @@ impl ConnectionService {
                 Body::new(Guarded {
                     inner: b,
                     _guard: guard,
+                    _reservation: reservation,
                 })
             }))
         }
     }
 }
 
-/// A response body that keeps its request counted as in flight until it is sent or dropped.
+/// A response body that keeps its request counted as in flight, and its memory reserved,
+/// until it is sent or dropped.
 struct Guarded {
     inner: Body,
     _guard: ActiveGuard,
+    _reservation: Option<Arc<Reservation>>,
 }
 
 impl http_body::Body for Guarded {

@@ -12,8 +12,7 @@ use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Instant;
 
-use axum::body::{Body, Bytes};
-use axum::extract::rejection::BytesRejection;
+use axum::body::Body;
 use axum::extract::{Path, State};
 use axum::http::{HeaderMap, HeaderName, StatusCode, header};
 use axum::response::{IntoResponse, Response};
@@ -22,9 +21,11 @@ use axum::{Extension, Json, Router};
 use serde_json::{Value, json};
 use tonic::{Request as GrpcRequest, Response as GrpcResponse, Status};
 
+use super::body::BodyKind;
 use super::error::ServeError;
 use super::grpc::call_of;
 use super::grpc::proto::inference as pb;
+use super::memory::Reservation;
 use super::repository::ModelEntry;
 use super::rest::{AppState, RequestId};
 use super::service::{Call, Service};
@@ -627,9 +628,10 @@ async fn infer(
     Path(model): Path<String>,
     Extension(id): Extension<RequestId>,
     headers: HeaderMap,
-    body: Result<Bytes, BytesRejection>,
+    memory: Option<Extension<Arc<Reservation>>>,
+    body: Body,
 ) -> Response {
-    infer_rest(state, model, None, id, headers, body).await
+    infer_rest(state, model, None, id, headers, memory, body).await
 }
 
 #[utoipa::path(post, path = "/v2/models/{name}/versions/{version}/infer",
@@ -645,9 +647,10 @@ async fn infer_versioned(
     Path((model, version)): Path<(String, String)>,
     Extension(id): Extension<RequestId>,
     headers: HeaderMap,
-    body: Result<Bytes, BytesRejection>,
+    memory: Option<Extension<Arc<Reservation>>>,
+    body: Body,
 ) -> Response {
-    infer_rest(state, model, Some(version), id, headers, body).await
+    infer_rest(state, model, Some(version), id, headers, memory, body).await
 }
 
 async fn infer_rest(
@@ -656,9 +659,10 @@ async fn infer_rest(
     version: Option<String>,
     RequestId(request_id): RequestId,
     headers: HeaderMap,
-    body: Result<Bytes, BytesRejection>,
+    memory: Option<Extension<Arc<Reservation>>>,
+    body: Body,
 ) -> Response {
-    match infer_rest_inner(state, model, version, request_id, headers, body).await {
+    match infer_rest_inner(state, model, version, request_id, headers, memory, body).await {
         Ok(r) => r,
         Err(e) => oip_error(e),
     }
@@ -670,10 +674,10 @@ async fn infer_rest_inner(
     version: Option<String>,
     request_id: String,
     headers: HeaderMap,
-    body: Result<Bytes, BytesRejection>,
+    memory: Option<Extension<Arc<Reservation>>>,
+    body: Body,
 ) -> Result<Response, ServeError> {
     let started = Instant::now();
-    let body = body?;
     let header_length = headers
         .get(&HEADER_LENGTH)
         .map(|v| {
@@ -685,6 +689,14 @@ async fn infer_rest_inner(
         .transpose()?;
     model_at(&state.service, &model, version.as_deref())?;
     let timeout = super::rest::header_timeout(&headers)?;
+    let body = super::body::read(
+        body,
+        &headers,
+        BodyKind::Oip { header_length },
+        state.service.limits(),
+        memory.as_ref().map(|Extension(r)| r),
+    )
+    .await?;
     // Parsing runs inside the core's preprocessing stage; what the answer needs of the request
     // (id, requested outputs, binary flags) comes back through this channel.
     let (meta_tx, meta_rx) = std::sync::mpsc::channel();
@@ -888,8 +900,16 @@ impl pb::grpc_inference_service_server::GrpcInferenceService for Inference {
         &self,
         request: GrpcRequest<pb::ModelInferRequest>,
     ) -> Result<GrpcResponse<pb::ModelInferResponse>, Status> {
-        let (metadata, _, r) = request.into_parts();
+        let (metadata, extensions, r) = request.into_parts();
         model_at(&self.service, &r.model_name, Some(&r.model_version))?;
+        let packed = r.raw_input_contents.iter().map(Vec::len).sum::<usize>()
+            + r.inputs
+                .iter()
+                .filter_map(|i| i.contents.as_ref())
+                .map(|c| 4 * c.fp32_contents.len())
+                .sum::<usize>();
+        let memory = super::grpc::reservation_of(&extensions);
+        super::grpc::charge_cloud(memory.as_ref(), packed).await?;
         let call = call_of(&metadata, &r.model_name);
         let requested: Vec<String> = r.outputs.iter().map(|o| o.name.clone()).collect();
         let id = r.id.clone();

@@ -5,8 +5,8 @@
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use axum::body::{Body, Bytes};
-use axum::extract::rejection::{BytesRejection, QueryRejection};
+use axum::body::Body;
+use axum::extract::rejection::QueryRejection;
 use axum::extract::{DefaultBodyLimit, Path, Query, Request, State};
 use axum::http::{HeaderMap, HeaderName, HeaderValue, Version, header};
 use axum::middleware::{self, Next};
@@ -15,7 +15,9 @@ use axum::routing::{get, post};
 use axum::{Extension, Json, Router};
 
 use super::auth::ApiKeys;
+use super::body::{self, BodyKind};
 use super::error::ServeError;
+use super::memory::Reservation;
 use super::service::{Call, Service};
 use super::telemetry::Protocol;
 use super::wire::{self, ErrorResponse};
@@ -192,9 +194,10 @@ async fn complete_default(
     Extension(id): Extension<RequestId>,
     headers: HeaderMap,
     query: Result<Query<wire::RequestOptions>, QueryRejection>,
-    body: Result<Bytes, BytesRejection>,
+    memory: Option<Extension<Arc<Reservation>>>,
+    body: Body,
 ) -> Result<Response, ServeError> {
-    complete(state, None, id, headers, query, body).await
+    complete(state, None, id, headers, query, memory, body).await
 }
 
 /// A completion with a named model.
@@ -208,9 +211,10 @@ async fn complete_named(
     Extension(id): Extension<RequestId>,
     headers: HeaderMap,
     query: Result<Query<wire::RequestOptions>, QueryRejection>,
-    body: Result<Bytes, BytesRejection>,
+    memory: Option<Extension<Arc<Reservation>>>,
+    body: Body,
 ) -> Result<Response, ServeError> {
-    complete(state, Some(name), id, headers, query, body).await
+    complete(state, Some(name), id, headers, query, memory, body).await
 }
 
 /// Shared body of the two completion routes.
@@ -220,10 +224,10 @@ async fn complete(
     RequestId(request_id): RequestId,
     headers: HeaderMap,
     query: Result<Query<wire::RequestOptions>, QueryRejection>,
-    body: Result<Bytes, BytesRejection>,
+    memory: Option<Extension<Arc<Reservation>>>,
+    body: Body,
 ) -> Result<Response, ServeError> {
     let started = Instant::now();
-    let body = body?;
     let Query(query) = query.map_err(|e| ServeError::InvalidArgument(e.body_text()))?;
     let query = RequestOptions::from(query);
     let media = headers
@@ -231,6 +235,14 @@ async fn complete(
         .and_then(|v| v.to_str().ok())
         .unwrap_or("application/json")
         .to_string();
+    let body = body::read(
+        body,
+        &headers,
+        cloud_format(&media)?.map_or(BodyKind::CompletionJson, BodyKind::Cloud),
+        state.service.limits(),
+        memory.as_ref().map(|Extension(r)| r),
+    )
+    .await?;
     let answer_ply = wants_ply(&headers);
     let call = Call {
         model,
@@ -282,6 +294,26 @@ fn wants_ply(headers: &HeaderMap) -> bool {
         })
 }
 
+/// The essence of a media type, lower-cased (`text/CSV; charset=utf-8` → `text/csv`).
+fn essence(media: &str) -> String {
+    media
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .trim()
+        .to_ascii_lowercase()
+}
+
+/// The cloud format of a completion body of `media`; `None` for JSON.
+fn cloud_format(media: &str) -> Result<Option<Format>, ServeError> {
+    match essence(media).as_str() {
+        "application/json" => Ok(None),
+        other => Format::from_media_type(other).map(Some).ok_or_else(|| {
+            ServeError::InvalidArgument(format!("unsupported Content-Type `{media}`"))
+        }),
+    }
+}
+
 /// Parses a body by its media type: JSON, or a cloud file in any format `io` reads. Options of
 /// a JSON body override those of the query string.
 pub(crate) fn parse_body(
@@ -290,13 +322,7 @@ pub(crate) fn parse_body(
     query: RequestOptions,
     limits: Limits,
 ) -> Result<CompletionRequest, ServeError> {
-    let essence = media
-        .split(';')
-        .next()
-        .unwrap_or("")
-        .trim()
-        .to_ascii_lowercase();
-    if essence == "application/json" {
+    let Some(format) = cloud_format(media)? else {
         let parsed: wire::CompletionRequest = serde_json::from_slice(body)
             .map_err(|e| ServeError::InvalidArgument(format!("invalid JSON body: {e}")))?;
         return Ok(CompletionRequest {
@@ -304,10 +330,7 @@ pub(crate) fn parse_body(
             reference: parsed.reference,
             options: parsed.options.map_or(query, Into::into),
         });
-    }
-    let format = Format::from_media_type(&essence).ok_or_else(|| {
-        ServeError::InvalidArgument(format!("unsupported Content-Type `{media}`"))
-    })?;
+    };
     let read_limits = ReadLimits {
         max_points: limits.max_points,
         max_bytes: limits.max_body_bytes,

@@ -86,6 +86,12 @@ pub struct Metrics {
     pub connections_refused: IntCounterVec,
     /// Connections closed (and graceful closes started), by listener and reason.
     pub connection_closes: IntCounterVec,
+    /// The memory budget in bytes (0: none).
+    pub memory_budget: IntGauge,
+    /// Bytes of the memory budget reserved by requests now.
+    pub memory_reserved: IntGauge,
+    /// Requests refused for memory, by protocol and reason (`full`, `too_large`).
+    pub memory_refusals: IntCounterVec,
 }
 
 /// Names of the quality histograms, in the order of [`Metrics::quality`].
@@ -219,6 +225,29 @@ impl Metrics {
             ),
             &["listener", "reason"],
         )?;
+        let memory_budget = IntGauge::new(
+            "aranet_memory_budget_bytes",
+            "Request memory allowed in total (0: no budget).",
+        )?;
+        let memory_reserved = IntGauge::new(
+            "aranet_memory_reserved_bytes",
+            "Request memory reserved now.",
+        )?;
+        let memory_refusals = IntCounterVec::new(
+            Opts::new(
+                "aranet_memory_refusals_total",
+                "Requests refused because their memory did not fit the budget.",
+            ),
+            &["protocol", "reason"],
+        )?;
+        for protocol in ["rest", "grpc"] {
+            for reason in crate::memory::REFUSAL_REASONS {
+                memory_refusals.with_label_values(&[protocol, reason]);
+            }
+        }
+        registry.register(Box::new(memory_budget.clone()))?;
+        registry.register(Box::new(memory_reserved.clone()))?;
+        registry.register(Box::new(memory_refusals.clone()))?;
         registry.register(Box::new(connections_open.clone()))?;
         registry.register(Box::new(connections_refused.clone()))?;
         registry.register(Box::new(connection_closes.clone()))?;
@@ -251,7 +280,18 @@ impl Metrics {
             connections_open,
             connections_refused,
             connection_closes,
+            memory_budget,
+            memory_reserved,
+            memory_refusals,
         })
+    }
+
+    /// The metrics a memory budget keeps.
+    pub fn memory(&self) -> crate::memory::MemoryMetrics {
+        crate::memory::MemoryMetrics {
+            reserved: self.memory_reserved.clone(),
+            refusals: self.memory_refusals.clone(),
+        }
     }
 
     /// Records one answer's quality signals.

@@ -126,3 +126,25 @@ tests:
             exp_annotations:
               summary: "aranet empty:8080 is not ready"
               runbook: docs/operations.md#alerts
+
+  - name: memory budget full
+    interval: 1m
+    input_series:
+      - series: 'aranet_memory_refusals_total{job="aranet",instance="a:8080",protocol="rest",reason="full"}'
+        values: '0+60x20'
+      - series: 'aranet_memory_refusals_total{job="aranet",instance="b:8080",protocol="rest",reason="full"}'
+        values: '0+1x20'
+    alert_rule_test:
+      - eval_time: 5m
+        alertname: AranetMemoryBudgetFull
+        exp_alerts: []
+      - eval_time: 18m
+        alertname: AranetMemoryBudgetFull
+        exp_alerts:
+          - exp_labels:
+              severity: ticket
+              job: aranet
+              instance: a:8080
+            exp_annotations:
+              summary: "aranet a:8080: 1 requests/s refused for memory"
+              runbook: docs/operations.md#alerts

@@ -56,3 +56,15 @@ groups:
         annotations:
           summary: "aranet {{ $labels.instance }} is not ready"
           runbook: docs/operations.md#alerts
+
+      - alert: AranetMemoryBudgetFull
+        # Requests refused because the memory budget stayed full for memory_wait_ms; these are
+        # answered before the core sees them, so the error-rate alert does not count them.
+        expr: >-
+          sum by (job, instance) (rate(aranet_memory_refusals_total{reason="full"}[5m])) > 0.1
+        for: 10m
+        labels:
+          severity: ticket
+        annotations:
+          summary: "aranet {{ $labels.instance }}: {{ $value | humanize }} requests/s refused for memory"
+          runbook: docs/operations.md#alerts

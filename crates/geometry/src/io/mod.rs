@@ -343,6 +343,42 @@ pub fn read(bytes: &[u8], format: Format, limits: &ReadLimits) -> Result<PointCl
     }
 }
 
+/// What the first bytes of a body say about its point count.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DeclaredPoints {
+    /// The header is not complete yet: read more.
+    NeedMore,
+    /// The header declares this many points.
+    Declared(u64),
+    /// The format declares none (XYZ, CSV, raw), or the header is not valid (the full reader
+    /// reports why).
+    Unknown,
+}
+
+/// Longest header [`declared_points`] waits for.
+pub const MAX_DECLARING_HEADER: usize = 64 * 1024;
+
+/// The point count declared by the header at the start of `prefix`, read from its complete
+/// lines only, so a cut line never over-counts; the full reader checks the count again.
+pub fn declared_points(prefix: &[u8], format: Format) -> DeclaredPoints {
+    let declared = match format {
+        Format::Ply(_) => ply::declared_vertices,
+        Format::Pcd(_) => pcd::declared_points,
+        Format::Xyz | Format::Csv | Format::Pts | Format::RawF32 => {
+            return DeclaredPoints::Unknown;
+        }
+    };
+    let complete = prefix
+        .iter()
+        .rposition(|&b| b == b'\n')
+        .map_or(&prefix[..0], |i| &prefix[..=i]);
+    match declared(complete) {
+        Some(n) => DeclaredPoints::Declared(n),
+        None if prefix.len() < MAX_DECLARING_HEADER => DeclaredPoints::NeedMore,
+        None => DeclaredPoints::Unknown,
+    }
+}
+
 /// Reads a cloud from a file: the format comes from the content's signature (PLY, PCD), else
 /// from the extension. The file size is checked against the limits before it is read.
 pub fn read_path(path: &Path, limits: &ReadLimits) -> Result<PointCloud, IoError> {
@@ -399,6 +435,41 @@ fn read_file(path: &Path, limits: &ReadLimits) -> Result<Vec<u8>, IoError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn declared_points_read_complete_header_lines_only() {
+        let cloud = PointCloud::from_points((0..10).map(|i| [i as f32, 0.5, -1.0]).collect());
+        let mut ply = Vec::new();
+        ply::write_ply(&cloud, PlyEncoding::BinaryLittleEndian, &[], &mut ply).unwrap();
+        let mut pcd = Vec::new();
+        pcd::write_pcd(&cloud, PcdEncoding::Ascii, &mut pcd).unwrap();
+        for (bytes, format) in [
+            (&ply, Format::Ply(PlyEncoding::BinaryLittleEndian)),
+            (&pcd, Format::Pcd(PcdEncoding::Ascii)),
+        ] {
+            let mut seen = false;
+            for cut in 0..=bytes.len() {
+                match declared_points(&bytes[..cut], format) {
+                    DeclaredPoints::NeedMore => assert!(!seen, "{format:?} at {cut}"),
+                    DeclaredPoints::Declared(n) => {
+                        assert_eq!(n, 10, "{format:?} at {cut}");
+                        seen = true;
+                    }
+                    DeclaredPoints::Unknown => panic!("{format:?} at {cut}"),
+                }
+            }
+            assert!(seen, "{format:?}");
+        }
+        assert_eq!(
+            declared_points(b"1 2 3\n", Format::Xyz),
+            DeclaredPoints::Unknown
+        );
+        let junk = vec![b'x'; MAX_DECLARING_HEADER + 1];
+        assert_eq!(
+            declared_points(&junk, Format::Ply(PlyEncoding::Ascii)),
+            DeclaredPoints::Unknown
+        );
+    }
 
     #[test]
     fn formats_from_extension_and_media_type() {

@@ -299,6 +299,13 @@ fn builder(header: &Header, count: usize, limits: &ReadLimits) -> Result<CloudBu
     Ok(CloudBuilder::new(xyz, attributes, count, limits.max_points))
 }
 
+/// The point count a PCD header declares, from the first bytes of a file: `None` while the
+/// header (up to its `DATA` line) is not complete in `prefix`, or is not valid.
+pub(crate) fn declared_points(prefix: &[u8]) -> Option<u64> {
+    let mut cursor = TextCursor::new(prefix);
+    parse_header(&mut cursor).ok().map(|h| h.points)
+}
+
 /// Reads a PCD file into a cloud.
 pub fn read_pcd(bytes: &[u8], limits: &ReadLimits) -> Result<PointCloud, IoError> {
     limits.check_bytes(bytes.len())?;

@@ -322,6 +322,18 @@ impl<'a> Records for BinaryRecords<'a> {
     }
 }
 
+/// The vertex count a PLY header declares, from the first bytes of a file: `None` while the
+/// header is not complete in `prefix` (or is not a valid header; the full reader reports why).
+pub(crate) fn declared_vertices(prefix: &[u8]) -> Option<u64> {
+    let mut cursor = TextCursor::new(prefix);
+    let header = parse_header(&mut cursor).ok()?;
+    header
+        .elements
+        .iter()
+        .find(|e| e.name == "vertex")
+        .map(|e| e.count)
+}
+
 /// Reads a PLY file's vertices into a cloud.
 pub fn read_ply(bytes: &[u8], limits: &ReadLimits) -> Result<PointCloud, IoError> {
     read_ply_with_comments(bytes, limits).map(|(cloud, _)| cloud)
