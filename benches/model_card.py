@@ -8,7 +8,7 @@ wrote for it, so every number in the card is one that was measured on the shippe
 MODEL_DIR must hold eval.json (the test evaluation), calibration.json and model.toml. NOTES.json
 holds the prose that only a person can write (what the pictures show, the run's plan, the
 limits): keys `run`, `step`, `plan`, `commands`, `pictures`, `limits` (list), `previous`
-(the replaced model's figures for comparison; optional) and `control` (what is known about the
+(the replaced model's figures for comparison; optional), `data` (a sentence on a mix other than the default; optional) and `control` (what is known about the
 architecture comparison).
 """
 
@@ -144,7 +144,7 @@ every sample of every epoch is a fresh procedural part of one of the eight famil
 shell, bogie frame, wheelset, coupler, I-beam, T-joint, bracket, nose cone; 2048 points) with a
 fresh corruption from the training mix (PF-Net viewpoint crops and random-direction crops at
 10–50 %, fixture occlusion, self-occlusion, rare scattered removals, 5 % whole scans; input-only
-jitter / spatter / density changes on 30 %), seeded by (seed, split, epoch, index). Val and test
+jitter / spatter / density changes on 30 %), seeded by (seed, split, epoch, index). {notes.get('data', '')}Val and test
 parts are the generator's own splits, never trained on. **No real scanner data was used.**
 
 ## Training

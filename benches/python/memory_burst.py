@@ -50,7 +50,7 @@ def small_completion_ms():
             pts.append([50 * r * math.cos(t), 50 * y, 50 * r * math.sin(t)])
     status, body = post("/v1/complete", json.dumps({"points": pts}).encode())
     assert status == 200, (status, body[:200])
-    return json.loads(body)["timing"]["inference_ms"]
+    return json.loads(body)["timing_ms"]["inference"]
 
 
 # One point's text is ~30 bytes, like a scanner's millimetres with 4 decimals.
