@@ -28,7 +28,7 @@ use super::error::ServeError;
 
 /// Bytes charged per point of a parsed cloud, beyond the body: the parsed points (12 B), the
 /// normalised copy and sampling of the pipeline, and the answer (points, sources, JSON text).
-/// Measured in docs/operations.md "Memory".
+/// Measured in docs/decisions.md D-serve-14.
 pub const CLOUD_BYTES_PER_POINT: usize = 160;
 /// Bytes charged per number of an OIP JSON tensor: it is parsed through a `serde_json::Value`
 /// tree (32 B a number plus the arrays' own growth) before it becomes `f32`s.
