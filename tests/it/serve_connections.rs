@@ -46,15 +46,6 @@ fn complete_once(server: &Server) -> reqwest::StatusCode {
         .status()
 }
 
-/// The value of one sample line of `/metrics` (0 when absent).
-fn metric(server: &Server, sample: &str) -> f64 {
-    server
-        .metrics_text()
-        .lines()
-        .find_map(|l| l.strip_prefix(sample)?.trim().parse().ok())
-        .unwrap_or(0.0)
-}
-
 #[test]
 fn slow_heads_and_stalled_bodies_are_closed_after_their_timeouts_while_others_are_served() {
     let repo = repository();
@@ -118,10 +109,8 @@ fn slow_heads_and_stalled_bodies_are_closed_after_their_timeouts_while_others_ar
     );
 
     assert_eq!(complete_once(&server), 200);
-    let timeouts = metric(
-        &server,
-        "aranet_connection_closes_total{listener=\"http\",reason=\"header_timeout\"}",
-    );
+    let timeouts = server
+        .metric("aranet_connection_closes_total{listener=\"http\",reason=\"header_timeout\"}");
     assert!(timeouts >= 3.0, "header timeouts counted: {timeouts}");
 }
 
@@ -156,10 +145,7 @@ fn an_idle_http2_connection_gets_goaway_and_is_closed() {
         took >= Duration::from_millis(700) && took < Duration::from_secs(6),
         "closed after {took:?}"
     );
-    let idle = metric(
-        &server,
-        "aranet_connection_closes_total{listener=\"grpc\",reason=\"idle\"}",
-    );
+    let idle = server.metric("aranet_connection_closes_total{listener=\"grpc\",reason=\"idle\"}");
     assert!(idle >= 1.0, "idle closes counted: {idle}");
 }
 
@@ -188,9 +174,6 @@ fn over_the_connection_cap_a_new_connection_is_reset_and_the_server_keeps_servin
         }
     }
     assert_eq!(complete_once(&server), 200);
-    let refused = metric(
-        &server,
-        "aranet_connections_refused_total{listener=\"http\"}",
-    );
+    let refused = server.metric("aranet_connections_refused_total{listener=\"http\"}");
     assert!(refused >= 1.0, "refusals counted: {refused}");
 }

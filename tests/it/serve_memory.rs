@@ -45,20 +45,11 @@ fn reset_peak(server: &Server) {
     std::fs::write(format!("/proc/{}/clear_refs", server.pid()), "5").unwrap();
 }
 
-/// The value of one sample line of `/metrics` (0 when absent).
-fn metric(server: &Server, sample: &str) -> f64 {
-    server
-        .metrics_text()
-        .lines()
-        .find_map(|l| l.strip_prefix(sample)?.trim().parse().ok())
-        .unwrap_or(0.0)
-}
-
 /// Waits up to 5 s for every reservation to be given back.
 fn reserved_returns_to_zero(server: &Server) {
     let until = Instant::now() + Duration::from_secs(5);
     loop {
-        let reserved = metric(server, "aranet_memory_reserved_bytes");
+        let reserved = server.metric("aranet_memory_reserved_bytes");
         if reserved == 0.0 {
             return;
         }
@@ -133,7 +124,7 @@ fn start(repo: &std::path::Path) -> Server {
     let scan = lower_half(&sphere(400, 50.0, [0.0; 3]), 0.0);
     let warm = server.post_json("/v1/complete", &json!({ "points": scan }));
     assert!(warm["points"].is_array(), "{warm}");
-    assert_eq!(metric(&server, "aranet_memory_budget_bytes"), BUDGET as f64);
+    assert_eq!(server.metric("aranet_memory_budget_bytes"), BUDGET as f64);
     std::thread::sleep(Duration::from_millis(300));
     server
 }
@@ -178,7 +169,7 @@ fn rest_bursts_stay_within_the_budget_while_normal_requests_are_answered() {
         })
         .collect();
     std::thread::sleep(Duration::from_millis(300));
-    let reserved = metric(&server, "aranet_memory_reserved_bytes");
+    let reserved = server.metric("aranet_memory_reserved_bytes");
     assert!(reserved >= (45 * MIB) as f64, "{reserved}");
     let line = status_of_head(&addr, &head(15 * MIB), &[], Duration::from_secs(2));
     assert!(line.starts_with("HTTP/1.1 429"), "{line:?}");
@@ -217,24 +208,7 @@ fn rest_bursts_stay_within_the_budget_while_normal_requests_are_answered() {
     assert!(statuses.len() >= 5, "{statuses:?}");
     assert!(statuses.iter().all(|&s| s == 200), "{statuses:?}");
 
-    let peak = proc_status(&server, "VmHWM:");
-    eprintln!(
-        "idle {} MiB, peak {} MiB, budget {} MiB",
-        idle / MIB,
-        peak / MIB,
-        BUDGET / MIB
-    );
-    assert!(
-        peak <= idle + BUDGET + SLACK,
-        "peak {} MiB over idle {} MiB + budget + slack",
-        peak / MIB,
-        idle / MIB
-    );
-    reserved_returns_to_zero(&server);
-    let full = metric(
-        &server,
-        "aranet_memory_refusals_total{protocol=\"rest\",reason=\"full\"}",
-    );
+    let full = after_burst(&server, idle, "rest");
     // Every 429 here is the budget's: the fourth head's and those of the burst.
     assert!(full as usize > refused_full, "{full} < {refused_full} + 1");
 }
@@ -248,21 +222,10 @@ async fn grpc_client(addr: String) -> CompletionServiceClient<tonic::transport::
         .max_encoding_message_size(64 << 20)
 }
 
-/// Runs `burst` against a fresh budgeted server and checks the peak resident size, that
-/// every reservation is given back, and that the budget refused something on gRPC.
-fn grpc_burst<F: Future<Output = ()>>(burst: impl FnOnce(Server) -> (Server, F)) {
-    let repo = repository();
-    let server = start(repo.path());
-    let idle = rss(&server);
-    reset_peak(&server);
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
-    let (server, run) = burst(server);
-    rt.block_on(run);
-    let peak = proc_status(&server, "VmHWM:");
+/// After a burst: the peak resident size within idle + budget + slack, and every reservation
+/// given back (within 5 s). Returns the budget's `full` refusals on `protocol`.
+fn after_burst(server: &Server, idle: u64, protocol: &str) -> f64 {
+    let peak = proc_status(server, "VmHWM:");
     eprintln!(
         "idle {} MiB, peak {} MiB, budget {} MiB",
         idle / MIB,
@@ -275,11 +238,27 @@ fn grpc_burst<F: Future<Output = ()>>(burst: impl FnOnce(Server) -> (Server, F))
         peak / MIB,
         idle / MIB
     );
-    reserved_returns_to_zero(&server);
-    let full = metric(
-        &server,
-        "aranet_memory_refusals_total{protocol=\"grpc\",reason=\"full\"}",
-    );
+    reserved_returns_to_zero(server);
+    server.metric(&format!(
+        "aranet_memory_refusals_total{{protocol=\"{protocol}\",reason=\"full\"}}"
+    ))
+}
+
+/// Runs `burst` (given the gRPC address) against a fresh budgeted server and checks the
+/// peak resident size, that every reservation is given back, and that the budget refused
+/// something on gRPC.
+fn grpc_burst<F: Future<Output = ()>>(burst: impl FnOnce(String) -> F) {
+    let repo = repository();
+    let server = start(repo.path());
+    let idle = rss(&server);
+    reset_peak(&server);
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    rt.block_on(burst(server.grpc.clone()));
+    let full = after_burst(&server, idle, "grpc");
     assert!(full >= 1.0, "{full}");
 }
 
@@ -289,93 +268,85 @@ fn small_scan() -> Vec<u8> {
 
 #[test]
 fn concurrent_large_grpc_calls_are_held_to_the_budget() {
-    grpc_burst(|server| {
-        let grpc = server.grpc.clone();
-        let run = async move {
-            let client = grpc_client(grpc).await;
-            let large = encode_points(&sphere(150_000, 50.0, [0.0; 3]));
-            // 12 large unary calls (150,000 points: a 1.8 MB message charged twice and its
-            // cloud) at once, beside 4 small ones.
-            let mut calls = tokio::task::JoinSet::new();
-            for i in 0..16 {
-                let mut c = client.clone();
-                let points = if i % 4 == 3 {
-                    small_scan()
-                } else {
-                    large.clone()
-                };
-                calls.spawn(async move {
-                    let r = c
-                        .complete(CompleteRequest {
-                            points,
-                            ..Default::default()
-                        })
-                        .await;
-                    (i % 4 == 3, r.map(|_| ()))
-                });
-            }
-            let mut exhausted = 0;
-            while let Some(done) = calls.join_next().await {
-                match done.unwrap() {
-                    (_, Ok(())) => {}
-                    (false, Err(s)) if s.code() == tonic::Code::ResourceExhausted => {
-                        assert!(s.metadata().get("retry-after").is_some(), "{s:?}");
-                        exhausted += 1;
-                    }
-                    (small, Err(s)) => panic!("small {small}: {s:?}"),
+    grpc_burst(|grpc| async move {
+        let client = grpc_client(grpc).await;
+        let large = encode_points(&sphere(150_000, 50.0, [0.0; 3]));
+        // 12 large unary calls (150,000 points: a 1.8 MB message charged twice and its
+        // cloud) at once, beside 4 small ones.
+        let mut calls = tokio::task::JoinSet::new();
+        for i in 0..16 {
+            let mut c = client.clone();
+            let points = if i % 4 == 3 {
+                small_scan()
+            } else {
+                large.clone()
+            };
+            calls.spawn(async move {
+                let r = c
+                    .complete(CompleteRequest {
+                        points,
+                        ..Default::default()
+                    })
+                    .await;
+                (i % 4 == 3, r.map(|_| ()))
+            });
+        }
+        let mut exhausted = 0;
+        while let Some(done) = calls.join_next().await {
+            match done.unwrap() {
+                (_, Ok(())) => {}
+                (false, Err(s)) if s.code() == tonic::Code::ResourceExhausted => {
+                    assert!(s.metadata().get("retry-after").is_some(), "{s:?}");
+                    exhausted += 1;
                 }
+                (small, Err(s)) => panic!("small {small}: {s:?}"),
             }
-            assert!(exhausted >= 1, "no large call was refused");
-        };
-        (server, run)
+        }
+        assert!(exhausted >= 1, "no large call was refused");
     });
 }
 
 #[test]
 fn stream_scans_over_the_budget_are_refused_and_the_stream_goes_on() {
-    grpc_burst(|server| {
-        let grpc = server.grpc.clone();
-        let run = async move {
-            let mut client = grpc_client(grpc).await;
-            // 24 scans of 3 MiB each held open (72 MiB, beside the 6 MiB its largest message
-            // holds): the scans that do not fit are refused one by one as `overloaded`, the
-            // stream goes on, and a small scan after them is completed.
-            let mut chunks: Vec<ScanChunk> = (0..24)
-                .map(|i| ScanChunk {
-                    scan_id: format!("big-{i}"),
-                    points: vec![0; 3 << 20],
-                    ..Default::default()
-                })
-                .collect();
-            chunks.push(ScanChunk {
-                scan_id: "small".into(),
-                points: small_scan(),
-                last: true,
+    grpc_burst(|grpc| async move {
+        let mut client = grpc_client(grpc).await;
+        // 24 scans of 3 MiB each held open (72 MiB, beside the 6 MiB its largest message
+        // holds): the scans that do not fit are refused one by one as `overloaded`, the
+        // stream goes on, and a small scan after them is completed.
+        let mut chunks: Vec<ScanChunk> = (0..24)
+            .map(|i| ScanChunk {
+                scan_id: format!("big-{i}"),
+                points: vec![0; 3 << 20],
                 ..Default::default()
-            });
-            let mut results = client
-                .complete_stream(tokio_stream::iter(chunks))
-                .await
-                .unwrap()
-                .into_inner();
-            let (mut refused, mut completed) = (0, false);
-            while let Some(r) = results.next().await {
-                let r = r.unwrap();
-                match r.outcome.unwrap() {
-                    stream_result::Outcome::Completion(_) => completed = r.scan_id == "small",
-                    stream_result::Outcome::Error(e) => {
-                        assert!(r.scan_id.starts_with("big-"), "{}: {e:?}", r.scan_id);
-                        if e.error_code == "overloaded" {
-                            refused += 1;
-                        }
+            })
+            .collect();
+        chunks.push(ScanChunk {
+            scan_id: "small".into(),
+            points: small_scan(),
+            last: true,
+            ..Default::default()
+        });
+        let mut results = client
+            .complete_stream(tokio_stream::iter(chunks))
+            .await
+            .unwrap()
+            .into_inner();
+        let (mut refused, mut completed) = (0, false);
+        while let Some(r) = results.next().await {
+            let r = r.unwrap();
+            match r.outcome.unwrap() {
+                stream_result::Outcome::Completion(_) => completed = r.scan_id == "small",
+                stream_result::Outcome::Error(e) => {
+                    assert!(r.scan_id.starts_with("big-"), "{}: {e:?}", r.scan_id);
+                    if e.error_code == "overloaded" {
+                        refused += 1;
                     }
                 }
             }
-            assert!(
-                refused >= 1 && completed,
-                "refused {refused}, small {completed}"
-            );
-        };
-        (server, run)
+        }
+        assert!(
+            refused >= 1 && completed,
+            "refused {refused}, small {completed}"
+        );
     });
 }

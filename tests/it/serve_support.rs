@@ -133,6 +133,15 @@ impl Server {
             .unwrap()
     }
 
+    /// The value of one sample line of `/metrics`, e.g. `aranet_ready` or
+    /// `name{label="v"}` (0 when absent).
+    pub fn metric(&self, sample: &str) -> f64 {
+        self.metrics_text()
+            .lines()
+            .find_map(|l| l.strip_prefix(sample)?.trim().parse().ok())
+            .unwrap_or(0.0)
+    }
+
     /// Sends SIGTERM.
     pub fn terminate(&self) {
         let status = Command::new("kill")
