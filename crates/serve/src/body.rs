@@ -262,7 +262,10 @@ impl JsonScanner {
                 self.escaped = false;
             } else if b == b'\\' {
                 self.escaped = true;
-                self.key.push(0xff);
+                if self.reading_key {
+                    // An escaped key never matches: it is marked, not decoded.
+                    self.key.push(0xff);
+                }
             } else if b == b'"' {
                 self.in_string = false;
                 if self.reading_key {

@@ -13,7 +13,6 @@ use axum::response::{IntoResponse, Response};
 use thiserror::Error;
 use tonic::Code;
 
-use super::listener::{BodyTimedOut, find_source};
 use super::memory::MemoryExhausted;
 use super::telemetry::Protocol;
 use super::wire::{ErrorBody, ErrorDetail};
@@ -260,20 +259,6 @@ impl From<MemoryExhausted> for ServeError {
                 what: "the memory budget",
                 retry_after: Duration::from_secs(1),
             }
-        }
-    }
-}
-
-impl From<axum::extract::rejection::BytesRejection> for ServeError {
-    /// A body axum could not read: over `max_body_bytes` (413), too slow (408, the accept
-    /// loop's body deadline), or otherwise malformed (400).
-    fn from(e: axum::extract::rejection::BytesRejection) -> Self {
-        if let Some(t) = find_source::<BodyTimedOut>(&e) {
-            return ServeError::BodyTimeout(t.0);
-        }
-        match e.status() {
-            StatusCode::PAYLOAD_TOO_LARGE => ServeError::TooLarge(e.body_text()),
-            _ => ServeError::InvalidArgument(e.body_text()),
         }
     }
 }

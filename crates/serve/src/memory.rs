@@ -80,11 +80,6 @@ impl MemoryBudget {
         })
     }
 
-    /// The budget in bytes.
-    pub fn limit(&self) -> usize {
-        self.limit
-    }
-
     /// Bytes reserved now.
     pub fn used(&self) -> usize {
         self.used.load(Ordering::Acquire)

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use axum::body::Body;
 use axum::extract::rejection::QueryRejection;
-use axum::extract::{DefaultBodyLimit, Path, Query, Request, State};
+use axum::extract::{Path, Query, Request, State};
 use axum::http::{HeaderMap, HeaderName, HeaderValue, Version, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
@@ -46,7 +46,6 @@ pub struct RequestId(pub String);
 /// The REST router: completion and model routes behind the API key check, health, readiness,
 /// metrics and the OpenAPI document open.
 pub fn router(state: AppState, with_metrics: bool) -> Router {
-    let max_body = state.service.limits().max_body_bytes;
     let api = Router::new()
         .route("/v1/complete", post(complete_default))
         .route("/v1/models/{name}/complete", post(complete_named))
@@ -63,7 +62,6 @@ pub fn router(state: AppState, with_metrics: bool) -> Router {
         open = open.route("/metrics", get(metrics));
     }
     api.merge(open)
-        .layer(DefaultBodyLimit::max(max_body))
         .layer(middleware::from_fn(request_id))
         .with_state(state)
 }
