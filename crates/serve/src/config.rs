@@ -351,6 +351,17 @@ mod tests {
         let env = vec![("ARANET_BLOCKING_THREADS".to_string(), "-1".to_string())];
         let err = ServeConfig::load(None, env, toml::Table::new()).unwrap_err();
         assert!(err.to_string().contains("blocking_threads"), "{err}");
+        for share in ["0", "1.5", "nan"] {
+            let env = vec![("ARANET_MEMORY_BUDGET_SHARE".to_string(), share.to_string())];
+            let err = ServeConfig::load(None, env, toml::Table::new()).unwrap_err();
+            assert!(
+                err.to_string().contains("memory_budget_share"),
+                "{share}: {err}"
+            );
+        }
+        let env = vec![("ARANET_MEMORY_BUDGET_BYTES".to_string(), "-1".to_string())];
+        let err = ServeConfig::load(None, env, toml::Table::new()).unwrap_err();
+        assert!(err.to_string().contains("memory_budget_bytes"), "{err}");
     }
 
     #[test]
