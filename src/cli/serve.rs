@@ -25,6 +25,14 @@ pub struct Args {
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     default_model: Option<String>,
+    /// How the model set may change while serving: none, poll or explicit.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    model_control: Option<String>,
+    /// Seconds between two looks at the model folder under `--model-control poll`.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    poll_interval_s: Option<f64>,
     /// REST listen address.
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -89,6 +97,10 @@ pub struct Args {
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     api_keys_file: Option<PathBuf>,
+    /// File of admin keys (model-control calls), one per line.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    admin_keys_file: Option<PathBuf>,
     /// Most open connections over the HTTP and gRPC listeners (0 = no cap).
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -166,7 +178,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let config = ServeConfig::load(file.as_deref(), env, flags)?;
     init_tracing(config.log_format);
     tracing::info!(config = %serde_json::to_string(&config)?, "effective configuration");
-    let keys = std::env::var(aranet_serve::auth::KEYS_ENV).ok();
+    let keys = aranet_serve::auth::KeysFromEnv {
+        inference: std::env::var(aranet_serve::auth::KEYS_ENV).ok(),
+        admin: std::env::var(aranet_serve::auth::ADMIN_KEYS_ENV).ok(),
+    };
     // The blocking pool does CPU work only: more threads than cores add no throughput, and each
     // new thread costs an allocator heap; idle ones stay a minute so bursts reuse them.
     let runtime = tokio::runtime::Builder::new_multi_thread()

@@ -14,6 +14,7 @@ mod cli;
 mod model_parity;
 mod serve_cli;
 mod serve_connections;
+mod serve_control;
 mod serve_golden;
 mod serve_grpc;
 mod serve_memory;

@@ -599,19 +599,25 @@ fn a_million_point_binary_ply_is_sampled_and_answered_under_1_gib_peak_rss() {
 #[test]
 fn every_path_of_the_openapi_document_is_served_with_its_method() {
     let repo = repository();
-    let server = Server::start(repo.path(), &[], &[]);
+    let server = Server::start(repo.path(), &["--model-control", "explicit"], &[]);
     let c = client();
     let doc = server.get_json("/openapi.json");
     assert!(doc["openapi"].as_str().unwrap().starts_with("3."));
     let paths = doc["paths"].as_object().unwrap();
-    assert_eq!(paths.len(), 17);
+    assert_eq!(paths.len(), 20);
     let oip_body = json!({"inputs": [{"name": "points", "shape": [scan().len(), 3],
         "datatype": "FP32", "data": scan().iter().flatten().collect::<Vec<_>>()}]});
-    for (path, ops) in paths {
+    // The repository calls last, unload after load: the others need the model served.
+    let mut ordered: Vec<_> = paths.iter().collect();
+    ordered.sort_by_key(|(path, _)| (path.starts_with("/v2/repository"), path.ends_with("unload")));
+    for (path, ops) in ordered {
         let url = server.url(&path.replace("{name}", "rail").replace("{version}", "1"));
         for method in ops.as_object().unwrap().keys() {
             let r = match method.as_str() {
                 "get" => c.get(&url).send().unwrap(),
+                "post" if path.starts_with("/v2/repository") => {
+                    c.post(&url).json(&json!({})).send().unwrap()
+                }
                 "post" if path.starts_with("/v2") => c.post(&url).json(&oip_body).send().unwrap(),
                 "post" => c
                     .post(&url)
@@ -670,7 +676,8 @@ type Call<'a> = (&'a str, &'a str, &'a str, Option<Value>, bool, u16);
 #[test]
 fn the_openapi_document_is_valid_and_the_answers_match_its_schemas() {
     let repo = repository();
-    let server = Server::start(repo.path(), &[], &[("ARANET_API_KEYS", "k1")]);
+    let keys = [("ARANET_API_KEYS", "k1"), ("ARANET_ADMIN_KEYS", "k1")];
+    let server = Server::start(repo.path(), &[], &keys);
     let c = client();
     let doc_text = c
         .get(server.url("/openapi.json"))
@@ -717,6 +724,9 @@ fn the_openapi_document_is_valid_and_the_answers_match_its_schemas() {
         ("/v2/models/{name}/versions/{version}/infer", "post", "/v2/models/rail/versions/1/infer",
             Some(json!({"inputs": []})), true, 400),
         ("/v2/models/{name}/infer", "post", "/v2/models/rail/infer", Some(infer), false, 401),
+        ("/v2/repository/index", "post", "/v2/repository/index", Some(json!({"ready": true})), true, 200),
+        ("/v2/repository/index", "post", "/v2/repository/index", Some(json!({"ready": 1})), true, 400),
+        ("/v2/repository/index", "post", "/v2/repository/index", Some(json!({})), false, 401),
     ];
     let mut answers = Vec::new();
     for (path, method, url, body, keyed, status) in calls {

@@ -1,11 +1,14 @@
-//! Optional API keys: from `ARANET_API_KEYS` (comma-separated) and a key file (one per line,
-//! `#` comments). When any key is configured, API calls must present one as
-//! `authorization: Bearer KEY` (an HTTP header or gRPC metadata).
+//! Optional API keys: inference keys from `ARANET_API_KEYS` (comma-separated) and
+//! `api_keys_file` (one per line, `#` comments), admin keys for the model-control calls from
+//! `ARANET_ADMIN_KEYS` and `admin_keys_file`. A key is presented as `authorization: Bearer KEY`
+//! (an HTTP header or gRPC metadata); [`Access`] holds the rule.
 
 use std::path::Path;
 
-/// Environment variable listing API keys.
+/// Environment variable listing inference API keys.
 pub const KEYS_ENV: &str = "ARANET_API_KEYS";
+/// Environment variable listing admin keys.
+pub const ADMIN_KEYS_ENV: &str = "ARANET_ADMIN_KEYS";
 
 /// The configured keys.
 #[derive(Clone, Default)]
@@ -51,17 +54,67 @@ impl ApiKeys {
         self.keys.is_empty()
     }
 
-    /// Whether an `authorization` value admits the caller.
+    /// Whether an `authorization` value admits the caller: always when no key is configured.
     pub fn admits(&self, authorization: Option<&str>) -> bool {
-        if self.keys.is_empty() {
-            return true;
-        }
+        self.keys.is_empty() || self.matches(authorization)
+    }
+
+    /// Whether an `authorization` value carries one of the keys (never when none is configured).
+    pub fn matches(&self, authorization: Option<&str>) -> bool {
         let Some(token) = authorization.and_then(|a| a.strip_prefix("Bearer ")) else {
             return false;
         };
         self.keys.iter().fold(false, |ok, k| {
             ok | same(k.as_bytes(), token.trim().as_bytes())
         })
+    }
+}
+
+/// The values of [`KEYS_ENV`] and [`ADMIN_KEYS_ENV`], read by the binary.
+#[derive(Debug, Clone, Default)]
+pub struct KeysFromEnv {
+    /// `ARANET_API_KEYS`.
+    pub inference: Option<String>,
+    /// `ARANET_ADMIN_KEYS`.
+    pub admin: Option<String>,
+}
+
+/// Who may call what: inference calls need an inference or an admin key when any inference key
+/// is configured; model-control calls need an admin key when any key at all is configured (so
+/// an inference key never controls models).
+#[derive(Debug, Clone, Default)]
+pub struct Access {
+    /// Keys for completions, model listings and OIP inference.
+    pub inference: ApiKeys,
+    /// Keys for the repository calls (load, unload, index); they admit inference calls too.
+    pub admin: ApiKeys,
+}
+
+impl Access {
+    /// The keys of `env` and of the two key files.
+    pub fn load(
+        env: &KeysFromEnv,
+        inference_file: Option<&Path>,
+        admin_file: Option<&Path>,
+    ) -> std::io::Result<Self> {
+        Ok(Self {
+            inference: ApiKeys::load(env.inference.as_deref(), inference_file)?,
+            admin: ApiKeys::load(env.admin.as_deref(), admin_file)?,
+        })
+    }
+
+    /// Whether an `authorization` value admits an inference call.
+    pub fn admits_inference(&self, authorization: Option<&str>) -> bool {
+        self.inference.admits(authorization) || self.admin.matches(authorization)
+    }
+
+    /// Whether an `authorization` value admits a model-control call.
+    pub fn admits_control(&self, authorization: Option<&str>) -> bool {
+        if self.admin.is_empty() {
+            self.inference.is_empty()
+        } else {
+            self.admin.matches(authorization)
+        }
     }
 }
 
@@ -86,5 +139,38 @@ mod tests {
         assert!(!keys.admits(Some("b")));
         assert!(!keys.admits(None));
         assert!(ApiKeys::default().admits(None));
+        assert!(!ApiKeys::default().matches(Some("Bearer ")));
+    }
+
+    #[test]
+    fn control_calls_need_an_admin_key_once_any_key_is_configured() {
+        let keys = |list: &str| ApiKeys::load(Some(list), None).unwrap();
+        let open = Access::default();
+        assert!(open.admits_inference(None) && open.admits_control(None));
+
+        let inference_only = Access {
+            inference: keys("user"),
+            admin: ApiKeys::default(),
+        };
+        assert!(inference_only.admits_inference(Some("Bearer user")));
+        assert!(!inference_only.admits_control(Some("Bearer user")));
+        assert!(!inference_only.admits_control(None));
+
+        let both = Access {
+            inference: keys("user"),
+            admin: keys("root"),
+        };
+        assert!(both.admits_inference(Some("Bearer root")));
+        assert!(both.admits_control(Some("Bearer root")));
+        assert!(!both.admits_control(Some("Bearer user")));
+        assert!(!both.admits_inference(None));
+
+        let admin_only = Access {
+            inference: ApiKeys::default(),
+            admin: keys("root"),
+        };
+        assert!(admin_only.admits_inference(None), "inference stays open");
+        assert!(!admin_only.admits_control(None));
+        assert!(admin_only.admits_control(Some("Bearer root")));
     }
 }

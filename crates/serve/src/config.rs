@@ -23,6 +23,31 @@ pub enum LogFormat {
     Json,
 }
 
+/// How the model set may change while the server runs (Triton's model control modes).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModelControl {
+    /// The models found at start, fixed.
+    #[default]
+    None,
+    /// The folder is watched: new directories are loaded, changed ones reloaded, removed ones
+    /// unloaded, every `poll_interval_s`.
+    Poll,
+    /// Models are loaded and unloaded by the repository calls (admin key).
+    Explicit,
+}
+
+impl ModelControl {
+    /// The mode's name in the configuration.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ModelControl::None => "none",
+            ModelControl::Poll => "poll",
+            ModelControl::Explicit => "explicit",
+        }
+    }
+}
+
 /// The effective configuration of `aranet serve`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -31,6 +56,10 @@ pub struct ServeConfig {
     pub models: PathBuf,
     /// Model answering `/v1/complete`; the first by name when unset.
     pub default_model: Option<String>,
+    /// How the model set may change while serving (`none`, `poll`, `explicit`).
+    pub model_control: ModelControl,
+    /// Seconds between two looks at the folder under `poll` model control.
+    pub poll_interval_s: f64,
     /// REST listen address.
     pub http: SocketAddr,
     /// gRPC listen address.
@@ -64,6 +93,8 @@ pub struct ServeConfig {
     pub shutdown_grace_s: f64,
     /// File of API keys, one per line; keys also come from `ARANET_API_KEYS` (comma-separated).
     pub api_keys_file: Option<PathBuf>,
+    /// File of admin keys for the model-control calls, one per line; also `ARANET_ADMIN_KEYS`.
+    pub admin_keys_file: Option<PathBuf>,
     /// Most connections open at once over the HTTP and gRPC listeners; over it a new one is
     /// reset at once (0 = no cap). The metrics listener has its own cap of 64.
     pub max_connections: usize,
@@ -109,6 +140,8 @@ impl Default for ServeConfig {
         Self {
             models: PathBuf::from("models"),
             default_model: None,
+            model_control: ModelControl::None,
+            poll_interval_s: 5.0,
             http: SocketAddr::from(([0, 0, 0, 0], 8080)),
             grpc: SocketAddr::from(([0, 0, 0, 0], 50051)),
             metrics: None,
@@ -125,6 +158,7 @@ impl Default for ServeConfig {
             default_timeout_ms: 0,
             shutdown_grace_s: 30.0,
             api_keys_file: None,
+            admin_keys_file: None,
             max_connections: 4096,
             header_read_timeout_ms: 30_000,
             idle_timeout_ms: 120_000,
@@ -236,6 +270,11 @@ impl ServeConfig {
             return Err(ConfigError::Range(format!(
                 "{name} must be a non-negative number"
             )));
+        }
+        if !(self.poll_interval_s.is_finite() && self.poll_interval_s >= 0.1) {
+            return Err(ConfigError::Range(
+                "poll_interval_s must be at least 0.1".into(),
+            ));
         }
         if self.max_header_bytes < 1024 {
             return Err(ConfigError::Range(

@@ -189,13 +189,19 @@ pub enum ServeError {
     /// Draining for shutdown, or no model loaded.
     #[error("{0}")]
     Unavailable(String),
-    /// No API key, or a wrong one, while keys are configured.
-    #[error("missing or invalid API key")]
-    Unauthenticated,
+    /// No API key, or a wrong one, while keys are configured: what was missing.
+    #[error("{0}")]
+    Unauthenticated(&'static str),
     /// A fault of ours (a model that failed, a panic caught in a worker).
     #[error("internal error: {0}")]
     Internal(String),
 }
+
+/// The refusal of an inference call without a valid key.
+pub const NO_API_KEY: ServeError = ServeError::Unauthenticated("missing or invalid API key");
+/// The refusal of a model-control call without an admin key.
+pub const NO_ADMIN_KEY: ServeError =
+    ServeError::Unauthenticated("model-control calls need an admin key");
 
 impl ServeError {
     /// The class of the error: its row of the table.
@@ -208,7 +214,7 @@ impl ServeError {
             ServeError::DeadlineExceeded(_) => ErrorClass::DeadlineExceeded,
             ServeError::BodyTimeout(_) => ErrorClass::RequestTimeout,
             ServeError::Unavailable(_) => ErrorClass::Unavailable,
-            ServeError::Unauthenticated => ErrorClass::Unauthenticated,
+            ServeError::Unauthenticated(_) => ErrorClass::Unauthenticated,
             ServeError::Internal(_) => ErrorClass::Internal,
         }
     }
@@ -289,7 +295,7 @@ impl IntoResponse for ServeError {
                 .headers_mut()
                 .insert(header::CONNECTION, HeaderValue::from_static("close"));
         }
-        if matches!(self, ServeError::Unauthenticated) {
+        if matches!(self, ServeError::Unauthenticated(_)) {
             response
                 .headers_mut()
                 .insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));

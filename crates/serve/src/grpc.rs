@@ -16,7 +16,7 @@ use tonic::Extensions;
 use tonic::metadata::{MetadataMap, MetadataValue};
 use tonic::{Request, Response, Status, Streaming};
 
-use super::auth::ApiKeys;
+use super::auth::Access;
 use super::error::ServeError;
 use super::memory::{CLOUD_BYTES_PER_POINT, Reservation};
 use super::repository::ModelInfo;
@@ -90,16 +90,17 @@ pub(crate) async fn charge_cloud(
     }
 }
 
-/// The API key check of every aranet and OIP call (health and reflection stay open).
-pub fn authorize(keys: &ApiKeys, request: Request<()>) -> Result<Request<()>, Status> {
+/// The API key check of every aranet and OIP call (health and reflection stay open; the OIP
+/// repository calls check for an admin key themselves).
+pub fn authorize(access: &Access, request: Request<()>) -> Result<Request<()>, Status> {
     let presented = request
         .metadata()
         .get("authorization")
         .and_then(|v| v.to_str().ok());
-    if keys.admits(presented) {
+    if access.admits_inference(presented) {
         Ok(request)
     } else {
-        Err(ServeError::Unauthenticated.into())
+        Err(crate::error::NO_API_KEY.into())
     }
 }
 
@@ -484,7 +485,7 @@ mod tests {
             ),
             (ServeError::DeadlineExceeded(5), Code::DeadlineExceeded),
             (ServeError::Unavailable("x".into()), Code::Unavailable),
-            (ServeError::Unauthenticated, Code::Unauthenticated),
+            (crate::error::NO_API_KEY, Code::Unauthenticated),
             (ServeError::Internal("x".into()), Code::Internal),
         ];
         for (e, code) in cases {

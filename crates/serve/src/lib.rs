@@ -11,6 +11,7 @@ pub mod auth;
 pub mod batcher;
 pub mod body;
 pub mod config;
+pub mod control;
 pub mod error;
 pub mod fuzzing;
 pub mod grpc;
@@ -34,7 +35,7 @@ use tokio::net::TcpListener;
 use tokio::sync::{Semaphore, watch};
 
 use aranet_core::{Limits, ModelLoader};
-use auth::ApiKeys;
+use auth::{Access, KeysFromEnv};
 use batcher::BatchPolicy;
 use config::ServeConfig;
 use listener::{ConnectionMetrics, ConnectionPolicy};
@@ -110,13 +111,16 @@ async fn grpc_router(
     let reflection_v1 = reflection().build_v1()?;
     let reflection_v1alpha = reflection().build_v1alpha()?;
     let max_message = listener::grpc_max_message(max_body_bytes);
-    let keys = Arc::clone(&state.keys);
-    let auth = move |request| grpc::authorize(&keys, request);
+    let access = Arc::clone(&state.access);
+    let auth = move |request| grpc::authorize(&access, request);
     let completions =
         grpc::CompletionServiceServer::new(grpc::Completions::new(Arc::clone(service)))
             .max_decoding_message_size(max_message);
-    let inference = oip::GrpcInferenceServiceServer::new(oip::Inference::new(Arc::clone(service)))
-        .max_decoding_message_size(max_message);
+    let inference = oip::GrpcInferenceServiceServer::new(oip::Inference::new(
+        Arc::clone(service),
+        Arc::clone(&state.access),
+    ))
+    .max_decoding_message_size(max_message);
     let routes = tonic::service::Routes::new(health_service)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
@@ -175,17 +179,21 @@ async fn bind(addr: SocketAddr) -> Result<TcpListener, StartError> {
         .map_err(|source| StartError::Bind { addr, source })
 }
 
-/// Runs the service with `config` until SIGTERM/SIGINT; `keys_env` is the value of
-/// [`auth::KEYS_ENV`]; `loader` opens the model directories. Returns once queued work has
+/// Runs the service with `config` until SIGTERM/SIGINT; `keys_env` holds the values of
+/// [`auth::KEYS_ENV`] and [`auth::ADMIN_KEYS_ENV`]; `loader` opens the model directories. Returns once queued work has
 /// finished (or the grace period ran out).
 pub async fn run(
     config: ServeConfig,
-    keys_env: Option<String>,
+    keys_env: KeysFromEnv,
     loader: Arc<dyn ModelLoader>,
 ) -> Result<(), StartError> {
     let metrics = Metrics::new()?;
-    let keys = ApiKeys::load(keys_env.as_deref(), config.api_keys_file.as_deref())
-        .map_err(StartError::Keys)?;
+    let access = Access::load(
+        &keys_env,
+        config.api_keys_file.as_deref(),
+        config.admin_keys_file.as_deref(),
+    )
+    .map_err(StartError::Keys)?;
     let policy = BatchPolicy {
         max_queue: config.max_queue,
         max_batch: config.max_batch,
@@ -196,14 +204,16 @@ pub async fn run(
     let default = config.default_model.clone();
     let repo_metrics = metrics.clone();
     let backend = config.backend;
+    let control = config.model_control;
     let repo = tokio::task::spawn_blocking(move || {
         ModelRepository::load(
-            loader.as_ref(),
+            loader,
             &models,
             default.as_deref(),
             policy,
             &repo_metrics,
             backend,
+            control,
         )
     })
     .await
@@ -230,7 +240,7 @@ pub async fn run(
     ));
     let state = AppState {
         service: Arc::clone(&service),
-        keys: Arc::new(keys),
+        access: Arc::new(access),
     };
 
     let http = bind(config.http).await?;
@@ -260,6 +270,7 @@ pub async fn run(
                            "metrics": metrics_addr.map(|a| a.to_string())})
     );
     tracing::info!(%http_addr, %grpc_addr, models = service.repository().list().len(),
+        model_control = config.model_control.as_str(),
         failed = service.repository().failures().len(), "serving");
 
     let memory = memory_budget(&config, service.metrics());
@@ -300,7 +311,15 @@ pub async fn run(
         stop_rx,
     ));
 
+    let poller = (config.model_control == config::ModelControl::Poll).then(|| {
+        let every = Duration::from_secs_f64(config.poll_interval_s);
+        tokio::spawn(Arc::clone(&service).poll_models(every))
+    });
+
     shutdown::signal().await;
+    if let Some(poller) = poller {
+        poller.abort();
+    }
     health
         .set_service_status("", tonic_health::ServingStatus::NotServing)
         .await;

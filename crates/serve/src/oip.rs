@@ -21,10 +21,12 @@ use axum::{Extension, Json, Router};
 use serde_json::{Value, json};
 use tonic::{Request as GrpcRequest, Response as GrpcResponse, Status};
 
+use super::auth::Access;
 use super::body::BodyKind;
+use super::control;
 use super::error::ServeError;
 use super::grpc::call_of;
-use super::grpc::proto::inference as pb;
+pub(crate) use super::grpc::proto::inference as pb;
 use super::memory::Reservation;
 use super::repository::ModelEntry;
 use super::rest::{AppState, RequestId};
@@ -386,7 +388,7 @@ pub fn health_routes() -> Router<AppState> {
 
 /// An error in the OIP REST form: the table's status and headers (`Retry-After`,
 /// `WWW-Authenticate`) with the body `{"error": "message"}` that OIP clients read.
-fn oip_error(e: ServeError) -> Response {
+pub(crate) fn oip_error(e: ServeError) -> Response {
     let body = wire::OipError {
         error: e.to_string(),
     };
@@ -792,12 +794,13 @@ async fn infer_rest_inner(
 #[derive(Clone)]
 pub struct Inference {
     service: Arc<Service>,
+    access: Arc<Access>,
 }
 
 impl Inference {
-    /// The service over `service`.
-    pub fn new(service: Arc<Service>) -> Self {
-        Self { service }
+    /// The service over `service`; `access` decides the repository calls.
+    pub fn new(service: Arc<Service>, access: Arc<Access>) -> Self {
+        Self { service, access }
     }
 }
 
@@ -894,6 +897,51 @@ impl pb::grpc_inference_service_server::GrpcInferenceService for Inference {
             inputs: t(inputs),
             outputs: t(outputs),
         }))
+    }
+
+    async fn repository_index(
+        &self,
+        request: GrpcRequest<pb::RepositoryIndexRequest>,
+    ) -> Result<GrpcResponse<pb::RepositoryIndexResponse>, Status> {
+        let (metadata, _, r) = request.into_parts();
+        let index = control::grpc_index(&self.service, &self.access, &metadata, r).await?;
+        Ok(GrpcResponse::new(index))
+    }
+
+    async fn repository_model_load(
+        &self,
+        request: GrpcRequest<pb::RepositoryModelLoadRequest>,
+    ) -> Result<GrpcResponse<pb::RepositoryModelLoadResponse>, Status> {
+        let (metadata, _, r) = request.into_parts();
+        let names = r.parameters.into_keys().collect();
+        control::grpc_change(
+            &self.service,
+            &self.access,
+            &metadata,
+            r.model_name,
+            names,
+            true,
+        )
+        .await?;
+        Ok(GrpcResponse::new(pb::RepositoryModelLoadResponse {}))
+    }
+
+    async fn repository_model_unload(
+        &self,
+        request: GrpcRequest<pb::RepositoryModelUnloadRequest>,
+    ) -> Result<GrpcResponse<pb::RepositoryModelUnloadResponse>, Status> {
+        let (metadata, _, r) = request.into_parts();
+        let names = r.parameters.into_keys().collect();
+        control::grpc_change(
+            &self.service,
+            &self.access,
+            &metadata,
+            r.model_name,
+            names,
+            false,
+        )
+        .await?;
+        Ok(GrpcResponse::new(pb::RepositoryModelUnloadResponse {}))
     }
 
     async fn model_infer(

@@ -15,7 +15,7 @@ use super::wire::{
     Binary, Completion, CompletionRequest, ErrorBody, ErrorResponse, OipError, OipErrorResponse,
     OipInferResponse,
 };
-use super::{oip, rest};
+use super::{control, oip, rest};
 
 /// The document's definition: its paths are the handlers', its schemas those the paths name.
 #[derive(OpenApi)]
@@ -42,6 +42,9 @@ use super::{oip, rest};
         oip::model_ready_versioned,
         oip::infer,
         oip::infer_versioned,
+        control::index,
+        control::load,
+        control::unload,
     ),
     // The schemas the paths name are collected from them; the error bodies are named by the
     // reusable responses only, and the answers of completion and inference by
@@ -292,6 +295,9 @@ mod tests {
             ("/v2/models/{name}/versions/{version}/ready", "get", vec!["path:name", "path:version"], &[], &["200", "404", "503"], json),
             ("/v2/models/{name}/infer", "post", infer.to_vec(), oip, ERRORS, oip),
             ("/v2/models/{name}/versions/{version}/infer", "post", infer_v.to_vec(), oip, ERRORS, oip),
+            ("/v2/repository/index", "post", vec![], json, &["200", "400", "401"], json),
+            ("/v2/repository/models/{name}/load", "post", vec!["path:name"], json, &["200", "400", "401", "404", "503"], &[]),
+            ("/v2/repository/models/{name}/unload", "post", vec!["path:name"], json, &["200", "400", "401", "404", "503"], &[]),
         ];
         let doc = doc();
         let paths = doc["paths"].as_object().unwrap();

@@ -1,18 +1,23 @@
-//! The model repository: every model directory of a folder, loaded and given its own batcher,
-//! served by name with a default. A directory that fails to load is logged and listed, and the
-//! others are served regardless.
+//! The model repository: the model directories of a folder, each loaded with its own batcher
+//! and served by name with a default. A directory that fails to load is logged and listed, and
+//! the others are served regardless. Under model control (`poll` or `explicit`, D-serve-15)
+//! models are loaded, reloaded and unloaded while the server runs: a new version is loaded and
+//! warmed before it replaces the old one, requests that already hold the old entry finish on it
+//! (its batcher closes when the last of them lets go), and a version that fails to load leaves
+//! the old one serving with the error in the index.
 
 use std::collections::BTreeMap;
-use std::path::Path;
-use std::sync::Arc;
+use std::hash::{Hash, Hasher};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError, RwLock};
 
 use aranet_core::pipeline::InputSpec;
 use aranet_core::{Arch, Backend, InputMode, ModelCard, ModelLoader, OutputKind};
 
 use super::batcher::{BatchPolicy, Batcher};
+use super::config::ModelControl;
 use super::error::ServeError;
 use super::telemetry::Metrics;
-
 /// What `GET /v1/models` says about a model (its JSON form is [`crate::wire::ModelInfo`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ModelInfo {
@@ -61,87 +66,116 @@ pub struct LoadFailure {
     pub error: String,
 }
 
-/// Every served model, by name.
+/// The state of a model in the repository index (Triton's names).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModelState {
+    /// Served.
+    Ready,
+    /// Not served: never loaded, unloaded, or failed to load.
+    Unavailable,
+}
+
+impl ModelState {
+    /// The index's text for the state.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ModelState::Ready => "READY",
+            ModelState::Unavailable => "UNAVAILABLE",
+        }
+    }
+}
+
+/// One row of the repository index (`POST /v2/repository/index`, `RepositoryIndex`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct IndexEntry {
+    /// The model's name (its directory's name when it is not served).
+    pub name: String,
+    /// The served version, if any.
+    pub version: Option<String>,
+    /// Served or not.
+    pub state: ModelState,
+    /// Why it is not served, or why its last reload failed while the old version serves on.
+    pub reason: Option<String>,
+}
+
+/// What the repository remembers of a directory between control calls and polls.
+#[derive(Debug, Clone, Default)]
+struct DirRecord {
+    /// Fingerprint of its files at the last load attempt.
+    fingerprint: Option<u64>,
+    /// The name its model is served under, once loaded.
+    served_as: Option<String>,
+    /// The last load error, or "unloaded".
+    reason: Option<String>,
+}
+
+/// Where models come from and how each is served.
+struct Source {
+    loader: Arc<dyn ModelLoader>,
+    dir: PathBuf,
+    backend: Option<Backend>,
+    policy: BatchPolicy,
+    metrics: Metrics,
+}
+
+/// Every served model, by name, and what the repository knows of its directories.
 pub struct ModelRepository {
-    models: BTreeMap<String, Arc<ModelEntry>>,
+    source: Source,
+    control: ModelControl,
     default: Option<String>,
-    failures: Vec<LoadFailure>,
+    served: RwLock<BTreeMap<String, Arc<ModelEntry>>>,
+    /// Directory records by directory name; the lock also serialises loads and unloads.
+    records: Mutex<BTreeMap<String, DirRecord>>,
 }
 
 impl ModelRepository {
     /// Loads every sub-directory of `dir` that `loader` says holds a model, on `backend` (or,
     /// when `None`, the backend each directory names). Fails only when `dir` itself cannot be
-    /// listed; broken models end up in [`ModelRepository::failures`].
+    /// listed; broken models end up in [`ModelRepository::failures`]. Under `control` other
+    /// than `none` a model is served under its directory's name.
     pub fn load(
-        loader: &dyn ModelLoader,
+        loader: Arc<dyn ModelLoader>,
         dir: &Path,
         default: Option<&str>,
         policy: BatchPolicy,
         metrics: &Metrics,
         backend: Option<Backend>,
+        control: ModelControl,
     ) -> std::io::Result<Self> {
-        let mut dirs: Vec<_> = std::fs::read_dir(dir)?
-            .filter_map(Result::ok)
-            .map(|e| e.path())
-            .filter(|p| loader.is_model_dir(p))
-            .collect();
-        dirs.sort();
-        let mut models = BTreeMap::new();
-        let mut failures = Vec::new();
-        for path in dirs {
-            match load_entry(loader, &path, backend, policy, metrics, &models) {
-                Ok(entry) => {
-                    tracing::info!(model = %entry.info.name, version = %entry.info.version,
-                        dir = %path.display(), "model loaded");
-                    metrics
-                        .model_info
-                        .with_label_values(&[&entry.info.name, &entry.info.version])
-                        .set(1);
-                    metrics
-                        .queue_capacity
-                        .with_label_values(&[&entry.info.name])
-                        .set(policy.max_queue as i64);
-                    models.insert(entry.info.name.clone(), Arc::new(entry));
-                }
-                Err(error) => {
-                    tracing::error!(dir = %path.display(), %error, "model directory not loaded");
-                    failures.push(LoadFailure {
-                        dir: path.display().to_string(),
-                        error,
-                    });
-                }
-            }
-        }
-        let default = match default {
-            Some(name) if models.contains_key(name) => Some(name.to_string()),
-            Some(name) => {
-                tracing::error!(model = name, "the configured default model is not loaded");
-                None
-            }
-            None => models.keys().next().cloned(),
+        let repo = Self {
+            source: Source {
+                loader,
+                dir: dir.to_path_buf(),
+                backend,
+                policy,
+                metrics: metrics.clone(),
+            },
+            control,
+            default: default.map(str::to_string),
+            served: RwLock::new(BTreeMap::new()),
+            records: Mutex::new(BTreeMap::new()),
         };
-        for (name, entry) in &mut models {
-            if let Some(e) = Arc::get_mut(entry) {
-                e.info.default = default.as_deref() == Some(name);
-            }
+        let dirs = repo.scan()?;
+        let mut records = repo.lock_records();
+        for name in dirs.keys() {
+            let _ = repo.load_locked(&mut records, name);
         }
-        Ok(Self {
-            models,
-            default,
-            failures,
-        })
+        drop(records);
+        if let Some(name) = default.filter(|n| !repo.read().contains_key(*n)) {
+            tracing::error!(model = name, "the configured default model is not loaded");
+        }
+        Ok(repo)
     }
 
     /// The model called `name`, or the default one.
     pub fn get(&self, name: Option<&str>) -> Result<Arc<ModelEntry>, ServeError> {
+        let served = self.read();
         let name = match name {
             Some(n) => n,
-            None => self
-                .default
-                .as_deref()
+            None => default_of(&served, self.default.as_deref())
                 .ok_or_else(|| ServeError::Unavailable("no default model is loaded".into()))?,
         };
-        self.models
+        served
             .get(name)
             .cloned()
             .ok_or_else(|| ServeError::UnknownModel(name.to_string()))
@@ -149,47 +183,343 @@ impl ModelRepository {
 
     /// Every served model, by name.
     pub fn list(&self) -> Vec<ModelInfo> {
-        self.models.values().map(|e| e.info.clone()).collect()
+        let served = self.read();
+        let default = default_of(&served, self.default.as_deref());
+        served
+            .values()
+            .map(|e| ModelInfo {
+                default: default == Some(e.info.name.as_str()),
+                ..e.info.clone()
+            })
+            .collect()
     }
 
-    /// Directories that could not be loaded.
-    pub fn failures(&self) -> &[LoadFailure] {
-        &self.failures
+    /// Directories whose last load failed (a failed reload too, while the old version serves).
+    pub fn failures(&self) -> Vec<LoadFailure> {
+        let records = self.lock_records();
+        records
+            .iter()
+            .filter_map(|(dir, r)| {
+                let error = r.reason.clone()?;
+                (error != UNLOADED).then(|| LoadFailure {
+                    dir: self.source.dir.join(dir).display().to_string(),
+                    error,
+                })
+            })
+            .collect()
     }
 
     /// True when no model is served.
     pub fn is_empty(&self) -> bool {
-        self.models.is_empty()
+        self.read().is_empty()
+    }
+
+    /// How models may change while serving.
+    pub fn control(&self) -> ModelControl {
+        self.control
+    }
+
+    /// The index: every model directory in the folder and every served model, with its state.
+    /// Only the served ones when `ready_only`.
+    pub fn index(&self, ready_only: bool) -> Vec<IndexEntry> {
+        let on_disk = self.scan().unwrap_or_default();
+        let records = self.lock_records();
+        let served = self.read();
+        let mut index: BTreeMap<String, IndexEntry> = BTreeMap::new();
+        for name in on_disk.keys().chain(records.keys()) {
+            let record = records.get(name).cloned().unwrap_or_default();
+            let entry = record
+                .served_as
+                .as_deref()
+                .and_then(|n| served.get(n))
+                .or_else(|| served.get(name));
+            let row = match entry {
+                Some(e) => IndexEntry {
+                    name: e.info.name.clone(),
+                    version: Some(e.info.version.clone()),
+                    state: ModelState::Ready,
+                    reason: record.reason.map(|r| format!("the last load failed: {r}")),
+                },
+                None => IndexEntry {
+                    name: name.clone(),
+                    version: None,
+                    state: ModelState::Unavailable,
+                    reason: Some(record.reason.unwrap_or_else(|| "not loaded".into())),
+                },
+            };
+            index.insert(row.name.clone(), row);
+        }
+        index
+            .into_values()
+            .filter(|r| !ready_only || r.state == ModelState::Ready)
+            .collect()
+    }
+
+    /// Loads or reloads the model of directory `name` (explicit model control). The new version
+    /// replaces the old only once it is loaded and warm; when it fails, the old one serves on.
+    pub fn load_model(&self, name: &str) -> Result<(), ServeError> {
+        self.require_explicit("load")?;
+        let mut records = self.lock_records();
+        if !self
+            .source
+            .loader
+            .is_model_dir(&self.source.dir.join(checked_name(name)?))
+        {
+            return Err(no_directory(name));
+        }
+        self.load_locked(&mut records, name)
+            .map_err(|e| ServeError::InvalidArgument(format!("failed to load `{name}`: {e}")))
+    }
+
+    /// Stops serving the model `name` (explicit model control); requests that hold it finish.
+    pub fn unload_model(&self, name: &str) -> Result<(), ServeError> {
+        self.require_explicit("unload")?;
+        let mut records = self.lock_records();
+        let served_as = records
+            .get(name)
+            .and_then(|r| r.served_as.clone())
+            .unwrap_or_else(|| name.to_string());
+        let known = records.contains_key(name)
+            || self.read().contains_key(&served_as)
+            || self
+                .source
+                .loader
+                .is_model_dir(&self.source.dir.join(checked_name(name)?));
+        if !known {
+            return Err(no_directory(name));
+        }
+        self.remove(&served_as);
+        let record = records.entry(name.to_string()).or_default();
+        record.served_as = None;
+        record.reason = Some(UNLOADED.into());
+        tracing::info!(model = name, "model unloaded");
+        Ok(())
+    }
+
+    /// One poll (poll model control): loads new directories, reloads changed ones, unloads
+    /// removed ones. A directory is reloaded when its files' names, sizes or modification
+    /// times change, so a broken copy is retried only once it changes again.
+    pub fn poll(&self) {
+        let Ok(dirs) = self.scan() else {
+            tracing::warn!(dir = %self.source.dir.display(), "model repository not readable");
+            return;
+        };
+        let mut records = self.lock_records();
+        for (name, path) in &dirs {
+            let seen = records.get(name).map(|r| r.fingerprint);
+            if seen.is_some_and(|f| f.is_some() && f == fingerprint(path)) {
+                continue;
+            }
+            let _ = self.load_locked(&mut records, name);
+        }
+        let gone: Vec<String> = records
+            .keys()
+            .filter(|n| !dirs.contains_key(*n))
+            .cloned()
+            .collect();
+        for name in gone {
+            if let Some(served_as) = records.remove(&name).and_then(|r| r.served_as) {
+                self.remove(&served_as);
+                tracing::info!(model = %served_as, "model directory removed: unloaded");
+            }
+        }
     }
 
     /// Closes every queue and waits until the queued work is done.
     pub fn shutdown(&self) {
-        for entry in self.models.values() {
+        for entry in self.read().values() {
             entry.batcher.join();
+        }
+    }
+
+    fn read(&self) -> std::sync::RwLockReadGuard<'_, BTreeMap<String, Arc<ModelEntry>>> {
+        self.served.read().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    fn lock_records(&self) -> MutexGuard<'_, BTreeMap<String, DirRecord>> {
+        self.records.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    fn require_explicit(&self, what: &str) -> Result<(), ServeError> {
+        match self.control {
+            ModelControl::Explicit => Ok(()),
+            other => Err(ServeError::InvalidArgument(format!(
+                "explicit model {what} is not allowed under model control `{}`; start the \
+                 server with --model-control explicit",
+                other.as_str()
+            ))),
+        }
+    }
+
+    /// The model directories of the folder, by directory name; hidden ones (a leading `.`, where
+    /// a new version is copied before it is renamed in) are not models.
+    fn scan(&self) -> std::io::Result<BTreeMap<String, PathBuf>> {
+        Ok(std::fs::read_dir(&self.source.dir)?
+            .filter_map(Result::ok)
+            .map(|e| e.path())
+            .filter(|p| self.source.loader.is_model_dir(p))
+            .filter_map(|p| Some((p.file_name()?.to_str()?.to_string(), p)))
+            .filter(|(name, _)| !name.starts_with('.'))
+            .collect())
+    }
+
+    /// Loads directory `name` and serves it, replacing what its record served; records the
+    /// outcome. The error is the message to report.
+    fn load_locked(
+        &self,
+        records: &mut BTreeMap<String, DirRecord>,
+        name: &str,
+    ) -> Result<(), String> {
+        let path = self.source.dir.join(name);
+        let record = records.entry(name.to_string()).or_default();
+        record.fingerprint = fingerprint(&path);
+        let loaded = load_entry(&self.source, &path).and_then(|entry| {
+            let clash = self.read().get(&entry.info.name).is_some()
+                && record.served_as.as_deref() != Some(entry.info.name.as_str());
+            if self.control != ModelControl::None && entry.info.name != name {
+                Err(format!(
+                    "its model.toml names `{}`; under model control a model is served under \
+                     its directory's name",
+                    entry.info.name
+                ))
+            } else if clash {
+                Err(format!(
+                    "a model named `{}` is already loaded",
+                    entry.info.name
+                ))
+            } else {
+                Ok(entry)
+            }
+        });
+        match loaded {
+            Ok(entry) => {
+                tracing::info!(model = %entry.info.name, version = %entry.info.version,
+                    dir = %path.display(), "model loaded");
+                record.served_as = Some(entry.info.name.clone());
+                record.reason = None;
+                self.install(entry);
+                Ok(())
+            }
+            Err(error) => {
+                tracing::error!(dir = %path.display(), %error, "model directory not loaded");
+                record.reason = Some(error.clone());
+                Err(error)
+            }
+        }
+    }
+
+    /// Serves `entry`, replacing the entry of the same name; the old one's batcher closes once
+    /// the requests holding it are done.
+    fn install(&self, entry: ModelEntry) {
+        let metrics = &self.source.metrics;
+        let (name, version) = (entry.info.name.clone(), entry.info.version.clone());
+        metrics
+            .queue_capacity
+            .with_label_values(&[&name])
+            .set(self.source.policy.max_queue as i64);
+        let old = self
+            .served
+            .write()
+            .unwrap_or_else(PoisonError::into_inner)
+            .insert(name.clone(), Arc::new(entry));
+        if let Some(old) = old.filter(|o| o.info.version != version) {
+            let _ = metrics
+                .model_info
+                .remove_label_values(&[&name, &old.info.version]);
+        }
+        metrics
+            .model_info
+            .with_label_values(&[&name, &version])
+            .set(1);
+    }
+
+    /// Stops serving `name`.
+    fn remove(&self, name: &str) {
+        let old = self
+            .served
+            .write()
+            .unwrap_or_else(PoisonError::into_inner)
+            .remove(name);
+        if let Some(old) = old {
+            let metrics = &self.source.metrics;
+            let _ = metrics
+                .model_info
+                .remove_label_values(&[name, &old.info.version]);
         }
     }
 }
 
-/// Loads one directory and starts its batcher; the error is the message to report.
-fn load_entry(
-    loader: &dyn ModelLoader,
-    path: &Path,
-    backend: Option<Backend>,
-    policy: BatchPolicy,
-    metrics: &Metrics,
-    loaded: &BTreeMap<String, Arc<ModelEntry>>,
-) -> Result<ModelEntry, String> {
-    let model = loader.load(path, backend)?;
-    let card = &model.card;
-    if loaded.contains_key(&card.name) {
-        return Err(format!("a model named `{}` is already loaded", card.name));
+/// The reason the index gives for a model unloaded on request.
+const UNLOADED: &str = "unloaded";
+
+/// The default model: the configured one, or the first by name when none is configured.
+fn default_of<'a>(
+    served: &'a BTreeMap<String, Arc<ModelEntry>>,
+    configured: Option<&'a str>,
+) -> Option<&'a str> {
+    match configured {
+        Some(name) => served.contains_key(name).then_some(name),
+        None => served.keys().next().map(String::as_str),
     }
+}
+
+/// `name` when it can only name a directory inside the repository folder.
+fn checked_name(name: &str) -> Result<&str, ServeError> {
+    let plain = !name.is_empty()
+        && !name.starts_with('.')
+        && name.len() <= 255
+        && !name.contains(['/', '\\', '\0']);
+    if plain {
+        Ok(name)
+    } else {
+        Err(ServeError::InvalidArgument(format!(
+            "`{name}` is not a model name (a directory name in the repository)"
+        )))
+    }
+}
+
+fn no_directory(name: &str) -> ServeError {
+    ServeError::UnknownModel(name.to_string())
+}
+
+/// A hash of the names, sizes and modification times of the files under `dir` (`None` when
+/// it cannot be read). Symlinks are followed, so a swapped link counts as a change.
+fn fingerprint(dir: &Path) -> Option<u64> {
+    fn walk(
+        dir: &Path,
+        base: &Path,
+        files: &mut Vec<(PathBuf, u64, std::time::SystemTime)>,
+    ) -> std::io::Result<()> {
+        for entry in std::fs::read_dir(dir)? {
+            let path = entry?.path();
+            let meta = std::fs::metadata(&path)?;
+            if meta.is_dir() {
+                walk(&path, base, files)?;
+            } else {
+                let relative = path.strip_prefix(base).unwrap_or(&path).to_path_buf();
+                files.push((relative, meta.len(), meta.modified()?));
+            }
+        }
+        Ok(())
+    }
+    let mut files = Vec::new();
+    walk(dir, dir, &mut files).ok()?;
+    files.sort();
+    let mut hasher = std::collections::hash_map::DefaultHasher::new();
+    files.hash(&mut hasher);
+    Some(hasher.finish())
+}
+
+/// Loads one directory and starts its batcher; the error is the message to report.
+fn load_entry(source: &Source, path: &Path) -> Result<ModelEntry, String> {
+    let model = source.loader.load(path, source.backend)?;
+    let card = &model.card;
     let spec = model.input_spec();
     let batcher = Batcher::start(
         &card.name,
         Arc::clone(&model.completer),
-        policy,
-        metrics.clone(),
+        source.policy,
+        source.metrics.clone(),
     )
     .map_err(|e| format!("cannot start inference threads: {e}"))?;
     Ok(ModelEntry {
@@ -210,4 +540,247 @@ fn load_entry(
         card: card.clone(),
         batcher,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use aranet_core::{InferenceError, MultiScaleCloud, Predictions};
+    use std::time::Duration;
+
+    /// Echoes each input's first point as its prediction.
+    struct Echo;
+
+    impl aranet_core::Completer for Echo {
+        fn input_scales(&self) -> &[usize] {
+            &[1]
+        }
+
+        fn complete(&self, batch: &[MultiScaleCloud]) -> Result<Predictions, InferenceError> {
+            let points: Vec<Vec<[f32; 3]>> = batch.iter().map(|c| vec![c.scales[0][0]]).collect();
+            Ok(Predictions {
+                fine: points.clone(),
+                coarse: points,
+                medium: None,
+                refined: None,
+                plausibility: None,
+            })
+        }
+    }
+
+    /// Reads `model.toml` as `name version` on one line; `broken` anywhere fails the load.
+    struct TextLoader;
+
+    impl ModelLoader for TextLoader {
+        fn load(&self, dir: &Path, _: Option<Backend>) -> Result<LoadedModel, String> {
+            let text =
+                std::fs::read_to_string(dir.join("model.toml")).map_err(|e| e.to_string())?;
+            if text.contains("broken") {
+                return Err("weights are truncated".into());
+            }
+            let mut words = text.split_whitespace();
+            let (name, version) = (words.next().unwrap_or(""), words.next().unwrap_or(""));
+            Ok(LoadedModel {
+                card: ModelCard {
+                    name: name.into(),
+                    arch: Arch::Pcn,
+                    version: version.into(),
+                    input_mode: InputMode::Resample,
+                    output_kind: OutputKind::MissingRegion,
+                    output_points: 1,
+                    calibration: None,
+                    discriminator: false,
+                    training_data_hash: None,
+                    surface_k: 0.0,
+                },
+                completer: Arc::new(Echo),
+            })
+        }
+    }
+
+    use aranet_core::LoadedModel;
+
+    fn write_model(root: &Path, dir: &str, text: &str) {
+        std::fs::create_dir_all(root.join(dir)).unwrap();
+        std::fs::write(root.join(dir).join("model.toml"), text).unwrap();
+    }
+
+    fn repo(root: &Path, control: ModelControl) -> ModelRepository {
+        let policy = BatchPolicy {
+            max_queue: 4,
+            max_batch: 1,
+            max_queue_delay: Duration::ZERO,
+            workers: 1,
+        };
+        ModelRepository::load(
+            Arc::new(TextLoader),
+            root,
+            None,
+            policy,
+            &Metrics::new().unwrap(),
+            None,
+            control,
+        )
+        .unwrap()
+    }
+
+    fn input() -> MultiScaleCloud {
+        MultiScaleCloud {
+            scales: vec![vec![[1.0, 2.0, 3.0]]],
+        }
+    }
+
+    fn state_of(repo: &ModelRepository, name: &str) -> IndexEntry {
+        repo.index(false)
+            .into_iter()
+            .find(|e| e.name == name)
+            .unwrap()
+    }
+
+    #[test]
+    fn a_reload_serves_the_new_version_while_holders_of_the_old_finish_on_it() {
+        let root = tempfile::tempdir().unwrap();
+        write_model(root.path(), "a", "a 1");
+        let repo = repo(root.path(), ModelControl::Explicit);
+        let old = repo.get(Some("a")).unwrap();
+        write_model(root.path(), "a", "a 2");
+        repo.load_model("a").unwrap();
+        assert_eq!(repo.get(None).unwrap().info.version, "2");
+        // The old entry still takes work and answers it.
+        let rx = old.batcher.submit(input(), None).unwrap();
+        let answer = rx.blocking_recv().unwrap().unwrap();
+        assert_eq!(answer.prediction.fine, vec![[1.0, 2.0, 3.0]]);
+        assert_eq!(old.info.version, "1");
+        let row = state_of(&repo, "a");
+        assert_eq!(
+            (row.state, row.version.as_deref()),
+            (ModelState::Ready, Some("2"))
+        );
+        assert_eq!(row.reason, None);
+    }
+
+    #[test]
+    fn a_broken_version_leaves_the_old_one_serving_and_says_why() {
+        let root = tempfile::tempdir().unwrap();
+        write_model(root.path(), "a", "a 1");
+        let repo = repo(root.path(), ModelControl::Explicit);
+        write_model(root.path(), "a", "broken");
+        let err = repo.load_model("a").unwrap_err();
+        assert!(matches!(err, ServeError::InvalidArgument(_)), "{err}");
+        assert!(err.to_string().contains("weights are truncated"), "{err}");
+        assert_eq!(repo.get(Some("a")).unwrap().info.version, "1");
+        let row = state_of(&repo, "a");
+        assert_eq!(row.state, ModelState::Ready);
+        assert!(row.reason.unwrap().contains("weights are truncated"));
+        assert_eq!(repo.failures().len(), 1);
+        // Fixed: the next load clears the reason.
+        write_model(root.path(), "a", "a 3");
+        repo.load_model("a").unwrap();
+        assert_eq!(state_of(&repo, "a").reason, None);
+        assert!(repo.failures().is_empty());
+    }
+
+    #[test]
+    fn unload_stops_serving_and_names_outside_the_folder_are_refused() {
+        let root = tempfile::tempdir().unwrap();
+        write_model(root.path(), "a", "a 1");
+        write_model(root.path(), "b", "b 1");
+        write_model(root.path(), "c", "other 1");
+        let repo = repo(root.path(), ModelControl::Explicit);
+        // Under model control a model is served under its directory's name.
+        assert!(repo.get(Some("other")).is_err());
+        let c = state_of(&repo, "c");
+        assert_eq!(c.state, ModelState::Unavailable);
+        assert!(c.reason.unwrap().contains("directory's name"));
+
+        repo.unload_model("a").unwrap();
+        assert!(matches!(
+            repo.get(Some("a")),
+            Err(ServeError::UnknownModel(_))
+        ));
+        assert_eq!(
+            repo.get(None).unwrap().info.name,
+            "b",
+            "the default moves on"
+        );
+        let a = state_of(&repo, "a");
+        assert_eq!(
+            (a.state, a.reason.as_deref()),
+            (ModelState::Unavailable, Some(UNLOADED))
+        );
+        assert_eq!(repo.index(true).len(), 1);
+        assert!(repo.failures().iter().all(|f| !f.dir.ends_with("/a")));
+        repo.unload_model("a").unwrap();
+        repo.load_model("a").unwrap();
+        assert_eq!(repo.get(Some("a")).unwrap().info.version, "1");
+
+        for bad in ["", "../a", ".hidden", "a/b"] {
+            let err = repo.load_model(bad).unwrap_err();
+            assert!(
+                matches!(err, ServeError::InvalidArgument(_)),
+                "{bad}: {err}"
+            );
+        }
+        assert!(matches!(
+            repo.load_model("absent"),
+            Err(ServeError::UnknownModel(_))
+        ));
+        assert!(matches!(
+            repo.unload_model("absent"),
+            Err(ServeError::UnknownModel(_))
+        ));
+    }
+
+    #[test]
+    fn only_explicit_control_takes_load_and_unload_calls() {
+        let root = tempfile::tempdir().unwrap();
+        write_model(root.path(), "a", "other 1");
+        for control in [ModelControl::None, ModelControl::Poll] {
+            let repo = repo(root.path(), control);
+            for err in [repo.load_model("a"), repo.unload_model("a")] {
+                let err = err.unwrap_err();
+                assert!(
+                    err.to_string().contains("--model-control explicit"),
+                    "{err}"
+                );
+            }
+        }
+        // Without model control the card's name is the served name, as before.
+        let repo = repo(root.path(), ModelControl::None);
+        assert_eq!(repo.get(None).unwrap().info.name, "other");
+    }
+
+    #[test]
+    fn a_poll_loads_new_reloads_changed_and_unloads_removed_directories() {
+        let root = tempfile::tempdir().unwrap();
+        write_model(root.path(), "a", "a 1");
+        let repo = repo(root.path(), ModelControl::Poll);
+        repo.poll();
+        assert_eq!(repo.list().len(), 1);
+        write_model(root.path(), "b", "b 1");
+        write_model(root.path(), "a", "a 22");
+        repo.poll();
+        assert_eq!(repo.get(Some("a")).unwrap().info.version, "22");
+        assert_eq!(repo.get(Some("b")).unwrap().info.version, "1");
+        // A hidden directory is not a model.
+        write_model(root.path(), ".incoming", "incoming 1");
+        repo.poll();
+        assert!(repo.get(Some("incoming")).is_err());
+        // A broken copy fails, and the old version serves on.
+        write_model(root.path(), "b", "broken copy");
+        repo.poll();
+        repo.poll();
+        assert_eq!(repo.get(Some("b")).unwrap().info.version, "1");
+        std::fs::remove_dir_all(root.path().join("a")).unwrap();
+        repo.poll();
+        assert!(repo.get(Some("a")).is_err());
+        assert_eq!(
+            repo.list()
+                .iter()
+                .map(|m| m.name.as_str())
+                .collect::<Vec<_>>(),
+            ["b"]
+        );
+        assert!(repo.index(false).iter().all(|e| e.name != "a"));
+    }
 }

@@ -14,14 +14,14 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Extension, Json, Router};
 
-use super::auth::ApiKeys;
+use super::auth::Access;
 use super::body::{self, BodyKind};
 use super::error::ServeError;
 use super::memory::Reservation;
 use super::service::{Call, Service};
 use super::telemetry::Protocol;
 use super::wire::{self, ErrorResponse};
-use super::{oip, openapi};
+use super::{control, oip, openapi};
 use aranet_core::{CompletionRequest, Limits, RequestOptions};
 use aranet_geometry::io::{Format, ReadLimits};
 
@@ -35,8 +35,8 @@ pub const TIMEOUT_HEADER: HeaderName = HeaderName::from_static("x-request-timeou
 pub struct AppState {
     /// The core.
     pub service: Arc<Service>,
-    /// API keys (none configured = open).
-    pub keys: Arc<ApiKeys>,
+    /// Inference and admin keys (none configured = open).
+    pub access: Arc<Access>,
 }
 
 /// The request id of a request, put there by the request-id middleware.
@@ -52,7 +52,8 @@ pub fn router(state: AppState, with_metrics: bool) -> Router {
         .route("/v1/models", get(list_models))
         .route("/v1/models/{name}", get(model_info))
         .merge(oip::routes())
-        .route_layer(middleware::from_fn_with_state(state.clone(), require_key));
+        .route_layer(middleware::from_fn_with_state(state.clone(), require_key))
+        .merge(control::routes(state.clone()));
     let mut open = Router::new()
         .route("/healthz", get(healthz))
         .route("/readyz", get(readyz))
@@ -91,18 +92,34 @@ async fn request_id(mut req: Request, next: Next) -> Response {
     response
 }
 
-/// Refuses the request with 401 when keys are configured and it carries none of them. The
-/// body of a refused request is never read, so an HTTP/1 connection is closed after the answer
-/// (`Connection: close`) rather than left with unread bytes for the client's next request.
+/// Refuses the request with 401 when inference keys are configured and it carries none of them
+/// (nor an admin key).
 async fn require_key(State(state): State<AppState>, req: Request, next: Next) -> Response {
-    let presented = req
-        .headers()
+    let admitted = state.access.admits_inference(authorization(&req));
+    admit(admitted, super::error::NO_API_KEY, req, next).await
+}
+
+/// Refuses a model-control call with 401 unless it carries an admin key (any key, once keys
+/// are configured: see [`Access::admits_control`]).
+pub async fn require_admin(State(state): State<AppState>, req: Request, next: Next) -> Response {
+    let admitted = state.access.admits_control(authorization(&req));
+    admit(admitted, super::error::NO_ADMIN_KEY, req, next).await
+}
+
+fn authorization(req: &Request) -> Option<&str> {
+    req.headers()
         .get(header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok());
-    if state.keys.admits(presented) {
+        .and_then(|v| v.to_str().ok())
+}
+
+/// Runs an admitted request; answers another with `refusal`. The body of a refused request is
+/// never read, so an HTTP/1 connection is closed after the answer (`Connection: close`) rather
+/// than left with unread bytes for the client's next request.
+async fn admit(admitted: bool, refusal: ServeError, req: Request, next: Next) -> Response {
+    if admitted {
         return next.run(req).await;
     }
-    let mut response = ServeError::Unauthenticated.into_response();
+    let mut response = refusal.into_response();
     if req.version() <= Version::HTTP_11 {
         response
             .headers_mut()

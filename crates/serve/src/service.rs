@@ -3,6 +3,7 @@
 //! pre-processing on the blocking pool, inference in the model's batcher, post-processing on
 //! the blocking pool again — so REST and gRPC handlers only translate.
 
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -14,7 +15,7 @@ use tokio::sync::Semaphore;
 
 use super::batcher::queue_full;
 use super::error::ServeError;
-use super::repository::ModelRepository;
+use super::repository::{IndexEntry, ModelRepository};
 use super::telemetry::{Metrics, Protocol};
 
 /// Where a request came from and what it asked for, outside its body.
@@ -86,6 +87,59 @@ impl Service {
     pub fn drain(&self) {
         self.draining.store(true, Ordering::SeqCst);
         self.metrics.ready.set(0);
+    }
+
+    /// The repository index (every model directory and served model, or only the served).
+    pub async fn index(self: &Arc<Self>, ready_only: bool) -> Result<Vec<IndexEntry>, ServeError> {
+        let service = Arc::clone(self);
+        blocking(move || Ok(service.repo.index(ready_only))).await
+    }
+
+    /// Loads or reloads a model (explicit model control); the old version serves until the
+    /// new one is warm.
+    pub async fn load_model(self: &Arc<Self>, name: String) -> Result<(), ServeError> {
+        self.control(move |repo| repo.load_model(&name)).await
+    }
+
+    /// Unloads a model (explicit model control); requests that hold it finish on it.
+    pub async fn unload_model(self: &Arc<Self>, name: String) -> Result<(), ServeError> {
+        self.control(move |repo| repo.unload_model(&name)).await
+    }
+
+    /// Looks at the model folder every `every` (poll model control), until the task is dropped.
+    pub async fn poll_models(self: Arc<Self>, every: Duration) {
+        let mut ticks = tokio::time::interval(every);
+        ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        ticks.tick().await;
+        loop {
+            ticks.tick().await;
+            if self.draining.load(Ordering::SeqCst) {
+                return;
+            }
+            let _ = self
+                .control(|repo| {
+                    repo.poll();
+                    Ok(())
+                })
+                .await;
+        }
+    }
+
+    /// Runs a change of the model set on the blocking pool (loading is CPU work), refused
+    /// while draining; the ready gauge follows the result.
+    async fn control(
+        self: &Arc<Self>,
+        change: impl FnOnce(&ModelRepository) -> Result<(), ServeError> + Send + 'static,
+    ) -> Result<(), ServeError> {
+        if self.draining.load(Ordering::SeqCst) {
+            return Err(ServeError::Unavailable(
+                "the server is shutting down".into(),
+            ));
+        }
+        let service = Arc::clone(self);
+        let result = blocking(move || change(&service.repo)).await;
+        self.metrics.ready.set(i64::from(self.ready()));
+        result
     }
 
     /// Runs one completion: `parse` turns the body into a request on the blocking pool.

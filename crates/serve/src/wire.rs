@@ -837,6 +837,68 @@ pub struct OipReady {
     pub ready: bool,
 }
 
+/// `POST /v2/repository/index`: the request (an empty body is `{}`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RepositoryIndexRequest {
+    /// Only the models that are served.
+    #[serde(default)]
+    pub ready: bool,
+}
+
+/// One model of the repository index.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RepositoryIndexEntry {
+    /// The model.
+    pub name: String,
+    /// The served version.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub version: Option<String>,
+    /// `READY` or `UNAVAILABLE`.
+    pub state: String,
+    /// Why it is not served, or why its last load failed while the old version serves on.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+}
+
+impl From<crate::repository::IndexEntry> for RepositoryIndexEntry {
+    fn from(e: crate::repository::IndexEntry) -> Self {
+        let crate::repository::IndexEntry {
+            name,
+            version,
+            state,
+            reason,
+        } = e;
+        Self {
+            name,
+            version,
+            state: state.as_str().into(),
+            reason,
+        }
+    }
+}
+
+/// `POST /v2/repository/models/{name}/load` and `…/unload`: the request (an empty body is
+/// `{}`). Parameters that override a model's configuration or files are refused;
+/// `unload_dependents` is accepted (no model has dependents).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RepositoryModelRequest {
+    /// Triton's load and unload parameters.
+    #[serde(default)]
+    pub parameters: BTreeMap<String, RepositoryParameter>,
+}
+
+/// The value of a load or unload parameter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(untagged)]
+pub enum RepositoryParameter {
+    /// A flag (`unload_dependents`).
+    Flag(bool),
+    /// A number.
+    Number(i64),
+    /// A text (Triton's `config`, or a file's base64 content).
+    Text(String),
+}
+
 /// `GET /v2/models/{name}/ready`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct OipModelReady {
