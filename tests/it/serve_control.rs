@@ -48,20 +48,10 @@ fn index(server: &Server) -> Vec<Value> {
 fn tritonclient_controls_the_repository_over_http_and_grpc() {
     let repo = repository();
     let server = Server::start(repo.path(), &["--model-control", "explicit"], &keyed());
-    let strip = |u: &str| u.trim_start_matches("http://").to_string();
-    let out = crate::common::python()
-        .arg(crate::common::python_script("repository_client.py"))
-        .args([strip(&server.base), strip(&server.grpc)])
-        .args([ADMIN, USER, "rail"])
-        .output()
-        .expect("run tests/python/repository_client.py");
-    assert!(
-        out.status.success(),
-        "{}\n{}",
-        String::from_utf8_lossy(&out.stderr),
-        server.logs()
+    let report = server.python_report(
+        "repository_client.py",
+        &[ADMIN.as_ref(), USER.as_ref(), "rail".as_ref()],
     );
-    let report: Value = serde_json::from_slice(&out.stdout).unwrap();
     for protocol in ["http", "grpc"] {
         let r = &report[protocol];
         let only = |key: &str| -> Value { r[key].as_array().unwrap()[0].clone() };

@@ -19,21 +19,10 @@ fn tritonclient_completes_a_cloud_over_http_and_grpc() {
         .flat_map(|c| c.to_le_bytes())
         .collect();
     std::fs::write(&scan_path, raw).unwrap();
-    let strip = |u: &str| u.trim_start_matches("http://").to_string();
-    let out = crate::common::python()
-        .arg(crate::common::python_script("oip_client.py"))
-        .args([strip(&server.base), strip(&server.grpc)])
-        .arg(&scan_path)
-        .arg(dir.path())
-        .output()
-        .expect("run tests/python/oip_client.py");
-    assert!(
-        out.status.success(),
-        "{}\n{}",
-        String::from_utf8_lossy(&out.stderr),
-        server.logs()
+    let report = server.python_report(
+        "oip_client.py",
+        &[scan_path.as_os_str(), dir.path().as_os_str()],
     );
-    let report: Value = serde_json::from_slice(&out.stdout).unwrap();
     let rest = server.post_json("/v1/complete", &json!({ "points": scan }));
     let expected: Vec<Point> = serde_json::from_value(rest["predicted"].clone()).unwrap();
     let filtered = server.post_json(

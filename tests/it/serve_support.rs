@@ -102,6 +102,25 @@ impl Server {
         }
     }
 
+    /// Runs `tests/python/SCRIPT` with the REST and gRPC `host:port` first and then `args`;
+    /// the JSON it prints. Fails the test, with the server's log, when the script fails.
+    pub fn python_report(&self, script: &str, args: &[&std::ffi::OsStr]) -> serde_json::Value {
+        let strip = |u: &str| u.trim_start_matches("http://").to_string();
+        let out = crate::common::python()
+            .arg(crate::common::python_script(script))
+            .args([strip(&self.base), strip(&self.grpc)])
+            .args(args)
+            .output()
+            .unwrap_or_else(|e| panic!("run tests/python/{script}: {e}"));
+        assert!(
+            out.status.success(),
+            "{}\n{}",
+            String::from_utf8_lossy(&out.stderr),
+            self.logs()
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    }
+
     /// `base + path`.
     pub fn url(&self, path: &str) -> String {
         format!("{}{path}", self.base)

@@ -401,6 +401,26 @@ mod tests {
         let env = vec![("ARANET_MEMORY_BUDGET_BYTES".to_string(), "-1".to_string())];
         let err = ServeConfig::load(None, env, toml::Table::new()).unwrap_err();
         assert!(err.to_string().contains("memory_budget_bytes"), "{err}");
+        let env = vec![("ARANET_MODEL_CONTROL".to_string(), "manual".to_string())];
+        let err = ServeConfig::load(None, env, toml::Table::new()).unwrap_err();
+        assert!(err.to_string().contains("model_control"), "{err}");
+        for interval in ["0", "-2", "inf"] {
+            let env = vec![("ARANET_POLL_INTERVAL_S".to_string(), interval.to_string())];
+            let err = ServeConfig::load(None, env, toml::Table::new()).unwrap_err();
+            assert!(err.to_string().contains("poll_interval_s"), "{interval}: {err}");
+        }
+    }
+
+    #[test]
+    fn model_control_is_none_unless_set() {
+        let c = ServeConfig::load(None, vec![], toml::Table::new()).unwrap();
+        assert_eq!(c.model_control, ModelControl::None);
+        let file = write_file("model_control = \"poll\"\npoll_interval_s = 0.5\n");
+        let c = ServeConfig::load(Some(file.path()), vec![], toml::Table::new()).unwrap();
+        assert_eq!((c.model_control, c.poll_interval_s), (ModelControl::Poll, 0.5));
+        let flags: toml::Table = toml::from_str("model_control = \"explicit\"").unwrap();
+        let c = ServeConfig::load(Some(file.path()), vec![], flags).unwrap();
+        assert_eq!(c.model_control, ModelControl::Explicit);
     }
 
     #[test]

@@ -82,15 +82,7 @@ async fn index(State(state): State<AppState>, body: Bytes) -> Response {
         (status = 400, response = OipErrorResponse), (status = 401, response = ErrorResponse),
         (status = 404, response = OipErrorResponse), (status = 503, response = OipErrorResponse)))]
 async fn load(State(state): State<AppState>, Path(name): Path<String>, body: Bytes) -> Response {
-    let outcome = async {
-        let request: wire::RepositoryModelRequest = json_or_default(&body)?;
-        check_parameters(request.parameters.keys())?;
-        state.service.load_model(name).await
-    };
-    match outcome.await {
-        Ok(()) => ().into_response(),
-        Err(e) => oip_error(e),
-    }
+    change(&state, name, &body, true).await
 }
 
 #[utoipa::path(post, path = "/v2/repository/models/{name}/unload",
@@ -101,10 +93,19 @@ async fn load(State(state): State<AppState>, Path(name): Path<String>, body: Byt
         (status = 400, response = OipErrorResponse), (status = 401, response = ErrorResponse),
         (status = 404, response = OipErrorResponse), (status = 503, response = OipErrorResponse)))]
 async fn unload(State(state): State<AppState>, Path(name): Path<String>, body: Bytes) -> Response {
+    change(&state, name, &body, false).await
+}
+
+/// A load (`load`) or unload with its body checked; 200 with no body once done.
+async fn change(state: &AppState, name: String, body: &[u8], load: bool) -> Response {
     let outcome = async {
-        let request: wire::RepositoryModelRequest = json_or_default(&body)?;
+        let request: wire::RepositoryModelRequest = json_or_default(body)?;
         check_parameters(request.parameters.keys())?;
-        state.service.unload_model(name).await
+        if load {
+            state.service.load_model(name).await
+        } else {
+            state.service.unload_model(name).await
+        }
     };
     match outcome.await {
         Ok(()) => ().into_response(),
@@ -145,17 +146,34 @@ pub async fn grpc_index(
     })
 }
 
+/// A load or unload request of gRPC: the model and the names of its parameters.
+pub trait RepositoryChange {
+    /// The model's name and the parameters' names.
+    fn into_parts(self) -> (String, Vec<String>);
+}
+
+impl RepositoryChange for pb::RepositoryModelLoadRequest {
+    fn into_parts(self) -> (String, Vec<String>) {
+        (self.model_name, self.parameters.into_keys().collect())
+    }
+}
+
+impl RepositoryChange for pb::RepositoryModelUnloadRequest {
+    fn into_parts(self) -> (String, Vec<String>) {
+        (self.model_name, self.parameters.into_keys().collect())
+    }
+}
+
 /// `RepositoryModelLoad` (`load`) and `RepositoryModelUnload`.
 pub async fn grpc_change(
     service: &Arc<Service>,
     access: &Access,
-    metadata: &MetadataMap,
-    name: String,
-    parameter_names: Vec<String>,
+    request: tonic::Request<impl RepositoryChange>,
     load: bool,
 ) -> Result<(), Status> {
-    authorize_grpc(access, metadata)?;
-    check_parameters(&parameter_names)?;
+    authorize_grpc(access, request.metadata())?;
+    let (name, parameters) = request.into_inner().into_parts();
+    check_parameters(&parameters)?;
     if load {
         service.load_model(name).await?;
     } else {

@@ -912,17 +912,7 @@ impl pb::grpc_inference_service_server::GrpcInferenceService for Inference {
         &self,
         request: GrpcRequest<pb::RepositoryModelLoadRequest>,
     ) -> Result<GrpcResponse<pb::RepositoryModelLoadResponse>, Status> {
-        let (metadata, _, r) = request.into_parts();
-        let names = r.parameters.into_keys().collect();
-        control::grpc_change(
-            &self.service,
-            &self.access,
-            &metadata,
-            r.model_name,
-            names,
-            true,
-        )
-        .await?;
+        control::grpc_change(&self.service, &self.access, request, true).await?;
         Ok(GrpcResponse::new(pb::RepositoryModelLoadResponse {}))
     }
 
@@ -930,17 +920,7 @@ impl pb::grpc_inference_service_server::GrpcInferenceService for Inference {
         &self,
         request: GrpcRequest<pb::RepositoryModelUnloadRequest>,
     ) -> Result<GrpcResponse<pb::RepositoryModelUnloadResponse>, Status> {
-        let (metadata, _, r) = request.into_parts();
-        let names = r.parameters.into_keys().collect();
-        control::grpc_change(
-            &self.service,
-            &self.access,
-            &metadata,
-            r.model_name,
-            names,
-            false,
-        )
-        .await?;
+        control::grpc_change(&self.service, &self.access, request, false).await?;
         Ok(GrpcResponse::new(pb::RepositoryModelUnloadResponse {}))
     }
 
