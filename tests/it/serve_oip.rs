@@ -4,7 +4,7 @@
 
 use crate::serve_support::{Server, lower_half, repository, sphere};
 use aranet_geometry::cloud::Point;
-use serde_json::{Value, json};
+use serde_json::json;
 
 #[test]
 fn tritonclient_completes_a_cloud_over_http_and_grpc() {
