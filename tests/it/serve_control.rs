@@ -324,3 +324,68 @@ fn bad_control_calls_get_clear_errors_and_the_server_serves_on() {
         StatusCode::OK
     );
 }
+
+#[test]
+fn numbered_versions_are_routed_and_counted_apart() {
+    let root = tempfile::tempdir().unwrap();
+    for (version, seed) in [(1, 5), (2, 6), (3, 7)] {
+        let manifest = tiny_manifest("rail", "card");
+        add_model(
+            &root.path().join("rail"),
+            &version.to_string(),
+            &manifest,
+            seed,
+        );
+    }
+    std::fs::write(
+        root.path().join("rail/versions.toml"),
+        "policy = \"latest\"\nlatest = 2\n",
+    )
+    .unwrap();
+    let server = Server::start(root.path(), &[], &[]);
+    let models = server.get_json("/v1/models");
+    let listed: Vec<(&str, bool)> = models["models"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| {
+            (
+                m["version"].as_str().unwrap(),
+                m["default"].as_bool().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(listed, [("2", false), ("3", true)], "{models}");
+    let body = json!({ "points": scan() });
+    let complete = |path: &str| {
+        let r = client().post(server.url(path)).json(&body).send().unwrap();
+        (r.status(), r.json::<Value>().unwrap())
+    };
+    assert_eq!(complete("/v1/complete").1["version"], "3");
+    assert_eq!(complete("/v1/models/rail/complete").1["version"], "3");
+    let (status, two) = complete("/v1/models/rail/versions/2/complete");
+    assert_eq!(
+        (status, two["version"].as_str()),
+        (StatusCode::OK, Some("2"))
+    );
+    let (status, one) = complete("/v1/models/rail/versions/1/complete");
+    assert_eq!(status, StatusCode::NOT_FOUND);
+    assert_eq!(one["error"]["message"], "unknown model `rail version 1`");
+    // The versions answer differently (their weights differ) and OIP routes to them too.
+    assert_ne!(two["predicted"], complete("/v1/complete").1["predicted"]);
+    let infer = json!({"inputs": [{"name": "points", "shape": [scan().len(), 3],
+        "datatype": "FP32", "data": scan().iter().flatten().collect::<Vec<_>>()}]});
+    let oip = server.post_json("/v2/models/rail/versions/2/infer", &infer);
+    assert_eq!(oip["model_version"], "2", "{oip}");
+    let metadata = server.get_json("/v2/models/rail");
+    assert_eq!(metadata["versions"], json!(["2", "3"]), "{metadata}");
+    let metrics = server.metrics_text();
+    for version in ["2", "3"] {
+        let line = format!(
+            r#"aranet_requests_total{{code="200",model="rail",protocol="rest",version="{version}"}}"#
+        );
+        assert!(metrics.contains(&line), "{line}\n{metrics}");
+        let info = format!(r#"aranet_model_info{{model="rail",version="{version}"}} 1"#);
+        assert!(metrics.contains(&info), "{info}");
+    }
+}

@@ -271,7 +271,7 @@ fn draining_server(seen: &mut Seen) -> BTreeSet<String> {
         let until = Instant::now() + Duration::from_secs(30);
         while !server
             .metrics_text()
-            .contains("aranet_queue_depth{model=\"rail\"} 1")
+            .contains("aranet_queue_depth{model=\"rail\",version=\"1\"} 1")
         {
             assert!(Instant::now() < until, "the first request never queued");
             std::thread::sleep(Duration::from_millis(10));

@@ -60,11 +60,15 @@ fn metrics_parse_with_a_real_prometheus_parser_and_pass_promtool() {
     assert_eq!(families["aranet_points"]["type"], "counter");
     assert!(families["process_resident_memory_bytes"].is_object());
     assert!(
-        text.contains("aranet_requests_total{code=\"200\",model=\"rail\",protocol=\"rest\"} 3"),
+        text.contains(
+            "aranet_requests_total{code=\"200\",model=\"rail\",protocol=\"rest\",version=\"1\"} 3"
+        ),
         "{text}"
     );
     assert!(
-        text.contains("aranet_requests_total{code=\"404\",model=\"\",protocol=\"rest\"} 1"),
+        text.contains(
+            "aranet_requests_total{code=\"404\",model=\"\",protocol=\"rest\",version=\"\"} 1"
+        ),
         "{text}"
     );
 

@@ -604,7 +604,7 @@ fn every_path_of_the_openapi_document_is_served_with_its_method() {
     let doc = server.get_json("/openapi.json");
     assert!(doc["openapi"].as_str().unwrap().starts_with("3."));
     let paths = doc["paths"].as_object().unwrap();
-    assert_eq!(paths.len(), 20);
+    assert_eq!(paths.len(), 21);
     let oip_body = json!({"inputs": [{"name": "points", "shape": [scan().len(), 3],
         "datatype": "FP32", "data": scan().iter().flatten().collect::<Vec<_>>()}]});
     // The repository calls last, unload after load: the others need the model served.
@@ -702,6 +702,10 @@ fn the_openapi_document_is_valid_and_the_answers_match_its_schemas() {
         ("/v1/models/{name}/complete", "post", "/v1/models/rail/complete",
             Some(json!({"points": points, "reference": reference,
                         "options": {"sampling": "random", "seed": 3, "timeout_ms": 60000}})), true, 200),
+        ("/v1/models/{name}/versions/{version}/complete", "post", "/v1/models/rail/versions/1/complete",
+            Some(json!({ "points": points })), true, 200),
+        ("/v1/models/{name}/versions/{version}/complete", "post", "/v1/models/rail/versions/9/complete",
+            Some(json!({ "points": points })), true, 404),
         ("/v1/complete", "post", "/v1/complete", Some(few.clone()), true, 400),
         ("/v1/complete", "post", "/v1/complete", Some(few.clone()), false, 401),
         ("/v1/models/{name}/complete", "post", "/v1/models/absent/complete",

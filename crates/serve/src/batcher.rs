@@ -65,10 +65,17 @@ struct Shared {
     policy: BatchPolicy,
     completer: Arc<dyn Completer>,
     metrics: Metrics,
-    model: String,
+    /// The model's name and version, the labels of its metrics.
+    labels: [String; 2],
+    /// Whether the queue gauges go when the workers stop (a version no longer served).
+    retired: std::sync::atomic::AtomicBool,
 }
 
 impl Shared {
+    fn labels(&self) -> [&str; 2] {
+        [&self.labels[0], &self.labels[1]]
+    }
+
     fn lock(&self) -> MutexGuard<'_, State> {
         self.state.lock().unwrap_or_else(PoisonError::into_inner)
     }
@@ -81,9 +88,11 @@ pub struct Batcher {
 }
 
 impl Batcher {
-    /// Starts `policy.workers` inference threads for `completer`, labelled `model` in metrics.
+    /// Starts `policy.workers` inference threads for `completer`, labelled `model` and `version`
+    /// in metrics.
     pub fn start(
         model: &str,
+        version: &str,
         completer: Arc<dyn Completer>,
         policy: BatchPolicy,
         metrics: Metrics,
@@ -97,7 +106,8 @@ impl Batcher {
             policy,
             completer,
             metrics,
-            model: model.to_string(),
+            labels: [model.to_string(), version.to_string()],
+            retired: std::sync::atomic::AtomicBool::new(false),
         });
         let (warm_tx, warm_rx) = std::sync::mpsc::channel();
         let count = policy.workers.max(1);
@@ -174,6 +184,14 @@ impl Batcher {
         self.shared.wake.notify_all();
     }
 
+    /// Marks this batcher's version as no longer served: its queue gauges are removed once its
+    /// workers have finished what is queued (the queue closes when the batcher is dropped).
+    pub fn retire(&self) {
+        self.shared
+            .retired
+            .store(true, std::sync::atomic::Ordering::SeqCst);
+    }
+
     /// Closes the queue and waits for the workers to finish it.
     pub fn join(&self) {
         self.close();
@@ -204,7 +222,7 @@ fn set_depth(shared: &Shared, depth: usize) {
     shared
         .metrics
         .queue_depth
-        .with_label_values(&[&shared.model])
+        .with_label_values(&shared.labels())
         .set(i64::try_from(depth).unwrap_or(i64::MAX));
 }
 
@@ -227,11 +245,11 @@ fn warm_up(shared: &Shared) {
             Ok(Err(e)) => e.to_string(),
             Err(_) => "panicked".to_string(),
         };
-        tracing::warn!(model = %shared.model, size, error = %failure, "warm-up failed");
+        tracing::warn!(model = %shared.labels[0], version = %shared.labels[1], size, error = %failure, "warm-up failed");
         return;
     }
     let ms = started.elapsed().as_secs_f64() * 1e3;
-    tracing::debug!(model = %shared.model, ms, "worker warm");
+    tracing::debug!(model = %shared.labels[0], version = %shared.labels[1], ms, "worker warm");
 }
 
 /// `n` points spread evenly over the unit sphere (a golden-angle spiral).
@@ -251,6 +269,11 @@ fn sphere(n: usize) -> Vec<Point> {
 fn worker(shared: &Shared) {
     while let Some(batch) = next_batch(shared) {
         run_batch(shared, batch);
+    }
+    if shared.retired.load(std::sync::atomic::Ordering::SeqCst) {
+        let labels = shared.labels();
+        let _ = shared.metrics.queue_depth.remove_label_values(&labels);
+        let _ = shared.metrics.queue_capacity.remove_label_values(&labels);
     }
 }
 
@@ -325,10 +348,10 @@ fn run_batch(shared: &Shared, jobs: Vec<Job>) {
     let batch_size = inputs.len();
     let m = &shared.metrics;
     m.inference_duration
-        .with_label_values(&[&shared.model])
+        .with_label_values(&shared.labels())
         .observe(inference.as_secs_f64());
     m.batch_size
-        .with_label_values(&[&shared.model])
+        .with_label_values(&shared.labels())
         .observe(batch_size as f64);
     let items = match result {
         Ok(Ok(p)) => p.into_items(batch_size).map_err(|e| e.to_string()),
@@ -339,7 +362,7 @@ fn run_batch(shared: &Shared, jobs: Vec<Job>) {
         Ok(items) => {
             for ((reply, queue), prediction) in waiting.into_iter().zip(items) {
                 m.queue_duration
-                    .with_label_values(&[&shared.model])
+                    .with_label_values(&shared.labels())
                     .observe(queue.as_secs_f64());
                 let _ = reply.send(Ok(Inferred {
                     prediction,
@@ -350,7 +373,7 @@ fn run_batch(shared: &Shared, jobs: Vec<Job>) {
             }
         }
         Err(e) => {
-            tracing::error!(model = %shared.model, error = %e, "batch failed");
+            tracing::error!(model = %shared.labels[0], version = %shared.labels[1], error = %e, "batch failed");
             for (reply, _) in waiting {
                 let _ = reply.send(Err(ServeError::Internal(e.clone())));
             }
@@ -408,7 +431,8 @@ mod tests {
             batches: Mutex::new(Vec::new()),
             delay,
         });
-        let b = Batcher::start("m", completer.clone(), policy, Metrics::new().unwrap()).unwrap();
+        let b =
+            Batcher::start("m", "1", completer.clone(), policy, Metrics::new().unwrap()).unwrap();
         (b, completer)
     }
 

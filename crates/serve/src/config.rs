@@ -407,7 +407,10 @@ mod tests {
         for interval in ["0", "-2", "inf"] {
             let env = vec![("ARANET_POLL_INTERVAL_S".to_string(), interval.to_string())];
             let err = ServeConfig::load(None, env, toml::Table::new()).unwrap_err();
-            assert!(err.to_string().contains("poll_interval_s"), "{interval}: {err}");
+            assert!(
+                err.to_string().contains("poll_interval_s"),
+                "{interval}: {err}"
+            );
         }
     }
 
@@ -417,7 +420,10 @@ mod tests {
         assert_eq!(c.model_control, ModelControl::None);
         let file = write_file("model_control = \"poll\"\npoll_interval_s = 0.5\n");
         let c = ServeConfig::load(Some(file.path()), vec![], toml::Table::new()).unwrap();
-        assert_eq!((c.model_control, c.poll_interval_s), (ModelControl::Poll, 0.5));
+        assert_eq!(
+            (c.model_control, c.poll_interval_s),
+            (ModelControl::Poll, 0.5)
+        );
         let flags: toml::Table = toml::from_str("model_control = \"explicit\"").unwrap();
         let c = ServeConfig::load(Some(file.path()), vec![], flags).unwrap();
         assert_eq!(c.model_control, ModelControl::Explicit);

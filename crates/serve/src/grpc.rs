@@ -122,8 +122,9 @@ pub fn parse_grpc_timeout(value: &str) -> Option<Duration> {
     })
 }
 
-/// Who is calling: the request id from metadata (or a new one) and the call's deadline.
-pub fn call_of(metadata: &MetadataMap, model: &str) -> Call {
+/// Who is calling: the model and version asked for (empty: the default, the latest), the
+/// request id from metadata (or a new one) and the call's deadline.
+pub fn call_of(metadata: &MetadataMap, model: &str, version: &str) -> Call {
     let request_id = metadata
         .get(REQUEST_ID)
         .and_then(|v| v.to_str().ok())
@@ -131,6 +132,7 @@ pub fn call_of(metadata: &MetadataMap, model: &str) -> Call {
         .map_or_else(super::new_request_id, str::to_string);
     Call {
         model: (!model.is_empty()).then(|| model.to_string()),
+        version: (!version.is_empty()).then(|| version.to_string()),
         protocol: Protocol::Grpc,
         request_id,
         timeout: metadata
@@ -348,7 +350,7 @@ async fn pump_stream(
             Step::Whole(scan_id, scan) => (scan_id, scan),
         };
         let (service, tx) = (Arc::clone(&service), tx.clone());
-        let call = call_of(&metadata, &scan.model);
+        let call = call_of(&metadata, &scan.model, "");
         running.spawn(async move {
             let mut scan = scan;
             // The scan's memory, held until its answer is sent.
@@ -393,7 +395,7 @@ impl CompletionService for Completions {
         request: Request<CompleteRequest>,
     ) -> Result<Response<CompleteResponse>, Status> {
         let (metadata, extensions, message) = request.into_parts();
-        let call = call_of(&metadata, &message.model);
+        let call = call_of(&metadata, &message.model, &message.version);
         let id = call.request_id.clone();
         let packed = message.points.len() + message.reference.len();
         charge_cloud(reservation_of(&extensions).as_ref(), packed).await?;

@@ -340,19 +340,13 @@ fn tensor_metadata() -> (Vec<TensorSpec>, Vec<TensorSpec>) {
     (inputs, outputs)
 }
 
-/// The model of an OIP path, checking the version when the path names one.
+/// The model of an OIP path, at the version the path names (the latest when none).
 fn model_at(
     service: &Service,
     name: &str,
     version: Option<&str>,
 ) -> Result<Arc<ModelEntry>, ServeError> {
-    let entry = service.repository().get(Some(name))?;
-    match version {
-        Some(v) if !v.is_empty() && v != entry.info.version => {
-            Err(ServeError::UnknownModel(format!("{name} version {v}")))
-        }
-        _ => Ok(entry),
-    }
+    service.repository().get(Some(name), version)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -426,7 +420,7 @@ async fn server_metadata() -> Json<wire::OipServerMetadata> {
     })
 }
 
-fn model_metadata_of(entry: &ModelEntry) -> wire::OipModelMetadata {
+fn model_metadata_of(service: &Service, entry: &ModelEntry) -> wire::OipModelMetadata {
     let (inputs, outputs) = tensor_metadata();
     let t = |v: Vec<TensorSpec>| -> Vec<OipTensorMetadata> {
         v.into_iter()
@@ -442,7 +436,7 @@ fn model_metadata_of(entry: &ModelEntry) -> wire::OipModelMetadata {
         name: entry.info.name.clone(),
         outputs: t(outputs),
         platform: PLATFORM.into(),
-        versions: vec![entry.info.version.clone()],
+        versions: service.repository().versions(&entry.info.name),
     }
 }
 
@@ -453,7 +447,7 @@ fn model_metadata_of(entry: &ModelEntry) -> wire::OipModelMetadata {
         (status = 404, response = OipErrorResponse)))]
 async fn model_metadata(State(state): State<AppState>, Path(model): Path<String>) -> Response {
     match model_at(&state.service, &model, None) {
-        Ok(entry) => Json(model_metadata_of(&entry)).into_response(),
+        Ok(entry) => Json(model_metadata_of(&state.service, &entry)).into_response(),
         Err(e) => oip_error(e),
     }
 }
@@ -469,7 +463,7 @@ async fn model_metadata_versioned(
     Path((model, version)): Path<(String, String)>,
 ) -> Response {
     match model_at(&state.service, &model, Some(&version)) {
-        Ok(entry) => Json(model_metadata_of(&entry)).into_response(),
+        Ok(entry) => Json(model_metadata_of(&state.service, &entry)).into_response(),
         Err(e) => oip_error(e),
     }
 }
@@ -704,6 +698,7 @@ async fn infer_rest_inner(
     let (meta_tx, meta_rx) = std::sync::mpsc::channel();
     let call = Call {
         model: Some(model),
+        version,
         protocol: Protocol::Rest,
         request_id,
         timeout,
@@ -892,7 +887,7 @@ impl pb::grpc_inference_service_server::GrpcInferenceService for Inference {
         };
         Ok(GrpcResponse::new(pb::ModelMetadataResponse {
             name: entry.info.name.clone(),
-            versions: vec![entry.info.version.clone()],
+            versions: self.service.repository().versions(&entry.info.name),
             platform: PLATFORM.into(),
             inputs: t(inputs),
             outputs: t(outputs),
@@ -938,7 +933,7 @@ impl pb::grpc_inference_service_server::GrpcInferenceService for Inference {
                 .sum::<usize>();
         let memory = super::grpc::reservation_of(&extensions);
         super::grpc::charge_cloud(memory.as_ref(), packed).await?;
-        let call = call_of(&metadata, &r.model_name);
+        let call = call_of(&metadata, &r.model_name, &r.model_version);
         let requested: Vec<String> = r.outputs.iter().map(|o| o.name.clone()).collect();
         let id = r.id.clone();
         let (inputs, raw, parameters) = (r.inputs, r.raw_input_contents, r.parameters);

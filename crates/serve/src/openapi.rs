@@ -27,6 +27,7 @@ use super::{control, oip, rest};
     paths(
         rest::complete_default,
         rest::complete_named,
+        rest::complete_versioned,
         rest::list_models,
         rest::model_info,
         rest::healthz,
@@ -94,7 +95,11 @@ impl Modify for ScanBody {
         }
         let json = ContentBuilder::new().schema(Some(Ref::from_schema_name("CompletionRequest")));
         let body = body.content("application/json", json.build()).build();
-        for path in ["/v1/complete", "/v1/models/{name}/complete"] {
+        for path in [
+            "/v1/complete",
+            "/v1/models/{name}/complete",
+            "/v1/models/{name}/versions/{version}/complete",
+        ] {
             let post = openapi
                 .paths
                 .paths
@@ -267,6 +272,10 @@ mod tests {
         let named: Vec<&str> = std::iter::once("path:name")
             .chain(complete.clone())
             .collect();
+        let versioned: Vec<&str> = ["path:name", "path:version"]
+            .into_iter()
+            .chain(complete.clone())
+            .collect();
         let infer = ["path:name", "header:Inference-Header-Content-Length"];
         let infer_v = [
             "path:name",
@@ -279,7 +288,8 @@ mod tests {
         #[rustfmt::skip]
         let expected: Vec<Operation> = vec![
             ("/v1/complete", "post", complete, CLOUDS, ERRORS, &["application/json", "application/x-ply"]),
-            ("/v1/models/{name}/complete", "post", named, CLOUDS, ERRORS, &["application/json", "application/x-ply"]),
+            ("/v1/models/{name}/complete", "post", named.clone(), CLOUDS, ERRORS, &["application/json", "application/x-ply"]),
+            ("/v1/models/{name}/versions/{version}/complete", "post", versioned, CLOUDS, ERRORS, &["application/json", "application/x-ply"]),
             ("/v1/models", "get", vec![], &[], &["200", "401"], json),
             ("/v1/models/{name}", "get", vec!["path:name"], &[], &["200", "401", "404"], json),
             ("/healthz", "get", vec![], &[], &["200"], text),

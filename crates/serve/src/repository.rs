@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError, RwLock};
 
 use aranet_core::pipeline::InputSpec;
-use aranet_core::{Arch, Backend, InputMode, ModelCard, ModelLoader, OutputKind};
+use aranet_core::{Arch, Backend, InputMode, LoadedModel, ModelCard, ModelLoader, OutputKind};
 
 use super::batcher::{BatchPolicy, Batcher};
 use super::config::ModelControl;
@@ -118,12 +118,16 @@ struct Source {
     metrics: Metrics,
 }
 
+/// The served versions of one model, in ascending order; a request that names no version gets
+/// the last.
+type Versions = Vec<Arc<ModelEntry>>;
+
 /// Every served model, by name, and what the repository knows of its directories.
 pub struct ModelRepository {
     source: Source,
     control: ModelControl,
     default: Option<String>,
-    served: RwLock<BTreeMap<String, Arc<ModelEntry>>>,
+    served: RwLock<BTreeMap<String, Versions>>,
     /// Directory records by directory name; the lock also serialises loads and unloads.
     records: Mutex<BTreeMap<String, DirRecord>>,
 }
@@ -167,31 +171,54 @@ impl ModelRepository {
         Ok(repo)
     }
 
-    /// The model called `name`, or the default one.
-    pub fn get(&self, name: Option<&str>) -> Result<Arc<ModelEntry>, ServeError> {
+    /// The model called `name` (the default one when `None`) at `version` (its latest served
+    /// version when `None` or empty).
+    pub fn get(
+        &self,
+        name: Option<&str>,
+        version: Option<&str>,
+    ) -> Result<Arc<ModelEntry>, ServeError> {
         let served = self.read();
         let name = match name {
             Some(n) => n,
             None => default_of(&served, self.default.as_deref())
                 .ok_or_else(|| ServeError::Unavailable("no default model is loaded".into()))?,
         };
-        served
+        let versions = served
             .get(name)
-            .cloned()
-            .ok_or_else(|| ServeError::UnknownModel(name.to_string()))
+            .ok_or_else(|| ServeError::UnknownModel(name.to_string()))?;
+        match version.filter(|v| !v.is_empty()) {
+            None => versions.last(),
+            Some(v) => versions.iter().find(|e| e.info.version == v),
+        }
+        .cloned()
+        .ok_or_else(|| {
+            ServeError::UnknownModel(format!("{name} version {}", version.unwrap_or("")))
+        })
     }
 
-    /// Every served model, by name.
+    /// Every served model version, by name and then version; `default` marks the version
+    /// `/v1/complete` uses.
     pub fn list(&self) -> Vec<ModelInfo> {
         let served = self.read();
         let default = default_of(&served, self.default.as_deref());
         served
             .values()
-            .map(|e| ModelInfo {
-                default: default == Some(e.info.name.as_str()),
-                ..e.info.clone()
+            .flat_map(|versions| {
+                versions.iter().enumerate().map(|(i, e)| ModelInfo {
+                    default: default == Some(e.info.name.as_str()) && i + 1 == versions.len(),
+                    ..e.info.clone()
+                })
             })
             .collect()
+    }
+
+    /// The served versions of `name`, ascending (empty when it is not served).
+    pub fn versions(&self, name: &str) -> Vec<String> {
+        self.read()
+            .get(name)
+            .map(|v| v.iter().map(|e| e.info.version.clone()).collect())
+            .unwrap_or_default()
     }
 
     /// Directories whose last load failed (a failed reload too, while the old version serves).
@@ -225,29 +252,38 @@ impl ModelRepository {
         let on_disk = self.scan().unwrap_or_default();
         let records = self.lock_records();
         let served = self.read();
-        let mut index: BTreeMap<String, IndexEntry> = BTreeMap::new();
+        let mut index: BTreeMap<(String, Option<String>), IndexEntry> = BTreeMap::new();
         for name in on_disk.keys().chain(records.keys()) {
             let record = records.get(name).cloned().unwrap_or_default();
-            let entry = record
+            let versions = record
                 .served_as
                 .as_deref()
                 .and_then(|n| served.get(n))
-                .or_else(|| served.get(name));
-            let row = match entry {
-                Some(e) => IndexEntry {
-                    name: e.info.name.clone(),
-                    version: Some(e.info.version.clone()),
-                    state: ModelState::Ready,
-                    reason: record.reason.map(|r| format!("the last load failed: {r}")),
-                },
-                None => IndexEntry {
+                .or_else(|| served.get(name))
+                .filter(|v| !v.is_empty());
+            let rows: Vec<IndexEntry> = match versions {
+                Some(versions) => versions
+                    .iter()
+                    .map(|e| IndexEntry {
+                        name: e.info.name.clone(),
+                        version: Some(e.info.version.clone()),
+                        state: ModelState::Ready,
+                        reason: record
+                            .reason
+                            .as_ref()
+                            .map(|r| format!("the last load failed: {r}")),
+                    })
+                    .collect(),
+                None => vec![IndexEntry {
                     name: name.clone(),
                     version: None,
                     state: ModelState::Unavailable,
                     reason: Some(record.reason.unwrap_or_else(|| "not loaded".into())),
-                },
+                }],
             };
-            index.insert(row.name.clone(), row);
+            for row in rows {
+                index.insert((row.name.clone(), row.version.clone()), row);
+            }
         }
         index
             .into_values()
@@ -260,11 +296,7 @@ impl ModelRepository {
     pub fn load_model(&self, name: &str) -> Result<(), ServeError> {
         self.require_explicit("load")?;
         let mut records = self.lock_records();
-        if !self
-            .source
-            .loader
-            .is_model_dir(&self.source.dir.join(checked_name(name)?))
-        {
+        if !self.is_model_dir(&self.source.dir.join(checked_name(name)?)) {
             return Err(no_directory(name));
         }
         self.load_locked(&mut records, name)
@@ -281,10 +313,7 @@ impl ModelRepository {
             .unwrap_or_else(|| name.to_string());
         let known = records.contains_key(name)
             || self.read().contains_key(&served_as)
-            || self
-                .source
-                .loader
-                .is_model_dir(&self.source.dir.join(checked_name(name)?));
+            || self.is_model_dir(&self.source.dir.join(checked_name(name)?));
         if !known {
             return Err(no_directory(name));
         }
@@ -327,12 +356,12 @@ impl ModelRepository {
 
     /// Closes every queue and waits until the queued work is done.
     pub fn shutdown(&self) {
-        for entry in self.read().values() {
+        for entry in self.read().values().flatten() {
             entry.batcher.join();
         }
     }
 
-    fn read(&self) -> std::sync::RwLockReadGuard<'_, BTreeMap<String, Arc<ModelEntry>>> {
+    fn read(&self) -> std::sync::RwLockReadGuard<'_, BTreeMap<String, Versions>> {
         self.served.read().unwrap_or_else(PoisonError::into_inner)
     }
 
@@ -357,14 +386,23 @@ impl ModelRepository {
         Ok(std::fs::read_dir(&self.source.dir)?
             .filter_map(Result::ok)
             .map(|e| e.path())
-            .filter(|p| self.source.loader.is_model_dir(p))
+            .filter(|p| self.is_model_dir(p))
             .filter_map(|p| Some((p.file_name()?.to_str()?.to_string(), p)))
             .filter(|(name, _)| !name.starts_with('.'))
             .collect())
     }
 
-    /// Loads directory `name` and serves it, replacing what its record served; records the
-    /// outcome. The error is the message to report.
+    /// Whether `dir` holds a model: a model directory, or numbered version directories.
+    fn is_model_dir(&self, dir: &Path) -> bool {
+        self.source.loader.is_model_dir(dir)
+            || version_dirs(dir)
+                .iter()
+                .any(|(_, p)| self.source.loader.is_model_dir(p))
+    }
+
+    /// Loads directory `name` — every version its policy serves — and serves it, replacing
+    /// what its record served once all are loaded; records the outcome. A version that fails
+    /// keeps its old entry, if it had one. The error is the message to report.
     fn load_locked(
         &self,
         records: &mut BTreeMap<String, DirRecord>,
@@ -373,64 +411,136 @@ impl ModelRepository {
         let path = self.source.dir.join(name);
         let record = records.entry(name.to_string()).or_default();
         record.fingerprint = fingerprint(&path);
-        let loaded = load_entry(&self.source, &path).and_then(|entry| {
-            let clash = self.read().get(&entry.info.name).is_some()
-                && record.served_as.as_deref() != Some(entry.info.name.as_str());
-            if self.control != ModelControl::None && entry.info.name != name {
-                Err(format!(
-                    "its model.toml names `{}`; under model control a model is served under \
-                     its directory's name",
-                    entry.info.name
-                ))
-            } else if clash {
-                Err(format!(
-                    "a model named `{}` is already loaded",
-                    entry.info.name
-                ))
-            } else {
-                Ok(entry)
+        let slots = match self.version_slots(&path) {
+            Ok(slots) => slots,
+            Err(error) => return self.failed(record, &path, error),
+        };
+        let current = record
+            .served_as
+            .as_deref()
+            .and_then(|n| self.read().get(n).cloned())
+            .unwrap_or_default();
+        let (mut next, mut errors) = (Vec::new(), Vec::new());
+        for (version, dir) in &slots {
+            match self.load_version(name, version.as_deref(), dir, record) {
+                Ok(entry) => next.push(Arc::new(entry)),
+                Err(error) => {
+                    let label = version
+                        .as_deref()
+                        .map_or(String::new(), |v| format!("version {v}: "));
+                    errors.push(format!("{label}{error}"));
+                    let old = current
+                        .iter()
+                        .find(|e| Some(&e.info.version) == version.as_ref());
+                    next.extend(old.cloned());
+                }
             }
-        });
-        match loaded {
-            Ok(entry) => {
-                tracing::info!(model = %entry.info.name, version = %entry.info.version,
+        }
+        if let Some(first) = next.first() {
+            let served_as = first.info.name.clone();
+            if record.served_as.as_deref().is_some_and(|n| n != served_as) {
+                self.remove(record.served_as.as_deref().unwrap_or_default());
+            }
+            record.served_as = Some(served_as.clone());
+            for e in next
+                .iter()
+                .filter(|e| !current.iter().any(|c| Arc::ptr_eq(c, e)))
+            {
+                tracing::info!(model = %e.info.name, version = %e.info.version,
                     dir = %path.display(), "model loaded");
-                record.served_as = Some(entry.info.name.clone());
-                record.reason = None;
-                self.install(entry);
-                Ok(())
             }
-            Err(error) => {
-                tracing::error!(dir = %path.display(), %error, "model directory not loaded");
-                record.reason = Some(error.clone());
-                Err(error)
-            }
+            self.install(&served_as, next);
+        }
+        if errors.is_empty() {
+            record.reason = None;
+            Ok(())
+        } else {
+            self.failed(record, &path, errors.join("; "))
         }
     }
 
-    /// Serves `entry`, replacing the entry of the same name; the old one's batcher closes once
-    /// the requests holding it are done.
-    fn install(&self, entry: ModelEntry) {
+    /// Records a failed load of `path`.
+    fn failed(&self, record: &mut DirRecord, path: &Path, error: String) -> Result<(), String> {
+        tracing::error!(dir = %path.display(), %error, "model directory not loaded");
+        record.reason = Some(error.clone());
+        Err(error)
+    }
+
+    /// The directories to load for the model at `path`, with their version names: the
+    /// directory itself (version from its card), or the numbered versions its policy selects.
+    fn version_slots(&self, path: &Path) -> Result<Vec<(Option<String>, PathBuf)>, String> {
+        if self.source.loader.is_model_dir(path) {
+            return Ok(vec![(None, path.to_path_buf())]);
+        }
+        let policy = VersionPolicy::read(path)?;
+        let available: Vec<(u64, PathBuf)> = version_dirs(path)
+            .into_iter()
+            .filter(|(_, p)| self.source.loader.is_model_dir(p))
+            .collect();
+        let chosen = policy.select(&available)?;
+        Ok(chosen
+            .into_iter()
+            .map(|(v, p)| (Some(v.to_string()), p))
+            .collect())
+    }
+
+    /// Loads one version; a numbered version is served under the directory's name, and so is
+    /// every model under model control.
+    fn load_version(
+        &self,
+        name: &str,
+        version: Option<&str>,
+        dir: &Path,
+        record: &DirRecord,
+    ) -> Result<ModelEntry, String> {
+        let served_name = |card_name: &str| {
+            if version.is_some() || self.control != ModelControl::None {
+                name.to_string()
+            } else {
+                card_name.to_string()
+            }
+        };
+        let mut model = self.source.loader.load(dir, self.source.backend)?;
+        let card = &mut model.card;
+        if served_name(&card.name) != card.name {
+            return Err(format!(
+                "its model.toml names `{}`; a model under model control or with numbered \
+                 versions is served under its directory's name",
+                card.name
+            ));
+        }
+        if self.read().contains_key(&card.name) && record.served_as.as_deref() != Some(&card.name) {
+            return Err(format!("a model named `{}` is already loaded", card.name));
+        }
+        if let Some(v) = version {
+            card.version = v.to_string();
+        }
+        start_entry(&self.source, model)
+    }
+
+    /// Serves `versions` as the model `name`, replacing what it served; the versions that go
+    /// are retired and close once the requests holding them are done.
+    fn install(&self, name: &str, versions: Versions) {
         let metrics = &self.source.metrics;
-        let (name, version) = (entry.info.name.clone(), entry.info.version.clone());
-        metrics
-            .queue_capacity
-            .with_label_values(&[&name])
-            .set(self.source.policy.max_queue as i64);
+        for e in &versions {
+            let labels = [name, e.info.version.as_str()];
+            metrics
+                .queue_capacity
+                .with_label_values(&labels)
+                .set(self.source.policy.max_queue as i64);
+            metrics.model_info.with_label_values(&labels).set(1);
+        }
+        let labels: Vec<String> = versions.iter().map(|e| e.info.version.clone()).collect();
         let old = self
             .served
             .write()
             .unwrap_or_else(PoisonError::into_inner)
-            .insert(name.clone(), Arc::new(entry));
-        if let Some(old) = old.filter(|o| o.info.version != version) {
-            let _ = metrics
-                .model_info
-                .remove_label_values(&[&name, &old.info.version]);
+            .insert(name.to_string(), versions);
+        for o in old.into_iter().flatten() {
+            if !labels.contains(&o.info.version) {
+                self.retire(&o);
+            }
         }
-        metrics
-            .model_info
-            .with_label_values(&[&name, &version])
-            .set(1);
     }
 
     /// Stops serving `name`.
@@ -440,12 +550,16 @@ impl ModelRepository {
             .write()
             .unwrap_or_else(PoisonError::into_inner)
             .remove(name);
-        if let Some(old) = old {
-            let metrics = &self.source.metrics;
-            let _ = metrics
-                .model_info
-                .remove_label_values(&[name, &old.info.version]);
+        for o in old.into_iter().flatten() {
+            self.retire(&o);
         }
+    }
+
+    /// A version no longer served: its info and queue gauges go (the queue's once drained).
+    fn retire(&self, entry: &ModelEntry) {
+        let labels = [entry.info.name.as_str(), entry.info.version.as_str()];
+        let _ = self.source.metrics.model_info.remove_label_values(&labels);
+        entry.batcher.retire();
     }
 }
 
@@ -454,7 +568,7 @@ const UNLOADED: &str = "unloaded";
 
 /// The default model: the configured one, or the first by name when none is configured.
 fn default_of<'a>(
-    served: &'a BTreeMap<String, Arc<ModelEntry>>,
+    served: &'a BTreeMap<String, Versions>,
     configured: Option<&'a str>,
 ) -> Option<&'a str> {
     match configured {
@@ -510,13 +624,13 @@ fn fingerprint(dir: &Path) -> Option<u64> {
     Some(hasher.finish())
 }
 
-/// Loads one directory and starts its batcher; the error is the message to report.
-fn load_entry(source: &Source, path: &Path) -> Result<ModelEntry, String> {
-    let model = source.loader.load(path, source.backend)?;
+/// Starts the batcher of a loaded model; the error is the message to report.
+fn start_entry(source: &Source, model: LoadedModel) -> Result<ModelEntry, String> {
     let card = &model.card;
     let spec = model.input_spec();
     let batcher = Batcher::start(
         &card.name,
+        &card.version,
         Arc::clone(&model.completer),
         source.policy,
         source.metrics.clone(),
@@ -540,6 +654,95 @@ fn load_entry(source: &Source, path: &Path) -> Result<ModelEntry, String> {
         card: card.clone(),
         batcher,
     })
+}
+
+/// Which numbered versions of a model are served (`versions.toml` in the model's directory;
+/// Triton's version policies). Absent: the latest one.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Deserialize)]
+#[serde(tag = "policy", rename_all = "lowercase", deny_unknown_fields)]
+pub enum VersionPolicy {
+    /// The `latest` highest-numbered versions.
+    Latest {
+        /// How many.
+        #[serde(default = "one")]
+        latest: usize,
+    },
+    /// Every version.
+    All,
+    /// The versions listed.
+    Specific {
+        /// Their numbers.
+        versions: Vec<u64>,
+    },
+}
+
+fn one() -> usize {
+    1
+}
+
+/// The file of a model's version policy.
+pub const VERSION_POLICY_FILE: &str = "versions.toml";
+
+impl VersionPolicy {
+    /// The policy of the model at `dir` (the latest version when it has no policy file).
+    pub fn read(dir: &Path) -> Result<Self, String> {
+        let path = dir.join(VERSION_POLICY_FILE);
+        match std::fs::read_to_string(&path) {
+            Ok(text) => toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display())),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Self::Latest { latest: 1 }),
+            Err(e) => Err(format!("{}: {e}", path.display())),
+        }
+    }
+
+    /// The versions of `available` (ascending) this policy serves, ascending; an error when it
+    /// selects none or names one that is not there.
+    pub fn select<T: Clone>(&self, available: &[(u64, T)]) -> Result<Vec<(u64, T)>, String> {
+        let chosen: Vec<(u64, T)> = match self {
+            Self::Latest { latest: 0 } => return Err("`latest` must be at least 1".into()),
+            Self::Latest { latest } => {
+                available[available.len().saturating_sub(*latest)..].to_vec()
+            }
+            Self::All => available.to_vec(),
+            Self::Specific { versions } => {
+                if let Some(v) = versions
+                    .iter()
+                    .find(|v| !available.iter().any(|(a, _)| a == *v))
+                {
+                    return Err(format!("version {v} of the policy has no model directory"));
+                }
+                available
+                    .iter()
+                    .filter(|(a, _)| versions.contains(a))
+                    .cloned()
+                    .collect()
+            }
+        };
+        if chosen.is_empty() {
+            return Err("no version to serve".into());
+        }
+        Ok(chosen)
+    }
+}
+
+/// The numbered sub-directories of `dir` (`<model>/<version>/`), ascending by number.
+fn version_dirs(dir: &Path) -> Vec<(u64, PathBuf)> {
+    let mut found: Vec<(u64, PathBuf)> = std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .filter_map(Result::ok)
+        .filter_map(|e| {
+            let name = e.file_name();
+            let name = name.to_str()?;
+            let number = name
+                .bytes()
+                .all(|b| b.is_ascii_digit())
+                .then(|| name.parse::<u64>().ok())??;
+            Some((number, e.path()))
+        })
+        .filter(|(_, p)| p.is_dir())
+        .collect();
+    found.sort();
+    found
 }
 
 #[cfg(test)]
@@ -598,8 +801,6 @@ mod tests {
         }
     }
 
-    use aranet_core::LoadedModel;
-
     fn write_model(root: &Path, dir: &str, text: &str) {
         std::fs::create_dir_all(root.join(dir)).unwrap();
         std::fs::write(root.join(dir).join("model.toml"), text).unwrap();
@@ -642,10 +843,10 @@ mod tests {
         let root = tempfile::tempdir().unwrap();
         write_model(root.path(), "a", "a 1");
         let repo = repo(root.path(), ModelControl::Explicit);
-        let old = repo.get(Some("a")).unwrap();
+        let old = repo.get(Some("a"), None).unwrap();
         write_model(root.path(), "a", "a 2");
         repo.load_model("a").unwrap();
-        assert_eq!(repo.get(None).unwrap().info.version, "2");
+        assert_eq!(repo.get(None, None).unwrap().info.version, "2");
         // The old entry still takes work and answers it.
         let rx = old.batcher.submit(input(), None).unwrap();
         let answer = rx.blocking_recv().unwrap().unwrap();
@@ -668,7 +869,7 @@ mod tests {
         let err = repo.load_model("a").unwrap_err();
         assert!(matches!(err, ServeError::InvalidArgument(_)), "{err}");
         assert!(err.to_string().contains("weights are truncated"), "{err}");
-        assert_eq!(repo.get(Some("a")).unwrap().info.version, "1");
+        assert_eq!(repo.get(Some("a"), None).unwrap().info.version, "1");
         let row = state_of(&repo, "a");
         assert_eq!(row.state, ModelState::Ready);
         assert!(row.reason.unwrap().contains("weights are truncated"));
@@ -688,18 +889,18 @@ mod tests {
         write_model(root.path(), "c", "other 1");
         let repo = repo(root.path(), ModelControl::Explicit);
         // Under model control a model is served under its directory's name.
-        assert!(repo.get(Some("other")).is_err());
+        assert!(repo.get(Some("other"), None).is_err());
         let c = state_of(&repo, "c");
         assert_eq!(c.state, ModelState::Unavailable);
         assert!(c.reason.unwrap().contains("directory's name"));
 
         repo.unload_model("a").unwrap();
         assert!(matches!(
-            repo.get(Some("a")),
+            repo.get(Some("a"), None),
             Err(ServeError::UnknownModel(_))
         ));
         assert_eq!(
-            repo.get(None).unwrap().info.name,
+            repo.get(None, None).unwrap().info.name,
             "b",
             "the default moves on"
         );
@@ -712,7 +913,7 @@ mod tests {
         assert!(repo.failures().iter().all(|f| !f.dir.ends_with("/a")));
         repo.unload_model("a").unwrap();
         repo.load_model("a").unwrap();
-        assert_eq!(repo.get(Some("a")).unwrap().info.version, "1");
+        assert_eq!(repo.get(Some("a"), None).unwrap().info.version, "1");
 
         for bad in ["", "../a", ".hidden", "a/b"] {
             let err = repo.load_model(bad).unwrap_err();
@@ -747,7 +948,68 @@ mod tests {
         }
         // Without model control the card's name is the served name, as before.
         let repo = repo(root.path(), ModelControl::None);
-        assert_eq!(repo.get(None).unwrap().info.name, "other");
+        assert_eq!(repo.get(None, None).unwrap().info.name, "other");
+    }
+
+    fn write_version(root: &Path, model: &str, version: u64, text: &str) {
+        write_model(&root.join(model), &version.to_string(), text);
+    }
+
+    #[test]
+    fn numbered_versions_are_served_by_their_policy_and_the_latest_by_default() {
+        let root = tempfile::tempdir().unwrap();
+        for v in [1, 2, 10] {
+            write_version(root.path(), "a", v, &format!("a card-{v}"));
+        }
+        std::fs::create_dir_all(root.path().join("a/notes")).unwrap();
+        let repo = repo(root.path(), ModelControl::Explicit);
+        assert_eq!(repo.versions("a"), ["10"], "latest 1 without a policy file");
+        let policy =
+            |text: &str| std::fs::write(root.path().join("a/versions.toml"), text).unwrap();
+        policy("policy = \"latest\"\nlatest = 2\n");
+        repo.load_model("a").unwrap();
+        assert_eq!(repo.versions("a"), ["2", "10"], "numeric order");
+        assert_eq!(repo.get(Some("a"), None).unwrap().info.version, "10");
+        assert_eq!(repo.get(Some("a"), Some("2")).unwrap().info.version, "2");
+        let err = repo.get(Some("a"), Some("1")).err().unwrap();
+        assert_eq!(err.to_string(), "unknown model `a version 1`");
+        assert_eq!(repo.index(true).len(), 2);
+        assert_eq!(repo.list().iter().filter(|m| m.default).count(), 1);
+        policy("policy = \"specific\"\nversions = [1]\n");
+        repo.load_model("a").unwrap();
+        assert_eq!(repo.versions("a"), ["1"]);
+        policy("policy = \"all\"\n");
+        repo.load_model("a").unwrap();
+        assert_eq!(repo.versions("a"), ["1", "2", "10"]);
+        // A broken version keeps what it served; the others load.
+        write_version(root.path(), "a", 2, "broken");
+        write_version(root.path(), "a", 3, "a card-3");
+        let err = repo.load_model("a").unwrap_err();
+        assert!(
+            err.to_string().contains("version 2: weights are truncated"),
+            "{err}"
+        );
+        assert_eq!(repo.versions("a"), ["1", "2", "3", "10"]);
+        // Bad policies fail the load and change nothing.
+        for bad in [
+            "policy = \"specific\"\nversions = [7]\n",
+            "policy = \"latest\"\nlatest = 0\n",
+            "policy = \"newest\"\n",
+            "policy = \"all\"\nlatest = 2\n",
+        ] {
+            policy(bad);
+            assert!(repo.load_model("a").is_err(), "{bad}");
+            assert_eq!(repo.versions("a"), ["1", "2", "3", "10"], "{bad}");
+        }
+    }
+
+    #[test]
+    fn a_numbered_version_naming_another_model_is_refused() {
+        let root = tempfile::tempdir().unwrap();
+        write_version(root.path(), "a", 1, "b 1");
+        let repo = repo(root.path(), ModelControl::None);
+        assert!(repo.is_empty());
+        assert!(repo.failures()[0].error.contains("directory's name"));
     }
 
     #[test]
@@ -760,20 +1022,20 @@ mod tests {
         write_model(root.path(), "b", "b 1");
         write_model(root.path(), "a", "a 22");
         repo.poll();
-        assert_eq!(repo.get(Some("a")).unwrap().info.version, "22");
-        assert_eq!(repo.get(Some("b")).unwrap().info.version, "1");
+        assert_eq!(repo.get(Some("a"), None).unwrap().info.version, "22");
+        assert_eq!(repo.get(Some("b"), None).unwrap().info.version, "1");
         // A hidden directory is not a model.
         write_model(root.path(), ".incoming", "incoming 1");
         repo.poll();
-        assert!(repo.get(Some("incoming")).is_err());
+        assert!(repo.get(Some("incoming"), None).is_err());
         // A broken copy fails, and the old version serves on.
         write_model(root.path(), "b", "broken copy");
         repo.poll();
         repo.poll();
-        assert_eq!(repo.get(Some("b")).unwrap().info.version, "1");
+        assert_eq!(repo.get(Some("b"), None).unwrap().info.version, "1");
         std::fs::remove_dir_all(root.path().join("a")).unwrap();
         repo.poll();
-        assert!(repo.get(Some("a")).is_err());
+        assert!(repo.get(Some("a"), None).is_err());
         assert_eq!(
             repo.list()
                 .iter()

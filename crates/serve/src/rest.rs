@@ -49,6 +49,10 @@ pub fn router(state: AppState, with_metrics: bool) -> Router {
     let api = Router::new()
         .route("/v1/complete", post(complete_default))
         .route("/v1/models/{name}/complete", post(complete_named))
+        .route(
+            "/v1/models/{name}/versions/{version}/complete",
+            post(complete_versioned),
+        )
         .route("/v1/models", get(list_models))
         .route("/v1/models/{name}", get(model_info))
         .merge(oip::routes())
@@ -191,7 +195,7 @@ async fn model_info(
     State(state): State<AppState>,
     Path(name): Path<String>,
 ) -> Result<Json<wire::ModelInfo>, ServeError> {
-    let entry = state.service.repository().get(Some(&name))?;
+    let entry = state.service.repository().get(Some(&name), None)?;
     Ok(Json(entry.info.clone().into()))
 }
 
@@ -212,7 +216,7 @@ async fn complete_default(
     memory: Option<Extension<Arc<Reservation>>>,
     body: Body,
 ) -> Result<Response, ServeError> {
-    complete(state, None, id, headers, query, memory, body).await
+    complete(state, (None, None), id, headers, query, memory, body).await
 }
 
 /// A completion with a named model.
@@ -229,13 +233,33 @@ async fn complete_named(
     memory: Option<Extension<Arc<Reservation>>>,
     body: Body,
 ) -> Result<Response, ServeError> {
-    complete(state, Some(name), id, headers, query, memory, body).await
+    complete(state, (Some(name), None), id, headers, query, memory, body).await
 }
 
-/// Shared body of the two completion routes.
+/// A completion with one version of a named model.
+#[utoipa::path(post, path = "/v1/models/{name}/versions/{version}/complete",
+    summary = "Complete a partial scan with one version of a model",
+    params(("name" = String, Path, description = "The model"),
+        ("version" = String, Path, description = "Its version"), wire::RequestOptions,
+        wire::CompletionHeaders),
+    responses(wire::CompletionResponses))]
+async fn complete_versioned(
+    State(state): State<AppState>,
+    Path((name, version)): Path<(String, String)>,
+    Extension(id): Extension<RequestId>,
+    headers: HeaderMap,
+    query: Result<Query<wire::RequestOptions>, QueryRejection>,
+    memory: Option<Extension<Arc<Reservation>>>,
+    body: Body,
+) -> Result<Response, ServeError> {
+    let model = (Some(name), Some(version));
+    complete(state, model, id, headers, query, memory, body).await
+}
+
+/// Shared body of the completion routes; `model` is the name and version asked for.
 async fn complete(
     state: AppState,
-    model: Option<String>,
+    (model, version): (Option<String>, Option<String>),
     RequestId(request_id): RequestId,
     headers: HeaderMap,
     query: Result<Query<wire::RequestOptions>, QueryRejection>,
@@ -261,6 +285,7 @@ async fn complete(
     let answer_ply = wants_ply(&headers);
     let call = Call {
         model,
+        version,
         protocol: Protocol::Rest,
         request_id,
         timeout: header_timeout(&headers)?,

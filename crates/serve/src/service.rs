@@ -23,6 +23,8 @@ use super::telemetry::{Metrics, Protocol};
 pub struct Call {
     /// Model name; the default model when `None`.
     pub model: Option<String>,
+    /// Model version; its latest served version when `None`.
+    pub version: Option<String>,
     /// The transport (the `protocol` label).
     pub protocol: Protocol,
     /// The request id (`x-request-id`).
@@ -148,16 +150,18 @@ impl Service {
     where
         F: FnOnce(Limits) -> Result<CompletionRequest, ServeError> + Send + 'static,
     {
-        let label = call.model.clone().unwrap_or_default();
+        let requested = (call.model.clone().unwrap_or_default(), String::new());
         let protocol = call.protocol;
         let started = call.started;
         self.metrics.inflight.inc();
-        let result = self.run(call, parse).await;
+        let mut resolved = None;
+        let result = self.run(call, parse, &mut resolved).await;
         self.metrics.inflight.dec();
-        let model = match &result {
-            Ok(c) => c.model.as_str(),
-            Err(ServeError::UnknownModel(_)) => "",
-            Err(_) => label.as_str(),
+        let (model, version) = match (&result, &resolved) {
+            (Ok(c), _) => (c.model.as_str(), c.version.as_str()),
+            (Err(ServeError::UnknownModel(_)), _) => ("", ""),
+            (Err(_), Some((m, v))) => (m.as_str(), v.as_str()),
+            (Err(_), None) => (requested.0.as_str(), requested.1.as_str()),
         };
         // D-ops-2: numeric HTTP status for REST, canonical status name for gRPC.
         let code = match &result {
@@ -166,11 +170,11 @@ impl Service {
         };
         self.metrics
             .requests
-            .with_label_values(&[model, protocol.label(), code])
+            .with_label_values(&[model, version, protocol.label(), code])
             .inc();
         self.metrics
             .request_duration
-            .with_label_values(&[model, protocol.label()])
+            .with_label_values(&[model, version, protocol.label()])
             .observe(started.elapsed().as_secs_f64());
         if let Err(e) = &result {
             tracing::info!(code = e.code(), error = %e, "request failed");
@@ -178,7 +182,13 @@ impl Service {
         result
     }
 
-    async fn run<F>(&self, call: Call, parse: F) -> Result<Completion, ServeError>
+    /// The completion itself; `resolved` gets the model and version once they are known.
+    async fn run<F>(
+        &self,
+        call: Call,
+        parse: F,
+        resolved: &mut Option<(String, String)>,
+    ) -> Result<Completion, ServeError>
     where
         F: FnOnce(Limits) -> Result<CompletionRequest, ServeError> + Send + 'static,
     {
@@ -194,11 +204,15 @@ impl Service {
                 what: "the server's concurrency limit",
                 retry_after: Duration::from_secs(1),
             })?;
-        let entry = self.repo.get(call.model.as_deref())?;
+        let entry = self
+            .repo
+            .get(call.model.as_deref(), call.version.as_deref())?;
+        *resolved = Some((entry.info.name.clone(), entry.info.version.clone()));
         if entry.batcher.is_full() {
             return Err(queue_full());
         }
         let model = entry.info.name.clone();
+        let labels = [model.as_str(), entry.info.version.as_str()];
         let limits = self.limits;
         let spec = entry.spec.clone();
         let pre_start = Instant::now();
@@ -207,7 +221,7 @@ impl Service {
         let preprocess = pre_start.elapsed();
         self.metrics
             .preprocess_duration
-            .with_label_values(&[&model])
+            .with_label_values(&labels)
             .observe(preprocess.as_secs_f64());
         self.metrics
             .points
@@ -248,14 +262,14 @@ impl Service {
         let postprocess = post_start.elapsed();
         self.metrics
             .postprocess_duration
-            .with_label_values(&[&model])
+            .with_label_values(&labels)
             .observe(postprocess.as_secs_f64());
         self.metrics
             .points
             .with_label_values(&["out"])
             .inc_by(done.points.len() as u64);
         self.metrics
-            .observe_quality(&model, &done.quality.signals, done.quality.plausibility);
+            .observe_quality(labels, &done.quality.signals, done.quality.plausibility);
         Ok(Completion::new(
             (&model, &entry.info.version),
             call.request_id,

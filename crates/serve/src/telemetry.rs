@@ -48,6 +48,10 @@ const DISTANCE_BUCKETS: &[f64] = &[1e-4, 3e-4, 1e-3, 3e-3, 0.01, 0.02, 0.05, 0.1
 /// Buckets of the ratio-like quality signals.
 const RATIO_BUCKETS: &[f64] = &[0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 2.0];
 
+/// The labels of every per-model metric: a model's versions are counted apart (a canary beside
+/// the version it may replace).
+const MODEL_LABELS: &[&str] = &["model", "version"];
+
 /// Every metric the service exports.
 #[derive(Clone)]
 pub struct Metrics {
@@ -138,53 +142,53 @@ impl Metrics {
         let request_duration = histogram(
             "aranet_request_duration_seconds",
             "End-to-end request latency.",
-            &["model", "protocol"],
+            &["model", "version", "protocol"],
             LATENCY_BUCKETS,
         )?;
         let queue_duration = histogram(
             "aranet_queue_duration_seconds",
             "Time requests waited in the batch queue.",
-            &["model"],
+            MODEL_LABELS,
             LATENCY_BUCKETS,
         )?;
         let inference_duration = histogram(
             "aranet_inference_duration_seconds",
             "Duration of one batched inference call.",
-            &["model"],
+            MODEL_LABELS,
             LATENCY_BUCKETS,
         )?;
         let preprocess_duration = histogram(
             "aranet_preprocess_duration_seconds",
             "Pre-processing time per request.",
-            &["model"],
+            MODEL_LABELS,
             LATENCY_BUCKETS,
         )?;
         let postprocess_duration = histogram(
             "aranet_postprocess_duration_seconds",
             "Post-processing time per request.",
-            &["model"],
+            MODEL_LABELS,
             LATENCY_BUCKETS,
         )?;
         let batch_size = histogram(
             "aranet_batch_size",
             "Requests per inference call.",
-            &["model"],
+            MODEL_LABELS,
             BATCH_BUCKETS,
         )?;
         let [q0, q1, q2, q3, q4] = QUALITY;
         let quality = [
-            histogram(q0.0, q0.1, &["model"], q0.2)?,
-            histogram(q1.0, q1.1, &["model"], q1.2)?,
-            histogram(q2.0, q2.1, &["model"], q2.2)?,
-            histogram(q3.0, q3.1, &["model"], q3.2)?,
-            histogram(q4.0, q4.1, &["model"], q4.2)?,
+            histogram(q0.0, q0.1, MODEL_LABELS, q0.2)?,
+            histogram(q1.0, q1.1, MODEL_LABELS, q1.2)?,
+            histogram(q2.0, q2.1, MODEL_LABELS, q2.2)?,
+            histogram(q3.0, q3.1, MODEL_LABELS, q3.2)?,
+            histogram(q4.0, q4.1, MODEL_LABELS, q4.2)?,
         ];
         let requests = IntCounterVec::new(
             Opts::new(
                 "aranet_requests_total",
                 "Requests answered, by outcome code.",
             ),
-            &["model", "protocol", "code"],
+            &["model", "version", "protocol", "code"],
         )?;
         let points = IntCounterVec::new(
             Opts::new("aranet_points_total", "Points received and returned."),
@@ -192,14 +196,14 @@ impl Metrics {
         )?;
         let queue_depth = IntGaugeVec::new(
             Opts::new("aranet_queue_depth", "Requests waiting in the batch queue."),
-            &["model"],
+            MODEL_LABELS,
         )?;
         let queue_capacity = IntGaugeVec::new(
             Opts::new(
                 "aranet_queue_capacity",
                 "Capacity of the batch queue (max_queue).",
             ),
-            &["model"],
+            MODEL_LABELS,
         )?;
         let ready = IntGauge::new("aranet_ready", "1 while the server is ready, else 0.")?;
         let inflight = IntGauge::new("aranet_inflight_requests", "Requests being handled.")?;
@@ -295,7 +299,12 @@ impl Metrics {
     }
 
     /// Records one answer's quality signals.
-    pub fn observe_quality(&self, model: &str, signals: &FreeSignals, plausibility: Option<f32>) {
+    pub fn observe_quality(
+        &self,
+        model: [&str; 2],
+        signals: &FreeSignals,
+        plausibility: Option<f32>,
+    ) {
         let values = [
             Some(signals.seam_gap),
             Some(signals.density_cv),
@@ -305,7 +314,7 @@ impl Metrics {
         ];
         for (h, v) in self.quality.iter().zip(values) {
             if let Some(v) = v.filter(|v| v.is_finite()) {
-                h.with_label_values(&[model]).observe(v);
+                h.with_label_values(&model).observe(v);
             }
         }
     }
