@@ -76,6 +76,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }),
             seed: Some(args.seed),
             surface_k: args.surface_k,
+            priority: None,
         },
     };
     let limits = Limits {

@@ -89,6 +89,26 @@ pub struct Args {
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     default_timeout_ms: Option<u64>,
+    /// Priority levels of every model's queue (1 the highest).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    priority_levels: Option<usize>,
+    /// Level of requests that name none (0 = the lowest).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    default_priority_level: Option<usize>,
+    /// Queue limit per level, level 1 first, comma-separated.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    priority_max_queue: Option<String>,
+    /// Default deadline per level in ms, level 1 first, comma-separated (0 = none).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    priority_timeout_ms: Option<String>,
+    /// Longest wait in ms before a request is taken ahead of higher levels (0 = never).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    priority_aging_ms: Option<u64>,
     /// Seconds queued work may take to finish after SIGTERM.
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]

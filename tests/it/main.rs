@@ -20,6 +20,7 @@ mod serve_grpc;
 mod serve_memory;
 mod serve_metrics;
 mod serve_oip;
+mod serve_priority;
 mod serve_rest;
 mod shipped_model;
 mod train_cli;

@@ -27,6 +27,9 @@ pub struct RequestOptions {
     /// Surface filter factor: predicted points within this many median scan spacings of an
     /// observed point are dropped (0 keeps all; default the model's).
     pub surface_k: Option<f32>,
+    /// Serving priority level, 1 the highest; `None` or 0: the server's default level (the
+    /// offline pipeline ignores it).
+    pub priority: Option<u32>,
 }
 
 /// A parsed completion request.

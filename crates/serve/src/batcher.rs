@@ -4,7 +4,6 @@
 //! rest as one [`Completer::complete`] call. Nothing here runs on the async runtime; callers
 //! await a oneshot reply.
 
-use std::collections::VecDeque;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
@@ -16,13 +15,14 @@ use aranet_core::{Completer, ItemPrediction, MultiScaleCloud};
 use aranet_geometry::cloud::Point;
 
 use super::error::ServeError;
+use super::priority::{Priorities, PriorityQueue};
 use super::telemetry::Metrics;
 
 /// Queue and batch sizes of one model's batcher.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct BatchPolicy {
-    /// Most requests waiting.
-    pub max_queue: usize,
+    /// The priority levels: their queue limits, deadlines and the aging bound.
+    pub priorities: Arc<Priorities>,
     /// Most requests per inference call.
     pub max_batch: usize,
     /// How long the first request of a batch waits for company.
@@ -54,7 +54,7 @@ struct Job {
 
 /// Queue state behind the lock.
 struct State {
-    jobs: VecDeque<Job>,
+    jobs: PriorityQueue<Job>,
     closed: bool,
 }
 
@@ -99,7 +99,7 @@ impl Batcher {
     ) -> std::io::Result<Self> {
         let shared = Arc::new(Shared {
             state: Mutex::new(State {
-                jobs: VecDeque::with_capacity(policy.max_queue),
+                jobs: PriorityQueue::new(&policy.priorities),
                 closed: false,
             }),
             wake: Condvar::new(),
@@ -110,7 +110,7 @@ impl Batcher {
             retired: std::sync::atomic::AtomicBool::new(false),
         });
         let (warm_tx, warm_rx) = std::sync::mpsc::channel();
-        let count = policy.workers.max(1);
+        let count = shared.policy.workers.max(1);
         let workers = (0..count)
             .map(|i| {
                 let shared = Arc::clone(&shared);
@@ -138,12 +138,13 @@ impl Batcher {
         })
     }
 
-    /// Queues `input`; the receiver yields its predictions. Refused when the queue is full
-    /// (429) or the batcher is closing (503).
+    /// Queues `input` at queue index `level` ([`Priorities::index_of`]); the receiver yields
+    /// its predictions. Refused when that level is full (429) or the batcher is closing (503).
     pub fn submit(
         &self,
         input: MultiScaleCloud,
         deadline: Option<Instant>,
+        level: usize,
     ) -> Result<oneshot::Receiver<Result<Inferred, ServeError>>, ServeError> {
         let (reply, rx) = oneshot::channel();
         let mut state = self.shared.lock();
@@ -152,15 +153,16 @@ impl Batcher {
                 "the server is shutting down".into(),
             ));
         }
-        if state.jobs.len() >= self.shared.policy.max_queue {
-            return Err(queue_full());
-        }
-        state.jobs.push_back(Job {
+        let now = Instant::now();
+        let job = Job {
             input,
             deadline,
-            enqueued: Instant::now(),
+            enqueued: now,
             reply,
-        });
+        };
+        if state.jobs.push(level, job, now).is_err() {
+            return Err(queue_full());
+        }
         set_depth(&self.shared, state.jobs.len());
         drop(state);
         self.shared.wake.notify_one();
@@ -172,10 +174,16 @@ impl Batcher {
         self.shared.lock().jobs.len()
     }
 
-    /// Whether the queue is full now, so a request can be refused before its body is parsed
-    /// and sampled (work a refusal would waste at overload); [`Batcher::submit`] still decides.
+    /// Whether every level of the queue is full now, so a request can be refused before its
+    /// body is parsed and sampled (work a refusal would waste at overload);
+    /// [`Batcher::submit`] still decides for the request's level.
     pub fn is_full(&self) -> bool {
-        self.depth() >= self.shared.policy.max_queue
+        self.shared.lock().jobs.is_full()
+    }
+
+    /// The priority levels of this queue.
+    pub fn priorities(&self) -> &Priorities {
+        &self.shared.policy.priorities
     }
 
     /// Stops accepting work; the workers finish what is queued, then exit.
@@ -281,7 +289,7 @@ fn worker(shared: &Shared) {
 /// to `max_batch`, without the jobs that can no longer be answered. `None` once closed and
 /// drained.
 fn next_batch(shared: &Shared) -> Option<Vec<Job>> {
-    let policy = shared.policy;
+    let policy = &shared.policy;
     let mut state = shared.lock();
     loop {
         while state.jobs.is_empty() {
@@ -293,7 +301,7 @@ fn next_batch(shared: &Shared) -> Option<Vec<Job>> {
                 .wait(state)
                 .unwrap_or_else(PoisonError::into_inner);
         }
-        let fill_by = state.jobs[0].enqueued + policy.max_queue_delay;
+        let fill_by = state.jobs.oldest()? + policy.max_queue_delay;
         while state.jobs.len() < policy.max_batch && !state.closed {
             let now = Instant::now();
             if now >= fill_by {
@@ -305,8 +313,10 @@ fn next_batch(shared: &Shared) -> Option<Vec<Job>> {
                 .unwrap_or_else(PoisonError::into_inner)
                 .0;
         }
-        let take = state.jobs.len().min(policy.max_batch);
-        let taken: Vec<Job> = state.jobs.drain(..take).collect();
+        let now = Instant::now();
+        let taken: Vec<Job> = std::iter::from_fn(|| state.jobs.pop(now))
+            .take(policy.max_batch)
+            .collect();
         set_depth(shared, state.jobs.len());
         let live = drop_stale(taken);
         if !live.is_empty() {
@@ -438,7 +448,7 @@ mod tests {
 
     fn policy(max_queue: usize, max_batch: usize, delay_ms: u64) -> BatchPolicy {
         BatchPolicy {
-            max_queue,
+            priorities: Arc::new(Priorities::single(max_queue, None)),
             max_batch,
             max_queue_delay: Duration::from_millis(delay_ms),
             workers: 1,
@@ -469,9 +479,9 @@ mod tests {
     #[test]
     fn requests_arriving_within_the_delay_share_a_batch_of_at_most_max_batch() {
         let p = policy(16, 4, 200);
-        let (b, rec) = batcher(p, Duration::ZERO);
+        let (b, rec) = batcher(p.clone(), Duration::ZERO);
         let rxs: Vec<_> = (0..6)
-            .map(|i| b.submit(input(i as f32), None).unwrap())
+            .map(|i| b.submit(input(i as f32), None, 0).unwrap())
             .collect();
         let answers: Vec<Inferred> = rxs
             .into_iter()
@@ -491,17 +501,67 @@ mod tests {
     }
 
     #[test]
+    fn higher_levels_are_batched_first_and_each_level_has_its_own_limit() {
+        let levels = |max_queue| crate::priority::Level {
+            max_queue,
+            timeout: None,
+        };
+        let p = BatchPolicy {
+            priorities: Arc::new(Priorities {
+                levels: vec![levels(2), levels(8)],
+                default_level: 2,
+                aging: None,
+            }),
+            ..policy(0, 2, 0)
+        };
+        let (b, rec) = batcher(p.clone(), Duration::from_millis(100));
+        // The worker is busy with the first request while the rest queue up.
+        let first = b.submit(input(0.0), None, 1).unwrap();
+        while b.depth() > 0 {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let low: Vec<_> = (1..4)
+            .map(|i| b.submit(input(i as f32), None, 1).unwrap())
+            .collect();
+        let high: Vec<_> = (10..12)
+            .map(|i| b.submit(input(i as f32), None, 0).unwrap())
+            .collect();
+        assert!(b.submit(input(12.0), None, 0).is_err(), "level 1 holds 2");
+        assert!(!b.is_full(), "level 2 has room");
+        for rx in std::iter::once(first).chain(low).chain(high) {
+            rx.blocking_recv().unwrap().unwrap();
+        }
+        let ids: Vec<Vec<f32>> = rec
+            .served(p)
+            .iter()
+            .map(|batch| batch.iter().map(|p| p[0]).collect())
+            .collect();
+        assert_eq!(
+            ids,
+            [vec![0.0], vec![10.0, 11.0], vec![1.0, 2.0], vec![3.0]]
+        );
+    }
+
+    #[test]
     fn gone_callers_and_expired_deadlines_never_reach_the_model() {
         let p = policy(16, 8, 150);
-        let (b, rec) = batcher(p, Duration::ZERO);
-        let kept = b.submit(input(1.0), None).unwrap();
-        let gone = b.submit(input(2.0), None).unwrap();
+        let (b, rec) = batcher(p.clone(), Duration::ZERO);
+        let kept = b.submit(input(1.0), None, 0).unwrap();
+        let gone = b.submit(input(2.0), None, 0).unwrap();
         drop(gone);
         let expired = b
-            .submit(input(3.0), Some(Instant::now() + Duration::from_millis(10)))
+            .submit(
+                input(3.0),
+                Some(Instant::now() + Duration::from_millis(10)),
+                0,
+            )
             .unwrap();
         let in_time = b
-            .submit(input(4.0), Some(Instant::now() + Duration::from_secs(30)))
+            .submit(
+                input(4.0),
+                Some(Instant::now() + Duration::from_secs(30)),
+                0,
+            )
             .unwrap();
         assert!(kept.blocking_recv().unwrap().is_ok());
         assert!(in_time.blocking_recv().unwrap().is_ok());
@@ -513,7 +573,7 @@ mod tests {
     #[test]
     fn a_full_queue_refuses_with_overloaded_and_a_closed_one_with_unavailable() {
         let (b, _rec) = batcher(policy(2, 1, 0), Duration::from_millis(300));
-        let first = b.submit(input(0.0), None).unwrap();
+        let first = b.submit(input(0.0), None, 0).unwrap();
         // Wait until the worker holds the first job, so the queue itself is empty again.
         let until = Instant::now() + Duration::from_secs(5);
         while b.depth() > 0 && Instant::now() < until {
@@ -521,16 +581,16 @@ mod tests {
         }
         assert!(!b.is_full());
         let queued: Vec<_> = (1..3)
-            .map(|i| b.submit(input(i as f32), None).unwrap())
+            .map(|i| b.submit(input(i as f32), None, 0).unwrap())
             .collect();
         assert!(b.is_full(), "two queued of max_queue 2");
-        let refused = b.submit(input(9.0), None).unwrap_err();
+        let refused = b.submit(input(9.0), None, 0).unwrap_err();
         assert!(
             matches!(refused, ServeError::Overloaded { .. }),
             "{refused}"
         );
         b.close();
-        let closed = b.submit(input(10.0), None).unwrap_err();
+        let closed = b.submit(input(10.0), None, 0).unwrap_err();
         assert!(matches!(closed, ServeError::Unavailable(_)), "{closed}");
         // Closing still answers everything already accepted.
         assert!(first.blocking_recv().unwrap().is_ok());

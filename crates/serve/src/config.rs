@@ -7,7 +7,11 @@
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
+use std::time::Duration;
+
 use serde::{Deserialize, Serialize};
+
+use super::priority::{Level, Priorities};
 use thiserror::Error;
 
 /// Prefix of the environment variables that configure the service.
@@ -89,6 +93,21 @@ pub struct ServeConfig {
     pub backend: Option<aranet_core::Backend>,
     /// Deadline of a request that names none, in ms (0 = none).
     pub default_timeout_ms: u64,
+    /// Priority levels of every model's queue, 1 the highest (Triton's `priority_levels`).
+    pub priority_levels: usize,
+    /// Level of a request that names none (0 = the lowest level).
+    pub default_priority_level: usize,
+    /// Queue limit per level, level 1 first (a list, or commas in one string); empty: every
+    /// level `max_queue`.
+    #[serde(deserialize_with = "list")]
+    pub priority_max_queue: Vec<usize>,
+    /// Default deadline per level in ms, level 1 first (0 = none); empty: every level
+    /// `default_timeout_ms`.
+    #[serde(deserialize_with = "list")]
+    pub priority_timeout_ms: Vec<u64>,
+    /// Longest a request waits before it is taken ahead of younger requests of higher levels,
+    /// in ms (0 = never promoted).
+    pub priority_aging_ms: u64,
     /// How long queued and running work may take to finish after SIGTERM.
     pub shutdown_grace_s: f64,
     /// File of API keys, one per line; keys also come from `ARANET_API_KEYS` (comma-separated).
@@ -156,6 +175,11 @@ impl Default for ServeConfig {
             blocking_threads: 0,
             backend: None,
             default_timeout_ms: 0,
+            priority_levels: 1,
+            default_priority_level: 0,
+            priority_max_queue: Vec::new(),
+            priority_timeout_ms: Vec::new(),
+            priority_aging_ms: 200,
             shutdown_grace_s: 30.0,
             api_keys_file: None,
             admin_keys_file: None,
@@ -212,6 +236,33 @@ impl ServeConfig {
         match self.blocking_threads {
             0 => std::thread::available_parallelism().map_or(1, usize::from),
             n => n,
+        }
+    }
+
+    /// The priority levels these keys describe (checked by [`ServeConfig::load`]).
+    pub fn priorities(&self) -> Priorities {
+        let ms = |v: u64| (v > 0).then(|| Duration::from_millis(v));
+        let levels = (0..self.priority_levels)
+            .map(|i| Level {
+                max_queue: self
+                    .priority_max_queue
+                    .get(i)
+                    .copied()
+                    .unwrap_or(self.max_queue),
+                timeout: ms(self
+                    .priority_timeout_ms
+                    .get(i)
+                    .copied()
+                    .unwrap_or(self.default_timeout_ms)),
+            })
+            .collect();
+        Priorities {
+            levels,
+            default_level: match self.default_priority_level {
+                0 => self.priority_levels,
+                level => level,
+            },
+            aging: ms(self.priority_aging_ms),
         }
     }
 
@@ -276,6 +327,28 @@ impl ServeConfig {
                 "poll_interval_s must be at least 0.1".into(),
             ));
         }
+        let levels = self.priority_levels;
+        if levels == 0 || self.default_priority_level > levels {
+            return Err(ConfigError::Range(format!(
+                "priority_levels must be at least 1 and default_priority_level at most \
+                 priority_levels ({levels})"
+            )));
+        }
+        for (name, len) in [
+            ("priority_max_queue", self.priority_max_queue.len()),
+            ("priority_timeout_ms", self.priority_timeout_ms.len()),
+        ] {
+            if len != 0 && len != levels {
+                return Err(ConfigError::Range(format!(
+                    "{name} lists {len} values for {levels} priority levels"
+                )));
+            }
+        }
+        if self.priority_max_queue.contains(&0) {
+            return Err(ConfigError::Range(
+                "priority_max_queue values must be at least 1".into(),
+            ));
+        }
         if self.max_header_bytes < 1024 {
             return Err(ConfigError::Range(
                 "max_header_bytes must be at least 1024".into(),
@@ -297,6 +370,31 @@ impl ServeConfig {
             ));
         }
         Ok(())
+    }
+}
+
+/// A list key: a TOML array, or one string of comma-separated values (environment variables
+/// and flags).
+fn list<'de, D, T>(deserializer: D) -> Result<Vec<T>, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: Deserialize<'de> + std::str::FromStr,
+    T::Err: std::fmt::Display,
+{
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Form<T> {
+        List(Vec<T>),
+        Text(String),
+    }
+    match Form::<T>::deserialize(deserializer)? {
+        Form::List(values) => Ok(values),
+        Form::Text(text) => text
+            .split(',')
+            .map(str::trim)
+            .filter(|v| !v.is_empty())
+            .map(|v| v.parse().map_err(serde::de::Error::custom))
+            .collect(),
     }
 }
 
@@ -411,6 +509,50 @@ mod tests {
                 err.to_string().contains("poll_interval_s"),
                 "{interval}: {err}"
             );
+        }
+    }
+
+    #[test]
+    fn priority_levels_take_lists_from_every_layer_and_are_checked() {
+        let c = ServeConfig::load(None, vec![], toml::Table::new()).unwrap();
+        let one = Priorities {
+            aging: Some(Duration::from_millis(200)),
+            ..Priorities::single(64, None)
+        };
+        assert_eq!(c.priorities(), one);
+        let file = write_file(
+            "priority_levels = 2\npriority_max_queue = [4, 32]\ndefault_timeout_ms = 900\n",
+        );
+        let env = vec![(
+            "ARANET_PRIORITY_TIMEOUT_MS".to_string(),
+            "100, 0".to_string(),
+        )];
+        let c = ServeConfig::load(Some(file.path()), env, toml::Table::new()).unwrap();
+        let p = c.priorities();
+        assert_eq!(p.default_level, 2, "0 is the lowest level");
+        assert_eq!(
+            p.levels,
+            [
+                Level {
+                    max_queue: 4,
+                    timeout: Some(Duration::from_millis(100))
+                },
+                Level {
+                    max_queue: 32,
+                    timeout: None
+                }
+            ]
+        );
+        for (key, value) in [
+            ("ARANET_PRIORITY_LEVELS", "0"),
+            ("ARANET_DEFAULT_PRIORITY_LEVEL", "3"),
+            ("ARANET_PRIORITY_MAX_QUEUE", "1,2,3"),
+            ("ARANET_PRIORITY_MAX_QUEUE", "0,4"),
+            ("ARANET_PRIORITY_TIMEOUT_MS", "ten"),
+        ] {
+            let env = vec![(key.to_string(), value.to_string())];
+            let err = ServeConfig::load(Some(file.path()), env, toml::Table::new()).unwrap_err();
+            assert!(err.to_string().contains("priority"), "{key}={value}: {err}");
         }
     }
 

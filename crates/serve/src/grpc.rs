@@ -188,6 +188,7 @@ fn options_of(options: Option<proto::aranet::Options>) -> Result<RequestOptions,
         sampling,
         seed: o.seed,
         surface_k: o.surface_k,
+        priority: o.priority,
     })
 }
 

@@ -19,6 +19,7 @@ pub mod listener;
 pub mod memory;
 pub mod oip;
 pub mod openapi;
+pub mod priority;
 pub mod repository;
 pub mod rest;
 pub mod service;
@@ -195,7 +196,7 @@ pub async fn run(
     )
     .map_err(StartError::Keys)?;
     let policy = BatchPolicy {
-        max_queue: config.max_queue,
+        priorities: Arc::new(config.priorities()),
         max_batch: config.max_batch,
         max_queue_delay: Duration::from_millis(config.max_queue_delay_ms),
         workers: config.workers,
@@ -229,15 +230,7 @@ pub async fn run(
         max_body_bytes: config.max_body_bytes,
         max_points: config.max_points,
     };
-    let timeout =
-        (config.default_timeout_ms > 0).then(|| Duration::from_millis(config.default_timeout_ms));
-    let service = Arc::new(Service::new(
-        repo,
-        metrics,
-        limits,
-        config.max_concurrency,
-        timeout,
-    ));
+    let service = Arc::new(Service::new(repo, metrics, limits, config.max_concurrency));
     let state = AppState {
         service: Arc::clone(&service),
         access: Arc::new(access),

@@ -193,10 +193,13 @@ fn options_of(params: &HashMap<String, Param>) -> Result<RequestOptions, ServeEr
             }
             ("surface_k", Param::Int(v)) => options.surface_k = Some(*v as f32),
             ("surface_k", Param::Float(v)) => options.surface_k = Some(*v as f32),
-            ("timeout_ms" | "seed" | "sampling" | "surface_k", _) => {
+            ("priority", Param::Int(v)) if (0..=i64::from(u32::MAX)).contains(v) => {
+                options.priority = Some(*v as u32)
+            }
+            ("timeout_ms" | "seed" | "sampling" | "surface_k" | "priority", _) => {
                 return Err(invalid(format!("parameter `{key}` has the wrong type")));
             }
-            // Client bookkeeping parameters (binary_data_output, priority, …) are not ours.
+            // Client bookkeeping parameters (binary_data_output, …) are not ours.
             _ => {}
         }
     }

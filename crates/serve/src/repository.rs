@@ -527,7 +527,7 @@ impl ModelRepository {
             metrics
                 .queue_capacity
                 .with_label_values(&labels)
-                .set(self.source.policy.max_queue as i64);
+                .set(self.source.policy.priorities.capacity() as i64);
             metrics.model_info.with_label_values(&labels).set(1);
         }
         let labels: Vec<String> = versions.iter().map(|e| e.info.version.clone()).collect();
@@ -632,7 +632,7 @@ fn start_entry(source: &Source, model: LoadedModel) -> Result<ModelEntry, String
         &card.name,
         &card.version,
         Arc::clone(&model.completer),
-        source.policy,
+        source.policy.clone(),
         source.metrics.clone(),
     )
     .map_err(|e| format!("cannot start inference threads: {e}"))?;
@@ -808,7 +808,7 @@ mod tests {
 
     fn repo(root: &Path, control: ModelControl) -> ModelRepository {
         let policy = BatchPolicy {
-            max_queue: 4,
+            priorities: Arc::new(crate::priority::Priorities::single(4, None)),
             max_batch: 1,
             max_queue_delay: Duration::ZERO,
             workers: 1,
@@ -848,7 +848,7 @@ mod tests {
         repo.load_model("a").unwrap();
         assert_eq!(repo.get(None, None).unwrap().info.version, "2");
         // The old entry still takes work and answers it.
-        let rx = old.batcher.submit(input(), None).unwrap();
+        let rx = old.batcher.submit(input(), None, 0).unwrap();
         let answer = rx.blocking_recv().unwrap().unwrap();
         assert_eq!(answer.prediction.fine, vec![[1.0, 2.0, 3.0]]);
         assert_eq!(old.info.version, "1");

@@ -40,7 +40,6 @@ pub struct Service {
     repo: ModelRepository,
     metrics: Metrics,
     limits: Limits,
-    default_timeout: Option<Duration>,
     permits: Semaphore,
     draining: AtomicBool,
 }
@@ -52,14 +51,12 @@ impl Service {
         metrics: Metrics,
         limits: Limits,
         max_concurrency: usize,
-        default_timeout: Option<Duration>,
     ) -> Self {
         metrics.ready.set(i64::from(!repo.is_empty()));
         Self {
             repo,
             metrics,
             limits,
-            default_timeout,
             permits: Semaphore::new(max_concurrency),
             draining: AtomicBool::new(false),
         }
@@ -228,10 +225,12 @@ impl Service {
             .with_label_values(&["in"])
             .inc_by(request.points.len() as u64);
 
+        let priorities = entry.batcher.priorities();
+        let level = priorities.index_of(request.options.priority)?;
         let timeout = [
             call.timeout,
             request.options.timeout_ms.map(Duration::from_millis),
-            self.default_timeout,
+            priorities.levels[level].timeout,
         ]
         .into_iter()
         .flatten()
@@ -240,7 +239,7 @@ impl Service {
         let input = MultiScaleCloud {
             scales: std::mem::take(&mut prepared.input.scales),
         };
-        let rx = entry.batcher.submit(input, deadline)?;
+        let rx = entry.batcher.submit(input, deadline, level)?;
         let expired = || ServeError::DeadlineExceeded(timeout.map_or(0, |t| t.as_millis() as u64));
         let inferred = match deadline {
             Some(d) => tokio::time::timeout_at(d.into(), rx)

@@ -129,6 +129,10 @@ pub struct RequestOptions {
     #[param(nullable = false, minimum = 0)]
     #[schema(minimum = 0)]
     pub surface_k: Option<f32>,
+    /// Priority level, 1 the highest (default: the server's `default_priority_level`).
+    #[param(nullable = false, minimum = 0)]
+    #[schema(minimum = 0)]
+    pub priority: Option<u32>,
 }
 
 impl From<RequestOptions> for aranet_core::RequestOptions {
@@ -138,12 +142,14 @@ impl From<RequestOptions> for aranet_core::RequestOptions {
             sampling,
             seed,
             surface_k,
+            priority,
         } = o;
         Self {
             timeout_ms,
             sampling: sampling.map(Into::into),
             seed,
             surface_k,
+            priority,
         }
     }
 }
@@ -1184,6 +1190,7 @@ mod tests {
                 sampling: Some(core_pipeline::Sampling::Random),
                 seed: Some(7),
                 surface_k: Some(1.5),
+                priority: None,
             }
         );
         let unknown = serde_json::from_str::<CompletionRequest>(r#"{"points": [], "colour": 1}"#);

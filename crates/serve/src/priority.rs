@@ -1,0 +1,227 @@
+//! Priority levels of a model's queue, as Triton's: levels 1 (highest) to N, each with its own
+//! queue limit and default deadline; a worker takes the highest level first, except that a
+//! request which has waited the aging bound is taken before any younger one whatever its level,
+//! so a low level is never starved (D-serve-16).
+
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+use super::error::ServeError;
+
+/// One priority level.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Level {
+    /// Most requests waiting at this level.
+    pub max_queue: usize,
+    /// Deadline of a request at this level that names none.
+    pub timeout: Option<Duration>,
+}
+
+/// The priority levels of every model's queue.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Priorities {
+    /// Level 1 first.
+    pub levels: Vec<Level>,
+    /// The level of a request that names none (1-based).
+    pub default_level: usize,
+    /// How long a request may wait before it is taken ahead of every younger one.
+    pub aging: Option<Duration>,
+}
+
+impl Priorities {
+    /// One level: today's single FIFO queue.
+    pub fn single(max_queue: usize, timeout: Option<Duration>) -> Self {
+        Self {
+            levels: vec![Level { max_queue, timeout }],
+            default_level: 1,
+            aging: None,
+        }
+    }
+
+    /// The queue index (0 = level 1) of a requested `priority`: 0 or none is the default level.
+    pub fn index_of(&self, priority: Option<u32>) -> Result<usize, ServeError> {
+        let level = match priority.unwrap_or(0) {
+            0 => self.default_level,
+            p => p as usize,
+        };
+        if (1..=self.levels.len()).contains(&level) {
+            Ok(level - 1)
+        } else {
+            Err(ServeError::InvalidArgument(format!(
+                "priority {level} is outside the server's levels 1 to {} (1 the highest; 0 or \
+                 none: level {})",
+                self.levels.len(),
+                self.default_level
+            )))
+        }
+    }
+
+    /// Requests all levels may hold together.
+    pub fn capacity(&self) -> usize {
+        self.levels.iter().map(|l| l.max_queue).sum()
+    }
+}
+
+/// Queued items by level, each level first in, first out.
+#[derive(Debug)]
+pub struct PriorityQueue<T> {
+    levels: Vec<VecDeque<(Instant, T)>>,
+    limits: Vec<usize>,
+    aging: Option<Duration>,
+    len: usize,
+}
+
+impl<T> PriorityQueue<T> {
+    /// An empty queue for `priorities`.
+    pub fn new(priorities: &Priorities) -> Self {
+        Self {
+            levels: priorities
+                .levels
+                .iter()
+                .map(|l| VecDeque::with_capacity(l.max_queue.min(1024)))
+                .collect(),
+            limits: priorities.levels.iter().map(|l| l.max_queue).collect(),
+            aging: priorities.aging,
+            len: 0,
+        }
+    }
+
+    /// Queues `item` at queue index `level`, enqueued at `now`; gives it back when that level
+    /// is full.
+    pub fn push(&mut self, level: usize, item: T, now: Instant) -> Result<(), T> {
+        match self.levels.get_mut(level) {
+            Some(queue) if queue.len() < self.limits[level] => {
+                queue.push_back((now, item));
+                self.len += 1;
+                Ok(())
+            }
+            _ => Err(item),
+        }
+    }
+
+    /// Takes the next item at `now`: the oldest of those that have waited the aging bound,
+    /// else the oldest of the highest non-empty level.
+    pub fn pop(&mut self, now: Instant) -> Option<T> {
+        let aged = self.aging.and_then(|bound| {
+            self.levels
+                .iter()
+                .enumerate()
+                .filter_map(|(i, q)| q.front().map(|(t, _)| (*t, i)))
+                .filter(|(t, _)| now.saturating_duration_since(*t) >= bound)
+                .min()
+                .map(|(_, i)| i)
+        });
+        let level = aged.or_else(|| self.levels.iter().position(|q| !q.is_empty()))?;
+        let (_, item) = self.levels[level].pop_front()?;
+        self.len -= 1;
+        Some(item)
+    }
+
+    /// When the oldest queued item was enqueued.
+    pub fn oldest(&self) -> Option<Instant> {
+        self.levels
+            .iter()
+            .filter_map(|q| q.front().map(|(t, _)| *t))
+            .min()
+    }
+
+    /// Items queued at every level.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether nothing is queued.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Whether every level is full.
+    pub fn is_full(&self) -> bool {
+        self.levels
+            .iter()
+            .zip(&self.limits)
+            .all(|(q, limit)| q.len() >= *limit)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn two_levels(aging_ms: Option<u64>) -> Priorities {
+        Priorities {
+            levels: vec![
+                Level {
+                    max_queue: 2,
+                    timeout: Some(Duration::from_millis(100)),
+                },
+                Level {
+                    max_queue: 3,
+                    timeout: None,
+                },
+            ],
+            default_level: 2,
+            aging: aging_ms.map(Duration::from_millis),
+        }
+    }
+
+    #[test]
+    fn the_highest_level_goes_first_and_each_level_in_order() {
+        let mut q = PriorityQueue::new(&two_levels(None));
+        let t = Instant::now();
+        for (level, item) in [(1, "low-a"), (0, "high-a"), (1, "low-b"), (0, "high-b")] {
+            q.push(level, item, t).unwrap();
+        }
+        assert_eq!(q.len(), 4);
+        let order: Vec<_> = std::iter::from_fn(|| q.pop(t)).collect();
+        assert_eq!(order, ["high-a", "high-b", "low-a", "low-b"]);
+        assert!(q.is_empty());
+    }
+
+    #[test]
+    fn each_level_has_its_own_limit() {
+        let mut q = PriorityQueue::new(&two_levels(None));
+        let t = Instant::now();
+        assert!(q.push(0, 1, t).is_ok() && q.push(0, 2, t).is_ok());
+        assert_eq!(q.push(0, 3, t), Err(3), "level 1 holds 2");
+        for i in 0..3 {
+            q.push(1, 10 + i, t).unwrap();
+        }
+        assert!(q.is_full());
+        assert_eq!(q.push(1, 13, t), Err(13), "level 2 holds 3");
+        assert_eq!(q.push(2, 20, t), Err(20), "no level 3");
+        q.pop(t);
+        assert!(!q.is_full());
+    }
+
+    #[test]
+    fn a_request_that_waited_the_aging_bound_goes_before_younger_ones() {
+        let mut q = PriorityQueue::new(&two_levels(Some(50)));
+        let t0 = Instant::now();
+        q.push(1, "old-low", t0).unwrap();
+        q.push(0, "high", t0 + Duration::from_millis(40)).unwrap();
+        // Before the bound the high level goes first.
+        assert_eq!(q.pop(t0 + Duration::from_millis(45)), Some("high"));
+        q.push(0, "high-2", t0 + Duration::from_millis(46)).unwrap();
+        // At the bound the old low request is promoted.
+        assert_eq!(q.pop(t0 + Duration::from_millis(50)), Some("old-low"));
+        assert_eq!(q.pop(t0 + Duration::from_millis(51)), Some("high-2"));
+        assert_eq!(q.oldest(), None);
+        // Without aging the low request waits for every high one.
+        let mut q = PriorityQueue::new(&two_levels(None));
+        q.push(1, "old-low", t0).unwrap();
+        q.push(0, "high", t0).unwrap();
+        assert_eq!(q.pop(t0 + Duration::from_secs(60)), Some("high"));
+    }
+
+    #[test]
+    fn requested_priorities_map_to_levels() {
+        let p = two_levels(None);
+        assert_eq!(p.index_of(None).unwrap(), 1, "the default level 2");
+        assert_eq!(p.index_of(Some(0)).unwrap(), 1);
+        assert_eq!(p.index_of(Some(1)).unwrap(), 0);
+        let err = p.index_of(Some(3)).unwrap_err();
+        assert!(err.to_string().contains("levels 1 to 2"), "{err}");
+        assert_eq!(p.capacity(), 5);
+    }
+}
