@@ -105,7 +105,7 @@ pub struct Args {
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     priority_timeout_ms: Option<String>,
-    /// Longest wait in ms before a request is taken ahead of higher levels (0 = never).
+    /// Wait in ms after which a queued request moves up one level (0 = never).
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     priority_aging_ms: Option<u64>,

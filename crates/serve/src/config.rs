@@ -105,8 +105,7 @@ pub struct ServeConfig {
     /// `default_timeout_ms`.
     #[serde(deserialize_with = "list")]
     pub priority_timeout_ms: Vec<u64>,
-    /// Longest a request waits before it is taken ahead of younger requests of higher levels,
-    /// in ms (0 = never promoted).
+    /// Wait after which a queued request moves up one priority level, in ms (0 = never).
     pub priority_aging_ms: u64,
     /// How long queued and running work may take to finish after SIGTERM.
     pub shutdown_grace_s: f64,

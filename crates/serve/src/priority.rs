@@ -1,7 +1,8 @@
 //! Priority levels of a model's queue, as Triton's: levels 1 (highest) to N, each with its own
-//! queue limit and default deadline; a worker takes the highest level first, except that a
-//! request which has waited the aging bound is taken before any younger one whatever its level,
-//! so a low level is never starved (D-serve-16).
+//! queue limit and default deadline. A worker takes the highest level first, first come first
+//! served within a level; with an aging bound, a request moves up one level each time it has
+//! waited the bound, and joins that level as if it had arrived there then, so a low level is
+//! never starved and a request already waiting higher up keeps its place (D-serve-16).
 
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
@@ -99,22 +100,34 @@ impl<T> PriorityQueue<T> {
         }
     }
 
-    /// Takes the next item at `now`: the oldest of those that have waited the aging bound,
-    /// else the oldest of the highest non-empty level.
+    /// Takes the next item at `now`: the one at the highest level once aging has moved every
+    /// item up, the earliest to arrive at that level first. Within a level the oldest item
+    /// is ahead of the others, so only each level's front competes.
     pub fn pop(&mut self, now: Instant) -> Option<T> {
-        let aged = self.aging.and_then(|bound| {
-            self.levels
-                .iter()
-                .enumerate()
-                .filter_map(|(i, q)| q.front().map(|(t, _)| (*t, i)))
-                .filter(|(t, _)| now.saturating_duration_since(*t) >= bound)
-                .min()
-                .map(|(_, i)| i)
-        });
-        let level = aged.or_else(|| self.levels.iter().position(|q| !q.is_empty()))?;
+        let level = self
+            .levels
+            .iter()
+            .enumerate()
+            .filter_map(|(i, q)| {
+                q.front()
+                    .map(|(enqueued, _)| (self.rank(i, *enqueued, now), i))
+            })
+            .min()
+            .map(|(_, i)| i)?;
         let (_, item) = self.levels[level].pop_front()?;
         self.len -= 1;
         Some(item)
+    }
+
+    /// Where an item queued at index `level` since `enqueued` stands at `now`: the level it has
+    /// aged up to and when it arrived there.
+    fn rank(&self, level: usize, enqueued: Instant, now: Instant) -> (usize, Instant) {
+        let Some(bound) = self.aging.filter(|b| !b.is_zero()) else {
+            return (level, enqueued);
+        };
+        let waited = now.saturating_duration_since(enqueued);
+        let steps = (waited.as_nanos() / bound.as_nanos()).min(level as u128) as u32;
+        (level - steps as usize, enqueued + bound * steps)
     }
 
     /// When the oldest queued item was enqueued.
@@ -195,18 +208,39 @@ mod tests {
     }
 
     #[test]
-    fn a_request_that_waited_the_aging_bound_goes_before_younger_ones() {
+    fn a_request_moves_up_a_level_each_aging_bound_and_queues_there_from_then() {
+        let ms = |n| Duration::from_millis(n);
         let mut q = PriorityQueue::new(&two_levels(Some(50)));
         let t0 = Instant::now();
         q.push(1, "old-low", t0).unwrap();
-        q.push(0, "high", t0 + Duration::from_millis(40)).unwrap();
+        q.push(0, "high", t0 + ms(40)).unwrap();
         // Before the bound the high level goes first.
-        assert_eq!(q.pop(t0 + Duration::from_millis(45)), Some("high"));
-        q.push(0, "high-2", t0 + Duration::from_millis(46)).unwrap();
-        // At the bound the old low request is promoted.
-        assert_eq!(q.pop(t0 + Duration::from_millis(50)), Some("old-low"));
-        assert_eq!(q.pop(t0 + Duration::from_millis(51)), Some("high-2"));
+        assert_eq!(q.pop(t0 + ms(45)), Some("high"));
+        // At the bound the low request joins level 1, behind what was already there ...
+        q.push(0, "high-2", t0 + ms(46)).unwrap();
+        assert_eq!(q.pop(t0 + ms(55)), Some("high-2"));
+        // ... and ahead of what comes later.
+        q.push(0, "high-3", t0 + ms(60)).unwrap();
+        assert_eq!(q.pop(t0 + ms(61)), Some("old-low"));
+        assert_eq!(q.pop(t0 + ms(62)), Some("high-3"));
         assert_eq!(q.oldest(), None);
+        // Three levels: two bounds take a level-3 request to the top.
+        let three = Priorities {
+            levels: vec![two_levels(None).levels[0]; 3],
+            default_level: 3,
+            aging: Some(ms(50)),
+        };
+        let mut q = PriorityQueue::new(&three);
+        q.push(2, "lowest", t0).unwrap();
+        q.push(1, "middle", t0 + ms(30)).unwrap();
+        q.push(0, "top", t0 + ms(90)).unwrap();
+        // At 95 ms "middle" has been at level 1 since 80 ms, before "top"; "lowest" is at 2.
+        assert_eq!(q.pop(t0 + ms(95)), Some("middle"));
+        assert_eq!(q.pop(t0 + ms(96)), Some("top"));
+        // At 100 ms "lowest" reaches level 1, before "top-2" arrives there.
+        q.push(0, "top-2", t0 + ms(105)).unwrap();
+        assert_eq!(q.pop(t0 + ms(106)), Some("lowest"));
+        assert_eq!(q.pop(t0 + ms(107)), Some("top-2"));
         // Without aging the low request waits for every high one.
         let mut q = PriorityQueue::new(&two_levels(None));
         q.push(1, "old-low", t0).unwrap();
