@@ -4,10 +4,13 @@
 # One release `aranet serve --models models` (the shipped default model) at a time, offered two
 # open-loop streams at once by `aranet-loadtest`: a scanner's batch at LOW_RATE req/s (above
 # what one worker answers) and an operator's checks at HIGH_RATE req/s. Configurations:
-#   one-level   both streams in one FIFO queue (today's behaviour, priority ignored)
-#   two-levels  the checks at level 1 (`?priority=1`), the batch at level 2, aging AGING_MS
+#   one-level        both streams in one FIFO queue of 64 (priority ignored)
+#   two-levels       the checks at level 1 (`?priority=1`, queue 8), the batch at level 2
+#                    (queue 16), no aging
+#   aging-short      the same with aging AGING_MS
+#   aging-deep       aging AGING_MS with a batch queue of 64 (waits beyond the bound)
 # The table gives each stream's answers, p50 and p99 (ms from the intended send time) and
-# refusals. Needs `cargo build --release -p aranet -p aranet-loadtest`.
+# refusals. Needs `cargo build --release --bin aranet` and `cargo build --release -p aranet-loadtest`.
 # Environment: ARANET_BIN, LOADTEST_BIN, LOW_RATE, HIGH_RATE, DURATION_S, WORKERS, AGING_MS.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -18,7 +21,7 @@ low_rate=${LOW_RATE:-70}
 high_rate=${HIGH_RATE:-5}
 duration=${DURATION_S:-20}
 workers=${WORKERS:-1}
-aging=${AGING_MS:-500}
+aging=${AGING_MS:-300}
 http=127.0.0.1:18490
 grpc=127.0.0.1:18491
 mkdir -p "$out"
@@ -41,16 +44,21 @@ run_pair() {
   stop_server "$run"
 }
 
+low="/v1/complete?priority=2"
+high="/v1/complete?priority=1"
 run_pair "$out/one-level" /v1/complete /v1/complete --max-queue 64
-run_pair "$out/two-levels" "/v1/complete?priority=2" "/v1/complete?priority=1" \
-  --priority-levels 2 --priority-max-queue 16,64 --priority-aging-ms "$aging"
+run_pair "$out/two-levels" "$low" "$high" --priority-levels 2 --priority-max-queue 8,16
+run_pair "$out/aging-short" "$low" "$high" --priority-levels 2 --priority-max-queue 8,16 \
+  --priority-aging-ms "$aging"
+run_pair "$out/aging-deep" "$low" "$high" --priority-levels 2 --priority-max-queue 8,64 \
+  --priority-aging-ms "$aging"
 
 python3 - "$out" <<'PY' | tee "$out/table.md"
 import json, sys
 out = sys.argv[1]
 print("| configuration | stream | offered req/s | ok | p50 ms | p99 ms | refused (429) |")
 print("|---|---|---:|---:|---:|---:|---:|")
-for config in ["one-level", "two-levels"]:
+for config in ["one-level", "two-levels", "aging-short", "aging-deep"]:
     for stream in ["high", "low"]:
         step = json.load(open(f"{out}/{config}/{stream}/loadtest.json"))["steps"][0]
         lat = step["latency_ms"] or {}

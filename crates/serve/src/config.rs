@@ -178,7 +178,7 @@ impl Default for ServeConfig {
             default_priority_level: 0,
             priority_max_queue: Vec::new(),
             priority_timeout_ms: Vec::new(),
-            priority_aging_ms: 200,
+            priority_aging_ms: 0,
             shutdown_grace_s: 30.0,
             api_keys_file: None,
             admin_keys_file: None,
@@ -514,13 +514,10 @@ mod tests {
     #[test]
     fn priority_levels_take_lists_from_every_layer_and_are_checked() {
         let c = ServeConfig::load(None, vec![], toml::Table::new()).unwrap();
-        let one = Priorities {
-            aging: Some(Duration::from_millis(200)),
-            ..Priorities::single(64, None)
-        };
-        assert_eq!(c.priorities(), one);
+        assert_eq!(c.priorities(), Priorities::single(64, None));
         let file = write_file(
-            "priority_levels = 2\npriority_max_queue = [4, 32]\ndefault_timeout_ms = 900\n",
+            "priority_levels = 2\npriority_max_queue = [4, 32]\ndefault_timeout_ms = 900\n\
+             priority_aging_ms = 300\n",
         );
         let env = vec![(
             "ARANET_PRIORITY_TIMEOUT_MS".to_string(),
@@ -529,6 +526,7 @@ mod tests {
         let c = ServeConfig::load(Some(file.path()), env, toml::Table::new()).unwrap();
         let p = c.priorities();
         assert_eq!(p.default_level, 2, "0 is the lowest level");
+        assert_eq!(p.aging, Some(Duration::from_millis(300)));
         assert_eq!(
             p.levels,
             [
