@@ -121,6 +121,22 @@ pub struct Args {
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     admin_keys_file: Option<PathBuf>,
+    /// PEM certificate chain: TLS on the HTTP and gRPC listeners (with --tls-key).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    tls_cert: Option<PathBuf>,
+    /// PEM private key of --tls-cert.
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    tls_key: Option<PathBuf>,
+    /// PEM CA certificates client certificates must chain to (mTLS).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    tls_client_ca: Option<PathBuf>,
+    /// Seconds between two reads of the TLS files (0 = only on SIGHUP).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    tls_reload_interval_s: Option<f64>,
     /// Most open connections over the HTTP and gRPC listeners (0 = no cap).
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]

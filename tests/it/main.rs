@@ -22,5 +22,6 @@ mod serve_metrics;
 mod serve_oip;
 mod serve_priority;
 mod serve_rest;
+mod serve_tls;
 mod shipped_model;
 mod train_cli;

@@ -12,6 +12,7 @@ use std::time::Duration;
 use serde::{Deserialize, Serialize};
 
 use super::priority::{Level, Priorities};
+use super::tls::TlsFiles;
 use thiserror::Error;
 
 /// Prefix of the environment variables that configure the service.
@@ -113,6 +114,14 @@ pub struct ServeConfig {
     pub api_keys_file: Option<PathBuf>,
     /// File of admin keys for the model-control calls, one per line; also `ARANET_ADMIN_KEYS`.
     pub admin_keys_file: Option<PathBuf>,
+    /// PEM certificate chain of the HTTP and gRPC listeners (with `tls_key`: TLS on both).
+    pub tls_cert: Option<PathBuf>,
+    /// PEM private key of `tls_cert`.
+    pub tls_key: Option<PathBuf>,
+    /// PEM CA certificates a client certificate must chain to (mTLS); unset: none asked for.
+    pub tls_client_ca: Option<PathBuf>,
+    /// Seconds between two reads of the TLS files (0 = only on SIGHUP).
+    pub tls_reload_interval_s: f64,
     /// Most connections open at once over the HTTP and gRPC listeners; over it a new one is
     /// reset at once (0 = no cap). The metrics listener has its own cap of 64.
     pub max_connections: usize,
@@ -182,6 +191,10 @@ impl Default for ServeConfig {
             shutdown_grace_s: 30.0,
             api_keys_file: None,
             admin_keys_file: None,
+            tls_cert: None,
+            tls_key: None,
+            tls_client_ca: None,
+            tls_reload_interval_s: 10.0,
             max_connections: 4096,
             header_read_timeout_ms: 30_000,
             idle_timeout_ms: 120_000,
@@ -236,6 +249,15 @@ impl ServeConfig {
             0 => std::thread::available_parallelism().map_or(1, usize::from),
             n => n,
         }
+    }
+
+    /// The TLS files, when TLS is on.
+    pub fn tls_files(&self) -> Option<TlsFiles> {
+        Some(TlsFiles {
+            cert: self.tls_cert.clone()?,
+            key: self.tls_key.clone()?,
+            client_ca: self.tls_client_ca.clone(),
+        })
     }
 
     /// The priority levels these keys describe (checked by [`ServeConfig::load`]).
@@ -346,6 +368,24 @@ impl ServeConfig {
         if self.priority_max_queue.contains(&0) {
             return Err(ConfigError::Range(
                 "priority_max_queue values must be at least 1".into(),
+            ));
+        }
+        match (&self.tls_cert, &self.tls_key, &self.tls_client_ca) {
+            (Some(_), None, _) | (None, Some(_), _) => {
+                return Err(ConfigError::Range(
+                    "tls_cert and tls_key go together".into(),
+                ));
+            }
+            (None, None, Some(_)) => {
+                return Err(ConfigError::Range(
+                    "tls_client_ca needs tls_cert and tls_key".into(),
+                ));
+            }
+            _ => {}
+        }
+        if !(self.tls_reload_interval_s.is_finite() && self.tls_reload_interval_s >= 0.0) {
+            return Err(ConfigError::Range(
+                "tls_reload_interval_s must be a non-negative number".into(),
             ));
         }
         if self.max_header_bytes < 1024 {
@@ -551,6 +591,28 @@ mod tests {
             let err = ServeConfig::load(Some(file.path()), env, toml::Table::new()).unwrap_err();
             assert!(err.to_string().contains("priority"), "{key}={value}: {err}");
         }
+    }
+
+    #[test]
+    fn tls_keys_go_together() {
+        let flags = |text: &str| toml::from_str::<toml::Table>(text).unwrap();
+        for (text, message) in [
+            ("tls_cert = \"c.pem\"", "tls_cert and tls_key go together"),
+            ("tls_key = \"k.pem\"", "tls_cert and tls_key go together"),
+            ("tls_client_ca = \"ca.pem\"", "tls_client_ca needs tls_cert"),
+            (
+                "tls_cert = \"c\"\ntls_key = \"k\"\ntls_reload_interval_s = -1",
+                "tls_reload_interval_s",
+            ),
+        ] {
+            let err = ServeConfig::load(None, vec![], flags(text)).unwrap_err();
+            assert!(err.to_string().contains(message), "{text}: {err}");
+        }
+        let c =
+            ServeConfig::load(None, vec![], flags("tls_cert = \"c\"\ntls_key = \"k\"")).unwrap();
+        let files = c.tls_files().unwrap();
+        assert_eq!((files.cert.to_str(), files.client_ca), (Some("c"), None));
+        assert!(ServeConfig::default().tls_files().is_none());
     }
 
     #[test]

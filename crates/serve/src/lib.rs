@@ -25,6 +25,7 @@ pub mod rest;
 pub mod service;
 pub mod shutdown;
 pub mod telemetry;
+pub mod tls;
 pub mod wire;
 
 use std::net::SocketAddr;
@@ -39,7 +40,7 @@ use aranet_core::{Limits, ModelLoader};
 use auth::{Access, KeysFromEnv};
 use batcher::BatchPolicy;
 use config::ServeConfig;
-use listener::{ConnectionMetrics, ConnectionPolicy};
+use listener::{ConnectionMetrics, ConnectionPolicy, Resources};
 use memory::{MemoryBudget, ProcFiles, automatic_budget, memory_limit, resident_bytes};
 use repository::ModelRepository;
 use rest::AppState;
@@ -66,6 +67,9 @@ pub enum StartError {
     /// The reflection service could not read the descriptor set (a build fault).
     #[error("gRPC reflection: {0}")]
     Reflection(#[from] tonic_reflection::server::Error),
+    /// The TLS certificate, key or client CA could not be used.
+    #[error("TLS: {0}")]
+    Tls(#[from] tls::TlsError),
     /// A listener could not be bound.
     #[error("cannot listen on {addr}: {source}")]
     Bind {
@@ -236,6 +240,13 @@ pub async fn run(
         access: Arc::new(access),
     };
 
+    let tls = match config.tls_files() {
+        Some(files) => Some(Arc::new(tls::Tls::load(files)?)),
+        None => None,
+    };
+    // Listening for SIGHUP before the start line, so that one sent from then on reloads the
+    // certificates rather than ends the process.
+    let hangups = tls.as_ref().map(|_| shutdown::Hangups::listen());
     let http = bind(config.http).await?;
     let http_addr = http.local_addr().map_err(|source| StartError::Bind {
         addr: config.http,
@@ -279,7 +290,10 @@ pub async fn run(
         ConnectionPolicy::rest(&config),
         cap.clone(),
         connection_metrics.clone(),
-        memory.clone(),
+        Resources {
+            memory: memory.clone(),
+            tls: tls.clone(),
+        },
         stop_rx.clone(),
     ));
     if let Some(l) = metrics_listener {
@@ -289,7 +303,7 @@ pub async fn run(
             ConnectionPolicy::metrics(&config),
             Some(Arc::new(Semaphore::new(METRICS_CONNECTIONS))),
             connection_metrics.clone(),
-            None,
+            Resources::default(),
             stop_rx.clone(),
         ));
     }
@@ -300,18 +314,25 @@ pub async fn run(
         ConnectionPolicy::grpc(&config),
         cap,
         connection_metrics,
-        memory,
+        Resources {
+            memory,
+            tls: tls.clone(),
+        },
         stop_rx,
     ));
 
+    let tls_watch = tls.clone().zip(hangups).map(|(tls, hangups)| {
+        let every = Duration::from_secs_f64(config.tls_reload_interval_s);
+        tokio::spawn(tls.watch(every, hangups))
+    });
     let poller = (config.model_control == config::ModelControl::Poll).then(|| {
         let every = Duration::from_secs_f64(config.poll_interval_s);
         tokio::spawn(Arc::clone(&service).poll_models(every))
     });
 
     shutdown::signal().await;
-    if let Some(poller) = poller {
-        poller.abort();
+    for task in [poller, tls_watch].into_iter().flatten() {
+        task.abort();
     }
     health
         .set_service_status("", tonic_health::ServingStatus::NotServing)

@@ -39,6 +39,7 @@ use tower::ServiceExt;
 use super::config::ServeConfig;
 use super::memory::{MemoryBudget, MeteredMessages, Reservation};
 use super::telemetry::Metrics;
+use super::tls::{HANDSHAKE_RECORD, Tls};
 
 /// How long a request body may take to arrive.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -181,11 +182,13 @@ impl From<&Metrics> for ConnectionMetrics {
 
 /// Every `reason` of `aranet_connection_closes_total`: how connections ended ([`Close`]) and
 /// why we started graceful closes ([`Drain`]). Each is exported from the start, at 0.
-pub const CLOSE_REASONS: [&str; 7] = [
+pub const CLOSE_REASONS: [&str; 9] = [
     "closed",
     "error",
     "header_timeout",
     "drain_timeout",
+    "plaintext",
+    "tls_handshake",
     "idle",
     "max_age",
     "shutdown",
@@ -202,6 +205,10 @@ enum Close {
     HeaderTimeout,
     /// A graceful close did not complete within the drain grace.
     DrainTimeout,
+    /// Bytes that are not a TLS handshake on a TLS listener: closed unanswered.
+    Plaintext,
+    /// The TLS handshake failed (a refused client certificate, say) or timed out.
+    TlsHandshake,
 }
 
 impl Close {
@@ -211,6 +218,8 @@ impl Close {
             Close::Error => "error",
             Close::HeaderTimeout => "header_timeout",
             Close::DrainTimeout => "drain_timeout",
+            Close::Plaintext => "plaintext",
+            Close::TlsHandshake => "tls_handshake",
         }
     }
 }
@@ -233,32 +242,43 @@ impl Drain {
     }
 }
 
-/// A listener's shared state: its policy, builder, metrics and memory budget.
+/// What a listener's connections share beside their policy: the memory budget their requests
+/// are charged to and, on a TLS listener, its certificates.
+#[derive(Clone, Default)]
+pub struct Resources {
+    /// The memory budget (none: requests are not charged).
+    pub memory: Option<Arc<MemoryBudget>>,
+    /// TLS (none: plain TCP).
+    pub tls: Option<Arc<Tls>>,
+}
+
+/// A listener's shared state: its policy, builder, metrics, memory budget and TLS.
 struct Setup {
     policy: ConnectionPolicy,
     builder: auto::Builder<TokioExecutor>,
     metrics: ConnectionMetrics,
-    memory: Option<Arc<MemoryBudget>>,
+    resources: Resources,
 }
 
 /// Serves `app` on `listener` until `stop` turns true, then closes every connection gracefully
 /// (each within its `drain_grace`) and returns once all are gone. `cap` bounds the open
-/// connections (shared between listeners when the same semaphore is passed); with `memory`,
-/// every request gets a [`Reservation`] of it in its extensions, held until its answer is sent.
+/// connections (shared between listeners when the same semaphore is passed); with a memory
+/// budget, every request gets a [`Reservation`] of it in its extensions, held until its answer
+/// is sent; with TLS, every connection is a TLS one.
 pub async fn serve(
     listener: TcpListener,
     app: Router,
     policy: ConnectionPolicy,
     cap: Option<Arc<Semaphore>>,
     metrics: ConnectionMetrics,
-    memory: Option<Arc<MemoryBudget>>,
+    resources: Resources,
     mut stop: watch::Receiver<bool>,
 ) {
     let setup = Arc::new(Setup {
         builder: policy.builder(),
         policy,
         metrics,
-        memory,
+        resources,
     });
     let name = setup.policy.name;
     setup.metrics.open.with_label_values(&[name]);
@@ -336,7 +356,8 @@ fn jittered(d: Duration) -> Duration {
     d.mul_f64(rand::random_range(0.9..=1.1))
 }
 
-/// Serves one connection until it ends, closing it gracefully on idle, age or drain.
+/// Serves one connection until it ends: on a TLS listener after the handshake, which must
+/// come within the header-read timeout (bytes that do not start one are left unanswered).
 async fn connection(
     tcp: TcpStream,
     app: Router,
@@ -346,16 +367,51 @@ async fn connection(
 ) {
     let name = setup.policy.name;
     let _open = OpenConnection::count(setup.metrics.open.with_label_values(&[name]));
+    let Some(tls) = setup.resources.tls.clone() else {
+        return drive(tcp, app, &setup, stop).await;
+    };
+    let handshake = async {
+        let mut first = [0u8; 1];
+        match tcp.peek(&mut first).await {
+            Ok(1) if first[0] == HANDSHAKE_RECORD => {}
+            _ => return Err(Close::Plaintext),
+        }
+        tls.acceptor().accept(tcp).await.map_err(|e| {
+            tracing::debug!(listener = name, error = %e, "TLS handshake failed");
+            Close::TlsHandshake
+        })
+    };
+    let limit = setup.policy.header_read_timeout.unwrap_or(Duration::MAX);
+    let outcome = tokio::select! {
+        done = tokio::time::timeout(limit, handshake) => done.unwrap_or(Err(Close::TlsHandshake)),
+        () = stopped(&mut stop) => return,
+    };
+    match outcome {
+        Ok(stream) => drive(stream, app, &setup, stop).await,
+        Err(close) => setup
+            .metrics
+            .closed
+            .with_label_values(&[name, close.label()])
+            .inc(),
+    }
+}
+
+/// Serves one connection's HTTP until it ends, closing it gracefully on idle, age or drain.
+async fn drive<I>(io: I, app: Router, setup: &Setup, mut stop: watch::Receiver<bool>)
+where
+    I: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send + 'static,
+{
+    let name = setup.policy.name;
     let activity = Arc::new(Activity::new());
     let service = ConnectionService {
         app,
         activity: Arc::clone(&activity),
         body: setup.policy.body,
-        memory: setup.memory.clone(),
+        memory: setup.resources.memory.clone(),
         grpc_max_message: setup.policy.grpc_max_message,
     };
     let conn = setup.builder.serve_connection(
-        TokioIo::new(tcp),
+        TokioIo::new(io),
         hyper::service::service_fn(move |r| service.call(r)),
     );
     let mut conn = std::pin::pin!(conn);
@@ -756,6 +812,8 @@ mod tests {
             Close::Error,
             Close::HeaderTimeout,
             Close::DrainTimeout,
+            Close::Plaintext,
+            Close::TlsHandshake,
         ];
         let drains = [Drain::Idle, Drain::MaxAge, Drain::Shutdown];
         let labels: Vec<&str> = closes

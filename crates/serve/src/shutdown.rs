@@ -1,4 +1,5 @@
-//! Shutdown on SIGTERM or SIGINT: a future that resolves on the first of them.
+//! Signals: shutdown on SIGTERM or SIGINT (a future that resolves on the first of them), and
+//! SIGHUP as a request to reload the TLS certificates.
 
 /// Resolves when the process receives SIGTERM or SIGINT (Ctrl-C).
 pub async fn signal() {
@@ -21,5 +22,27 @@ pub async fn signal() {
     tokio::select! {
         () = ctrl_c => {},
         () = term => {},
+    }
+}
+
+/// SIGHUP, listened to from its creation on (so that one arriving later does not end the
+/// process, SIGHUP's default action).
+pub struct Hangups(Option<tokio::signal::unix::Signal>);
+
+impl Hangups {
+    /// Starts listening; a process that cannot gets none.
+    pub fn listen() -> Self {
+        Self(tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup()).ok())
+    }
+
+    /// Resolves at the next SIGHUP (never, when not listening).
+    pub async fn next(&mut self) {
+        let received = match self.0.as_mut() {
+            Some(signal) => signal.recv().await.is_some(),
+            None => false,
+        };
+        if !received {
+            std::future::pending::<()>().await;
+        }
     }
 }
