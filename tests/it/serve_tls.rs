@@ -62,6 +62,20 @@ fn write(dir: &Path, name: &str, text: &str) -> String {
     path.display().to_string()
 }
 
+/// A server on a fresh repository with TLS from `cert` and `key` (written into `dir` as
+/// `server.pem` and `server.key`) and `extra` flags; the repository lives as long as the first.
+fn tls_server(dir: &Path, cert: &str, key: &str, extra: &[&str]) -> (tempfile::TempDir, Server) {
+    let repo = repository();
+    let (cert, key) = (
+        write(dir, "server.pem", cert),
+        write(dir, "server.key", key),
+    );
+    let mut flags = vec!["--tls-cert", cert.as_str(), "--tls-key", key.as_str()];
+    flags.extend_from_slice(extra);
+    let server = Server::start(repo.path(), &flags, &[]);
+    (repo, server)
+}
+
 fn https(server: &Server, path: &str) -> String {
     format!("{}{path}", server.base.replace("http://", "https://"))
 }
@@ -98,15 +112,7 @@ fn rest_and_grpc_answer_over_tls_and_plain_bytes_get_no_answer() {
     let ca = Ca::new("test CA");
     let (cert, key) = ca.leaf(ExtendedKeyUsagePurpose::ServerAuth);
     let dir = tempfile::tempdir().unwrap();
-    let repo = repository();
-    let flags = [
-        "--tls-cert".to_string(),
-        write(dir.path(), "server.pem", &cert),
-        "--tls-key".to_string(),
-        write(dir.path(), "server.key", &key),
-    ];
-    let flags: Vec<&str> = flags.iter().map(String::as_str).collect();
-    let server = Server::start(repo.path(), &flags, &[]);
+    let (_repo, server) = tls_server(dir.path(), &cert, &key, &[]);
     let c = client(&ca.pem, None);
     let r = c
         .post(https(&server, "/v1/complete"))
@@ -158,17 +164,8 @@ fn mtls_refuses_clients_without_a_certificate_of_its_ca() {
     let good = ca.leaf(ExtendedKeyUsagePurpose::ClientAuth);
     let foreign = other.leaf(ExtendedKeyUsagePurpose::ClientAuth);
     let dir = tempfile::tempdir().unwrap();
-    let repo = repository();
-    let flags = [
-        "--tls-cert".to_string(),
-        write(dir.path(), "server.pem", &cert),
-        "--tls-key".to_string(),
-        write(dir.path(), "server.key", &key),
-        "--tls-client-ca".to_string(),
-        write(dir.path(), "clients.pem", &ca.pem),
-    ];
-    let flags: Vec<&str> = flags.iter().map(String::as_str).collect();
-    let server = Server::start(repo.path(), &flags, &[]);
+    let clients = write(dir.path(), "clients.pem", &ca.pem);
+    let (_repo, server) = tls_server(dir.path(), &cert, &key, &["--tls-client-ca", &clients]);
     let ok = client(&ca.pem, Some(&good))
         .get(https(&server, "/healthz"))
         .send()
@@ -195,17 +192,7 @@ fn a_swapped_certificate_serves_new_connections_while_open_ones_go_on() {
     let (cert1, key1) = ca1.leaf(ExtendedKeyUsagePurpose::ServerAuth);
     let (cert2, key2) = ca2.leaf(ExtendedKeyUsagePurpose::ServerAuth);
     let dir = tempfile::tempdir().unwrap();
-    let repo = repository();
-    let flags = [
-        "--tls-cert".to_string(),
-        write(dir.path(), "server.pem", &cert1),
-        "--tls-key".to_string(),
-        write(dir.path(), "server.key", &key1),
-        "--tls-reload-interval-s".to_string(),
-        "0".to_string(),
-    ];
-    let flags: Vec<&str> = flags.iter().map(String::as_str).collect();
-    let server = Server::start(repo.path(), &flags, &[]);
+    let (_repo, server) = tls_server(dir.path(), &cert1, &key1, &["--tls-reload-interval-s", "0"]);
     let first = client(&ca1.pem, None);
     let before = first.get(https(&server, "/healthz")).send().unwrap();
     let served_before = served_certificate(&before);
