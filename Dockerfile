@@ -2,7 +2,7 @@
 # aranet service image: dependencies compiled in their own layer (cargo-chef), so editing our
 # sources rebuilds only our crates; small non-root runtime carrying the binary and models/.
 #   docker build -t aranet .
-#   docker run --rm -p 8080:8080 -p 50051:50051 aranet
+#   docker run --rm -p 8080:8080 -p 8081:8081 -p 50051:50051 aranet
 
 ARG RUST_VERSION=1.95
 ARG DEBIAN_RELEASE=bookworm
@@ -31,12 +31,13 @@ COPY deploy/docker/healthcheck /usr/local/bin/aranet-healthcheck
 COPY --chown=root:root models/ /opt/aranet/models/
 WORKDIR /opt/aranet
 USER 10001:10001
-# Port the healthcheck probes; set it with --http when that moves off 8080.
-ENV HEALTHCHECK_PORT=8080
-# HTTP (REST, OIP v2 REST, /metrics) and gRPC.
-EXPOSE 8080 50051
+# Port the healthcheck probes: the plain ops listener (--metrics), which stays plain HTTP when
+# --tls-cert puts the HTTP and gRPC ports under TLS. Set it when --metrics moves off 8081.
+ENV HEALTHCHECK_PORT=8081
+# HTTP (REST, OIP v2 REST), ops (/metrics, /healthz, /readyz) and gRPC.
+EXPOSE 8080 8081 50051
 HEALTHCHECK --interval=15s --timeout=5s --start-period=60s --retries=3 \
     CMD ["/usr/local/bin/aranet-healthcheck"]
 STOPSIGNAL SIGTERM
 ENTRYPOINT ["/usr/local/bin/aranet"]
-CMD ["serve", "--models", "/opt/aranet/models"]
+CMD ["serve", "--models", "/opt/aranet/models", "--metrics", "0.0.0.0:8081"]

@@ -1,7 +1,8 @@
 """Consistency checks of deploy/ that no schema validator makes (run by .ci/validate-deploy).
 
   check.py k8s RENDERED.yaml         the rendered kustomize output of one overlay
-  check.py compose                   compose.yaml's build context and bind-mount sources exist
+  check.py compose                   the compose files' build context and bind-mount sources exist, and
+                                     Prometheus scrapes the ops port of the mounted aranet.toml
   check.py dashboard-rules OUT.yml   every dashboard query as a recording rule, for promtool
   check.py metric-names              every aranet_* name used in deploy/ is one the service exports (docs/operations.md)
 
@@ -28,8 +29,39 @@ METRICS = {
     "aranet_queue_capacity", "aranet_ready", "aranet_connections_open",
     "aranet_connections_refused_total", "aranet_connection_closes_total",
     "aranet_memory_budget_bytes", "aranet_memory_reserved_bytes", "aranet_memory_refusals_total",
+    "aranet_tls_reloads_total",
 }
 LIVENESS, READINESS = "/healthz", "/readyz"
+DEFAULT_HTTP = "0.0.0.0:8080"
+
+
+def effective_config(container, toml):
+    """aranet.toml overlaid with the container's ARANET_* variables and `--key value` args."""
+    config = dict(toml)
+    for e in container.get("env", []):
+        if e["name"].startswith("ARANET_") and "value" in e:
+            config[e["name"][len("ARANET_"):].lower()] = e["value"]
+    args = container.get("args", [])
+    for flag, value in zip(args, args[1:]):
+        if flag.startswith("--"):
+            config[flag[2:].replace("-", "_")] = value
+    return config
+
+
+def port_of(addr):
+    return int(str(addr).rsplit(":", 1)[1])
+
+
+def probe_problems(where, port, config, scrape=False):
+    """A probe on `port` must reach the ops listener, or the HTTP port while it is plain; a
+    scrape must reach the ops listener when there is one (/metrics then leaves the HTTP port)."""
+    ops = port_of(config["metrics"]) if "metrics" in config else None
+    tls = "tls_cert" in config
+    plain_http = port == port_of(config.get("http", DEFAULT_HTTP)) and not tls
+    if port == ops or (plain_http and (ops is None or not scrape)):
+        return []
+    why = "the HTTP port speaks TLS" if tls else "/metrics is on the ops port" if plain_http else "no listener there"
+    return [f"{where} on port {port}: not the plain ops port (metrics = {config.get('metrics')}); {why}"]
 
 
 def fail(problems):
@@ -73,7 +105,22 @@ def check_k8s(rendered):
             if cm is None or "aranet.toml" not in cm.get("data", {}):
                 problems.append(f"{c['name']}: mounted ConfigMap has no aranet.toml")
                 continue
-            config = tomllib.loads(cm["data"]["aranet.toml"])
+            config = effective_config(c, tomllib.loads(cm["data"]["aranet.toml"]))
+            named = {p["name"]: p["containerPort"] for p in c.get("ports", []) if "name" in p}
+            for kind in ("startupProbe", "livenessProbe", "readinessProbe"):
+                port = c.get(kind, {}).get("httpGet", {}).get("port")
+                if port is not None:
+                    problems += probe_problems(f"{c['name']} {kind}", named.get(port, port), config)
+            scrape = dep["spec"]["template"]["metadata"].get("annotations", {}).get("prometheus.io/port")
+            if scrape is not None:
+                problems += probe_problems("prometheus.io/port", int(scrape), config, scrape=True)
+            for sm in by_kind.get("ServiceMonitor", []):
+                for svc in services:
+                    for sp in svc["spec"]["ports"]:
+                        if sp.get("name") in {ep["port"] for ep in sm["spec"]["endpoints"]}:
+                            target = sp.get("targetPort", sp["port"])
+                            problems += probe_problems(f"ServiceMonitor {sm['metadata']['name']}",
+                                                       named.get(target, target), config, scrape=True)
             pre = c.get("lifecycle", {}).get("preStop", {}).get("exec", {}).get("command", [])
             sleep = int(pre[1]) if pre[:1] == ["sleep"] else 0
             need = sleep + int(config["shutdown_grace_s"]) + 1
@@ -89,18 +136,31 @@ def check_k8s(rendered):
 
 
 def check_compose():
-    spec = yaml.safe_load((COMPOSE / "compose.yaml").read_text())
     problems = []
-    for name, svc in spec["services"].items():
-        build = svc.get("build")
-        if build:
-            ctx = (COMPOSE / build["context"]).resolve()
-            if not (ctx / build.get("dockerfile", "Dockerfile")).is_file():
-                problems.append(f"{name}: no Dockerfile in build context {ctx}")
-        for vol in svc.get("volumes", []):
-            src = vol.split(":")[0]
-            if src.startswith(".") and not (COMPOSE / src).exists():
-                problems.append(f"{name}: bind mount source {src} does not exist")
+    for path in sorted(COMPOSE.glob("compose*.yaml")):
+        spec = yaml.safe_load(path.read_text())
+        for name, svc in spec["services"].items():
+            build = svc.get("build")
+            if build:
+                ctx = (COMPOSE / build["context"]).resolve()
+                if not (ctx / build.get("dockerfile", "Dockerfile")).is_file():
+                    problems.append(f"{path.name} {name}: no Dockerfile in build context {ctx}")
+            for vol in svc.get("volumes", []):
+                src = vol.split(":")[0]
+                if src.startswith(".") and not (COMPOSE / src).exists():
+                    problems.append(f"{path.name} {name}: bind mount source {src} does not exist")
+    base = yaml.safe_load((COMPOSE / "compose.yaml").read_text())["services"]["aranet"]
+    toml = next(v.split(":")[0] for v in base["volumes"] if v.split(":")[1].endswith("aranet.toml"))
+    config = tomllib.loads((COMPOSE / toml).read_text())
+    prometheus = yaml.safe_load((COMPOSE / "prometheus" / "prometheus.yml").read_text())
+    for job in prometheus["scrape_configs"]:
+        for target in (t for sc in job.get("static_configs", []) for t in sc["targets"]):
+            if target.startswith("aranet:"):
+                problems += probe_problems(f"Prometheus job {job['job_name']}", port_of(target),
+                                           {**config, "tls_cert": "compose.tls.yaml"}, scrape=True)
+    health = re.search(r"^ENV HEALTHCHECK_PORT=(\d+)", (DEPLOY.parent / "Dockerfile").read_text(), re.M)
+    problems += probe_problems("Dockerfile HEALTHCHECK_PORT", int(health[1]) if health else 8080,
+                               {**config, "tls_cert": "compose.tls.yaml"})
     return problems
 
 

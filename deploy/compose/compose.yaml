@@ -1,6 +1,7 @@
 # aranet + Prometheus (scraping it, with the alert rules) + Grafana (provisioned dashboard).
 #   docker compose -f deploy/compose/compose.yaml up --build
-# Published on 127.0.0.1 only: aranet 8080 (HTTP) / 50051 (gRPC), Prometheus 9090, Grafana 3000.
+# Published on 127.0.0.1 only: aranet 8080 (HTTP) / 8081 (ops: /metrics, /healthz, /readyz) /
+# 50051 (gRPC), Prometheus 9090, Grafana 3000. TLS on HTTP and gRPC: add compose.tls.yaml.
 name: aranet
 services:
   aranet:
@@ -8,11 +9,14 @@ services:
       context: ../..
       dockerfile: Dockerfile
     image: aranet:0.1.0
+    # The mounted aranet.toml puts the plain ops listener (probed by the image's HEALTHCHECK,
+    # scraped by Prometheus) on 8081.
     command: ["serve", "--models", "/opt/aranet/models", "--config", "/etc/aranet/aranet.toml"]
     volumes:
       - ../k8s/base/aranet.toml:/etc/aranet/aranet.toml:ro
     ports:
       - "127.0.0.1:8080:8080"
+      - "127.0.0.1:8081:8081"
       - "127.0.0.1:50051:50051"
     # shutdown_grace_s (25) + margin.
     stop_grace_period: 30s

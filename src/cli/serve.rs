@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use aranet_models::PackageLoader;
 use aranet_serve::config::{ENV_PREFIX, ServeConfig};
-use aranet_serve::telemetry::init_tracing;
+use aranet_serve::trace;
 use serde::Serialize;
 
 /// Arguments of `aranet serve` (each also settable in the config file and the environment).
@@ -41,7 +41,7 @@ pub struct Args {
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     grpc: Option<SocketAddr>,
-    /// Separate listen address for `/metrics`.
+    /// Plain-HTTP ops listener (`/metrics`, `/healthz`, `/readyz`), e.g. for probes under TLS.
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     metrics: Option<SocketAddr>,
@@ -137,6 +137,14 @@ pub struct Args {
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     tls_reload_interval_s: Option<f64>,
+    /// OTLP/gRPC collector for traces, e.g. http://otel-collector:4317 (unset: none exported).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    otlp_endpoint: Option<String>,
+    /// Share of new traces kept, 0–1 (a caller's sampled traceparent is always followed).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    otlp_sample_ratio: Option<f64>,
     /// Most open connections over the HTTP and gRPC listeners (0 = no cap).
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -212,12 +220,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .or_else(|| std::env::var_os(format!("{ENV_PREFIX}CONFIG")).map(PathBuf::from));
     let flags = toml::Table::try_from(&args)?;
     let config = ServeConfig::load(file.as_deref(), env, flags)?;
-    init_tracing(config.log_format);
-    tracing::info!(config = %serde_json::to_string(&config)?, "effective configuration");
-    let keys = aranet_serve::auth::KeysFromEnv {
-        inference: std::env::var(aranet_serve::auth::KEYS_ENV).ok(),
-        admin: std::env::var(aranet_serve::auth::ADMIN_KEYS_ENV).ok(),
-    };
     // The blocking pool does CPU work only: more threads than cores add no throughput, and each
     // new thread costs an allocator heap; idle ones stay a minute so bursts reuse them.
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -225,10 +227,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .thread_keep_alive(std::time::Duration::from_secs(60))
         .enable_all()
         .build()?;
-    runtime.block_on(aranet_serve::run(
+    let otlp = config.otlp_endpoint.clone().map(|endpoint| trace::Otlp {
+        endpoint,
+        sample_ratio: config.otlp_sample_ratio,
+    });
+    // The OTLP exporter's gRPC channel lives on the runtime.
+    let traces = runtime.block_on(async { trace::init(config.log_format, otlp.as_ref()) })?;
+    tracing::info!(config = %serde_json::to_string(&config)?, "effective configuration");
+    let keys = aranet_serve::auth::KeysFromEnv {
+        inference: std::env::var(aranet_serve::auth::KEYS_ENV).ok(),
+        admin: std::env::var(aranet_serve::auth::ADMIN_KEYS_ENV).ok(),
+    };
+    let served = runtime.block_on(aranet_serve::run(
         config,
         keys,
         std::sync::Arc::new(PackageLoader),
-    ))?;
+    ));
+    // Flushed while the runtime (and so the exporter's channel) still lives.
+    traces.shutdown();
+    served?;
     Ok(())
 }

@@ -23,5 +23,6 @@ mod serve_oip;
 mod serve_priority;
 mod serve_rest;
 mod serve_tls;
+mod serve_tracing;
 mod shipped_model;
 mod train_cli;

@@ -61,6 +61,8 @@ pub struct Server {
     pub base: String,
     /// `http://127.0.0.1:PORT` of the gRPC listener.
     pub grpc: String,
+    /// `127.0.0.1:PORT` of the ops listener, when `--metrics` started one.
+    pub ops: Option<String>,
     /// Where its logs go.
     pub log: PathBuf,
     _logdir: tempfile::TempDir,
@@ -96,6 +98,7 @@ impl Server {
         Server {
             base: format!("http://{}", v["http"].as_str().unwrap()),
             grpc: format!("http://{}", v["grpc"].as_str().unwrap()),
+            ops: v["metrics"].as_str().map(str::to_string),
             child,
             log,
             _logdir: logdir,

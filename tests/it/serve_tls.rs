@@ -1,7 +1,8 @@
 //! TLS and mTLS on both listeners (D-serve-17), against a CA made in the test (rcgen): reqwest
 //! and tonic complete over TLS; plain bytes on a TLS port get no answer; under mTLS a client
 //! without a certificate, or with one from another CA, is refused; a swapped certificate is
-//! served to new connections after SIGHUP while an open connection keeps working.
+//! served to new connections after SIGHUP while an open connection keeps working; probes and
+//! scrapes reach the plain ops port (`--metrics`) without a client certificate.
 
 use std::io::{Read, Write};
 use std::path::Path;
@@ -186,32 +187,93 @@ fn mtls_refuses_clients_without_a_certificate_of_its_ca() {
     });
 }
 
+/// Runs the image's HEALTHCHECK script (`deploy/docker/healthcheck`) against `port`.
+fn container_healthcheck(port: &str) -> std::process::ExitStatus {
+    std::process::Command::new("bash")
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/deploy/docker/healthcheck"
+        ))
+        .env("HEALTHCHECK_PORT", port)
+        .status()
+        .unwrap()
+}
+
+#[test]
+fn probes_and_scrapes_reach_the_plain_ops_port_under_mtls() {
+    let ca = Ca::new("test CA");
+    let (cert, key) = ca.leaf(ExtendedKeyUsagePurpose::ServerAuth);
+    let dir = tempfile::tempdir().unwrap();
+    let clients = write(dir.path(), "clients.pem", &ca.pem);
+    let flags = ["--tls-client-ca", &clients, "--metrics", "127.0.0.1:0"];
+    let (_repo, server) = tls_server(dir.path(), &cert, &key, &flags);
+    let ops = server.ops.clone().expect("ops listener");
+    let ops_port = ops.rsplit(':').next().unwrap();
+    let tls_port = server.base.rsplit(':').next().unwrap();
+
+    // The container healthcheck passes on the ops port and fails on the TLS port.
+    assert!(container_healthcheck(ops_port).success());
+    assert!(!container_healthcheck(tls_port).success());
+
+    // Kubelet-style probes and a Prometheus scrape: plain HTTP, no client certificate.
+    let plain = reqwest::blocking::Client::new();
+    for path in ["/healthz", "/readyz"] {
+        let r = plain.get(format!("http://{ops}{path}")).send().unwrap();
+        assert_eq!(r.status(), StatusCode::OK, "{path}");
+    }
+    let metrics = plain
+        .get(format!("http://{ops}/metrics"))
+        .send()
+        .unwrap()
+        .text()
+        .unwrap();
+    assert!(metrics.contains("\naranet_ready 1"), "{metrics}");
+    // /metrics has left the TLS port for the ops port.
+    let good = ca.leaf(ExtendedKeyUsagePurpose::ClientAuth);
+    let r = client(&ca.pem, Some(&good))
+        .get(https(&server, "/metrics"))
+        .send()
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::NOT_FOUND);
+}
+
 #[test]
 fn a_swapped_certificate_serves_new_connections_while_open_ones_go_on() {
     let (ca1, ca2) = (Ca::new("first CA"), Ca::new("second CA"));
     let (cert1, key1) = ca1.leaf(ExtendedKeyUsagePurpose::ServerAuth);
     let (cert2, key2) = ca2.leaf(ExtendedKeyUsagePurpose::ServerAuth);
     let dir = tempfile::tempdir().unwrap();
-    let (_repo, server) = tls_server(dir.path(), &cert1, &key1, &["--tls-reload-interval-s", "0"]);
+    let flags = ["--tls-reload-interval-s", "0", "--metrics", "127.0.0.1:0"];
+    let (_repo, server) = tls_server(dir.path(), &cert1, &key1, &flags);
     let first = client(&ca1.pem, None);
     let before = first.get(https(&server, "/healthz")).send().unwrap();
     let served_before = served_certificate(&before);
     assert_eq!(before.status(), StatusCode::OK);
+    let hangup = || {
+        let hup = std::process::Command::new("kill")
+            .args(["-HUP", &server.pid().to_string()])
+            .status()
+            .unwrap();
+        assert!(hup.success());
+    };
+
+    // A half-written key is refused and counted; the old pair serves new connections on.
+    write(dir.path(), "server.key", &key1[..key1.len() / 2]);
+    hangup();
+    wait_for_reloads(&server, "error", 1);
+    let during = client(&ca1.pem, None)
+        .get(https(&server, "/healthz"))
+        .send()
+        .unwrap();
+    assert_eq!(served_certificate(&during), served_before);
+
     // Rotate as Kubernetes does: new files renamed into place, then SIGHUP.
     write(dir.path(), "new.pem", &cert2);
     write(dir.path(), "new.key", &key2);
     std::fs::rename(dir.path().join("new.pem"), dir.path().join("server.pem")).unwrap();
     std::fs::rename(dir.path().join("new.key"), dir.path().join("server.key")).unwrap();
-    let hup = std::process::Command::new("kill")
-        .args(["-HUP", &server.pid().to_string()])
-        .status()
-        .unwrap();
-    assert!(hup.success());
-    let until = Instant::now() + Duration::from_secs(30);
-    while !server.logs().contains("TLS certificates reloaded") {
-        assert!(Instant::now() < until, "no reload: {}", server.logs());
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    hangup();
+    wait_for_reloads(&server, "ok", 1);
     // The open connection (trusting only the first CA) goes on with the old session.
     let again = first.get(https(&server, "/healthz")).send().unwrap();
     assert_eq!(again.status(), StatusCode::OK);
@@ -229,6 +291,32 @@ fn a_swapped_certificate_serves_new_connections_while_open_ones_go_on() {
             .send()
             .is_err()
     );
+}
+
+/// Waits (30 s at most) until the ops port counts `n` TLS reloads with `result`.
+fn wait_for_reloads(server: &Server, result: &str, n: u64) {
+    let ops = server.ops.as_deref().expect("ops listener");
+    let series = format!("aranet_tls_reloads_total{{result=\"{result}\"}} ");
+    let until = Instant::now() + Duration::from_secs(30);
+    loop {
+        let metrics = reqwest::blocking::get(format!("http://{ops}/metrics"))
+            .unwrap()
+            .text()
+            .unwrap();
+        let count = metrics
+            .lines()
+            .find_map(|l| l.strip_prefix(series.as_str()))
+            .map(|v| v.parse::<u64>().unwrap());
+        if count == Some(n) {
+            return;
+        }
+        assert!(
+            Instant::now() < until,
+            "{series}{count:?}: {}",
+            server.logs()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
 }
 
 fn runtime() -> tokio::runtime::Runtime {

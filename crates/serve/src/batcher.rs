@@ -50,6 +50,10 @@ struct Job {
     deadline: Option<Instant>,
     enqueued: Instant,
     reply: oneshot::Sender<Result<Inferred, ServeError>>,
+    /// The span of the request (the submitter's current span).
+    request: tracing::Span,
+    /// Open from submit to the start of its batch.
+    queue: tracing::Span,
 }
 
 /// Queue state behind the lock.
@@ -140,6 +144,7 @@ impl Batcher {
 
     /// Queues `input` at queue index `level` ([`Priorities::index_of`]); the receiver yields
     /// its predictions. Refused when that level is full (429) or the batcher is closing (503).
+    /// The caller's current span is taken as the request's: `queue` and `inference` open in it.
     pub fn submit(
         &self,
         input: MultiScaleCloud,
@@ -154,11 +159,14 @@ impl Batcher {
             ));
         }
         let now = Instant::now();
+        let request = tracing::Span::current();
         let job = Job {
             input,
             deadline,
             enqueued: now,
             reply,
+            queue: tracing::info_span!(parent: &request, "queue"),
+            request,
         };
         if state.jobs.push(level, job, now).is_err() {
             return Err(queue_full());
@@ -346,14 +354,30 @@ fn drop_stale(jobs: Vec<Job>) -> Vec<Job> {
         .collect()
 }
 
-/// Runs one inference call and sends every job its share (or the error).
+/// Runs one inference call and sends every job its share (or the error). The call is a root
+/// span `forward` linked to each job's request; each job's `queue` span ends as it starts and
+/// an `inference` span in its request lasts until its answer is sent.
 fn run_batch(shared: &Shared, jobs: Vec<Job>) {
     let started = Instant::now();
+    let forward = tracing::info_span!(
+        parent: None,
+        "forward",
+        model = %shared.labels[0],
+        version = %shared.labels[1],
+        batch_size = jobs.len(),
+    );
     let (inputs, waiting): (Vec<MultiScaleCloud>, Vec<_>) = jobs
         .into_iter()
-        .map(|j| (j.input, (j.reply, started.duration_since(j.enqueued))))
+        .map(|j| {
+            drop(j.queue);
+            crate::trace::link_to(&forward, &j.request);
+            let inference = tracing::info_span!(parent: &j.request, "inference");
+            let queued = started.duration_since(j.enqueued);
+            (j.input, (j.reply, queued, inference))
+        })
         .unzip();
-    let result = catch_unwind(AssertUnwindSafe(|| shared.completer.complete(&inputs)));
+    let result =
+        forward.in_scope(|| catch_unwind(AssertUnwindSafe(|| shared.completer.complete(&inputs))));
     let inference = started.elapsed();
     let batch_size = inputs.len();
     let m = &shared.metrics;
@@ -370,7 +394,7 @@ fn run_batch(shared: &Shared, jobs: Vec<Job>) {
     };
     match items {
         Ok(items) => {
-            for ((reply, queue), prediction) in waiting.into_iter().zip(items) {
+            for ((reply, queue, _inference), prediction) in waiting.into_iter().zip(items) {
                 m.queue_duration
                     .with_label_values(&shared.labels())
                     .observe(queue.as_secs_f64());
@@ -384,7 +408,7 @@ fn run_batch(shared: &Shared, jobs: Vec<Job>) {
         }
         Err(e) => {
             tracing::error!(model = %shared.labels[0], version = %shared.labels[1], error = %e, "batch failed");
-            for (reply, _) in waiting {
+            for (reply, _, _inference) in waiting {
                 let _ = reply.send(Err(ServeError::Internal(e.clone())));
             }
         }

@@ -69,7 +69,8 @@ pub struct ServeConfig {
     pub http: SocketAddr,
     /// gRPC listen address.
     pub grpc: SocketAddr,
-    /// Separate listen address for `/metrics`; on the HTTP port when unset.
+    /// Plain-HTTP ops listener: `/metrics`, `/healthz`, `/readyz` (for probes and scrapes when
+    /// the HTTP port speaks TLS); unset, `/metrics` is on the HTTP port.
     pub metrics: Option<SocketAddr>,
     /// Log line format.
     pub log_format: LogFormat,
@@ -122,6 +123,11 @@ pub struct ServeConfig {
     pub tls_client_ca: Option<PathBuf>,
     /// Seconds between two reads of the TLS files (0 = only on SIGHUP).
     pub tls_reload_interval_s: f64,
+    /// OTLP/gRPC collector the traces go to, e.g. `http://otel-collector:4317`; unset: no
+    /// traces exported (`traceparent` is still echoed).
+    pub otlp_endpoint: Option<String>,
+    /// Share of new traces kept (0–1); a caller's sampled `traceparent` is always followed.
+    pub otlp_sample_ratio: f64,
     /// Most connections open at once over the HTTP and gRPC listeners; over it a new one is
     /// reset at once (0 = no cap). The metrics listener has its own cap of 64.
     pub max_connections: usize,
@@ -195,6 +201,8 @@ impl Default for ServeConfig {
             tls_key: None,
             tls_client_ca: None,
             tls_reload_interval_s: 10.0,
+            otlp_endpoint: None,
+            otlp_sample_ratio: 1.0,
             max_connections: 4096,
             header_read_timeout_ms: 30_000,
             idle_timeout_ms: 120_000,
@@ -387,6 +395,18 @@ impl ServeConfig {
             return Err(ConfigError::Range(
                 "tls_reload_interval_s must be a non-negative number".into(),
             ));
+        }
+        if !(0.0..=1.0).contains(&self.otlp_sample_ratio) {
+            return Err(ConfigError::Range(
+                "otlp_sample_ratio must lie in [0, 1]".into(),
+            ));
+        }
+        if let Some(endpoint) = &self.otlp_endpoint
+            && !(endpoint.starts_with("http://") || endpoint.starts_with("https://"))
+        {
+            return Err(ConfigError::Range(format!(
+                "otlp_endpoint {endpoint:?} must be an http:// or https:// URL"
+            )));
         }
         if self.max_header_bytes < 1024 {
             return Err(ConfigError::Range(
@@ -613,6 +633,27 @@ mod tests {
         let files = c.tls_files().unwrap();
         assert_eq!((files.cert.to_str(), files.client_ca), (Some("c"), None));
         assert!(ServeConfig::default().tls_files().is_none());
+    }
+
+    #[test]
+    fn otlp_keys_are_checked() {
+        let flags = |text: &str| toml::from_str::<toml::Table>(text).unwrap();
+        for (text, message) in [
+            ("otlp_sample_ratio = 1.5", "otlp_sample_ratio"),
+            ("otlp_sample_ratio = -0.1", "otlp_sample_ratio"),
+            ("otlp_endpoint = \"collector:4317\"", "http:// or https://"),
+        ] {
+            let err = ServeConfig::load(None, vec![], flags(text)).unwrap_err();
+            assert!(err.to_string().contains(message), "{text}: {err}");
+        }
+        let env = vec![(
+            "ARANET_OTLP_ENDPOINT".to_string(),
+            "http://127.0.0.1:4317".to_string(),
+        )];
+        let c = ServeConfig::load(None, env, flags("otlp_sample_ratio = 0.25")).unwrap();
+        assert_eq!(c.otlp_endpoint.as_deref(), Some("http://127.0.0.1:4317"));
+        assert_eq!(c.otlp_sample_ratio, 0.25);
+        assert_eq!(ServeConfig::default().otlp_endpoint, None);
     }
 
     #[test]

@@ -130,6 +130,7 @@ pub fn call_of(metadata: &MetadataMap, model: &str, version: &str) -> Call {
         .and_then(|v| v.to_str().ok())
         .filter(|v| !v.is_empty() && v.len() <= 128)
         .map_or_else(super::new_request_id, str::to_string);
+    tracing::Span::current().record("request_id", request_id.as_str());
     Call {
         model: (!model.is_empty()).then(|| model.to_string()),
         version: (!version.is_empty()).then(|| version.to_string()),
@@ -352,7 +353,7 @@ async fn pump_stream(
         };
         let (service, tx) = (Arc::clone(&service), tx.clone());
         let call = call_of(&metadata, &scan.model, "");
-        running.spawn(async move {
+        running.spawn(tracing::Instrument::in_current_span(async move {
             let mut scan = scan;
             // The scan's memory, held until its answer is sent.
             let memory = scan.memory.take().map(Arc::new);
@@ -368,7 +369,7 @@ async fn pump_stream(
                 Err(e) => scan_error(scan_id, e),
             };
             let _ = tx.send(Ok(message)).await;
-        });
+        }));
     }
     for (scan_id, e) in scans.finish() {
         let _ = tx.send(Ok(scan_error(scan_id, e))).await;
@@ -418,13 +419,13 @@ impl CompletionService for Completions {
     ) -> Result<Response<Self::CompleteStreamStream>, Status> {
         let (metadata, extensions, inbound) = request.into_parts();
         let (tx, rx) = mpsc::channel(MAX_SCANS_PER_STREAM);
-        tokio::spawn(pump_stream(
+        tokio::spawn(tracing::Instrument::in_current_span(pump_stream(
             Arc::clone(&self.service),
             metadata,
             reservation_of(&extensions),
             inbound,
             tx,
-        ));
+        )));
         Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
     }
 

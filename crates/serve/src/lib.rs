@@ -26,6 +26,7 @@ pub mod service;
 pub mod shutdown;
 pub mod telemetry;
 pub mod tls;
+pub mod trace;
 pub mod wire;
 
 use std::net::SocketAddr;
@@ -80,7 +81,7 @@ pub enum StartError {
     },
 }
 
-/// Connections the separate metrics listener keeps open at most (scrapers and probes).
+/// Connections the ops listener keeps open at most (scrapers and probes).
 const METRICS_CONNECTIONS: usize = 64;
 
 /// A random 128-bit request id in hex, for requests that bring none.
@@ -131,7 +132,11 @@ async fn grpc_router(
         .add_service(reflection_v1alpha)
         .add_service(InterceptedService::new(completions, auth.clone()))
         .add_service(InterceptedService::new(inference, auth));
-    Ok((health, routes.prepare().into_axum_router()))
+    let router = routes.prepare().into_axum_router();
+    Ok((
+        health,
+        router.layer(axum::middleware::from_fn(trace::traced)),
+    ))
 }
 
 /// The memory budget `config` asks for (`None`: no budget), logged once and exported; the
@@ -299,7 +304,7 @@ pub async fn run(
     if let Some(l) = metrics_listener {
         servers.spawn(listener::serve(
             l,
-            rest::metrics_router(state.clone()),
+            rest::ops_router(state.clone()),
             ConnectionPolicy::metrics(&config),
             Some(Arc::new(Semaphore::new(METRICS_CONNECTIONS))),
             connection_metrics.clone(),
@@ -323,7 +328,7 @@ pub async fn run(
 
     let tls_watch = tls.clone().zip(hangups).map(|(tls, hangups)| {
         let every = Duration::from_secs_f64(config.tls_reload_interval_s);
-        tokio::spawn(tls.watch(every, hangups))
+        tokio::spawn(tls.watch(every, hangups, service.metrics().tls_reloads.clone()))
     });
     let poller = (config.model_control == config::ModelControl::Poll).then(|| {
         let every = Duration::from_secs_f64(config.poll_interval_s);

@@ -68,18 +68,22 @@ pub fn router(state: AppState, with_metrics: bool) -> Router {
     }
     api.merge(open)
         .layer(middleware::from_fn(request_id))
+        .layer(middleware::from_fn(super::trace::traced))
         .with_state(state)
 }
 
-/// The router of a separate metrics listener.
-pub fn metrics_router(state: AppState) -> Router {
+/// The router of the separate ops listener: metrics, liveness and readiness, always plain
+/// HTTP so that Prometheus and probes need neither a certificate nor a key.
+pub fn ops_router(state: AppState) -> Router {
     Router::new()
         .route("/metrics", get(metrics))
+        .route("/healthz", get(healthz))
+        .route("/readyz", get(readyz))
         .with_state(state)
 }
 
-/// Takes `x-request-id` from the request (or makes one), runs the request in a span named by
-/// it, and echoes it on the response.
+/// Takes `x-request-id` from the request (or makes one), records it in the request span, and
+/// echoes it on the response.
 async fn request_id(mut req: Request, next: Next) -> Response {
     let id = req
         .headers()
@@ -88,8 +92,8 @@ async fn request_id(mut req: Request, next: Next) -> Response {
         .filter(|v| !v.is_empty() && v.len() <= 128)
         .map_or_else(super::new_request_id, str::to_string);
     req.extensions_mut().insert(RequestId(id.clone()));
-    let span = tracing::info_span!("request", request_id = %id, method = %req.method(), path = %req.uri().path());
-    let mut response = tracing::Instrument::instrument(next.run(req), span).await;
+    tracing::Span::current().record("request_id", id.as_str());
+    let mut response = next.run(req).await;
     if let Ok(v) = HeaderValue::from_str(&id) {
         response.headers_mut().insert(REQUEST_ID, v);
     }

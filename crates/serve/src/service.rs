@@ -213,8 +213,10 @@ impl Service {
         let limits = self.limits;
         let spec = entry.spec.clone();
         let pre_start = Instant::now();
+        let span = tracing::info_span!("preprocess");
         let (request, mut prepared) =
-            blocking(move || Ok(prepare_request(parse(limits)?, &spec, limits)?)).await?;
+            blocking(move || span.in_scope(|| Ok(prepare_request(parse(limits)?, &spec, limits)?)))
+                .await?;
         let preprocess = pre_start.elapsed();
         self.metrics
             .preprocess_duration
@@ -252,8 +254,9 @@ impl Service {
         let post_start = Instant::now();
         let card = entry.card.clone();
         let prediction = inferred.prediction;
+        let span = tracing::info_span!("postprocess");
         let (request, prepared, done) = blocking(move || {
-            let done = finish_request(&request, &prepared, &prediction, &card)?;
+            let done = span.in_scope(|| finish_request(&request, &prepared, &prediction, &card))?;
             Ok((request, prepared, done))
         })
         .await?;

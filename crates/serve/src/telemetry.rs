@@ -1,5 +1,5 @@
 //! Telemetry: the Prometheus metrics of the service in one registry (docs/operations.md lists
-//! them), and the `tracing` subscriber (pretty or JSON lines).
+//! them). Logs and traces: `trace`.
 
 use prometheus::{
     Encoder, HistogramOpts, HistogramVec, IntCounterVec, IntGauge, IntGaugeVec, Opts, Registry,
@@ -7,8 +7,6 @@ use prometheus::{
 };
 
 use aranet_geometry::metrics::quality::FreeSignals;
-
-use super::config::LogFormat;
 
 /// The transport a request came in on: the `protocol` label.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -96,6 +94,8 @@ pub struct Metrics {
     pub memory_reserved: IntGauge,
     /// Requests refused for memory, by protocol and reason (`full`, `too_large`).
     pub memory_refusals: IntCounterVec,
+    /// TLS certificate reloads that installed a new set (`ok`) or failed (`error`).
+    pub tls_reloads: IntCounterVec,
 }
 
 /// Names of the quality histograms, in the order of [`Metrics::quality`].
@@ -249,6 +249,17 @@ impl Metrics {
                 memory_refusals.with_label_values(&[protocol, reason]);
             }
         }
+        let tls_reloads = IntCounterVec::new(
+            Opts::new(
+                "aranet_tls_reloads_total",
+                "TLS certificate reloads, by result (ok: a new set serves; error: the old one does).",
+            ),
+            &["result"],
+        )?;
+        for result in ["ok", "error"] {
+            tls_reloads.with_label_values(&[result]);
+        }
+        registry.register(Box::new(tls_reloads.clone()))?;
         registry.register(Box::new(memory_budget.clone()))?;
         registry.register(Box::new(memory_reserved.clone()))?;
         registry.register(Box::new(memory_refusals.clone()))?;
@@ -287,6 +298,7 @@ impl Metrics {
             memory_budget,
             memory_reserved,
             memory_refusals,
+            tls_reloads,
         })
     }
 
@@ -326,18 +338,4 @@ impl Metrics {
         let _ = TextEncoder::new().encode(&self.registry.gather(), &mut out);
         String::from_utf8_lossy(&out).into_owned()
     }
-}
-
-/// Installs the global `tracing` subscriber (`RUST_LOG` filters, `info` by default).
-pub fn init_tracing(format: LogFormat) {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let builder = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr);
-    // A second install (tests run several servers in one process) keeps the first.
-    let _ = match format {
-        LogFormat::Json => builder.json().try_init(),
-        LogFormat::Pretty => builder.try_init(),
-    };
 }

@@ -96,9 +96,14 @@ impl Tls {
         Ok(true)
     }
 
-    /// Reloads every `every` (when not zero) and at each of `hangups` (forced), logging the
-    /// outcome, until the task is dropped.
-    pub async fn watch(self: Arc<Self>, every: Duration, mut hangups: Hangups) {
+    /// Reloads every `every` (when not zero) and at each of `hangups` (forced), logging and
+    /// counting the outcome in `reloads` (by `ok` / `error`), until the task is dropped.
+    pub async fn watch(
+        self: Arc<Self>,
+        every: Duration,
+        mut hangups: Hangups,
+        reloads: prometheus::IntCounterVec,
+    ) {
         let mut ticks = (!every.is_zero()).then(|| tokio::time::interval(every));
         loop {
             let force = tokio::select! {
@@ -107,12 +112,19 @@ impl Tls {
             };
             let tls = Arc::clone(&self);
             match tokio::task::spawn_blocking(move || tls.reload(force)).await {
-                Ok(Ok(true)) => tracing::info!(force, "TLS certificates reloaded"),
+                Ok(Ok(true)) => {
+                    reloads.with_label_values(&["ok"]).inc();
+                    tracing::info!(force, "TLS certificates reloaded")
+                }
                 Ok(Ok(false)) => {}
                 Ok(Err(error)) => {
+                    reloads.with_label_values(&["error"]).inc();
                     tracing::error!(%error, "TLS certificates not reloaded; the old ones serve on")
                 }
-                Err(error) => tracing::error!(%error, "TLS reload task failed"),
+                Err(error) => {
+                    reloads.with_label_values(&["error"]).inc();
+                    tracing::error!(%error, "TLS reload task failed")
+                }
             }
         }
     }

@@ -1,4 +1,5 @@
-# The aranet pods: one inference worker per requested core, probes on /healthz and /readyz,
+# The aranet pods: one inference worker per requested core, probes on /healthz and /readyz of
+# the plain ops port (aranet.toml `metrics`: it stays plain HTTP when TLS is on, overlays/tls),
 # graceful drain on SIGTERM within shutdown_grace_s (aranet.toml).
 apiVersion: apps/v1
 kind: Deployment
@@ -16,7 +17,7 @@ spec:
     metadata:
       annotations:
         prometheus.io/scrape: "true"
-        prometheus.io/port: "8080"
+        prometheus.io/port: "8081"
         prometheus.io/path: /metrics
     spec:
       # preStop sleep (5) + shutdown_grace_s (25) + margin (5).
@@ -53,6 +54,9 @@ spec:
             - name: grpc
               containerPort: 50051
               protocol: TCP
+            - name: ops
+              containerPort: 8081
+              protocol: TCP
           # Guaranteed QoS (requests == limits): whole cores for the inference workers, no
           # CFS throttling in the middle of a batch.
           resources:
@@ -65,20 +69,20 @@ spec:
           startupProbe:
             httpGet:
               path: /healthz
-              port: http
+              port: ops
             periodSeconds: 2
             failureThreshold: 60
           livenessProbe:
             httpGet:
               path: /healthz
-              port: http
+              port: ops
             periodSeconds: 10
             timeoutSeconds: 2
             failureThreshold: 3
           readinessProbe:
             httpGet:
               path: /readyz
-              port: http
+              port: ops
             periodSeconds: 5
             timeoutSeconds: 2
             failureThreshold: 2

@@ -1,4 +1,4 @@
-# Prometheus Operator scrape of /metrics through the HTTP Service.
+# Prometheus Operator scrape of /metrics on the plain ops port of the HTTP Service.
 apiVersion: monitoring.coreos.com/v1
 kind: ServiceMonitor
 metadata:
@@ -9,7 +9,7 @@ spec:
       app.kubernetes.io/name: aranet
       app.kubernetes.io/component: http
   endpoints:
-    - port: http
+    - port: ops
       path: /metrics
       interval: 15s
       scrapeTimeout: 10s

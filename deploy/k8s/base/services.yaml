@@ -1,4 +1,4 @@
-# HTTP (REST, OIP v2 REST, /metrics) and gRPC Services. gRPC multiplexes every call of a client
+# HTTP (REST, OIP v2 REST; ops: /metrics, /healthz, /readyz, always plain) and gRPC Services. gRPC multiplexes every call of a client
 # over one long-lived HTTP/2 connection, which a ClusterIP (L4) Service pins to one pod: use the
 # headless Service with client-side round-robin, or an L7 proxy/mesh in front of aranet-grpc.
 apiVersion: v1
@@ -13,6 +13,10 @@ spec:
     - name: http
       port: 8080
       targetPort: http
+      protocol: TCP
+    - name: ops
+      port: 8081
+      targetPort: ops
       protocol: TCP
 ---
 apiVersion: v1
