@@ -3,15 +3,26 @@
 //! peak memory of an architecture with seeded weights; with `--workers K`, K threads each run
 //! their own inference loop on one shared model and the throughput is reported too.
 //!
+//! `aranet bench --model DIR --scan FILE` times a model directory as it is served instead: its
+//! own config and weights (and discriminator), and the batcher's whole inference call
+//! (`Completer::complete`: tensors from the prepared scans, forward, plausibility, clouds back)
+//! on `FILE` prepared by the service's pre-processing; the request's pre- and post-processing
+//! stages are timed too, apart.
+//!
 //! Peak memory is the process's resident high-water mark (`VmHWM` in /proc/self/status), reset
 //! before each batch size by writing `5` to /proc/self/clear_refs (Linux ≥ 4.0), so each run's
 //! peak is its own: weights + the largest set of live activations and buffers during the run.
 
-use std::path::PathBuf;
-use std::sync::{Arc, Barrier};
+use std::path::{Path, PathBuf};
+use std::sync::Barrier;
 use std::time::Instant;
 
-use aranet_core::{Arch, Backend};
+use aranet_core::completion::{
+    CompletionRequest, Limits, RequestOptions, finish_request, prepare_request,
+};
+use aranet_core::{Arch, Backend, LoadedModel, MultiScaleCloud};
+use aranet_geometry::io::{ReadLimits, read_path};
+use aranet_models::package::ModelPackage;
 use aranet_models::{BackendDevice, LayerForm, ModelError, SeededModel};
 use serde::Serialize;
 use thiserror::Error;
@@ -19,21 +30,29 @@ use thiserror::Error;
 /// Arguments of `aranet bench`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Architecture: pfnet, pcn, aranet-full, aranet-compact.
-    #[arg(long)]
-    arch: Arch,
+    /// Architecture: pfnet, pcn, aranet-full, aranet-compact (seeded weights, the forward
+    /// alone).
+    #[arg(long, required_unless_present = "model", conflicts_with = "model")]
+    arch: Option<Arch>,
+    /// A model directory, timed as it is served (its config and weights, the whole inference
+    /// call of the batcher) on `--scan`.
+    #[arg(long, requires = "scan")]
+    model: Option<PathBuf>,
+    /// The scan `--model` is timed on (any input format of `aranet complete`).
+    #[arg(long, requires = "model")]
+    scan: Option<PathBuf>,
     /// Batch sizes, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
     batch: Vec<usize>,
     /// Inference threads sharing the model, each with its own loop.
     #[arg(long, default_value_t = 1)]
     workers: usize,
-    /// CPU backend: flex or ndarray.
-    #[arg(long, default_value = "flex")]
-    backend: Backend,
-    /// Layer form: fused (BN folded, 1×1 convolutions as matmuls; what the service runs) or
-    /// module (the modules as trained).
-    #[arg(long, default_value = "fused")]
+    /// CPU backend: flex or ndarray (default: flex; for `--model`, the one model.toml names).
+    #[arg(long)]
+    backend: Option<Backend>,
+    /// Layer form of `--arch`: fused (BN folded, 1×1 convolutions as matmuls; what the service
+    /// runs) or module (the modules as trained).
+    #[arg(long, default_value = "fused", conflicts_with = "model")]
     form: LayerForm,
     /// Timed forwards per worker and batch size.
     #[arg(long, default_value_t = 20)]
@@ -54,6 +73,14 @@ pub struct Args {
 enum BenchError {
     #[error("{0}")]
     Model(#[from] ModelError),
+    #[error("model {path}: {message}")]
+    Package { path: PathBuf, message: String },
+    #[error("scan {path}: {message}")]
+    Scan { path: PathBuf, message: String },
+    #[error("{0}")]
+    Pipeline(#[from] aranet_core::CompletionError),
+    #[error("{0}")]
+    Inference(#[from] aranet_core::InferenceError),
     #[error("--batch, --workers and --reps must be at least 1")]
     Zero,
     #[error("an inference thread panicked")]
@@ -105,10 +132,27 @@ struct Run {
     rss_before_mib: Option<f64>,
 }
 
+/// A request's stages around the inference call (`--model`), per request, in ms.
+#[derive(Debug, Serialize)]
+struct RequestStages {
+    /// Points of the scan.
+    points: usize,
+    /// Validation, normalisation, sampling and the input pyramid.
+    preprocess_ms: Stats,
+    /// Surface filter, back to caller units, union and quality signals.
+    postprocess_ms: Stats,
+}
+
 /// The whole report.
 #[derive(Debug, Serialize)]
 struct Report {
     arch: String,
+    /// The model directory, with `--model`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    model: Option<PathBuf>,
+    /// The stages of one request around the inference call, with `--model`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    stages: Option<RequestStages>,
     backend: String,
     form: String,
     workers: usize,
@@ -149,42 +193,138 @@ fn cpu_model() -> Option<String> {
     Some(line.split_once(':')?.1.trim().to_string())
 }
 
-/// Times one batch size: every worker warms up, then all start together and run `reps`
-/// forwards each.
-fn measure(
-    model: &Arc<SeededModel>,
-    args: &Args,
-    batch: usize,
-) -> Result<(Vec<f64>, f64), BenchError> {
-    let barrier = Arc::new(Barrier::new(args.workers + 1));
-    let handles: Vec<_> = (0..args.workers)
-        .map(|w| {
-            let (model, barrier) = (Arc::clone(model), Arc::clone(&barrier));
-            let (warmup, reps, seed) = (args.warmup, args.reps, args.seed);
-            let device = args.backend.device();
-            std::thread::spawn(move || -> Result<Vec<f64>, ModelError> {
-                let inputs = model.inputs(batch, seed.wrapping_add(w as u64 + 1), &device);
-                for _ in 0..warmup {
-                    model.run(&inputs)?;
-                }
-                barrier.wait();
-                let mut times = Vec::with_capacity(reps);
-                for _ in 0..reps {
-                    let started = Instant::now();
-                    model.run(&inputs)?;
-                    times.push(started.elapsed().as_secs_f64() * 1e3);
-                }
-                Ok(times)
-            })
-        })
-        .collect();
-    barrier.wait();
-    let started = Instant::now();
-    let mut times = Vec::new();
-    for h in handles {
-        times.extend(h.join().map_err(|_| BenchError::Worker)??);
+/// What is timed: an architecture's bare forward, or a model directory's inference call.
+enum Subject {
+    /// `--arch`: seeded weights, inputs already stacked as tensors.
+    Arch {
+        model: SeededModel,
+        backend: Backend,
+    },
+    /// `--model`: the served completer on the prepared scan.
+    Served {
+        model: LoadedModel,
+        backend: Backend,
+        input: MultiScaleCloud,
+    },
+}
+
+/// One worker's timed call, its inputs made once.
+type Call<'a> = Box<dyn FnMut() -> Result<(), BenchError> + 'a>;
+
+impl Subject {
+    /// The timed call of worker `worker` at `batch` (inputs seeded from `seed` and the worker).
+    fn call(&self, batch: usize, worker: usize, seed: u64) -> Call<'_> {
+        match self {
+            Subject::Arch { model, backend } => {
+                let device = backend.device();
+                let inputs = model.inputs(batch, seed.wrapping_add(worker as u64 + 1), &device);
+                Box::new(move || Ok(model.run(&inputs).map(drop)?))
+            }
+            Subject::Served { model, input, .. } => {
+                let inputs = vec![input.clone(); batch];
+                Box::new(move || Ok(model.completer.complete(&inputs).map(drop)?))
+            }
+        }
     }
-    Ok((times, started.elapsed().as_secs_f64()))
+}
+
+/// Times one batch size: every worker warms up, then all start together and run `reps`
+/// calls each.
+fn measure(subject: &Subject, args: &Args, batch: usize) -> Result<(Vec<f64>, f64), BenchError> {
+    let barrier = Barrier::new(args.workers + 1);
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..args.workers)
+            .map(|w| {
+                let barrier = &barrier;
+                scope.spawn(move || -> Result<Vec<f64>, BenchError> {
+                    let mut call = subject.call(batch, w, args.seed);
+                    let warm = (0..args.warmup).try_for_each(|_| call());
+                    // Every worker reaches the barrier, so a failed one cannot hang the rest.
+                    barrier.wait();
+                    warm?;
+                    let mut times = Vec::with_capacity(args.reps);
+                    for _ in 0..args.reps {
+                        let started = Instant::now();
+                        call()?;
+                        times.push(started.elapsed().as_secs_f64() * 1e3);
+                    }
+                    Ok(times)
+                })
+            })
+            .collect();
+        barrier.wait();
+        let started = Instant::now();
+        let mut times = Vec::new();
+        for h in handles {
+            times.extend(h.join().map_err(|_| BenchError::Worker)??);
+        }
+        Ok((times, started.elapsed().as_secs_f64()))
+    })
+}
+
+/// The request of `points` as the service builds it from a file body (default options).
+fn request_of(points: &[[f32; 3]]) -> CompletionRequest {
+    CompletionRequest {
+        points: points.to_vec(),
+        reference: None,
+        options: RequestOptions::default(),
+    }
+}
+
+/// Loads `--model` and prepares `--scan` for it; times the request's pre- and post-processing
+/// (`reps` after `warmup`, on this thread).
+fn served(dir: &Path, scan: &Path, args: &Args) -> Result<(Subject, RequestStages), BenchError> {
+    let package_error = |e: aranet_models::package::PackageError| BenchError::Package {
+        path: dir.to_path_buf(),
+        message: e.to_string(),
+    };
+    let package = ModelPackage::open(dir, args.backend).map_err(package_error)?;
+    let backend = package.manifest.backend;
+    let model = package.loaded().map_err(package_error)?;
+    let points = read_path(scan, &ReadLimits::default())
+        .map_err(|e| BenchError::Scan {
+            path: scan.to_path_buf(),
+            message: e.to_string(),
+        })?
+        .points;
+    let limits = Limits {
+        max_body_bytes: usize::MAX,
+        max_points: usize::MAX,
+    };
+    let spec = model.input_spec();
+    let (request, mut prepared) = prepare_request(request_of(&points), &spec, limits)?;
+    let input = MultiScaleCloud {
+        scales: std::mem::take(&mut prepared.input.scales),
+    };
+    let prediction = model
+        .completer
+        .complete(std::slice::from_ref(&input))?
+        .into_items(1)?
+        .remove(0);
+    let (mut pre, mut post) = (Vec::new(), Vec::new());
+    for rep in 0..args.warmup + args.reps {
+        let started = Instant::now();
+        prepare_request(request_of(&points), &spec, limits)?;
+        let between = Instant::now();
+        finish_request(&request, &prepared, &prediction, &model.card)?;
+        if rep >= args.warmup {
+            pre.push((between - started).as_secs_f64() * 1e3);
+            post.push(between.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let stages = RequestStages {
+        points: points.len(),
+        preprocess_ms: Stats::of(pre),
+        postprocess_ms: Stats::of(post),
+    };
+    Ok((
+        Subject::Served {
+            model,
+            backend,
+            input,
+        },
+        stages,
+    ))
 }
 
 fn bench(args: &Args) -> Result<Report, BenchError> {
@@ -192,18 +332,29 @@ fn bench(args: &Args) -> Result<Report, BenchError> {
         return Err(BenchError::Zero);
     }
     let load = load_average();
-    let model = Arc::new(SeededModel::new(
-        args.arch,
-        args.backend,
-        args.form,
-        args.seed,
-    )?);
+    let (subject, stages) = match (&args.model, &args.scan, args.arch) {
+        (Some(dir), Some(scan), _) => {
+            let (subject, stages) = served(dir, scan, args)?;
+            (subject, Some(stages))
+        }
+        (_, _, Some(arch)) => {
+            let backend = args.backend.unwrap_or(Backend::Flex);
+            let model = SeededModel::new(arch, backend, args.form, args.seed)?;
+            (Subject::Arch { model, backend }, None)
+        }
+        _ => unreachable!("clap requires --arch or --model with --scan"),
+    };
+    let (arch, backend, form) = match &subject {
+        Subject::Arch { backend, .. } => (args.arch, *backend, args.form.name()),
+        Subject::Served { model, backend, .. } => (Some(model.card.arch), *backend, "as served"),
+    };
+    let arch = arch.map_or("", Arch::name);
     let mut runs = Vec::new();
     let mut reset = true;
     for &batch in &args.batch {
         let before = status_mib("VmRSS:");
         reset &= reset_peak();
-        let (times, wall) = measure(&model, args, batch)?;
+        let (times, wall) = measure(&subject, args, batch)?;
         let peak = status_mib("VmHWM:");
         let per_sample: Vec<f64> = times.iter().map(|t| t / batch as f64).collect();
         let run = Run {
@@ -216,10 +367,7 @@ fn bench(args: &Args) -> Result<Report, BenchError> {
             rss_before_mib: before,
         };
         eprintln!(
-            "{} {} {} workers {} batch {batch}: {:.2} ms/sample median, {:.2} p90, {:.1} samples/s, peak RSS {:.0} MiB",
-            args.arch,
-            args.backend,
-            args.form,
+            "{arch} {backend} {form} workers {} batch {batch}: {:.2} ms/sample median, {:.2} p90, {:.1} samples/s, peak RSS {:.0} MiB",
             args.workers,
             run.ms_per_sample.median,
             run.ms_per_sample.p90,
@@ -228,10 +376,18 @@ fn bench(args: &Args) -> Result<Report, BenchError> {
         );
         runs.push(run);
     }
+    if let Some(s) = &stages {
+        eprintln!(
+            "request of {} points: preprocess {:.2} ms median, postprocess {:.2} ms median",
+            s.points, s.preprocess_ms.median, s.postprocess_ms.median
+        );
+    }
     Ok(Report {
-        arch: args.arch.name().into(),
-        backend: args.backend.name().into(),
-        form: args.form.name().into(),
+        arch: arch.into(),
+        model: args.model.clone(),
+        stages,
+        backend: backend.name().into(),
+        form: form.into(),
         workers: args.workers,
         warmup: args.warmup,
         reps: args.reps,

@@ -207,3 +207,66 @@ fn bench_prints_a_json_report() {
     let out = aranet(&["bench", "--arch", "pcn", "--batch", "0"]);
     assert!(!out.status.success());
 }
+
+#[test]
+fn bench_times_a_model_directory_as_served() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let model = root.join("models/aranet-rail");
+    let scan = root.join("tests/fixtures/aranet-rail/coupler/partial.bin");
+    let report = json(&[
+        "bench",
+        "--model",
+        s(&model),
+        "--scan",
+        s(&scan),
+        "--batch",
+        "1,2",
+        "--reps",
+        "2",
+        "--warmup",
+        "1",
+    ]);
+    assert_eq!(report["arch"], "aranet-compact");
+    assert_eq!(report["model"], s(&model));
+    assert_eq!(report["form"], "as served");
+    let points = std::fs::metadata(&scan).unwrap().len() / 12;
+    assert_eq!(report["stages"]["points"], points);
+    for stage in ["preprocess_ms", "postprocess_ms"] {
+        assert!(
+            report["stages"][stage]["median"].as_f64().unwrap() > 0.0,
+            "{stage}"
+        );
+    }
+    let runs = report["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 2);
+    for run in runs {
+        assert_eq!(run["forwards"], 2);
+        assert!(run["ms_per_batch"]["median"].as_f64().unwrap() > 0.0);
+    }
+
+    // --model needs --scan and excludes --arch; a missing directory or scan is named.
+    let model_only = aranet(&["bench", "--model", s(&model)]);
+    assert!(!model_only.status.success());
+    let both = aranet(&[
+        "bench",
+        "--arch",
+        "pcn",
+        "--model",
+        s(&model),
+        "--scan",
+        s(&scan),
+    ]);
+    assert!(!both.status.success());
+    let missing = aranet(&["bench", "--model", "/nonexistent", "--scan", s(&scan)]);
+    let stderr = String::from_utf8_lossy(&missing.stderr);
+    assert!(
+        !missing.status.success() && stderr.contains("/nonexistent"),
+        "{stderr}"
+    );
+    let no_scan = aranet(&["bench", "--model", s(&model), "--scan", "/nonexistent.ply"]);
+    let stderr = String::from_utf8_lossy(&no_scan.stderr);
+    assert!(
+        !no_scan.status.success() && stderr.contains("nonexistent.ply"),
+        "{stderr}"
+    );
+}
