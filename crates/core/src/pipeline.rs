@@ -173,11 +173,22 @@ pub fn pyramid(
             }
         }
     };
+    // FPS from one start is prefix-consistent: its first m picks are the FPS of size m. So one
+    // FPS order serves every coarser scale, and a finest scale that FPS chose (from index 0)
+    // is that order already.
+    let coarser = &spec.scales[1..];
+    let order = match method {
+        SamplingMethod::Fps | SamplingMethod::Repeat => finest.clone(),
+        _ => {
+            let most = coarser.iter().copied().max().unwrap_or(0);
+            let picked = farthest_point_sample(&finest, most, 0).map_err(invalid)?;
+            picked.iter().map(|&i| finest[i]).collect()
+        }
+    };
     let mut scales = vec![finest];
-    for &size in &spec.scales[1..] {
-        let picked = farthest_point_sample(&scales[0], size, 0).map_err(invalid)?;
-        let coarser: Vec<Point> = picked.iter().map(|&i| scales[0][i]).collect();
-        scales.push(coarser);
+    for &size in coarser {
+        // FPS past the distinct points repeats its selection in order.
+        scales.push((0..size).map(|k| order[k % order.len()]).collect());
     }
     Ok(Pyramid {
         input: MultiScaleCloud { scales },
@@ -406,6 +417,64 @@ mod tests {
         let rs = prepare(&scan, &spec(InputMode::Resample), Sampling::Fps, 0).unwrap();
         assert_eq!(rs.sampling.method, SamplingMethod::Repeat);
         assert_eq!(rs.input.scales[0].len(), 256);
+    }
+
+    #[test]
+    fn every_coarser_scale_is_the_fps_of_the_finest() {
+        // A jittered sphere: no two distances tie exactly.
+        let mut state = 0x2545_f491_4f6c_dd1d_u64;
+        let mut jitter = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+        };
+        let cloud = |n: usize, jitter: &mut dyn FnMut() -> f32| -> Vec<Point> {
+            sphere(n, 30.0, [5.0, 0.0, 0.0])
+                .into_iter()
+                .map(|q| q.map(|c| c + jitter()))
+                .collect()
+        };
+        for (n, mode, sampling, method) in [
+            (900, InputMode::Resample, Sampling::Fps, SamplingMethod::Fps),
+            (
+                900,
+                InputMode::Resample,
+                Sampling::Random,
+                SamplingMethod::Random,
+            ),
+            (
+                256,
+                InputMode::Resample,
+                Sampling::Fps,
+                SamplingMethod::None,
+            ),
+            (
+                100,
+                InputMode::Resample,
+                Sampling::Fps,
+                SamplingMethod::Repeat,
+            ),
+            (
+                100,
+                InputMode::ZeroFill,
+                Sampling::Fps,
+                SamplingMethod::ZeroFill,
+            ),
+        ] {
+            let scan = cloud(n, &mut jitter);
+            let p = prepare(&scan, &spec(mode), sampling, 1).unwrap();
+            assert_eq!(p.sampling.method, method);
+            let finest = &p.input.scales[0];
+            for (scale, size) in p.input.scales[1..].iter().zip([128, 64]) {
+                let fps: Vec<Point> = farthest_point_sample(finest, size, 0)
+                    .unwrap()
+                    .iter()
+                    .map(|&i| finest[i])
+                    .collect();
+                assert_eq!(scale, &fps, "{method:?}, scale {size}");
+            }
+        }
     }
 
     #[test]
