@@ -42,7 +42,7 @@ pub fn free_signals(
     Ok(FreeSignals {
         seam_gap: seam_gap(&to_observed.pred_to_gt),
         density_cv: density_cv(&completed)?,
-        missing_ratio_estimate: missing_ratio(observed, &completed)?,
+        missing_ratio_estimate: missing_ratio(observed.len(), &completed, &to_observed.pred_to_gt)?,
         coarse_fine_consistency: NearestDistances::compute(coarse, predicted)?.chamfer_l2(),
     })
 }
@@ -73,9 +73,15 @@ fn density_cv(points: &[Point]) -> Result<f64, MetricsError> {
     Ok(var.sqrt() / mean)
 }
 
-/// Fraction of an even FPS subsample of `completed` farther than [`COVERAGE_SPACINGS`] times
-/// its own median spacing from every observed point.
-fn missing_ratio(observed: &[Point], completed: &[Point]) -> Result<f64, MetricsError> {
+/// Fraction of an even FPS subsample of `completed` (the `observed` points, then the
+/// predicted ones) farther than [`COVERAGE_SPACINGS`] times its own median spacing from every
+/// observed point. `pred_to_observed` holds each predicted point's squared distance to the
+/// nearest observed one (already computed for the seam gap); an observed sample is at 0.
+fn missing_ratio(
+    observed: usize,
+    completed: &[Point],
+    pred_to_observed: &[f32],
+) -> Result<f64, MetricsError> {
     let take = COVERAGE_SAMPLES.min(completed.len());
     let picked = farthest_point_sample(completed, take, 0)
         .map_err(|e| completed_error(KnnError::from(e)))?;
@@ -85,11 +91,9 @@ fn missing_ratio(observed: &[Point], completed: &[Point]) -> Result<f64, Metrics
         .self_spacing(&samples);
     spacing.sort_by(f32::total_cmp);
     let radius = spacing[spacing.len() / 2] * COVERAGE_SPACINGS;
-    let observed_index = NearestIndex::new(observed).map_err(completed_error)?;
-    let uncovered = observed_index
-        .nearest_dist_sq_batch(&samples)
+    let uncovered = picked
         .iter()
-        .filter(|&&d| d.sqrt() > radius)
+        .filter(|&&i| i >= observed && pred_to_observed[i - observed].sqrt() > radius)
         .count();
     Ok(uncovered as f64 / samples.len() as f64)
 }
@@ -141,9 +145,23 @@ mod tests {
         let observed = grid(20, 0.0, 0.0);
         let predicted = grid(20, 1.0, 0.0);
         let completed: Vec<Point> = observed.iter().chain(&predicted).copied().collect();
-        let ratio = missing_ratio(&observed, &completed).unwrap();
+        let to_observed = NearestDistances::compute(&predicted, &observed).unwrap();
+        let ratio = missing_ratio(observed.len(), &completed, &to_observed.pred_to_gt).unwrap();
         assert!((0.4..0.6).contains(&ratio), "{ratio}");
-        let none = missing_ratio(&observed, &observed).unwrap();
+        // The same count as querying an index of the observed points for every sample.
+        let index = NearestIndex::new(&observed).unwrap();
+        let picked = farthest_point_sample(&completed, completed.len(), 0).unwrap();
+        let by_index =
+            index.nearest_dist_sq_batch(&picked.iter().map(|&i| completed[i]).collect::<Vec<_>>());
+        for (&i, d) in picked.iter().zip(by_index) {
+            let reused = if i < observed.len() {
+                0.0
+            } else {
+                to_observed.pred_to_gt[i - observed.len()]
+            };
+            assert!((reused - d).abs() <= 1e-6, "sample {i}: {reused} vs {d}");
+        }
+        let none = missing_ratio(observed.len(), &observed, &[]).unwrap();
         assert_eq!(none, 0.0);
     }
 
