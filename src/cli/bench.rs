@@ -281,7 +281,13 @@ fn served(dir: &Path, scan: &Path, args: &Args) -> Result<(Subject, RequestStage
     let package = ModelPackage::open(dir, args.backend).map_err(package_error)?;
     let backend = package.manifest.backend;
     let model = package.loaded().map_err(package_error)?;
-    let points = read_path(scan, &ReadLimits::default())
+    // The service's default point limit, as `aranet complete` applies it.
+    let max_points = aranet_serve::config::ServeConfig::default().max_points;
+    let read_limits = ReadLimits {
+        max_points,
+        ..ReadLimits::default()
+    };
+    let points = read_path(scan, &read_limits)
         .map_err(|e| BenchError::Scan {
             path: scan.to_path_buf(),
             message: e.to_string(),
@@ -289,7 +295,7 @@ fn served(dir: &Path, scan: &Path, args: &Args) -> Result<(Subject, RequestStage
         .points;
     let limits = Limits {
         max_body_bytes: usize::MAX,
-        max_points: usize::MAX,
+        max_points,
     };
     let spec = model.input_spec();
     let (request, mut prepared) = prepare_request(request_of(&points), &spec, limits)?;

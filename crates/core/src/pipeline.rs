@@ -177,19 +177,22 @@ pub fn pyramid(
     // FPS order serves every coarser scale, and a finest scale that FPS chose (from index 0)
     // is that order already.
     let coarser = &spec.scales[1..];
-    let order = match method {
-        SamplingMethod::Fps | SamplingMethod::Repeat => finest.clone(),
+    let sampled: Vec<Point>;
+    let order: &[Point] = match method {
+        SamplingMethod::Fps | SamplingMethod::Repeat => &finest,
         _ => {
             let most = coarser.iter().copied().max().unwrap_or(0);
             let picked = farthest_point_sample(&finest, most, 0).map_err(invalid)?;
-            picked.iter().map(|&i| finest[i]).collect()
+            sampled = picked.iter().map(|&i| finest[i]).collect();
+            &sampled
         }
     };
-    let mut scales = vec![finest];
-    for &size in coarser {
-        // FPS past the distinct points repeats its selection in order.
-        scales.push((0..size).map(|k| order[k % order.len()]).collect());
-    }
+    // FPS past the distinct points repeats its selection in order.
+    let coarse: Vec<Vec<Point>> = coarser
+        .iter()
+        .map(|&size| (0..size).map(|k| order[k % order.len()]).collect())
+        .collect();
+    let scales: Vec<Vec<Point>> = std::iter::once(finest).chain(coarse).collect();
     Ok(Pyramid {
         input: MultiScaleCloud { scales },
         observed,

@@ -481,6 +481,19 @@ fn env_value(text: &str) -> toml::Value {
 mod tests {
     use super::*;
 
+    /// A flag table from TOML text.
+    fn flags(text: &str) -> toml::Table {
+        toml::from_str(text).unwrap()
+    }
+
+    /// Asserts that each TOML text is refused with an error that names its message.
+    fn assert_refused(cases: &[(&str, &str)]) {
+        for (text, message) in cases {
+            let err = ServeConfig::load(None, vec![], flags(text)).unwrap_err();
+            assert!(err.to_string().contains(message), "{text}: {err}");
+        }
+    }
+
     fn write_file(text: &str) -> tempfile::NamedTempFile {
         let f = tempfile::NamedTempFile::new().unwrap();
         std::fs::write(f.path(), text).unwrap();
@@ -615,8 +628,7 @@ mod tests {
 
     #[test]
     fn tls_keys_go_together() {
-        let flags = |text: &str| toml::from_str::<toml::Table>(text).unwrap();
-        for (text, message) in [
+        assert_refused(&[
             ("tls_cert = \"c.pem\"", "tls_cert and tls_key go together"),
             ("tls_key = \"k.pem\"", "tls_cert and tls_key go together"),
             ("tls_client_ca = \"ca.pem\"", "tls_client_ca needs tls_cert"),
@@ -624,10 +636,7 @@ mod tests {
                 "tls_cert = \"c\"\ntls_key = \"k\"\ntls_reload_interval_s = -1",
                 "tls_reload_interval_s",
             ),
-        ] {
-            let err = ServeConfig::load(None, vec![], flags(text)).unwrap_err();
-            assert!(err.to_string().contains(message), "{text}: {err}");
-        }
+        ]);
         let c =
             ServeConfig::load(None, vec![], flags("tls_cert = \"c\"\ntls_key = \"k\"")).unwrap();
         let files = c.tls_files().unwrap();
@@ -637,15 +646,11 @@ mod tests {
 
     #[test]
     fn otlp_keys_are_checked() {
-        let flags = |text: &str| toml::from_str::<toml::Table>(text).unwrap();
-        for (text, message) in [
+        assert_refused(&[
             ("otlp_sample_ratio = 1.5", "otlp_sample_ratio"),
             ("otlp_sample_ratio = -0.1", "otlp_sample_ratio"),
             ("otlp_endpoint = \"collector:4317\"", "http:// or https://"),
-        ] {
-            let err = ServeConfig::load(None, vec![], flags(text)).unwrap_err();
-            assert!(err.to_string().contains(message), "{text}: {err}");
-        }
+        ]);
         let env = vec![(
             "ARANET_OTLP_ENDPOINT".to_string(),
             "http://127.0.0.1:4317".to_string(),

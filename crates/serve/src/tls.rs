@@ -111,19 +111,19 @@ impl Tls {
                 () = hangups.next() => true,
             };
             let tls = Arc::clone(&self);
-            match tokio::task::spawn_blocking(move || tls.reload(force)).await {
-                Ok(Ok(true)) => {
+            let outcome = tokio::task::spawn_blocking(move || tls.reload(force))
+                .await
+                .map_err(|e| format!("the reload task failed: {e}"))
+                .and_then(|r| r.map_err(|e| e.to_string()));
+            match outcome {
+                Ok(true) => {
                     reloads.with_label_values(&["ok"]).inc();
                     tracing::info!(force, "TLS certificates reloaded")
                 }
-                Ok(Ok(false)) => {}
-                Ok(Err(error)) => {
-                    reloads.with_label_values(&["error"]).inc();
-                    tracing::error!(%error, "TLS certificates not reloaded; the old ones serve on")
-                }
+                Ok(false) => {}
                 Err(error) => {
                     reloads.with_label_values(&["error"]).inc();
-                    tracing::error!(%error, "TLS reload task failed")
+                    tracing::error!(%error, "TLS certificates not reloaded; the old ones serve on")
                 }
             }
         }
