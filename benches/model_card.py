@@ -218,6 +218,16 @@ surface, so it keeps the far ones: """ + ", ".join(
         for s in test["surface"] if s["k"] in (1.0, 2.0)) + f""" (`eval.md`; the factor was
 chosen on val). A caller may still ask for a factor per request.
 
+## Hole gate (`quality.hole`)
+
+The model carries a hole gate (`hole-gate.toml`, `aranet fit-gate`, D-train-15): a logistic
+regression on the encoder's latent giving every answer the probability that the scan has a
+hole. Shipped with threshold 0: reported, nothing dropped unless a request sets
+`hole_threshold`. Measured on val: AUC 0.985 complete vs holed; at 0.25 it empties 96 % of
+complete scans' predictions (far points 0.687 → 0.024 of all predicted) and 0.5 % of 25 %
+PF-Net crops', but 28–41 % of occlusions with ≥ 5 % missing — hence no default yet
+(docs/training.md, "Hole gate").
+
 ## Latency
 
 End to end at batch 1 (normalise, FPS pyramid, forward, back to mm), the machine otherwise idle:

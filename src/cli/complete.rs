@@ -38,6 +38,10 @@ pub struct Args {
     /// point (0 keeps all; default the model's `surface_k`).
     #[arg(long, value_name = "K")]
     surface_k: Option<f32>,
+    /// Hole gate: drop the prediction when the model's probability that the scan has a hole
+    /// is below T (0 keeps it; default the model's `[hole_gate]` threshold).
+    #[arg(long, value_name = "T")]
+    hole_threshold: Option<f32>,
     /// CPU backend (flex or ndarray); default: the one model.toml names (flex if none).
     #[arg(long)]
     backend: Option<Backend>,
@@ -76,6 +80,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }),
             seed: Some(args.seed),
             surface_k: args.surface_k,
+            hole_threshold: args.hole_threshold,
             priority: None,
         },
     };

@@ -111,6 +111,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         pcn: None,
         calibration: None,
         surface_k: None,
+        hole_gate: None,
         backend: Default::default(),
     };
     let reports = write_imported(

@@ -6,6 +6,7 @@ mod calibrate;
 mod complete;
 mod convert;
 mod eval;
+mod fit_gate;
 mod import;
 mod inspect;
 mod metrics;
@@ -45,6 +46,8 @@ enum Command {
     Eval(eval::Args),
     /// Fit a model's expected_gt_to_pre on a dataset's val split; report its test error.
     Calibrate(calibrate::Args),
+    /// Fit a model's hole gate (drops the prediction of complete scans) on generated scans.
+    FitGate(fit_gate::Args),
     /// Time an architecture's forward (ms per sample, peak memory, throughput of K workers).
     Bench(bench::Args),
 }
@@ -63,6 +66,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(args),
         Command::Bench(args) => bench::run(args),
         Command::Calibrate(args) => calibrate::run(args),
+        Command::FitGate(args) => fit_gate::run(args),
     }
 }
 

@@ -17,6 +17,7 @@ mod serve_connections;
 mod serve_control;
 mod serve_golden;
 mod serve_grpc;
+mod serve_hole_gate;
 mod serve_memory;
 mod serve_metrics;
 mod serve_oip;

@@ -36,6 +36,7 @@ pub fn tiny_manifest(name: &str, version: &str) -> Manifest {
         pcn: None,
         calibration: None,
         surface_k: None,
+        hole_gate: None,
         backend: Default::default(),
     }
 }

@@ -28,6 +28,8 @@ pub struct Predictions {
     pub refined: Option<Vec<Vec<Point>>>,
     /// Discriminator probability that `fine` looks real, where a discriminator is attached.
     pub plausibility: Option<Vec<f32>>,
+    /// Probability that each scan has a hole to complete, where the model carries a hole gate.
+    pub hole_probability: Option<Vec<f32>>,
 }
 
 /// One request's share of a batch's predictions, in the normalised frame.
@@ -39,6 +41,8 @@ pub struct ItemPrediction {
     pub coarse: Vec<Point>,
     /// Discriminator score, where the model has a discriminator.
     pub plausibility: Option<f32>,
+    /// Probability that the scan has a hole, where the model has a hole gate.
+    pub hole_probability: Option<f32>,
 }
 
 /// Why a batch could not be completed.
@@ -125,6 +129,7 @@ impl Predictions {
             });
         }
         let mut plausibility = self.plausibility.map(Vec::into_iter);
+        let mut hole = self.hole_probability.map(Vec::into_iter);
         Ok(self
             .fine
             .into_iter()
@@ -133,6 +138,7 @@ impl Predictions {
                 fine,
                 coarse,
                 plausibility: plausibility.as_mut().and_then(Iterator::next),
+                hole_probability: hole.as_mut().and_then(Iterator::next),
             })
             .collect())
     }
@@ -150,10 +156,12 @@ mod tests {
             medium: None,
             refined: None,
             plausibility: Some(vec![0.25, 0.75]),
+            hole_probability: Some(vec![0.9, 0.1]),
         };
         let items = p.clone().into_items(2).unwrap();
         assert_eq!(items[1].fine, vec![[2.0; 3]]);
         assert_eq!(items[1].plausibility, Some(0.75));
+        assert_eq!(items[1].hole_probability, Some(0.1));
         assert_eq!(
             p.into_items(3),
             Err(InferenceError::Answered {

@@ -12,7 +12,9 @@ use serde::{Deserialize, Serialize};
 use crate::completer::{ItemPrediction, MultiScaleCloud};
 use crate::error::CompletionError;
 use crate::model::{LoadedModel, ModelCard};
-use crate::pipeline::{self, Completed, InputSpec, Prepared, Quality, Sampling, SamplingReport};
+use crate::pipeline::{
+    self, Completed, Filters, InputSpec, Prepared, Quality, Sampling, SamplingReport,
+};
 
 /// Per-request options (the JSON body's `options`, or the query string of a file upload).
 #[derive(Debug, Clone, Default, PartialEq, Deserialize)]
@@ -27,6 +29,9 @@ pub struct RequestOptions {
     /// Surface filter factor: predicted points within this many median scan spacings of an
     /// observed point are dropped (0 keeps all; default the model's).
     pub surface_k: Option<f32>,
+    /// Hole threshold: the predicted points are dropped when the model's hole gate gives the
+    /// scan a lower probability of having a hole (0 keeps them; default the model's).
+    pub hole_threshold: Option<f32>,
     /// Serving priority level, 1 the highest; `None` or 0: the server's default level (the
     /// offline pipeline ignores it).
     pub priority: Option<u32>,
@@ -178,6 +183,13 @@ pub fn prepare_request(
             "surface_k must be a finite number ≥ 0, not {k}"
         )));
     }
+    if let Some(t) = request.options.hole_threshold
+        && !(0.0..=1.0).contains(&t)
+    {
+        return Err(CompletionError::InvalidArgument(format!(
+            "hole_threshold must be a number in [0, 1], not {t}"
+        )));
+    }
     if let Some(r) = &request.reference {
         pipeline::validate(r, "the reference", limits.max_points)?;
     }
@@ -187,8 +199,9 @@ pub fn prepare_request(
     Ok((request, prepared))
 }
 
-/// The post-processing stage for a model described by `card`: surface filter (the request's
-/// `surface_k`, else the model's), back to caller units, union, quality.
+/// The post-processing stage for a model described by `card`: hole gate and surface filter
+/// (the request's `hole_threshold` and `surface_k`, else the model's), back to caller units,
+/// union, quality.
 pub fn finish_request(
     request: &CompletionRequest,
     prepared: &Prepared,
@@ -201,7 +214,13 @@ pub fn finish_request(
         prediction,
         request.reference.as_deref(),
         card.calibration.as_ref(),
-        request.options.surface_k.unwrap_or(card.surface_k),
+        Filters {
+            surface_k: request.options.surface_k.unwrap_or(card.surface_k),
+            hole_threshold: request
+                .options
+                .hole_threshold
+                .unwrap_or(card.hole_threshold),
+        },
     )
 }
 

@@ -261,6 +261,30 @@ pub struct Quality {
     pub expected_gt_to_pre: Option<Expected>,
     /// How many predicted points the surface filter kept.
     pub surface: SurfaceFilter,
+    /// What the hole gate said and whether it dropped the prediction.
+    pub hole: HoleGate,
+}
+
+/// The hole gate's verdict: a missing-region model always predicts its points, so where the
+/// model carries a gate, its probability that the scan has a hole is compared with a threshold
+/// and every predicted point is dropped below it (a complete scan gets nothing added).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct HoleGate {
+    /// The gate's probability that the scan has a hole; null when the model has no gate.
+    pub probability: Option<f32>,
+    /// The threshold used (the request's `hole_threshold`, else the model's).
+    pub threshold: f32,
+    /// Predicted points the gate dropped.
+    pub dropped: usize,
+}
+
+/// The two filters on a prediction, as a request (or the model's defaults) sets them.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Filters {
+    /// Surface-filter factor ([`off_surface`]; 0 keeps every point).
+    pub surface_k: f32,
+    /// Hole threshold (0 keeps the prediction whatever the gate says).
+    pub hole_threshold: f32,
 }
 
 /// What the surface filter did: predicted points within `k` × the scan's median neighbour
@@ -288,30 +312,40 @@ pub struct Completed {
     pub quality: Quality,
 }
 
-/// Drops the predicted points on the scan's surface ([`off_surface`] with `surface_k`), maps
-/// the rest back to the caller's units, joins them to the scan and scores the answer; the
-/// reference-free signals read the whole prediction (what the calibration was fitted on).
+/// Drops the whole prediction when the hole gate's probability is below
+/// `filters.hole_threshold`, else the predicted points on the scan's surface ([`off_surface`]
+/// with `filters.surface_k`); maps the rest back to the caller's units, joins them to the scan
+/// and scores the answer; the reference-free signals read the whole prediction (what the
+/// calibration was fitted on).
 pub fn finish(
     scan: &[Point],
     prepared: &Prepared,
     prediction: &ItemPrediction,
     reference: Option<&[Point]>,
     calibration: Option<&Calibration>,
-    surface_k: f32,
+    filters: Filters,
 ) -> Result<Completed, CompletionError> {
     let internal = |e: MetricsError| CompletionError::Internal(e.to_string());
-    let off = off_surface(&prepared.observed, &prediction.fine, surface_k)
+    let gated = prediction
+        .hole_probability
+        .is_some_and(|p| p < filters.hole_threshold);
+    let candidates: &[Point] = if gated { &[] } else { &prediction.fine };
+    let off = off_surface(&prepared.observed, candidates, filters.surface_k)
         .map_err(|e| CompletionError::Internal(e.to_string()))?;
-    let kept: Vec<Point> = prediction
-        .fine
+    let kept: Vec<Point> = candidates
         .iter()
         .zip(&off)
         .filter_map(|(&p, &off)| off.then_some(p))
         .collect();
     let surface = SurfaceFilter {
-        k: surface_k.max(0.0),
+        k: filters.surface_k.max(0.0),
         kept: kept.len(),
-        dropped: prediction.fine.len() - kept.len(),
+        dropped: candidates.len() - kept.len(),
+    };
+    let hole = HoleGate {
+        probability: prediction.hole_probability,
+        threshold: filters.hole_threshold.max(0.0),
+        dropped: prediction.fine.len() - candidates.len(),
     };
     let predicted: Vec<Point> = kept.iter().map(|&p| prepared.transform.invert(p)).collect();
     let signals =
@@ -349,6 +383,7 @@ pub fn finish(
             plausibility: prediction.plausibility,
             expected_gt_to_pre: calibration.map(|c| c.expect(&signals)),
             surface,
+            hole,
         },
     })
 }
@@ -511,8 +546,17 @@ mod tests {
             coarse: fine[..32].to_vec(),
             fine,
             plausibility: Some(0.7),
+            hole_probability: None,
         };
-        let done = finish(&scan, &p, &prediction, Some(&scan), None, 0.0).unwrap();
+        let done = finish(
+            &scan,
+            &p,
+            &prediction,
+            Some(&scan),
+            None,
+            Filters::default(),
+        )
+        .unwrap();
         assert_eq!(done.points.len(), 300 + 128);
         assert_eq!(done.source.iter().filter(|&&s| s == 1).count(), 128);
         assert_eq!(&done.points[..300], &scan[..]);
@@ -539,9 +583,22 @@ mod tests {
             coarse: inside[..16].to_vec(),
             fine: [on, inside].concat(),
             plausibility: None,
+            hole_probability: None,
         };
-        let all = finish(&scan, &p, &prediction, Some(&scan), None, 0.0).unwrap();
-        let kept = finish(&scan, &p, &prediction, Some(&scan), None, 1.0).unwrap();
+        let all = finish(
+            &scan,
+            &p,
+            &prediction,
+            Some(&scan),
+            None,
+            Filters::default(),
+        )
+        .unwrap();
+        let surface = |surface_k| Filters {
+            surface_k,
+            hole_threshold: 0.0,
+        };
+        let kept = finish(&scan, &p, &prediction, Some(&scan), None, surface(1.0)).unwrap();
         assert_eq!(
             all.quality.surface,
             SurfaceFilter {
@@ -572,5 +629,45 @@ mod tests {
             kept.quality.reference.unwrap(),
         );
         assert!(k.pre_to_gt > a.pre_to_gt, "{a:?} {k:?}");
+    }
+
+    #[test]
+    fn the_hole_gate_drops_the_whole_prediction_below_its_threshold() {
+        let scan = sphere(300, 40.0, [500.0, 0.0, 0.0]);
+        let p = prepare(&scan, &spec(InputMode::Resample), Sampling::Fps, 0).unwrap();
+        let fine: Vec<Point> = p.input.scales[2]
+            .iter()
+            .map(|q| q.map(|c| 0.5 * c))
+            .collect();
+        let with = |hole_probability| ItemPrediction {
+            coarse: fine[..16].to_vec(),
+            fine: fine.clone(),
+            plausibility: None,
+            hole_probability,
+        };
+        let at = |hole_threshold| Filters {
+            surface_k: 0.0,
+            hole_threshold,
+        };
+        let gated = finish(&scan, &p, &with(Some(0.2)), None, None, at(0.5)).unwrap();
+        assert!(gated.predicted.is_empty());
+        assert_eq!(gated.points, scan);
+        assert_eq!(
+            gated.quality.hole,
+            HoleGate {
+                probability: Some(0.2),
+                threshold: 0.5,
+                dropped: 64
+            }
+        );
+        assert_eq!(gated.quality.surface.kept, 0);
+        let kept = finish(&scan, &p, &with(Some(0.5)), None, None, at(0.5)).unwrap();
+        assert_eq!((kept.predicted.len(), kept.quality.hole.dropped), (64, 0));
+        // Without a gate the threshold has nothing to compare.
+        let ungated = finish(&scan, &p, &with(None), None, None, at(0.9)).unwrap();
+        assert_eq!(ungated.predicted.len(), 64);
+        assert_eq!(ungated.quality.hole.probability, None);
+        // The signals read the whole prediction, gated or not (the calibration's input).
+        assert_eq!(gated.quality.signals, kept.quality.signals);
     }
 }

@@ -15,6 +15,7 @@ use super::ModelError;
 use super::discriminator::LocalDiscriminator;
 use super::fused::{FusedDiscriminator, FusedGenerator, FusedPcn, LayerForm};
 use super::generator::{Generator, GeneratorConfig, GeneratorOutput};
+use super::hole_gate::HoleGate;
 use super::pcn::{Pcn, PcnOutput};
 
 /// Stacks scale `scale` of every cloud into a `(B, points, 3)` tensor, checking sizes.
@@ -100,6 +101,7 @@ impl DiscriminatorNet {
 pub struct GeneratorCompleter {
     generator: GeneratorNet,
     discriminator: Option<DiscriminatorNet>,
+    hole_gate: Option<Arc<HoleGate>>,
     point_scales: Vec<usize>,
     form: LayerForm,
     device: Device,
@@ -148,6 +150,7 @@ impl GeneratorCompleter {
                 )?))),
                 None => None,
             },
+            hole_gate: None,
             point_scales: config.point_scales.clone(),
             form,
             device,
@@ -163,6 +166,7 @@ impl GeneratorCompleter {
         Self {
             generator: GeneratorNet::Module(Arc::new(generator.valid())),
             discriminator: discriminator.map(|d| DiscriminatorNet::Module(Arc::new(d.valid()))),
+            hole_gate: None,
             point_scales: config.point_scales.clone(),
             form: LayerForm::Module,
             device,
@@ -172,6 +176,28 @@ impl GeneratorCompleter {
     /// The layer form inference runs in.
     pub fn form(&self) -> LayerForm {
         self.form
+    }
+
+    /// The completer with `gate` scoring every scan's hole probability.
+    pub fn with_hole_gate(mut self, gate: HoleGate) -> Self {
+        self.hole_gate = Some(Arc::new(gate));
+        self
+    }
+
+    /// The fused latent of every cloud of `batch` (what the hole gate reads).
+    pub fn latents(&self, batch: &[MultiScaleCloud]) -> Result<Vec<Vec<f32>>, ModelError> {
+        let out = self.generator.forward(self.stack(batch)?)?;
+        latent_rows(out.latent)
+    }
+
+    fn stack(&self, batch: &[MultiScaleCloud]) -> Result<[Tensor<3>; 3], ModelError> {
+        MultiScaleCloud::check_batch(batch, 3)?;
+        let s = &self.point_scales;
+        Ok([
+            scale_tensor(batch, 0, s[0], &self.device)?,
+            scale_tensor(batch, 1, s[1], &self.device)?,
+            scale_tensor(batch, 2, s[2], &self.device)?,
+        ])
     }
 
     /// The generator's forward on a batch already stacked as the three `(B, Nᵢ, 3)` scale
@@ -194,14 +220,16 @@ impl Completer for GeneratorCompleter {
 impl GeneratorCompleter {
     /// [`Completer::complete`] with the model's own error.
     pub fn predict(&self, batch: &[MultiScaleCloud]) -> Result<Predictions, ModelError> {
-        MultiScaleCloud::check_batch(batch, 3)?;
-        let s = &self.point_scales;
-        let scales = [
-            scale_tensor(batch, 0, s[0], &self.device)?,
-            scale_tensor(batch, 1, s[1], &self.device)?,
-            scale_tensor(batch, 2, s[2], &self.device)?,
-        ];
-        let out = self.generator.forward(scales)?;
+        let out = self.generator.forward(self.stack(batch)?)?;
+        let hole_probability = match &self.hole_gate {
+            Some(gate) => Some(
+                latent_rows(out.latent.clone())?
+                    .iter()
+                    .map(|l| gate.probability(l))
+                    .collect::<Result<Vec<f32>, _>>()?,
+            ),
+            None => None,
+        };
         let plausibility = match &self.discriminator {
             Some(d) => Some(
                 sigmoid(d.forward(out.fine.clone())?)
@@ -217,8 +245,19 @@ impl GeneratorCompleter {
             medium: Some(tensor_to_clouds(out.medium)?),
             refined: out.refined.map(tensor_to_clouds).transpose()?,
             plausibility,
+            hole_probability,
         })
     }
+}
+
+/// `(B, L)` latent → one row per batch item.
+fn latent_rows(latent: Tensor<2>) -> Result<Vec<Vec<f32>>, ModelError> {
+    let [_, l] = latent.dims();
+    let values = latent
+        .into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| ModelError::TensorData(format!("{e:?}")))?;
+    Ok(values.chunks(l.max(1)).map(<[f32]>::to_vec).collect())
 }
 
 /// PCN in one of its [`LayerForm`]s.
@@ -306,6 +345,7 @@ impl PcnCompleter {
             medium: None,
             refined: None,
             plausibility: None,
+            hole_probability: None,
         })
     }
 }

@@ -578,7 +578,7 @@ impl FusedGenerator {
         }
         let latent = latent.ok_or_else(|| ModelError::Config("no encoder".into()))?;
         let latent = relu(latent.add_scalar(self.fuse_bias));
-        let x1 = relu(self.fc1.forward(latent)?);
+        let x1 = relu(self.fc1.forward(latent.clone())?);
         let x2 = relu(self.fc2.forward(x1.clone())?);
         let x3 = relu(self.fc3.forward(x2.clone())?);
         let b = x3.dims()[0];
@@ -612,6 +612,7 @@ impl FusedGenerator {
             None => (None, medium.clone()),
         };
         Ok(GeneratorOutput {
+            latent,
             coarse,
             medium,
             refined,

@@ -434,6 +434,8 @@ pub struct Generator {
 /// The decoder levels of one forward pass, each `(B, points, 3)`.
 #[derive(Debug, Clone)]
 pub struct GeneratorOutput {
+    /// The fused latent `(B, L)` the decoder read.
+    pub latent: Tensor<2>,
     /// Coarse points (64).
     pub coarse: Tensor<3>,
     /// Medium points (128), before refinement.
@@ -461,7 +463,7 @@ impl Generator {
 
     /// The decoder levels from the fused latent `(B, L)`.
     pub fn decode(&self, latent: Tensor<2>) -> GeneratorOutput {
-        let x1 = bn_relu(self.bn1.as_ref(), self.fc1.forward(latent));
+        let x1 = bn_relu(self.bn1.as_ref(), self.fc1.forward(latent.clone()));
         let x2 = bn_relu(self.bn2.as_ref(), self.fc2.forward(x1.clone()));
         let x3 = bn_relu(self.bn3.as_ref(), self.fc3.forward(x2.clone()));
         let b = x3.dims()[0];
@@ -499,6 +501,7 @@ impl Generator {
             None => (None, medium.clone()),
         };
         GeneratorOutput {
+            latent,
             coarse,
             medium,
             refined,

@@ -14,6 +14,7 @@ mod discriminator;
 mod fused;
 mod gemv;
 mod generator;
+mod hole_gate;
 mod import;
 mod inventory;
 mod layers;
@@ -38,6 +39,7 @@ pub use fused::{FusedDiscriminator, FusedGenerator, FusedPcn, LayerForm};
 pub use generator::{
     Convlayer, Generator, GeneratorConfig, GeneratorOutput, Latentfeature, OutputMode, Refinement,
 };
+pub use hole_gate::HoleGate;
 pub use import::{ImportError, ImportReport, WeightFormat, import_weights};
 pub use inventory::{Inventory, TensorInfo, TensorKind};
 pub use layers::ChannelAttention;

@@ -18,7 +18,7 @@ use aranet_core::{
 };
 
 use super::{
-    ArchModules, BackendDevice, DiscriminatorConfig, GeneratorCompleter, GeneratorConfig,
+    ArchModules, BackendDevice, DiscriminatorConfig, GeneratorCompleter, GeneratorConfig, HoleGate,
     ImportError, ImportReport, ModelError, OutputMode, PcnCompleter, PcnConfig, import_weights,
     init_seeded, load_weights, save_weights,
 };
@@ -71,10 +71,24 @@ pub struct Manifest {
     /// model; absent: 0, every predicted point kept.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub surface_k: Option<f32>,
+    /// The hole gate (`aranet fit-gate`): its file and the default threshold below which an
+    /// answer's predicted points are dropped; absent: every prediction kept.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hole_gate: Option<HoleGateEntry>,
     /// CPU backend the model runs on (`flex`, the default, or `ndarray`); `--backend` and the
     /// service's `backend` key override it.
     #[serde(default, skip_serializing_if = "is_default_backend")]
     pub backend: Backend,
+}
+
+/// `[hole_gate]` of `model.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HoleGateEntry {
+    /// The gate's weights ([`HoleGate`], TOML), relative to the directory.
+    pub file: PathBuf,
+    /// Default `hole_threshold` of the model's answers, chosen on val.
+    pub threshold: f32,
 }
 
 fn is_default_backend(b: &Backend) -> bool {
@@ -204,6 +218,7 @@ impl ModelPackage {
             discriminator: m.discriminator.is_some(),
             training_data_hash: m.training_data_hash.clone(),
             surface_k: m.surface_k.unwrap_or(0.0),
+            hole_threshold: m.hole_gate.as_ref().map_or(0.0, |g| g.threshold),
         })
     }
 
@@ -248,12 +263,14 @@ impl ModelPackage {
                     )?),
                     None => None,
                 };
-                Arc::new(GeneratorCompleter::new(
-                    generator,
-                    &config,
-                    discriminator,
-                    device.clone(),
-                ))
+                let completer =
+                    GeneratorCompleter::new(generator, &config, discriminator, device.clone());
+                Arc::new(match &manifest.hole_gate {
+                    Some(entry) => {
+                        completer.with_hole_gate(HoleGate::read(&dir.join(&entry.file))?)
+                    }
+                    None => completer,
+                })
             }
             None => {
                 let pcn = load_weights(manifest.pcn_config().init(device)?, &weights)?;

@@ -443,6 +443,7 @@ mod tests {
                 medium: None,
                 refined: None,
                 plausibility: None,
+                hole_probability: None,
             })
         }
     }

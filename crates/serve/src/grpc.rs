@@ -189,6 +189,7 @@ fn options_of(options: Option<proto::aranet::Options>) -> Result<RequestOptions,
         sampling,
         seed: o.seed,
         surface_k: o.surface_k,
+        hole_threshold: o.hole_threshold,
         priority: o.priority,
     })
 }
@@ -212,7 +213,9 @@ fn parse_scan(
 
 /// The answer message of a completion.
 fn response_of(c: Completion) -> CompleteResponse {
-    use proto::aranet::{Expected, Quality, ReferenceMetrics, Sampling, SurfaceFilter, Timing};
+    use proto::aranet::{
+        Expected, HoleGate, Quality, ReferenceMetrics, Sampling, SurfaceFilter, Timing,
+    };
     let q = c.quality;
     CompleteResponse {
         model: c.model,
@@ -258,6 +261,11 @@ fn response_of(c: Completion) -> CompleteResponse {
                 k: q.surface.k,
                 kept: q.surface.kept as u64,
                 dropped: q.surface.dropped as u64,
+            }),
+            hole: Some(HoleGate {
+                probability: q.hole.probability,
+                threshold: q.hole.threshold,
+                dropped: q.hole.dropped as u64,
             }),
         }),
     }

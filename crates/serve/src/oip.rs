@@ -193,10 +193,15 @@ fn options_of(params: &HashMap<String, Param>) -> Result<RequestOptions, ServeEr
             }
             ("surface_k", Param::Int(v)) => options.surface_k = Some(*v as f32),
             ("surface_k", Param::Float(v)) => options.surface_k = Some(*v as f32),
+            ("hole_threshold", Param::Int(v)) => options.hole_threshold = Some(*v as f32),
+            ("hole_threshold", Param::Float(v)) => options.hole_threshold = Some(*v as f32),
             ("priority", Param::Int(v)) if (0..=i64::from(u32::MAX)).contains(v) => {
                 options.priority = Some(*v as u32)
             }
-            ("timeout_ms" | "seed" | "sampling" | "surface_k" | "priority", _) => {
+            (
+                "timeout_ms" | "seed" | "sampling" | "surface_k" | "hole_threshold" | "priority",
+                _,
+            ) => {
                 return Err(invalid(format!("parameter `{key}` has the wrong type")));
             }
             // Client bookkeeping parameters (binary_data_output, …) are not ours.

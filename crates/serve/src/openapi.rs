@@ -266,6 +266,7 @@ mod tests {
             "query:sampling",
             "query:seed",
             "query:surface_k",
+            "query:hole_threshold",
             "query:priority",
         ];
         let headers = ["header:X-Request-Timeout-Ms", "header:x-request-id"];

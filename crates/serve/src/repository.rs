@@ -767,6 +767,7 @@ mod tests {
                 medium: None,
                 refined: None,
                 plausibility: None,
+                hole_probability: None,
             })
         }
     }
@@ -795,6 +796,7 @@ mod tests {
                     discriminator: false,
                     training_data_hash: None,
                     surface_k: 0.0,
+                    hole_threshold: 0.0,
                 },
                 completer: Arc::new(Echo),
             })

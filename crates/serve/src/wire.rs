@@ -129,6 +129,11 @@ pub struct RequestOptions {
     #[param(nullable = false, minimum = 0)]
     #[schema(minimum = 0)]
     pub surface_k: Option<f32>,
+    /// Hole gate: the predicted points are dropped when the model's probability that the scan
+    /// has a hole is below this (0 keeps them; default the model's `[hole_gate]` threshold).
+    #[param(nullable = false, minimum = 0, maximum = 1)]
+    #[schema(minimum = 0, maximum = 1)]
+    pub hole_threshold: Option<f32>,
     /// Priority level, 1 the highest (default: the server's `default_priority_level`).
     #[param(nullable = false, minimum = 0)]
     #[schema(minimum = 0)]
@@ -142,6 +147,7 @@ impl From<RequestOptions> for aranet_core::RequestOptions {
             sampling,
             seed,
             surface_k,
+            hole_threshold,
             priority,
         } = o;
         Self {
@@ -149,6 +155,7 @@ impl From<RequestOptions> for aranet_core::RequestOptions {
             sampling: sampling.map(Into::into),
             seed,
             surface_k,
+            hole_threshold,
             priority,
         }
     }
@@ -369,6 +376,36 @@ pub struct Quality {
     pub expected_gt_to_pre: Option<Expected>,
     /// What the surface filter kept.
     pub surface: SurfaceFilter,
+    /// What the hole gate said.
+    pub hole: HoleGate,
+}
+
+/// The hole gate's verdict (`quality.hole`): below the threshold every predicted point is
+/// dropped, as the model finds nothing missing.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct HoleGate {
+    /// The model's probability that the scan has a hole; null when the model has no gate.
+    #[schema(required = true, minimum = 0, maximum = 1)]
+    pub probability: Option<f32>,
+    /// The threshold used (the request's `hole_threshold`, else the model's).
+    pub threshold: f32,
+    /// Predicted points the gate dropped.
+    pub dropped: usize,
+}
+
+impl From<core_pipeline::HoleGate> for HoleGate {
+    fn from(g: core_pipeline::HoleGate) -> Self {
+        let core_pipeline::HoleGate {
+            probability,
+            threshold,
+            dropped,
+        } = g;
+        Self {
+            probability,
+            threshold,
+            dropped,
+        }
+    }
 }
 
 /// What the surface filter did (`quality.surface`): predicted points within `k` × the scan's
@@ -399,6 +436,7 @@ impl From<core_pipeline::Quality> for Quality {
             plausibility,
             expected_gt_to_pre,
             surface,
+            hole,
         } = q;
         let core_metrics::quality::FreeSignals {
             seam_gap,
@@ -416,6 +454,7 @@ impl From<core_pipeline::Quality> for Quality {
             plausibility,
             expected_gt_to_pre: expected_gt_to_pre.map(Into::into),
             surface: surface.into(),
+            hole: hole.into(),
         }
     }
 }
@@ -1113,6 +1152,11 @@ mod tests {
                     kept: 1,
                     dropped: 511,
                 },
+                hole: core_pipeline::HoleGate {
+                    probability: calibrated.then_some(0.875),
+                    threshold: 0.5,
+                    dropped: 0,
+                },
             },
         }
     }
@@ -1190,6 +1234,7 @@ mod tests {
                 sampling: Some(core_pipeline::Sampling::Random),
                 seed: Some(7),
                 surface_k: Some(1.5),
+                hole_threshold: None,
                 priority: None,
             }
         );

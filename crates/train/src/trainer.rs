@@ -903,6 +903,7 @@ impl Trainer {
             pcn: self.config.pcn.clone(),
             calibration: None,
             surface_k: None,
+            hole_gate: None,
             backend: Backend::default(),
         })
     }

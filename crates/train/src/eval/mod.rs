@@ -281,6 +281,8 @@ struct Model {
     completer: std::sync::Arc<dyn Completer>,
     output: OutputKind,
     input_mode: InputMode,
+    /// The model's default hole threshold (what the service applies).
+    hole_threshold: f32,
 }
 
 impl Model {
@@ -292,7 +294,8 @@ impl Model {
         let transform = prepared.transform;
         // Every point sent, as the service's answer holds them.
         let observed: Vec<Point> = partial.iter().map(|&p| transform.apply(p)).collect();
-        let predicted = self.run(prepared.input.scales)?;
+        let (predicted, hole_probability) = self.run(prepared.input.scales)?;
+        let gated = hole_probability.is_some_and(|p| p < self.hole_threshold);
         // The way back to the caller's units is part of the end-to-end time.
         let mm: Vec<Point> = predicted.iter().map(|&p| transform.invert(p)).collect();
         std::hint::black_box(mm);
@@ -300,6 +303,7 @@ impl Model {
             transform,
             observed,
             predicted,
+            gated,
             ms: t0.elapsed().as_secs_f64() * 1e3,
         })
     }
@@ -325,7 +329,9 @@ impl Model {
             OutputKind::MissingRegion => missing,
             OutputKind::Complete => complete,
         };
-        let scores = frames.score(&c.predicted, target)?;
+        // The answer's predicted points; a gated answer adds none, so the scan itself stands in.
+        let answered = if c.gated { &c.observed } else { &c.predicted };
+        let scores = frames.score(answered, target)?;
         Ok(Some((c, scores)))
     }
 
@@ -337,12 +343,16 @@ impl Model {
         }
     }
 
-    fn run(&self, scales: Vec<Vec<Point>>) -> Result<Vec<Point>, TrainError> {
+    /// The prediction and the hole gate's probability, where the model has a gate.
+    fn run(&self, scales: Vec<Vec<Point>>) -> Result<(Vec<Point>, Option<f32>), TrainError> {
         let out = self.completer.complete(&[MultiScaleCloud { scales }])?;
-        out.fine
+        let hole = out.hole_probability.and_then(|p| p.first().copied());
+        let fine = out
+            .fine
             .into_iter()
             .next()
-            .ok_or_else(|| TrainError::Data("the model returned no cloud".into()))
+            .ok_or_else(|| TrainError::Data("the model returned no cloud".into()))?;
+        Ok((fine, hole))
     }
 }
 
@@ -354,8 +364,17 @@ pub struct ScanCompletion {
     pub observed: Vec<Point>,
     /// The prediction, normalised.
     pub predicted: Vec<Point>,
+    /// Whether the hole gate dropped the prediction (the answer adds no point).
+    pub gated: bool,
     /// Wall time of the completion, ms.
     pub ms: f64,
+}
+
+impl ScanCompletion {
+    /// The predicted points the answer carries: none when the hole gate dropped them.
+    pub fn served(&self) -> &[Point] {
+        if self.gated { &[] } else { &self.predicted }
+    }
 }
 
 fn latency(mut ms: Vec<f64>) -> Latency {
@@ -380,6 +399,7 @@ fn load_model(dir: &Path) -> Result<(Model, String, Arch), TrainError> {
             completer: pkg.completer,
             output: pkg.manifest.output_mode,
             input_mode: pkg.manifest.input_mode,
+            hole_threshold: pkg.manifest.hole_gate.as_ref().map_or(0.0, |g| g.threshold),
         },
         name,
         arch,
@@ -439,7 +459,7 @@ pub fn resilience(
                 let norm =
                     |v: &[Point]| v.iter().map(|&p| c.transform.apply(p)).collect::<Vec<_>>();
                 let gt = norm(part);
-                let m = reference_metrics(&union(&c.observed, &c.predicted), &gt, &opts)?;
+                let m = reference_metrics(&union(&c.observed, c.served()), &gt, &opts)?;
                 let oracle = union(&c.observed, &norm(&corrupted.missing.points));
                 cell.floor_chamfer_l2 += reference_metrics(&oracle, &gt, &opts)?.chamfer_l2;
                 cell.samples += 1;
@@ -656,7 +676,7 @@ pub fn evaluate_shapenet(
         let crop = viewpoint_crop(&norm, PFNET_VIEWPOINTS[i % PFNET_VIEWPOINTS.len()], n / 4);
         // PF-Net's protocol: the scan stays in the complete shape's frame.
         let input = pyramid(crop.partial.points, &spec, Sampling::Fps, 0)?;
-        let predicted = model.run(input.input.scales)?;
+        let (predicted, _) = model.run(input.input.scales)?;
         times.push(t0.elapsed().as_secs_f64() * 1e3);
         let target = match model.output {
             OutputKind::MissingRegion => &crop.missing.points,
@@ -691,7 +711,7 @@ fn side_by_side(
 ) -> Result<(), TrainError> {
     let norm = |v: &[Point]| v.iter().map(|&p| c.transform.apply(p)).collect::<Vec<_>>();
     let partial = PointCloud::from_points(c.observed.clone());
-    let predicted = PointCloud::from_points(c.predicted.clone());
+    let predicted = PointCloud::from_points(c.served().to_vec());
     let gt = PointCloud::from_points(norm(complete));
     let layer = |cloud, color| Layer { cloud, color };
     let panels = [
@@ -974,6 +994,7 @@ mod tests {
                 transform,
                 observed: norm(&c.partial.points),
                 predicted: norm(&c.missing.points),
+                gated: false,
                 ms: t0.elapsed().as_secs_f64() * 1e3,
             })
         })

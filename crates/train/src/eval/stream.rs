@@ -189,6 +189,8 @@ pub fn evaluate_stream(
 pub struct SurfaceRow {
     /// The factor (× the scan's median neighbour spacing).
     pub k: f32,
+    /// Complete scans: share whose prediction the hole gate dropped (at the model's threshold).
+    pub complete_gated: f64,
     /// Complete scans: mean share of the predicted points kept.
     pub complete_kept: f64,
     /// Complete scans: share of all kept points farther than [`BLOB_DISTANCE`] from the part
@@ -197,6 +199,8 @@ pub struct SurfaceRow {
     /// Complete scans: share of all predicted points that are kept and farther than
     /// [`BLOB_DISTANCE`] from the part (what the filter lets through of a blob).
     pub complete_far: f64,
+    /// 25 % crops: share whose prediction the hole gate dropped.
+    pub crop_gated: f64,
     /// 25 % crops: mean share of the predicted points kept.
     pub crop_kept: f64,
     /// 25 % crops: mean Gt→Pre ×1000 of the kept points against the cut (part's frame; a
@@ -218,6 +222,8 @@ fn surface_sweep(
 ) -> Result<Vec<SurfaceRow>, TrainError> {
     #[derive(Default, Clone)]
     struct Sums {
+        complete_gated: usize,
+        crop_gated: usize,
         complete_kept: f64,
         blob: usize,
         kept_points: usize,
@@ -250,10 +256,10 @@ fn surface_sweep(
         let seen: Vec<Point> = s.partial.points.iter().map(|&p| part.apply(p)).collect();
         for (k, sum) in SURFACE_KS.iter().zip(sums.iter_mut()) {
             let kept = |c: &ScanCompletion| -> Result<Vec<Point>, TrainError> {
-                let off = off_surface(&c.observed, &c.predicted, *k)
+                let off = off_surface(&c.observed, c.served(), *k)
                     .map_err(|e| TrainError::Data(e.to_string()))?;
                 let v: Vec<Point> = c
-                    .predicted
+                    .served()
                     .iter()
                     .zip(off)
                     .filter(|p| p.1)
@@ -261,6 +267,8 @@ fn surface_sweep(
                     .collect();
                 Ok(in_part(c, &v))
             };
+            sum.complete_gated += usize::from(whole.gated);
+            sum.crop_gated += usize::from(crop.gated);
             let w = kept(&whole)?;
             sum.complete_kept += w.len() as f64 / whole.predicted.len().max(1) as f64;
             sum.predicted_points += whole.predicted.len();
@@ -288,6 +296,8 @@ fn surface_sweep(
         .zip(sums)
         .map(|(&k, s)| SurfaceRow {
             k,
+            complete_gated: s.complete_gated as f64 / n,
+            crop_gated: s.crop_gated as f64 / n,
             complete_kept: s.complete_kept / n,
             complete_blob: s.blob as f64 / s.kept_points.max(1) as f64,
             complete_far: s.blob as f64 / s.predicted_points.max(1) as f64,
@@ -301,15 +311,17 @@ fn surface_sweep(
 /// The surface sweep as Markdown.
 pub(super) fn surface_markdown(rows: &[SurfaceRow]) -> String {
     let mut s = format!(
-        "\n## Surface filter (`surface_k`)\n\nThe same predictions filtered at each factor. Complete scans (nothing missing): share of predicted points kept, share of the kept points farther than {BLOB_DISTANCE} from the part, and share of all predicted points that are kept and that far. PF-Net 25 % crops: share kept, and the kept points against the cut (×1000, the part's unit sphere).\n\n| k | complete: kept | complete: kept > {BLOB_DISTANCE}, of kept | of all | crop: kept | crop: Gt→Pre | crop: Pre→Gt |\n|---:|---:|---:|---:|---:|---:|---:|\n"
+        "\n## Surface filter (`surface_k`)\n\nThe same predictions filtered at each factor, after the hole gate at the model's threshold (the share of scans it emptied is the same in every row). Complete scans (nothing missing): share gated, share of predicted points kept, share of the kept points farther than {BLOB_DISTANCE} from the part, and share of all predicted points that are kept and that far. PF-Net 25 % crops: share gated, share kept, and the kept points against the cut (×1000, the part's unit sphere).\n\n| k | complete: gated | complete: kept | complete: kept > {BLOB_DISTANCE}, of kept | of all | crop: gated | crop: kept | crop: Gt→Pre | crop: Pre→Gt |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n"
     );
     for r in rows {
         s += &format!(
-            "| {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} |\n",
+            "| {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} |\n",
             r.k,
+            r.complete_gated,
             r.complete_kept,
             r.complete_blob,
             r.complete_far,
+            r.crop_gated,
             r.crop_kept,
             r.crop_gt_to_pre_x1000,
             r.crop_pre_to_gt_x1000

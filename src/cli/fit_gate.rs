@@ -1,0 +1,48 @@
+//! `aranet fit-gate --model DIR --out DIR [--samples N] [--seed S] [--write]`: fits the model's
+//! hole gate on generated scans, chooses its threshold on val, writes hole-gate.json and
+//! hole-gate.md, and with `--write` stores the gate in the model directory.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use aranet_train::hole_gate::{GateOptions, fit_hole_gate};
+
+/// Arguments of `aranet fit-gate`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Model directory (model.toml + weights) of a PF-Net/ARaNet missing-region model.
+    #[arg(long)]
+    model: PathBuf,
+    /// Where hole-gate.json and hole-gate.md go.
+    #[arg(long)]
+    out: PathBuf,
+    /// Generated training scans (val draws a quarter as many).
+    #[arg(long, default_value_t = 8000)]
+    samples: usize,
+    /// Seed of the generated parts.
+    #[arg(long, default_value_t = 11)]
+    seed: u64,
+    /// Store the gate (hole-gate.toml) and its threshold (model.toml) in the model directory.
+    #[arg(long)]
+    write: bool,
+}
+
+/// Fits, reports, and optionally writes the gate.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let options = GateOptions {
+        samples: args.samples,
+        seed: args.seed,
+        write: args.write,
+    };
+    let report = fit_hole_gate(&args.model, &options)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let json = args.out.join("hole-gate.json");
+    let md = args.out.join("hole-gate.md");
+    std::fs::write(&json, serde_json::to_vec_pretty(&report)?)
+        .with_context(|| format!("writing {}", json.display()))?;
+    std::fs::write(&md, report.markdown()).with_context(|| format!("writing {}", md.display()))?;
+    print!("{}", report.markdown());
+    println!("wrote {} and {}", json.display(), md.display());
+    Ok(())
+}

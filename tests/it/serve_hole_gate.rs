@@ -1,0 +1,158 @@
+//! The hole gate end to end: `aranet fit-gate` writes a gate into a model directory, and a
+//! gated model's answers drop the prediction below the threshold alike over REST, gRPC and
+//! `aranet complete`, with the request's `hole_threshold` overriding the model's.
+
+use std::process::Command;
+
+use crate::serve_support::{Server, client, lower_half, repository, sphere};
+use aranet_geometry::cloud::PointCloud;
+use aranet_geometry::io::ply::{PlyEncoding, write_ply};
+use aranet_models::HoleGate;
+use aranet_models::package::{HoleGateEntry, Manifest};
+use aranet_serve::grpc::proto::aranet::completion_service_client::CompletionServiceClient;
+use aranet_serve::grpc::proto::aranet::{CompleteRequest, Options};
+use aranet_serve::grpc::{decode_points, encode_points};
+use serde_json::{Value, json};
+
+#[test]
+fn fit_gate_writes_a_gate_and_answers_drop_the_prediction_below_its_threshold() {
+    let repo = repository();
+    let model = repo.path().join("rail");
+    let out = tempfile::tempdir().unwrap();
+    let status = Command::new(env!("CARGO_BIN_EXE_aranet"))
+        .args(["fit-gate", "--samples", "64", "--write", "--model"])
+        .arg(&model)
+        .arg("--out")
+        .arg(out.path())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let report: Value =
+        serde_json::from_slice(&std::fs::read(out.path().join("hole-gate.json")).unwrap()).unwrap();
+    let threshold = report["threshold"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&threshold), "{report}");
+    assert!(report["train_scans"].as_u64().unwrap() > 32, "{report}");
+    let kinds: Vec<&str> = report["val_gated"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|g| g["kind"].as_str().unwrap())
+        .collect();
+    assert!(
+        kinds.contains(&"complete") && kinds.contains(&"pfnet_crop"),
+        "{kinds:?}"
+    );
+    let mut manifest = Manifest::read(&model).unwrap();
+    let entry = manifest
+        .hole_gate
+        .clone()
+        .expect("--write records the gate");
+    assert_eq!(entry.threshold, threshold as f32);
+    let fitted = HoleGate::read(&model.join(&entry.file)).unwrap();
+
+    // A gate of known output: zero weights and bias 0 give every scan probability 0.5; the
+    // model's threshold 0.6 drops the prediction, a request's 0.4 keeps it.
+    let known = HoleGate {
+        fitted_on: "test".into(),
+        bias: 0.0,
+        weights: vec![0.0; fitted.weights.len()],
+    };
+    known.write(&model.join(&entry.file)).unwrap();
+    manifest.hole_gate = Some(HoleGateEntry {
+        threshold: 0.6,
+        ..entry
+    });
+    manifest.write(&model).unwrap();
+
+    let scan = lower_half(&sphere(2400, 30.0, [10.0, 20.0, 30.0]), 20.0);
+    let server = Server::start(repo.path(), &[], &[]);
+    let gated = server.post_json("/v1/complete", &json!({ "points": scan }));
+    assert_eq!(
+        gated["quality"]["hole"],
+        json!({"probability": 0.5, "threshold": 0.6, "dropped": 512})
+    );
+    assert_eq!(gated["predicted"].as_array().unwrap().len(), 0);
+    assert_eq!(gated["points"].as_array().unwrap().len(), scan.len());
+    assert_eq!(gated["quality"]["surface"]["kept"], 0);
+    let kept = server.post_json(
+        "/v1/complete",
+        &json!({ "points": scan, "options": { "hole_threshold": 0.4 } }),
+    );
+    assert_eq!(kept["quality"]["hole"]["dropped"], 0);
+    assert_eq!(kept["predicted"].as_array().unwrap().len(), 512);
+    for bad in [json!(1.5), json!(-0.1)] {
+        let r = client()
+            .post(server.url("/v1/complete"))
+            .json(&json!({ "points": scan, "options": { "hole_threshold": bad } }))
+            .send()
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 400, "hole_threshold {bad}");
+    }
+
+    // gRPC: the same verdicts, the same points.
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+        .block_on(async {
+            let mut c = CompletionServiceClient::connect(server.grpc.clone())
+                .await
+                .unwrap();
+            let ask = |hole_threshold| CompleteRequest {
+                points: encode_points(&scan),
+                options: Some(Options {
+                    hole_threshold,
+                    ..Default::default()
+                }),
+                ..Default::default()
+            };
+            let r = c.complete(ask(None)).await.unwrap().into_inner();
+            let hole = r.quality.unwrap().hole.unwrap();
+            assert_eq!(
+                (hole.probability, hole.threshold, hole.dropped),
+                (Some(0.5), 0.6, 512)
+            );
+            assert!(decode_points(&r.predicted, "predicted").unwrap().is_empty());
+            let r = c.complete(ask(Some(0.4))).await.unwrap().into_inner();
+            let predicted: Vec<[f32; 3]> = decode_points(&r.predicted, "predicted").unwrap();
+            assert_eq!(
+                predicted,
+                serde_json::from_value::<Vec<[f32; 3]>>(kept["predicted"].clone()).unwrap()
+            );
+        });
+
+    // `aranet complete`: the model's threshold, then the flag's.
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("scan.ply");
+    let mut bytes = Vec::new();
+    write_ply(
+        &PointCloud::from_points(scan.clone()),
+        PlyEncoding::BinaryLittleEndian,
+        &[],
+        &mut bytes,
+    )
+    .unwrap();
+    std::fs::write(&input, bytes).unwrap();
+    let offline = |extra: &[&str]| -> Value {
+        let json_out = dir.path().join("answer.json");
+        let status = Command::new(env!("CARGO_BIN_EXE_aranet"))
+            .arg("complete")
+            .arg(&input)
+            .arg("--out")
+            .arg(dir.path().join("done.ply"))
+            .arg("--model")
+            .arg(&model)
+            .arg("--json")
+            .arg(&json_out)
+            .args(extra)
+            .status()
+            .unwrap();
+        assert!(status.success());
+        serde_json::from_slice(&std::fs::read(&json_out).unwrap()).unwrap()
+    };
+    let answer = offline(&[]);
+    assert_eq!(answer["quality"]["hole"], gated["quality"]["hole"]);
+    assert_eq!(answer["predicted"], gated["predicted"]);
+    let answer = offline(&["--hole-threshold", "0.4"]);
+    assert_eq!(answer["predicted"], kept["predicted"]);
+}
