@@ -223,10 +223,11 @@ chosen on val). A caller may still ask for a factor per request.
 The model carries a hole gate (`hole-gate.toml`, `aranet fit-gate`, D-train-15): a logistic
 regression on the encoder's latent giving every answer the probability that the scan has a
 hole. Shipped with threshold 0: reported, nothing dropped unless a request sets
-`hole_threshold`. Measured on val: AUC 0.985 complete vs holed; at 0.25 it empties 96 % of
-complete scans' predictions (far points 0.687 → 0.024 of all predicted) and 0.5 % of 25 %
-PF-Net crops', but 28–41 % of occlusions with ≥ 5 % missing — hence no default yet
-(docs/training.md, "Hole gate").
+`hole_threshold`. Measured on val (`hole-gate.md`, docs/training.md "Hole gate"): AUC 0.964
+complete vs holed; at the proposed 0.216 it empties 85 % of complete scans' predictions (far
+points 0.687 → 0.101 of all predicted) and none of the 25 % PF-Net crops', but moves the 50 %
+crop from 12.44 / 10.62 to 14.21 / 13.83 and gates 12–14 % of occlusions — hence no default
+yet. A caller who knows a scan may be complete can send `hole_threshold=0.216`.
 
 ## Latency
 

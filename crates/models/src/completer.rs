@@ -96,6 +96,9 @@ impl DiscriminatorNet {
     }
 }
 
+/// One cloud's fused latent and fine prediction ([`GeneratorCompleter::encode_and_predict`]).
+pub type Encoded = (Vec<f32>, Vec<Point>);
+
 /// PF-Net or ARaNet behind the [`Completer`] trait.
 #[derive(Debug, Clone)]
 pub struct GeneratorCompleter {
@@ -184,10 +187,17 @@ impl GeneratorCompleter {
         self
     }
 
-    /// The fused latent of every cloud of `batch` (what the hole gate reads).
-    pub fn latents(&self, batch: &[MultiScaleCloud]) -> Result<Vec<Vec<f32>>, ModelError> {
+    /// The fused latent (what the hole gate reads) and the fine prediction of every cloud of
+    /// `batch`.
+    pub fn encode_and_predict(
+        &self,
+        batch: &[MultiScaleCloud],
+    ) -> Result<Vec<Encoded>, ModelError> {
         let out = self.generator.forward(self.stack(batch)?)?;
-        latent_rows(out.latent)
+        Ok(latent_rows(out.latent)?
+            .into_iter()
+            .zip(tensor_to_clouds(out.fine)?)
+            .collect())
     }
 
     fn stack(&self, batch: &[MultiScaleCloud]) -> Result<[Tensor<3>; 3], ModelError> {

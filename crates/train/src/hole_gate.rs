@@ -3,13 +3,16 @@
 //!
 //! A scan is labelled *holed* when it lost a localised region (PF-Net and random crops of
 //! 10–50 %, fixture and self-occlusion removing ≥ 5 % of the part) and *complete* when nothing
-//! is missing; scattered removals and occlusions under 5 % are left out (either answer is
-//! right for them). Half the parts are sampled at 2,048 points (PF-Net's protocol: a crop has
-//! fewer points than the model reads) and half at 4,096 (a scanner's density: every scan has
-//! more), so the point count cannot tell the classes apart. The gate is a logistic regression
-//! on the standardised latent, the standardisation folded into its weights. Its threshold is the
-//! val crops' [`CROP_GATE_SHARE`] quantile: the gate may drop the prediction of that share of
-//! real crops and no more (docs/decisions.md, D-train-15).
+//! is missing (the part itself, with the mix's input noise on some); scattered removals and
+//! occlusions under 5 % are left out (either answer is right for them). A quarter of the scans
+//! each: complete, PF-Net crops, occlusions, and samples of the default mix. Half the parts are
+//! sampled at 2,048 points (PF-Net's protocol: a crop has fewer points than the model reads)
+//! and half at 4,096 (a scanner's density: every scan has more), so the point count cannot tell
+//! the classes apart. The gate is a logistic regression on the standardised latent, the
+//! standardisation folded into its weights. Its threshold is the largest that raises the mean
+//! Gt→Pre of the val scans with a hole (a gated one scored on the scan alone) by at most
+//! [`GT_TO_PRE_SLACK`]: the gate may drop a prediction only where losing it costs little
+//! (docs/decisions.md, D-train-15).
 
 use std::path::{Path, PathBuf};
 
@@ -17,17 +20,23 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::TrainError;
-use aranet_core::pipeline::{InputSpec, Sampling, prepare};
+use aranet_core::pipeline::{InputSpec, Prepared, Sampling, prepare};
 use aranet_core::{InputMode, MultiScaleCloud};
-use aranet_geometry::synth::stream::{Hole, SampleStream, StreamSplit};
+use aranet_geometry::cloud::Point;
+use aranet_geometry::metrics::NearestDistances;
+use aranet_geometry::synth::stream::{CorruptionMix, Hole, HoleShare, SampleStream, StreamSplit};
 use aranet_models::package::{HoleGateEntry, Manifest};
 use aranet_models::{BackendDevice, GeneratorCompleter, HoleGate, load_weights};
 
 /// The gate file written beside the weights.
 pub const GATE_FILE: &str = "hole-gate.toml";
 
-/// Share of val PF-Net crops whose prediction the chosen threshold may drop.
-pub const CROP_GATE_SHARE: f64 = 0.01;
+/// How much the gate may raise the mean Gt→Pre of val scans with a hole (a gated answer is the
+/// scan alone): the chosen threshold is the largest that stays within this share.
+pub const GT_TO_PRE_SLACK: f64 = 0.05;
+
+/// Thresholds of the report's sweep.
+const SWEEP: [f32; 8] = [0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5];
 
 /// Smallest missing share of an occlusion that counts as a hole.
 const MIN_HOLE_SHARE: f64 = 0.05;
@@ -63,6 +72,8 @@ pub enum ScanKind {
     Complete,
     /// A PF-Net crop of 10–50 %.
     PfnetCrop,
+    /// A fixture or self-occlusion (its hole kind).
+    Occlusion(Hole),
     /// A sample of the training stream's mix (its hole kind).
     Mix(Hole),
 }
@@ -72,17 +83,21 @@ struct Labelled {
     kind: ScanKind,
     holed: bool,
     latent: Vec<f32>,
+    /// Holed scans: Gt→Pre of the lost points against the prediction, and against the scan.
+    gt_to_pre: Option<[f64; 2]>,
 }
 
 /// Share of the val scans of one kind whose prediction the gate drops.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct GatedShare {
-    /// `complete`, `pfnet_crop`, or the mix's hole kind.
+    /// `complete`, `pfnet_crop`, or the hole kind of an occlusion or mix sample.
     pub kind: String,
     /// Scans of the kind.
     pub scans: usize,
-    /// Share of them gated (prediction dropped).
+    /// Share of them gated (prediction dropped) at the chosen threshold.
     pub gated: f64,
+    /// Share gated at each threshold of the sweep (the report's `sweep`).
+    pub sweep: Vec<f64>,
 }
 
 /// What `aranet fit-gate` measured.
@@ -100,6 +115,14 @@ pub struct GateReport {
     pub val_auc: f64,
     /// Val shares gated, per kind.
     pub val_gated: Vec<GatedShare>,
+    /// The thresholds of each kind's `sweep`.
+    pub sweep: Vec<f32>,
+    /// Mean Gt→Pre ×1000 of the val scans with a hole (scan's frame), nothing gated.
+    pub holed_gt_to_pre_ungated: f64,
+    /// The same with the gate at the threshold (a gated scan scored on the scan itself).
+    pub holed_gt_to_pre: f64,
+    /// The same at each threshold of the sweep.
+    pub holed_gt_to_pre_sweep: Vec<f64>,
     /// Whether the gate was written into the model directory.
     pub written: bool,
 }
@@ -108,18 +131,36 @@ impl GateReport {
     /// The report as Markdown.
     pub fn markdown(&self) -> String {
         let mut s = format!(
-            "# Hole gate of {}\n\nFitted on {} labelled training scans; threshold {:.3} (the {:.0} % quantile of val PF-Net crops' probabilities); val AUC {:.4} on {} scans.\n\n| val scans | n | gated (prediction dropped) |\n|---|---:|---:|\n",
+            "# Hole gate of {}\n\nFitted on {} labelled training scans; threshold {:.3} (the largest that raises the val holed scans' mean Gt→Pre by at most {:.0} %: {:.2} → {:.2} ×10⁻³, scan frame); val AUC {:.4} on {} scans. Share of each kind of val scan whose prediction is dropped, at the threshold and at each threshold of the sweep, and the holed scans' mean Gt→Pre:\n\n| val scans | n | at {:.3} |",
             self.model.display(),
             self.train_scans,
             self.threshold,
-            100.0 * CROP_GATE_SHARE,
+            100.0 * GT_TO_PRE_SLACK,
+            self.holed_gt_to_pre_ungated,
+            self.holed_gt_to_pre,
             self.val_auc,
-            self.val_scans
+            self.val_scans,
+            self.threshold
         );
-        for g in &self.val_gated {
-            s += &format!("| {} | {} | {:.3} |\n", g.kind, g.scans, g.gated);
+        for t in &self.sweep {
+            s += &format!(" {t} |");
         }
-        s
+        s += &format!("\n|---|---:|---:|{}\n", "---:|".repeat(self.sweep.len()));
+        for g in &self.val_gated {
+            s += &format!("| {} | {} | {:.3} |", g.kind, g.scans, g.gated);
+            for x in &g.sweep {
+                s += &format!(" {x:.3} |");
+            }
+            s += "\n";
+        }
+        s += &format!(
+            "| holed: Gt→Pre ×1000 (ungated {:.2}) | | {:.2} |",
+            self.holed_gt_to_pre_ungated, self.holed_gt_to_pre
+        );
+        for x in &self.holed_gt_to_pre_sweep {
+            s += &format!(" {x:.2} |");
+        }
+        s + "\n"
     }
 }
 
@@ -127,62 +168,120 @@ fn kind_name(kind: ScanKind) -> String {
     match kind {
         ScanKind::Complete => "complete".into(),
         ScanKind::PfnetCrop => "pfnet_crop".into(),
+        ScanKind::Occlusion(h) => h.name().into(),
         ScanKind::Mix(h) => format!("mix: {}", h.name()),
     }
 }
 
-/// A scan's kind, whether it is holed, and its points.
-type LabelledScan = (ScanKind, bool, Vec<[f32; 3]>);
+/// The streams scans are drawn from, one per density: the default mix, occlusions alone, and
+/// complete parts with the mix's input noise.
+struct Streams {
+    mix: Vec<SampleStream>,
+    occlusion: Vec<SampleStream>,
+    complete: Vec<SampleStream>,
+}
+
+impl Streams {
+    fn new(seed: u64) -> Self {
+        let with = |holes: &[(Hole, f64)]| -> Vec<SampleStream> {
+            DENSITIES
+                .iter()
+                .map(|&points| SampleStream {
+                    mix: CorruptionMix {
+                        holes: holes
+                            .iter()
+                            .map(|&(hole, share)| HoleShare { hole, share })
+                            .collect(),
+                        ..CorruptionMix::default()
+                    },
+                    ..SampleStream::new(seed, points)
+                })
+                .collect()
+        };
+        Self {
+            mix: DENSITIES
+                .iter()
+                .map(|&points| SampleStream::new(seed, points))
+                .collect(),
+            occlusion: with(&[(Hole::FixtureOcclusion, 0.5), (Hole::SelfOcclusion, 0.5)]),
+            complete: with(&[(Hole::Whole, 1.0)]),
+        }
+    }
+}
+
+/// A generated scan, its label and what it lost.
+struct Scan {
+    kind: ScanKind,
+    holed: bool,
+    points: Vec<Point>,
+    missing: Vec<Point>,
+}
 
 /// The scan of sample `index` of `split` and its label; `None` for scans left out.
 fn labelled_scan(
-    streams: &[SampleStream],
+    streams: &Streams,
     split: StreamSplit,
     index: u64,
-) -> Result<Option<LabelledScan>, TrainError> {
+) -> Result<Option<Scan>, TrainError> {
     let synth = |e: aranet_geometry::synth::SynthError| TrainError::Data(e.to_string());
     // Kinds and densities change every 8 samples, so every family meets every kind.
-    let stream = &streams[((index / 8) % streams.len() as u64) as usize];
-    Ok(match (index / 16) % 4 {
-        0 => {
-            let s = stream.pfnet_crop(split, index, 0.25).map_err(synth)?;
-            Some((ScanKind::Complete, false, s.complete.points))
-        }
-        1 | 2 => {
-            let ratio = 0.1 + 0.4 * ((index.wrapping_mul(7919)) % 1000) as f64 / 1000.0;
-            let s = stream.pfnet_crop(split, index, ratio).map_err(synth)?;
-            Some((ScanKind::PfnetCrop, true, s.partial.points))
-        }
-        _ => {
-            let s = stream.sample(split, 0, index).map_err(synth)?;
-            let share = s.missing.len() as f64 / s.complete.len().max(1) as f64;
-            let holed = match s.hole {
-                Hole::Whole => Some(false),
-                Hole::Scattered => None,
-                Hole::FixtureOcclusion | Hole::SelfOcclusion if share < MIN_HOLE_SHARE => None,
-                _ => Some(true),
-            };
-            holed.map(|h| (ScanKind::Mix(s.hole), h, s.partial.points))
-        }
-    })
+    let density = ((index / 8) % DENSITIES.len() as u64) as usize;
+    let kind = (index / 16) % 4;
+    if kind == 1 {
+        let ratio = 0.1 + 0.4 * ((index.wrapping_mul(7919)) % 1000) as f64 / 1000.0;
+        let s = streams.mix[density]
+            .pfnet_crop(split, index, ratio)
+            .map_err(synth)?;
+        return Ok(Some(Scan {
+            kind: ScanKind::PfnetCrop,
+            holed: true,
+            points: s.partial.points,
+            missing: s.missing.points,
+        }));
+    }
+    let stream = match kind {
+        0 => &streams.complete[density],
+        2 => &streams.occlusion[density],
+        _ => &streams.mix[density],
+    };
+    let s = stream.sample(split, 0, index).map_err(synth)?;
+    let share = s.missing.len() as f64 / s.complete.len().max(1) as f64;
+    let holed = match s.hole {
+        Hole::Whole => Some(false),
+        Hole::Scattered => None,
+        Hole::FixtureOcclusion | Hole::SelfOcclusion if share < MIN_HOLE_SHARE => None,
+        _ => Some(true),
+    };
+    let kind = match (kind, s.hole) {
+        (_, Hole::Whole) => ScanKind::Complete,
+        (2, hole) => ScanKind::Occlusion(hole),
+        (_, hole) => ScanKind::Mix(hole),
+    };
+    Ok(holed.map(|holed| Scan {
+        kind,
+        holed,
+        points: s.partial.points,
+        missing: s.missing.points,
+    }))
 }
 
-/// The latents of `n` labelled scans of `split`.
+/// The latents of `n` labelled scans of `split`; for holed ones also the Gt→Pre of the lost
+/// points against the prediction and against the scan itself (what a gated answer leaves).
 fn latents(
     completer: &GeneratorCompleter,
     spec: &InputSpec,
-    streams: &[SampleStream],
+    streams: &Streams,
     split: StreamSplit,
     n: usize,
 ) -> Result<Vec<Labelled>, TrainError> {
-    let scans: Vec<(ScanKind, bool, MultiScaleCloud)> = (0..n as u64)
+    let scans: Vec<(Scan, Prepared)> = (0..n as u64)
         .into_par_iter()
         .map(|i| -> Result<_, TrainError> {
             Ok(match labelled_scan(streams, split, i)? {
-                Some((kind, holed, points)) => {
-                    let p = prepare(&points, spec, Sampling::Fps, 0)
+                Some(scan) => {
+                    let p = prepare(&scan.points, spec, Sampling::Fps, 0)
                         .map_err(|e| TrainError::Data(e.to_string()))?;
-                    Some((kind, holed, p.input))
+                    Some((scan, p))
                 }
                 None => None,
             })
@@ -193,14 +292,33 @@ fn latents(
         .collect();
     let mut out = Vec::with_capacity(scans.len());
     for chunk in scans.chunks(BATCH) {
-        let batch: Vec<MultiScaleCloud> = chunk.iter().map(|c| c.2.clone()).collect();
-        for ((kind, holed, _), latent) in chunk.iter().zip(completer.latents(&batch)?) {
-            out.push(Labelled {
-                kind: *kind,
-                holed: *holed,
-                latent,
-            });
-        }
+        let batch: Vec<MultiScaleCloud> = chunk.iter().map(|c| c.1.input.clone()).collect();
+        let encoded = completer.encode_and_predict(&batch)?;
+        let scored: Vec<Labelled> = chunk
+            .par_iter()
+            .zip(encoded)
+            .map(
+                |((scan, p), (latent, predicted))| -> Result<_, TrainError> {
+                    let gt_to_pre = if scan.holed {
+                        let cut: Vec<Point> =
+                            scan.missing.iter().map(|&q| p.transform.apply(q)).collect();
+                        Some([
+                            NearestDistances::compute(&predicted, &cut)?.gt_to_pre(),
+                            NearestDistances::compute(&p.observed, &cut)?.gt_to_pre(),
+                        ])
+                    } else {
+                        None
+                    };
+                    Ok(Labelled {
+                        kind: scan.kind,
+                        holed: scan.holed,
+                        latent,
+                        gt_to_pre,
+                    })
+                },
+            )
+            .collect::<Result<_, _>>()?;
+        out.extend(scored);
     }
     Ok(out)
 }
@@ -338,10 +456,7 @@ pub fn fit_hole_gate(model_dir: &Path, options: &GateOptions) -> Result<GateRepo
             "the hole gate is fitted for models that resample small scans".into(),
         ));
     }
-    let streams: Vec<SampleStream> = DENSITIES
-        .iter()
-        .map(|&points| SampleStream::new(options.seed, points))
-        .collect();
+    let streams = Streams::new(options.seed);
     let train = latents(
         &completer,
         &spec,
@@ -361,16 +476,32 @@ pub fn fit_hole_gate(model_dir: &Path, options: &GateOptions) -> Result<GateRepo
         .iter()
         .map(|l| Ok((l.kind, gate.probability(&l.latent)?, l.holed)))
         .collect::<Result<_, TrainError>>()?;
-    let mut crops: Vec<f32> = scored
+    // Mean Gt→Pre ×1000 of the holed val scans as served at threshold `t`.
+    let holed: Vec<(f32, [f64; 2])> = scored
         .iter()
-        .filter(|s| s.0 == ScanKind::PfnetCrop)
-        .map(|s| s.1)
+        .zip(&val)
+        .filter_map(|(s, l)| l.gt_to_pre.map(|g| (s.1, g)))
         .collect();
-    crops.sort_by(f32::total_cmp);
-    let threshold = crops
-        .get(((crops.len() as f64) * CROP_GATE_SHARE).floor() as usize)
-        .copied()
-        .ok_or_else(|| TrainError::Data("no val crops to choose a threshold on".into()))?;
+    if holed.is_empty() {
+        return Err(TrainError::Data(
+            "no holed val scans to choose a threshold on".into(),
+        ));
+    }
+    let served = |t: f32| {
+        1e3 * holed
+            .iter()
+            .map(|(p, g)| if *p < t { g[1] } else { g[0] })
+            .sum::<f64>()
+            / holed.len() as f64
+    };
+    let ungated = served(0.0);
+    // The largest threshold within the slack (the cost is not monotonic: the scan alone
+    // covers some occlusions better than the prediction does).
+    let threshold = scored
+        .iter()
+        .map(|s| s.1)
+        .filter(|&t| served(t) <= (1.0 + GT_TO_PRE_SLACK) * ungated)
+        .fold(0.0f32, f32::max);
     let mut kinds: Vec<ScanKind> = Vec::new();
     for s in &scored {
         if !kinds.contains(&s.0) {
@@ -381,11 +512,13 @@ pub fn fit_hole_gate(model_dir: &Path, options: &GateOptions) -> Result<GateRepo
         .iter()
         .map(|&k| {
             let of: Vec<f32> = scored.iter().filter(|s| s.0 == k).map(|s| s.1).collect();
+            let share =
+                |t: f32| of.iter().filter(|&&p| p < t).count() as f64 / of.len().max(1) as f64;
             GatedShare {
                 kind: kind_name(k),
                 scans: of.len(),
-                gated: of.iter().filter(|&&p| p < threshold).count() as f64
-                    / of.len().max(1) as f64,
+                gated: share(threshold),
+                sweep: SWEEP.iter().map(|&t| share(t)).collect(),
             }
         })
         .collect();
@@ -410,6 +543,10 @@ pub fn fit_hole_gate(model_dir: &Path, options: &GateOptions) -> Result<GateRepo
         threshold,
         val_auc,
         val_gated,
+        sweep: SWEEP.to_vec(),
+        holed_gt_to_pre_ungated: ungated,
+        holed_gt_to_pre: served(threshold),
+        holed_gt_to_pre_sweep: SWEEP.iter().map(|&t| served(t)).collect(),
         written: options.write,
     })
 }
@@ -427,6 +564,7 @@ mod tests {
             },
             holed,
             latent,
+            gt_to_pre: None,
         }
     }
 
