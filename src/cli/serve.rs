@@ -61,10 +61,14 @@ pub struct Args {
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     max_concurrency: Option<usize>,
-    /// Most requests queued per model.
+    /// Most requests queued per model (0 = sized from the latency budget).
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     max_queue: Option<usize>,
+    /// Queue wait plus inference a full queue may cost, in ms (sizes queues whose limit is 0).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    latency_budget_ms: Option<u64>,
     /// Most requests per inference call.
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -77,7 +81,7 @@ pub struct Args {
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     backend: Option<aranet_core::Backend>,
-    /// Inference threads per model.
+    /// Inference threads per model (0 = one per two cores).
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     workers: Option<usize>,

@@ -15,7 +15,7 @@ use aranet_core::{Completer, ItemPrediction, MultiScaleCloud};
 use aranet_geometry::cloud::Point;
 
 use super::error::ServeError;
-use super::priority::{Priorities, PriorityQueue};
+use super::priority::{Priorities, PriorityQueue, queue_for_budget};
 use super::telemetry::Metrics;
 
 /// Queue and batch sizes of one model's batcher.
@@ -29,6 +29,10 @@ pub struct BatchPolicy {
     pub max_queue_delay: Duration,
     /// Inference threads.
     pub workers: usize,
+    /// The queue wait plus inference a full queue may cost at saturation: the levels whose
+    /// `max_queue` is 0 are sized from it and the time of a full batch, measured at warm-up and
+    /// then on every full batch served ([`queue_for_budget`]).
+    pub latency_budget: Duration,
 }
 
 /// What a worker sends back for one request.
@@ -60,6 +64,8 @@ struct Job {
 struct State {
     jobs: PriorityQueue<Job>,
     closed: bool,
+    /// Running mean of a full batch's inference time (sizes the budget-sized levels).
+    full_batch: Option<Duration>,
 }
 
 /// What the workers share.
@@ -78,6 +84,39 @@ struct Shared {
 impl Shared {
     fn labels(&self) -> [&str; 2] {
         [&self.labels[0], &self.labels[1]]
+    }
+
+    /// Folds a full batch's inference time into the running mean and, where levels are sized
+    /// from the latency budget, resizes them (and the capacity gauge) from it.
+    fn observe_full_batch(&self, took: Duration) {
+        let policy = &self.policy;
+        if !policy.priorities.has_auto_levels() {
+            return;
+        }
+        let mut state = self.lock();
+        let mean = match state.full_batch {
+            Some(m) => m.mul_f64(0.8) + took.mul_f64(0.2),
+            None => took,
+        };
+        state.full_batch = Some(mean);
+        let total = queue_for_budget(
+            policy.latency_budget,
+            mean,
+            policy.max_batch,
+            policy.workers.max(1),
+        );
+        state.jobs.set_limits(policy.priorities.limits(total));
+        let capacity = state.jobs.capacity();
+        drop(state);
+        self.metrics
+            .queue_capacity
+            .with_label_values(&self.labels())
+            .set(i64::try_from(capacity).unwrap_or(i64::MAX));
+    }
+
+    /// Requests every level may hold together now.
+    fn capacity(&self) -> usize {
+        self.lock().jobs.capacity()
     }
 
     fn lock(&self) -> MutexGuard<'_, State> {
@@ -105,6 +144,7 @@ impl Batcher {
             state: Mutex::new(State {
                 jobs: PriorityQueue::new(&policy.priorities),
                 closed: false,
+                full_batch: None,
             }),
             wake: Condvar::new(),
             policy,
@@ -113,8 +153,14 @@ impl Batcher {
             labels: [model.to_string(), version.to_string()],
             retired: std::sync::atomic::AtomicBool::new(false),
         });
-        let (warm_tx, warm_rx) = std::sync::mpsc::channel();
         let count = shared.policy.workers.max(1);
+        // Until a full batch is timed, a budget-sized level holds one batch per worker.
+        let first = shared
+            .policy
+            .priorities
+            .limits(shared.policy.max_batch * count);
+        shared.lock().jobs.set_limits(first);
+        let (warm_tx, warm_rx) = std::sync::mpsc::channel();
         let workers = (0..count)
             .map(|i| {
                 let shared = Arc::clone(&shared);
@@ -189,9 +235,14 @@ impl Batcher {
         self.shared.lock().jobs.is_full()
     }
 
-    /// The priority levels of this queue.
+    /// The priority levels of this queue (limits 0: sized from the latency budget).
     pub fn priorities(&self) -> &Priorities {
         &self.shared.policy.priorities
+    }
+
+    /// Requests every level may hold together now (the budget-sized levels as last resized).
+    pub fn capacity(&self) -> usize {
+        self.shared.capacity()
     }
 
     /// Stops accepting work; the workers finish what is queued, then exit.
@@ -245,8 +296,8 @@ fn set_depth(shared: &Shared, depth: usize) {
 /// Completes batches of a synthetic scan (a sphere at each input scale) at every batch size
 /// this worker will serve, 1 to `max_batch`, before it serves, so the first requests do not pay
 /// for first-call allocations, buffers sized by the batch and lazy set-up (≈ 2× a warm forward
-/// otherwise). Not counted in the metrics; a failure is logged and the worker serves anyway
-/// (requests will then report the error).
+/// otherwise). The full batch's time sizes the budget-sized levels. Not counted in the metrics;
+/// a failure is logged and the worker serves anyway (requests will then report the error).
 fn warm_up(shared: &Shared) {
     let scales = shared.completer.input_scales();
     let input = MultiScaleCloud {
@@ -255,9 +306,15 @@ fn warm_up(shared: &Shared) {
     let started = Instant::now();
     for size in 1..=shared.policy.max_batch.max(1) {
         let batch = vec![input.clone(); size];
+        let call = Instant::now();
         let result = catch_unwind(AssertUnwindSafe(|| shared.completer.complete(&batch)));
         let failure = match result {
-            Ok(Ok(_)) => continue,
+            Ok(Ok(_)) => {
+                if size == shared.policy.max_batch {
+                    shared.observe_full_batch(call.elapsed());
+                }
+                continue;
+            }
             Ok(Err(e)) => e.to_string(),
             Err(_) => "panicked".to_string(),
         };
@@ -380,6 +437,9 @@ fn run_batch(shared: &Shared, jobs: Vec<Job>) {
         forward.in_scope(|| catch_unwind(AssertUnwindSafe(|| shared.completer.complete(&inputs))));
     let inference = started.elapsed();
     let batch_size = inputs.len();
+    if batch_size == shared.policy.max_batch && matches!(result, Ok(Ok(_))) {
+        shared.observe_full_batch(inference);
+    }
     let m = &shared.metrics;
     m.inference_duration
         .with_label_values(&shared.labels())
@@ -477,7 +537,28 @@ mod tests {
             max_batch,
             max_queue_delay: Duration::from_millis(delay_ms),
             workers: 1,
+            latency_budget: Duration::from_millis(250),
         }
+    }
+
+    #[test]
+    fn a_budget_sized_queue_holds_what_the_measured_batch_time_drains_within_the_budget() {
+        // A full batch of 4 takes ≥ 40 ms: 250 ms less two batches leaves ≤ 4.25 batches.
+        let (b, _rec) = batcher(policy(0, 4, 0), Duration::from_millis(40));
+        let held = b.capacity();
+        assert!((10..=17).contains(&held), "{held}");
+        // Submitted at once, the queue takes its limit plus what the worker has taken out.
+        let receivers: Vec<_> = (0..2 * held)
+            .filter_map(|i| b.submit(input(i as f32), None, 0).ok())
+            .collect();
+        let accepted = receivers.len();
+        assert!(
+            (held..=held + 8).contains(&accepted),
+            "{accepted} accepted, limit {held}"
+        );
+        // A fixed limit is kept as configured.
+        let (fixed, _) = batcher(policy(3, 4, 0), Duration::from_millis(40));
+        assert_eq!(fixed.capacity(), 3);
     }
 
     #[test]

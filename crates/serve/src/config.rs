@@ -80,13 +80,19 @@ pub struct ServeConfig {
     pub max_points: usize,
     /// Most requests handled at once across all models; more are refused with 429.
     pub max_concurrency: usize,
-    /// Most requests waiting in one model's queue.
+    /// Most requests waiting in one model's queue; 0 = sized so that a full queue costs at most
+    /// `latency_budget_ms` at saturation, from the time of a full batch (measured at warm-up and
+    /// on every full batch served).
     pub max_queue: usize,
+    /// Queue wait plus inference a full queue may cost, in ms: sizes the queues (and priority
+    /// levels) whose limit is 0.
+    pub latency_budget_ms: u64,
     /// Most requests one inference call takes.
     pub max_batch: usize,
     /// How long the first request of a batch waits for company.
     pub max_queue_delay_ms: u64,
-    /// Inference threads per model.
+    /// Inference threads per model; 0 = one per two cores, at least one (each forward already
+    /// spreads over the cores).
     pub workers: usize,
     /// Threads that parse requests, sample pyramids and score quality (the blocking pool);
     /// 0 = one per core.
@@ -99,8 +105,9 @@ pub struct ServeConfig {
     pub priority_levels: usize,
     /// Level of a request that names none (0 = the lowest level).
     pub default_priority_level: usize,
-    /// Queue limit per level, level 1 first (a list, or commas in one string); empty: every
-    /// level `max_queue`.
+    /// Queue limit per level, level 1 first (a list, or commas in one string; 0 = sized from
+    /// the latency budget, the budget-sized levels sharing it evenly); empty: every level
+    /// `max_queue`.
     #[serde(deserialize_with = "list")]
     pub priority_max_queue: Vec<usize>,
     /// Default deadline per level in ms, level 1 first (0 = none); empty: every level
@@ -182,10 +189,11 @@ impl Default for ServeConfig {
             max_body_bytes: aranet_core::Limits::DEFAULT_MAX_BODY_BYTES,
             max_points: aranet_core::Limits::DEFAULT_MAX_POINTS,
             max_concurrency: 256,
-            max_queue: 64,
+            max_queue: 0,
+            latency_budget_ms: 250,
             max_batch: 8,
             max_queue_delay_ms: 5,
-            workers: 1,
+            workers: 0,
             blocking_threads: 0,
             backend: None,
             default_timeout_ms: 0,
@@ -251,6 +259,14 @@ pub enum ConfigError {
 }
 
 impl ServeConfig {
+    /// Inference threads per model: `workers`, or one per two cores (at least one) when it is 0.
+    pub fn worker_count(&self) -> usize {
+        match self.workers {
+            0 => (std::thread::available_parallelism().map_or(1, usize::from) / 2).max(1),
+            n => n,
+        }
+    }
+
     /// Size of the blocking pool: `blocking_threads`, or one thread per core when it is 0.
     pub fn blocking_pool_size(&self) -> usize {
         match self.blocking_threads {
@@ -332,8 +348,7 @@ impl ServeConfig {
     fn check(&self) -> Result<(), ConfigError> {
         let positive = [
             ("max_batch", self.max_batch),
-            ("max_queue", self.max_queue),
-            ("workers", self.workers),
+            ("latency_budget_ms", self.latency_budget_ms as usize),
             ("max_concurrency", self.max_concurrency),
             ("max_points", self.max_points),
             ("max_body_bytes", self.max_body_bytes),
@@ -372,11 +387,6 @@ impl ServeConfig {
                     "{name} lists {len} values for {levels} priority levels"
                 )));
             }
-        }
-        if self.priority_max_queue.contains(&0) {
-            return Err(ConfigError::Range(
-                "priority_max_queue values must be at least 1".into(),
-            ));
         }
         match (&self.tls_cert, &self.tls_key, &self.tls_client_ca) {
             (Some(_), None, _) | (None, Some(_), _) => {
@@ -555,6 +565,17 @@ mod tests {
         let env = vec![("ARANET_MAX_BATCH".to_string(), "0".to_string())];
         let err = ServeConfig::load(None, env, toml::Table::new()).unwrap_err();
         assert!(err.to_string().contains("max_batch"), "{err}");
+        let env = vec![("ARANET_LATENCY_BUDGET_MS".to_string(), "0".to_string())];
+        let err = ServeConfig::load(None, env, toml::Table::new()).unwrap_err();
+        assert!(err.to_string().contains("latency_budget_ms"), "{err}");
+        // 0 queue limits and workers are the machine-sized defaults, not errors.
+        let env = vec![
+            ("ARANET_MAX_QUEUE".to_string(), "0".to_string()),
+            ("ARANET_WORKERS".to_string(), "0".to_string()),
+        ];
+        let c = ServeConfig::load(None, env, toml::Table::new()).unwrap();
+        assert!(c.worker_count() >= 1);
+        assert!(c.priorities().has_auto_levels());
         let env = vec![("ARANET_LOG_FORMAT".to_string(), "xml".to_string())];
         assert!(ServeConfig::load(None, env, toml::Table::new()).is_err());
         let env = vec![("ARANET_BLOCKING_THREADS".to_string(), "-1".to_string())];
@@ -587,7 +608,11 @@ mod tests {
     #[test]
     fn priority_levels_take_lists_from_every_layer_and_are_checked() {
         let c = ServeConfig::load(None, vec![], toml::Table::new()).unwrap();
-        assert_eq!(c.priorities(), Priorities::single(64, None));
+        assert_eq!(
+            c.priorities(),
+            Priorities::single(0, None),
+            "one level sized from the budget"
+        );
         let file = write_file(
             "priority_levels = 2\npriority_max_queue = [4, 32]\ndefault_timeout_ms = 900\n\
              priority_aging_ms = 300\n",
@@ -617,13 +642,16 @@ mod tests {
             ("ARANET_PRIORITY_LEVELS", "0"),
             ("ARANET_DEFAULT_PRIORITY_LEVEL", "3"),
             ("ARANET_PRIORITY_MAX_QUEUE", "1,2,3"),
-            ("ARANET_PRIORITY_MAX_QUEUE", "0,4"),
             ("ARANET_PRIORITY_TIMEOUT_MS", "ten"),
         ] {
             let env = vec![(key.to_string(), value.to_string())];
             let err = ServeConfig::load(Some(file.path()), env, toml::Table::new()).unwrap_err();
             assert!(err.to_string().contains("priority"), "{key}={value}: {err}");
         }
+        // A 0 in the list sizes that level from the budget.
+        let env = vec![("ARANET_PRIORITY_MAX_QUEUE".to_string(), "0,4".to_string())];
+        let c = ServeConfig::load(Some(file.path()), env, toml::Table::new()).unwrap();
+        assert_eq!(c.priorities().limits(10), [10, 4]);
     }
 
     #[test]

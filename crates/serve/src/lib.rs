@@ -208,7 +208,8 @@ pub async fn run(
         priorities: Arc::new(config.priorities()),
         max_batch: config.max_batch,
         max_queue_delay: Duration::from_millis(config.max_queue_delay_ms),
-        workers: config.workers,
+        workers: config.worker_count(),
+        latency_budget: Duration::from_millis(config.latency_budget_ms),
     };
     let models = config.models.clone();
     let default = config.default_model.clone();

@@ -9,10 +9,14 @@ use std::time::{Duration, Instant};
 
 use super::error::ServeError;
 
+/// Most requests a queue sized from the latency budget holds.
+pub const MAX_AUTO_QUEUE: usize = 4096;
+
 /// One priority level.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Level {
-    /// Most requests waiting at this level.
+    /// Most requests waiting at this level; 0: sized from the latency budget
+    /// ([`Priorities::limits`]).
     pub max_queue: usize,
     /// Deadline of a request at this level that names none.
     pub timeout: Option<Duration>,
@@ -57,10 +61,47 @@ impl Priorities {
         }
     }
 
-    /// Requests all levels may hold together.
-    pub fn capacity(&self) -> usize {
-        self.levels.iter().map(|l| l.max_queue).sum()
+    /// Each level's queue limit, the levels sized from the budget (`max_queue` 0) sharing
+    /// `auto_total` evenly (at least 1 each), so that all of them together hold no more than
+    /// one budget's worth of work.
+    pub fn limits(&self, auto_total: usize) -> Vec<usize> {
+        let auto = self
+            .levels
+            .iter()
+            .filter(|l| l.max_queue == 0)
+            .count()
+            .max(1);
+        self.levels
+            .iter()
+            .map(|l| match l.max_queue {
+                0 => (auto_total / auto).max(1),
+                n => n,
+            })
+            .collect()
     }
+
+    /// Whether any level is sized from the latency budget.
+    pub fn has_auto_levels(&self) -> bool {
+        self.levels.iter().any(|l| l.max_queue == 0)
+    }
+}
+
+/// Requests a queue may hold so that, with `workers` threads each taking `max_batch` requests
+/// per `full_batch`, the last one queued has its batch done within `budget` — after the batch
+/// running when it arrived, and with one more batch time left for what happens outside the
+/// queue (parsing, sampling, quality, the transport) — at least one batch, at most
+/// [`MAX_AUTO_QUEUE`].
+pub fn queue_for_budget(
+    budget: Duration,
+    full_batch: Duration,
+    max_batch: usize,
+    workers: usize,
+) -> usize {
+    let batch = full_batch.as_secs_f64().max(1e-6);
+    let waits = (budget.as_secs_f64() - 2.0 * batch).max(0.0) / batch;
+    let per_wait = (workers.max(1) * max_batch.max(1)) as f64;
+    // A hair above the product, so an exact quotient is not lost to rounding.
+    ((waits * per_wait + 1e-9).floor() as usize).clamp(max_batch.max(1), MAX_AUTO_QUEUE)
 }
 
 /// Queued items by level, each level first in, first out.
@@ -81,7 +122,7 @@ impl<T> PriorityQueue<T> {
                 .iter()
                 .map(|l| VecDeque::with_capacity(l.max_queue.min(1024)))
                 .collect(),
-            limits: priorities.levels.iter().map(|l| l.max_queue).collect(),
+            limits: priorities.limits(0),
             aging: priorities.aging,
             len: 0,
         }
@@ -98,6 +139,16 @@ impl<T> PriorityQueue<T> {
             }
             _ => Err(item),
         }
+    }
+
+    /// Sets every level's limit (queued items above a lowered limit stay queued).
+    pub fn set_limits(&mut self, limits: Vec<usize>) {
+        self.limits = limits;
+    }
+
+    /// Requests all levels may hold together.
+    pub fn capacity(&self) -> usize {
+        self.limits.iter().sum()
     }
 
     /// Takes the next item at `now`: the one at the highest level once aging has moved every
@@ -256,6 +307,47 @@ mod tests {
         assert_eq!(p.index_of(Some(1)).unwrap(), 0);
         let err = p.index_of(Some(3)).unwrap_err();
         assert!(err.to_string().contains("levels 1 to 2"), "{err}");
-        assert_eq!(p.capacity(), 5);
+        assert_eq!(PriorityQueue::<()>::new(&p).capacity(), 5);
+    }
+
+    #[test]
+    fn budget_sized_levels_share_one_budget_of_queued_work() {
+        let ms = Duration::from_millis;
+        // 2 workers × 8 requests per 40 ms batch: a 250 ms budget less the running batch and
+        // one batch of margin leaves 170 ms of waiting, 4.25 batch times, 68 requests.
+        assert_eq!(queue_for_budget(ms(250), ms(40), 8, 2), 68);
+        // A batch slower than the budget still queues one batch; a fast one is capped.
+        assert_eq!(queue_for_budget(ms(250), ms(400), 8, 1), 8);
+        assert_eq!(
+            queue_for_budget(ms(250), Duration::from_micros(1), 8, 1),
+            MAX_AUTO_QUEUE
+        );
+        let p = Priorities {
+            levels: vec![
+                Level {
+                    max_queue: 0,
+                    timeout: None,
+                },
+                Level {
+                    max_queue: 5,
+                    timeout: None,
+                },
+                Level {
+                    max_queue: 0,
+                    timeout: None,
+                },
+            ],
+            default_level: 3,
+            aging: None,
+        };
+        assert!(p.has_auto_levels());
+        assert_eq!(p.limits(84), [42, 5, 42]);
+        assert_eq!(p.limits(1), [1, 5, 1]);
+        assert!(!two_levels(None).has_auto_levels());
+        let mut q = PriorityQueue::new(&p);
+        q.set_limits(p.limits(2));
+        q.push(0, 'a', Instant::now()).unwrap();
+        assert!(q.push(0, 'b', Instant::now()).is_err(), "level 1 holds one");
+        assert_eq!(q.capacity(), 7);
     }
 }

@@ -527,7 +527,7 @@ impl ModelRepository {
             metrics
                 .queue_capacity
                 .with_label_values(&labels)
-                .set(self.source.policy.priorities.capacity() as i64);
+                .set(e.batcher.capacity() as i64);
             metrics.model_info.with_label_values(&labels).set(1);
         }
         let labels: Vec<String> = versions.iter().map(|e| e.info.version.clone()).collect();
@@ -814,6 +814,7 @@ mod tests {
             max_batch: 1,
             max_queue_delay: Duration::ZERO,
             workers: 1,
+            latency_budget: Duration::from_millis(250),
         };
         ModelRepository::load(
             Arc::new(TextLoader),
