@@ -224,10 +224,11 @@ The model carries a hole gate (`hole-gate.toml`, `aranet fit-gate`, D-train-15):
 regression on the encoder's latent giving every answer the probability that the scan has a
 hole. Shipped with threshold 0: reported, nothing dropped unless a request sets
 `hole_threshold`. Measured on val (`hole-gate.md`, docs/training.md "Hole gate"): AUC 0.964
-complete vs holed; at the proposed 0.216 it empties 85 % of complete scans' predictions (far
-points 0.687 → 0.101 of all predicted) and none of the 25 % PF-Net crops', but moves the 50 %
-crop from 12.44 / 10.62 to 14.21 / 13.83 and gates 12–14 % of occlusions — hence no default
-yet. A caller who knows a scan may be complete can send `hole_threshold=0.216`.
+complete vs holed; at 0.216 it empties 85 % of complete scans' predictions (far points 0.687 →
+0.101 of all predicted) and none of the 25 % PF-Net crops', but moves the 50 % crop from
+12.44 / 10.62 to 14.21 / 13.83 and gates 10–14 % of occlusions; the holed val scans' mean
+Gt→Pre rises 14 % at 0.2, 10 % already at 0.02 — hence no default (`fit-gate` proposes none).
+A caller who knows a scan may be complete can send `hole_threshold=0.2`.
 
 ## Latency
 

@@ -8,7 +8,7 @@ use crate::serve_support::{Server, client, lower_half, repository, sphere};
 use aranet_geometry::cloud::PointCloud;
 use aranet_geometry::io::ply::{PlyEncoding, write_ply};
 use aranet_models::HoleGate;
-use aranet_models::package::{HoleGateEntry, Manifest};
+use aranet_models::package::{HoleGateEntry, Manifest, ModelPackage};
 use aranet_serve::grpc::proto::aranet::completion_service_client::CompletionServiceClient;
 use aranet_serve::grpc::proto::aranet::{CompleteRequest, Options};
 use aranet_serve::grpc::{decode_points, encode_points};
@@ -57,7 +57,8 @@ fn fit_gate_writes_a_gate_and_answers_drop_the_prediction_below_its_threshold() 
         bias: 0.0,
         weights: vec![0.0; fitted.weights.len()],
     };
-    known.write(&model.join(&entry.file)).unwrap();
+    let gate_file = model.join(&entry.file);
+    known.write(&gate_file).unwrap();
     manifest.hole_gate = Some(HoleGateEntry {
         threshold: 0.6,
         ..entry
@@ -155,4 +156,24 @@ fn fit_gate_writes_a_gate_and_answers_drop_the_prediction_below_its_threshold() 
     assert_eq!(answer["predicted"], gated["predicted"]);
     let answer = offline(&["--hole-threshold", "0.4"]);
     assert_eq!(answer["predicted"], kept["predicted"]);
+
+    // A gate that does not fit the model's latent, or a threshold outside [0, 1], fails the
+    // load with a message naming it.
+    HoleGate {
+        weights: vec![0.0; 3],
+        ..known.clone()
+    }
+    .write(&gate_file)
+    .unwrap();
+    let err = ModelPackage::open(&model, None)
+        .err()
+        .expect("a 3-weight gate loads");
+    assert!(err.to_string().contains("3 weights"), "{err}");
+    known.write(&gate_file).unwrap();
+    manifest.hole_gate.as_mut().unwrap().threshold = 1.5;
+    manifest.write(&model).unwrap();
+    let err = ModelPackage::open(&model, None)
+        .err()
+        .expect("threshold 1.5 loads");
+    assert!(err.to_string().contains("hole_gate.threshold"), "{err}");
 }

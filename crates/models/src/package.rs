@@ -91,6 +91,28 @@ pub struct HoleGateEntry {
     pub threshold: f32,
 }
 
+impl HoleGateEntry {
+    /// Reads the gate file in `dir`, checking its threshold (in [0, 1]) and that it has one
+    /// weight per channel of the model's `latent` channels.
+    fn load(&self, dir: &Path, latent: usize) -> Result<HoleGate, PackageError> {
+        if !(0.0..=1.0).contains(&self.threshold) {
+            return Err(PackageError::Manifest(format!(
+                "hole_gate.threshold must be in [0, 1], not {}",
+                self.threshold
+            )));
+        }
+        let gate = HoleGate::read(&dir.join(&self.file))?;
+        if gate.weights.len() != latent {
+            return Err(PackageError::Manifest(format!(
+                "{} has {} weights, the model's latent {latent} channels",
+                self.file.display(),
+                gate.weights.len()
+            )));
+        }
+        Ok(gate)
+    }
+}
+
 fn is_default_backend(b: &Backend) -> bool {
     *b == Backend::default()
 }
@@ -266,9 +288,7 @@ impl ModelPackage {
                 let completer =
                     GeneratorCompleter::new(generator, &config, discriminator, device.clone());
                 Arc::new(match &manifest.hole_gate {
-                    Some(entry) => {
-                        completer.with_hole_gate(HoleGate::read(&dir.join(&entry.file))?)
-                    }
+                    Some(entry) => completer.with_hole_gate(entry.load(dir, config.latent_dim())?),
                     None => completer,
                 })
             }

@@ -108,6 +108,11 @@ impl Shared {
         state.jobs.set_limits(policy.priorities.limits(total));
         let capacity = state.jobs.capacity();
         drop(state);
+        // A retired version's gauges go with its last worker; a late batch must not bring
+        // them back.
+        if self.retired.load(std::sync::atomic::Ordering::SeqCst) {
+            return;
+        }
         self.metrics
             .queue_capacity
             .with_label_values(&self.labels())
@@ -296,8 +301,10 @@ fn set_depth(shared: &Shared, depth: usize) {
 /// Completes batches of a synthetic scan (a sphere at each input scale) at every batch size
 /// this worker will serve, 1 to `max_batch`, before it serves, so the first requests do not pay
 /// for first-call allocations, buffers sized by the batch and lazy set-up (≈ 2× a warm forward
-/// otherwise). The full batch's time sizes the budget-sized levels. Not counted in the metrics;
-/// a failure is logged and the worker serves anyway (requests will then report the error).
+/// otherwise), then, where levels are sized from the budget, one more full batch, whose time
+/// sizes them. Not counted
+/// in the metrics; a failure is logged and the worker serves anyway (requests will then report
+/// the error).
 fn warm_up(shared: &Shared) {
     let scales = shared.completer.input_scales();
     let input = MultiScaleCloud {
@@ -306,15 +313,9 @@ fn warm_up(shared: &Shared) {
     let started = Instant::now();
     for size in 1..=shared.policy.max_batch.max(1) {
         let batch = vec![input.clone(); size];
-        let call = Instant::now();
         let result = catch_unwind(AssertUnwindSafe(|| shared.completer.complete(&batch)));
         let failure = match result {
-            Ok(Ok(_)) => {
-                if size == shared.policy.max_batch {
-                    shared.observe_full_batch(call.elapsed());
-                }
-                continue;
-            }
+            Ok(Ok(_)) => continue,
             Ok(Err(e)) => e.to_string(),
             Err(_) => "panicked".to_string(),
         };
@@ -322,6 +323,14 @@ fn warm_up(shared: &Shared) {
         return;
     }
     let ms = started.elapsed().as_secs_f64() * 1e3;
+    // A second full batch, warm now, is what sizes the budget-sized levels.
+    if shared.policy.priorities.has_auto_levels() {
+        let batch = vec![input; shared.policy.max_batch.max(1)];
+        let call = Instant::now();
+        if let Ok(Ok(_)) = catch_unwind(AssertUnwindSafe(|| shared.completer.complete(&batch))) {
+            shared.observe_full_batch(call.elapsed());
+        }
+    }
     tracing::debug!(model = %shared.labels[0], version = %shared.labels[1], ms, "worker warm");
 }
 

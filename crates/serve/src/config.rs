@@ -80,9 +80,10 @@ pub struct ServeConfig {
     pub max_points: usize,
     /// Most requests handled at once across all models; more are refused with 429.
     pub max_concurrency: usize,
-    /// Most requests waiting in one model's queue; 0 = sized so that a full queue costs at most
-    /// `latency_budget_ms` at saturation, from the time of a full batch (measured at warm-up and
-    /// on every full batch served).
+    /// Most requests waiting in one model's queue; 0 = sized so that the budget-sized levels,
+    /// full, cost at most `latency_budget_ms` at saturation, from the time of a full batch
+    /// (measured at warm-up and on every full batch served); levels with a fixed limit and
+    /// higher levels arriving ahead add to a request's wait.
     pub max_queue: usize,
     /// Queue wait plus inference a full queue may cost, in ms: sizes the queues (and priority
     /// levels) whose limit is 0.

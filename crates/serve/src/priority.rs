@@ -101,7 +101,8 @@ pub fn queue_for_budget(
     let waits = (budget.as_secs_f64() - 2.0 * batch).max(0.0) / batch;
     let per_wait = (workers.max(1) * max_batch.max(1)) as f64;
     // A hair above the product, so an exact quotient is not lost to rounding.
-    ((waits * per_wait + 1e-9).floor() as usize).clamp(max_batch.max(1), MAX_AUTO_QUEUE)
+    let floor = max_batch.max(1);
+    ((waits * per_wait + 1e-9).floor() as usize).clamp(floor, MAX_AUTO_QUEUE.max(floor))
 }
 
 /// Queued items by level, each level first in, first out.
@@ -322,6 +323,8 @@ mod tests {
             queue_for_budget(ms(250), Duration::from_micros(1), 8, 1),
             MAX_AUTO_QUEUE
         );
+        // A batch larger than the cap is still one batch.
+        assert_eq!(queue_for_budget(ms(250), ms(400), 5000, 1), 5000);
         let p = Priorities {
             levels: vec![
                 Level {

@@ -83,7 +83,7 @@ struct Labelled {
     kind: ScanKind,
     holed: bool,
     latent: Vec<f32>,
-    /// Holed scans: Gt→Pre of the lost points against the prediction, and against the scan.
+    /// Holed scans: Gt→Pre of the lost points against scan ∪ prediction, and the scan alone.
     gt_to_pre: Option<[f64; 2]>,
 }
 
@@ -266,7 +266,8 @@ fn labelled_scan(
 }
 
 /// The latents of `n` labelled scans of `split`; for holed ones also the Gt→Pre of the lost
-/// points against the prediction and against the scan itself (what a gated answer leaves).
+/// points against the answer (scan and prediction) and against the scan alone (what a gated
+/// answer leaves).
 fn latents(
     completer: &GeneratorCompleter,
     spec: &InputSpec,
@@ -302,8 +303,11 @@ fn latents(
                     let gt_to_pre = if scan.holed {
                         let cut: Vec<Point> =
                             scan.missing.iter().map(|&q| p.transform.apply(q)).collect();
+                        // What the answer holds: the scan and the prediction, or the scan alone.
+                        let answer: Vec<Point> =
+                            p.observed.iter().chain(&predicted).copied().collect();
                         Some([
-                            NearestDistances::compute(&predicted, &cut)?.gt_to_pre(),
+                            NearestDistances::compute(&answer, &cut)?.gt_to_pre(),
                             NearestDistances::compute(&p.observed, &cut)?.gt_to_pre(),
                         ])
                     } else {
@@ -495,8 +499,7 @@ pub fn fit_hole_gate(model_dir: &Path, options: &GateOptions) -> Result<GateRepo
             / holed.len() as f64
     };
     let ungated = served(0.0);
-    // The largest threshold within the slack (the cost is not monotonic: the scan alone
-    // covers some occlusions better than the prediction does).
+    // The largest threshold within the slack.
     let threshold = scored
         .iter()
         .map(|s| s.1)
