@@ -10,7 +10,7 @@ use aranet_geometry::io::ply::{PlyEncoding, write_ply};
 use aranet_models::HoleGate;
 use aranet_models::package::{HoleGateEntry, Manifest, ModelPackage};
 use aranet_serve::grpc::proto::aranet::completion_service_client::CompletionServiceClient;
-use aranet_serve::grpc::proto::aranet::{CompleteRequest, Options};
+use aranet_serve::grpc::proto::aranet::{CompleteRequest, ListModelsRequest, Options};
 use aranet_serve::grpc::{decode_points, encode_points};
 use serde_json::{Value, json};
 
@@ -67,6 +67,22 @@ fn fit_gate_writes_a_gate_and_answers_drop_the_prediction_below_its_threshold() 
 
     let scan = lower_half(&sphere(2400, 30.0, [10.0, 20.0, 30.0]), 20.0);
     let server = Server::start(repo.path(), &[], &[]);
+    // The model list tells a caller the defaults its answers get.
+    let listed: Value = client()
+        .get(server.url("/v1/models/rail"))
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
+    assert_eq!(
+        (
+            &listed["hole_gate"],
+            &listed["hole_threshold"],
+            &listed["surface_k"]
+        ),
+        (&json!(true), &json!(0.6), &json!(0.0)),
+        "{listed}"
+    );
     let gated = server.post_json("/v1/complete", &json!({ "points": scan }));
     assert_eq!(
         gated["quality"]["hole"],
@@ -107,6 +123,16 @@ fn fit_gate_writes_a_gate_and_answers_drop_the_prediction_below_its_threshold() 
                 }),
                 ..Default::default()
             };
+            let models = c
+                .list_models(ListModelsRequest {})
+                .await
+                .unwrap()
+                .into_inner();
+            let m = &models.models[0];
+            assert_eq!(
+                (m.hole_gate, m.hole_threshold, m.surface_k),
+                (true, 0.6, 0.0)
+            );
             let r = c.complete(ask(None)).await.unwrap().into_inner();
             let hole = r.quality.unwrap().hole.unwrap();
             assert_eq!(

@@ -59,6 +59,8 @@ pub struct ModelCard {
     pub training_data_hash: Option<String>,
     /// Default surface-filter factor of its answers (0: keep every predicted point).
     pub surface_k: f32,
+    /// Whether the model carries a hole gate (answers then give `quality.hole.probability`).
+    pub hole_gate: bool,
     /// Default hole threshold of its answers: the predicted points are dropped when the hole
     /// gate's probability is below it (0: keep them; meaningless without a gate).
     pub hole_threshold: f32,

@@ -240,6 +240,7 @@ impl ModelPackage {
             discriminator: m.discriminator.is_some(),
             training_data_hash: m.training_data_hash.clone(),
             surface_k: m.surface_k.unwrap_or(0.0),
+            hole_gate: m.hole_gate.is_some(),
             hole_threshold: m.hole_gate.as_ref().map_or(0.0, |g| g.threshold),
         })
     }

@@ -41,6 +41,12 @@ pub struct ModelInfo {
     pub discriminator: bool,
     /// Hash of the training data, when the manifest records it.
     pub training_data_hash: Option<String>,
+    /// Default surface-filter factor of its answers.
+    pub surface_k: f32,
+    /// Whether answers carry the hole gate's probability.
+    pub hole_gate: bool,
+    /// Default hole threshold of its answers.
+    pub hole_threshold: f32,
     /// Whether this is the model `/v1/complete` uses.
     pub default: bool,
 }
@@ -648,6 +654,9 @@ fn start_entry(source: &Source, model: LoadedModel) -> Result<ModelEntry, String
             calibrated: card.calibration.is_some(),
             discriminator: card.discriminator,
             training_data_hash: card.training_data_hash.clone(),
+            surface_k: card.surface_k,
+            hole_gate: card.hole_gate,
+            hole_threshold: card.hole_threshold,
             default: false,
         },
         spec,
@@ -796,6 +805,7 @@ mod tests {
                     discriminator: false,
                     training_data_hash: None,
                     surface_k: 0.0,
+                    hole_gate: false,
                     hole_threshold: 0.0,
                 },
                 completer: Arc::new(Echo),

@@ -125,12 +125,13 @@ pub struct RequestOptions {
     #[param(nullable = false)]
     pub seed: Option<u64>,
     /// Surface filter: predicted points within this many median scan spacings of an observed
-    /// point are dropped (0 keeps all; default the model's, `GET /v1/models`).
+    /// point are dropped (0 keeps all; default the model's `surface_k`, `GET /v1/models`).
     #[param(nullable = false, minimum = 0)]
     #[schema(minimum = 0)]
     pub surface_k: Option<f32>,
     /// Hole gate: the predicted points are dropped when the model's probability that the scan
-    /// has a hole is below this (0 keeps them; default the model's `[hole_gate]` threshold).
+    /// has a hole is below this (0 keeps them; default the model's `hole_threshold`,
+    /// `GET /v1/models`).
     #[param(nullable = false, minimum = 0, maximum = 1)]
     #[schema(minimum = 0, maximum = 1)]
     pub hole_threshold: Option<f32>,
@@ -602,6 +603,10 @@ pub struct ModelInfo {
     pub default: bool,
     /// Whether answers carry a plausibility score.
     pub discriminator: bool,
+    /// Whether answers carry the hole gate's probability (`quality.hole.probability`).
+    pub hole_gate: bool,
+    /// Default `hole_threshold` of its answers (0: the prediction is always kept).
+    pub hole_threshold: f32,
     /// How smaller scans are padded.
     pub input_mode: InputMode,
     /// Points per input scale, finest first.
@@ -612,6 +617,8 @@ pub struct ModelInfo {
     pub output_mode: OutputMode,
     /// Points the model predicts per scan.
     pub output_points: usize,
+    /// Default `surface_k` of its answers (0: every predicted point kept).
+    pub surface_k: f32,
     /// Hash of the training data; null when the manifest records none.
     #[schema(required = true)]
     pub training_data_hash: Option<String>,
@@ -632,6 +639,9 @@ impl From<repository::ModelInfo> for ModelInfo {
             calibrated,
             discriminator,
             training_data_hash,
+            surface_k,
+            hole_gate,
+            hole_threshold,
             default,
         } = i;
         Self {
@@ -639,11 +649,14 @@ impl From<repository::ModelInfo> for ModelInfo {
             calibrated,
             default,
             discriminator,
+            hole_gate,
+            hole_threshold,
             input_mode: input_mode.into(),
             input_points,
             name,
             output_mode: output_mode.into(),
             output_points,
+            surface_k,
             training_data_hash,
             version,
         }
@@ -1272,6 +1285,9 @@ mod tests {
             calibrated: true,
             discriminator: false,
             training_data_hash: None,
+            surface_k: 0.0,
+            hole_gate: true,
+            hole_threshold: 0.25,
             default: true,
         };
         let list = ModelList {
@@ -1283,9 +1299,10 @@ mod tests {
         };
         let expected = concat!(
             r#"{"failed":[{"dir":"/m/broken","error":"no model.toml"}],"models":[{"arch":"aranet-compact","#,
-            r#""calibrated":true,"default":true,"discriminator":false,"input_mode":"zero_fill","#,
+            r#""calibrated":true,"default":true,"discriminator":false,"hole_gate":true,"#,
+            r#""hole_threshold":0.25,"input_mode":"zero_fill","#,
             r#""input_points":[2048,1024,512],"name":"rail","output_mode":"missing_region","#,
-            r#""output_points":512,"training_data_hash":null,"version":"1"}]}"#
+            r#""output_points":512,"surface_k":0.0,"training_data_hash":null,"version":"1"}]}"#
         );
         assert_eq!(text(&list), expected);
         assert_eq!(through_value(&list), expected);
