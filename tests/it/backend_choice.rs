@@ -4,10 +4,10 @@
 use std::path::Path;
 use std::process::Command;
 
-use crate::serve_support::{Server, add_model, client, lower_half, sphere, tiny_manifest};
+use crate::serve_support::{
+    Server, add_model, client, lower_half, sphere, tiny_manifest, write_ply_file,
+};
 use aranet_core::Backend;
-use aranet_geometry::cloud::PointCloud;
-use aranet_geometry::io::ply::{PlyEncoding, write_ply};
 use aranet_models::package::{Manifest, ModelPackage, PackageError};
 use serde_json::Value;
 
@@ -83,15 +83,7 @@ fn model_toml_names_the_backend_and_the_cli_overrides_it() {
     // `aranet complete`: model.toml's ndarray, --backend flex, same answer within 1e-4.
     let scan = lower_half(&sphere(2400, 30.0, [10.0, 20.0, 30.0]), 20.0);
     let input = root.path().join("scan.ply");
-    let mut bytes = Vec::new();
-    write_ply(
-        &PointCloud::from_points(scan.clone()),
-        PlyEncoding::BinaryLittleEndian,
-        &[],
-        &mut bytes,
-    )
-    .unwrap();
-    std::fs::write(&input, bytes).unwrap();
+    write_ply_file(&input, &scan);
     let on_ndarray = complete(&dir, &input, &root.path().join("a.ply"), None);
     let on_flex = complete(&dir, &input, &root.path().join("b.ply"), Some("flex"));
     for v in [&on_ndarray, &on_flex] {

@@ -3,10 +3,9 @@
 
 use std::process::Command;
 
-use crate::serve_support::{Server, client, lower_half, repository, sphere};
-use aranet_geometry::cloud::PointCloud;
+use crate::serve_support::{Server, client, lower_half, repository, sphere, write_ply_file};
 use aranet_geometry::io::ReadLimits;
-use aranet_geometry::io::ply::{PlyEncoding, read_ply_with_comments, write_ply};
+use aranet_geometry::io::ply::read_ply_with_comments;
 use serde_json::Value;
 
 #[test]
@@ -17,15 +16,7 @@ fn the_cli_answer_equals_the_servers_for_the_same_input_and_model() {
     let reference = sphere(1500, 30.0, [10.0, 20.0, 30.0]);
     let write = |name: &str, points: &[[f32; 3]]| {
         let path = dir.path().join(name);
-        let mut bytes = Vec::new();
-        write_ply(
-            &PointCloud::from_points(points.to_vec()),
-            PlyEncoding::BinaryLittleEndian,
-            &[],
-            &mut bytes,
-        )
-        .unwrap();
-        std::fs::write(&path, bytes).unwrap();
+        write_ply_file(&path, points);
         path
     };
     let input = write("scan.ply", &scan);

@@ -4,9 +4,7 @@
 
 use std::process::Command;
 
-use crate::serve_support::{Server, client, lower_half, repository, sphere};
-use aranet_geometry::cloud::PointCloud;
-use aranet_geometry::io::ply::{PlyEncoding, write_ply};
+use crate::serve_support::{Server, client, lower_half, repository, sphere, write_ply_file};
 use aranet_models::HoleGate;
 use aranet_models::package::{HoleGateEntry, Manifest, ModelPackage};
 use aranet_serve::grpc::proto::aranet::completion_service_client::CompletionServiceClient;
@@ -151,15 +149,7 @@ fn fit_gate_writes_a_gate_and_answers_drop_the_prediction_below_its_threshold() 
     // `aranet complete`: the model's threshold, then the flag's.
     let dir = tempfile::tempdir().unwrap();
     let input = dir.path().join("scan.ply");
-    let mut bytes = Vec::new();
-    write_ply(
-        &PointCloud::from_points(scan.clone()),
-        PlyEncoding::BinaryLittleEndian,
-        &[],
-        &mut bytes,
-    )
-    .unwrap();
-    std::fs::write(&input, bytes).unwrap();
+    write_ply_file(&input, &scan);
     let offline = |extra: &[&str]| -> Value {
         let json_out = dir.path().join("answer.json");
         let status = Command::new(env!("CARGO_BIN_EXE_aranet"))

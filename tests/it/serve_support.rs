@@ -8,6 +8,8 @@ use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use aranet_core::{Arch, InputMode, OutputKind};
+use aranet_geometry::cloud::{Point, PointCloud};
+use aranet_geometry::io::ply::{PlyEncoding, write_ply};
 use aranet_models::package::{Manifest, write_seeded};
 use aranet_models::{GeneratorConfig, OutputMode};
 use burn::tensor::Device;
@@ -242,4 +244,17 @@ pub fn client() -> reqwest::blocking::Client {
         .timeout(Duration::from_secs(60))
         .build()
         .unwrap()
+}
+
+/// Writes `points` to `path` as a binary little-endian PLY file.
+pub fn write_ply_file(path: &Path, points: &[Point]) {
+    let mut bytes = Vec::new();
+    write_ply(
+        &PointCloud::from_points(points.to_vec()),
+        PlyEncoding::BinaryLittleEndian,
+        &[],
+        &mut bytes,
+    )
+    .unwrap();
+    std::fs::write(path, bytes).unwrap();
 }

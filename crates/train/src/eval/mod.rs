@@ -394,12 +394,13 @@ fn load_model(dir: &Path) -> Result<(Model, String, Arch), TrainError> {
     let pkg = ModelPackage::load(dir, &Device::flex())?;
     let name = format!("{} ({})", pkg.manifest.name, dir.display());
     let arch = pkg.manifest.arch;
+    let hole_threshold = pkg.card()?.hole_threshold;
     Ok((
         Model {
             completer: pkg.completer,
             output: pkg.manifest.output_mode,
             input_mode: pkg.manifest.input_mode,
-            hole_threshold: pkg.manifest.hole_gate.as_ref().map_or(0.0, |g| g.threshold),
+            hole_threshold,
         },
         name,
         arch,
