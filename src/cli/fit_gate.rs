@@ -1,6 +1,7 @@
-//! `aranet fit-gate --model DIR --out DIR [--samples N] [--seed S] [--write]`: fits the model's
-//! hole gate on generated scans, chooses its threshold on val, writes hole-gate.json and
-//! hole-gate.md, and with `--write` stores the gate in the model directory.
+//! `aranet fit-gate --model DIR --out DIR [--samples N] [--seed S] [--write]
+//! [--threshold-only]`: fits the model's hole gate on generated scans (or keeps its own with
+//! `--threshold-only`), chooses its threshold on val, writes hole-gate.json and hole-gate.md,
+//! and with `--write` stores the gate in the model directory.
 
 use std::path::PathBuf;
 
@@ -25,6 +26,10 @@ pub struct Args {
     /// Store the gate (hole-gate.toml) and its threshold (model.toml) in the model directory.
     #[arg(long)]
     write: bool,
+    /// Keep the model's own gate (e.g. the head `aranet train --hole-weight` trained) and only
+    /// choose its threshold on val.
+    #[arg(long)]
+    threshold_only: bool,
 }
 
 /// Fits, reports, and optionally writes the gate.
@@ -33,6 +38,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         samples: args.samples,
         seed: args.seed,
         write: args.write,
+        refit: !args.threshold_only,
     };
     let report = fit_hole_gate(&args.model, &options)?;
     std::fs::create_dir_all(&args.out)

@@ -92,6 +92,11 @@ pub struct Args {
     /// Weight of the optional EMD term on the final level (0 = off).
     #[arg(long, default_value_t = 0.0)]
     emd_weight: f64,
+    /// Weight of the hole head's BCE (generators on a stream; 0 = no head): a linear layer on
+    /// the latent trained to tell scans with a hole from complete ones, written as the model's
+    /// hole gate.
+    #[arg(long, default_value_t = 0.0)]
+    hole_weight: f64,
     /// Validation samples scored after each epoch.
     #[arg(long, default_value_t = 64)]
     val_samples: usize,
@@ -192,6 +197,7 @@ fn config(args: &Args) -> anyhow::Result<TrainConfig> {
     c.schedule = schedule(args)?.unwrap_or_default();
     c.adversarial &= !args.no_adversarial;
     c.emd_weight = args.emd_weight;
+    c.hole_weight = args.hole_weight;
     c.val_samples = args.val_samples;
     c.pcn_input_points = args.input_points;
     match (args.stream, stream_overrides) {

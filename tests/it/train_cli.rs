@@ -8,7 +8,8 @@ use std::time::{Duration, Instant};
 
 use crate::common::{aranet, ok};
 use aranet_core::MultiScaleCloud;
-use aranet_models::package::ModelPackage;
+use aranet_models::HoleGate;
+use aranet_models::package::{Manifest, ModelPackage};
 use burn::tensor::Device;
 
 const TINY_ARANET: &str = r#"
@@ -358,6 +359,100 @@ families = ["i_beam", "i_beam", "bracket"]
     assert_eq!(
         state["config"]["stream"]["families"],
         serde_json::json!(["i_beam", "i_beam", "bracket"])
+    );
+}
+
+#[test]
+fn a_hole_head_trains_with_the_generator_resumes_exactly_and_becomes_the_gate() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("halves.toml");
+    // Half whole scans, half crops: both labels in every epoch.
+    let mix = r#"[stream.mix]
+holes = [{ hole = "pfnet_crop", share = 0.5 }, { hole = "whole", share = 0.5 }]
+crop_ratio = [0.1, 0.5]
+severity = [0.4, 1.0]
+noise_share = 0.0
+noise_severity = [0.1, 0.5]
+"#;
+    std::fs::write(&cfg, format!("{TINY_ARANET}\n{mix}")).unwrap();
+    let head = ["--hole-weight", "0.5"];
+    let straight = dir.path().join("straight");
+    ok(&[stream_args(&cfg, &straight, "3"), head.to_vec()].concat());
+    let log = log_lines(&straight);
+    let steps: Vec<_> = log.iter().filter(|v| v["type"] == "step").collect();
+    assert!(
+        steps
+            .iter()
+            .all(|v| v["losses"]["hole"].as_f64().unwrap() > 0.0),
+        "every batch has labelled samples: {steps:?}"
+    );
+    let epochs: Vec<_> = log.iter().filter(|v| v["type"] == "epoch").collect();
+    assert!(
+        epochs.iter().any(|e| e["val"]["hole_auc"].is_number()),
+        "{epochs:?}"
+    );
+    // The head is the model's gate, at threshold 0, in the run's directory and in best/.
+    for model in [straight.clone(), straight.join("best")] {
+        let manifest = Manifest::read(&model).unwrap();
+        let entry = manifest.hole_gate.expect("the head is written as the gate");
+        assert_eq!(entry.threshold, 0.0);
+        let gate = HoleGate::read(&model.join(&entry.file)).unwrap();
+        let latent = manifest.generator.unwrap().latent_dim();
+        assert_eq!(gate.weights.len(), latent);
+        assert!(gate.weights.iter().any(|&w| w != 0.0));
+        predict(&model);
+    }
+
+    // Stopped after 2 steps and resumed: the same losses, the head's BCE included.
+    let resumed = dir.path().join("resumed");
+    stopped_early(
+        &[stream_args(&cfg, &resumed, "3"), head.to_vec()].concat(),
+        "2",
+    );
+    ok(&["train", "--resume", "--out", s(&resumed)]);
+    let losses =
+        |out: &Path| -> Vec<_> { log_lines(out).iter().map(|v| v["losses"].clone()).collect() };
+    assert_eq!(losses(&straight), losses(&resumed));
+    let gate = |m: &Path| HoleGate::read(&m.join("hole-gate.toml")).unwrap();
+    assert_eq!(gate(&straight).weights, gate(&resumed).weights);
+
+    // fit-gate keeps the trained head and chooses only its threshold.
+    let report_dir = dir.path().join("gate-report");
+    ok(&[
+        "fit-gate",
+        "--model",
+        s(&straight),
+        "--out",
+        s(&report_dir),
+        "--samples",
+        "64",
+        "--threshold-only",
+        "--write",
+    ]);
+    let report = read_json(&report_dir.join("hole-gate.json"));
+    assert_eq!(report["train_scans"], 0, "{report}");
+    assert_eq!(gate(&straight).weights, gate(&resumed).weights);
+    let threshold = Manifest::read(&straight)
+        .unwrap()
+        .hole_gate
+        .unwrap()
+        .threshold;
+    assert_eq!(threshold, report["threshold"].as_f64().unwrap() as f32);
+    // Without a gate to keep, --threshold-only fails with one line.
+    let plain = dir.path().join("plain");
+    ok(&stream_args(&cfg, &plain, "1"));
+    let out = aranet(&[
+        "fit-gate",
+        "--model",
+        s(&plain),
+        "--out",
+        s(&report_dir),
+        "--threshold-only",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("no hole gate"),
+        "{stderr}"
     );
 }
 

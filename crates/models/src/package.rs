@@ -94,7 +94,7 @@ pub struct HoleGateEntry {
 impl HoleGateEntry {
     /// Reads the gate file in `dir`, checking its threshold (in [0, 1]) and that it has one
     /// weight per channel of the model's `latent` channels.
-    fn load(&self, dir: &Path, latent: usize) -> Result<HoleGate, PackageError> {
+    pub fn load(&self, dir: &Path, latent: usize) -> Result<HoleGate, PackageError> {
         if !(0.0..=1.0).contains(&self.threshold) {
             return Err(PackageError::Manifest(format!(
                 "hole_gate.threshold must be in [0, 1], not {}",

@@ -216,6 +216,9 @@ pub struct Item {
     pub complete: Vec<Point>,
     /// The missing region, normalised.
     pub missing: Vec<Point>,
+    /// Whether the scan has a hole, for the hole head ([`StreamSample::holed`]; `None`:
+    /// unlabelled, as every stored dataset's sample).
+    pub holed: Option<bool>,
 }
 
 /// `n` points of `points` by FPS from index 0 (repeating in order when `n` exceeds them).
@@ -273,6 +276,7 @@ pub fn prepare(
         observed,
         complete,
         missing,
+        holed: None,
     }))
 }
 
@@ -283,12 +287,16 @@ pub fn prepare_stream(sample: &StreamSample, shapes: &Shapes) -> Result<Item, Tr
         &sample.complete.points,
         &sample.missing.points,
     );
-    prepare(partial, complete, missing, shapes)?.ok_or_else(|| {
+    let item = prepare(partial, complete, missing, shapes)?.ok_or_else(|| {
         TrainError::Data(format!(
             "a generated {} sample has {} missing points, fewer than {MIN_MISSING}",
             sample.family,
             missing.len()
         ))
+    })?;
+    Ok(Item {
+        holed: sample.holed(),
+        ..item
     })
 }
 
@@ -313,6 +321,8 @@ pub struct Batch {
     pub coarse: Tensor<3>,
     /// Medium targets, where the model has a medium level.
     pub medium: Option<Tensor<3>>,
+    /// Per sample, whether it has a hole (`None`: unlabelled).
+    pub holed: Vec<Option<bool>>,
 }
 
 impl Batch {
@@ -334,6 +344,7 @@ impl Batch {
             fine: field(|i| &i.fine),
             coarse: field(|i| &i.coarse),
             medium: has_medium.then(|| field(|i| &i.medium)),
+            holed: items.iter().map(|i| i.holed).collect(),
         }
     }
 }

@@ -38,9 +38,6 @@ pub const GT_TO_PRE_SLACK: f64 = 0.05;
 /// Thresholds of the report's sweep.
 const SWEEP: [f32; 8] = [0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5];
 
-/// Smallest missing share of an occlusion that counts as a hole.
-const MIN_HOLE_SHARE: f64 = 0.05;
-
 /// Part densities the scans are drawn at (points per complete part).
 const DENSITIES: [usize; 2] = [2048, 4096];
 
@@ -62,6 +59,8 @@ pub struct GateOptions {
     pub seed: u64,
     /// Store the gate and its threshold in the model directory.
     pub write: bool,
+    /// Fit a new gate; otherwise keep the model's own and choose only its threshold.
+    pub refit: bool,
 }
 
 /// The kind of scan a sample is.
@@ -245,13 +244,7 @@ fn labelled_scan(
         _ => &streams.mix[density],
     };
     let s = stream.sample(split, 0, index).map_err(synth)?;
-    let share = s.missing.len() as f64 / s.complete.len().max(1) as f64;
-    let holed = match s.hole {
-        Hole::Whole => Some(false),
-        Hole::Scattered => None,
-        Hole::FixtureOcclusion | Hole::SelfOcclusion if share < MIN_HOLE_SHARE => None,
-        _ => Some(true),
-    };
+    let holed = s.holed();
     let kind = match (kind, s.hole) {
         (_, Hole::Whole) => ScanKind::Complete,
         (2, hole) => ScanKind::Occlusion(hole),
@@ -421,8 +414,9 @@ fn fit_logistic(data: &[Labelled]) -> Result<HoleGate, TrainError> {
     })
 }
 
-/// Area under the ROC curve of `scores` for `labels` (ties count half).
-fn auc(scores: &[(f32, bool)]) -> f64 {
+/// Area under the ROC curve of `scores` for `labels` (ties count half; NaN without both
+/// classes).
+pub(crate) fn auc(scores: &[(f32, bool)]) -> f64 {
     let pos: Vec<f32> = scores.iter().filter(|s| s.1).map(|s| s.0).collect();
     let neg: Vec<f32> = scores.iter().filter(|s| !s.1).map(|s| s.0).collect();
     if pos.is_empty() || neg.is_empty() {
@@ -461,13 +455,17 @@ pub fn fit_hole_gate(model_dir: &Path, options: &GateOptions) -> Result<GateRepo
         ));
     }
     let streams = Streams::new(options.seed);
-    let train = latents(
-        &completer,
-        &spec,
-        &streams,
-        StreamSplit::Train,
-        options.samples,
-    )?;
+    let train = if options.refit {
+        latents(
+            &completer,
+            &spec,
+            &streams,
+            StreamSplit::Train,
+            options.samples,
+        )?
+    } else {
+        Vec::new()
+    };
     let val = latents(
         &completer,
         &spec,
@@ -475,7 +473,16 @@ pub fn fit_hole_gate(model_dir: &Path, options: &GateOptions) -> Result<GateRepo
         StreamSplit::Val,
         (options.samples / 4).max(64),
     )?;
-    let mut gate = fit_logistic(&train)?;
+    let mut gate = match (&manifest.hole_gate, options.refit) {
+        (_, true) => fit_logistic(&train)?,
+        (Some(entry), false) => entry.load(model_dir, config.latent_dim())?,
+        (None, false) => {
+            return Err(TrainError::Config(format!(
+                "{} has no hole gate to keep",
+                model_dir.display()
+            )));
+        }
+    };
     let scored: Vec<(ScanKind, f32, bool)> = val
         .iter()
         .map(|l| Ok((l.kind, gate.probability(&l.latent)?, l.holed)))
@@ -526,11 +533,13 @@ pub fn fit_hole_gate(model_dir: &Path, options: &GateOptions) -> Result<GateRepo
         })
         .collect();
     let val_auc = auc(&scored.iter().map(|s| (s.1, s.2)).collect::<Vec<_>>());
-    gate.fitted_on = format!(
-        "aranet fit-gate: {} train scans of seed {} at {DENSITIES:?} points per part; threshold {threshold} (val AUC {val_auc:.4})",
-        train.len(),
-        options.seed
-    );
+    if options.refit {
+        gate.fitted_on = format!(
+            "aranet fit-gate: {} train scans of seed {} at {DENSITIES:?} points per part; threshold {threshold} (val AUC {val_auc:.4})",
+            train.len(),
+            options.seed
+        );
+    }
     if options.write {
         gate.write(&model_dir.join(GATE_FILE))?;
         manifest.hole_gate = Some(HoleGateEntry {

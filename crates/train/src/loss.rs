@@ -72,8 +72,30 @@ pub fn reconstruction(
 /// Mean binary cross-entropy of `logits` against a constant label (1 real, 0 fake):
 /// max(x, 0) − x·y + log(1 + e^(−|x|)).
 pub fn bce_with_logits<const D: usize>(logits: Tensor<D>, label: f32) -> Tensor<1> {
+    let labels = logits.zeros_like() + label;
+    bce_terms(logits, labels).mean()
+}
+
+/// Mean binary cross-entropy of per-sample `logits` `(B, 1)` over the samples that have a
+/// label (`true` = 1); `None` when none has.
+pub fn masked_bce(logits: Tensor<2>, labels: &[Option<bool>]) -> Option<Tensor<1>> {
+    let labelled = labels.iter().flatten().count();
+    if labelled == 0 {
+        return None;
+    }
+    let device = logits.device();
+    let column = |f: fn(&Option<bool>) -> bool| {
+        let values: Vec<f32> = labels.iter().map(|l| f32::from(u8::from(f(l)))).collect();
+        Tensor::<2>::from_data(TensorData::new(values, [labels.len(), 1]), &device)
+    };
+    let (targets, mask) = (column(|l| *l == Some(true)), column(Option::is_some));
+    Some((bce_terms(logits, targets) * mask).sum() * (1.0 / labelled as f64))
+}
+
+/// BCE of each logit against its label: max(x, 0) − x·y + log(1 + e^(−|x|)).
+fn bce_terms<const D: usize>(logits: Tensor<D>, labels: Tensor<D>) -> Tensor<D> {
     let softplus = logits.clone().abs().neg().exp().log1p();
-    (relu(logits.clone()) - logits * label + softplus).mean()
+    relu(logits.clone()) - logits * labels + softplus
 }
 
 /// Mean squared distance between `pred` and `gt` (equal sizes) under the auction-EMD matching
@@ -180,6 +202,18 @@ mod tests {
         let shifted: Vec<Point> = p.iter().rev().map(|q| [q[0] + 0.1, q[1], q[2]]).collect();
         let e = emd_matched(stack(&[&p], &device), stack(&[&shifted], &device)).unwrap();
         assert!((scalar(e).unwrap() - 0.01).abs() < 1e-4);
+    }
+
+    #[test]
+    fn the_masked_bce_averages_the_labelled_samples_only() {
+        let device = Device::flex();
+        let x = Tensor::<2>::from_data(TensorData::new(vec![0.0f32, 2.0, -1.0], [3, 1]), &device);
+        // Sample 0 labelled holed, sample 1 unlabelled, sample 2 complete.
+        let bce = masked_bce(x.clone(), &[Some(true), None, Some(false)]).unwrap();
+        let softplus = |z: f64| (1.0 + z.exp()).ln();
+        let want = (softplus(-0.0) + softplus(-1.0)) / 2.0;
+        assert!((scalar(bce).unwrap() - want).abs() < 1e-6);
+        assert!(masked_bce(x, &[None, None, None]).is_none());
     }
 
     #[test]

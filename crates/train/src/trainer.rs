@@ -8,6 +8,13 @@
 //! `100 · [CD(coarse, T) + α CD(fine, T)]`, α from [`pcn_alpha`]. Adam(lr, β 0.9/0.999, ε 1e-5,
 //! L2 weight decay) for both networks, the learning rate decayed by the [`Schedule`] per step.
 //!
+//! With `hole_weight > 0` a generator also trains a hole head: a linear layer on the fused
+//! latent whose logit says whether the scan has a hole, its BCE over a stream's labelled
+//! samples ([`aranet_geometry::synth::stream::StreamSample::holed`]) added to the generator
+//! loss with that weight, so the encoder learns to tell a complete scan from a cropped one. The
+//! head is written beside the weights as the model's hole gate (threshold 0; `aranet fit-gate
+//! --threshold-only` chooses one).
+//!
 //! Data: a stored `aranet synth` dataset (the same samples every epoch), or a
 //! [`SampleStream`] (`TrainConfig::stream`), whose sample `k` of epoch `e` is a fresh part
 //! with a fresh corruption drawn from (stream seed, e, k).
@@ -24,6 +31,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use burn::module::Module;
+use burn::nn::{Linear, LinearConfig};
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Gradients, Tensor};
 use rand::SeedableRng;
@@ -35,8 +43,10 @@ use serde::{Deserialize, Serialize};
 use super::adam::FusedAdam;
 use super::data::{Batch, Item, Shapes, SplitName, SynthDataset, Target, prepare, prepare_stream};
 use super::encoder::{TrainForward, forward_train};
+use super::hole_gate::{GATE_FILE, auc};
 use super::loss::{
-    LOSS_SCALE, bce_with_logits, chamfer, emd_matched, pcn_alpha, reconstruction, scalar,
+    LOSS_SCALE, bce_with_logits, chamfer, emd_matched, masked_bce, pcn_alpha, reconstruction,
+    scalar,
 };
 use super::plot::write_loss_curve;
 use super::schedule::Schedule;
@@ -45,10 +55,10 @@ use aranet_core::{Arch, Backend, InputMode, OutputKind};
 use aranet_geometry::metrics::{MetricOptions, reference_metrics};
 use aranet_geometry::synth::SynthError;
 use aranet_geometry::synth::stream::{SampleStream, StreamSample, StreamSplit};
-use aranet_models::package::Manifest;
+use aranet_models::package::{HoleGateEntry, Manifest};
 use aranet_models::{
-    ArchModules, DiscriminatorConfig, Generator, GeneratorConfig, LocalDiscriminator, OutputMode,
-    Pcn, PcnConfig, init_seeded, load_weights, save_weights, tensor_to_clouds,
+    ArchModules, DiscriminatorConfig, Generator, GeneratorConfig, HoleGate, LocalDiscriminator,
+    OutputMode, Pcn, PcnConfig, init_seeded, load_weights, save_weights, tensor_to_clouds,
 };
 
 /// Shares of the points removed by the fixed PF-Net-protocol crops of a stream's val parts,
@@ -100,6 +110,9 @@ pub struct TrainConfig {
     /// shipped model continued on a new plan: fresh Adam state, step 0).
     #[serde(default)]
     pub init_from: Option<PathBuf>,
+    /// Weight of the hole head's BCE in the generator loss (0 = no head).
+    #[serde(default)]
+    pub hole_weight: f64,
 }
 
 impl TrainConfig {
@@ -137,6 +150,7 @@ impl TrainConfig {
             stream: None,
             stream_epoch_samples: 0,
             init_from: None,
+            hole_weight: 0.0,
         })
     }
 
@@ -195,6 +209,17 @@ impl TrainConfig {
             return Err(TrainError::Config(format!("bad learning rate {}", self.lr)));
         }
         self.schedule.check()?;
+        if !(self.hole_weight >= 0.0 && self.hole_weight.is_finite()) {
+            return Err(TrainError::Config(format!(
+                "bad hole weight {}",
+                self.hole_weight
+            )));
+        }
+        if self.hole_weight > 0.0 && self.generator.is_none() {
+            return Err(TrainError::Config(
+                "the hole head reads a PF-Net/ARaNet generator's latent".into(),
+            ));
+        }
         if let Some(stream) = &self.stream {
             stream.validate()?;
             if self.stream_epoch_samples < self.batch {
@@ -262,6 +287,8 @@ pub struct StepLosses {
     pub adversarial: f64,
     /// The EMD term, unscaled (0 when off).
     pub emd: f64,
+    /// The hole head's BCE over the batch's labelled samples (0 without a head).
+    pub hole: f64,
 }
 
 /// What the progress callback sees after each step.
@@ -290,6 +317,10 @@ pub struct Validation {
     pub pre_to_gt: f64,
     /// Mean F-score at 0.01.
     pub f_score: f64,
+    /// The hole head's area under the ROC curve, holed against complete samples (with a head
+    /// and both kinds among the samples).
+    #[serde(default)]
+    pub hole_auc: Option<f64>,
 }
 
 /// How a run ended.
@@ -320,8 +351,11 @@ pub struct Trainer {
     out: PathBuf,
     net: Net,
     disc: Option<LocalDiscriminator>,
+    /// The hole head (`hole_weight > 0`).
+    hole_head: Option<Linear>,
     opt_g: ModuleOptimizer,
     opt_d: ModuleOptimizer,
+    opt_h: ModuleOptimizer,
     progress: Progress,
     train: TrainSamples,
     val: Vec<Item>,
@@ -381,6 +415,8 @@ pub mod files {
     pub const WEIGHTS: &str = "weights.bpk";
     /// The chosen epoch's model directory (lowest selection Chamfer on val).
     pub const BEST: &str = "best";
+    /// The hole head's weights in the checkpoint.
+    pub const HOLE_HEAD: &str = "hole_head.bpk";
 }
 
 fn adam(config: &TrainConfig) -> ModuleOptimizer {
@@ -410,6 +446,41 @@ fn load_items(
         }
     }
     Ok(items)
+}
+
+/// A fresh hole head on the generator's latent when `config` asks for one.
+fn new_hole_head(config: &TrainConfig, device: &Device) -> Result<Option<Linear>, TrainError> {
+    let Some(g) = config
+        .generator
+        .as_ref()
+        .filter(|_| config.hole_weight > 0.0)
+    else {
+        return Ok(None);
+    };
+    let latent = g.latent_dim();
+    Ok(Some(init_seeded(device, config.seed ^ 0x401e, |d| {
+        Ok(LinearConfig::new(latent, 1).init(d))
+    })?))
+}
+
+/// The hole head as the model's gate file.
+fn head_gate(head: &Linear, step: u64) -> Result<HoleGate, TrainError> {
+    let values = |t: Tensor<1>| {
+        t.into_data()
+            .convert::<f32>()
+            .try_to_vec::<f32>()
+            .map_err(|e| TrainError::Config(format!("hole head: {e:?}")))
+    };
+    let weights = values(head.weight.val().flatten(0, 1))?;
+    let bias = match &head.bias {
+        Some(b) => values(b.val())?.first().copied().unwrap_or(0.0),
+        None => 0.0,
+    };
+    Ok(HoleGate {
+        fitted_on: format!("aranet train: the hole head trained with the generator, step {step}"),
+        bias,
+        weights,
+    })
 }
 
 /// The order of epoch `epoch`'s samples.
@@ -455,6 +526,7 @@ impl Trainer {
             })?),
             _ => None,
         };
+        let hole_head = new_hole_head(&config, &device)?;
         let net = match (&config.init_from, init) {
             (Some(dir), Some(manifest)) => {
                 if let (Some(d), Some(file)) = (disc.take(), &manifest.discriminator) {
@@ -473,7 +545,7 @@ impl Trainer {
             config,
             &dataset,
             out,
-            (device, net, disc),
+            (device, net, disc, hole_head),
             Progress::default(),
         )
     }
@@ -517,8 +589,17 @@ impl Trainer {
             )?),
             _ => None,
         };
-        let mut trainer =
-            Self::assemble(config, &dataset, out, (device, net, disc), state.progress)?;
+        let hole_head = match new_hole_head(&config, &device)? {
+            Some(h) => Some(load_weights(h, &dir.join(files::HOLE_HEAD))?),
+            None => None,
+        };
+        let mut trainer = Self::assemble(
+            config,
+            &dataset,
+            out,
+            (device, net, disc, hole_head),
+            state.progress,
+        )?;
         if trainer.data_id != state.dataset_sha256 {
             return Err(TrainError::Checkpoint(format!(
                 "the checkpoint was trained on data {} but this is {}",
@@ -535,6 +616,9 @@ impl Trainer {
         if trainer.disc.is_some() {
             trainer.opt_d = load_opt(trainer.opt_d, "optim_d.bpk")?;
         }
+        if trainer.hole_head.is_some() {
+            trainer.opt_h = load_opt(trainer.opt_h, "optim_h.bpk")?;
+        }
         trainer.trim_log()?;
         Ok(trainer)
     }
@@ -543,7 +627,7 @@ impl Trainer {
         config: TrainConfig,
         data: &RunData,
         out: &Path,
-        (device, net, disc): (Device, Net, Option<LocalDiscriminator>),
+        (device, net, disc, hole_head): (Device, Net, Option<LocalDiscriminator>, Option<Linear>),
         progress: Progress,
     ) -> Result<Self, TrainError> {
         let shapes = config.shapes()?;
@@ -580,6 +664,8 @@ impl Trainer {
         Ok(Self {
             opt_g: adam(&config),
             opt_d: adam(&config),
+            opt_h: adam(&config),
+            hole_head,
             config,
             shapes,
             device,
@@ -785,13 +871,19 @@ impl Trainer {
                     l.emd = scalar(e.clone())?;
                     rec = rec + e * (self.config.emd_weight * LOSS_SCALE);
                 }
-                let loss = match adversarial {
+                let mut loss = match adversarial {
                     Some(adv) => {
                         l.adversarial = scalar(adv.clone())?;
                         adv * ADVERSARIAL_WEIGHT + rec * (1.0 - ADVERSARIAL_WEIGHT)
                     }
                     None => rec,
                 };
+                if let Some(head) = &self.hole_head
+                    && let Some(bce) = masked_bce(head.forward(out.latent.clone()), &batch.holed)
+                {
+                    l.hole = scalar(bce.clone())?;
+                    loss = loss + bce * self.config.hole_weight;
+                }
                 tape = Some(forward);
                 loss
             }
@@ -821,7 +913,11 @@ impl Trainer {
         if !l.loss_g.is_finite() {
             return Err(TrainError::Diverged(self.progress.step + 1));
         }
-        let grads = loss.backward();
+        let mut grads = loss.backward();
+        if let Some(head) = self.hole_head.take() {
+            let g = GradientsParams::from_module(&mut grads, &head);
+            self.hole_head = Some(self.opt_h.step(lr, head, g));
+        }
         self.net = match std::mem::replace(&mut self.net, Net::Taken) {
             Net::Generator(g) => {
                 let tape = tape.ok_or_else(|| TrainError::Config("no encoder tape".into()))?;
@@ -845,6 +941,7 @@ impl Trainer {
     /// Scores `items` with the inference-mode network.
     fn score(&self, items: &[Item]) -> Result<Validation, TrainError> {
         let mut v = Validation::default();
+        let mut hole_scores: Vec<(f32, bool)> = Vec::new();
         for chunk in items.chunks(self.config.batch.max(1)) {
             let batch = Batch::new(
                 &chunk.iter().collect::<Vec<_>>(),
@@ -852,7 +949,24 @@ impl Trainer {
             );
             let fine = match &self.net {
                 Net::Taken => return Err(TrainError::Config("the network is missing".into())),
-                Net::Generator(g) => g.valid().forward(three(batch.scales)?).fine,
+                Net::Generator(g) => {
+                    let out = g.valid().forward(three(batch.scales)?);
+                    if let Some(h) = &self.hole_head {
+                        let logits = h.valid().forward(out.latent).flatten::<1>(0, 1);
+                        let logits = logits
+                            .into_data()
+                            .convert::<f32>()
+                            .try_to_vec::<f32>()
+                            .map_err(|e| TrainError::Config(format!("hole head: {e:?}")))?;
+                        hole_scores.extend(
+                            logits
+                                .into_iter()
+                                .zip(chunk)
+                                .filter_map(|(z, item)| item.holed.map(|h| (z, h))),
+                        );
+                    }
+                    out.fine
+                }
                 Net::Pcn(p) => {
                     p.valid()
                         .forward(batch.scales.into_iter().next().ok_or_else(|| {
@@ -879,6 +993,7 @@ impl Trainer {
             v.pre_to_gt /= n;
             v.f_score /= n;
         }
+        v.hole_auc = Some(auc(&hole_scores)).filter(|a| a.is_finite());
         Ok(v)
     }
 
@@ -903,7 +1018,10 @@ impl Trainer {
             pcn: self.config.pcn.clone(),
             calibration: None,
             surface_k: None,
-            hole_gate: None,
+            hole_gate: self.hole_head.as_ref().map(|_| HoleGateEntry {
+                file: PathBuf::from(GATE_FILE),
+                threshold: 0.0,
+            }),
             backend: Backend::default(),
         })
     }
@@ -931,6 +1049,10 @@ impl Trainer {
         if let Some(d) = &self.disc {
             save_weights(d, &tmp.join("disc.bpk"))?;
             save_opt(&self.opt_d, "optim_d.bpk")?;
+        }
+        if let Some(h) = &self.hole_head {
+            save_weights(h, &tmp.join(files::HOLE_HEAD))?;
+            save_opt(&self.opt_h, "optim_h.bpk")?;
         }
         let state = CheckpointState {
             config: self.config.clone(),
@@ -962,7 +1084,16 @@ impl Trainer {
         if let Some(d) = &self.disc {
             save_weights(d, &dir.join(files::DISCRIMINATOR))?;
         }
+        self.write_gate(&dir)?;
         Ok(self.manifest()?.write(&dir)?)
+    }
+
+    /// Writes the hole head as the gate file of the model directory `dir`.
+    fn write_gate(&self, dir: &Path) -> Result<(), TrainError> {
+        match &self.hole_head {
+            Some(h) => Ok(head_gate(h, self.progress.step)?.write(&dir.join(GATE_FILE))?),
+            None => Ok(()),
+        }
     }
 
     /// Writes `model.toml`, `weights.bpk` (and `discriminator.bpk`) into the output directory.
@@ -978,6 +1109,7 @@ impl Trainer {
         if self.disc.is_some() {
             copy("disc.bpk", files::DISCRIMINATOR)?;
         }
+        self.write_gate(&self.out)?;
         Ok(self.manifest()?.write(&self.out)?)
     }
 

@@ -270,6 +270,28 @@ pub struct StreamSample {
     pub noise: Option<InputNoise>,
 }
 
+/// Smallest share of the part an occlusion must remove to count as a hole for
+/// [`StreamSample::holed`].
+pub const MIN_HOLE_SHARE: f64 = 0.05;
+
+impl StreamSample {
+    /// Whether the scan has a hole to complete, as the hole gate learns it: `Some(false)` for
+    /// a whole scan, `Some(true)` for crops and for occlusions removing at least
+    /// [`MIN_HOLE_SHARE`] of the part, `None` where either answer is right (scattered
+    /// removals, smaller occlusions).
+    pub fn holed(&self) -> Option<bool> {
+        let share = self.missing.len() as f64 / self.complete.len().max(1) as f64;
+        match self.hole {
+            Hole::Whole => Some(false),
+            Hole::Scattered => None,
+            Hole::FixtureOcclusion | Hole::SelfOcclusion if share < MIN_HOLE_SHARE => None,
+            Hole::PfnetCrop | Hole::RandomCrop | Hole::FixtureOcclusion | Hole::SelfOcclusion => {
+                Some(true)
+            }
+        }
+    }
+}
+
 /// The parts and corruptions of a run, drawn from a seed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SampleStream {
@@ -507,6 +529,30 @@ mod tests {
         if whole.noise.is_none() {
             assert_eq!(whole.partial, whole.complete);
         }
+        assert_eq!(whole.holed(), Some(false));
+    }
+
+    #[test]
+    fn crops_are_holed_scattered_removals_and_slight_occlusions_unlabelled() {
+        let stream = SampleStream::new(3, 512);
+        let mut seen = HashMap::new();
+        for i in 0..300 {
+            let s = stream.sample(StreamSplit::Train, 0, i).unwrap();
+            let share = s.missing.len() as f64 / s.complete.len() as f64;
+            let expected = match s.hole {
+                Hole::Whole => Some(false),
+                Hole::Scattered => None,
+                Hole::FixtureOcclusion | Hole::SelfOcclusion => {
+                    (share >= MIN_HOLE_SHARE).then_some(true)
+                }
+                Hole::PfnetCrop | Hole::RandomCrop => Some(true),
+            };
+            assert_eq!(s.holed(), expected, "{:?} removing {share}", s.hole);
+            *seen.entry(s.holed()).or_insert(0) += 1;
+        }
+        assert!(seen.get(&Some(true)).is_some_and(|&n| n > 200), "{seen:?}");
+        let crop = stream.pfnet_crop(StreamSplit::Val, 0, 0.1).unwrap();
+        assert_eq!(crop.holed(), Some(true));
     }
 
     #[test]
