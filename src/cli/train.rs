@@ -97,6 +97,9 @@ pub struct Args {
     /// hole gate.
     #[arg(long, default_value_t = 0.0)]
     hole_weight: f64,
+    /// The hole head's initial learning rate (decayed by the same schedule).
+    #[arg(long, default_value_t = 1e-3)]
+    hole_lr: f64,
     /// Validation samples scored after each epoch.
     #[arg(long, default_value_t = 64)]
     val_samples: usize,
@@ -198,6 +201,7 @@ fn config(args: &Args) -> anyhow::Result<TrainConfig> {
     c.adversarial &= !args.no_adversarial;
     c.emd_weight = args.emd_weight;
     c.hole_weight = args.hole_weight;
+    c.hole_lr = args.hole_lr;
     c.val_samples = args.val_samples;
     c.pcn_input_points = args.input_points;
     match (args.stream, stream_overrides) {

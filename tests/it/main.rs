@@ -25,5 +25,6 @@ mod serve_priority;
 mod serve_rest;
 mod serve_tls;
 mod serve_tracing;
+mod serve_viewer;
 mod shipped_model;
 mod train_cli;

@@ -27,6 +27,7 @@ pub mod shutdown;
 pub mod telemetry;
 pub mod tls;
 pub mod trace;
+pub mod viewer;
 pub mod wire;
 
 use std::net::SocketAddr;

@@ -62,7 +62,8 @@ pub fn router(state: AppState, with_metrics: bool) -> Router {
         .route("/healthz", get(healthz))
         .route("/readyz", get(readyz))
         .route("/openapi.json", get(openapi_json))
-        .merge(oip::health_routes());
+        .merge(oip::health_routes())
+        .merge(super::viewer::routes());
     if with_metrics {
         open = open.route("/metrics", get(metrics));
     }

@@ -113,6 +113,15 @@ pub struct TrainConfig {
     /// Weight of the hole head's BCE in the generator loss (0 = no head).
     #[serde(default)]
     pub hole_weight: f64,
+    /// The hole head's own initial learning rate (decayed by the same schedule): a fresh
+    /// linear layer on a trained encoder learns at a rate that would unsettle the generator.
+    #[serde(default = "default_hole_lr")]
+    pub hole_lr: f64,
+}
+
+/// The hole head's default learning rate.
+fn default_hole_lr() -> f64 {
+    1e-3
 }
 
 impl TrainConfig {
@@ -151,6 +160,7 @@ impl TrainConfig {
             stream_epoch_samples: 0,
             init_from: None,
             hole_weight: 0.0,
+            hole_lr: default_hole_lr(),
         })
     }
 
@@ -213,6 +223,12 @@ impl TrainConfig {
             return Err(TrainError::Config(format!(
                 "bad hole weight {}",
                 self.hole_weight
+            )));
+        }
+        if !(self.hole_lr > 0.0 && self.hole_lr.is_finite()) {
+            return Err(TrainError::Config(format!(
+                "bad hole-head learning rate {}",
+                self.hole_lr
             )));
         }
         if self.hole_weight > 0.0 && self.generator.is_none() {
@@ -916,7 +932,12 @@ impl Trainer {
         let mut grads = loss.backward();
         if let Some(head) = self.hole_head.take() {
             let g = GradientsParams::from_module(&mut grads, &head);
-            self.hole_head = Some(self.opt_h.step(lr, head, g));
+            let head_lr = self.config.schedule.lr(
+                self.config.hole_lr,
+                self.progress.step,
+                self.total_steps(),
+            );
+            self.hole_head = Some(self.opt_h.step(head_lr, head, g));
         }
         self.net = match std::mem::replace(&mut self.net, Net::Taken) {
             Net::Generator(g) => {

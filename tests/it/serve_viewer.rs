@@ -1,0 +1,55 @@
+//! The web viewer at `/` in a real browser: headless Chromium, driven by Playwright
+//! (tests/python/viewer_check.py), loads the page from the server, is refused the model list
+//! without the API key and shows the API's message, submits a fixture scan, and draws it: the
+//! test checks the pixels of each layer's colour, that every number shown is the API's, the
+//! reference overlay, and a bad file's message. `ARANET_VIEWER_SCREENSHOT=FILE` keeps the
+//! screenshot (docs/images/viewer.png is made so).
+
+use std::ffi::OsStr;
+use std::path::Path;
+
+use crate::serve_support::Server;
+
+#[test]
+fn the_viewer_draws_a_completion_and_shows_the_apis_numbers_and_errors() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let server = Server::start(
+        &root.join("models"),
+        &[],
+        &[("ARANET_API_KEYS", "viewer-key")],
+    );
+    let fixture = root.join("tests/fixtures/aranet-rail/coupler");
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.ply");
+    std::fs::write(
+        &bad,
+        "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nend_header\n1\n",
+    )
+    .unwrap();
+    let screenshot = dir.path().join("viewer.png");
+    let report = server.python_report(
+        "viewer_check.py",
+        &[
+            fixture.join("partial.bin").as_os_str(),
+            fixture.join("complete.bin").as_os_str(),
+            bad.as_os_str(),
+            OsStr::new("viewer-key"),
+            screenshot.as_os_str(),
+            OsStr::new("200"),
+        ],
+    );
+    assert_eq!(
+        report["unauthorised"], "missing or invalid API key",
+        "{report}"
+    );
+    assert_eq!(report["answer"]["predicted"], 512, "{report}");
+    assert!(
+        report["bad_file"].as_str().is_some_and(|m| !m.is_empty()),
+        "{report}"
+    );
+    let png = std::fs::read(&screenshot).unwrap();
+    assert!(png.starts_with(b"\x89PNG"), "not a PNG screenshot");
+    if let Some(keep) = std::env::var_os("ARANET_VIEWER_SCREENSHOT") {
+        std::fs::write(keep, png).unwrap();
+    }
+}
