@@ -7,7 +7,8 @@ use anyhow::Context;
 use aranet_core::Backend;
 use aranet_core::pipeline::Sampling;
 use aranet_core::{CompletionRequest, Limits, RequestOptions, complete_offline};
-use aranet_geometry::io::{Format, ReadLimits, read_path};
+use aranet_geometry::cloud::PointCloud;
+use aranet_geometry::io::{Format, ReadLimits, read_path_located, write_path_located};
 use aranet_models::package::ModelPackage;
 use aranet_serve::config::ServeConfig;
 
@@ -61,11 +62,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_points: defaults.max_points,
         ..ReadLimits::default()
     };
-    let points = read_path(&args.input, &read_limits)?.points;
+    // Georeferenced LAS/LAZ scans are completed relative to their origin (f64), and the
+    // answer is written back in their frame.
+    let scan = read_path_located(&args.input, &read_limits)?;
     let reference = match &args.reference {
-        Some(path) => Some(read_path(path, &read_limits)?.points),
+        Some(path) => Some(
+            read_path_located(path, &read_limits)?
+                .relative_to(scan.origin)
+                .points,
+        ),
         None => None,
     };
+    let points = scan.cloud.points.clone();
     let model = ModelPackage::open(&args.model, args.backend)
         .and_then(|p| p.loaded())
         .with_context(|| format!("model {}", args.model.display()))?;
@@ -89,14 +97,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_points: defaults.max_points,
     };
     let completion = complete_offline(&model, request, limits)?;
+    let answer = scan.with_points(PointCloud::from_points(completion.points.clone()));
     match Format::from_path(&args.out)? {
-        Format::Ply(_) => std::fs::write(&args.out, completion.to_ply()?)
-            .with_context(|| format!("writing {}", args.out.display()))?,
-        other => aranet_geometry::io::write_path(
-            &aranet_geometry::cloud::PointCloud::from_points(completion.points.clone()),
-            other,
-            &args.out,
-        )?,
+        Format::Ply(_) if scan.origin == [0.0; 3] => {
+            std::fs::write(&args.out, completion.to_ply()?)
+                .with_context(|| format!("writing {}", args.out.display()))?
+        }
+        Format::Ply(_) => {
+            let mut shifted = completion.clone();
+            shifted.points = answer.clone().into_absolute_f32().points;
+            std::fs::write(&args.out, shifted.to_ply()?)
+                .with_context(|| format!("writing {}", args.out.display()))?
+        }
+        other => write_path_located(&answer, other, &args.out)?,
     }
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_vec(&completion)?)

@@ -1,6 +1,8 @@
 //! `aranet convert IN OUT`: any supported point-cloud format to any other.
 
-use aranet_geometry::io::{Format, PcdEncoding, PlyEncoding, ReadLimits, read_path, write_path};
+use aranet_geometry::io::{
+    Format, PcdEncoding, PlyEncoding, ReadLimits, read_path_located, write_path_located,
+};
 use std::path::PathBuf;
 
 /// Arguments of `aranet convert`.
@@ -15,18 +17,20 @@ pub struct Args {
     ascii: bool,
 }
 
-/// Reads `input` and writes it as `output`'s format, attributes included where it has room.
+/// Reads `input` and writes it as `output`'s format, attributes included where it has room;
+/// LAS/LAZ keep a LAS input's frame (scale, offset, VLRs) and its full precision, formats with
+/// `f32` coordinates get georeferenced coordinates rounded.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let cloud = read_path(&args.input, &ReadLimits::default())?;
+    let located = read_path_located(&args.input, &ReadLimits::default())?;
     let format = match (Format::from_path(&args.output)?, args.ascii) {
         (Format::Ply(_), true) => Format::Ply(PlyEncoding::Ascii),
         (Format::Pcd(_), true) => Format::Pcd(PcdEncoding::Ascii),
         (f, _) => f,
     };
-    write_path(&cloud, format, &args.output)?;
+    write_path_located(&located, format, &args.output)?;
     println!(
         "wrote {} points to {} ({format:?})",
-        cloud.len(),
+        located.cloud.len(),
         args.output.display()
     );
     Ok(())

@@ -3,7 +3,7 @@
 
 use aranet_core::Arch;
 use aranet_geometry::cloud::knn::NearestIndex;
-use aranet_geometry::io::{ReadLimits, read_path};
+use aranet_geometry::io::{ReadLimits, read_path_located};
 use aranet_models::ArchModules;
 use burn::tensor::Device;
 use serde::Serialize;
@@ -13,7 +13,7 @@ use std::path::PathBuf;
 #[derive(Debug, clap::Args)]
 #[command(group = clap::ArgGroup::new("what").required(true).args(["file", "arch"]))]
 pub struct Args {
-    /// A point-cloud file (PLY, PCD, XYZ/CSV, PTS, raw f32).
+    /// A point-cloud file (PLY, PCD, XYZ/CSV, PTS, raw f32, LAS/LAZ).
     file: Option<PathBuf>,
     /// An architecture: pfnet, pfnet-discriminator, pcn, aranet-full, aranet-compact.
     #[arg(long)]
@@ -70,11 +70,29 @@ fn inspect_arch(arch: Arch, json: bool) -> anyhow::Result<()> {
 #[derive(Debug, Serialize)]
 struct Summary {
     points: usize,
+    /// Bounds relative to `origin`.
     min: [f32; 3],
     max: [f32; 3],
     extent: [f32; 3],
+    /// What the points are relative to (a recentred LAS/LAZ file; absent otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    origin: Option<[f64; 3]>,
+    /// A LAS/LAZ file's header fields.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    las: Option<LasSummary>,
     attributes: Vec<String>,
     spacing: Spacing,
+}
+
+/// The LAS header fields a written LAS keeps.
+#[derive(Debug, Serialize)]
+struct LasSummary {
+    version: String,
+    point_format: u8,
+    scale: [f64; 3],
+    offset: [f64; 3],
+    /// `user_id/record_id` of each VLR (`LASF_Projection/2112` is a WKT CRS).
+    vlrs: Vec<String>,
 }
 
 /// Distribution of the distance from each point to its nearest other point.
@@ -90,7 +108,8 @@ struct Spacing {
 }
 
 fn inspect_file(file: PathBuf, json: bool) -> anyhow::Result<()> {
-    let cloud = read_path(&file, &ReadLimits::default())?;
+    let located = read_path_located(&file, &ReadLimits::default())?;
+    let cloud = &located.cloud;
     let (min, max) = cloud
         .bounds()
         .ok_or_else(|| anyhow::anyhow!("{} holds no points", file.display()))?;
@@ -101,6 +120,18 @@ fn inspect_file(file: PathBuf, json: bool) -> anyhow::Result<()> {
         min,
         max,
         extent: [0, 1, 2].map(|k| max[k] - min[k]),
+        origin: (located.origin != [0.0; 3]).then_some(located.origin),
+        las: located.las.as_ref().map(|f| LasSummary {
+            version: format!("{}.{}", f.version.0, f.version.1),
+            point_format: f.point_format,
+            scale: f.scale,
+            offset: f.offset,
+            vlrs: f
+                .vlrs
+                .iter()
+                .map(|v| format!("{}/{}", v.user_id, v.record_id))
+                .collect(),
+        }),
         attributes: cloud.attributes.iter().map(|a| a.name.clone()).collect(),
         spacing: summarise(&spacing),
     };
@@ -113,6 +144,19 @@ fn inspect_file(file: PathBuf, json: bool) -> anyhow::Result<()> {
             "  min     {:?}\n  max     {:?}\n  extent  {:?}",
             min, max, summary.extent
         );
+        if let Some(origin) = summary.origin {
+            println!("  origin  {origin:?} (min, max and spacing are relative to it)");
+        }
+        if let Some(l) = &summary.las {
+            println!(
+                "  LAS {} point format {}, scale {:?}, offset {:?}, VLRs: {}",
+                l.version,
+                l.point_format,
+                l.scale,
+                l.offset,
+                display_list(&l.vlrs)
+            );
+        }
         println!("  attributes: {}", display_list(&summary.attributes));
         println!(
             "  spacing: min {:.6} median {:.6} mean {:.6} max {:.6} cv {:.3}, {} duplicate points",

@@ -1,7 +1,7 @@
 //! `aranet metrics`: scores a predicted cloud against a ground-truth cloud.
 
 use aranet_geometry::cloud::normalize::Transform;
-use aranet_geometry::io::{ReadLimits, read_path};
+use aranet_geometry::io::{ReadLimits, read_path_located};
 use aranet_geometry::metrics::{MetricOptions, ReferenceMetrics, reference_metrics};
 use serde::Serialize;
 use std::path::PathBuf;
@@ -41,8 +41,10 @@ struct Report {
 /// Reads both files, normalises them with the ground truth's transform and prints the metrics.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let limits = ReadLimits::default();
-    let pred = read_path(&args.pred, &limits)?;
-    let gt = read_path(&args.gt, &limits)?;
+    // Both in the prediction's frame, computed in f64 (georeferenced LAS/LAZ files).
+    let pred = read_path_located(&args.pred, &limits)?;
+    let gt = read_path_located(&args.gt, &limits)?.relative_to(pred.origin);
+    let pred = pred.cloud;
     let t = Transform::fit(&gt.points)?;
     let options = MetricOptions {
         f_score_threshold: args.tau,

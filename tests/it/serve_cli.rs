@@ -110,3 +110,105 @@ fn the_cli_answer_equals_the_servers_for_the_same_input_and_model() {
     assert_eq!(source.values.iter().filter(|&&v| v == 1.0).count(), 512);
     assert!(comments.iter().any(|c| c.starts_with("quality ")));
 }
+
+#[test]
+fn a_georeferenced_las_scan_is_converted_inspected_and_completed_in_its_own_frame() {
+    use aranet_geometry::cloud::PointCloud;
+    use aranet_geometry::io::las::{LasFrame, LasVlr};
+    use aranet_geometry::io::{Format, Located, read_path_located, write_path_located};
+
+    let repo = repository();
+    let dir = tempfile::tempdir().unwrap();
+    // A scan at survey coordinates: 5·10⁶ m east, a WKT CRS, 0.1 mm steps.
+    let origin = [5_432_100.0, 612_345.0, 250.0];
+    let scan = Located {
+        cloud: PointCloud::from_points(lower_half(&sphere(2400, 3.0, [0.0; 3]), 0.0)),
+        origin,
+        las: Some(LasFrame {
+            version: (1, 4),
+            point_format: 0,
+            scale: [1e-4; 3],
+            offset: [5_432_000.0, 612_000.0, 0.0],
+            vlrs: vec![LasVlr {
+                user_id: "LASF_Projection".into(),
+                record_id: 2112,
+                description: "OGC WKT".into(),
+                data: b"PROJCS[\"ETRS89 / UTM zone 32N\"]\0".to_vec(),
+            }],
+        }),
+    };
+    let las = dir.path().join("scan.las");
+    write_path_located(&scan, Format::Las { compressed: false }, &las).unwrap();
+    let aranet = |args: &[&std::ffi::OsStr]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_aranet"))
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let laz = dir.path().join("scan.laz");
+    aranet(&["convert".as_ref(), las.as_os_str(), laz.as_os_str()]);
+    let info: Value = serde_json::from_str(&aranet(&[
+        "inspect".as_ref(),
+        laz.as_os_str(),
+        "--json".as_ref(),
+    ]))
+    .unwrap();
+    assert_eq!(info["points"], 1200, "{info}");
+    assert_eq!(info["las"]["version"], "1.4", "{info}");
+    assert_eq!(
+        info["las"]["vlrs"],
+        serde_json::json!(["LASF_Projection/2112"])
+    );
+    assert!(info["origin"][0].as_f64().unwrap() > 5e6, "{info}");
+    // The LAZ against the LAS it came from: the same points.
+    let same: Value = serde_json::from_str(&aranet(&[
+        "metrics".as_ref(),
+        "--pred".as_ref(),
+        laz.as_os_str(),
+        "--gt".as_ref(),
+        las.as_os_str(),
+        "--json".as_ref(),
+    ]))
+    .unwrap();
+    assert!(
+        same["original_units"]["chamfer_l2"].as_f64().unwrap() < 1e-8,
+        "{same}"
+    );
+
+    let out = dir.path().join("done.laz");
+    aranet(&[
+        "complete".as_ref(),
+        laz.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+        "--model".as_ref(),
+        repo.path().join("rail").as_os_str(),
+    ]);
+    let done = read_path_located(&out, &ReadLimits::default()).unwrap();
+    let frame = done.las.as_ref().unwrap();
+    assert_eq!(frame.offset, [5_432_000.0, 612_000.0, 0.0]);
+    assert!(frame.vlrs.iter().any(|v| v.record_id == 2112));
+    let done: Vec<[f64; 3]> = done.absolute().collect();
+    let input: Vec<[f64; 3]> = scan.absolute().collect();
+    assert!(done.len() > input.len(), "the prediction is added");
+    // The observed points come back at the file's precision, not f32's half metre.
+    for (a, b) in input.iter().zip(&done) {
+        for k in 0..3 {
+            assert!((a[k] - b[k]).abs() <= 1e-3, "{a:?} vs {b:?}");
+        }
+    }
+    // The predicted points lie near the scan, in survey coordinates.
+    for p in &done[input.len()..] {
+        let d = (0..3)
+            .map(|k| (p[k] - origin[k]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert!(d < 20.0, "a predicted point {d} m from the part: {p:?}");
+    }
+}

@@ -1,5 +1,5 @@
-//! Point-cloud file formats: PLY, PCD, XYZ/CSV, PTS and raw little-endian `f32` triplets,
-//! the OFF mesh format, and loaders for the public dataset layouts (ShapeNet-Part, PCN,
+//! Point-cloud file formats: PLY, PCD, XYZ/CSV, PTS, raw little-endian `f32` triplets and
+//! LAS/LAZ (read relative to an `f64` origin: [`Located`]), the OFF mesh format, and loaders for the public dataset layouts (ShapeNet-Part, PCN,
 //! ModelNet40).
 //!
 //! Every reader takes the whole input as bytes plus [`ReadLimits`] and returns a typed
@@ -9,6 +9,7 @@
 
 mod builder;
 pub mod datasets;
+pub mod las;
 pub mod off;
 pub mod pcd;
 pub mod ply;
@@ -47,6 +48,77 @@ pub enum Format {
     Pts,
     /// Raw little-endian `f32` triplets, 12 bytes per point, no header.
     RawF32,
+    /// ASPRS LAS 1.2–1.4; `compressed`: LAZ.
+    Las {
+        /// LAZ (written compressed; read either way from the header).
+        compressed: bool,
+    },
+}
+
+/// A cloud with the frame it was read in: its points are relative to `origin` (in `f64`, so
+/// that georeferenced coordinates keep their precision), and a LAS file's header fields go
+/// with it so that a LAS written from it is in the same frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Located {
+    /// The points, relative to `origin`.
+    pub cloud: PointCloud,
+    /// What the points are relative to (0 for every format but recentred LAS/LAZ).
+    pub origin: [f64; 3],
+    /// The LAS header fields to write back, for a cloud read from LAS/LAZ.
+    pub las: Option<las::LasFrame>,
+}
+
+impl Located {
+    /// A cloud in its own coordinates.
+    pub fn plain(cloud: PointCloud) -> Self {
+        Located {
+            cloud,
+            origin: [0.0; 3],
+            las: None,
+        }
+    }
+
+    /// The points in the file's coordinates, in `f64`.
+    pub fn absolute(&self) -> impl Iterator<Item = [f64; 3]> + '_ {
+        self.cloud
+            .points
+            .iter()
+            .map(|p| [0, 1, 2].map(|a| self.origin[a] + f64::from(p[a])))
+    }
+
+    /// `points` (relative to this cloud's origin, e.g. a completion of it) in the same frame.
+    pub fn with_points(&self, cloud: PointCloud) -> Located {
+        Located {
+            cloud,
+            origin: self.origin,
+            las: self.las.clone(),
+        }
+    }
+
+    /// The cloud in the file's coordinates rounded to `f32` (what formats with `f32`
+    /// coordinates can hold: georeferenced coordinates lose their centimetres).
+    pub fn into_absolute_f32(self) -> PointCloud {
+        if self.origin == [0.0; 3] {
+            return self.cloud;
+        }
+        let points = self.absolute().map(|p| p.map(|c| c as f32)).collect();
+        PointCloud {
+            points,
+            attributes: self.cloud.attributes,
+        }
+    }
+
+    /// The points relative to `origin` instead (another cloud's frame), computed in `f64`.
+    pub fn relative_to(&self, origin: [f64; 3]) -> PointCloud {
+        let points = self
+            .absolute()
+            .map(|p| [0, 1, 2].map(|a| (p[a] - origin[a]) as f32))
+            .collect();
+        PointCloud {
+            points,
+            attributes: self.cloud.attributes.clone(),
+        }
+    }
 }
 
 impl Format {
@@ -64,6 +136,8 @@ impl Format {
             "csv" => Ok(Format::Csv),
             "pts" => Ok(Format::Pts),
             "bin" | "raw" | "f32" => Ok(Format::RawF32),
+            "las" => Ok(Format::Las { compressed: false }),
+            "laz" => Ok(Format::Las { compressed: true }),
             _ => Err(IoError::UnknownFormat {
                 what: format!("file extension `{ext}` of {}", path.display()),
             }),
@@ -93,12 +167,18 @@ impl Format {
             Format::Xyz | Format::Pts => "text/plain",
             Format::Csv => "text/csv",
             Format::RawF32 => "application/octet-stream",
+            Format::Las { compressed: false } => "application/vnd.las",
+            Format::Las { compressed: true } => "application/vnd.laszip",
         }
     }
 
-    /// Recognises PLY and PCD from their first bytes (with the encoding their header names);
-    /// `None` for formats without a signature.
+    /// Recognises PLY, PCD and LAS/LAZ from their first bytes (with the encoding their header
+    /// names); `None` for formats without a signature.
     pub fn sniff(bytes: &[u8]) -> Option<Format> {
+        if las::sniff(bytes) {
+            let compressed = bytes.get(104).is_some_and(|b| b & 0x80 != 0);
+            return Some(Format::Las { compressed });
+        }
         ply::sniff(bytes)
             .map(Format::Ply)
             .or_else(|| pcd::sniff(bytes).map(Format::Pcd))
@@ -330,17 +410,25 @@ pub enum IoError {
     },
 }
 
-/// Reads a cloud in `format` from `bytes`.
+/// Reads a cloud in `format` from `bytes`, in the file's coordinates rounded to `f32` (see
+/// [`read_located`] to keep a LAS file's georeferenced precision).
 pub fn read(bytes: &[u8], format: Format, limits: &ReadLimits) -> Result<PointCloud, IoError> {
+    read_located(bytes, format, limits).map(Located::into_absolute_f32)
+}
+
+/// Reads a cloud in `format` from `bytes`, relative to the origin it is read in.
+pub fn read_located(bytes: &[u8], format: Format, limits: &ReadLimits) -> Result<Located, IoError> {
     limits.check_bytes(bytes.len())?;
-    match format {
+    let cloud = match format {
         Format::Ply(_) => ply::read_ply(bytes, limits),
         Format::Pcd(_) => pcd::read_pcd(bytes, limits),
         Format::Xyz => xyz::read_xyz(bytes, xyz::Delimiter::Whitespace, limits),
         Format::Csv => xyz::read_xyz(bytes, xyz::Delimiter::Comma, limits),
         Format::Pts => pts::read_pts(bytes, limits),
         Format::RawF32 => raw::read_raw(bytes, limits),
-    }
+        Format::Las { .. } => return las::read_las(bytes, limits),
+    };
+    cloud.map(Located::plain)
 }
 
 /// What the first bytes of a body say about its point count.
@@ -364,6 +452,7 @@ pub fn declared_points(prefix: &[u8], format: Format) -> DeclaredPoints {
     let declared = match format {
         Format::Ply(_) => ply::declared_vertices,
         Format::Pcd(_) => pcd::declared_points,
+        Format::Las { .. } => return las::declared_points(prefix),
         Format::Xyz | Format::Csv | Format::Pts | Format::RawF32 => {
             return DeclaredPoints::Unknown;
         }
@@ -379,20 +468,41 @@ pub fn declared_points(prefix: &[u8], format: Format) -> DeclaredPoints {
     }
 }
 
-/// Reads a cloud from a file: the format comes from the content's signature (PLY, PCD), else
-/// from the extension. The file size is checked against the limits before it is read.
+/// Reads a cloud from a file: the format comes from the content's signature (PLY, PCD, LAS),
+/// else from the extension. The file size is checked against the limits before it is read.
+/// The coordinates are the file's rounded to `f32` (see [`read_path_located`]).
 pub fn read_path(path: &Path, limits: &ReadLimits) -> Result<PointCloud, IoError> {
+    read_path_located(path, limits).map(Located::into_absolute_f32)
+}
+
+/// [`read_path`], relative to the origin the file is read in.
+pub fn read_path_located(path: &Path, limits: &ReadLimits) -> Result<Located, IoError> {
     let bytes = read_file(path, limits)?;
     let format = match Format::sniff(&bytes) {
         Some(f) => f,
         None => Format::from_path(path)?,
     };
-    read(&bytes, format, limits)
+    read_located(&bytes, format, limits)
+}
+
+/// Writes `located` in `format`: LAS/LAZ restore its coordinates exactly in its frame, the
+/// formats with `f32` coordinates get them rounded (PLY without header comments).
+pub fn write_located<W: Write>(
+    located: &Located,
+    format: Format,
+    w: &mut W,
+) -> Result<(), IoError> {
+    match format {
+        Format::Las { compressed } => las::write_las(located, compressed, w),
+        _ if located.origin == [0.0; 3] => write(&located.cloud, format, w),
+        _ => write(&located.clone().into_absolute_f32(), format, w),
+    }
 }
 
 /// Writes `cloud` in `format` (PLY without header comments).
 pub fn write<W: Write>(cloud: &PointCloud, format: Format, w: &mut W) -> Result<(), IoError> {
     match format {
+        Format::Las { compressed } => las::write_las(&Located::plain(cloud.clone()), compressed, w),
         Format::Ply(encoding) => ply::write_ply(cloud, encoding, &[], w),
         Format::Pcd(encoding) => pcd::write_pcd(cloud, encoding, w),
         Format::Xyz => xyz::write_xyz(cloud, xyz::Delimiter::Whitespace, w),
@@ -404,12 +514,17 @@ pub fn write<W: Write>(cloud: &PointCloud, format: Format, w: &mut W) -> Result<
 
 /// Writes `cloud` to a file in `format` (see [`Format::from_path`] to pick it by extension).
 pub fn write_path(cloud: &PointCloud, format: Format, path: &Path) -> Result<(), IoError> {
+    write_path_located(&Located::plain(cloud.clone()), format, path)
+}
+
+/// [`write_located`] into a file.
+pub fn write_path_located(located: &Located, format: Format, path: &Path) -> Result<(), IoError> {
     let file = std::fs::File::create(path).map_err(|source| IoError::File {
         path: path.to_path_buf(),
         source,
     })?;
     let mut w = std::io::BufWriter::new(file);
-    write(cloud, format, &mut w)?;
+    write_located(located, format, &mut w)?;
     w.flush().map_err(|source| IoError::File {
         path: path.to_path_buf(),
         source,

@@ -45,6 +45,7 @@ fn corpus() -> Vec<(&'static str, Vec<u8>, Parser)> {
         Format::Csv => |b, l| read(b, Format::Csv, l).map(drop),
         Format::Pts => |b, l| read(b, Format::Pts, l).map(drop),
         Format::RawF32 => |b, l| read(b, Format::RawF32, l).map(drop),
+        Format::Las { .. } => |b, l| read(b, Format::Las { compressed: false }, l).map(drop),
     };
     let formats = [
         ("ply-ascii", Format::Ply(PlyEncoding::Ascii)),
@@ -57,6 +58,8 @@ fn corpus() -> Vec<(&'static str, Vec<u8>, Parser)> {
         ("csv", Format::Csv),
         ("pts", Format::Pts),
         ("raw", Format::RawF32),
+        ("las", Format::Las { compressed: false }),
+        ("laz", Format::Las { compressed: true }),
     ];
     for (name, f) in formats {
         let mut buf = Vec::new();

@@ -1,9 +1,11 @@
-//! PLY interoperability with a third-party reader/writer (Python plyfile): files we write open
-//! there with the same points, properties and comments; files it writes open here.
+//! Interoperability with third-party readers and writers: PLY with Python plyfile (files we
+//! write open there with the same points, properties and comments; files it writes open here),
+//! LAS 1.2/1.4 and LAZ with laspy (georeferenced coordinates to the file's precision, scale,
+//! offset and the CRS VLR kept both ways).
 
 use aranet_geometry::cloud::{Attribute, PointCloud, ScalarKind};
 use aranet_geometry::io::ply::{PlyEncoding, read_ply_with_comments, write_ply};
-use aranet_geometry::io::{Format, ReadLimits, read_path};
+use aranet_geometry::io::{Format, ReadLimits, read_path, read_path_located, write_path_located};
 use serde_json::Value;
 use std::ffi::OsStr;
 
@@ -91,4 +93,95 @@ fn we_read_what_plyfile_writes() {
     assert_eq!(red.kind, ScalarKind::U8);
     assert_eq!(red.values, [0.0, 50.0, 100.0, 150.0, 200.0]);
     assert_eq!(read_path(&path, &ReadLimits::default()).unwrap(), cloud);
+}
+
+/// The points of a laspy report, in `f64`.
+fn report_points(v: &Value) -> Vec<[f64; 3]> {
+    v["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| [0, 1, 2].map(|k| p[k].as_f64().unwrap()))
+        .collect()
+}
+
+#[test]
+fn laspy_las_and_laz_files_open_here_at_full_georeferenced_precision() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, version) in [("a.las", "1.2"), ("b.las", "1.4"), ("c.laz", "1.4")] {
+        let path = dir.path().join(name);
+        let out = crate::python::run_python(
+            "io_las.py",
+            &[OsStr::new("write"), path.as_os_str(), OsStr::new(version)],
+        );
+        let written = report_points(&serde_json::from_str(&out).unwrap());
+        let located = read_path_located(&path, &ReadLimits::default()).unwrap();
+        assert!(located.origin[0] > 5e6, "{name}: {:?}", located.origin);
+        let frame = located.las.as_ref().unwrap();
+        assert_eq!(frame.scale, [1e-4; 3], "{name}");
+        assert_eq!(frame.offset, [5_432_000.0, 612_000.0, 0.0], "{name}");
+        assert!(
+            frame.vlrs.iter().any(|v| v.user_id == "LASF_Projection"
+                && v.record_id == 2112
+                && v.data.starts_with(b"PROJCS")),
+            "{name}: {:?}",
+            frame.vlrs
+        );
+        let read: Vec<[f64; 3]> = located.absolute().collect();
+        assert_eq!(read.len(), written.len(), "{name}");
+        // The file holds 1e-4 steps; f32 relative to the origin keeps them.
+        for (a, b) in read.iter().zip(&written) {
+            for k in 0..3 {
+                assert!((a[k] - b[k]).abs() <= 6e-5, "{name}: {a:?} vs {b:?}");
+            }
+        }
+        // The f32 path loses the sub-metre part at these offsets: what recentring is for.
+        let rounded = read_path(&path, &ReadLimits::default()).unwrap();
+        let worst = rounded
+            .points
+            .iter()
+            .zip(&written)
+            .map(|(p, w)| (f64::from(p[0]) - w[0]).abs())
+            .fold(0.0f64, f64::max);
+        assert!(worst > 0.01, "{name}: f32 rounding error {worst}");
+    }
+}
+
+#[test]
+fn laspy_reads_the_las_and_laz_we_write_in_the_frame_we_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let source = dir.path().join("source.las");
+    crate::python::run_python(
+        "io_las.py",
+        &[OsStr::new("write"), source.as_os_str(), OsStr::new("1.4")],
+    );
+    let located = read_path_located(&source, &ReadLimits::default()).unwrap();
+    for (name, compressed) in [("out.las", false), ("out.laz", true)] {
+        let path = dir.path().join(name);
+        write_path_located(&located, Format::Las { compressed }, &path).unwrap();
+        let v: Value = serde_json::from_str(&crate::python::run_python(
+            "io_las.py",
+            &[OsStr::new("read"), path.as_os_str()],
+        ))
+        .unwrap();
+        assert_eq!(v["version"], "1.4", "{name}");
+        assert_eq!(v["count"], 300, "{name}");
+        assert_eq!(v["scales"], serde_json::json!([1e-4, 1e-4, 1e-4]), "{name}");
+        assert_eq!(
+            v["offsets"],
+            serde_json::json!([5_432_000.0, 612_000.0, 0.0]),
+            "{name}"
+        );
+        let vlrs = v["vlrs"].as_array().unwrap();
+        assert!(
+            vlrs.iter()
+                .any(|r| r[0] == "LASF_Projection" && r[1] == 2112),
+            "{name}: {vlrs:?}"
+        );
+        for (a, b) in located.absolute().zip(report_points(&v)) {
+            for k in 0..3 {
+                assert!((a[k] - b[k]).abs() <= 6e-5, "{name}: {a:?} vs {b:?}");
+            }
+        }
+    }
 }

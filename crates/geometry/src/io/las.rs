@@ -1,0 +1,533 @@
+//! ASPRS LAS 1.2–1.4 and its compressed form LAZ, through the `las` crate (with `laz`).
+//!
+//! Before the crate sees a byte, [`check_header`] reads the public header block itself: the
+//! signature, a version from 1.2 to 1.4, the header and point-record sizes, the point count
+//! (the 64-bit one of 1.4) against [`ReadLimits::max_points`] and, uncompressed, against the
+//! bytes there are. The crate then reads at most that many records, in batches, so neither
+//! a header nor a LAZ stream can make it allocate more; a panic inside it is an error.
+//!
+//! Scanner coordinates are often georeferenced (offsets of ≈ 5·10⁶ m), where `f32` keeps
+//! nothing below 0.5 m. The reader therefore returns the points relative to an `f64` origin
+//! ([`Located::origin`]: the bounding box's centre in whole units when a coordinate exceeds
+//! [`RECENTRE_ABOVE`], else 0) and keeps the header's scale, offset, point format and VLRs
+//! (the coordinate reference system among them) so that [`write_las`] restores the
+//! coordinates and writes them back in the same frame.
+
+use std::io::{Cursor, Write};
+use std::panic::{AssertUnwindSafe, catch_unwind};
+
+use las::{Builder, PointDataBuilder, Transform, Vector, Version, Vlr};
+
+use super::{DeclaredPoints, IoError, Located, ReadLimits};
+use crate::cloud::{Point, PointCloud};
+
+/// Coordinates whose magnitude exceeds this (in the file's units) are recentred: `f32`'s
+/// spacing there is above a millimetre for metre units.
+pub const RECENTRE_ABOVE: f64 = 1.0e4;
+
+/// The user id of LASzip's VLR.
+const LASZIP_USER_ID: &str = "laszip encoded";
+
+/// Points read from the crate per batch.
+const BATCH: u64 = 65_536;
+
+/// The LAS header fields a written file keeps from the file read.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LasFrame {
+    /// Version (major, minor).
+    pub version: (u8, u8),
+    /// Point data record format (0–10), without the compression bits.
+    pub point_format: u8,
+    /// Scale of the stored integer coordinates, per axis.
+    pub scale: [f64; 3],
+    /// Offset of the stored integer coordinates, per axis.
+    pub offset: [f64; 3],
+    /// Variable-length records (the coordinate reference system among them).
+    pub vlrs: Vec<LasVlr>,
+}
+
+/// One variable-length record, as stored.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LasVlr {
+    /// The registered user id (`LASF_Projection` for a CRS).
+    pub user_id: String,
+    /// The record type.
+    pub record_id: u16,
+    /// Free text.
+    pub description: String,
+    /// The record's bytes.
+    pub data: Vec<u8>,
+}
+
+/// What the public header block says, checked.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LasHeader {
+    /// Version (major, minor).
+    pub version: (u8, u8),
+    /// Point records declared.
+    pub points: u64,
+    /// Whether the records are LAZ-compressed.
+    pub compressed: bool,
+    /// Point data record format (without the compression bits).
+    pub point_format: u8,
+}
+
+/// Smallest record of each point data format 0–10.
+const RECORD_BYTES: [u16; 11] = [20, 28, 26, 34, 57, 63, 30, 36, 38, 59, 67];
+
+fn u16_at(b: &[u8], at: usize) -> u16 {
+    u16::from_le_bytes([b[at], b[at + 1]])
+}
+
+fn u32_at(b: &[u8], at: usize) -> u32 {
+    u32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]])
+}
+
+fn f64_at(b: &[u8], at: usize) -> f64 {
+    let mut a = [0; 8];
+    a.copy_from_slice(&b[at..at + 8]);
+    f64::from_le_bytes(a)
+}
+
+fn u64_at(b: &[u8], at: usize) -> u64 {
+    let mut a = [0; 8];
+    a.copy_from_slice(&b[at..at + 8]);
+    u64::from_le_bytes(a)
+}
+
+fn header_error(message: impl Into<String>) -> IoError {
+    IoError::Header {
+        line: 0,
+        message: format!("LAS header: {}", message.into()),
+    }
+}
+
+/// Whether `bytes` start with the LAS signature.
+pub fn sniff(bytes: &[u8]) -> bool {
+    bytes.starts_with(b"LASF")
+}
+
+/// Reads and checks the public header block at the start of `bytes`.
+pub fn check_header(bytes: &[u8], limits: &ReadLimits) -> Result<LasHeader, IoError> {
+    if !sniff(bytes) {
+        return Err(IoError::BadMagic { format: "LAS" });
+    }
+    const V12: usize = 227;
+    if bytes.len() < V12 {
+        return Err(IoError::Truncated {
+            offset: 0,
+            needed: V12,
+            len: bytes.len(),
+        });
+    }
+    let version = (bytes[24], bytes[25]);
+    let needed = match version {
+        (1, 2) => V12,
+        (1, 3) => 235,
+        (1, 4) => 375,
+        (major, minor) => {
+            return Err(header_error(format!(
+                "version {major}.{minor} (read: 1.2 to 1.4)"
+            )));
+        }
+    };
+    if bytes.len() < needed {
+        return Err(IoError::Truncated {
+            offset: 0,
+            needed,
+            len: bytes.len(),
+        });
+    }
+    let header_size = usize::from(u16_at(bytes, 94));
+    let data_offset = u32_at(bytes, 96) as usize;
+    let vlr_count = u64::from(u32_at(bytes, 100));
+    let format_byte = bytes[104];
+    let record_len = u16_at(bytes, 105);
+    let legacy = u64::from(u32_at(bytes, 107));
+    if header_size < needed {
+        return Err(header_error(format!(
+            "header size {header_size} is below the {needed} bytes of version {}.{}",
+            version.0, version.1
+        )));
+    }
+    if data_offset < header_size || data_offset > bytes.len() {
+        return Err(header_error(format!(
+            "point data offset {data_offset} outside the header and file ({} bytes)",
+            bytes.len()
+        )));
+    }
+    // Each VLR has a 54-byte header of its own between the header block and the points.
+    if vlr_count.saturating_mul(54) > (data_offset - header_size) as u64 {
+        return Err(header_error(format!(
+            "{vlr_count} VLRs do not fit in the {} bytes before the points",
+            data_offset - header_size
+        )));
+    }
+    let compressed = format_byte & 0x80 != 0;
+    let point_format = format_byte & 0x3f;
+    let Some(&min_record) = RECORD_BYTES.get(usize::from(point_format)) else {
+        return Err(header_error(format!("point data format {point_format}")));
+    };
+    if record_len < min_record {
+        return Err(header_error(format!(
+            "point record length {record_len} below format {point_format}'s {min_record}"
+        )));
+    }
+    let points = if version == (1, 4) {
+        let wide = u64_at(bytes, 247);
+        if legacy != 0 && wide != legacy {
+            return Err(header_error(format!(
+                "point counts disagree: {legacy} (legacy) and {wide}"
+            )));
+        }
+        wide
+    } else {
+        legacy
+    };
+    for axis in 0..3 {
+        let scale = f64_at(bytes, 131 + 8 * axis);
+        let offset = f64_at(bytes, 155 + 8 * axis);
+        if !(scale.is_finite() && scale != 0.0 && offset.is_finite()) {
+            return Err(header_error(format!(
+                "scale {scale} / offset {offset} of axis {axis}"
+            )));
+        }
+    }
+    let available = bytes.len() - data_offset;
+    if compressed {
+        limits.check_count(points, 0, available)?;
+        check_chunk_table(bytes, data_offset)?;
+    } else {
+        limits.check_count(points, u64::from(record_len), available)?;
+    }
+    Ok(LasHeader {
+        version,
+        points,
+        compressed,
+        point_format,
+    })
+}
+
+/// Checks a LAZ stream's chunk table, which the crate sizes an allocation by: where the
+/// stream's first 8 bytes (or, as LASzip falls back, the file's last 8) point, inside the
+/// file, with no more chunks than there are compressed bytes before it.
+fn check_chunk_table(bytes: &[u8], data_offset: usize) -> Result<(), IoError> {
+    let i64_at = |at: usize| -> Option<i64> {
+        let b = bytes.get(at..at.checked_add(8)?)?;
+        Some(i64::from_le_bytes(b.try_into().ok()?))
+    };
+    let start = data_offset as i64;
+    let table = match i64_at(data_offset) {
+        Some(t) if t > start => t,
+        Some(_) => match bytes.len().checked_sub(8).and_then(i64_at) {
+            Some(t) if t > start => t,
+            // No table: the crate refuses the stream itself.
+            _ => return Ok(()),
+        },
+        None => {
+            return Err(IoError::Truncated {
+                offset: data_offset,
+                needed: 8,
+                len: bytes.len(),
+            });
+        }
+    };
+    let table = usize::try_from(table).unwrap_or(usize::MAX);
+    if table.saturating_add(8) > bytes.len() {
+        return Err(header_error(format!(
+            "LAZ chunk table at {table} is outside the file ({} bytes)",
+            bytes.len()
+        )));
+    }
+    let chunks = u64::from(u32_at(bytes, table + 4));
+    let compressed = (table - data_offset).saturating_sub(8) as u64;
+    if chunks > compressed.max(1) {
+        return Err(header_error(format!(
+            "LAZ chunk table lists {chunks} chunks for {compressed} compressed bytes"
+        )));
+    }
+    Ok(())
+}
+
+/// The point count the LAS header at the start of `prefix` declares (its public header
+/// block must be complete; the full reader checks everything else).
+pub fn declared_points(prefix: &[u8]) -> DeclaredPoints {
+    if !sniff(prefix) || prefix.len() < 26 {
+        return if prefix.len() < 4 && b"LASF".starts_with(prefix) {
+            DeclaredPoints::NeedMore
+        } else {
+            DeclaredPoints::Unknown
+        };
+    }
+    let needed = match (prefix[24], prefix[25]) {
+        (1, 2) => 227,
+        (1, 3) => 235,
+        (1, 4) => 375,
+        _ => return DeclaredPoints::Unknown,
+    };
+    if prefix.len() < needed {
+        return DeclaredPoints::NeedMore;
+    }
+    let legacy = u64::from(u32_at(prefix, 107));
+    if needed == 375 && legacy == 0 {
+        DeclaredPoints::Declared(u64_at(prefix, 247))
+    } else {
+        DeclaredPoints::Declared(legacy)
+    }
+}
+
+/// The origin the points of a file with these bounds are read relative to.
+fn origin_for(min: [f64; 3], max: [f64; 3]) -> [f64; 3] {
+    let large = min.iter().chain(&max).any(|c| c.abs() > RECENTRE_ABOVE);
+    if large {
+        [0, 1, 2].map(|a| ((min[a] + max[a]) / 2.0).round())
+    } else {
+        [0.0; 3]
+    }
+}
+
+/// Reads a LAS or LAZ file: the points relative to the returned origin, the header's frame.
+pub fn read_las(bytes: &[u8], limits: &ReadLimits) -> Result<Located, IoError> {
+    limits.check_bytes(bytes.len())?;
+    let header = check_header(bytes, limits)?;
+    let owned = bytes.to_vec();
+    let crate_error = |e: las::Error| IoError::Header {
+        line: 0,
+        message: format!("LAS: {e}"),
+    };
+    let read = catch_unwind(AssertUnwindSafe(|| -> Result<Located, IoError> {
+        let mut reader = las::Reader::new(Cursor::new(owned)).map_err(crate_error)?;
+        let h = reader.header();
+        let bounds = h.bounds();
+        let origin = origin_for(
+            [bounds.min.x, bounds.min.y, bounds.min.z],
+            [bounds.max.x, bounds.max.y, bounds.max.z],
+        );
+        let t = h.transforms();
+        let frame = LasFrame {
+            version: (h.version().major, h.version().minor),
+            point_format: header.point_format,
+            scale: [t.x.scale, t.y.scale, t.z.scale],
+            offset: [t.x.offset, t.y.offset, t.z.offset],
+            // LASzip's own record describes the compression, which a writer redoes.
+            vlrs: h
+                .vlrs()
+                .iter()
+                .filter(|v| v.user_id != LASZIP_USER_ID)
+                .map(|v| LasVlr {
+                    user_id: v.user_id.clone(),
+                    record_id: v.record_id,
+                    description: v.description.clone(),
+                    data: v.data.clone(),
+                })
+                .collect(),
+        };
+        let count = usize::try_from(header.points).unwrap_or(usize::MAX);
+        // A LAZ stream's count is bounded by the limit, not by its bytes: grow as points come.
+        let mut points: Vec<Point> = Vec::with_capacity(count.min(BATCH as usize));
+        let mut batch = PointDataBuilder::new().for_header(h).build();
+        while (points.len() as u64) < header.points {
+            let want = (header.points - points.len() as u64).min(BATCH);
+            let got = reader.fill_points(want, &mut batch).map_err(crate_error)?;
+            if got == 0 {
+                return Err(IoError::CountMismatch {
+                    what: "points".into(),
+                    declared: header.points,
+                    found: points.len() as u64,
+                });
+            }
+            for ((x, y), z) in batch.x().zip(batch.y()).zip(batch.z()) {
+                let p = [x - origin[0], y - origin[1], z - origin[2]];
+                let q = p.map(|c| c as f32);
+                if q.iter().any(|c| !c.is_finite()) {
+                    return Err(IoError::NonFinite {
+                        index: points.len(),
+                    });
+                }
+                points.push(q);
+            }
+        }
+        Ok(Located {
+            cloud: PointCloud::from_points(points),
+            origin,
+            las: Some(frame),
+        })
+    }));
+    read.unwrap_or_else(|_| {
+        Err(IoError::Header {
+            line: 0,
+            message: "LAS: the reader failed on this input".into(),
+        })
+    })
+}
+
+/// Writes `located` as LAS (or LAZ when `compressed`): the coordinates restored in `f64`,
+/// scale, offset, point format and VLRs taken from its frame when it has one (version 1.2,
+/// format 0, scale 0.001 and the origin as offset otherwise).
+pub fn write_las<W: Write>(located: &Located, compressed: bool, w: &mut W) -> Result<(), IoError> {
+    located.cloud.validate()?;
+    let fail = |e: las::Error| IoError::OutOfRange {
+        what: format!("LAS: {e}"),
+    };
+    let origin = located.origin;
+    let mut builder = Builder::from((1, 2));
+    let frame = located.las.clone().unwrap_or_else(|| LasFrame {
+        version: (1, 2),
+        point_format: 0,
+        scale: [1e-3; 3],
+        offset: origin,
+        vlrs: Vec::new(),
+    });
+    builder.version = Version::new(frame.version.0, frame.version.1);
+    builder.point_format = las::point::Format::new(frame.point_format).map_err(fail)?;
+    builder.point_format.is_compressed = compressed;
+    let axis = |a: usize| Transform {
+        scale: frame.scale[a],
+        offset: frame.offset[a],
+    };
+    builder.transforms = Vector {
+        x: axis(0),
+        y: axis(1),
+        z: axis(2),
+    };
+    builder.vlrs = frame
+        .vlrs
+        .iter()
+        .map(|v| Vlr {
+            user_id: v.user_id.clone(),
+            record_id: v.record_id,
+            description: v.description.clone(),
+            data: v.data.clone(),
+        })
+        .collect();
+    builder.generating_software = "aranet".into();
+    let header = builder.into_header().map_err(fail)?;
+    let mut writer = las::Writer::new(Cursor::new(Vec::new()), header).map_err(fail)?;
+    for p in &located.cloud.points {
+        let point = las::Point {
+            x: origin[0] + f64::from(p[0]),
+            y: origin[1] + f64::from(p[1]),
+            z: origin[2] + f64::from(p[2]),
+            ..Default::default()
+        };
+        writer.write_point(point).map_err(fail)?;
+    }
+    let bytes = writer.into_inner().map_err(fail)?.into_inner();
+    w.write_all(&bytes)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn survey(n: usize) -> Located {
+        let points = (0..n)
+            .map(|i| {
+                let t = i as f32 * 0.01;
+                [t.sin() * 3.0 + 0.001 * i as f32, t.cos() * 2.0, 0.5 * t]
+            })
+            .collect();
+        Located {
+            cloud: PointCloud::from_points(points),
+            origin: [5_123_456.0, 612_345.0, 250.0],
+            las: Some(LasFrame {
+                version: (1, 4),
+                point_format: 0,
+                scale: [1e-4; 3],
+                offset: [5_123_000.0, 612_000.0, 0.0],
+                vlrs: vec![LasVlr {
+                    user_id: "LASF_Projection".into(),
+                    record_id: 2112,
+                    description: "OGC WKT".into(),
+                    data: b"PROJCS[\"ETRS89 / UTM zone 32N\"]\0".to_vec(),
+                }],
+            }),
+        }
+    }
+
+    #[test]
+    fn georeferenced_points_survive_a_round_trip_to_a_tenth_of_a_millimetre() {
+        for compressed in [false, true] {
+            let original = survey(500);
+            let mut bytes = Vec::new();
+            write_las(&original, compressed, &mut bytes).unwrap();
+            let h = check_header(&bytes, &ReadLimits::default()).unwrap();
+            assert_eq!(
+                (h.version, h.points, h.compressed),
+                ((1, 4), 500, compressed)
+            );
+            let back = read_las(&bytes, &ReadLimits::default()).unwrap();
+            let frame = back.las.as_ref().unwrap();
+            assert_eq!(frame.scale, [1e-4; 3]);
+            assert_eq!(frame.offset, [5_123_000.0, 612_000.0, 0.0]);
+            assert!(
+                frame.vlrs.iter().any(|v| v.user_id == "LASF_Projection"
+                    && v.record_id == 2112
+                    && v.data.starts_with(b"PROJCS")),
+                "{:?}",
+                frame.vlrs
+            );
+            assert!(back.origin[0] > 5e6, "recentred: {:?}", back.origin);
+            for (a, b) in original.absolute().zip(back.absolute()) {
+                for k in 0..3 {
+                    assert!((a[k] - b[k]).abs() <= 1e-4, "{a:?} vs {b:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn bad_headers_are_refused_before_the_crate_reads() {
+        let mut bytes = Vec::new();
+        write_las(&survey(10), false, &mut bytes).unwrap();
+        let lim = ReadLimits::default();
+        let with = |at: usize, patch: &[u8]| {
+            let mut b = bytes.clone();
+            b[at..at + patch.len()].copy_from_slice(patch);
+            b
+        };
+        // A count the body cannot hold, a count above the limit, a bad version and scale.
+        let mut huge = with(247, &u64::MAX.to_le_bytes());
+        huge[107..111].copy_from_slice(&0u32.to_le_bytes());
+        assert!(matches!(
+            check_header(&huge, &lim),
+            Err(IoError::TooManyPoints { .. })
+        ));
+        let more = with(247, &11u64.to_le_bytes());
+        assert!(read_las(&more, &lim).is_err());
+        assert!(check_header(&with(25, &[9]), &lim).is_err());
+        assert!(check_header(&with(131, &0f64.to_le_bytes()), &lim).is_err());
+        assert!(check_header(&with(104, &[42]), &lim).is_err());
+        assert!(check_header(&bytes[..100], &lim).is_err());
+        let small = ReadLimits {
+            max_points: 5,
+            ..lim
+        };
+        assert!(matches!(
+            read_las(&bytes, &small),
+            Err(IoError::TooManyPoints { .. })
+        ));
+        // Every prefix and a run of corrupted bytes: an error, never a panic.
+        for cut in 0..bytes.len() {
+            let _ = read_las(&bytes[..cut], &lim);
+        }
+        for at in (0..bytes.len()).step_by(7) {
+            let _ = read_las(&with(at, &[0xff, 0x00, 0x7f]), &lim);
+        }
+    }
+
+    #[test]
+    fn small_coordinates_are_not_recentred() {
+        let located = Located {
+            cloud: PointCloud::from_points(vec![[1.0, 2.0, 3.0], [-4.0, 5.5, 0.25]]),
+            origin: [0.0; 3],
+            las: None,
+        };
+        let mut bytes = Vec::new();
+        write_las(&located, false, &mut bytes).unwrap();
+        let back = read_las(&bytes, &ReadLimits::default()).unwrap();
+        assert_eq!(back.origin, [0.0; 3]);
+        assert_eq!(back.cloud.points, located.cloud.points);
+    }
+}
