@@ -7,7 +7,7 @@ wrote for it, so every number in the card is one that was measured on the shippe
 
 MODEL_DIR must hold eval.json (the test evaluation), calibration.json and model.toml. NOTES.json
 holds the prose that only a person can write (what the pictures show, the run's plan, the
-limits): keys `run`, `step`, `plan`, `commands`, `pictures`, `limits` (list), `previous`
+limits): keys `run`, `step`, `plan`, `commands`, `pictures`, `hole_gate`, `limits` (list), `previous`
 (the replaced model's figures for comparison; optional), `data` (a sentence on a mix other than the default; optional) and `control` (what is known about the
 architecture comparison).
 """
@@ -220,15 +220,7 @@ chosen on val). A caller may still ask for a factor per request.
 
 ## Hole gate (`quality.hole`)
 
-The model carries a hole gate (`hole-gate.toml`, `aranet fit-gate`, D-train-15): a logistic
-regression on the encoder's latent giving every answer the probability that the scan has a
-hole. Shipped with threshold 0: reported, nothing dropped unless a request sets
-`hole_threshold`. Measured on val (`hole-gate.md`, docs/training.md "Hole gate"): AUC 0.964
-complete vs holed; at 0.216 it empties 85 % of complete scans' predictions (far points 0.687 →
-0.101 of all predicted) and none of the 25 % PF-Net crops', but moves the 50 % crop from
-12.44 / 10.62 to 14.21 / 13.83 and gates 10–14 % of occlusions; the holed val scans' mean
-Gt→Pre rises 14 % at 0.2, 10 % already at 0.02 — hence no default (`fit-gate` proposes none).
-A caller who knows a scan may be complete can send `hole_threshold=0.2`.
+{notes['hole_gate']}
 
 ## Latency
 
