@@ -7,7 +7,6 @@ use anyhow::Context;
 use aranet_core::Backend;
 use aranet_core::pipeline::Sampling;
 use aranet_core::{CompletionRequest, Limits, RequestOptions, complete_offline};
-use aranet_geometry::cloud::PointCloud;
 use aranet_geometry::io::{Format, ReadLimits, read_path_located, write_path_located};
 use aranet_models::package::ModelPackage;
 use aranet_serve::config::ServeConfig;
@@ -97,19 +96,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_points: defaults.max_points,
     };
     let completion = complete_offline(&model, request, limits)?;
-    let answer = scan.with_points(PointCloud::from_points(completion.points.clone()));
+    let origin = (scan.origin != [0.0; 3]).then_some(scan.origin);
     match Format::from_path(&args.out)? {
-        Format::Ply(_) if scan.origin == [0.0; 3] => {
-            std::fs::write(&args.out, completion.to_ply()?)
-                .with_context(|| format!("writing {}", args.out.display()))?
-        }
-        Format::Ply(_) => {
-            let mut shifted = completion.clone();
-            shifted.points = answer.clone().into_absolute_f32().points;
-            std::fs::write(&args.out, shifted.to_ply()?)
-                .with_context(|| format!("writing {}", args.out.display()))?
-        }
-        other => write_path_located(&answer, other, &args.out)?,
+        Format::Ply(_) => std::fs::write(&args.out, completion.to_ply(origin)?)
+            .with_context(|| format!("writing {}", args.out.display()))?,
+        other => write_path_located(&scan.with_points(completion.cloud()), other, &args.out)?,
     }
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_vec(&completion)?)

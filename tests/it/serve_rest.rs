@@ -795,3 +795,103 @@ fn the_openapi_document_is_valid_and_the_answers_match_its_schemas() {
         answers.len().to_string()
     );
 }
+
+#[test]
+fn a_georeferenced_las_body_is_completed_in_its_frame_and_answered_in_json_ply_or_laz() {
+    use aranet_geometry::io::las::{LasFrame, LasVlr};
+    use aranet_geometry::io::{Format, Located, read_located, write_located};
+
+    let repo = repository();
+    let server = Server::start(repo.path(), &[], &[]);
+    let scan = Located {
+        cloud: PointCloud::from_points(lower_half(&sphere(2400, 3.0, [0.0; 3]), 0.0)),
+        origin: [5_432_100.0, 612_345.0, 250.0],
+        las: Some(LasFrame {
+            version: (1, 2),
+            point_format: 0,
+            scale: [1e-4; 3],
+            offset: [5_432_000.0, 612_000.0, 0.0],
+            vlrs: vec![LasVlr {
+                user_id: "LASF_Projection".into(),
+                record_id: 2112,
+                description: "OGC WKT".into(),
+                data: b"PROJCS[\"ETRS89 / UTM zone 32N\"]\0".to_vec(),
+            }],
+        }),
+    };
+    let mut laz = Vec::new();
+    write_located(&scan, Format::Las { compressed: true }, &mut laz).unwrap();
+    let url = server.url("/v1/models/rail/complete");
+    let send = |accept: &str| {
+        client()
+            .post(&url)
+            .header("content-type", "application/vnd.laszip")
+            .header("accept", accept)
+            .body(laz.clone())
+            .send()
+            .unwrap()
+    };
+    let input: Vec<[f64; 3]> = scan.absolute().collect();
+    // JSON: the points relative to `origin`, which restores the survey coordinates.
+    let answer: Value = send("application/json").json().unwrap();
+    let origin: Vec<f64> = answer["origin"]
+        .as_array()
+        .expect("an origin for a recentred scan")
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert!(origin[0] > 5e6, "{origin:?}");
+    let points = answer["points"].as_array().unwrap();
+    assert_eq!(answer["source"].as_array().unwrap().len(), points.len());
+    for (p, q) in points.iter().zip(&input) {
+        for k in 0..3 {
+            let absolute = origin[k] + p[k].as_f64().unwrap();
+            assert!((absolute - q[k]).abs() <= 1e-3, "{absolute} vs {}", q[k]);
+        }
+    }
+    // LAZ: in the scan's frame, `source` in user_data.
+    let response = send("application/vnd.laszip");
+    assert_eq!(response.headers()["content-type"], "application/vnd.laszip");
+    let done = read_located(
+        &response.bytes().unwrap(),
+        Format::Las { compressed: true },
+        &ReadLimits::default(),
+    )
+    .unwrap();
+    let frame = done.las.as_ref().unwrap();
+    assert_eq!(frame.offset, [5_432_000.0, 612_000.0, 0.0]);
+    assert!(frame.vlrs.iter().any(|v| v.record_id == 2112));
+    let done: Vec<[f64; 3]> = done.absolute().collect();
+    assert_eq!(done.len(), points.len());
+    for (a, b) in input.iter().zip(&done) {
+        for k in 0..3 {
+            assert!((a[k] - b[k]).abs() <= 1e-3, "{a:?} vs {b:?}");
+        }
+    }
+    // PLY: relative points and the origin in a header comment.
+    let ply = send("application/x-ply").bytes().unwrap();
+    let (_, comments) = read_ply_with_comments(&ply, &ReadLimits::default()).unwrap();
+    assert!(
+        comments.iter().any(|c| c.starts_with("origin [5432")),
+        "{comments:?}"
+    );
+    // A LAS body that lies about its count: 400 with the header check's message.
+    let mut bad = Vec::new();
+    write_located(&scan, Format::Las { compressed: false }, &mut bad).unwrap();
+    bad[107..111].copy_from_slice(&5_000u32.to_le_bytes());
+    let response = client()
+        .post(&url)
+        .header("content-type", "application/vnd.las")
+        .body(bad)
+        .send()
+        .unwrap();
+    assert_eq!(response.status(), StatusCode::BAD_REQUEST);
+    let body: Value = response.json().unwrap();
+    assert!(
+        body["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("records"),
+        "{body}"
+    );
+}

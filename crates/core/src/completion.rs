@@ -112,17 +112,24 @@ impl Completion {
         }
     }
 
-    /// The answer as a binary PLY: vertices with a `source` property (0 observed,
-    /// 1 predicted), model, sampling, timing and quality in header comments.
-    pub fn to_ply(&self) -> Result<Vec<u8>, CompletionError> {
-        let cloud = PointCloud {
+    /// Observed ∪ predicted as a cloud with the `source` attribute (0 observed, 1 predicted).
+    pub fn cloud(&self) -> PointCloud {
+        PointCloud {
             points: self.points.clone(),
             attributes: vec![Attribute {
                 name: "source".into(),
                 kind: ScalarKind::U8,
                 values: self.source.iter().map(|&s| f32::from(s)).collect(),
             }],
-        };
+        }
+    }
+
+    /// The answer as a binary PLY: vertices with a `source` property (0 observed,
+    /// 1 predicted), model, sampling, timing and quality in header comments; with `origin`
+    /// (a georeferenced scan read relative to it) an `origin [x,y,z]` comment, the vertices
+    /// relative to it.
+    pub fn to_ply(&self, origin: Option<[f64; 3]>) -> Result<Vec<u8>, CompletionError> {
+        let cloud = self.cloud();
         let line = |v: serde_json::Value| v.to_string();
         let comments = vec![
             format!("aranet model {} version {}", self.model, self.version),
@@ -132,6 +139,14 @@ impl Completion {
             format!("batch_size {}", self.batch_size),
             format!("quality {}", line(serde_json::json!(self.quality))),
         ];
+        let comments = match origin {
+            Some(o) => [
+                comments,
+                vec![format!("origin {}", line(serde_json::json!(o)))],
+            ]
+            .concat(),
+            None => comments,
+        };
         let mut out = Vec::with_capacity(self.points.len() * 13 + 1024);
         write_ply(&cloud, PlyEncoding::BinaryLittleEndian, &comments, &mut out)
             .map_err(|e| CompletionError::Internal(format!("cannot write the PLY answer: {e}")))?;

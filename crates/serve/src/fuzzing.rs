@@ -59,7 +59,8 @@ pub fn rest_body(data: &[u8]) -> Outcome {
         return Vec::new();
     };
     let media = MEDIA[pick as usize % MEDIA.len()];
-    let request = super::rest::parse_body(body, media, RequestOptions::default(), LIMITS);
+    let frame = std::sync::OnceLock::new();
+    let request = super::rest::parse_body(body, media, RequestOptions::default(), LIMITS, &frame);
     vec![prepare(request)]
 }
 

@@ -90,6 +90,8 @@ impl Modify for ScanBody {
             "text/plain",
             "text/csv",
             "application/octet-stream",
+            "application/vnd.las",
+            "application/vnd.laszip",
         ] {
             body = body.content(media, file());
         }
@@ -256,6 +258,8 @@ mod tests {
         const CLOUDS: &[&str] = &[
             "application/json",
             "application/octet-stream",
+            "application/vnd.las",
+            "application/vnd.laszip",
             "application/x-pcd",
             "application/x-ply",
             "text/csv",
@@ -289,9 +293,9 @@ mod tests {
         let oip = &["application/json", "application/octet-stream"][..];
         #[rustfmt::skip]
         let expected: Vec<Operation> = vec![
-            ("/v1/complete", "post", complete, CLOUDS, ERRORS, &["application/json", "application/x-ply"]),
-            ("/v1/models/{name}/complete", "post", named.clone(), CLOUDS, ERRORS, &["application/json", "application/x-ply"]),
-            ("/v1/models/{name}/versions/{version}/complete", "post", versioned, CLOUDS, ERRORS, &["application/json", "application/x-ply"]),
+            ("/v1/complete", "post", complete, CLOUDS, ERRORS, &["application/json", "application/vnd.las", "application/vnd.laszip", "application/x-ply"]),
+            ("/v1/models/{name}/complete", "post", named.clone(), CLOUDS, ERRORS, &["application/json", "application/vnd.las", "application/vnd.laszip", "application/x-ply"]),
+            ("/v1/models/{name}/versions/{version}/complete", "post", versioned, CLOUDS, ERRORS, &["application/json", "application/vnd.las", "application/vnd.laszip", "application/x-ply"]),
             ("/v1/models", "get", vec![], &[], &["200", "401"], json),
             ("/v1/models/{name}", "get", vec!["path:name"], &[], &["200", "401", "404"], json),
             ("/healthz", "get", vec![], &[], &["200"], text),

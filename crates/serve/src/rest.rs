@@ -2,7 +2,7 @@
 //! [`CompletionRequest`]s and of [`Completion`]s to JSON or PLY. Everything else — limits,
 //! batching, errors — belongs to the core.
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
 use axum::body::Body;
@@ -23,7 +23,8 @@ use super::telemetry::Protocol;
 use super::wire::{self, ErrorResponse};
 use super::{control, oip, openapi};
 use aranet_core::{CompletionRequest, Limits, RequestOptions};
-use aranet_geometry::io::{Format, ReadLimits};
+use aranet_geometry::cloud::PointCloud;
+use aranet_geometry::io::{Format, Located, ReadLimits};
 
 /// Request and response header carrying the request id.
 pub const REQUEST_ID: HeaderName = HeaderName::from_static("x-request-id");
@@ -287,7 +288,10 @@ async fn complete(
         memory.as_ref().map(|Extension(r)| r),
     )
     .await?;
-    let answer_ply = wants_ply(&headers);
+    let answer = AnswerFormat::of(&headers);
+    // A LAS/LAZ scan's frame (f64 origin, header fields), filled while the body is parsed.
+    let frame = Arc::new(OnceLock::new());
+    let parsed_frame = Arc::clone(&frame);
     let call = Call {
         model,
         version,
@@ -298,17 +302,63 @@ async fn complete(
     };
     let completion = state
         .service
-        .complete(call, move |limits| parse_body(&body, &media, query, limits))
+        .complete(call, move |limits| {
+            parse_body(&body, &media, query, limits, &parsed_frame)
+        })
         .await?;
-    if answer_ply {
-        let ply = completion.to_ply()?;
-        Ok((
+    let frame = frame.get();
+    let origin = frame.map(|f| f.origin).filter(|o| *o != [0.0; 3]);
+    match answer {
+        AnswerFormat::Ply => Ok((
             [(header::CONTENT_TYPE, "application/x-ply")],
-            Body::from(ply),
+            Body::from(completion.to_ply(origin)?),
         )
-            .into_response())
-    } else {
-        Ok(Json(wire::Completion::from(completion)).into_response())
+            .into_response()),
+        AnswerFormat::Las { compressed } => {
+            let format = Format::Las { compressed };
+            let located = match frame {
+                Some(f) => f.with_points(completion.cloud()),
+                None => Located::plain(completion.cloud()),
+            };
+            let mut bytes = Vec::new();
+            aranet_geometry::io::write_located(&located, format, &mut bytes)
+                .map_err(|e| ServeError::Internal(format!("cannot write the LAS answer: {e}")))?;
+            Ok((
+                [(header::CONTENT_TYPE, format.media_type())],
+                Body::from(bytes),
+            )
+                .into_response())
+        }
+        AnswerFormat::Json => {
+            let mut wire = wire::Completion::from(completion);
+            wire.origin = origin;
+            Ok(Json(wire).into_response())
+        }
+    }
+}
+
+/// What a completion is answered in, by `Accept`: JSON unless PLY, LAS or LAZ is asked for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum AnswerFormat {
+    Json,
+    Ply,
+    Las { compressed: bool },
+}
+
+impl AnswerFormat {
+    fn of(headers: &HeaderMap) -> Self {
+        let accept = headers
+            .get(header::ACCEPT)
+            .and_then(|v| v.to_str().ok())
+            .unwrap_or("");
+        accept
+            .split(',')
+            .find_map(|m| match Format::from_media_type(m) {
+                Some(Format::Ply(_)) => Some(Self::Ply),
+                Some(Format::Las { compressed }) => Some(Self::Las { compressed }),
+                _ => None,
+            })
+            .unwrap_or(Self::Json)
     }
 }
 
@@ -326,17 +376,6 @@ pub(super) fn header_timeout(headers: &HeaderMap) -> Result<Option<Duration>, Se
                 })
         })
         .transpose()
-}
-
-/// True when `Accept` prefers PLY.
-fn wants_ply(headers: &HeaderMap) -> bool {
-    headers
-        .get(header::ACCEPT)
-        .and_then(|v| v.to_str().ok())
-        .is_some_and(|a| {
-            a.split(',')
-                .any(|m| matches!(Format::from_media_type(m), Some(Format::Ply(_))))
-        })
 }
 
 /// The essence of a media type, lower-cased (`text/CSV; charset=utf-8` → `text/csv`).
@@ -359,13 +398,15 @@ fn cloud_format(media: &str) -> Result<Option<Format>, ServeError> {
     }
 }
 
-/// Parses a body by its media type: JSON, or a cloud file in any format `io` reads. Options of
-/// a JSON body override those of the query string.
+/// Parses a body by its media type: JSON, or a cloud file in any format `io` reads (a LAS/LAZ
+/// scan relative to its origin, whose frame goes into `frame`). Options of a JSON body
+/// override those of the query string.
 pub(crate) fn parse_body(
     body: &[u8],
     media: &str,
     query: RequestOptions,
     limits: Limits,
+    frame: &OnceLock<Located>,
 ) -> Result<CompletionRequest, ServeError> {
     let Some(format) = cloud_format(media)? else {
         let parsed: wire::CompletionRequest = serde_json::from_slice(body)
@@ -380,9 +421,13 @@ pub(crate) fn parse_body(
         max_points: limits.max_points,
         max_bytes: limits.max_body_bytes,
     };
-    let cloud = aranet_geometry::io::read(body, format, &read_limits)?;
+    let located = aranet_geometry::io::read_located(body, format, &read_limits)?;
+    let points = located.cloud.points.clone();
+    if located.las.is_some() {
+        let _ = frame.set(located.with_points(PointCloud::default()));
+    }
     Ok(CompletionRequest {
-        points: cloud.points,
+        points,
         reference: None,
         options: query,
     })

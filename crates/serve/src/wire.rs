@@ -486,6 +486,10 @@ pub struct Completion {
     pub batch_size: usize,
     /// The quality block.
     pub quality: Quality,
+    /// What `points` and `predicted` are relative to, when the scan was read relative to an
+    /// origin (georeferenced LAS/LAZ): add it, in `f64`, for the caller's coordinates.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub origin: Option<[f64; 3]>,
 }
 
 impl From<aranet_core::Completion> for Completion {
@@ -513,6 +517,7 @@ impl From<aranet_core::Completion> for Completion {
             timing_ms: timing_ms.into(),
             batch_size,
             quality: quality.into(),
+            origin: None,
         }
     }
 }
@@ -749,21 +754,20 @@ impl<'r> ToResponse<'r> for OipErrorResponse {
 }
 
 /// A 200 answer: `schema` (a component) as JSON, or `binary` bytes.
-fn ok_response(description: &str, schema: &str, binary: &str) -> RefOr<Response> {
-    ResponseBuilder::new()
-        .description(description)
-        .content(
-            "application/json",
-            ContentBuilder::new()
-                .schema(Some(Ref::from_schema_name(schema)))
-                .build(),
-        )
-        .content(
-            binary,
+fn ok_response(description: &str, schema: &str, binary: &[&str]) -> RefOr<Response> {
+    let mut response = ResponseBuilder::new().description(description).content(
+        "application/json",
+        ContentBuilder::new()
+            .schema(Some(Ref::from_schema_name(schema)))
+            .build(),
+    );
+    for media in binary {
+        response = response.content(
+            *media,
             ContentBuilder::new().schema(Some(Binary::schema())).build(),
-        )
-        .build()
-        .into()
+        );
+    }
+    response.build().into()
 }
 
 /// `ok` as the 200 answer and, per status, a reference to a reusable error response.
@@ -782,9 +786,13 @@ pub struct CompletionResponses;
 impl IntoResponses for CompletionResponses {
     fn responses() -> BTreeMap<String, RefOr<Response>> {
         let ok = ok_response(
-            "The completion (PLY when `Accept` asks for it)",
+            "The completion (PLY, LAS or LAZ when `Accept` asks for it)",
             "Completion",
-            "application/x-ply",
+            &[
+                "application/x-ply",
+                "application/vnd.las",
+                "application/vnd.laszip",
+            ],
         );
         let errors = [400, 401, 404, 413, 429, 503, 504].map(|s| (s, "Error"));
         with_errors(ok, &errors)
@@ -799,7 +807,7 @@ impl IntoResponses for OipInferResponses {
         let ok = ok_response(
             "Output tensors",
             "OipInferResponse",
-            "application/octet-stream",
+            &["application/octet-stream"],
         );
         let errors = [400, 401, 404, 413, 429, 503, 504]
             .map(|s| (s, if s == 401 { "Error" } else { "OipError" }));

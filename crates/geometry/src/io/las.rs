@@ -361,9 +361,14 @@ pub fn read_las(bytes: &[u8], limits: &ReadLimits) -> Result<Located, IoError> {
     })
 }
 
+/// The attribute written as each point's `user_data` byte (a completion's 0 observed /
+/// 1 predicted).
+pub const SOURCE: &str = "source";
+
 /// Writes `located` as LAS (or LAZ when `compressed`): the coordinates restored in `f64`,
 /// scale, offset, point format and VLRs taken from its frame when it has one (version 1.2,
-/// format 0, scale 0.001 and the origin as offset otherwise).
+/// format 0, scale 0.001 and the origin as offset otherwise); a [`SOURCE`] attribute goes into
+/// `user_data`.
 pub fn write_las<W: Write>(located: &Located, compressed: bool, w: &mut W) -> Result<(), IoError> {
     located.cloud.validate()?;
     let fail = |e: las::Error| IoError::OutOfRange {
@@ -403,11 +408,13 @@ pub fn write_las<W: Write>(located: &Located, compressed: bool, w: &mut W) -> Re
     builder.generating_software = "aranet".into();
     let header = builder.into_header().map_err(fail)?;
     let mut writer = las::Writer::new(Cursor::new(Vec::new()), header).map_err(fail)?;
-    for p in &located.cloud.points {
+    let source = located.cloud.attribute(SOURCE).map(|a| &a.values);
+    for (i, p) in located.cloud.points.iter().enumerate() {
         let point = las::Point {
             x: origin[0] + f64::from(p[0]),
             y: origin[1] + f64::from(p[1]),
             z: origin[2] + f64::from(p[2]),
+            user_data: source.map_or(0, |s| s[i].clamp(0.0, 255.0) as u8),
             ..Default::default()
         };
         writer.write_point(point).map_err(fail)?;

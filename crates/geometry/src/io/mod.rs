@@ -155,6 +155,8 @@ impl Format {
             "text/plain" | "chemical/x-xyz" => Some(Format::Xyz),
             "text/csv" => Some(Format::Csv),
             "application/octet-stream" => Some(Format::RawF32),
+            "application/vnd.las" => Some(Format::Las { compressed: false }),
+            "application/vnd.laszip" => Some(Format::Las { compressed: true }),
             _ => None,
         }
     }

@@ -23,6 +23,8 @@ function mediaType(name) {
     txt: "text/plain",
     csv: "text/csv",
     json: "application/json",
+    las: "application/vnd.las",
+    laz: "application/vnd.laszip",
   }[ext] ?? "application/octet-stream";
 }
 
