@@ -856,6 +856,27 @@ noise_severity = [0.1, 0.5]
             "--out",
             s(dir.path()),
         ],
+        // A hole head needs a stream's labels; a negative weight is refused.
+        vec![
+            "train",
+            "--arch",
+            "aranet-compact",
+            "--data",
+            s(dir.path()),
+            "--hole-weight",
+            "0.5",
+            "--out",
+            s(dir.path()),
+        ],
+        vec![
+            "train",
+            "--arch",
+            "aranet-compact",
+            "--stream",
+            "--hole-weight=-1",
+            "--out",
+            s(dir.path()),
+        ],
         vec![
             "train",
             "--arch",

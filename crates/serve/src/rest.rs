@@ -421,13 +421,17 @@ pub(crate) fn parse_body(
         max_points: limits.max_points,
         max_bytes: limits.max_body_bytes,
     };
-    let located = aranet_geometry::io::read_located(body, format, &read_limits)?;
-    let points = located.cloud.points.clone();
-    if located.las.is_some() {
-        let _ = frame.set(located.with_points(PointCloud::default()));
+    let Located { cloud, origin, las } =
+        aranet_geometry::io::read_located(body, format, &read_limits)?;
+    if las.is_some() {
+        let _ = frame.set(Located {
+            cloud: PointCloud::default(),
+            origin,
+            las,
+        });
     }
     Ok(CompletionRequest {
-        points,
+        points: cloud.points,
         reference: None,
         options: query,
     })

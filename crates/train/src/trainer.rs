@@ -231,9 +231,11 @@ impl TrainConfig {
                 self.hole_lr
             )));
         }
-        if self.hole_weight > 0.0 && self.generator.is_none() {
+        if self.hole_weight > 0.0 && (self.generator.is_none() || self.stream.is_none()) {
             return Err(TrainError::Config(
-                "the hole head reads a PF-Net/ARaNet generator's latent".into(),
+                "the hole head reads a PF-Net/ARaNet generator's latent and learns from a \
+                 stream's labelled samples (--stream)"
+                    .into(),
             ));
         }
         if let Some(stream) = &self.stream {

@@ -25,11 +25,22 @@ use crate::cloud::{Point, PointCloud};
 /// spacing there is above a millimetre for metre units.
 pub const RECENTRE_ABOVE: f64 = 1.0e4;
 
-/// The user id of LASzip's VLR.
-const LASZIP_USER_ID: &str = "laszip encoded";
+/// Whether a VLR read is kept for writing back: not the records that describe the layout of
+/// the points we do not write (LASzip's, extra-bytes and waveform descriptors, COPC's).
+fn keeps(v: &Vlr) -> bool {
+    let layout = match v.user_id.as_str() {
+        "laszip encoded" | "copc" => true,
+        "LASF_Spec" => v.record_id == 4 || (100..=354).contains(&v.record_id),
+        _ => false,
+    };
+    !layout
+}
 
-/// Points read from the crate per batch.
+/// Most points read from the crate per batch.
 const BATCH: u64 = 65_536;
+
+/// Most bytes of records the crate decodes per batch (a LAZ record may be 64 KiB long).
+const BATCH_BYTES: u64 = 8 << 20;
 
 /// The LAS header fields a written file keeps from the file read.
 #[derive(Debug, Clone, PartialEq)]
@@ -70,6 +81,8 @@ pub struct LasHeader {
     pub compressed: bool,
     /// Point data record format (without the compression bits).
     pub point_format: u8,
+    /// Bytes per point record.
+    pub record_len: u16,
 }
 
 /// Smallest record of each point data format 0–10.
@@ -173,6 +186,9 @@ pub fn check_header(bytes: &[u8], limits: &ReadLimits) -> Result<LasHeader, IoEr
             "point record length {record_len} below format {point_format}'s {min_record}"
         )));
     }
+    if version == (1, 4) {
+        check_evlrs(bytes)?;
+    }
     let points = if version == (1, 4) {
         let wide = u64_at(bytes, 247);
         if legacy != 0 && wide != legacy {
@@ -205,7 +221,37 @@ pub fn check_header(bytes: &[u8], limits: &ReadLimits) -> Result<LasHeader, IoEr
         points,
         compressed,
         point_format,
+        record_len,
     })
+}
+
+/// Checks a LAS 1.4 file's extended VLRs, whose 64-bit lengths the crate sizes buffers by:
+/// each header (60 bytes) and its data must lie inside the file.
+fn check_evlrs(bytes: &[u8]) -> Result<(), IoError> {
+    let start = u64_at(bytes, 235);
+    let count = u32_at(bytes, 243);
+    if count == 0 || start == 0 {
+        return Ok(());
+    }
+    let len = bytes.len() as u64;
+    let mut at = start;
+    for i in 0..count {
+        let header_end = at.checked_add(60).filter(|&e| e <= len).ok_or_else(|| {
+            header_error(format!(
+                "extended VLR {i} at {at} is outside the file ({len} bytes)"
+            ))
+        })?;
+        let data = u64_at(bytes, (at + 20) as usize);
+        at = header_end
+            .checked_add(data)
+            .filter(|&e| e <= len)
+            .ok_or_else(|| {
+                header_error(format!(
+                    "extended VLR {i} declares {data} bytes past the end of the file"
+                ))
+            })?;
+    }
+    Ok(())
 }
 
 /// Checks a LAZ stream's chunk table, which the crate sizes an allocation by: where the
@@ -276,11 +322,15 @@ pub fn declared_points(prefix: &[u8]) -> DeclaredPoints {
     }
 }
 
-/// The origin the points of a file with these bounds are read relative to.
-fn origin_for(min: [f64; 3], max: [f64; 3]) -> [f64; 3] {
-    let large = min.iter().chain(&max).any(|c| c.abs() > RECENTRE_ABOVE);
-    if large {
-        [0, 1, 2].map(|a| ((min[a] + max[a]) / 2.0).round())
+/// The origin a file whose first point is `first` and whose coordinates step by `scale` is
+/// read relative to: that point in whole units when `f32` cannot hold the file's steps there
+/// (or a coordinate exceeds [`RECENTRE_ABOVE`]), else 0. The header's bounds are not trusted.
+fn origin_for(first: [f64; 3], scale: [f64; 3]) -> [f64; 3] {
+    let coarse = (0..3).any(|a| {
+        first[a].abs() > RECENTRE_ABOVE || first[a].abs() * f64::from(f32::EPSILON) > scale[a]
+    });
+    if coarse {
+        first.map(f64::round)
     } else {
         [0.0; 3]
     }
@@ -298,22 +348,17 @@ pub fn read_las(bytes: &[u8], limits: &ReadLimits) -> Result<Located, IoError> {
     let read = catch_unwind(AssertUnwindSafe(|| -> Result<Located, IoError> {
         let mut reader = las::Reader::new(Cursor::new(owned)).map_err(crate_error)?;
         let h = reader.header();
-        let bounds = h.bounds();
-        let origin = origin_for(
-            [bounds.min.x, bounds.min.y, bounds.min.z],
-            [bounds.max.x, bounds.max.y, bounds.max.z],
-        );
         let t = h.transforms();
+        let scale = [t.x.scale, t.y.scale, t.z.scale];
         let frame = LasFrame {
             version: (h.version().major, h.version().minor),
             point_format: header.point_format,
-            scale: [t.x.scale, t.y.scale, t.z.scale],
+            scale,
             offset: [t.x.offset, t.y.offset, t.z.offset],
-            // LASzip's own record describes the compression, which a writer redoes.
             vlrs: h
                 .vlrs()
                 .iter()
-                .filter(|v| v.user_id != LASZIP_USER_ID)
+                .filter(|v| keeps(v))
                 .map(|v| LasVlr {
                     user_id: v.user_id.clone(),
                     record_id: v.record_id,
@@ -326,8 +371,10 @@ pub fn read_las(bytes: &[u8], limits: &ReadLimits) -> Result<Located, IoError> {
         // A LAZ stream's count is bounded by the limit, not by its bytes: grow as points come.
         let mut points: Vec<Point> = Vec::with_capacity(count.min(BATCH as usize));
         let mut batch = PointDataBuilder::new().for_header(h).build();
+        let mut origin = None;
+        let batch_points = (BATCH_BYTES / u64::from(header.record_len.max(1))).clamp(1, BATCH);
         while (points.len() as u64) < header.points {
-            let want = (header.points - points.len() as u64).min(BATCH);
+            let want = (header.points - points.len() as u64).min(batch_points);
             let got = reader.fill_points(want, &mut batch).map_err(crate_error)?;
             if got == 0 {
                 return Err(IoError::CountMismatch {
@@ -337,6 +384,7 @@ pub fn read_las(bytes: &[u8], limits: &ReadLimits) -> Result<Located, IoError> {
                 });
             }
             for ((x, y), z) in batch.x().zip(batch.y()).zip(batch.z()) {
+                let origin = *origin.get_or_insert_with(|| origin_for([x, y, z], scale));
                 let p = [x - origin[0], y - origin[1], z - origin[2]];
                 let q = p.map(|c| c as f32);
                 if q.iter().any(|c| !c.is_finite()) {
@@ -349,7 +397,7 @@ pub fn read_las(bytes: &[u8], limits: &ReadLimits) -> Result<Located, IoError> {
         }
         Ok(Located {
             cloud: PointCloud::from_points(points),
-            origin,
+            origin: origin.unwrap_or([0.0; 3]),
             las: Some(frame),
         })
     }));
@@ -376,16 +424,27 @@ pub fn write_las<W: Write>(located: &Located, compressed: bool, w: &mut W) -> Re
     };
     let origin = located.origin;
     let mut builder = Builder::from((1, 2));
-    let frame = located.las.clone().unwrap_or_else(|| LasFrame {
-        version: (1, 2),
-        point_format: 0,
-        scale: [1e-3; 3],
-        offset: origin,
-        vlrs: Vec::new(),
-    });
+    let frame = located
+        .las
+        .clone()
+        .unwrap_or_else(|| default_frame(located));
     builder.version = Version::new(frame.version.0, frame.version.1);
-    builder.point_format = las::point::Format::new(frame.point_format).map_err(fail)?;
+    // Waveform packets are not written: their formats become the same format without them.
+    let point_format = match frame.point_format {
+        4 => 1,
+        5 => 3,
+        9 => 6,
+        10 => 7,
+        f => f,
+    };
+    builder.point_format = las::point::Format::new(point_format).map_err(fail)?;
     builder.point_format.is_compressed = compressed;
+    builder.has_wkt_crs = frame.version == (1, 4)
+        && frame
+            .vlrs
+            .iter()
+            .any(|v| v.user_id == "LASF_Projection" && v.record_id == 2112);
+    let format = builder.point_format;
     let axis = |a: usize| Transform {
         scale: frame.scale[a],
         offset: frame.offset[a],
@@ -415,6 +474,9 @@ pub fn write_las<W: Write>(located: &Located, compressed: bool, w: &mut W) -> Re
             y: origin[1] + f64::from(p[1]),
             z: origin[2] + f64::from(p[2]),
             user_data: source.map_or(0, |s| s[i].clamp(0.0, 255.0) as u8),
+            gps_time: format.has_gps_time.then_some(0.0),
+            color: format.has_color.then(las::Color::default),
+            nir: format.has_nir.then_some(0),
             ..Default::default()
         };
         writer.write_point(point).map_err(fail)?;
@@ -422,6 +484,48 @@ pub fn write_las<W: Write>(located: &Located, compressed: bool, w: &mut W) -> Re
     let bytes = writer.into_inner().map_err(fail)?.into_inner();
     w.write_all(&bytes)?;
     Ok(())
+}
+
+/// The frame of a LAS written from a cloud that was not read from one: version 1.2, format 0,
+/// the offset at the cloud's centre in whole units, the scale the smallest power of ten (from
+/// 1e-9 to 1e-3 of the unit) that keeps every coordinate in the 32-bit range and is no finer
+/// than the `f32` points' own precision (so that reading it back does not recentre).
+fn default_frame(located: &Located) -> LasFrame {
+    let (mut min, mut max) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for p in located.absolute() {
+        for a in 0..3 {
+            min[a] = min[a].min(p[a]);
+            max[a] = max[a].max(p[a]);
+        }
+    }
+    let offset = [0, 1, 2].map(|a| {
+        let c = (min[a] + max[a]) / 2.0;
+        if c.is_finite() { c.round() } else { 0.0 }
+    });
+    let half = (0..3)
+        .map(|a| (max[a] - offset[a]).abs().max((min[a] - offset[a]).abs()))
+        .filter(|h| h.is_finite())
+        .fold(0.0f64, f64::max);
+    let held = located
+        .cloud
+        .points
+        .iter()
+        .flatten()
+        .fold(0.0f64, |m, &c| m.max(f64::from(c.abs())));
+    let finest = (half / 2e9).max(held * f64::from(f32::EPSILON));
+    let exponent = finest.log10().ceil().clamp(-9.0, -3.0);
+    let scale = if exponent.is_finite() {
+        10f64.powf(exponent)
+    } else {
+        1e-3
+    };
+    LasFrame {
+        version: (1, 2),
+        point_format: 0,
+        scale: [scale; 3],
+        offset,
+        vlrs: Vec::new(),
+    }
 }
 
 #[cfg(test)]
@@ -521,6 +625,63 @@ mod tests {
         }
         for at in (0..bytes.len()).step_by(7) {
             let _ = read_las(&with(at, &[0xff, 0x00, 0x7f]), &lim);
+        }
+    }
+
+    #[test]
+    fn an_extended_vlr_longer_than_the_file_is_refused_before_the_crate_allocates() {
+        let mut bytes = Vec::new();
+        write_las(&survey(10), false, &mut bytes).unwrap();
+        let end = bytes.len() as u64;
+        bytes[235..243].copy_from_slice(&end.to_le_bytes());
+        bytes[243..247].copy_from_slice(&1u32.to_le_bytes());
+        let mut evlr = vec![0u8; 60];
+        evlr[20..28].copy_from_slice(&(1u64 << 46).to_le_bytes());
+        bytes.extend(evlr);
+        let e = read_las(&bytes, &ReadLimits::default()).unwrap_err();
+        assert!(e.to_string().contains("extended VLR"), "{e}");
+    }
+
+    #[test]
+    fn every_point_format_is_written_and_read_back() {
+        for (format, version) in [
+            (1, (1, 2)),
+            (3, (1, 2)),
+            (5, (1, 3)),
+            (6, (1, 4)),
+            (10, (1, 4)),
+        ] {
+            let mut located = survey(50);
+            let frame = located.las.as_mut().unwrap();
+            frame.point_format = format;
+            frame.version = version;
+            for compressed in [false, true] {
+                let mut bytes = Vec::new();
+                write_las(&located, compressed, &mut bytes)
+                    .unwrap_or_else(|e| panic!("format {format}: {e}"));
+                let back = read_las(&bytes, &ReadLimits::default()).unwrap();
+                assert_eq!(back.cloud.len(), 50, "format {format}");
+                for (a, b) in located.absolute().zip(back.absolute()) {
+                    assert!((a[0] - b[0]).abs() <= 1e-4, "format {format}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_cloud_without_a_frame_is_written_at_a_scale_its_coordinates_fit() {
+        // Survey-sized coordinates held in f32 (no origin): the offset moves to the data.
+        let far = Located::plain(PointCloud::from_points(vec![
+            [5_432_100.0, 612_345.0, 250.0],
+            [5_432_110.0, 612_355.0, 251.0],
+        ]));
+        let mut bytes = Vec::new();
+        write_las(&far, false, &mut bytes).unwrap();
+        let back = read_las(&bytes, &ReadLimits::default()).unwrap();
+        for (a, b) in far.absolute().zip(back.absolute()) {
+            for k in 0..3 {
+                assert!((a[k] - b[k]).abs() <= 1e-3, "{a:?} vs {b:?}");
+            }
         }
     }
 

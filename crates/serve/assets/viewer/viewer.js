@@ -183,7 +183,8 @@ const PLY_TYPES = {
 
 function parsePly(buffer) {
   const bytes = new Uint8Array(buffer);
-  const head = new TextDecoder().decode(bytes.subarray(0, Math.min(bytes.length, 65536)));
+  // latin1: one character per byte, so string indices are byte offsets.
+  const head = new TextDecoder("latin1").decode(bytes.subarray(0, Math.min(bytes.length, 65536)));
   const end = head.indexOf("end_header");
   if (!head.startsWith("ply") || end < 0) throw new Error("not a PLY file");
   const bodyStart = head.indexOf("\n", end) + 1;
@@ -285,8 +286,15 @@ function nearestDistances(points, reference) {
             }
           }
       // Every point within r·cell of p has been seen.
-      if (best <= r * cell || r > 64) return best;
+      if (best <= r * cell) return best;
+      if (r >= 4) break;
     }
+    // Far from every cell searched: the exhaustive minimum.
+    for (const q of reference) {
+      const d = Math.hypot(p[0] - q[0], p[1] - q[1], p[2] - q[2]);
+      if (d < best) best = d;
+    }
+    return best;
   });
 }
 
@@ -305,6 +313,21 @@ function predictedColours(distances, scale) {
   return colours;
 }
 
+/** What the answer's points are relative to (a georeferenced LAS scan), else 0. */
+function origin() {
+  return answer?.origin ?? [0, 0, 0];
+}
+
+/** The reference in the answer's frame. */
+function referenceInFrame() {
+  const o = origin();
+  return reference.map((p) => [p[0] - o[0], p[1] - o[1], p[2] - o[2]]);
+}
+
+function drawReference() {
+  replaceLayer("reference", reference ? pointsLayer(referenceInFrame(), COLOURS.reference) : null);
+}
+
 function drawAnswer() {
   const observed = [];
   const predicted = [];
@@ -314,8 +337,9 @@ function drawAnswer() {
   const legend = $("legend");
   legend.hidden = true;
   if (reference && $("by-distance").checked && predicted.length > 0) {
-    const distances = nearestDistances(predicted, reference);
-    const box = new THREE.Box3().setFromPoints(reference.map((p) => new THREE.Vector3(...p)));
+    const inFrame = referenceInFrame();
+    const distances = nearestDistances(predicted, inFrame);
+    const box = new THREE.Box3().setFromPoints(inFrame.map((p) => new THREE.Vector3(...p)));
     const scale = 0.05 * box.getBoundingSphere(new THREE.Sphere()).radius;
     colours = predictedColours(distances, scale);
     const mean = distances.reduce((s, d) => s + d, 0) / distances.length;
@@ -389,6 +413,7 @@ function plyOf(a) {
     "ply",
     "format ascii 1.0",
     `comment aranet model ${a.model} version ${a.version} request ${a.request_id}`,
+    ...(a.origin ? [`comment origin ${JSON.stringify(a.origin)} (the vertices are relative to it)`] : []),
     `element vertex ${a.points.length}`,
     "property float x",
     "property float y",
@@ -460,6 +485,7 @@ async function complete(event) {
       return;
     }
     answer = await response.json();
+    drawReference();
     drawAnswer();
     frame();
     showAnswer();
@@ -481,7 +507,7 @@ async function pickReference(file) {
     showError(0, `reference ${file.name}: ${e.message}`);
     return;
   }
-  replaceLayer("reference", pointsLayer(reference, COLOURS.reference));
+  drawReference();
   $("show-reference").disabled = false;
   $("by-distance").disabled = false;
   if (answer) drawAnswer();
