@@ -8,8 +8,8 @@
 //!
 //! Scanner coordinates are often georeferenced (offsets of ≈ 5·10⁶ m), where `f32` keeps
 //! nothing below 0.5 m. The reader therefore returns the points relative to an `f64` origin
-//! ([`Located::origin`]: the bounding box's centre in whole units when a coordinate exceeds
-//! [`RECENTRE_ABOVE`], else 0) and keeps the header's scale, offset, point format and VLRs
+//! ([`Located::origin`]: the first point in whole units when `f32` cannot hold the file's
+//! scale steps there or a coordinate exceeds [`RECENTRE_ABOVE`], else 0) and keeps the header's scale, offset, point format and VLRs
 //! (the coordinate reference system among them) so that [`write_las`] restores the
 //! coordinates and writes them back in the same frame.
 
