@@ -212,7 +212,8 @@ pub fn check_header(bytes: &[u8], limits: &ReadLimits) -> Result<LasHeader, IoEr
     let available = bytes.len() - data_offset;
     if compressed {
         limits.check_count(points, 0, available)?;
-        check_chunk_table(bytes, data_offset)?;
+        check_laszip_vlr(bytes, header_size, vlr_count, data_offset)?;
+        check_chunk_table(bytes, data_offset, points)?;
     } else {
         limits.check_count(points, u64::from(record_len), available)?;
     }
@@ -254,10 +255,47 @@ fn check_evlrs(bytes: &[u8]) -> Result<(), IoError> {
     Ok(())
 }
 
-/// Checks a LAZ stream's chunk table, which the crate sizes an allocation by: where the
-/// stream's first 8 bytes (or, as LASzip falls back, the file's last 8) point, inside the
-/// file, with no more chunks than there are compressed bytes before it.
-fn check_chunk_table(bytes: &[u8], data_offset: usize) -> Result<(), IoError> {
+/// Checks LASzip's VLR (user `laszip encoded`), which the crate builds its decompressor from:
+/// present, and listing at least one item, each of whose 6 bytes are there (the crate takes the
+/// first item without looking; the fuzzer found it).
+fn check_laszip_vlr(
+    bytes: &[u8],
+    header_size: usize,
+    vlr_count: u64,
+    data_offset: usize,
+) -> Result<(), IoError> {
+    let mut at = header_size;
+    for _ in 0..vlr_count {
+        if at + 54 > data_offset {
+            break;
+        }
+        let user = &bytes[at + 2..at + 18];
+        let len = usize::from(u16_at(bytes, at + 20));
+        let data = at + 54;
+        if user.starts_with(b"laszip encoded") {
+            let end = (data + len).min(data_offset);
+            if end < data + 34 {
+                return Err(header_error("LASzip VLR shorter than its 34 fixed bytes"));
+            }
+            let items = usize::from(u16_at(bytes, data + 32));
+            if items == 0 || data + 34 + 6 * items > end {
+                return Err(header_error(format!(
+                    "LASzip VLR lists {items} items in {} bytes",
+                    end - data
+                )));
+            }
+            return Ok(());
+        }
+        at = data + len;
+    }
+    Err(header_error("a LAZ file without LASzip's VLR"))
+}
+
+/// Checks a LAZ stream's chunk table, which the crate sizes an allocation by and indexes: where
+/// the stream's first 8 bytes (or, as LASzip falls back, the file's last 8) point, inside the
+/// file, with no more chunks than there are compressed bytes before it, and at least one when
+/// there are points (the crate indexes the first chunk without looking; the fuzzer found it).
+fn check_chunk_table(bytes: &[u8], data_offset: usize, points: u64) -> Result<(), IoError> {
     let i64_at = |at: usize| -> Option<i64> {
         let b = bytes.get(at..at.checked_add(8)?)?;
         Some(i64::from_le_bytes(b.try_into().ok()?))
@@ -287,9 +325,9 @@ fn check_chunk_table(bytes: &[u8], data_offset: usize) -> Result<(), IoError> {
     }
     let chunks = u64::from(u32_at(bytes, table + 4));
     let compressed = (table - data_offset).saturating_sub(8) as u64;
-    if chunks > compressed.max(1) {
+    if chunks > compressed.max(1) || (chunks == 0 && points > 0) {
         return Err(header_error(format!(
-            "LAZ chunk table lists {chunks} chunks for {compressed} compressed bytes"
+            "LAZ chunk table lists {chunks} chunks for {points} points in {compressed} compressed bytes"
         )));
     }
     Ok(())
