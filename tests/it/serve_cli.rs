@@ -3,7 +3,9 @@
 
 use std::process::Command;
 
-use crate::serve_support::{Server, client, lower_half, repository, sphere, write_ply_file};
+use crate::serve_support::{
+    Server, client, lower_half, repository, sphere, survey_scan, write_ply_file,
+};
 use aranet_geometry::io::ReadLimits;
 use aranet_geometry::io::ply::read_ply_with_comments;
 use serde_json::Value;
@@ -113,30 +115,12 @@ fn the_cli_answer_equals_the_servers_for_the_same_input_and_model() {
 
 #[test]
 fn a_georeferenced_las_scan_is_converted_inspected_and_completed_in_its_own_frame() {
-    use aranet_geometry::cloud::PointCloud;
-    use aranet_geometry::io::las::{LasFrame, LasVlr};
-    use aranet_geometry::io::{Format, Located, read_path_located, write_path_located};
+    use aranet_geometry::io::{Format, read_path_located, write_path_located};
 
     let repo = repository();
     let dir = tempfile::tempdir().unwrap();
-    // A scan at survey coordinates: 5·10⁶ m east, a WKT CRS, 0.1 mm steps.
-    let origin = [5_432_100.0, 612_345.0, 250.0];
-    let scan = Located {
-        cloud: PointCloud::from_points(lower_half(&sphere(2400, 3.0, [0.0; 3]), 0.0)),
-        origin,
-        las: Some(LasFrame {
-            version: (1, 4),
-            point_format: 0,
-            scale: [1e-4; 3],
-            offset: [5_432_000.0, 612_000.0, 0.0],
-            vlrs: vec![LasVlr {
-                user_id: "LASF_Projection".into(),
-                record_id: 2112,
-                description: "OGC WKT".into(),
-                data: b"PROJCS[\"ETRS89 / UTM zone 32N\"]\0".to_vec(),
-            }],
-        }),
-    };
+    let scan = survey_scan((1, 4));
+    let origin = scan.origin;
     let las = dir.path().join("scan.las");
     write_path_located(&scan, Format::Las { compressed: false }, &las).unwrap();
     let aranet = |args: &[&std::ffi::OsStr]| {

@@ -4,7 +4,7 @@
 use std::time::Duration;
 
 use crate::serve_support::{
-    Server, add_model, client, lower_half, repository, sphere, tiny_manifest,
+    Server, add_model, client, lower_half, repository, sphere, survey_scan, tiny_manifest,
 };
 use aranet_geometry::cloud::{Point, PointCloud};
 use aranet_geometry::io::ReadLimits;
@@ -798,27 +798,11 @@ fn the_openapi_document_is_valid_and_the_answers_match_its_schemas() {
 
 #[test]
 fn a_georeferenced_las_body_is_completed_in_its_frame_and_answered_in_json_ply_or_laz() {
-    use aranet_geometry::io::las::{LasFrame, LasVlr};
-    use aranet_geometry::io::{Format, Located, read_located, write_located};
+    use aranet_geometry::io::{Format, read_located, write_located};
 
     let repo = repository();
     let server = Server::start(repo.path(), &[], &[]);
-    let scan = Located {
-        cloud: PointCloud::from_points(lower_half(&sphere(2400, 3.0, [0.0; 3]), 0.0)),
-        origin: [5_432_100.0, 612_345.0, 250.0],
-        las: Some(LasFrame {
-            version: (1, 2),
-            point_format: 0,
-            scale: [1e-4; 3],
-            offset: [5_432_000.0, 612_000.0, 0.0],
-            vlrs: vec![LasVlr {
-                user_id: "LASF_Projection".into(),
-                record_id: 2112,
-                description: "OGC WKT".into(),
-                data: b"PROJCS[\"ETRS89 / UTM zone 32N\"]\0".to_vec(),
-            }],
-        }),
-    };
+    let scan = survey_scan((1, 2));
     let mut laz = Vec::new();
     write_located(&scan, Format::Las { compressed: true }, &mut laz).unwrap();
     let url = server.url("/v1/models/rail/complete");

@@ -258,3 +258,26 @@ pub fn write_ply_file(path: &Path, points: &[Point]) {
     .unwrap();
     std::fs::write(path, bytes).unwrap();
 }
+
+/// A scan at survey coordinates in LAS `version`: the lower half of a 3 m sphere 5.4·10⁶ m
+/// east, stored at 0.1 mm steps with a WKT coordinate reference system.
+pub fn survey_scan(version: (u8, u8)) -> aranet_geometry::io::Located {
+    use aranet_geometry::cloud::PointCloud;
+    use aranet_geometry::io::las::{LasFrame, LasVlr};
+    aranet_geometry::io::Located {
+        cloud: PointCloud::from_points(lower_half(&sphere(2400, 3.0, [0.0; 3]), 0.0)),
+        origin: [5_432_100.0, 612_345.0, 250.0],
+        las: Some(LasFrame {
+            version,
+            point_format: 0,
+            scale: [1e-4; 3],
+            offset: [5_432_000.0, 612_000.0, 0.0],
+            vlrs: vec![LasVlr {
+                user_id: "LASF_Projection".into(),
+                record_id: 2112,
+                description: "OGC WKT".into(),
+                data: b"PROJCS[\"ETRS89 / UTM zone 32N\"]\0".to_vec(),
+            }],
+        }),
+    }
+}

@@ -483,15 +483,9 @@ fn new_hole_head(config: &TrainConfig, device: &Device) -> Result<Option<Linear>
 
 /// The hole head as the model's gate file.
 fn head_gate(head: &Linear, step: u64) -> Result<HoleGate, TrainError> {
-    let values = |t: Tensor<1>| {
-        t.into_data()
-            .convert::<f32>()
-            .try_to_vec::<f32>()
-            .map_err(|e| TrainError::Config(format!("hole head: {e:?}")))
-    };
-    let weights = values(head.weight.val().flatten(0, 1))?;
+    let weights = head_values(head.weight.val().flatten(0, 1))?;
     let bias = match &head.bias {
-        Some(b) => values(b.val())?.first().copied().unwrap_or(0.0),
+        Some(b) => head_values(b.val())?.first().copied().unwrap_or(0.0),
         None => 0.0,
     };
     Ok(HoleGate {
@@ -499,6 +493,14 @@ fn head_gate(head: &Linear, step: u64) -> Result<HoleGate, TrainError> {
         bias,
         weights,
     })
+}
+
+/// The hole head's values (its weights, or its logits) on the host.
+fn head_values(t: Tensor<1>) -> Result<Vec<f32>, TrainError> {
+    t.into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .map_err(|e| TrainError::Config(format!("hole head: {e:?}")))
 }
 
 /// The order of epoch `epoch`'s samples.
@@ -975,12 +977,7 @@ impl Trainer {
                 Net::Generator(g) => {
                     let out = g.valid().forward(three(batch.scales)?);
                     if let Some(h) = &self.hole_head {
-                        let logits = h.valid().forward(out.latent).flatten::<1>(0, 1);
-                        let logits = logits
-                            .into_data()
-                            .convert::<f32>()
-                            .try_to_vec::<f32>()
-                            .map_err(|e| TrainError::Config(format!("hole head: {e:?}")))?;
+                        let logits = head_values(h.valid().forward(out.latent).flatten::<1>(0, 1))?;
                         hole_scores.extend(
                             logits
                                 .into_iter()

@@ -451,21 +451,29 @@ pub fn read_las(bytes: &[u8], limits: &ReadLimits) -> Result<Located, IoError> {
 /// 1 predicted).
 pub const SOURCE: &str = "source";
 
-/// Writes `located` as LAS (or LAZ when `compressed`): the coordinates restored in `f64`,
-/// scale, offset, point format and VLRs taken from its frame when it has one (version 1.2,
-/// format 0, scale 0.001 and the origin as offset otherwise); a [`SOURCE`] attribute goes into
-/// `user_data`.
-pub fn write_las<W: Write>(located: &Located, compressed: bool, w: &mut W) -> Result<(), IoError> {
-    located.cloud.validate()?;
+/// Writes `cloud`, relative to `origin`, as LAS (or LAZ when `compressed`): the coordinates
+/// restored in `f64`, scale, offset, point format and VLRs taken from `frame` when there is
+/// one ([`default_frame`] otherwise); a [`SOURCE`] attribute goes into `user_data`.
+pub fn write_las<W: Write>(
+    cloud: &PointCloud,
+    origin: [f64; 3],
+    frame: Option<&LasFrame>,
+    compressed: bool,
+    w: &mut W,
+) -> Result<(), IoError> {
+    cloud.validate()?;
     let fail = |e: las::Error| IoError::OutOfRange {
         what: format!("LAS: {e}"),
     };
-    let origin = located.origin;
     let mut builder = Builder::from((1, 2));
-    let frame = located
-        .las
-        .clone()
-        .unwrap_or_else(|| default_frame(located));
+    let default;
+    let frame = match frame {
+        Some(f) => f,
+        None => {
+            default = default_frame(cloud, origin);
+            &default
+        }
+    };
     builder.version = Version::new(frame.version.0, frame.version.1);
     // Waveform packets are not written: their formats become the same format without them.
     let point_format = match frame.point_format {
@@ -505,8 +513,8 @@ pub fn write_las<W: Write>(located: &Located, compressed: bool, w: &mut W) -> Re
     builder.generating_software = "aranet".into();
     let header = builder.into_header().map_err(fail)?;
     let mut writer = las::Writer::new(Cursor::new(Vec::new()), header).map_err(fail)?;
-    let source = located.cloud.attribute(SOURCE).map(|a| &a.values);
-    for (i, p) in located.cloud.points.iter().enumerate() {
+    let source = cloud.attribute(SOURCE).map(|a| &a.values);
+    for (i, p) in cloud.points.iter().enumerate() {
         let point = las::Point {
             x: origin[0] + f64::from(p[0]),
             y: origin[1] + f64::from(p[1]),
@@ -528,12 +536,13 @@ pub fn write_las<W: Write>(located: &Located, compressed: bool, w: &mut W) -> Re
 /// the offset at the cloud's centre in whole units, the scale the smallest power of ten (from
 /// 1e-9 to 1e-3 of the unit) that keeps every coordinate in the 32-bit range and is no finer
 /// than the `f32` points' own precision (so that reading it back does not recentre).
-fn default_frame(located: &Located) -> LasFrame {
+fn default_frame(cloud: &PointCloud, origin: [f64; 3]) -> LasFrame {
     let (mut min, mut max) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
-    for p in located.absolute() {
+    for p in &cloud.points {
         for a in 0..3 {
-            min[a] = min[a].min(p[a]);
-            max[a] = max[a].max(p[a]);
+            let c = origin[a] + f64::from(p[a]);
+            min[a] = min[a].min(c);
+            max[a] = max[a].max(c);
         }
     }
     let offset = [0, 1, 2].map(|a| {
@@ -544,8 +553,7 @@ fn default_frame(located: &Located) -> LasFrame {
         .map(|a| (max[a] - offset[a]).abs().max((min[a] - offset[a]).abs()))
         .filter(|h| h.is_finite())
         .fold(0.0f64, f64::max);
-    let held = located
-        .cloud
+    let held = cloud
         .points
         .iter()
         .flatten()
@@ -569,6 +577,20 @@ fn default_frame(located: &Located) -> LasFrame {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `located` written as LAS or LAZ.
+    fn bytes_of(located: &Located, compressed: bool) -> Result<Vec<u8>, IoError> {
+        let mut bytes = Vec::new();
+        let frame = located.las.as_ref();
+        write_las(
+            &located.cloud,
+            located.origin,
+            frame,
+            compressed,
+            &mut bytes,
+        )?;
+        Ok(bytes)
+    }
 
     fn survey(n: usize) -> Located {
         let points = (0..n)
@@ -599,8 +621,7 @@ mod tests {
     fn georeferenced_points_survive_a_round_trip_to_a_tenth_of_a_millimetre() {
         for compressed in [false, true] {
             let original = survey(500);
-            let mut bytes = Vec::new();
-            write_las(&original, compressed, &mut bytes).unwrap();
+            let bytes = bytes_of(&original, compressed).unwrap();
             let h = check_header(&bytes, &ReadLimits::default()).unwrap();
             assert_eq!(
                 (h.version, h.points, h.compressed),
@@ -628,8 +649,7 @@ mod tests {
 
     #[test]
     fn bad_headers_are_refused_before_the_crate_reads() {
-        let mut bytes = Vec::new();
-        write_las(&survey(10), false, &mut bytes).unwrap();
+        let bytes = bytes_of(&survey(10), false).unwrap();
         let lim = ReadLimits::default();
         let with = |at: usize, patch: &[u8]| {
             let mut b = bytes.clone();
@@ -668,8 +688,7 @@ mod tests {
 
     #[test]
     fn an_extended_vlr_longer_than_the_file_is_refused_before_the_crate_allocates() {
-        let mut bytes = Vec::new();
-        write_las(&survey(10), false, &mut bytes).unwrap();
+        let mut bytes = bytes_of(&survey(10), false).unwrap();
         let end = bytes.len() as u64;
         bytes[235..243].copy_from_slice(&end.to_le_bytes());
         bytes[243..247].copy_from_slice(&1u32.to_le_bytes());
@@ -694,8 +713,7 @@ mod tests {
             frame.point_format = format;
             frame.version = version;
             for compressed in [false, true] {
-                let mut bytes = Vec::new();
-                write_las(&located, compressed, &mut bytes)
+                let bytes = bytes_of(&located, compressed)
                     .unwrap_or_else(|e| panic!("format {format}: {e}"));
                 let back = read_las(&bytes, &ReadLimits::default()).unwrap();
                 assert_eq!(back.cloud.len(), 50, "format {format}");
@@ -713,8 +731,7 @@ mod tests {
             [5_432_100.0, 612_345.0, 250.0],
             [5_432_110.0, 612_355.0, 251.0],
         ]));
-        let mut bytes = Vec::new();
-        write_las(&far, false, &mut bytes).unwrap();
+        let bytes = bytes_of(&far, false).unwrap();
         let back = read_las(&bytes, &ReadLimits::default()).unwrap();
         for (a, b) in far.absolute().zip(back.absolute()) {
             for k in 0..3 {
@@ -730,8 +747,7 @@ mod tests {
             origin: [0.0; 3],
             las: None,
         };
-        let mut bytes = Vec::new();
-        write_las(&located, false, &mut bytes).unwrap();
+        let bytes = bytes_of(&located, false).unwrap();
         let back = read_las(&bytes, &ReadLimits::default()).unwrap();
         assert_eq!(back.origin, [0.0; 3]);
         assert_eq!(back.cloud.points, located.cloud.points);

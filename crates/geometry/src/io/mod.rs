@@ -1,6 +1,6 @@
 //! Point-cloud file formats: PLY, PCD, XYZ/CSV, PTS, raw little-endian `f32` triplets and
-//! LAS/LAZ (read relative to an `f64` origin: [`Located`]), the OFF mesh format, and loaders for the public dataset layouts (ShapeNet-Part, PCN,
-//! ModelNet40).
+//! LAS/LAZ (read relative to an `f64` origin: [`Located`]), the OFF mesh format, and loaders
+//! for the public dataset layouts (ShapeNet-Part, PCN, ModelNet40).
 //!
 //! Every reader takes the whole input as bytes plus [`ReadLimits`] and returns a typed
 //! [`IoError`] on malformed input: nothing here panics on any input, and no allocation is
@@ -495,7 +495,13 @@ pub fn write_located<W: Write>(
     w: &mut W,
 ) -> Result<(), IoError> {
     match format {
-        Format::Las { compressed } => las::write_las(located, compressed, w),
+        Format::Las { compressed } => las::write_las(
+            &located.cloud,
+            located.origin,
+            located.las.as_ref(),
+            compressed,
+            w,
+        ),
         _ if located.origin == [0.0; 3] => write(&located.cloud, format, w),
         _ => write(&located.clone().into_absolute_f32(), format, w),
     }
@@ -504,7 +510,7 @@ pub fn write_located<W: Write>(
 /// Writes `cloud` in `format` (PLY without header comments).
 pub fn write<W: Write>(cloud: &PointCloud, format: Format, w: &mut W) -> Result<(), IoError> {
     match format {
-        Format::Las { compressed } => las::write_las(&Located::plain(cloud.clone()), compressed, w),
+        Format::Las { compressed } => las::write_las(cloud, [0.0; 3], None, compressed, w),
         Format::Ply(encoding) => ply::write_ply(cloud, encoding, &[], w),
         Format::Pcd(encoding) => pcd::write_pcd(cloud, encoding, w),
         Format::Xyz => xyz::write_xyz(cloud, xyz::Delimiter::Whitespace, w),
@@ -516,17 +522,25 @@ pub fn write<W: Write>(cloud: &PointCloud, format: Format, w: &mut W) -> Result<
 
 /// Writes `cloud` to a file in `format` (see [`Format::from_path`] to pick it by extension).
 pub fn write_path(cloud: &PointCloud, format: Format, path: &Path) -> Result<(), IoError> {
-    write_path_located(&Located::plain(cloud.clone()), format, path)
+    write_file(path, |w| write(cloud, format, w))
 }
 
 /// [`write_located`] into a file.
 pub fn write_path_located(located: &Located, format: Format, path: &Path) -> Result<(), IoError> {
+    write_file(path, |w| write_located(located, format, w))
+}
+
+/// Creates `path` and writes it with `write`, buffered.
+fn write_file(
+    path: &Path,
+    write: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> Result<(), IoError>,
+) -> Result<(), IoError> {
     let file = std::fs::File::create(path).map_err(|source| IoError::File {
         path: path.to_path_buf(),
         source,
     })?;
     let mut w = std::io::BufWriter::new(file);
-    write_located(located, format, &mut w)?;
+    write(&mut w)?;
     w.flush().map_err(|source| IoError::File {
         path: path.to_path_buf(),
         source,
