@@ -61,7 +61,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_points: defaults.max_points,
         ..ReadLimits::default()
     };
-    // Georeferenced LAS/LAZ scans are completed relative to their origin (f64), and the
+    // Georeferenced LAS/LAZ and E57 scans are completed relative to their origin (f64), and the
     // answer is written back in their frame.
     let scan = read_path_located(&args.input, &read_limits)?;
     let reference = match &args.reference {

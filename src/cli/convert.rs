@@ -18,8 +18,8 @@ pub struct Args {
 }
 
 /// Reads `input` and writes it as `output`'s format, attributes included where it has room;
-/// LAS/LAZ keep a LAS input's frame (scale, offset, VLRs) and its full precision, formats with
-/// `f32` coordinates get georeferenced coordinates rounded.
+/// LAS/LAZ and E57 keep the input's frame (LAS: scale, offset, VLRs; E57: coordinate metadata)
+/// and its full precision, formats with `f32` coordinates get georeferenced coordinates rounded.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let located = read_path_located(&args.input, &ReadLimits::default())?;
     let format = match (Format::from_path(&args.output)?, args.ascii) {

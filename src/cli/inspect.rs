@@ -74,12 +74,15 @@ struct Summary {
     min: [f32; 3],
     max: [f32; 3],
     extent: [f32; 3],
-    /// What the points are relative to (a recentred LAS/LAZ file; absent otherwise).
+    /// What the points are relative to (a recentred LAS/LAZ or E57 file; absent otherwise).
     #[serde(skip_serializing_if = "Option::is_none")]
     origin: Option<[f64; 3]>,
     /// A LAS/LAZ file's header fields.
     #[serde(skip_serializing_if = "Option::is_none")]
     las: Option<LasSummary>,
+    /// An E57 file's fields.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    e57: Option<E57Summary>,
     attributes: Vec<String>,
     spacing: Spacing,
 }
@@ -93,6 +96,15 @@ struct LasSummary {
     offset: [f64; 3],
     /// `user_id/record_id` of each VLR (`LASF_Projection/2112` is a WKT CRS).
     vlrs: Vec<String>,
+}
+
+/// The E57 fields a written E57 keeps, and the scans merged.
+#[derive(Debug, Serialize)]
+struct E57Summary {
+    /// Scans (scan positions) merged in the file's frame.
+    scans: usize,
+    /// The coordinate reference system, as the file writes it.
+    coordinate_metadata: Option<String>,
 }
 
 /// Distribution of the distance from each point to its nearest other point.
@@ -121,7 +133,7 @@ fn inspect_file(file: PathBuf, json: bool) -> anyhow::Result<()> {
         max,
         extent: [0, 1, 2].map(|k| max[k] - min[k]),
         origin: (located.origin != [0.0; 3]).then_some(located.origin),
-        las: located.las.as_ref().map(|f| LasSummary {
+        las: located.las_frame().map(|f| LasSummary {
             version: format!("{}.{}", f.version.0, f.version.1),
             point_format: f.point_format,
             scale: f.scale,
@@ -131,6 +143,10 @@ fn inspect_file(file: PathBuf, json: bool) -> anyhow::Result<()> {
                 .iter()
                 .map(|v| format!("{}/{}", v.user_id, v.record_id))
                 .collect(),
+        }),
+        e57: located.e57_frame().map(|f| E57Summary {
+            scans: f.scans,
+            coordinate_metadata: f.coordinate_metadata.clone(),
         }),
         attributes: cloud.attributes.iter().map(|a| a.name.clone()).collect(),
         spacing: summarise(&spacing),
@@ -155,6 +171,13 @@ fn inspect_file(file: PathBuf, json: bool) -> anyhow::Result<()> {
                 l.scale,
                 l.offset,
                 display_list(&l.vlrs)
+            );
+        }
+        if let Some(e) = &summary.e57 {
+            println!(
+                "  E57 {} scan(s) merged, coordinate metadata: {}",
+                e.scans,
+                e.coordinate_metadata.as_deref().unwrap_or("none")
             );
         }
         println!("  attributes: {}", display_list(&summary.attributes));

@@ -41,7 +41,7 @@ struct Report {
 /// Reads both files, normalises them with the ground truth's transform and prints the metrics.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let limits = ReadLimits::default();
-    // Both in the prediction's frame, computed in f64 (georeferenced LAS/LAZ files).
+    // Both in the prediction's frame, computed in f64 (georeferenced LAS/LAZ and E57 files).
     let pred = read_path_located(&args.pred, &limits)?;
     let gt = read_path_located(&args.gt, &limits)?.relative_to(pred.origin);
     let pred = pred.cloud;

@@ -114,7 +114,7 @@ fn the_cli_answer_equals_the_servers_for_the_same_input_and_model() {
 }
 
 #[test]
-fn a_georeferenced_las_scan_is_converted_inspected_and_completed_in_its_own_frame() {
+fn a_georeferenced_las_scan_is_converted_to_laz_and_e57_inspected_and_completed_in_its_own_frame() {
     use aranet_geometry::io::{Format, read_path_located, write_path_located};
 
     let repo = repository();
@@ -164,6 +164,31 @@ fn a_georeferenced_las_scan_is_converted_inspected_and_completed_in_its_own_fram
         same["original_units"]["chamfer_l2"].as_f64().unwrap() < 1e-8,
         "{same}"
     );
+    // E57 from the LAZ: one scan in the same coordinates.
+    let e57 = dir.path().join("scan.e57");
+    aranet(&["convert".as_ref(), laz.as_os_str(), e57.as_os_str()]);
+    let info: Value = serde_json::from_str(&aranet(&[
+        "inspect".as_ref(),
+        e57.as_os_str(),
+        "--json".as_ref(),
+    ]))
+    .unwrap();
+    assert_eq!(info["points"], 1200, "{info}");
+    assert_eq!(info["e57"]["scans"], 1, "{info}");
+    assert!(info["origin"][0].as_f64().unwrap() > 5e6, "{info}");
+    let same: Value = serde_json::from_str(&aranet(&[
+        "metrics".as_ref(),
+        "--pred".as_ref(),
+        e57.as_os_str(),
+        "--gt".as_ref(),
+        las.as_os_str(),
+        "--json".as_ref(),
+    ]))
+    .unwrap();
+    assert!(
+        same["original_units"]["chamfer_l2"].as_f64().unwrap() < 1e-8,
+        "{same}"
+    );
 
     let out = dir.path().join("done.laz");
     aranet(&[
@@ -175,7 +200,7 @@ fn a_georeferenced_las_scan_is_converted_inspected_and_completed_in_its_own_fram
         repo.path().join("rail").as_os_str(),
     ]);
     let done = read_path_located(&out, &ReadLimits::default()).unwrap();
-    let frame = done.las.as_ref().unwrap();
+    let frame = done.las_frame().unwrap();
     assert_eq!(frame.offset, [5_432_000.0, 612_000.0, 0.0]);
     assert!(frame.vlrs.iter().any(|v| v.record_id == 2112));
     let done: Vec<[f64; 3]> = done.absolute().collect();

@@ -842,7 +842,7 @@ fn a_georeferenced_las_body_is_completed_in_its_frame_and_answered_in_json_ply_o
         &ReadLimits::default(),
     )
     .unwrap();
-    let frame = done.las.as_ref().unwrap();
+    let frame = done.las_frame().unwrap();
     assert_eq!(frame.offset, [5_432_000.0, 612_000.0, 0.0]);
     assert!(frame.vlrs.iter().any(|v| v.record_id == 2112));
     let done: Vec<[f64; 3]> = done.absolute().collect();
@@ -878,4 +878,48 @@ fn a_georeferenced_las_body_is_completed_in_its_frame_and_answered_in_json_ply_o
             .contains("records"),
         "{body}"
     );
+}
+
+#[test]
+fn an_e57_body_is_completed_in_its_frame_and_answered_in_e57() {
+    use aranet_geometry::io::{Format, read_located, write_located};
+
+    let repo = repository();
+    let server = Server::start(repo.path(), &[], &[]);
+    let scan = survey_scan((1, 2));
+    let mut e57 = Vec::new();
+    write_located(&scan, Format::E57, &mut e57).unwrap();
+    let url = server.url("/v1/models/rail/complete");
+    let send = |body: Vec<u8>, accept: &str| {
+        client()
+            .post(&url)
+            .header("content-type", "application/vnd.e57")
+            .header("accept", accept)
+            .body(body)
+            .send()
+            .unwrap()
+    };
+    let response = send(e57.clone(), "application/vnd.e57");
+    assert_eq!(response.status(), StatusCode::OK);
+    assert_eq!(response.headers()["content-type"], "application/vnd.e57");
+    let done = read_located(
+        &response.bytes().unwrap(),
+        Format::E57,
+        &ReadLimits::default(),
+    )
+    .unwrap();
+    assert!(done.origin[0] > 5e6, "{:?}", done.origin);
+    assert_eq!(done.cloud.len(), scan.cloud.len() + 512);
+    for (a, b) in scan.absolute().zip(done.absolute()) {
+        for k in 0..3 {
+            assert!((a[k] - b[k]).abs() <= 1e-3, "{a:?} vs {b:?}");
+        }
+    }
+    // Cut short: 400 with the reader's message, and the server keeps serving.
+    let response = send(e57[..e57.len() - 1024].to_vec(), "application/json");
+    assert_eq!(response.status(), StatusCode::BAD_REQUEST);
+    let body: Value = response.json().unwrap();
+    let message = body["error"]["message"].as_str().unwrap();
+    assert!(message.contains("E57"), "{body}");
+    assert_eq!(send(e57, "application/json").status(), StatusCode::OK);
 }

@@ -263,11 +263,12 @@ pub fn write_ply_file(path: &Path, points: &[Point]) {
 /// east, stored at 0.1 mm steps with a WKT coordinate reference system.
 pub fn survey_scan(version: (u8, u8)) -> aranet_geometry::io::Located {
     use aranet_geometry::cloud::PointCloud;
+    use aranet_geometry::io::FileFrame;
     use aranet_geometry::io::las::{LasFrame, LasVlr};
     aranet_geometry::io::Located {
         cloud: PointCloud::from_points(lower_half(&sphere(2400, 3.0, [0.0; 3]), 0.0)),
         origin: [5_432_100.0, 612_345.0, 250.0],
-        las: Some(LasFrame {
+        frame: Some(FileFrame::Las(LasFrame {
             version,
             point_format: 0,
             scale: [1e-4; 3],
@@ -278,6 +279,6 @@ pub fn survey_scan(version: (u8, u8)) -> aranet_geometry::io::Located {
                 description: "OGC WKT".into(),
                 data: b"PROJCS[\"ETRS89 / UTM zone 32N\"]\0".to_vec(),
             }],
-        }),
+        })),
     }
 }

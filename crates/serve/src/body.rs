@@ -397,4 +397,28 @@ mod tests {
         .unwrap_err();
         assert!(matches!(e, ServeError::TooLarge(m) if m.contains("2097152 bytes")));
     }
+
+    #[tokio::test]
+    async fn an_e57_body_is_counted_by_the_records_its_xml_declares() {
+        let cloud = aranet_geometry::cloud::PointCloud::from_points(vec![[1.0, 2.0, 3.0]; 60]);
+        let mut e57 = Vec::new();
+        aranet_geometry::io::write(&cloud, Format::E57, &mut e57).unwrap();
+        let kind = BodyKind::Cloud(Format::E57);
+        let ok = read(
+            Body::from(e57.clone()),
+            &HeaderMap::new(),
+            kind,
+            limits(60),
+            None,
+        )
+        .await;
+        assert_eq!(ok.unwrap(), e57);
+        let e = read(Body::from(e57), &HeaderMap::new(), kind, limits(59), None)
+            .await
+            .unwrap_err();
+        assert!(
+            matches!(&e, ServeError::TooLarge(m) if m.contains("at least 60")),
+            "{e}"
+        );
+    }
 }

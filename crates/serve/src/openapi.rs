@@ -92,6 +92,7 @@ impl Modify for ScanBody {
             "application/octet-stream",
             "application/vnd.las",
             "application/vnd.laszip",
+            "application/vnd.e57",
         ] {
             body = body.content(media, file());
         }
@@ -258,6 +259,7 @@ mod tests {
         const CLOUDS: &[&str] = &[
             "application/json",
             "application/octet-stream",
+            "application/vnd.e57",
             "application/vnd.las",
             "application/vnd.laszip",
             "application/x-pcd",
@@ -293,9 +295,9 @@ mod tests {
         let oip = &["application/json", "application/octet-stream"][..];
         #[rustfmt::skip]
         let expected: Vec<Operation> = vec![
-            ("/v1/complete", "post", complete, CLOUDS, ERRORS, &["application/json", "application/vnd.las", "application/vnd.laszip", "application/x-ply"]),
-            ("/v1/models/{name}/complete", "post", named.clone(), CLOUDS, ERRORS, &["application/json", "application/vnd.las", "application/vnd.laszip", "application/x-ply"]),
-            ("/v1/models/{name}/versions/{version}/complete", "post", versioned, CLOUDS, ERRORS, &["application/json", "application/vnd.las", "application/vnd.laszip", "application/x-ply"]),
+            ("/v1/complete", "post", complete, CLOUDS, ERRORS, &["application/json", "application/vnd.e57", "application/vnd.las", "application/vnd.laszip", "application/x-ply"]),
+            ("/v1/models/{name}/complete", "post", named.clone(), CLOUDS, ERRORS, &["application/json", "application/vnd.e57", "application/vnd.las", "application/vnd.laszip", "application/x-ply"]),
+            ("/v1/models/{name}/versions/{version}/complete", "post", versioned, CLOUDS, ERRORS, &["application/json", "application/vnd.e57", "application/vnd.las", "application/vnd.laszip", "application/x-ply"]),
             ("/v1/models", "get", vec![], &[], &["200", "401"], json),
             ("/v1/models/{name}", "get", vec!["path:name"], &[], &["200", "401", "404"], json),
             ("/healthz", "get", vec![], &[], &["200"], text),

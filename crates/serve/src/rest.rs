@@ -289,7 +289,7 @@ async fn complete(
     )
     .await?;
     let answer = AnswerFormat::of(&headers);
-    // A LAS/LAZ scan's frame (f64 origin, header fields), filled while the body is parsed.
+    // A LAS/LAZ or E57 scan's frame (f64 origin, header fields), filled while the body is parsed.
     let frame = Arc::new(OnceLock::new());
     let parsed_frame = Arc::clone(&frame);
     let call = Call {
@@ -314,15 +314,14 @@ async fn complete(
             Body::from(completion.to_ply(origin)?),
         )
             .into_response()),
-        AnswerFormat::Las { compressed } => {
-            let format = Format::Las { compressed };
+        AnswerFormat::Georeferenced(format) => {
             let located = match frame {
                 Some(f) => f.with_points(completion.cloud()),
                 None => Located::plain(completion.cloud()),
             };
             let mut bytes = Vec::new();
             aranet_geometry::io::write_located(&located, format, &mut bytes)
-                .map_err(|e| ServeError::Internal(format!("cannot write the LAS answer: {e}")))?;
+                .map_err(|e| ServeError::Internal(format!("cannot write the answer: {e}")))?;
             Ok((
                 [(header::CONTENT_TYPE, format.media_type())],
                 Body::from(bytes),
@@ -337,12 +336,14 @@ async fn complete(
     }
 }
 
-/// What a completion is answered in, by `Accept`: JSON unless PLY, LAS or LAZ is asked for.
+/// What a completion is answered in, by `Accept`: JSON unless PLY, LAS, LAZ or E57 is asked
+/// for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum AnswerFormat {
     Json,
     Ply,
-    Las { compressed: bool },
+    /// LAS, LAZ or E57: written in the scan's frame when the scan was one of them.
+    Georeferenced(Format),
 }
 
 impl AnswerFormat {
@@ -355,7 +356,7 @@ impl AnswerFormat {
             .split(',')
             .find_map(|m| match Format::from_media_type(m) {
                 Some(Format::Ply(_)) => Some(Self::Ply),
-                Some(Format::Las { compressed }) => Some(Self::Las { compressed }),
+                Some(f @ (Format::Las { .. } | Format::E57)) => Some(Self::Georeferenced(f)),
                 _ => None,
             })
             .unwrap_or(Self::Json)
@@ -399,7 +400,7 @@ fn cloud_format(media: &str) -> Result<Option<Format>, ServeError> {
 }
 
 /// Parses a body by its media type: JSON, or a cloud file in any format `io` reads (a LAS/LAZ
-/// scan relative to its origin, whose frame goes into `frame`). Options of a JSON body
+/// or E57 scan relative to its origin, whose frame goes into `frame`). Options of a JSON body
 /// override those of the query string.
 pub(crate) fn parse_body(
     body: &[u8],
@@ -421,13 +422,16 @@ pub(crate) fn parse_body(
         max_points: limits.max_points,
         max_bytes: limits.max_body_bytes,
     };
-    let Located { cloud, origin, las } =
-        aranet_geometry::io::read_located(body, format, &read_limits)?;
-    if las.is_some() {
+    let Located {
+        cloud,
+        origin,
+        frame: file_frame,
+    } = aranet_geometry::io::read_located(body, format, &read_limits)?;
+    if file_frame.is_some() {
         let _ = frame.set(Located {
             cloud: PointCloud::default(),
             origin,
-            las,
+            frame: file_frame,
         });
     }
     Ok(CompletionRequest {

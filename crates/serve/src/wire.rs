@@ -786,12 +786,13 @@ pub struct CompletionResponses;
 impl IntoResponses for CompletionResponses {
     fn responses() -> BTreeMap<String, RefOr<Response>> {
         let ok = ok_response(
-            "The completion (PLY, LAS or LAZ when `Accept` asks for it)",
+            "The completion (PLY, LAS, LAZ or E57 when `Accept` asks for it)",
             "Completion",
             &[
                 "application/x-ply",
                 "application/vnd.las",
                 "application/vnd.laszip",
+                "application/vnd.e57",
             ],
         );
         let errors = [400, 401, 404, 413, 429, 503, 504].map(|s| (s, "Error"));

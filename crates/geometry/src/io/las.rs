@@ -9,7 +9,7 @@
 //! Scanner coordinates are often georeferenced (offsets of ≈ 5·10⁶ m), where `f32` keeps
 //! nothing below 0.5 m. The reader therefore returns the points relative to an `f64` origin
 //! ([`Located::origin`]: the first point in whole units when `f32` cannot hold the file's
-//! scale steps there or a coordinate exceeds [`RECENTRE_ABOVE`], else 0) and keeps the header's scale, offset, point format and VLRs
+//! scale steps there or a coordinate exceeds [`super::RECENTRE_ABOVE`], else 0) and keeps the header's scale, offset, point format and VLRs
 //! (the coordinate reference system among them) so that [`write_las`] restores the
 //! coordinates and writes them back in the same frame.
 
@@ -18,12 +18,8 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 
 use las::{Builder, PointDataBuilder, Transform, Vector, Version, Vlr};
 
-use super::{DeclaredPoints, IoError, Located, ReadLimits};
+use super::{DeclaredPoints, FileFrame, IoError, Located, ReadLimits};
 use crate::cloud::{Point, PointCloud};
-
-/// Coordinates whose magnitude exceeds this (in the file's units) are recentred: `f32`'s
-/// spacing there is above a millimetre for metre units.
-pub const RECENTRE_ABOVE: f64 = 1.0e4;
 
 /// Whether a VLR read is kept for writing back: not the records that describe the layout of
 /// the points we do not write (LASzip's, extra-bytes and waveform descriptors, COPC's).
@@ -360,20 +356,6 @@ pub fn declared_points(prefix: &[u8]) -> DeclaredPoints {
     }
 }
 
-/// The origin a file whose first point is `first` and whose coordinates step by `scale` is
-/// read relative to: that point in whole units when `f32` cannot hold the file's steps there
-/// (or a coordinate exceeds [`RECENTRE_ABOVE`]), else 0. The header's bounds are not trusted.
-fn origin_for(first: [f64; 3], scale: [f64; 3]) -> [f64; 3] {
-    let coarse = (0..3).any(|a| {
-        first[a].abs() > RECENTRE_ABOVE || first[a].abs() * f64::from(f32::EPSILON) > scale[a]
-    });
-    if coarse {
-        first.map(f64::round)
-    } else {
-        [0.0; 3]
-    }
-}
-
 /// Reads a LAS or LAZ file: the points relative to the returned origin, the header's frame.
 pub fn read_las(bytes: &[u8], limits: &ReadLimits) -> Result<Located, IoError> {
     limits.check_bytes(bytes.len())?;
@@ -422,7 +404,7 @@ pub fn read_las(bytes: &[u8], limits: &ReadLimits) -> Result<Located, IoError> {
                 });
             }
             for ((x, y), z) in batch.x().zip(batch.y()).zip(batch.z()) {
-                let origin = *origin.get_or_insert_with(|| origin_for([x, y, z], scale));
+                let origin = *origin.get_or_insert_with(|| super::origin_for([x, y, z], scale));
                 let p = [x - origin[0], y - origin[1], z - origin[2]];
                 let q = p.map(|c| c as f32);
                 if q.iter().any(|c| !c.is_finite()) {
@@ -436,7 +418,7 @@ pub fn read_las(bytes: &[u8], limits: &ReadLimits) -> Result<Located, IoError> {
         Ok(Located {
             cloud: PointCloud::from_points(points),
             origin: origin.unwrap_or([0.0; 3]),
-            las: Some(frame),
+            frame: Some(FileFrame::Las(frame)),
         })
     }));
     read.unwrap_or_else(|_| {
@@ -581,7 +563,7 @@ mod tests {
     /// `located` written as LAS or LAZ.
     fn bytes_of(located: &Located, compressed: bool) -> Result<Vec<u8>, IoError> {
         let mut bytes = Vec::new();
-        let frame = located.las.as_ref();
+        let frame = located.las_frame();
         write_las(
             &located.cloud,
             located.origin,
@@ -602,7 +584,7 @@ mod tests {
         Located {
             cloud: PointCloud::from_points(points),
             origin: [5_123_456.0, 612_345.0, 250.0],
-            las: Some(LasFrame {
+            frame: Some(FileFrame::Las(LasFrame {
                 version: (1, 4),
                 point_format: 0,
                 scale: [1e-4; 3],
@@ -613,7 +595,7 @@ mod tests {
                     description: "OGC WKT".into(),
                     data: b"PROJCS[\"ETRS89 / UTM zone 32N\"]\0".to_vec(),
                 }],
-            }),
+            })),
         }
     }
 
@@ -628,7 +610,7 @@ mod tests {
                 ((1, 4), 500, compressed)
             );
             let back = read_las(&bytes, &ReadLimits::default()).unwrap();
-            let frame = back.las.as_ref().unwrap();
+            let frame = back.las_frame().unwrap();
             assert_eq!(frame.scale, [1e-4; 3]);
             assert_eq!(frame.offset, [5_123_000.0, 612_000.0, 0.0]);
             assert!(
@@ -709,7 +691,9 @@ mod tests {
             (10, (1, 4)),
         ] {
             let mut located = survey(50);
-            let frame = located.las.as_mut().unwrap();
+            let Some(FileFrame::Las(frame)) = located.frame.as_mut() else {
+                unreachable!("a survey is read from LAS")
+            };
             frame.point_format = format;
             frame.version = version;
             for compressed in [false, true] {
@@ -745,7 +729,7 @@ mod tests {
         let located = Located {
             cloud: PointCloud::from_points(vec![[1.0, 2.0, 3.0], [-4.0, 5.5, 0.25]]),
             origin: [0.0; 3],
-            las: None,
+            frame: None,
         };
         let bytes = bytes_of(&located, false).unwrap();
         let back = read_las(&bytes, &ReadLimits::default()).unwrap();

@@ -1,5 +1,6 @@
-//! Point-cloud file formats: PLY, PCD, XYZ/CSV, PTS, raw little-endian `f32` triplets and
-//! LAS/LAZ (read relative to an `f64` origin: [`Located`]), the OFF mesh format, and loaders
+//! Point-cloud file formats: PLY, PCD, XYZ/CSV, PTS, raw little-endian `f32` triplets, LAS/LAZ
+//! and E57 (the last two read relative to an `f64` origin: [`Located`]), the OFF mesh format,
+//! and loaders
 //! for the public dataset layouts (ShapeNet-Part, PCN, ModelNet40).
 //!
 //! Every reader takes the whole input as bytes plus [`ReadLimits`] and returns a typed
@@ -9,6 +10,7 @@
 
 mod builder;
 pub mod datasets;
+pub mod e57;
 pub mod las;
 pub mod off;
 pub mod pcd;
@@ -53,19 +55,31 @@ pub enum Format {
         /// LAZ (written compressed; read either way from the header).
         compressed: bool,
     },
+    /// ASTM E57 1.0 (every scan merged in the file's frame).
+    E57,
+}
+
+/// The header fields of the georeferenced file a cloud was read from, which a file of the
+/// same format written from it keeps.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FileFrame {
+    /// LAS/LAZ: version, point format, scale, offset, VLRs.
+    Las(las::LasFrame),
+    /// E57: coordinate metadata, scans merged.
+    E57(e57::E57Frame),
 }
 
 /// A cloud with the frame it was read in: its points are relative to `origin` (in `f64`, so
-/// that georeferenced coordinates keep their precision), and a LAS file's header fields go
-/// with it so that a LAS written from it is in the same frame.
+/// that georeferenced coordinates keep their precision), and a LAS or E57 file's header
+/// fields go with it so that a file of that format written from it is in the same frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Located {
     /// The points, relative to `origin`.
     pub cloud: PointCloud,
-    /// What the points are relative to (0 for every format but recentred LAS/LAZ).
+    /// What the points are relative to (0 for every format but recentred LAS/LAZ and E57).
     pub origin: [f64; 3],
-    /// The LAS header fields to write back, for a cloud read from LAS/LAZ.
-    pub las: Option<las::LasFrame>,
+    /// The header fields to write back, for a cloud read from LAS/LAZ or E57.
+    pub frame: Option<FileFrame>,
 }
 
 impl Located {
@@ -74,7 +88,23 @@ impl Located {
         Located {
             cloud,
             origin: [0.0; 3],
-            las: None,
+            frame: None,
+        }
+    }
+
+    /// The LAS header fields, for a cloud read from LAS/LAZ.
+    pub fn las_frame(&self) -> Option<&las::LasFrame> {
+        match &self.frame {
+            Some(FileFrame::Las(f)) => Some(f),
+            _ => None,
+        }
+    }
+
+    /// The E57 fields, for a cloud read from E57.
+    pub fn e57_frame(&self) -> Option<&e57::E57Frame> {
+        match &self.frame {
+            Some(FileFrame::E57(f)) => Some(f),
+            _ => None,
         }
     }
 
@@ -91,7 +121,7 @@ impl Located {
         Located {
             cloud,
             origin: self.origin,
-            las: self.las.clone(),
+            frame: self.frame.clone(),
         }
     }
 
@@ -138,6 +168,7 @@ impl Format {
             "bin" | "raw" | "f32" => Ok(Format::RawF32),
             "las" => Ok(Format::Las { compressed: false }),
             "laz" => Ok(Format::Las { compressed: true }),
+            "e57" => Ok(Format::E57),
             _ => Err(IoError::UnknownFormat {
                 what: format!("file extension `{ext}` of {}", path.display()),
             }),
@@ -157,6 +188,7 @@ impl Format {
             "application/octet-stream" => Some(Format::RawF32),
             "application/vnd.las" => Some(Format::Las { compressed: false }),
             "application/vnd.laszip" => Some(Format::Las { compressed: true }),
+            "application/vnd.e57" | "application/e57" => Some(Format::E57),
             _ => None,
         }
     }
@@ -171,12 +203,16 @@ impl Format {
             Format::RawF32 => "application/octet-stream",
             Format::Las { compressed: false } => "application/vnd.las",
             Format::Las { compressed: true } => "application/vnd.laszip",
+            Format::E57 => "application/vnd.e57",
         }
     }
 
-    /// Recognises PLY, PCD and LAS/LAZ from their first bytes (with the encoding their header
-    /// names); `None` for formats without a signature.
+    /// Recognises PLY, PCD, LAS/LAZ and E57 from their first bytes (with the encoding their
+    /// header names); `None` for formats without a signature.
     pub fn sniff(bytes: &[u8]) -> Option<Format> {
+        if e57::sniff(bytes) {
+            return Some(Format::E57);
+        }
         if las::sniff(bytes) {
             let compressed = bytes.get(104).is_some_and(|b| b & 0x80 != 0);
             return Some(Format::Las { compressed });
@@ -184,6 +220,25 @@ impl Format {
         ply::sniff(bytes)
             .map(Format::Ply)
             .or_else(|| pcd::sniff(bytes).map(Format::Pcd))
+    }
+}
+
+/// Coordinates whose magnitude exceeds this (in the file's units) are recentred: `f32`'s
+/// spacing there is above a millimetre for metre units.
+pub const RECENTRE_ABOVE: f64 = 1.0e4;
+
+/// The origin a georeferenced file whose first point is `first` and whose coordinates step
+/// by `step` is read relative to: that point in whole units when `f32` cannot hold the
+/// file's steps there (or a coordinate exceeds [`RECENTRE_ABOVE`]), else 0. A header's
+/// bounds are not trusted.
+fn origin_for(first: [f64; 3], step: [f64; 3]) -> [f64; 3] {
+    let coarse = (0..3).any(|a| {
+        first[a].abs() > RECENTRE_ABOVE || first[a].abs() * f64::from(f32::EPSILON) > step[a]
+    });
+    if coarse {
+        first.map(f64::round)
+    } else {
+        [0.0; 3]
     }
 }
 
@@ -429,6 +484,7 @@ pub fn read_located(bytes: &[u8], format: Format, limits: &ReadLimits) -> Result
         Format::Pts => pts::read_pts(bytes, limits),
         Format::RawF32 => raw::read_raw(bytes, limits),
         Format::Las { .. } => return las::read_las(bytes, limits),
+        Format::E57 => return e57::read_e57(bytes, limits),
     };
     cloud.map(Located::plain)
 }
@@ -455,6 +511,7 @@ pub fn declared_points(prefix: &[u8], format: Format) -> DeclaredPoints {
         Format::Ply(_) => ply::declared_vertices,
         Format::Pcd(_) => pcd::declared_points,
         Format::Las { .. } => return las::declared_points(prefix),
+        Format::E57 => return e57::declared_points(prefix),
         Format::Xyz | Format::Csv | Format::Pts | Format::RawF32 => {
             return DeclaredPoints::Unknown;
         }
@@ -470,7 +527,7 @@ pub fn declared_points(prefix: &[u8], format: Format) -> DeclaredPoints {
     }
 }
 
-/// Reads a cloud from a file: the format comes from the content's signature (PLY, PCD, LAS),
+/// Reads a cloud from a file: the format comes from the content's signature (PLY, PCD, LAS, E57),
 /// else from the extension. The file size is checked against the limits before it is read.
 /// The coordinates are the file's rounded to `f32` (see [`read_path_located`]).
 pub fn read_path(path: &Path, limits: &ReadLimits) -> Result<PointCloud, IoError> {
@@ -487,8 +544,8 @@ pub fn read_path_located(path: &Path, limits: &ReadLimits) -> Result<Located, Io
     read_located(&bytes, format, limits)
 }
 
-/// Writes `located` in `format`: LAS/LAZ restore its coordinates exactly in its frame, the
-/// formats with `f32` coordinates get them rounded (PLY without header comments).
+/// Writes `located` in `format`: LAS/LAZ and E57 restore its coordinates exactly in its frame,
+/// the formats with `f32` coordinates get them rounded (PLY without header comments).
 pub fn write_located<W: Write>(
     located: &Located,
     format: Format,
@@ -498,10 +555,11 @@ pub fn write_located<W: Write>(
         Format::Las { compressed } => las::write_las(
             &located.cloud,
             located.origin,
-            located.las.as_ref(),
+            located.las_frame(),
             compressed,
             w,
         ),
+        Format::E57 => e57::write_e57(&located.cloud, located.origin, located.e57_frame(), w),
         _ if located.origin == [0.0; 3] => write(&located.cloud, format, w),
         _ => write(&located.clone().into_absolute_f32(), format, w),
     }
@@ -511,6 +569,7 @@ pub fn write_located<W: Write>(
 pub fn write<W: Write>(cloud: &PointCloud, format: Format, w: &mut W) -> Result<(), IoError> {
     match format {
         Format::Las { compressed } => las::write_las(cloud, [0.0; 3], None, compressed, w),
+        Format::E57 => e57::write_e57(cloud, [0.0; 3], None, w),
         Format::Ply(encoding) => ply::write_ply(cloud, encoding, &[], w),
         Format::Pcd(encoding) => pcd::write_pcd(cloud, encoding, w),
         Format::Xyz => xyz::write_xyz(cloud, xyz::Delimiter::Whitespace, w),

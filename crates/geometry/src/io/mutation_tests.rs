@@ -46,6 +46,7 @@ fn corpus() -> Vec<(&'static str, Vec<u8>, Parser)> {
         Format::Pts => |b, l| read(b, Format::Pts, l).map(drop),
         Format::RawF32 => |b, l| read(b, Format::RawF32, l).map(drop),
         Format::Las { .. } => |b, l| read(b, Format::Las { compressed: false }, l).map(drop),
+        Format::E57 => |b, l| read(b, Format::E57, l).map(drop),
     };
     let formats = [
         ("ply-ascii", Format::Ply(PlyEncoding::Ascii)),
@@ -60,6 +61,7 @@ fn corpus() -> Vec<(&'static str, Vec<u8>, Parser)> {
         ("raw", Format::RawF32),
         ("las", Format::Las { compressed: false }),
         ("laz", Format::Las { compressed: true }),
+        ("e57", Format::E57),
     ];
     for (name, f) in formats {
         let mut buf = Vec::new();

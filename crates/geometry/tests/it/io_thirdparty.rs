@@ -1,7 +1,8 @@
 //! Interoperability with third-party readers and writers: PLY with Python plyfile (files we
 //! write open there with the same points, properties and comments; files it writes open here),
 //! LAS 1.2/1.4 and LAZ with laspy (georeferenced coordinates to the file's precision, scale,
-//! offset and the CRS VLR kept both ways).
+//! offset and the CRS VLR kept both ways), E57 with pye57 (two posed scan positions merged in
+//! the file's frame, invalid points skipped, the coordinate metadata kept both ways).
 
 use aranet_geometry::cloud::{Attribute, PointCloud, ScalarKind};
 use aranet_geometry::io::ply::{PlyEncoding, read_ply_with_comments, write_ply};
@@ -117,7 +118,7 @@ fn laspy_las_and_laz_files_open_here_at_full_georeferenced_precision() {
         let written = report_points(&serde_json::from_str(&out).unwrap());
         let located = read_path_located(&path, &ReadLimits::default()).unwrap();
         assert!(located.origin[0] > 5e6, "{name}: {:?}", located.origin);
-        let frame = located.las.as_ref().unwrap();
+        let frame = located.las_frame().unwrap();
         assert_eq!(frame.scale, [1e-4; 3], "{name}");
         assert_eq!(frame.offset, [5_432_000.0, 612_000.0, 0.0], "{name}");
         assert!(
@@ -182,6 +183,71 @@ fn laspy_reads_the_las_and_laz_we_write_in_the_frame_we_read() {
             for k in 0..3 {
                 assert!((a[k] - b[k]).abs() <= 6e-5, "{name}: {a:?} vs {b:?}");
             }
+        }
+    }
+}
+
+#[test]
+fn pye57_scans_open_here_merged_in_the_files_frame_at_georeferenced_precision() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("two-positions.e57");
+    let out = crate::python::run_python("io_e57.py", &[OsStr::new("write"), path.as_os_str()]);
+    let written = report_points(&serde_json::from_str(&out).unwrap());
+    let located = read_path_located(&path, &ReadLimits::default()).unwrap();
+    assert!(located.origin[0] > 5e6, "{:?}", located.origin);
+    let frame = located.e57_frame().unwrap();
+    assert_eq!(frame.scans, 2);
+    assert!(
+        frame
+            .coordinate_metadata
+            .as_deref()
+            .is_some_and(|m| m.starts_with("PROJCS[\"ETRS89")),
+        "{frame:?}"
+    );
+    // 500 points less the 14 marked invalid, in pye57's order with both poses applied.
+    let read: Vec<[f64; 3]> = located.absolute().collect();
+    assert_eq!(read.len(), written.len());
+    assert_eq!(read.len(), 486);
+    for (a, b) in read.iter().zip(&written) {
+        for k in 0..3 {
+            assert!((a[k] - b[k]).abs() <= 1e-5, "{a:?} vs {b:?}");
+        }
+    }
+}
+
+#[test]
+fn pye57_reads_the_e57_we_write_in_the_frame_we_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let source = dir.path().join("source.e57");
+    crate::python::run_python("io_e57.py", &[OsStr::new("write"), source.as_os_str()]);
+    let mut located = read_path_located(&source, &ReadLimits::default()).unwrap();
+    let n = located.cloud.len();
+    located.cloud.attributes.push(Attribute {
+        name: "source".into(),
+        kind: ScalarKind::U8,
+        values: (0..n).map(|i| (i % 2) as f32).collect(),
+    });
+    let path = dir.path().join("out.e57");
+    write_path_located(&located, Format::E57, &path).unwrap();
+    let v: Value = serde_json::from_str(&crate::python::run_python(
+        "io_e57.py",
+        &[OsStr::new("read"), path.as_os_str()],
+    ))
+    .unwrap();
+    assert_eq!(v["scans"], 1);
+    assert_eq!(
+        v["coordinate_metadata"].as_str(),
+        located.e57_frame().unwrap().coordinate_metadata.as_deref()
+    );
+    assert_eq!(
+        v["fields"][0],
+        serde_json::json!(["cartesianX", "cartesianY", "cartesianZ", "aranet:source"])
+    );
+    let theirs = report_points(&v);
+    assert_eq!(theirs.len(), n);
+    for (a, b) in located.absolute().zip(&theirs) {
+        for k in 0..3 {
+            assert!((a[k] - b[k]).abs() <= 1e-9, "{a:?} vs {b:?}");
         }
     }
 }

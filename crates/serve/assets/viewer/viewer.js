@@ -25,6 +25,7 @@ function mediaType(name) {
     json: "application/json",
     las: "application/vnd.las",
     laz: "application/vnd.laszip",
+    e57: "application/vnd.e57",
   }[ext] ?? "application/octet-stream";
 }
 
