@@ -3,9 +3,13 @@
 # sources rebuilds only our crates; small non-root runtime carrying the binary and models/.
 #   docker build -t aranet .
 #   docker run --rm -p 8080:8080 -p 8081:8081 -p 50051:50051 aranet
+# Without a registry or a compiler in the image: deploy/container-check.sh (a Debian base made
+# by debootstrap, the host's binary, `--target prebuilt`; docs/operations.md "Container").
 
 ARG RUST_VERSION=1.95
 ARG DEBIAN_RELEASE=bookworm
+# The runtime's base image (deploy/container-check.sh passes one it imported locally).
+ARG RUNTIME_BASE=debian:${DEBIAN_RELEASE}-slim
 
 FROM rust:${RUST_VERSION}-slim-${DEBIAN_RELEASE} AS chef
 RUN cargo install cargo-chef --locked --version 0.1.78
@@ -23,10 +27,10 @@ COPY . .
 RUN cargo build --release --locked --bin aranet \
     && install -D -m 0755 target/release/aranet /out/aranet
 
-FROM debian:${DEBIAN_RELEASE}-slim AS runtime
+# Everything of the runtime image but the binary.
+FROM ${RUNTIME_BASE} AS runtime-base
 RUN groupadd --system --gid 10001 aranet \
     && useradd --system --uid 10001 --gid aranet --home-dir /opt/aranet --shell /usr/sbin/nologin aranet
-COPY --from=builder /out/aranet /usr/local/bin/aranet
 COPY deploy/docker/healthcheck /usr/local/bin/aranet-healthcheck
 COPY --chown=root:root models/ /opt/aranet/models/
 WORKDIR /opt/aranet
@@ -41,3 +45,12 @@ HEALTHCHECK --interval=15s --timeout=5s --start-period=60s --retries=3 \
 STOPSIGNAL SIGTERM
 ENTRYPOINT ["/usr/local/bin/aranet"]
 CMD ["serve", "--models", "/opt/aranet/models", "--metrics", "0.0.0.0:8081"]
+
+# The runtime around a binary built on the host (`--target prebuilt`, the build context's
+# `aranet`): deploy/container-check.sh builds it from the binary the tests built.
+FROM runtime-base AS prebuilt
+COPY aranet /usr/local/bin/aranet
+
+# The default: the runtime around the binary built above.
+FROM runtime-base AS runtime
+COPY --from=builder /out/aranet /usr/local/bin/aranet
