@@ -1,4 +1,4 @@
-//! `aranet bench --arch NAME --batch 1,2,4,8 [--workers K] [--backend B] [--form F]
+//! `aranet bench --arch NAME --batch 1,2,4,8 [--workers K] [--backend B] [--form F] [--precision P]
 //! [--json FILE]`: forward time per sample (median and p90 over repetitions after warm-up) and
 //! peak memory of an architecture with seeded weights; with `--workers K`, K threads each run
 //! their own inference loop on one shared model and the throughput is reported too.
@@ -23,7 +23,7 @@ use aranet_core::completion::{
 use aranet_core::{Arch, Backend, LoadedModel, MultiScaleCloud};
 use aranet_geometry::io::{ReadLimits, read_path};
 use aranet_models::package::ModelPackage;
-use aranet_models::{BackendDevice, LayerForm, ModelError, SeededModel};
+use aranet_models::{BackendDevice, Kernel, LayerForm, ModelError, Precision, SeededModel};
 use serde::Serialize;
 use thiserror::Error;
 
@@ -54,6 +54,10 @@ pub struct Args {
     /// runs) or module (the modules as trained).
     #[arg(long, default_value = "fused", conflicts_with = "model")]
     form: LayerForm,
+    /// Arithmetic of the fused layers: f32 or bf16 (f32 where the CPU has no AVX512-BF16;
+    /// default: f32, for `--model` the one model.toml names).
+    #[arg(long)]
+    precision: Option<Precision>,
     /// Timed forwards per worker and batch size.
     #[arg(long, default_value_t = 20)]
     reps: usize,
@@ -155,6 +159,8 @@ struct Report {
     stages: Option<RequestStages>,
     backend: String,
     form: String,
+    /// The precision the layers ran in (f32 when bf16 was asked for on a CPU without it).
+    precision: String,
     workers: usize,
     warmup: usize,
     reps: usize,
@@ -204,6 +210,7 @@ enum Subject {
     Served {
         model: LoadedModel,
         backend: Backend,
+        precision: Precision,
         input: MultiScaleCloud,
     },
 }
@@ -278,8 +285,10 @@ fn served(dir: &Path, scan: &Path, args: &Args) -> Result<(Subject, RequestStage
         path: dir.to_path_buf(),
         message: e.to_string(),
     };
-    let package = ModelPackage::open(dir, args.backend).map_err(package_error)?;
+    let package =
+        ModelPackage::open_as(dir, args.backend, args.precision).map_err(package_error)?;
     let backend = package.manifest.backend;
+    let precision = Kernel::detect().effective(package.manifest.precision);
     let model = package.loaded().map_err(package_error)?;
     // The service's default point limit, as `aranet complete` applies it.
     let max_points = aranet_serve::config::ServeConfig::default().max_points;
@@ -327,6 +336,7 @@ fn served(dir: &Path, scan: &Path, args: &Args) -> Result<(Subject, RequestStage
         Subject::Served {
             model,
             backend,
+            precision,
             input,
         },
         stages,
@@ -345,14 +355,22 @@ fn bench(args: &Args) -> Result<Report, BenchError> {
         }
         (_, _, Some(arch)) => {
             let backend = args.backend.unwrap_or(Backend::Flex);
-            let model = SeededModel::new(arch, backend, args.form, args.seed)?;
+            let model = SeededModel::new(arch, backend, args.form, args.seed)?
+                .with_precision(args.precision.unwrap_or_default());
             (Subject::Arch { model, backend }, None)
         }
         _ => unreachable!("clap requires --arch or --model with --scan"),
     };
-    let (arch, backend, form) = match &subject {
-        Subject::Arch { backend, .. } => (args.arch, *backend, args.form.name()),
-        Subject::Served { model, backend, .. } => (Some(model.card.arch), *backend, "as served"),
+    let (arch, backend, form, precision) = match &subject {
+        Subject::Arch { model, backend } => {
+            (args.arch, *backend, args.form.name(), model.precision())
+        }
+        Subject::Served {
+            model,
+            backend,
+            precision,
+            ..
+        } => (Some(model.card.arch), *backend, "as served", *precision),
     };
     let arch = arch.map_or("", Arch::name);
     let mut runs = Vec::new();
@@ -373,7 +391,7 @@ fn bench(args: &Args) -> Result<Report, BenchError> {
             rss_before_mib: before,
         };
         eprintln!(
-            "{arch} {backend} {form} workers {} batch {batch}: {:.2} ms/sample median, {:.2} p90, {:.1} samples/s, peak RSS {:.0} MiB",
+            "{arch} {backend} {form} {precision} workers {} batch {batch}: {:.2} ms/sample median, {:.2} p90, {:.1} samples/s, peak RSS {:.0} MiB",
             args.workers,
             run.ms_per_sample.median,
             run.ms_per_sample.p90,
@@ -394,6 +412,7 @@ fn bench(args: &Args) -> Result<Report, BenchError> {
         stages,
         backend: backend.name().into(),
         form: form.into(),
+        precision: precision.name().into(),
         workers: args.workers,
         warmup: args.warmup,
         reps: args.reps,

@@ -113,6 +113,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         surface_k: None,
         hole_gate: None,
         backend: Default::default(),
+        precision: Default::default(),
     };
     let reports = write_imported(
         &args.out,

@@ -40,6 +40,7 @@ pub fn tiny_manifest(name: &str, version: &str) -> Manifest {
         surface_k: None,
         hole_gate: None,
         backend: Default::default(),
+        precision: Default::default(),
     }
 }
 

@@ -8,7 +8,7 @@ use aranet_core::{Arch, Backend, Completer};
 
 use super::{
     ArchModules, BackendDevice, GeneratorCompleter, LayerForm, ModelError, OutputMode,
-    PcnCompleter, PcnConfig, init_seeded,
+    PcnCompleter, PcnConfig, Precision, init_seeded,
 };
 
 /// A completion network with seeded weights, ready to time.
@@ -47,6 +47,22 @@ impl SeededModel {
                     g, &config, None, device, form,
                 )?))
             }
+        }
+    }
+
+    /// The model with a generator's fused layers in `precision` (PCN runs in f32).
+    pub fn with_precision(self, precision: Precision) -> Self {
+        match self {
+            SeededModel::Generator(g) => SeededModel::Generator(g.with_precision(precision)),
+            pcn => pcn,
+        }
+    }
+
+    /// The precision the model's layers run in.
+    pub fn precision(&self) -> Precision {
+        match self {
+            SeededModel::Generator(g) => g.precision(),
+            SeededModel::Pcn(_) => Precision::F32,
         }
     }
 

@@ -12,6 +12,7 @@ use aranet_core::{Completer, InferenceError, MultiScaleCloud, Predictions};
 use aranet_geometry::cloud::Point;
 
 use super::ModelError;
+use super::bf16::{Kernel, Precision};
 use super::discriminator::LocalDiscriminator;
 use super::fused::{FusedDiscriminator, FusedGenerator, FusedPcn, LayerForm};
 use super::generator::{Generator, GeneratorConfig, GeneratorOutput};
@@ -179,6 +180,24 @@ impl GeneratorCompleter {
     /// The layer form inference runs in.
     pub fn form(&self) -> LayerForm {
         self.form
+    }
+
+    /// The completer with its fused layers in `precision` on this CPU's kernel (f32 where it
+    /// has no bf16, and in the module form).
+    pub fn with_precision(mut self, precision: Precision) -> Self {
+        if let GeneratorNet::Fused(g) = &self.generator {
+            let g = (**g).clone().with_precision(precision, Kernel::detect());
+            self.generator = GeneratorNet::Fused(Arc::new(g));
+        }
+        self
+    }
+
+    /// The precision the generator's layers run in.
+    pub fn precision(&self) -> Precision {
+        match &self.generator {
+            GeneratorNet::Fused(g) => g.precision(),
+            GeneratorNet::Module(_) => Precision::F32,
+        }
     }
 
     /// The completer with `gate` scoring every scan's hole probability.

@@ -31,6 +31,7 @@ use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 
 use super::ModelError;
+use super::bf16::{self, Kernel, PackedColumns, PackedRows, Precision};
 use super::discriminator::LocalDiscriminator;
 use super::gemv::dense_forward;
 use super::generator::{Convlayer, Generator, GeneratorOutput};
@@ -95,6 +96,8 @@ pub(crate) struct Dense {
     /// `[out]`.
     bias: Arc<[f32]>,
     dims: [usize; 2],
+    /// The weight in bf16, when the layer runs in bf16 ([`Dense::into_bf16`]).
+    bf16: Option<Arc<PackedColumns>>,
     device: Device,
 }
 
@@ -136,7 +139,22 @@ impl Dense {
             weight: w.into(),
             bias: b.into(),
             dims,
+            bf16: None,
             device: device.clone(),
+        }
+    }
+
+    /// The layer running in bf16 (on a kernel that has it).
+    fn into_bf16(mut self) -> Self {
+        self.bf16 = Some(Arc::new(PackedColumns::new(&self.weight, self.dims)));
+        self
+    }
+
+    /// `x W + b` on `rows` rows of `x`.
+    fn apply(&self, x: &[f32], rows: usize) -> Vec<f32> {
+        match &self.bf16 {
+            Some(w) => bf16::dense(x, rows, w, &self.bias),
+            None => dense_forward(x, rows, &self.weight, &self.bias, self.dims),
         }
     }
 
@@ -209,7 +227,7 @@ impl Dense {
     /// `x W + b` on `[rows, in]`.
     fn forward(&self, x: Tensor<2>) -> Result<Tensor<2>, ModelError> {
         let rows = x.dims()[0];
-        let out = dense_forward(&values(x)?, rows, &self.weight, &self.bias, self.dims);
+        let out = self.apply(&values(x)?, rows);
         Ok(Tensor::from_data(
             TensorData::new(out, [rows, self.dims[1]]),
             &self.device,
@@ -228,6 +246,8 @@ pub(crate) struct PointConv {
     bias: Arc<[f32]>,
     d_out: usize,
     d_in: usize,
+    /// The weight in bf16, when the layer runs in bf16 ([`PointConv::into_bf16`]).
+    bf16: Option<Arc<PackedRows>>,
 }
 
 impl PointConv {
@@ -250,7 +270,17 @@ impl PointConv {
             bias: b.into(),
             d_out,
             d_in,
+            bf16: None,
         }
+    }
+
+    /// The layer running in bf16 (on a kernel that has it) on channel-first maps.
+    fn into_bf16(mut self) -> Self {
+        self.bf16 = Some(Arc::new(PackedRows::new(
+            &self.weight,
+            [self.d_out, self.d_in],
+        )));
+        self
     }
 
     fn conv2d(c: &Conv2d, bn: Option<&BatchNorm>) -> Result<Self, ModelError> {
@@ -302,15 +332,20 @@ impl PointConv {
         epilogue: Epilogue<'_>,
     ) {
         let dims = [self.d_out, self.d_in];
-        match scale {
-            Some((s, scaled)) => {
+        let channel_first = layout == Layout::channel_first(n);
+        match (&self.bf16, scale) {
+            (Some(w), None) if channel_first => bf16::product(w, x, n, out),
+            (Some(_), Some((s, _))) if channel_first => {
+                bf16::product_scaled(&self.weight, dims, s, x, n, out)
+            }
+            (_, Some((s, scaled))) => {
                 scaled.clear();
                 for row in self.weight.chunks_exact(self.d_in) {
                     scaled.extend(row.iter().zip(s).map(|(w, s)| w * s));
                 }
                 pointwise::product(scaled, dims, x, layout, n, out);
             }
-            None => pointwise::product(&self.weight, dims, x, layout, n, out),
+            (_, None) => pointwise::product(&self.weight, dims, x, layout, n, out),
         }
         pointwise::finish(out, &self.bias, n, epilogue);
     }
@@ -371,9 +406,9 @@ impl Attention {
     /// The shared MLP runs on both vectors as two rows of one product.
     fn weights(&self, avg: &[f32], max: &[f32]) -> Vec<f32> {
         let rows: Vec<f32> = avg.iter().chain(max).copied().collect();
-        let mut hidden = dense_forward(&rows, 2, &self.fc1.weight, &self.fc1.bias, self.fc1.dims);
+        let mut hidden = self.fc1.apply(&rows, 2);
         hidden.iter_mut().for_each(|v| *v = v.max(0.0));
-        let out = dense_forward(&hidden, 2, &self.fc2.weight, &self.fc2.bias, self.fc2.dims);
+        let out = self.fc2.apply(&hidden, 2);
         let (a, m) = out.split_at(out.len() / 2);
         a.iter()
             .zip(m)
@@ -518,6 +553,7 @@ pub struct FusedGenerator {
     refine: Option<[PointConv; 3]>,
     medium_channels: usize,
     fine_channels: usize,
+    precision: Precision,
 }
 
 impl FusedGenerator {
@@ -563,7 +599,39 @@ impl FusedGenerator {
             conv1_3: PointConv::conv1d(&g.conv1_3, None)?,
             conv2_1,
             refine,
+            precision: Precision::F32,
         })
+    }
+
+    /// The generator with its encoders' point-wise layers (all but the (x, y, z) embedding)
+    /// and its fully connected layers in `precision`, on `kernel`: f32 where the kernel has
+    /// no bf16 ([`Kernel::effective`]). The decoder's point layers and the attention MLPs
+    /// (a few thousand multiply-adds each) stay f32.
+    pub fn with_precision(mut self, precision: Precision, kernel: Kernel) -> Self {
+        self.precision = kernel.effective(precision);
+        if self.precision == Precision::Bf16 {
+            for encoder in &mut self.encoders {
+                for conv in encoder.convs.iter_mut().skip(1) {
+                    *conv = conv.clone().into_bf16();
+                }
+            }
+            for fc in [
+                &mut self.fc1,
+                &mut self.fc2,
+                &mut self.fc3,
+                &mut self.fc1_1,
+                &mut self.fc2_1,
+                &mut self.fc3_1,
+            ] {
+                *fc = fc.clone().into_bf16();
+            }
+        }
+        self
+    }
+
+    /// The precision the layers run in.
+    pub fn precision(&self) -> Precision {
+        self.precision
     }
 
     /// Forward pass on the three input scales (each `(B, Nᵢ, 3)`, finest first).

@@ -9,6 +9,7 @@
 
 mod backend;
 mod bench;
+mod bf16;
 mod completer;
 mod discriminator;
 mod fused;
@@ -33,6 +34,7 @@ use thiserror::Error;
 
 pub use backend::BackendDevice;
 pub use bench::SeededModel;
+pub use bf16::{CpuFeatures, Kernel, Precision};
 pub use completer::{GeneratorCompleter, PcnCompleter, tensor_to_clouds};
 pub use discriminator::{DiscriminatorConfig, LocalDiscriminator};
 pub use fused::{FusedDiscriminator, FusedGenerator, FusedPcn, LayerForm};

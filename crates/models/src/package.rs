@@ -19,8 +19,8 @@ use aranet_core::{
 
 use super::{
     ArchModules, BackendDevice, DiscriminatorConfig, GeneratorCompleter, GeneratorConfig, HoleGate,
-    ImportError, ImportReport, ModelError, OutputMode, PcnCompleter, PcnConfig, import_weights,
-    init_seeded, load_weights, save_weights,
+    ImportError, ImportReport, ModelError, OutputMode, PcnCompleter, PcnConfig, Precision,
+    import_weights, init_seeded, load_weights, save_weights,
 };
 
 impl From<OutputKind> for OutputMode {
@@ -79,6 +79,10 @@ pub struct Manifest {
     /// service's `backend` key override it.
     #[serde(default, skip_serializing_if = "is_default_backend")]
     pub backend: Backend,
+    /// Arithmetic of the generator's fused layers (`f32`, the default, or `bf16` where the CPU
+    /// has AVX512-BF16, else f32); PCN runs in f32.
+    #[serde(default, skip_serializing_if = "is_default_precision")]
+    pub precision: Precision,
 }
 
 /// `[hole_gate]` of `model.toml`.
@@ -115,6 +119,10 @@ impl HoleGateEntry {
 
 fn is_default_backend(b: &Backend) -> bool {
     *b == Backend::default()
+}
+
+fn is_default_precision(p: &Precision) -> bool {
+    *p == Precision::default()
 }
 
 fn default_weights() -> PathBuf {
@@ -257,9 +265,21 @@ impl ModelPackage {
     /// the one its `model.toml` names (flex by default). The returned manifest's `backend` is
     /// the one the model runs on.
     pub fn open(dir: &Path, backend: Option<Backend>) -> Result<Self, PackageError> {
+        Self::open_as(dir, backend, None)
+    }
+
+    /// [`ModelPackage::open`], also overriding `model.toml`'s precision when given.
+    pub fn open_as(
+        dir: &Path,
+        backend: Option<Backend>,
+        precision: Option<Precision>,
+    ) -> Result<Self, PackageError> {
         let mut manifest = Manifest::read(dir)?;
         if let Some(b) = backend {
             manifest.backend = b;
+        }
+        if let Some(p) = precision {
+            manifest.precision = p;
         }
         let device = manifest.backend.device();
         Self::load_manifest(dir, manifest, &device)
@@ -287,7 +307,8 @@ impl ModelPackage {
                     None => None,
                 };
                 let completer =
-                    GeneratorCompleter::new(generator, &config, discriminator, device.clone());
+                    GeneratorCompleter::new(generator, &config, discriminator, device.clone())
+                        .with_precision(manifest.precision);
                 Arc::new(match &manifest.hole_gate {
                     Some(entry) => completer.with_hole_gate(entry.load(dir, config.latent_dim())?),
                     None => completer,

@@ -1043,6 +1043,7 @@ impl Trainer {
                 threshold: 0.0,
             }),
             backend: Backend::default(),
+            precision: Default::default(),
         })
     }
 

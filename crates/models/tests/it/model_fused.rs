@@ -222,3 +222,47 @@ fn backend_and_form_names_parse() {
     assert_eq!(LayerForm::default(), LayerForm::Fused);
     assert_eq!(Backend::default(), Backend::Flex);
 }
+
+#[test]
+fn bf16_generators_stay_near_f32_and_fall_back_to_it_exactly() {
+    use aranet_models::{FusedGenerator, Kernel, Precision};
+
+    for (name, config) in [
+        ("small aranet", small(true, OutputMode::MissingRegion)),
+        (
+            "aranet-compact",
+            GeneratorConfig::aranet_compact(OutputMode::MissingRegion),
+        ),
+    ] {
+        let device = Backend::Flex.device();
+        let g = perturb(init_seeded(&device, 5, |d| config.init(d)).unwrap()).valid();
+        let f32_form = FusedGenerator::new(&g).unwrap();
+        let s = &config.point_scales;
+        let scales = || [0, 1, 2].map(|i| cloud(2, s[i], i as u32 + 1, &device));
+        let want = f32_form.forward(scales()).unwrap();
+        // Without the CPU features the chain ends at f32: the same function, bit for bit.
+        let fallback = f32_form.clone().with_precision(Precision::Bf16, Kernel::F32);
+        assert_eq!(fallback.precision(), Precision::F32);
+        let (diff, _) = max_abs_diff(fallback.forward(scales()).unwrap().fine, want.fine.clone());
+        assert_eq!(diff, 0.0, "{name}: the f32 fallback differs");
+        if Kernel::detect() != Kernel::Avx512Bf16 {
+            eprintln!("{name}: no AVX512-BF16 on this CPU, the bf16 kernel is not run");
+            continue;
+        }
+        let bf16 = f32_form.with_precision(Precision::Bf16, Kernel::Avx512Bf16);
+        assert_eq!(bf16.precision(), Precision::Bf16);
+        let got = bf16.forward(scales()).unwrap();
+        for (level, x, y) in [
+            ("coarse", got.coarse, want.coarse.clone()),
+            ("fine", got.fine, want.fine.clone()),
+        ] {
+            let (diff, scale) = max_abs_diff(x, y);
+            eprintln!("{name} {level}: bf16 vs f32 {diff:.2e} (|x| ≤ {scale:.2})");
+            assert!(diff > 0.0, "{name} {level}: bf16 equals f32: not run in bf16");
+            assert!(
+                diff <= 0.02 * scale,
+                "{name} {level}: bf16 differs from f32 by {diff} (|x| ≤ {scale})"
+            );
+        }
+    }
+}
