@@ -108,6 +108,39 @@ def main():
         print(f"| {arch} | {fmt(fm)} | {fmt(ff)} | {ratio(fm, ff)} | {fmt(nm)} | {fmt(nf)} "
               f"| {ratio(nm, nf)} |")
 
+    bf16 = [a for a in archs if load(out, f"{a}-flex-bf16.json")]
+    if bf16:
+        print()
+        print("Precision (flex, fused): ms per sample, median, f32 against `--precision bf16` (the "
+              "encoders' point-wise products and the fully connected layers in bf16 with f32 "
+              "accumulation; the precision the run reports), and ONNX Runtime f32; then "
+              "throughput with both cores busy (2 workers; ORT 2 threads), best batch.")
+        print()
+        print("| arch | batch | precision run | f32 | bf16 | f32 ÷ bf16 | ORT f32 | bf16 ÷ ORT |")
+        print("|---|---:|---|---:|---:|---:|---:|---:|")
+        for arch in bf16:
+            f32 = by_batch(load(out, f"{arch}-flex.json"))
+            report = load(out, f"{arch}-flex-bf16.json")
+            b16 = by_batch(report)
+            ort = {r["batch"]: r for r in
+                   load(out, f"{arch}-reference.json")["results"][0]["runs"]["onnxruntime"]}
+            for b in sorted(b16):
+                a, h, o = med(f32.get(b)), med(b16.get(b)), med(ort.get(b))
+                print(f"| {arch} | {b} | {report.get('precision', '?')} | {fmt(a)} | {fmt(h)} "
+                      f"| {ratio(a, h)} | {fmt(o)} | {ratio(h, o)} |")
+        print()
+        print("| arch | f32 2 workers best (batch) | bf16 2 workers best (batch) | ORT best (batch) "
+              "| bf16 ÷ ORT throughput |")
+        print("|---|---:|---:|---:|---:|")
+        for arch in bf16:
+            def best(runs):
+                r = max(runs, key=lambda r: r["throughput_samples_per_s"])
+                return r["throughput_samples_per_s"], r["batch"]
+            fw, fb = best(load(out, f"{arch}-flex-w2.json")["runs"])
+            hw, hb = best(load(out, f"{arch}-flex-bf16-w2.json")["runs"])
+            ow, ob = best(load(out, f"{arch}-reference.json")["results"][0]["runs"]["onnxruntime"])
+            print(f"| {arch} | {fw:.1f} ({fb}) | {hw:.1f} ({hb}) | {ow:.1f} ({ob}) | {hw / ow:.2f} |")
+
 
 if __name__ == "__main__":
     main()

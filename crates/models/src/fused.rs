@@ -91,7 +91,7 @@ fn values<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, ModelError> {
 /// host by [`super::gemv`] (a fully connected layer at inference batch sizes is memory-bound).
 #[derive(Debug, Clone)]
 pub(crate) struct Dense {
-    /// `[in, out]`, row-major.
+    /// `[in, out]`, row-major (empty once the layer runs in bf16).
     weight: Arc<[f32]>,
     /// `[out]`.
     bias: Arc<[f32]>,
@@ -144,9 +144,11 @@ impl Dense {
         }
     }
 
-    /// The layer running in bf16 (on a kernel that has it).
+    /// The layer running in bf16 (on a kernel that has it); its f32 weights are dropped (the
+    /// fully connected layers hold most of a model's bytes: PF-Net's `fc1_1` is 256 MB).
     fn into_bf16(mut self) -> Self {
         self.bf16 = Some(Arc::new(PackedColumns::new(&self.weight, self.dims)));
+        self.weight = Arc::from([]);
         self
     }
 

@@ -241,7 +241,9 @@ fn bf16_generators_stay_near_f32_and_fall_back_to_it_exactly() {
         let scales = || [0, 1, 2].map(|i| cloud(2, s[i], i as u32 + 1, &device));
         let want = f32_form.forward(scales()).unwrap();
         // Without the CPU features the chain ends at f32: the same function, bit for bit.
-        let fallback = f32_form.clone().with_precision(Precision::Bf16, Kernel::F32);
+        let fallback = f32_form
+            .clone()
+            .with_precision(Precision::Bf16, Kernel::F32);
         assert_eq!(fallback.precision(), Precision::F32);
         let (diff, _) = max_abs_diff(fallback.forward(scales()).unwrap().fine, want.fine.clone());
         assert_eq!(diff, 0.0, "{name}: the f32 fallback differs");
@@ -258,7 +260,10 @@ fn bf16_generators_stay_near_f32_and_fall_back_to_it_exactly() {
         ] {
             let (diff, scale) = max_abs_diff(x, y);
             eprintln!("{name} {level}: bf16 vs f32 {diff:.2e} (|x| ≤ {scale:.2})");
-            assert!(diff > 0.0, "{name} {level}: bf16 equals f32: not run in bf16");
+            assert!(
+                diff > 0.0,
+                "{name} {level}: bf16 equals f32: not run in bf16"
+            );
             assert!(
                 diff <= 0.02 * scale,
                 "{name} {level}: bf16 differs from f32 by {diff} (|x| ≤ {scale})"
