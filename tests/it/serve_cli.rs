@@ -150,20 +150,24 @@ fn a_georeferenced_las_scan_is_converted_to_laz_and_e57_inspected_and_completed_
         serde_json::json!(["LASF_Projection/2112"])
     );
     assert!(info["origin"][0].as_f64().unwrap() > 5e6, "{info}");
-    // The LAZ against the LAS it came from: the same points.
-    let same: Value = serde_json::from_str(&aranet(&[
-        "metrics".as_ref(),
-        "--pred".as_ref(),
-        laz.as_os_str(),
-        "--gt".as_ref(),
-        las.as_os_str(),
-        "--json".as_ref(),
-    ]))
-    .unwrap();
-    assert!(
-        same["original_units"]["chamfer_l2"].as_f64().unwrap() < 1e-8,
-        "{same}"
-    );
+    // A converted file against the LAS it came from: the same points.
+    let same_points_as_the_las = |file: &std::path::Path| {
+        let same: Value = serde_json::from_str(&aranet(&[
+            "metrics".as_ref(),
+            "--pred".as_ref(),
+            file.as_os_str(),
+            "--gt".as_ref(),
+            las.as_os_str(),
+            "--json".as_ref(),
+        ]))
+        .unwrap();
+        assert!(
+            same["original_units"]["chamfer_l2"].as_f64().unwrap() < 1e-8,
+            "{}: {same}",
+            file.display()
+        );
+    };
+    same_points_as_the_las(&laz);
     // E57 from the LAZ: one scan in the same coordinates.
     let e57 = dir.path().join("scan.e57");
     aranet(&["convert".as_ref(), laz.as_os_str(), e57.as_os_str()]);
@@ -176,19 +180,7 @@ fn a_georeferenced_las_scan_is_converted_to_laz_and_e57_inspected_and_completed_
     assert_eq!(info["points"], 1200, "{info}");
     assert_eq!(info["e57"]["scans"], 1, "{info}");
     assert!(info["origin"][0].as_f64().unwrap() > 5e6, "{info}");
-    let same: Value = serde_json::from_str(&aranet(&[
-        "metrics".as_ref(),
-        "--pred".as_ref(),
-        e57.as_os_str(),
-        "--gt".as_ref(),
-        las.as_os_str(),
-        "--json".as_ref(),
-    ]))
-    .unwrap();
-    assert!(
-        same["original_units"]["chamfer_l2"].as_f64().unwrap() < 1e-8,
-        "{same}"
-    );
+    same_points_as_the_las(&e57);
 
     let out = dir.path().join("done.laz");
     aranet(&[

@@ -26,8 +26,8 @@ use ::e57::{
     RecordValue,
 };
 
-use super::{DeclaredPoints, FileFrame, IoError, Located, ReadLimits};
-use crate::cloud::{Point, PointCloud};
+use super::{DeclaredPoints, FileFrame, IoError, Located, ReadLimits, Recentred};
+use crate::cloud::PointCloud;
 
 /// The signature every E57 file starts with.
 const SIGNATURE: &[u8; 8] = b"ASTM-E57";
@@ -263,9 +263,8 @@ pub fn read_e57(bytes: &[u8], limits: &ReadLimits) -> Result<Located, IoError> {
             return Err(header_error("the scans' records differ from the XML's"));
         }
         let declared = layout.records();
-        let mut points: Vec<Point> =
-            Vec::with_capacity(usize::try_from(declared).unwrap_or(0).min(1 << 16));
-        let mut origin = None;
+        let capacity = usize::try_from(declared).unwrap_or(0).min(1 << 16);
+        let mut points = Recentred::new([STEP; 3], capacity);
         let mut records = 0u64;
         for scan in &scans {
             for point in reader.pointcloud_simple(scan).map_err(crate_error)? {
@@ -277,31 +276,21 @@ pub fn read_e57(bytes: &[u8], limits: &ReadLimits) -> Result<Located, IoError> {
                         found: records,
                     });
                 }
-                let CartesianCoordinate::Valid { x, y, z } = point.map_err(crate_error)?.cartesian
-                else {
-                    continue;
-                };
-                let origin = *origin.get_or_insert_with(|| super::origin_for([x, y, z], [STEP; 3]));
-                let q = [x - origin[0], y - origin[1], z - origin[2]].map(|c| c as f32);
-                if q.iter().any(|c| !c.is_finite()) {
-                    return Err(IoError::NonFinite {
-                        index: points.len(),
-                    });
+                if let CartesianCoordinate::Valid { x, y, z } =
+                    point.map_err(crate_error)?.cartesian
+                {
+                    points.push([x, y, z])?;
                 }
-                points.push(q);
             }
         }
-        Ok(Located {
-            cloud: PointCloud::from_points(points),
-            origin: origin.unwrap_or([0.0; 3]),
-            frame: Some(FileFrame::E57(E57Frame {
-                coordinate_metadata: reader
-                    .coordinate_metadata()
-                    .filter(|m| !m.is_empty())
-                    .map(str::to_owned),
-                scans: scans.len(),
-            })),
-        })
+        let coordinate_metadata = reader
+            .coordinate_metadata()
+            .filter(|m| !m.is_empty())
+            .map(str::to_owned);
+        Ok(points.located(FileFrame::E57(E57Frame {
+            coordinate_metadata,
+            scans: scans.len(),
+        })))
     }));
     read.unwrap_or_else(|_| Err(header_error("the reader failed on this input")))
 }
@@ -403,6 +392,7 @@ pub fn write_e57<W: Write>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cloud::Point;
 
     fn written(cloud: &PointCloud, origin: [f64; 3], frame: Option<&E57Frame>) -> Vec<u8> {
         let mut bytes = Vec::new();

@@ -18,8 +18,8 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 
 use las::{Builder, PointDataBuilder, Transform, Vector, Version, Vlr};
 
-use super::{DeclaredPoints, FileFrame, IoError, Located, ReadLimits};
-use crate::cloud::{Point, PointCloud};
+use super::{DeclaredPoints, FileFrame, IoError, Located, ReadLimits, Recentred};
+use crate::cloud::PointCloud;
 
 /// Whether a VLR read is kept for writing back: not the records that describe the layout of
 /// the points we do not write (LASzip's, extra-bytes and waveform descriptors, COPC's).
@@ -389,9 +389,8 @@ pub fn read_las(bytes: &[u8], limits: &ReadLimits) -> Result<Located, IoError> {
         };
         let count = usize::try_from(header.points).unwrap_or(usize::MAX);
         // A LAZ stream's count is bounded by the limit, not by its bytes: grow as points come.
-        let mut points: Vec<Point> = Vec::with_capacity(count.min(BATCH as usize));
+        let mut points = Recentred::new(scale, count.min(BATCH as usize));
         let mut batch = PointDataBuilder::new().for_header(h).build();
-        let mut origin = None;
         let batch_points = (BATCH_BYTES / u64::from(header.record_len.max(1))).clamp(1, BATCH);
         while (points.len() as u64) < header.points {
             let want = (header.points - points.len() as u64).min(batch_points);
@@ -404,22 +403,10 @@ pub fn read_las(bytes: &[u8], limits: &ReadLimits) -> Result<Located, IoError> {
                 });
             }
             for ((x, y), z) in batch.x().zip(batch.y()).zip(batch.z()) {
-                let origin = *origin.get_or_insert_with(|| super::origin_for([x, y, z], scale));
-                let p = [x - origin[0], y - origin[1], z - origin[2]];
-                let q = p.map(|c| c as f32);
-                if q.iter().any(|c| !c.is_finite()) {
-                    return Err(IoError::NonFinite {
-                        index: points.len(),
-                    });
-                }
-                points.push(q);
+                points.push([x, y, z])?;
             }
         }
-        Ok(Located {
-            cloud: PointCloud::from_points(points),
-            origin: origin.unwrap_or([0.0; 3]),
-            frame: Some(FileFrame::Las(frame)),
-        })
+        Ok(points.located(FileFrame::Las(frame)))
     }));
     read.unwrap_or_else(|_| {
         Err(IoError::Header {

@@ -242,6 +242,55 @@ fn origin_for(first: [f64; 3], step: [f64; 3]) -> [f64; 3] {
     }
 }
 
+/// Points read in `f64` and kept in `f32` relative to the origin their first point decides
+/// ([`origin_for`]): how the georeferenced readers (LAS/LAZ, E57) collect a cloud.
+struct Recentred {
+    /// The file's coordinate steps.
+    step: [f64; 3],
+    origin: Option<[f64; 3]>,
+    points: Vec<crate::cloud::Point>,
+}
+
+impl Recentred {
+    /// An empty cloud of coordinates that step by `step`, room for `capacity` points.
+    fn new(step: [f64; 3], capacity: usize) -> Self {
+        Self {
+            step,
+            origin: None,
+            points: Vec::with_capacity(capacity),
+        }
+    }
+
+    /// Adds a point in the file's coordinates; a coordinate `f32` cannot hold relative to the
+    /// origin is an error.
+    fn push(&mut self, p: [f64; 3]) -> Result<(), IoError> {
+        let step = self.step;
+        let origin = *self.origin.get_or_insert_with(|| origin_for(p, step));
+        let q = [0, 1, 2].map(|a| (p[a] - origin[a]) as f32);
+        if q.iter().any(|c| !c.is_finite()) {
+            return Err(IoError::NonFinite {
+                index: self.points.len(),
+            });
+        }
+        self.points.push(q);
+        Ok(())
+    }
+
+    /// Points collected so far.
+    fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// The cloud in `frame`.
+    fn located(self, frame: FileFrame) -> Located {
+        Located {
+            cloud: PointCloud::from_points(self.points),
+            origin: self.origin.unwrap_or([0.0; 3]),
+            frame: Some(frame),
+        }
+    }
+}
+
 /// Bounds every reader enforces before it trusts a header or allocates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ReadLimits {
