@@ -26,6 +26,7 @@ use ::e57::{
     RecordValue,
 };
 
+use super::scalar::{u32_at, u64_at};
 use super::{DeclaredPoints, FileFrame, IoError, Located, ReadLimits, Recentred};
 use crate::cloud::PointCloud;
 
@@ -78,12 +79,6 @@ pub fn sniff(bytes: &[u8]) -> bool {
     bytes.starts_with(SIGNATURE)
 }
 
-fn u64_at(b: &[u8], at: usize) -> u64 {
-    let mut a = [0; 8];
-    a.copy_from_slice(&b[at..at + 8]);
-    u64::from_le_bytes(a)
-}
-
 fn header_error(message: impl Into<String>) -> IoError {
     IoError::Header {
         line: 0,
@@ -104,10 +99,7 @@ fn header(prefix: &[u8], len: usize) -> Result<(usize, usize), IoError> {
     if !sniff(prefix) {
         return Err(IoError::BadMagic { format: "E57" });
     }
-    let (major, minor) = (
-        u32::from_le_bytes(prefix[8..12].try_into().expect("4 bytes")),
-        u32::from_le_bytes(prefix[12..16].try_into().expect("4 bytes")),
-    );
+    let (major, minor) = (u32_at(prefix, 8), u32_at(prefix, 12));
     if (major, minor) != (1, 0) {
         return Err(header_error(format!(
             "version {major}.{minor} (expected 1.0)"

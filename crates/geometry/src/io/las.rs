@@ -18,6 +18,7 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 
 use las::{Builder, PointDataBuilder, Transform, Vector, Version, Vlr};
 
+use super::scalar::{f64_at, u16_at, u32_at, u64_at};
 use super::{DeclaredPoints, FileFrame, IoError, Located, ReadLimits, Recentred};
 use crate::cloud::PointCloud;
 
@@ -83,26 +84,6 @@ pub struct LasHeader {
 
 /// Smallest record of each point data format 0–10.
 const RECORD_BYTES: [u16; 11] = [20, 28, 26, 34, 57, 63, 30, 36, 38, 59, 67];
-
-fn u16_at(b: &[u8], at: usize) -> u16 {
-    u16::from_le_bytes([b[at], b[at + 1]])
-}
-
-fn u32_at(b: &[u8], at: usize) -> u32 {
-    u32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]])
-}
-
-fn f64_at(b: &[u8], at: usize) -> f64 {
-    let mut a = [0; 8];
-    a.copy_from_slice(&b[at..at + 8]);
-    f64::from_le_bytes(a)
-}
-
-fn u64_at(b: &[u8], at: usize) -> u64 {
-    let mut a = [0; 8];
-    a.copy_from_slice(&b[at..at + 8]);
-    u64::from_le_bytes(a)
-}
 
 fn header_error(message: impl Into<String>) -> IoError {
     IoError::Header {

@@ -41,6 +41,29 @@ impl Value {
     }
 }
 
+/// The little-endian `u16` at byte `at` of `b` (the caller has checked the length; as the
+/// three below).
+pub(crate) fn u16_at(b: &[u8], at: usize) -> u16 {
+    u16::from_le_bytes([b[at], b[at + 1]])
+}
+
+/// The little-endian `u32` at byte `at` of `b`.
+pub(crate) fn u32_at(b: &[u8], at: usize) -> u32 {
+    u32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]])
+}
+
+/// The little-endian `f64` at byte `at` of `b`.
+pub(crate) fn f64_at(b: &[u8], at: usize) -> f64 {
+    f64::from_bits(u64_at(b, at))
+}
+
+/// The little-endian `u64` at byte `at` of `b`.
+pub(crate) fn u64_at(b: &[u8], at: usize) -> u64 {
+    let mut a = [0; 8];
+    a.copy_from_slice(&b[at..at + 8]);
+    u64::from_le_bytes(a)
+}
+
 /// Size in bytes of one value of `kind`.
 pub(crate) fn size(kind: ScalarKind) -> usize {
     match kind {
