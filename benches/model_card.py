@@ -7,7 +7,8 @@ wrote for it, so every number in the card is one that was measured on the shippe
 
 MODEL_DIR must hold eval.json (the test evaluation), calibration.json and model.toml. NOTES.json
 holds the prose that only a person can write (what the pictures show, the run's plan, the
-limits): keys `run`, `step`, `plan`, `commands`, `pictures`, `hole_gate`, `limits` (list), `previous`
+limits): keys `run`, `step`, `architecture` (the network in words), `config` (its training
+config file), `plan`, `commands`, `pictures`, `hole_gate`, `limits` (list), `previous`
 (the replaced model's figures for comparison; optional), `data` (a sentence on a mix other than the default; optional) and `control` (what is known about the
 architecture comparison).
 """
@@ -122,15 +123,14 @@ def main():
 
 <!-- Written by benches/model_card.py from eval.json, calibration.json and the run's notes. -->
 
-The default model of `aranet serve --models models`: ARaNet (PF-Net with channel attention in
-the multi-scale encoder, BN in the decoder and residual refinement of the 192-point level)
+The default model of `aranet serve --models models`: {notes['architecture']}
 trained on synthetic rail-vehicle parts. It predicts the **missing region** of a partial scan
 ({gen['fine_points']} points); the service answers every point sent, then the prediction, in the
 caller's units.
 
 | | |
 |---|---|
-| architecture | `{manifest['arch']}` topology, `fine_channels = {gen['fine_channels']}` (`configs/train/aranet-rail.toml`) |
+| architecture | `{manifest['arch']}` topology, `fine_channels = {gen['fine_channels']}` (`{notes['config']}`) |
 | weights | `{manifest['weights']}`, {weights.stat().st_size / 1e6:.1f} MB f32 (≈ {params / 1e6:.1f} M parameters); {'a discriminator' if manifest.get('discriminator') else 'no discriminator (trained without the adversarial term), so answers carry no `plausibility` score'} |
 | input | {' / '.join(str(s) for s in gen['point_scales'])}-point FPS pyramid of the scan, normalised to the scan's own unit sphere (`{manifest['input_mode']}` mode) |
 | output | {gen['fine_points']} points of the missing region; coarse {gen['coarse_points']} / medium {gen['medium_points']} levels inside |
