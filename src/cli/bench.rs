@@ -7,7 +7,9 @@
 //! own config and weights (and discriminator), and the batcher's whole inference call
 //! (`Completer::complete`: tensors from the prepared scans, forward, plausibility, clouds back)
 //! on `FILE` prepared by the service's pre-processing; the request's pre- and post-processing
-//! stages are timed too, apart.
+//! stages are timed too, apart. With `--whole-request` the timed call is every step the
+//! service runs for a batch of that scan short of the transport: each request's
+//! pre-processing, the inference call, each request's post-processing (quality block included).
 //!
 //! Peak memory is the process's resident high-water mark (`VmHWM` in /proc/self/status), reset
 //! before each batch size by writing `5` to /proc/self/clear_refs (Linux ≥ 4.0), so each run's
@@ -41,6 +43,10 @@ pub struct Args {
     /// The scan `--model` is timed on (any input format of `aranet complete`).
     #[arg(long, requires = "model")]
     scan: Option<PathBuf>,
+    /// With `--model`: time each batch's requests end to end short of the transport (pre-
+    /// processing, inference call, post-processing) instead of the inference call alone.
+    #[arg(long, requires = "model")]
+    whole_request: bool,
     /// Batch sizes, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
     batch: Vec<usize>,
@@ -212,6 +218,8 @@ enum Subject {
         backend: Backend,
         precision: Precision,
         input: MultiScaleCloud,
+        /// With `--whole-request`: the scan's points and the limits its requests are held to.
+        whole_request: Option<(Vec<[f32; 3]>, Limits)>,
     },
 }
 
@@ -226,6 +234,29 @@ impl Subject {
                 let device = backend.device();
                 let inputs = model.inputs(batch, seed.wrapping_add(worker as u64 + 1), &device);
                 Box::new(move || Ok(model.run(&inputs).map(drop)?))
+            }
+            Subject::Served {
+                model,
+                whole_request: Some((points, limits)),
+                ..
+            } => {
+                let spec = model.input_spec();
+                Box::new(move || {
+                    let mut requests = (0..batch)
+                        .map(|_| prepare_request(request_of(points), &spec, *limits))
+                        .collect::<Result<Vec<_>, _>>()?;
+                    let inputs: Vec<MultiScaleCloud> = requests
+                        .iter_mut()
+                        .map(|(_, prepared)| MultiScaleCloud {
+                            scales: std::mem::take(&mut prepared.input.scales),
+                        })
+                        .collect();
+                    let items = model.completer.complete(&inputs)?.into_items(batch)?;
+                    for ((request, prepared), item) in requests.iter().zip(&items) {
+                        finish_request(request, prepared, item, &model.card)?;
+                    }
+                    Ok(())
+                })
             }
             Subject::Served { model, input, .. } => {
                 let inputs = vec![input.clone(); batch];
@@ -338,6 +369,7 @@ fn served(dir: &Path, scan: &Path, args: &Args) -> Result<(Subject, RequestStage
             backend,
             precision,
             input,
+            whole_request: args.whole_request.then(|| (points, limits)),
         },
         stages,
     ))
@@ -369,8 +401,16 @@ fn bench(args: &Args) -> Result<Report, BenchError> {
             model,
             backend,
             precision,
+            whole_request,
             ..
-        } => (Some(model.card.arch), *backend, "as served", *precision),
+        } => {
+            let form = if whole_request.is_some() {
+                "whole request"
+            } else {
+                "as served"
+            };
+            (Some(model.card.arch), *backend, form, *precision)
+        }
     };
     let arch = arch.map_or("", Arch::name);
     let mut runs = Vec::new();

@@ -226,7 +226,12 @@ fn bench_times_a_model_directory_as_served() {
         "--warmup",
         "1",
     ]);
-    assert_eq!(report["arch"], "aranet-compact");
+    let manifest = std::fs::read_to_string(model.join("model.toml")).unwrap();
+    let arch = report["arch"].as_str().unwrap();
+    assert!(
+        manifest.contains(&format!("arch = \"{arch}\"")),
+        "{arch}: {manifest}"
+    );
     assert_eq!(report["model"], s(&model));
     assert_eq!(report["form"], "as served");
     let points = std::fs::metadata(&scan).unwrap().len() / 12;
@@ -243,6 +248,33 @@ fn bench_times_a_model_directory_as_served() {
         assert_eq!(run["forwards"], 2);
         assert!(run["ms_per_batch"]["median"].as_f64().unwrap() > 0.0);
     }
+
+    // --whole-request times every step of the batch's requests short of the transport.
+    let whole = json(&[
+        "bench",
+        "--model",
+        s(&model),
+        "--scan",
+        s(&scan),
+        "--batch",
+        "2",
+        "--reps",
+        "2",
+        "--warmup",
+        "1",
+        "--whole-request",
+    ]);
+    assert_eq!(whole["form"], "whole request");
+    assert_eq!(whole["runs"][0]["forwards"], 2);
+    assert!(
+        whole["runs"][0]["ms_per_sample"]["median"]
+            .as_f64()
+            .unwrap()
+            > 0.0
+    );
+    // It needs --model.
+    let arch_whole = aranet(&["bench", "--arch", "pcn", "--whole-request"]);
+    assert!(!arch_whole.status.success());
 
     // --model needs --scan and excludes --arch; a missing directory or scan is named.
     let model_only = aranet(&["bench", "--model", s(&model)]);
