@@ -369,7 +369,7 @@ fn served(dir: &Path, scan: &Path, args: &Args) -> Result<(Subject, RequestStage
             backend,
             precision,
             input,
-            whole_request: args.whole_request.then(|| (points, limits)),
+            whole_request: args.whole_request.then_some((points, limits)),
         },
         stages,
     ))
