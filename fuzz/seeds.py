@@ -3,12 +3,16 @@
 request of each shape the parser reads (clouds above the service's 64-point minimum), so the
 fuzzer starts inside the format and reaches the pre-processing. Python's
 standard library only; the protobuf messages are encoded by hand (wire types 0 and 2, packed
-repeated fields). Run from anywhere: python3 fuzz/seeds.py"""
+repeated fields). Run from anywhere: python3 fuzz/seeds.py [ARANET_BINARY] — with the binary, the
+REST body's LAS, LAZ and E57 seeds are written too, by `aranet convert` of the XYZ seed."""
 
 import json
 import math
 import os
 import struct
+import subprocess
+import sys
+import tempfile
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "seeds")
 
@@ -52,7 +56,7 @@ def write(target, name, data):
 
 def rest_body():
     # First byte picks the media type (crates/serve/src/fuzzing.rs: JSON, JSON; charset, PLY,
-    # PCD, XYZ text, CSV, raw f32).
+    # PCD, XYZ text, CSV, raw f32, LAS, LAZ, E57).
     pts = cloud(80)
     write("rest_body", "json", b"\x00" + json.dumps({"points": pts}).encode())
     write("rest_body", "json-options", b"\x01" + json.dumps({
@@ -69,6 +73,16 @@ def rest_body():
     write("rest_body", "xyz", b"\x04" + "".join("%f %f %f\n" % tuple(p) for p in pts).encode())
     write("rest_body", "csv", b"\x05" + ("x,y,z\n" + "".join("%f,%f,%f\n" % tuple(p) for p in pts)).encode())
     write("rest_body", "raw", b"\x06" + f32le(pts))
+    if len(sys.argv) > 1:
+        with tempfile.TemporaryDirectory() as tmp:
+            xyz = os.path.join(tmp, "seed.xyz")
+            with open(xyz, "w") as f:
+                f.write("".join("%f %f %f\n" % tuple(p) for p in pts))
+            for pick, ext in ((7, "las"), (8, "laz"), (9, "e57")):
+                out = os.path.join(tmp, "seed." + ext)
+                subprocess.run([sys.argv[1], "convert", xyz, out], check=True)
+                with open(out, "rb") as f:
+                    write("rest_body", ext, bytes([pick]) + f.read())
 
 
 def oip_rest():

@@ -42,7 +42,7 @@ fn prepare(request: Result<CompletionRequest, ServeError>) -> Result<(), ServeEr
 }
 
 /// The media types the REST completion routes read (docs/api.md).
-const MEDIA: [&str; 7] = [
+const MEDIA: [&str; 10] = [
     "application/json",
     "application/json; charset=utf-8",
     "application/x-ply",
@@ -50,6 +50,9 @@ const MEDIA: [&str; 7] = [
     "text/plain",
     "text/csv",
     "application/octet-stream",
+    "application/vnd.las",
+    "application/vnd.laszip",
+    "application/vnd.e57",
 ];
 
 /// The REST completion body (`POST /v1/models/{name}/complete`): the first byte picks the

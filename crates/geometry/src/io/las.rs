@@ -189,7 +189,7 @@ pub fn check_header(bytes: &[u8], limits: &ReadLimits) -> Result<LasHeader, IoEr
     let available = bytes.len() - data_offset;
     if compressed {
         limits.check_count(points, 0, available)?;
-        check_laszip_vlr(bytes, header_size, vlr_count, data_offset)?;
+        check_laszip_vlr(bytes, header_size, vlr_count, data_offset, record_len)?;
         check_chunk_table(bytes, data_offset, points)?;
     } else {
         limits.check_count(points, u64::from(record_len), available)?;
@@ -233,13 +233,16 @@ fn check_evlrs(bytes: &[u8]) -> Result<(), IoError> {
 }
 
 /// Checks LASzip's VLR (user `laszip encoded`), which the crate builds its decompressor from:
-/// present, and listing at least one item, each of whose 6 bytes are there (the crate takes the
-/// first item without looking; the fuzzer found it).
+/// present, listing at least one item, each of whose 6 bytes are there (the crate takes the
+/// first item without looking; the fuzzer found it), and items whose sizes add up to the
+/// header's point record length (the crate cuts each decompressed record by them and panics
+/// past its end; the fuzzer found that too).
 fn check_laszip_vlr(
     bytes: &[u8],
     header_size: usize,
     vlr_count: u64,
     data_offset: usize,
+    record_len: u16,
 ) -> Result<(), IoError> {
     let mut at = header_size;
     for _ in 0..vlr_count {
@@ -259,6 +262,14 @@ fn check_laszip_vlr(
                 return Err(header_error(format!(
                     "LASzip VLR lists {items} items in {} bytes",
                     end - data
+                )));
+            }
+            let sizes: usize = (0..items)
+                .map(|i| usize::from(u16_at(bytes, data + 34 + 6 * i + 2)))
+                .sum();
+            if sizes != usize::from(record_len) {
+                return Err(header_error(format!(
+                    "LASzip items of {sizes} bytes for point records of {record_len}"
                 )));
             }
             return Ok(());
@@ -634,6 +645,24 @@ mod tests {
         for at in (0..bytes.len()).step_by(7) {
             let _ = read_las(&with(at, &[0xff, 0x00, 0x7f]), &lim);
         }
+    }
+
+    #[test]
+    fn laszip_items_that_do_not_fill_the_point_record_are_refused() {
+        let good = bytes_of(&survey(10), true).unwrap();
+        let lim = ReadLimits::default();
+        assert!(read_las(&good, &lim).is_ok());
+        let at = good
+            .windows(14)
+            .position(|w| w == b"laszip encoded")
+            .expect("a LASzip VLR")
+            - 2;
+        let first_size = at + 54 + 34 + 2;
+        let mut bad = good.clone();
+        let size = u16_at(&bad, first_size);
+        bad[first_size..first_size + 2].copy_from_slice(&(size + 8).to_le_bytes());
+        let e = read_las(&bad, &lim).unwrap_err();
+        assert!(e.to_string().contains("LASzip items"), "{e}");
     }
 
     #[test]
