@@ -213,19 +213,22 @@ fn bench_times_a_model_directory_as_served() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let model = root.join("models/aranet-rail");
     let scan = root.join("tests/fixtures/aranet-rail/coupler/partial.bin");
-    let report = json(&[
-        "bench",
-        "--model",
-        s(&model),
-        "--scan",
-        s(&scan),
-        "--batch",
-        "1,2",
-        "--reps",
-        "2",
-        "--warmup",
-        "1",
-    ]);
+    let bench = |extra: &[&str]| {
+        let mut args = vec![
+            "bench",
+            "--model",
+            s(&model),
+            "--scan",
+            s(&scan),
+            "--reps",
+            "2",
+            "--warmup",
+            "1",
+        ];
+        args.extend_from_slice(extra);
+        json(&args)
+    };
+    let report = bench(&["--batch", "1,2"]);
     let manifest = std::fs::read_to_string(model.join("model.toml")).unwrap();
     let arch = report["arch"].as_str().unwrap();
     assert!(
@@ -250,20 +253,7 @@ fn bench_times_a_model_directory_as_served() {
     }
 
     // --whole-request times every step of the batch's requests short of the transport.
-    let whole = json(&[
-        "bench",
-        "--model",
-        s(&model),
-        "--scan",
-        s(&scan),
-        "--batch",
-        "2",
-        "--reps",
-        "2",
-        "--warmup",
-        "1",
-        "--whole-request",
-    ]);
+    let whole = bench(&["--batch", "2", "--whole-request"]);
     assert_eq!(whole["form"], "whole request");
     assert_eq!(whole["runs"][0]["forwards"], 2);
     assert!(
