@@ -336,8 +336,9 @@ async fn complete(
     }
 }
 
-/// What a completion is answered in, by `Accept`: JSON unless PLY, LAS, LAZ or E57 is asked
-/// for.
+/// What a completion is answered in, by `Accept`: the answer format of highest quality value
+/// (`q`, RFC 9110 §12.5.1; ties go to the earlier entry, `q=0` excludes), JSON when nothing we
+/// write is asked for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum AnswerFormat {
     Json,
@@ -352,15 +353,48 @@ impl AnswerFormat {
             .get(header::ACCEPT)
             .and_then(|v| v.to_str().ok())
             .unwrap_or("");
-        accept
-            .split(',')
-            .find_map(|m| match Format::from_media_type(m) {
-                Some(Format::Ply(_)) => Some(Self::Ply),
-                Some(f @ (Format::Las { .. } | Format::E57)) => Some(Self::Georeferenced(f)),
-                _ => None,
-            })
-            .unwrap_or(Self::Json)
+        let mut best: Option<(f32, Self)> = None;
+        for range in accept.split(',') {
+            let Some(format) = Self::of_media_type(range) else {
+                continue;
+            };
+            let q = quality_value(range);
+            if q > 0.0 && best.is_none_or(|(b, _)| q > b) {
+                best = Some((q, format));
+            }
+        }
+        best.map_or(Self::Json, |(_, format)| format)
     }
+
+    /// The answer format a media range names (wildcards answer JSON).
+    fn of_media_type(range: &str) -> Option<Self> {
+        match essence(range).as_str() {
+            "application/json" | "application/*" | "*/*" => return Some(Self::Json),
+            _ => {}
+        }
+        match Format::from_media_type(range)? {
+            Format::Ply(_) => Some(Self::Ply),
+            f @ (Format::Las { .. } | Format::E57) => Some(Self::Georeferenced(f)),
+            _ => None,
+        }
+    }
+}
+
+/// The `q` parameter of one `Accept` entry: 1 when absent, 0 when malformed (RFC 9110 allows
+/// 0–1 with at most three decimals).
+fn quality_value(range: &str) -> f32 {
+    range
+        .split(';')
+        .skip(1)
+        .find_map(|param| {
+            let (name, value) = param.split_once('=')?;
+            name.trim()
+                .eq_ignore_ascii_case("q")
+                .then(|| value.trim().parse::<f32>().ok())
+        })
+        .map_or(1.0, |q| {
+            q.filter(|q| (0.0..=1.0).contains(q)).unwrap_or(0.0)
+        })
 }
 
 /// The `X-Request-Timeout-Ms` header, if any.
@@ -439,4 +473,63 @@ pub(crate) fn parse_body(
         reference: None,
         options: query,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn answer(accept: &str) -> AnswerFormat {
+        let mut headers = HeaderMap::new();
+        headers.insert(header::ACCEPT, accept.parse().unwrap());
+        AnswerFormat::of(&headers)
+    }
+
+    #[test]
+    fn accept_picks_the_highest_quality_value_then_the_earlier_entry() {
+        assert_eq!(AnswerFormat::of(&HeaderMap::new()), AnswerFormat::Json);
+        assert_eq!(answer("application/x-ply"), AnswerFormat::Ply);
+        assert_eq!(
+            answer("application/json, application/x-ply"),
+            AnswerFormat::Json
+        );
+        assert_eq!(
+            answer("application/x-ply, application/json"),
+            AnswerFormat::Ply
+        );
+        assert_eq!(
+            answer("application/json;q=0.5, application/x-ply;q=0.9"),
+            AnswerFormat::Ply
+        );
+        assert_eq!(
+            answer("application/x-ply;q=0.2, application/json"),
+            AnswerFormat::Json
+        );
+        assert_eq!(
+            answer("application/vnd.laszip; q=0.8, application/x-ply;Q=0.7"),
+            AnswerFormat::Georeferenced(Format::Las { compressed: true })
+        );
+        assert_eq!(
+            answer("*/*;q=0.1, application/vnd.e57"),
+            AnswerFormat::Georeferenced(Format::E57)
+        );
+    }
+
+    #[test]
+    fn accept_skips_excluded_unknown_and_malformed_entries() {
+        assert_eq!(answer("application/x-ply;q=0"), AnswerFormat::Json);
+        assert_eq!(
+            answer("application/x-ply;q=abc, text/csv"),
+            AnswerFormat::Json
+        );
+        assert_eq!(answer("application/x-ply;q=2"), AnswerFormat::Json);
+        assert_eq!(
+            answer("image/png, application/vnd.las"),
+            AnswerFormat::Georeferenced(Format::Las { compressed: false })
+        );
+        assert_eq!(
+            answer(",,;q=, application/x-ply;level=1"),
+            AnswerFormat::Ply
+        );
+    }
 }
