@@ -247,9 +247,7 @@ impl Subject {
                         .collect::<Result<Vec<_>, _>>()?;
                     let inputs: Vec<MultiScaleCloud> = requests
                         .iter_mut()
-                        .map(|(_, prepared)| MultiScaleCloud {
-                            scales: std::mem::take(&mut prepared.input.scales),
-                        })
+                        .map(|(_, prepared)| prepared.take_input())
                         .collect();
                     let items = model.completer.complete(&inputs)?.into_items(batch)?;
                     for ((request, prepared), item) in requests.iter().zip(&items) {
@@ -339,9 +337,7 @@ fn served(dir: &Path, scan: &Path, args: &Args) -> Result<(Subject, RequestStage
     };
     let spec = model.input_spec();
     let (request, mut prepared) = prepare_request(request_of(&points), &spec, limits)?;
-    let input = MultiScaleCloud {
-        scales: std::mem::take(&mut prepared.input.scales),
-    };
+    let input = prepared.take_input();
     let prediction = model
         .completer
         .complete(std::slice::from_ref(&input))?

@@ -9,7 +9,7 @@ use thiserror::Error;
 ///
 /// PF-Net and ARaNet read three scales (the cloud and two farthest-point subsamples of it, e.g.
 /// 2048/1024/512 points); PCN reads only the first. [`crate::pipeline::prepare`] builds it.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct MultiScaleCloud {
     /// Point sets, finest first.
     pub scales: Vec<Vec<Point>>,

@@ -9,7 +9,7 @@ use aranet_geometry::cloud::{Attribute, Point, PointCloud, ScalarKind};
 use aranet_geometry::io::ply::{PlyEncoding, write_ply};
 use serde::{Deserialize, Serialize};
 
-use crate::completer::{ItemPrediction, MultiScaleCloud};
+use crate::completer::ItemPrediction;
 use crate::error::CompletionError;
 use crate::model::{LoadedModel, ModelCard};
 use crate::pipeline::{
@@ -250,9 +250,7 @@ pub fn complete_offline(
     let started = Instant::now();
     let (request, mut prepared) = prepare_request(request, &model.input_spec(), limits)?;
     let preprocess = started.elapsed();
-    let input = MultiScaleCloud {
-        scales: std::mem::take(&mut prepared.input.scales),
-    };
+    let input = prepared.take_input();
     let infer_start = Instant::now();
     let predictions = model.completer.complete(std::slice::from_ref(&input))?;
     let inference = infer_start.elapsed();

@@ -97,6 +97,13 @@ pub struct Prepared {
     pub sampling: SamplingReport,
 }
 
+impl Prepared {
+    /// Moves the model input out (for the batcher or the completer), leaving it empty.
+    pub fn take_input(&mut self) -> MultiScaleCloud {
+        std::mem::take(&mut self.input)
+    }
+}
+
 /// Checks a caller's cloud: at least [`MIN_POINTS`], at most `max_points`, all finite.
 pub fn validate(points: &[Point], what: &str, max_points: usize) -> Result<(), CompletionError> {
     if points.len() < MIN_POINTS {

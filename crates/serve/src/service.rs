@@ -7,7 +7,6 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use aranet_core::MultiScaleCloud;
 use aranet_core::completion::{
     Completion, CompletionRequest, Limits, Timing, finish_request, ms, prepare_request,
 };
@@ -238,9 +237,7 @@ impl Service {
         .flatten()
         .min();
         let deadline = timeout.map(|t| call.started + t);
-        let input = MultiScaleCloud {
-            scales: std::mem::take(&mut prepared.input.scales),
-        };
+        let input = prepared.take_input();
         let rx = entry.batcher.submit(input, deadline, level)?;
         let expired = || ServeError::DeadlineExceeded(timeout.map_or(0, |t| t.as_millis() as u64));
         let inferred = match deadline {
