@@ -1,6 +1,7 @@
 //! `aranet fit-gate --model DIR --out DIR [--samples N] [--seed S] [--write]
-//! [--threshold-only]`: fits the model's hole gate on generated scans (or keeps its own with
-//! `--threshold-only`), chooses its threshold on val, writes hole-gate.json and hole-gate.md,
+//! [--threshold-only] [--latent-only]`: fits the model's hole gate on generated scans (on the
+//! latent and the prediction's surface share, or the latent alone with `--latent-only`; or
+//! keeps its own with `--threshold-only`), chooses its threshold on val, writes hole-gate.json and hole-gate.md,
 //! and with `--write` stores the gate in the model directory.
 
 use std::path::PathBuf;
@@ -30,6 +31,10 @@ pub struct Args {
     /// choose its threshold on val.
     #[arg(long)]
     threshold_only: bool,
+    /// Fit the gate on the latent alone, without the share of the prediction on the observed
+    /// surface.
+    #[arg(long)]
+    latent_only: bool,
 }
 
 /// Fits, reports, and optionally writes the gate.
@@ -39,6 +44,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         seed: args.seed,
         write: args.write,
         refit: !args.threshold_only,
+        surface_share: !args.latent_only,
     };
     let report = fit_hole_gate(&args.model, &options)?;
     std::fs::create_dir_all(&args.out)

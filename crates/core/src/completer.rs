@@ -28,7 +28,8 @@ pub struct Predictions {
     pub refined: Option<Vec<Vec<Point>>>,
     /// Discriminator probability that `fine` looks real, where a discriminator is attached.
     pub plausibility: Option<Vec<f32>>,
-    /// Probability that each scan has a hole to complete, where the model carries a hole gate.
+    /// Probability that each scan has a hole to complete, where the model carries a hole gate:
+    /// the latent's part (the pipeline adds the gate's surface term, [`crate::pipeline::hole_probability`]).
     pub hole_probability: Option<Vec<f32>>,
 }
 
@@ -41,7 +42,7 @@ pub struct ItemPrediction {
     pub coarse: Vec<Point>,
     /// Discriminator score, where the model has a discriminator.
     pub plausibility: Option<f32>,
-    /// Probability that the scan has a hole, where the model has a hole gate.
+    /// Probability that the scan has a hole from the latent, where the model has a hole gate.
     pub hole_probability: Option<f32>,
 }
 

@@ -285,6 +285,53 @@ pub struct HoleGate {
     pub dropped: usize,
 }
 
+/// The hole gate's second input beside the latent: the share of the prediction that lies on
+/// the observed surface (within `k` × the scan's median neighbour spacing). A complete scan's
+/// prediction falls mostly on its surface, a holed scan's mostly in the hole, so the share
+/// moves the gate's logit by `weight × share` (`weight` < 0; D-train-19).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SurfaceShareTerm {
+    /// Spacing factor of "on the surface".
+    pub k: f32,
+    /// Weight of the share in the gate's logit.
+    pub weight: f32,
+}
+
+impl SurfaceShareTerm {
+    /// Share of `predicted` within `k` × the median neighbour spacing of `observed` (0 for an
+    /// empty prediction).
+    pub fn share(&self, observed: &[Point], predicted: &[Point]) -> Result<f32, CompletionError> {
+        if self.k <= 0.0 || predicted.is_empty() {
+            return Ok(0.0);
+        }
+        let off = off_surface(observed, predicted, self.k)
+            .map_err(|e| CompletionError::Internal(e.to_string()))?;
+        Ok(off.iter().filter(|&&o| !o).count() as f32 / predicted.len() as f32)
+    }
+
+    /// The latent gate's probability `p` with the term added to its logit.
+    pub fn apply(&self, p: f32, share: f32) -> f32 {
+        let p = p.clamp(1e-7, 1.0 - 1e-7);
+        let z = (p / (1.0 - p)).ln() + self.weight * share;
+        1.0 / (1.0 + (-z).exp())
+    }
+}
+
+/// The hole gate's probability for one prediction: the latent gate's (`latent`, from the
+/// completer), with the model's surface term when it has one; `None` without a gate.
+pub fn hole_probability(
+    latent: Option<f32>,
+    term: Option<&SurfaceShareTerm>,
+    observed: &[Point],
+    predicted: &[Point],
+) -> Result<Option<f32>, CompletionError> {
+    match (latent, term) {
+        (Some(p), Some(t)) => Ok(Some(t.apply(p, t.share(observed, predicted)?))),
+        (p, _) => Ok(p),
+    }
+}
+
 /// The two filters on a prediction, as a request (or the model's defaults) sets them.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Filters {
@@ -292,6 +339,8 @@ pub struct Filters {
     pub surface_k: f32,
     /// Hole threshold (0 keeps the prediction whatever the gate says).
     pub hole_threshold: f32,
+    /// The model's surface term of the hole gate, if any.
+    pub hole_surface: Option<SurfaceShareTerm>,
 }
 
 /// What the surface filter did: predicted points within `k` × the scan's median neighbour
@@ -319,7 +368,7 @@ pub struct Completed {
     pub quality: Quality,
 }
 
-/// Drops the whole prediction when the hole gate's probability is below
+/// Drops the whole prediction when the hole gate's probability ([`hole_probability`]) is below
 /// `filters.hole_threshold`, else the predicted points on the scan's surface ([`off_surface`]
 /// with `filters.surface_k`); maps the rest back to the caller's units, joins them to the scan
 /// and scores the answer; the reference-free signals read the whole prediction (what the
@@ -333,9 +382,13 @@ pub fn finish(
     filters: Filters,
 ) -> Result<Completed, CompletionError> {
     let internal = |e: MetricsError| CompletionError::Internal(e.to_string());
-    let gated = prediction
-        .hole_probability
-        .is_some_and(|p| p < filters.hole_threshold);
+    let probability = hole_probability(
+        prediction.hole_probability,
+        filters.hole_surface.as_ref(),
+        &prepared.observed,
+        &prediction.fine,
+    )?;
+    let gated = probability.is_some_and(|p| p < filters.hole_threshold);
     let candidates: &[Point] = if gated { &[] } else { &prediction.fine };
     let off = off_surface(&prepared.observed, candidates, filters.surface_k)
         .map_err(|e| CompletionError::Internal(e.to_string()))?;
@@ -350,7 +403,7 @@ pub fn finish(
         dropped: candidates.len() - kept.len(),
     };
     let hole = HoleGate {
-        probability: prediction.hole_probability,
+        probability,
         threshold: filters.hole_threshold.max(0.0),
         dropped: prediction.fine.len() - candidates.len(),
     };
@@ -603,7 +656,7 @@ mod tests {
         .unwrap();
         let surface = |surface_k| Filters {
             surface_k,
-            hole_threshold: 0.0,
+            ..Filters::default()
         };
         let kept = finish(&scan, &p, &prediction, Some(&scan), None, surface(1.0)).unwrap();
         assert_eq!(
@@ -653,8 +706,8 @@ mod tests {
             hole_probability,
         };
         let at = |hole_threshold| Filters {
-            surface_k: 0.0,
             hole_threshold,
+            ..Filters::default()
         };
         let gated = finish(&scan, &p, &with(Some(0.2)), None, None, at(0.5)).unwrap();
         assert!(gated.predicted.is_empty());
@@ -676,5 +729,46 @@ mod tests {
         assert_eq!(ungated.quality.hole.probability, None);
         // The signals read the whole prediction, gated or not (the calibration's input).
         assert_eq!(gated.quality.signals, kept.quality.signals);
+    }
+
+    #[test]
+    fn the_surface_term_lowers_the_gate_for_a_prediction_on_the_observed_surface() {
+        let scan = sphere(300, 40.0, [500.0, 0.0, 0.0]);
+        let p = prepare(&scan, &spec(InputMode::Resample), Sampling::Fps, 0).unwrap();
+        let on: Vec<Point> = p.input.scales[2].clone();
+        let inside: Vec<Point> = on.iter().map(|q| q.map(|c| 0.5 * c)).collect();
+        let term = SurfaceShareTerm {
+            k: 2.0,
+            weight: -8.0,
+        };
+        assert_eq!(term.share(&p.observed, &on).unwrap(), 1.0);
+        assert_eq!(term.share(&p.observed, &inside).unwrap(), 0.0);
+        assert_eq!(term.share(&p.observed, &[]).unwrap(), 0.0);
+        let expected = 1.0 / (1.0 + (-((0.6f32 / 0.4).ln() - 8.0)).exp());
+        assert!((term.apply(0.6, 1.0) - expected).abs() < 1e-6);
+        assert!((term.apply(0.6, 0.0) - 0.6).abs() < 1e-6);
+        assert!(term.apply(1.0, 0.0).is_finite() && term.apply(0.0, 1.0) >= 0.0);
+        let filters = Filters {
+            hole_threshold: 0.5,
+            hole_surface: Some(term),
+            ..Filters::default()
+        };
+        let with = |fine: &[Point]| ItemPrediction {
+            coarse: fine[..16].to_vec(),
+            fine: fine.to_vec(),
+            plausibility: None,
+            hole_probability: Some(0.6),
+        };
+        let on_surface = finish(&scan, &p, &with(&on), None, None, filters).unwrap();
+        assert!(on_surface.predicted.is_empty());
+        assert!((on_surface.quality.hole.probability.unwrap() - expected).abs() < 1e-6);
+        let in_hole = finish(&scan, &p, &with(&inside), None, None, filters).unwrap();
+        assert_eq!(in_hole.predicted.len(), inside.len());
+        assert!((in_hole.quality.hole.probability.unwrap() - 0.6).abs() < 1e-6);
+        // Without a latent gate the term has nothing to move.
+        assert_eq!(
+            hole_probability(None, Some(&term), &p.observed, &on).unwrap(),
+            None
+        );
     }
 }

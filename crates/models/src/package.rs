@@ -13,6 +13,7 @@ use thiserror::Error;
 
 use aranet_core::calibration::Calibration;
 use aranet_core::model::MANIFEST;
+use aranet_core::pipeline::SurfaceShareTerm;
 use aranet_core::{
     Arch, Backend, Completer, InputMode, LoadedModel, ModelCard, ModelLoader, OutputKind,
 };
@@ -93,6 +94,9 @@ pub struct HoleGateEntry {
     pub file: PathBuf,
     /// Default `hole_threshold` of the model's answers, chosen on val.
     pub threshold: f32,
+    /// The gate's surface term (`surface = { k = 3.0, weight = -8.0 }`), fitted with it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub surface: Option<SurfaceShareTerm>,
 }
 
 impl HoleGateEntry {
@@ -103,6 +107,13 @@ impl HoleGateEntry {
             return Err(PackageError::Manifest(format!(
                 "hole_gate.threshold must be in [0, 1], not {}",
                 self.threshold
+            )));
+        }
+        if let Some(t) = self.surface
+            && !(t.k.is_finite() && t.k >= 0.0 && t.weight.is_finite())
+        {
+            return Err(PackageError::Manifest(format!(
+                "hole_gate.surface needs a finite k ≥ 0 and weight, not {t:?}"
             )));
         }
         let gate = HoleGate::read(&dir.join(&self.file))?;
@@ -250,6 +261,7 @@ impl ModelPackage {
             surface_k: m.surface_k.unwrap_or(0.0),
             hole_gate: m.hole_gate.is_some(),
             hole_threshold: m.hole_gate.as_ref().map_or(0.0, |g| g.threshold),
+            hole_surface: m.hole_gate.as_ref().and_then(|g| g.surface),
         })
     }
 

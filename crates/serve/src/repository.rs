@@ -807,6 +807,7 @@ mod tests {
                     surface_k: 0.0,
                     hole_gate: false,
                     hole_threshold: 0.0,
+                    hole_surface: None,
                 },
                 completer: Arc::new(Echo),
             })

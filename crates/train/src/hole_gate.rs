@@ -8,8 +8,10 @@
 //! each: complete, PF-Net crops, occlusions, and samples of the default mix. Half the parts are
 //! sampled at 2,048 points (PF-Net's protocol: a crop has fewer points than the model reads)
 //! and half at 4,096 (a scanner's density: every scan has more), so the point count cannot tell
-//! the classes apart. The gate is a logistic regression on the standardised latent, the
-//! standardisation folded into its weights. Its threshold is the largest that raises the mean
+//! the classes apart. The gate is a logistic regression on the standardised latent and the
+//! share of the prediction that lies on the observed surface ([`SurfaceShareTerm`] at
+//! [`SURFACE_SHARE_K`]; `--latent-only` leaves it out), the standardisation folded into its
+//! weights (docs/decisions.md, D-train-19). Its threshold is the largest that raises the mean
 //! Gt→Pre of the val scans with a hole (a gated one scored on the scan alone) by at most
 //! [`GT_TO_PRE_SLACK`]: the gate may drop a prediction only where losing it costs little
 //! (docs/decisions.md, D-train-15).
@@ -20,7 +22,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::TrainError;
-use aranet_core::pipeline::{InputSpec, Prepared, Sampling, prepare};
+use aranet_core::pipeline::{InputSpec, Prepared, Sampling, SurfaceShareTerm, prepare};
 use aranet_core::{InputMode, MultiScaleCloud};
 use aranet_geometry::cloud::Point;
 use aranet_geometry::metrics::NearestDistances;
@@ -34,6 +36,10 @@ pub const GATE_FILE: &str = "hole-gate.toml";
 /// How much the gate may raise the mean Gt→Pre of val scans with a hole (a gated answer is the
 /// scan alone): the chosen threshold is the largest that stays within this share.
 pub const GT_TO_PRE_SLACK: f64 = 0.05;
+
+/// Spacing factor of the surface share a fitted gate reads (chosen on val in session 24: of
+/// 1, 1.5, 2 and 3, 3 separated complete from holed scans best beside the latent).
+pub const SURFACE_SHARE_K: f32 = 3.0;
 
 /// Thresholds of the report's sweep.
 const SWEEP: [f32; 8] = [0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5];
@@ -61,6 +67,8 @@ pub struct GateOptions {
     pub write: bool,
     /// Fit a new gate; otherwise keep the model's own and choose only its threshold.
     pub refit: bool,
+    /// Fit the surface share's weight beside the latent's (a refit only).
+    pub surface_share: bool,
 }
 
 /// The kind of scan a sample is.
@@ -84,6 +92,8 @@ struct Labelled {
     latent: Vec<f32>,
     /// Holed scans: Gt→Pre of the lost points against scan ∪ prediction, and the scan alone.
     gt_to_pre: Option<[f64; 2]>,
+    /// Share of the prediction on the observed surface ([`SurfaceShareTerm::share`]).
+    share: f32,
 }
 
 /// Share of the val scans of one kind whose prediction the gate drops.
@@ -112,6 +122,8 @@ pub struct GateReport {
     pub threshold: f32,
     /// Area under the ROC curve on val (holed vs complete).
     pub val_auc: f64,
+    /// The gate's surface term (`None`: the latent alone).
+    pub surface: Option<SurfaceShareTerm>,
     /// Val shares gated, per kind.
     pub val_gated: Vec<GatedShare>,
     /// The thresholds of each kind's `sweep`.
@@ -130,9 +142,16 @@ impl GateReport {
     /// The report as Markdown.
     pub fn markdown(&self) -> String {
         let mut s = format!(
-            "# Hole gate of {}\n\nFitted on {} labelled training scans; threshold {:.3} (the largest that raises the val holed scans' mean Gt→Pre by at most {:.0} %: {:.2} → {:.2} ×10⁻³, scan frame); val AUC {:.4} on {} scans. Share of each kind of val scan whose prediction is dropped, at the threshold and at each threshold of the sweep, and the holed scans' mean Gt→Pre:\n\n| val scans | n | at {:.3} |",
+            "# Hole gate of {}\n\nFitted on {} labelled training scans, {}; threshold {:.3} (the largest that raises the val holed scans' mean Gt→Pre by at most {:.0} %: {:.2} → {:.2} ×10⁻³, scan frame); val AUC {:.4} on {} scans. Share of each kind of val scan whose prediction is dropped, at the threshold and at each threshold of the sweep, and the holed scans' mean Gt→Pre:\n\n| val scans | n | at {:.3} |",
             self.model.display(),
             self.train_scans,
+            match self.surface {
+                Some(t) => format!(
+                    "on the latent and the share of the prediction within {} × the scan's spacing of it (weight {:.3})",
+                    t.k, t.weight
+                ),
+                None => "on the latent alone".to_string(),
+            },
             self.threshold,
             100.0 * GT_TO_PRE_SLACK,
             self.holed_gt_to_pre_ungated,
@@ -258,16 +277,21 @@ fn labelled_scan(
     }))
 }
 
-/// The latents of `n` labelled scans of `split`; for holed ones also the Gt→Pre of the lost
-/// points against the answer (scan and prediction) and against the scan alone (what a gated
-/// answer leaves).
+/// The latents of `n` labelled scans of `split` and their predictions' surface shares at
+/// `share_k`; for holed ones also the Gt→Pre of the lost points against the answer (scan and
+/// prediction) and against the scan alone (what a gated answer leaves).
 fn latents(
     completer: &GeneratorCompleter,
     spec: &InputSpec,
     streams: &Streams,
     split: StreamSplit,
     n: usize,
+    share_k: f32,
 ) -> Result<Vec<Labelled>, TrainError> {
+    let on_surface = SurfaceShareTerm {
+        k: share_k,
+        weight: 0.0,
+    };
     let scans: Vec<(Scan, Prepared)> = (0..n as u64)
         .into_par_iter()
         .map(|i| -> Result<_, TrainError> {
@@ -311,6 +335,9 @@ fn latents(
                         holed: scan.holed,
                         latent,
                         gt_to_pre,
+                        share: on_surface
+                            .share(&p.observed, &predicted)
+                            .map_err(|e| TrainError::Data(e.to_string()))?,
                     })
                 },
             )
@@ -320,10 +347,23 @@ fn latents(
     Ok(out)
 }
 
-/// Logistic regression on standardised features, classes weighted equally; returns the gate
-/// with the standardisation folded in.
-fn fit_logistic(data: &[Labelled]) -> Result<HoleGate, TrainError> {
-    let d = data.first().map_or(0, |l| l.latent.len());
+/// The features a gate is fitted on: the latent, then the surface share when `with_share`.
+fn features(l: &Labelled, with_share: bool) -> impl Iterator<Item = f32> + '_ {
+    l.latent
+        .iter()
+        .copied()
+        .chain(with_share.then_some(l.share))
+}
+
+/// Logistic regression on standardised features (the latent, and the surface share when
+/// `share_k` is given), classes weighted equally; returns the latent gate with the
+/// standardisation folded in, and the share's term.
+fn fit_logistic(
+    data: &[Labelled],
+    share_k: Option<f32>,
+) -> Result<(HoleGate, Option<SurfaceShareTerm>), TrainError> {
+    let with_share = share_k.is_some();
+    let d = data.first().map_or(0, |l| features(l, with_share).count());
     let positives = data.iter().filter(|l| l.holed).count();
     if d == 0 || positives == 0 || positives == data.len() {
         return Err(TrainError::Data(
@@ -334,12 +374,12 @@ fn fit_logistic(data: &[Labelled]) -> Result<HoleGate, TrainError> {
     let mut mean = vec![0.0f64; d];
     let mut sd = vec![0.0f64; d];
     for l in data {
-        for (m, &x) in mean.iter_mut().zip(&l.latent) {
+        for (m, x) in mean.iter_mut().zip(features(l, with_share)) {
             *m += f64::from(x) / n;
         }
     }
     for l in data {
-        for ((s, &m), &x) in sd.iter_mut().zip(&mean).zip(&l.latent) {
+        for ((s, &m), x) in sd.iter_mut().zip(&mean).zip(features(l, with_share)) {
             *s += (f64::from(x) - m).powi(2) / n;
         }
     }
@@ -347,11 +387,10 @@ fn fit_logistic(data: &[Labelled]) -> Result<HoleGate, TrainError> {
     let rows: Vec<Vec<f64>> = data
         .iter()
         .map(|l| {
-            l.latent
-                .iter()
+            features(l, with_share)
                 .zip(&mean)
                 .zip(&sd)
-                .map(|((&x, m), s)| (f64::from(x) - m) / s)
+                .map(|((x, m), s)| (f64::from(x) - m) / s)
                 .collect()
         })
         .collect();
@@ -400,18 +439,23 @@ fn fit_logistic(data: &[Labelled]) -> Result<HoleGate, TrainError> {
             }
         }
     }
-    let weights: Vec<f32> = w.iter().zip(&sd).map(|(w, s)| (w / s) as f32).collect();
+    let mut weights: Vec<f32> = w.iter().zip(&sd).map(|(w, s)| (w / s) as f32).collect();
     let bias = b - w
         .iter()
         .zip(&mean)
         .zip(&sd)
         .map(|((w, m), s)| w * m / s)
         .sum::<f64>();
-    Ok(HoleGate {
+    let surface = share_k.map(|k| SurfaceShareTerm {
+        k,
+        weight: weights.pop().unwrap_or(0.0),
+    });
+    let gate = HoleGate {
         fitted_on: String::new(),
         bias: bias as f32,
         weights,
-    })
+    };
+    Ok((gate, surface))
 }
 
 /// Area under the ROC curve of `scores` for `labels` (ties count half; NaN without both
@@ -455,27 +499,10 @@ pub fn fit_hole_gate(model_dir: &Path, options: &GateOptions) -> Result<GateRepo
         ));
     }
     let streams = Streams::new(options.seed);
-    let train = if options.refit {
-        latents(
-            &completer,
-            &spec,
-            &streams,
-            StreamSplit::Train,
-            options.samples,
-        )?
-    } else {
-        Vec::new()
-    };
-    let val = latents(
-        &completer,
-        &spec,
-        &streams,
-        StreamSplit::Val,
-        (options.samples / 4).max(64),
-    )?;
-    let mut gate = match (&manifest.hole_gate, options.refit) {
-        (_, true) => fit_logistic(&train)?,
-        (Some(entry), false) => entry.load(model_dir, config.latent_dim())?,
+    // A refit reads the share at our factor; a kept gate at its own.
+    let kept = match (&manifest.hole_gate, options.refit) {
+        (_, true) => None,
+        (Some(entry), false) => Some(entry.clone()),
         (None, false) => {
             return Err(TrainError::Config(format!(
                 "{} has no hole gate to keep",
@@ -483,9 +510,29 @@ pub fn fit_hole_gate(model_dir: &Path, options: &GateOptions) -> Result<GateRepo
             )));
         }
     };
+    let share_k = kept
+        .as_ref()
+        .and_then(|e| e.surface)
+        .map_or(SURFACE_SHARE_K, |t| t.k);
+    let scans = |split, n| latents(&completer, &spec, &streams, split, n, share_k);
+    let train = if options.refit {
+        scans(StreamSplit::Train, options.samples)?
+    } else {
+        Vec::new()
+    };
+    let val = scans(StreamSplit::Val, (options.samples / 4).max(64))?;
+    let (mut gate, surface) = match &kept {
+        None => fit_logistic(&train, options.surface_share.then_some(SURFACE_SHARE_K))?,
+        Some(entry) => (entry.load(model_dir, config.latent_dim())?, entry.surface),
+    };
+    // The probability the service computes (`aranet_core::pipeline::hole_probability`).
     let scored: Vec<(ScanKind, f32, bool)> = val
         .iter()
-        .map(|l| Ok((l.kind, gate.probability(&l.latent)?, l.holed)))
+        .map(|l| {
+            let p = gate.probability(&l.latent)?;
+            let p = surface.map_or(p, |t| t.apply(p, l.share));
+            Ok((l.kind, p, l.holed))
+        })
         .collect::<Result<_, TrainError>>()?;
     // Mean Gt→Pre ×1000 of the holed val scans as served at threshold `t`.
     let holed: Vec<(f32, [f64; 2])> = scored
@@ -545,6 +592,7 @@ pub fn fit_hole_gate(model_dir: &Path, options: &GateOptions) -> Result<GateRepo
         manifest.hole_gate = Some(HoleGateEntry {
             file: PathBuf::from(GATE_FILE),
             threshold,
+            surface,
         });
         manifest.write(model_dir)?;
     }
@@ -554,6 +602,7 @@ pub fn fit_hole_gate(model_dir: &Path, options: &GateOptions) -> Result<GateRepo
         val_scans: val.len(),
         threshold,
         val_auc,
+        surface,
         val_gated,
         sweep: SWEEP.to_vec(),
         holed_gt_to_pre_ungated: ungated,
@@ -577,6 +626,7 @@ mod tests {
             holed,
             latent,
             gt_to_pre: None,
+            share: 0.0,
         }
     }
 
@@ -590,7 +640,8 @@ mod tests {
                 labelled(holed, vec![x, 1e-3 * (i % 5) as f32])
             })
             .collect();
-        let gate = fit_logistic(&data).unwrap();
+        let (gate, surface) = fit_logistic(&data, None).unwrap();
+        assert_eq!(surface, None);
         for l in &data {
             let p = gate.probability(&l.latent).unwrap();
             assert_eq!(p > 0.5, l.holed, "{:?} → {p}", l.latent);
@@ -600,7 +651,35 @@ mod tests {
             .map(|l| (gate.probability(&l.latent).unwrap(), l.holed))
             .collect();
         assert_eq!(auc(&scored), 1.0);
-        assert!(fit_logistic(&data[..1]).is_err());
+        assert!(fit_logistic(&data[..1], None).is_err());
+    }
+
+    #[test]
+    fn the_surface_share_gets_its_own_weight_and_the_served_probability_equals_the_fit() {
+        // The latent says nothing; complete scans' predictions lie on their surface.
+        let data: Vec<Labelled> = (0..300)
+            .map(|i| {
+                let holed = i % 2 == 0;
+                let mut l = labelled(holed, vec![(i % 11) as f32, 1.0 + (i % 3) as f32]);
+                l.share = if holed { 0.1 } else { 0.8 } + 0.01 * (i % 9) as f32;
+                l
+            })
+            .collect();
+        let (gate, surface) = fit_logistic(&data, Some(SURFACE_SHARE_K)).unwrap();
+        let term = surface.unwrap();
+        assert_eq!(term.k, SURFACE_SHARE_K);
+        assert!(term.weight < 0.0, "{term:?}");
+        assert_eq!(gate.weights.len(), 2);
+        for l in &data {
+            let p = term.apply(gate.probability(&l.latent).unwrap(), l.share);
+            assert_eq!(p > 0.5, l.holed, "{} → {p}", l.share);
+            // The latent and share as one logistic (what the fit minimised).
+            let z = gate.bias
+                + gate.weights[0] * l.latent[0]
+                + gate.weights[1] * l.latent[1]
+                + term.weight * l.share;
+            assert!((p - 1.0 / (1.0 + (-z).exp())).abs() < 1e-4, "{p} {z}");
+        }
     }
 
     #[test]

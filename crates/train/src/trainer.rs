@@ -1041,6 +1041,7 @@ impl Trainer {
             hole_gate: self.hole_head.as_ref().map(|_| HoleGateEntry {
                 file: PathBuf::from(GATE_FILE),
                 threshold: 0.0,
+                surface: None,
             }),
             backend: Backend::default(),
             precision: Default::default(),

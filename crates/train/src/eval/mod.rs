@@ -29,7 +29,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use aranet_core::pipeline::{InputSpec, Sampling, prepare, pyramid};
+use aranet_core::pipeline::{
+    InputSpec, Sampling, SurfaceShareTerm, hole_probability, prepare, pyramid,
+};
 use aranet_core::{Arch, InputMode, OutputKind};
 
 use self::score::{Accumulator, F_THRESHOLDS, FamilyRow, FrameScores, Frames, Sample};
@@ -283,6 +285,8 @@ struct Model {
     input_mode: InputMode,
     /// The model's default hole threshold (what the service applies).
     hole_threshold: f32,
+    /// The hole gate's surface term, if any.
+    hole_surface: Option<SurfaceShareTerm>,
 }
 
 impl Model {
@@ -294,8 +298,15 @@ impl Model {
         let transform = prepared.transform;
         // Every point sent, as the service's answer holds them.
         let observed: Vec<Point> = partial.iter().map(|&p| transform.apply(p)).collect();
-        let (predicted, hole_probability) = self.run(prepared.input.scales)?;
-        let gated = hole_probability.is_some_and(|p| p < self.hole_threshold);
+        let (predicted, latent_probability) = self.run(prepared.input.scales)?;
+        // The service's gate: the latent's probability, moved by the surface term.
+        let probability = hole_probability(
+            latent_probability,
+            self.hole_surface.as_ref(),
+            &prepared.observed,
+            &predicted,
+        )?;
+        let gated = probability.is_some_and(|p| p < self.hole_threshold);
         // The way back to the caller's units is part of the end-to-end time.
         let mm: Vec<Point> = predicted.iter().map(|&p| transform.invert(p)).collect();
         std::hint::black_box(mm);
@@ -394,13 +405,14 @@ fn load_model(dir: &Path) -> Result<(Model, String, Arch), TrainError> {
     let pkg = ModelPackage::load(dir, &Device::flex())?;
     let name = format!("{} ({})", pkg.manifest.name, dir.display());
     let arch = pkg.manifest.arch;
-    let hole_threshold = pkg.card()?.hole_threshold;
+    let card = pkg.card()?;
     Ok((
         Model {
             completer: pkg.completer,
             output: pkg.manifest.output_mode,
             input_mode: pkg.manifest.input_mode,
-            hole_threshold,
+            hole_threshold: card.hole_threshold,
+            hole_surface: card.hole_surface,
         },
         name,
         arch,
