@@ -5,6 +5,7 @@
 use std::process::Command;
 
 use crate::serve_support::{Server, client, lower_half, repository, sphere, write_ply_file};
+use aranet_core::pipeline::SurfaceShareTerm;
 use aranet_models::HoleGate;
 use aranet_models::package::{HoleGateEntry, Manifest, ModelPackage};
 use aranet_serve::grpc::proto::aranet::completion_service_client::CompletionServiceClient;
@@ -46,6 +47,10 @@ fn fit_gate_writes_a_gate_and_answers_drop_the_prediction_below_its_threshold() 
         .clone()
         .expect("--write records the gate");
     assert_eq!(entry.threshold, threshold as f32);
+    // The gate is fitted on the latent and the prediction's share on the scan's surface.
+    let term = entry.surface.expect("a surface term beside the latent");
+    assert!(term.k == 3.0 && term.weight.is_finite(), "{term:?}");
+    assert_eq!(report["surface"]["k"], json!(3.0), "{report}");
     let fitted = HoleGate::read(&model.join(&entry.file)).unwrap();
 
     // A gate of known output: zero weights and bias 0 give every scan probability 0.5; the
@@ -59,6 +64,7 @@ fn fit_gate_writes_a_gate_and_answers_drop_the_prediction_below_its_threshold() 
     known.write(&gate_file).unwrap();
     manifest.hole_gate = Some(HoleGateEntry {
         threshold: 0.6,
+        surface: None,
         ..entry
     });
     manifest.write(&model).unwrap();
@@ -172,6 +178,56 @@ fn fit_gate_writes_a_gate_and_answers_drop_the_prediction_below_its_threshold() 
     assert_eq!(answer["predicted"], gated["predicted"]);
     let answer = offline(&["--hole-threshold", "0.4"]);
     assert_eq!(answer["predicted"], kept["predicted"]);
+    drop(server);
+
+    // With a surface term the probability moves by weight × share (share in [0, 1]); REST,
+    // gRPC and `aranet complete` give the same one.
+    manifest.hole_gate.as_mut().unwrap().surface = Some(SurfaceShareTerm {
+        k: 3.0,
+        weight: -8.0,
+    });
+    manifest.write(&model).unwrap();
+    let server = Server::start(repo.path(), &[], &[]);
+    let rest = server.post_json("/v1/complete", &json!({ "points": scan }))["quality"]["hole"]
+        ["probability"]
+        .as_f64()
+        .unwrap();
+    let low = 1.0 / (1.0 + 8f64.exp());
+    assert!((low - 1e-6..=0.5 + 1e-6).contains(&rest), "{rest}");
+    let grpc = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+        .block_on(async {
+            let mut c = CompletionServiceClient::connect(server.grpc.clone())
+                .await
+                .unwrap();
+            let r = c
+                .complete(CompleteRequest {
+                    points: encode_points(&scan),
+                    ..Default::default()
+                })
+                .await
+                .unwrap()
+                .into_inner();
+            r.quality.unwrap().hole.unwrap().probability.unwrap()
+        });
+    assert_eq!(grpc, rest as f32);
+    assert_eq!(
+        offline(&[])["quality"]["hole"]["probability"].as_f64(),
+        Some(rest)
+    );
+    manifest.hole_gate.as_mut().unwrap().surface = Some(SurfaceShareTerm {
+        k: -1.0,
+        weight: -8.0,
+    });
+    manifest.write(&model).unwrap();
+    let err = ModelPackage::open(&model, None)
+        .err()
+        .expect("a negative surface k loads");
+    assert!(err.to_string().contains("hole_gate.surface"), "{err}");
+    manifest.hole_gate.as_mut().unwrap().surface = None;
+    manifest.write(&model).unwrap();
 
     // A gate that does not fit the model's latent, or a threshold outside [0, 1], fails the
     // load with a message naming it.
