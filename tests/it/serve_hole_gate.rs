@@ -8,7 +8,6 @@ use crate::serve_support::{Server, client, lower_half, repository, sphere, write
 use aranet_core::pipeline::SurfaceShareTerm;
 use aranet_models::HoleGate;
 use aranet_models::package::{HoleGateEntry, Manifest, ModelPackage};
-use aranet_serve::grpc::proto::aranet::completion_service_client::CompletionServiceClient;
 use aranet_serve::grpc::proto::aranet::{CompleteRequest, ListModelsRequest, Options};
 use aranet_serve::grpc::{decode_points, encode_points};
 use serde_json::{Value, json};
@@ -111,46 +110,39 @@ fn fit_gate_writes_a_gate_and_answers_drop_the_prediction_below_its_threshold() 
     }
 
     // gRPC: the same verdicts, the same points.
-    tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .unwrap()
-        .block_on(async {
-            let mut c = CompletionServiceClient::connect(server.grpc.clone())
-                .await
-                .unwrap();
-            let ask = |hole_threshold| CompleteRequest {
-                points: encode_points(&scan),
-                options: Some(Options {
-                    hole_threshold,
-                    ..Default::default()
-                }),
+    server.with_grpc(async |mut c| {
+        let ask = |hole_threshold| CompleteRequest {
+            points: encode_points(&scan),
+            options: Some(Options {
+                hole_threshold,
                 ..Default::default()
-            };
-            let models = c
-                .list_models(ListModelsRequest {})
-                .await
-                .unwrap()
-                .into_inner();
-            let m = &models.models[0];
-            assert_eq!(
-                (m.hole_gate, m.hole_threshold, m.surface_k),
-                (true, 0.6, 0.0)
-            );
-            let r = c.complete(ask(None)).await.unwrap().into_inner();
-            let hole = r.quality.unwrap().hole.unwrap();
-            assert_eq!(
-                (hole.probability, hole.threshold, hole.dropped),
-                (Some(0.5), 0.6, 512)
-            );
-            assert!(decode_points(&r.predicted, "predicted").unwrap().is_empty());
-            let r = c.complete(ask(Some(0.4))).await.unwrap().into_inner();
-            let predicted: Vec<[f32; 3]> = decode_points(&r.predicted, "predicted").unwrap();
-            assert_eq!(
-                predicted,
-                serde_json::from_value::<Vec<[f32; 3]>>(kept["predicted"].clone()).unwrap()
-            );
-        });
+            }),
+            ..Default::default()
+        };
+        let models = c
+            .list_models(ListModelsRequest {})
+            .await
+            .unwrap()
+            .into_inner();
+        let m = &models.models[0];
+        assert_eq!(
+            (m.hole_gate, m.hole_threshold, m.surface_k),
+            (true, 0.6, 0.0)
+        );
+        let r = c.complete(ask(None)).await.unwrap().into_inner();
+        let hole = r.quality.unwrap().hole.unwrap();
+        assert_eq!(
+            (hole.probability, hole.threshold, hole.dropped),
+            (Some(0.5), 0.6, 512)
+        );
+        assert!(decode_points(&r.predicted, "predicted").unwrap().is_empty());
+        let r = c.complete(ask(Some(0.4))).await.unwrap().into_inner();
+        let predicted: Vec<[f32; 3]> = decode_points(&r.predicted, "predicted").unwrap();
+        assert_eq!(
+            predicted,
+            serde_json::from_value::<Vec<[f32; 3]>>(kept["predicted"].clone()).unwrap()
+        );
+    });
 
     // `aranet complete`: the model's threshold, then the flag's.
     let dir = tempfile::tempdir().unwrap();
@@ -194,24 +186,17 @@ fn fit_gate_writes_a_gate_and_answers_drop_the_prediction_below_its_threshold() 
         .unwrap();
     let low = 1.0 / (1.0 + 8f64.exp());
     assert!((low - 1e-6..=0.5 + 1e-6).contains(&rest), "{rest}");
-    let grpc = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .unwrap()
-        .block_on(async {
-            let mut c = CompletionServiceClient::connect(server.grpc.clone())
-                .await
-                .unwrap();
-            let r = c
-                .complete(CompleteRequest {
-                    points: encode_points(&scan),
-                    ..Default::default()
-                })
-                .await
-                .unwrap()
-                .into_inner();
-            r.quality.unwrap().hole.unwrap().probability.unwrap()
-        });
+    let grpc = server.with_grpc(async |mut c| {
+        let r = c
+            .complete(CompleteRequest {
+                points: encode_points(&scan),
+                ..Default::default()
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        r.quality.unwrap().hole.unwrap().probability.unwrap()
+    });
     assert_eq!(grpc, rest as f32);
     assert_eq!(
         offline(&[])["quality"]["hole"]["probability"].as_f64(),

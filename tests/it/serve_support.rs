@@ -12,7 +12,11 @@ use aranet_geometry::cloud::{Point, PointCloud};
 use aranet_geometry::io::ply::{PlyEncoding, write_ply};
 use aranet_models::package::{Manifest, write_seeded};
 use aranet_models::{GeneratorConfig, OutputMode};
+use aranet_serve::grpc::proto::aranet::completion_service_client::CompletionServiceClient;
 use burn::tensor::Device;
+
+/// The gRPC completion client.
+pub type CompletionClient = CompletionServiceClient<tonic::transport::Channel>;
 
 /// A tiny ARaNet (compact topology, narrow widths, 256/128/64 input scales).
 pub fn tiny_manifest(name: &str, version: &str) -> Manifest {
@@ -147,6 +151,17 @@ impl Server {
             .unwrap()
             .json()
             .unwrap()
+    }
+
+    /// Runs `f` with a gRPC completion client of this server, on a runtime of its own.
+    pub fn with_grpc<T>(&self, f: impl AsyncFnOnce(CompletionClient) -> T) -> T {
+        tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap()
+            .block_on(async {
+                f(CompletionClient::connect(self.grpc.clone()).await.unwrap()).await
+            })
     }
 
     /// The text of `/metrics`.
