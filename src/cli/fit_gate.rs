@@ -1,8 +1,10 @@
 //! `aranet fit-gate --model DIR --out DIR [--samples N] [--seed S] [--write]
-//! [--threshold-only] [--latent-only]`: fits the model's hole gate on generated scans (on the
-//! latent and the prediction's surface share, or the latent alone with `--latent-only`; or
-//! keeps its own with `--threshold-only`), chooses its threshold on val, writes hole-gate.json and hole-gate.md,
-//! and with `--write` stores the gate in the model directory.
+//! [--threshold-only] [--no-coverage] [--latent-only]`: fits the model's hole gate on generated
+//! scans (on the latent, the prediction's share on the observed surface and the scan's share
+//! the prediction covers; without the coverage with `--no-coverage`, the latent alone with
+//! `--latent-only`; or keeps its own with `--threshold-only`), chooses its threshold on val,
+//! writes hole-gate.json and hole-gate.md, and with `--write` stores the gate in the model
+//! directory.
 
 use std::path::PathBuf;
 
@@ -31,10 +33,13 @@ pub struct Args {
     /// choose its threshold on val.
     #[arg(long)]
     threshold_only: bool,
-    /// Fit the gate on the latent alone, without the share of the prediction on the observed
-    /// surface.
+    /// Fit the gate on the latent alone, without the prediction's shares.
     #[arg(long)]
     latent_only: bool,
+    /// Leave out the share of the scan the prediction covers (the latent and the surface
+    /// share only).
+    #[arg(long)]
+    no_coverage: bool,
 }
 
 /// Fits, reports, and optionally writes the gate.
@@ -45,6 +50,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         write: args.write,
         refit: !args.threshold_only,
         surface_share: !args.latent_only,
+        coverage: !(args.latent_only || args.no_coverage),
     };
     let report = fit_hole_gate(&args.model, &options)?;
     std::fs::create_dir_all(&args.out)

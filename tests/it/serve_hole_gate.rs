@@ -5,7 +5,7 @@
 use std::process::Command;
 
 use crate::serve_support::{Server, client, lower_half, repository, sphere, write_ply_file};
-use aranet_core::pipeline::SurfaceShareTerm;
+use aranet_core::pipeline::GateTerm;
 use aranet_models::HoleGate;
 use aranet_models::package::{HoleGateEntry, Manifest, ModelPackage};
 use aranet_serve::grpc::proto::aranet::{CompleteRequest, ListModelsRequest, Options};
@@ -46,10 +46,14 @@ fn fit_gate_writes_a_gate_and_answers_drop_the_prediction_below_its_threshold() 
         .clone()
         .expect("--write records the gate");
     assert_eq!(entry.threshold, threshold as f32);
-    // The gate is fitted on the latent and the prediction's share on the scan's surface.
+    // The gate is fitted on the latent, the prediction's share on the scan's surface and the
+    // scan's share the prediction covers.
     let term = entry.surface.expect("a surface term beside the latent");
     assert!(term.k == 3.0 && term.weight.is_finite(), "{term:?}");
     assert_eq!(report["surface"]["k"], json!(3.0), "{report}");
+    let term = entry.coverage.expect("a coverage term beside the latent");
+    assert!(term.k == 4.0 && term.weight.is_finite(), "{term:?}");
+    assert_eq!(report["coverage"]["k"], json!(4.0), "{report}");
     let fitted = HoleGate::read(&model.join(&entry.file)).unwrap();
 
     // A gate of known output: zero weights and bias 0 give every scan probability 0.5; the
@@ -64,6 +68,7 @@ fn fit_gate_writes_a_gate_and_answers_drop_the_prediction_below_its_threshold() 
     manifest.hole_gate = Some(HoleGateEntry {
         threshold: 0.6,
         surface: None,
+        coverage: None,
         ..entry
     });
     manifest.write(&model).unwrap();
@@ -172,11 +177,16 @@ fn fit_gate_writes_a_gate_and_answers_drop_the_prediction_below_its_threshold() 
     assert_eq!(answer["predicted"], kept["predicted"]);
     drop(server);
 
-    // With a surface term the probability moves by weight × share (share in [0, 1]); REST,
-    // gRPC and `aranet complete` give the same one.
-    manifest.hole_gate.as_mut().unwrap().surface = Some(SurfaceShareTerm {
+    // With the terms the probability moves by weight × share for each (shares in [0, 1]);
+    // REST, gRPC and `aranet complete` give the same one.
+    let gate = manifest.hole_gate.as_mut().unwrap();
+    gate.surface = Some(GateTerm {
         k: 3.0,
         weight: -8.0,
+    });
+    gate.coverage = Some(GateTerm {
+        k: 4.0,
+        weight: -2.0,
     });
     manifest.write(&model).unwrap();
     let server = Server::start(repo.path(), &[], &[]);
@@ -184,7 +194,7 @@ fn fit_gate_writes_a_gate_and_answers_drop_the_prediction_below_its_threshold() 
         ["probability"]
         .as_f64()
         .unwrap();
-    let low = 1.0 / (1.0 + 8f64.exp());
+    let low = 1.0 / (1.0 + 10f64.exp());
     assert!((low - 1e-6..=0.5 + 1e-6).contains(&rest), "{rest}");
     let grpc = server.with_grpc(async |mut c| {
         let r = c
@@ -202,16 +212,28 @@ fn fit_gate_writes_a_gate_and_answers_drop_the_prediction_below_its_threshold() 
         offline(&[])["quality"]["hole"]["probability"].as_f64(),
         Some(rest)
     );
-    manifest.hole_gate.as_mut().unwrap().surface = Some(SurfaceShareTerm {
-        k: -1.0,
-        weight: -8.0,
-    });
-    manifest.write(&model).unwrap();
-    let err = ModelPackage::open(&model, None)
-        .err()
-        .expect("a negative surface k loads");
-    assert!(err.to_string().contains("hole_gate.surface"), "{err}");
-    manifest.hole_gate.as_mut().unwrap().surface = None;
+    for name in ["surface", "coverage"] {
+        let bad = Some(GateTerm {
+            k: -1.0,
+            weight: -8.0,
+        });
+        let mut broken = manifest.clone();
+        let gate = broken.hole_gate.as_mut().unwrap();
+        match name {
+            "surface" => gate.surface = bad,
+            _ => gate.coverage = bad,
+        }
+        broken.write(&model).unwrap();
+        let err = ModelPackage::open(&model, None)
+            .err()
+            .expect("a negative k loads");
+        assert!(
+            err.to_string().contains(&format!("hole_gate.{name}")),
+            "{err}"
+        );
+    }
+    let gate = manifest.hole_gate.as_mut().unwrap();
+    (gate.surface, gate.coverage) = (None, None);
     manifest.write(&model).unwrap();
 
     // A gate that does not fit the model's latent, or a threshold outside [0, 1], fails the

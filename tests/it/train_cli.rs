@@ -750,9 +750,70 @@ fn eval_on_generated_parts_follows_pfnet_protocol_in_both_frames() {
         (want - got).abs() <= 1e-6 * want.abs().max(1.0),
         "{want} vs {got}"
     );
+    // The answer as served holds the scan too: the cut lies nearer to it than to the
+    // prediction alone, and dropping points can only move it farther.
+    assert_eq!(sweep[0]["crop_answer_rise_se_x1000"], 0.0);
+    for w in sweep.windows(2) {
+        let answer = |r: &serde_json::Value| r["crop_answer_gt_to_pre_x1000"].as_f64().unwrap();
+        assert!(answer(&w[0]) <= answer(&w[1]) + 1e-9, "{w:?}");
+        assert!(answer(&w[0]) <= w[0]["crop_gt_to_pre_x1000"].as_f64().unwrap() + 1e-9);
+    }
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("the complete part's unit sphere"), "{md}");
     assert!(md.contains("## Surface filter"), "{md}");
+
+    // Eval scores the answer as the service gives it: with the model's `surface_k` at 2 the
+    // PF-Net table reads the sweep's row of k = 2.
+    let mut manifest = Manifest::read(&model).unwrap();
+    manifest.surface_k = Some(2.0);
+    manifest.write(&model).unwrap();
+    let filtered = dir.path().join("eval-k2");
+    ok(&[
+        "eval",
+        "--model",
+        s(&model),
+        "--dataset",
+        "stream",
+        "--stream-points",
+        "256",
+        "--parts-per-family",
+        "2",
+        "--resilience-samples",
+        "0",
+        "--no-figures",
+        "--out",
+        s(&filtered),
+    ]);
+    let report = read_json(&filtered.join("report.json"));
+    let row = report["surface"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["k"] == 2.0)
+        .unwrap()
+        .clone();
+    let pfnet_25 = |r: &serde_json::Value| {
+        r["tables"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|t| t["name"] == "pfnet_25")
+            .unwrap()["rows"][8]["part"]["gt_to_pre_x1000"]
+            .as_f64()
+            .unwrap()
+    };
+    let (want, got) = (
+        row["crop_gt_to_pre_x1000"].as_f64().unwrap(),
+        pfnet_25(&report),
+    );
+    assert!(
+        (want - got).abs() <= 1e-4 * want.abs().max(1.0),
+        "{want} vs {got}"
+    );
+    assert!(
+        row["crop_kept"].as_f64().unwrap() < 1.0,
+        "k = 2 drops some points: {row}"
+    );
 }
 
 #[test]

@@ -235,7 +235,7 @@ pub fn finish_request(
                 .options
                 .hole_threshold
                 .unwrap_or(card.hole_threshold),
-            hole_surface: card.hole_surface,
+            hole_terms: card.hole_terms,
         },
     )
 }

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use crate::arch::{Arch, Backend};
 use crate::calibration::Calibration;
 use crate::completer::Completer;
-use crate::pipeline::{InputSpec, SurfaceShareTerm};
+use crate::pipeline::{GateTerms, InputSpec};
 
 /// File name of the manifest inside a model directory.
 pub const MANIFEST: &str = "model.toml";
@@ -64,8 +64,8 @@ pub struct ModelCard {
     /// Default hole threshold of its answers: the predicted points are dropped when the hole
     /// gate's probability is below it (0: keep them; meaningless without a gate).
     pub hole_threshold: f32,
-    /// The hole gate's surface term, when its gate has one.
-    pub hole_surface: Option<SurfaceShareTerm>,
+    /// What the hole gate reads of the prediction beside the latent.
+    pub hole_terms: GateTerms,
 }
 
 /// A model ready to serve: its card and its completer.

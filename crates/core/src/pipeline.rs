@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use aranet_geometry::cloud::fps::farthest_point_sample;
 use aranet_geometry::cloud::normalize::Transform;
-use aranet_geometry::cloud::surface::off_surface;
+use aranet_geometry::cloud::surface::ScanSurface;
 use aranet_geometry::cloud::{CloudError, Point};
 use aranet_geometry::metrics::quality::{FreeSignals, free_signals};
 use aranet_geometry::metrics::{MetricOptions, MetricsError, ReferenceMetrics, reference_metrics};
@@ -285,49 +285,90 @@ pub struct HoleGate {
     pub dropped: usize,
 }
 
-/// The hole gate's second input beside the latent: the share of the prediction that lies on
-/// the observed surface (within `k` × the scan's median neighbour spacing). A complete scan's
-/// prediction falls mostly on its surface, a holed scan's mostly in the hole, so the share
-/// moves the gate's logit by `weight × share` (`weight` < 0; D-train-19).
+/// One share the hole gate reads of a prediction beside the latent, at spacing factor `k`,
+/// with its weight in the gate's logit.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct SurfaceShareTerm {
-    /// Spacing factor of "on the surface".
+pub struct GateTerm {
+    /// Spacing factor (× the scan's median neighbour spacing).
     pub k: f32,
     /// Weight of the share in the gate's logit.
     pub weight: f32,
 }
 
-impl SurfaceShareTerm {
-    /// Share of `predicted` within `k` × the median neighbour spacing of `observed` (0 for an
-    /// empty prediction).
-    pub fn share(&self, observed: &[Point], predicted: &[Point]) -> Result<f32, CompletionError> {
-        if self.k <= 0.0 || predicted.is_empty() {
-            return Ok(0.0);
-        }
-        let off = off_surface(observed, predicted, self.k)
-            .map_err(|e| CompletionError::Internal(e.to_string()))?;
-        Ok(off.iter().filter(|&&o| !o).count() as f32 / predicted.len() as f32)
+/// What the hole gate reads of a prediction beside the latent. A complete scan's prediction
+/// falls mostly on its surface and spreads over all of it; a holed scan's lies in the hole and
+/// reaches only the hole's rim. Each share moves the gate's logit by `weight × share`
+/// (D-train-19, D-train-21).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct GateTerms {
+    /// The share of the prediction within `k` × the spacing of an observed point.
+    pub surface: Option<GateTerm>,
+    /// The share of the scan within `k` × its spacing of a predicted point.
+    pub coverage: Option<GateTerm>,
+}
+
+/// The shares a gate's terms read of one prediction (0 where the gate has no such term).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct GateShares {
+    /// [`GateTerms::surface`]'s share.
+    pub surface: f32,
+    /// [`GateTerms::coverage`]'s share.
+    pub coverage: f32,
+}
+
+impl GateTerms {
+    /// Whether the gate reads the latent alone.
+    pub fn is_empty(&self) -> bool {
+        self.surface.is_none() && self.coverage.is_none()
     }
 
-    /// The latent gate's probability `p` with the term added to its logit.
-    pub fn apply(&self, p: f32, share: f32) -> f32 {
+    /// The shares of `predicted` against the scan's `surface`.
+    pub fn shares(
+        &self,
+        surface: &ScanSurface,
+        predicted: &[Point],
+    ) -> Result<GateShares, CompletionError> {
+        let coverage = match self.coverage {
+            Some(t) => surface
+                .covered_by(predicted, t.k)
+                .map_err(|e| CompletionError::Internal(e.to_string()))?,
+            None => 0.0,
+        };
+        Ok(GateShares {
+            surface: self
+                .surface
+                .map_or(0.0, |t| surface.share_on(predicted, t.k)),
+            coverage,
+        })
+    }
+
+    /// The latent gate's probability `p` with the terms added to its logit.
+    pub fn apply(&self, p: f32, shares: GateShares) -> f32 {
+        let shift = self.surface.map_or(0.0, |t| t.weight * shares.surface)
+            + self.coverage.map_or(0.0, |t| t.weight * shares.coverage);
         let p = p.clamp(1e-7, 1.0 - 1e-7);
-        let z = (p / (1.0 - p)).ln() + self.weight * share;
+        let z = (p / (1.0 - p)).ln() + shift;
         1.0 / (1.0 + (-z).exp())
     }
 }
 
 /// The hole gate's probability for one prediction: the latent gate's (`latent`, from the
-/// completer), with the model's surface term when it has one; `None` without a gate.
+/// completer), moved by the model's terms; `None` without a gate. `surface` is the scan's,
+/// needed when `terms` is not empty.
 pub fn hole_probability(
     latent: Option<f32>,
-    term: Option<&SurfaceShareTerm>,
-    observed: &[Point],
+    terms: &GateTerms,
+    surface: Option<&ScanSurface>,
     predicted: &[Point],
 ) -> Result<Option<f32>, CompletionError> {
-    match (latent, term) {
-        (Some(p), Some(t)) => Ok(Some(t.apply(p, t.share(observed, predicted)?))),
+    match (latent, surface) {
+        (Some(p), Some(s)) if !terms.is_empty() => {
+            Ok(Some(terms.apply(p, terms.shares(s, predicted)?)))
+        }
+        (Some(_), None) if !terms.is_empty() => Err(CompletionError::Internal(
+            "the hole gate's terms need the scan's surface".into(),
+        )),
         (p, _) => Ok(p),
     }
 }
@@ -335,12 +376,12 @@ pub fn hole_probability(
 /// The two filters on a prediction, as a request (or the model's defaults) sets them.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Filters {
-    /// Surface-filter factor ([`off_surface`]; 0 keeps every point).
+    /// Surface-filter factor ([`ScanSurface::off`]; 0 keeps every point).
     pub surface_k: f32,
     /// Hole threshold (0 keeps the prediction whatever the gate says).
     pub hole_threshold: f32,
-    /// The model's surface term of the hole gate, if any.
-    pub hole_surface: Option<SurfaceShareTerm>,
+    /// The model's hole-gate terms beside the latent.
+    pub hole_terms: GateTerms,
 }
 
 /// What the surface filter did: predicted points within `k` × the scan's median neighbour
@@ -369,7 +410,7 @@ pub struct Completed {
 }
 
 /// Drops the whole prediction when the hole gate's probability ([`hole_probability`]) is below
-/// `filters.hole_threshold`, else the predicted points on the scan's surface ([`off_surface`]
+/// `filters.hole_threshold`, else the predicted points on the scan's surface ([`ScanSurface::off`]
 /// with `filters.surface_k`); maps the rest back to the caller's units, joins them to the scan
 /// and scores the answer; the reference-free signals read the whole prediction (what the
 /// calibration was fitted on).
@@ -382,16 +423,27 @@ pub fn finish(
     filters: Filters,
 ) -> Result<Completed, CompletionError> {
     let internal = |e: MetricsError| CompletionError::Internal(e.to_string());
+    // One index of the scan for the gate's terms and the surface filter.
+    let scan_surface = if filters.hole_terms.is_empty() && filters.surface_k <= 0.0 {
+        None
+    } else {
+        Some(
+            ScanSurface::new(&prepared.observed)
+                .map_err(|e| CompletionError::Internal(e.to_string()))?,
+        )
+    };
     let probability = hole_probability(
         prediction.hole_probability,
-        filters.hole_surface.as_ref(),
-        &prepared.observed,
+        &filters.hole_terms,
+        scan_surface.as_ref(),
         &prediction.fine,
     )?;
     let gated = probability.is_some_and(|p| p < filters.hole_threshold);
     let candidates: &[Point] = if gated { &[] } else { &prediction.fine };
-    let off = off_surface(&prepared.observed, candidates, filters.surface_k)
-        .map_err(|e| CompletionError::Internal(e.to_string()))?;
+    let off = scan_surface.as_ref().map_or_else(
+        || vec![true; candidates.len()],
+        |s| s.off(candidates, filters.surface_k),
+    );
     let kept: Vec<Point> = candidates
         .iter()
         .zip(&off)
@@ -732,43 +784,81 @@ mod tests {
     }
 
     #[test]
-    fn the_surface_term_lowers_the_gate_for_a_prediction_on_the_observed_surface() {
+    fn the_gate_terms_lower_the_gate_for_a_prediction_over_the_observed_surface() {
         let scan = sphere(300, 40.0, [500.0, 0.0, 0.0]);
         let p = prepare(&scan, &spec(InputMode::Resample), Sampling::Fps, 0).unwrap();
         let on: Vec<Point> = p.input.scales[2].clone();
         let inside: Vec<Point> = on.iter().map(|q| q.map(|c| 0.5 * c)).collect();
-        let term = SurfaceShareTerm {
-            k: 2.0,
-            weight: -8.0,
+        // On the surface, but only on one cap of it: it covers little of the scan.
+        let cap: Vec<Point> = on.iter().copied().filter(|q| q[0] > 0.8).collect();
+        let terms = GateTerms {
+            surface: Some(GateTerm {
+                k: 2.0,
+                weight: -8.0,
+            }),
+            coverage: Some(GateTerm {
+                k: 2.0,
+                weight: -2.0,
+            }),
         };
-        assert_eq!(term.share(&p.observed, &on).unwrap(), 1.0);
-        assert_eq!(term.share(&p.observed, &inside).unwrap(), 0.0);
-        assert_eq!(term.share(&p.observed, &[]).unwrap(), 0.0);
-        let expected = 1.0 / (1.0 + (-((0.6f32 / 0.4).ln() - 8.0)).exp());
-        assert!((term.apply(0.6, 1.0) - expected).abs() < 1e-6);
-        assert!((term.apply(0.6, 0.0) - 0.6).abs() < 1e-6);
-        assert!(term.apply(1.0, 0.0).is_finite() && term.apply(0.0, 1.0) >= 0.0);
+        let surface = ScanSurface::new(&p.observed).unwrap();
+        let shares = |v: &[Point]| terms.shares(&surface, v).unwrap();
+        assert_eq!(shares(&on).surface, 1.0);
+        assert!(shares(&on).coverage > 0.9, "{:?}", shares(&on));
+        assert_eq!(shares(&inside), GateShares::default());
+        assert_eq!(shares(&cap).surface, 1.0);
+        assert!(shares(&cap).coverage < 0.3, "{:?}", shares(&cap));
+        assert_eq!(shares(&[]), GateShares::default());
+        let logistic = |z: f32| 1.0 / (1.0 + (-z).exp());
+        let latent = (0.6f32 / 0.4).ln();
+        let both = GateShares {
+            surface: 1.0,
+            coverage: 0.5,
+        };
+        assert!((terms.apply(0.6, both) - logistic(latent - 8.0 - 1.0)).abs() < 1e-6);
+        assert!((terms.apply(0.6, GateShares::default()) - 0.6).abs() < 1e-6);
+        assert!(
+            terms.apply(1.0, GateShares::default()).is_finite() && terms.apply(0.0, both) >= 0.0
+        );
         let filters = Filters {
             hole_threshold: 0.5,
-            hole_surface: Some(term),
+            hole_terms: terms,
             ..Filters::default()
         };
         let with = |fine: &[Point]| ItemPrediction {
-            coarse: fine[..16].to_vec(),
+            coarse: fine[..4].to_vec(),
             fine: fine.to_vec(),
             plausibility: None,
             hole_probability: Some(0.6),
         };
         let on_surface = finish(&scan, &p, &with(&on), None, None, filters).unwrap();
         assert!(on_surface.predicted.is_empty());
+        let expected = terms.apply(0.6, shares(&on));
         assert!((on_surface.quality.hole.probability.unwrap() - expected).abs() < 1e-6);
         let in_hole = finish(&scan, &p, &with(&inside), None, None, filters).unwrap();
         assert_eq!(in_hole.predicted.len(), inside.len());
         assert!((in_hole.quality.hole.probability.unwrap() - 0.6).abs() < 1e-6);
-        // Without a latent gate the term has nothing to move.
+        // The coverage term alone tells the cap (a prediction in a hole's rim) from the
+        // whole surface.
+        let coverage_only = GateTerms {
+            surface: None,
+            ..terms
+        };
+        let p_of = |v: &[Point]| {
+            hole_probability(Some(0.6), &coverage_only, Some(&surface), v)
+                .unwrap()
+                .unwrap()
+        };
+        assert!(p_of(&cap) > p_of(&on), "{} {}", p_of(&cap), p_of(&on));
+        // Without a latent gate the terms have nothing to move; without the scan they fail.
         assert_eq!(
-            hole_probability(None, Some(&term), &p.observed, &on).unwrap(),
+            hole_probability(None, &terms, Some(&surface), &on).unwrap(),
             None
+        );
+        assert!(hole_probability(Some(0.6), &terms, None, &on).is_err());
+        assert_eq!(
+            hole_probability(Some(0.6), &GateTerms::default(), None, &on).unwrap(),
+            Some(0.6)
         );
     }
 }

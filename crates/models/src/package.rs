@@ -13,7 +13,7 @@ use thiserror::Error;
 
 use aranet_core::calibration::Calibration;
 use aranet_core::model::MANIFEST;
-use aranet_core::pipeline::SurfaceShareTerm;
+use aranet_core::pipeline::{GateTerm, GateTerms};
 use aranet_core::{
     Arch, Backend, Completer, InputMode, LoadedModel, ModelCard, ModelLoader, OutputKind,
 };
@@ -96,10 +96,21 @@ pub struct HoleGateEntry {
     pub threshold: f32,
     /// The gate's surface term (`surface = { k = 3.0, weight = -8.0 }`), fitted with it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub surface: Option<SurfaceShareTerm>,
+    pub surface: Option<GateTerm>,
+    /// The gate's coverage term (`coverage = { k = 4.0, weight = -2.0 }`), fitted with it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coverage: Option<GateTerm>,
 }
 
 impl HoleGateEntry {
+    /// What the gate reads beside the latent.
+    pub fn terms(&self) -> GateTerms {
+        GateTerms {
+            surface: self.surface,
+            coverage: self.coverage,
+        }
+    }
+
     /// Reads the gate file in `dir`, checking its threshold (in [0, 1]) and that it has one
     /// weight per channel of the model's `latent` channels.
     pub fn load(&self, dir: &Path, latent: usize) -> Result<HoleGate, PackageError> {
@@ -109,12 +120,14 @@ impl HoleGateEntry {
                 self.threshold
             )));
         }
-        if let Some(t) = self.surface
-            && !(t.k.is_finite() && t.k >= 0.0 && t.weight.is_finite())
-        {
-            return Err(PackageError::Manifest(format!(
-                "hole_gate.surface needs a finite k ≥ 0 and weight, not {t:?}"
-            )));
+        for (name, term) in [("surface", self.surface), ("coverage", self.coverage)] {
+            if let Some(t) = term
+                && !(t.k.is_finite() && t.k >= 0.0 && t.weight.is_finite())
+            {
+                return Err(PackageError::Manifest(format!(
+                    "hole_gate.{name} needs a finite k ≥ 0 and weight, not {t:?}"
+                )));
+            }
         }
         let gate = HoleGate::read(&dir.join(&self.file))?;
         if gate.weights.len() != latent {
@@ -261,7 +274,10 @@ impl ModelPackage {
             surface_k: m.surface_k.unwrap_or(0.0),
             hole_gate: m.hole_gate.is_some(),
             hole_threshold: m.hole_gate.as_ref().map_or(0.0, |g| g.threshold),
-            hole_surface: m.hole_gate.as_ref().and_then(|g| g.surface),
+            hole_terms: m
+                .hole_gate
+                .as_ref()
+                .map_or_else(GateTerms::default, |g| g.terms()),
         })
     }
 

@@ -757,6 +757,7 @@ fn version_dirs(dir: &Path) -> Vec<(u64, PathBuf)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use aranet_core::pipeline::GateTerms;
     use aranet_core::{InferenceError, MultiScaleCloud, Predictions};
     use std::time::Duration;
 
@@ -807,7 +808,7 @@ mod tests {
                     surface_k: 0.0,
                     hole_gate: false,
                     hole_threshold: 0.0,
-                    hole_surface: None,
+                    hole_terms: GateTerms::default(),
                 },
                 completer: Arc::new(Echo),
             })

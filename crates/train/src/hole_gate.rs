@@ -8,10 +8,11 @@
 //! each: complete, PF-Net crops, occlusions, and samples of the default mix. Half the parts are
 //! sampled at 2,048 points (PF-Net's protocol: a crop has fewer points than the model reads)
 //! and half at 4,096 (a scanner's density: every scan has more), so the point count cannot tell
-//! the classes apart. The gate is a logistic regression on the standardised latent and the
-//! share of the prediction that lies on the observed surface ([`SurfaceShareTerm`] at
-//! [`SURFACE_SHARE_K`]; `--latent-only` leaves it out), the standardisation folded into its
-//! weights (docs/decisions.md, D-train-19). Its threshold is the largest that raises the mean
+//! the classes apart. The gate is a logistic regression on the standardised latent, the share
+//! of the prediction that lies on the observed surface (at [`SURFACE_SHARE_K`]) and the share
+//! of the scan the prediction covers (at [`COVERAGE_K`]) ([`GateTerms`]; `--no-coverage` leaves
+//! the second out, `--latent-only` both), the standardisation folded into its weights
+//! (docs/decisions.md, D-train-19, D-train-21). Its threshold is the largest that raises the mean
 //! Gt→Pre of the val scans with a hole (a gated one scored on the scan alone) by at most
 //! [`GT_TO_PRE_SLACK`]: the gate may drop a prediction only where losing it costs little
 //! (docs/decisions.md, D-train-15).
@@ -22,9 +23,12 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::TrainError;
-use aranet_core::pipeline::{InputSpec, Prepared, Sampling, SurfaceShareTerm, prepare};
+use aranet_core::pipeline::{
+    GateShares, GateTerm, GateTerms, InputSpec, Prepared, Sampling, prepare,
+};
 use aranet_core::{InputMode, MultiScaleCloud};
 use aranet_geometry::cloud::Point;
+use aranet_geometry::cloud::surface::ScanSurface;
 use aranet_geometry::metrics::NearestDistances;
 use aranet_geometry::synth::stream::{CorruptionMix, Hole, HoleShare, SampleStream, StreamSplit};
 use aranet_models::package::{HoleGateEntry, Manifest};
@@ -40,6 +44,11 @@ pub const GT_TO_PRE_SLACK: f64 = 0.05;
 /// Spacing factor of the surface share a fitted gate reads (chosen on val in session 24: of
 /// 1, 1.5, 2 and 3, 3 separated complete from holed scans best beside the latent).
 pub const SURFACE_SHARE_K: f32 = 3.0;
+
+/// Spacing factor of the coverage a fitted gate reads: the prediction has a quarter of the
+/// scan's points, so about twice its spacing, and 4 × the scan's spacing reaches an observed
+/// point between two predicted ones (D-train-21).
+pub const COVERAGE_K: f32 = 4.0;
 
 /// Thresholds of the report's sweep.
 const SWEEP: [f32; 8] = [0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5];
@@ -69,6 +78,8 @@ pub struct GateOptions {
     pub refit: bool,
     /// Fit the surface share's weight beside the latent's (a refit only).
     pub surface_share: bool,
+    /// Fit the coverage's weight beside the latent's (a refit only).
+    pub coverage: bool,
 }
 
 /// The kind of scan a sample is.
@@ -92,8 +103,9 @@ struct Labelled {
     latent: Vec<f32>,
     /// Holed scans: Gt→Pre of the lost points against scan ∪ prediction, and the scan alone.
     gt_to_pre: Option<[f64; 2]>,
-    /// Share of the prediction on the observed surface ([`SurfaceShareTerm::share`]).
-    share: f32,
+    /// The prediction's shares at [`SURFACE_SHARE_K`] and [`COVERAGE_K`], or at a kept
+    /// gate's own factors ([`GateTerms::shares`]).
+    shares: GateShares,
 }
 
 /// Share of the val scans of one kind whose prediction the gate drops.
@@ -122,8 +134,10 @@ pub struct GateReport {
     pub threshold: f32,
     /// Area under the ROC curve on val (holed vs complete).
     pub val_auc: f64,
-    /// The gate's surface term (`None`: the latent alone).
-    pub surface: Option<SurfaceShareTerm>,
+    /// The gate's surface term (`None`: not read).
+    pub surface: Option<GateTerm>,
+    /// The gate's coverage term (`None`: not read).
+    pub coverage: Option<GateTerm>,
     /// Val shares gated, per kind.
     pub val_gated: Vec<GatedShare>,
     /// The thresholds of each kind's `sweep`.
@@ -145,12 +159,21 @@ impl GateReport {
             "# Hole gate of {}\n\nFitted on {} labelled training scans, {}; threshold {:.3} (the largest that raises the val holed scans' mean Gt→Pre by at most {:.0} %: {:.2} → {:.2} ×10⁻³, scan frame); val AUC {:.4} on {} scans. Share of each kind of val scan whose prediction is dropped, at the threshold and at each threshold of the sweep, and the holed scans' mean Gt→Pre:\n\n| val scans | n | at {:.3} |",
             self.model.display(),
             self.train_scans,
-            match self.surface {
-                Some(t) => format!(
-                    "on the latent and the share of the prediction within {} × the scan's spacing of it (weight {:.3})",
-                    t.k, t.weight
-                ),
-                None => "on the latent alone".to_string(),
+            {
+                let mut reads = vec!["on the latent".to_string()];
+                if let Some(t) = self.surface {
+                    reads.push(format!(
+                        "the share of the prediction within {} × the scan's spacing of it (weight {:.3})",
+                        t.k, t.weight
+                    ));
+                }
+                if let Some(t) = self.coverage {
+                    reads.push(format!(
+                        "the share of the scan within {} × its spacing of the prediction (weight {:.3})",
+                        t.k, t.weight
+                    ));
+                }
+                reads.join(", ")
             },
             self.threshold,
             100.0 * GT_TO_PRE_SLACK,
@@ -277,21 +300,18 @@ fn labelled_scan(
     }))
 }
 
-/// The latents of `n` labelled scans of `split` and their predictions' surface shares at
-/// `share_k`; for holed ones also the Gt→Pre of the lost points against the answer (scan and
-/// prediction) and against the scan alone (what a gated answer leaves).
+/// The latents of `n` labelled scans of `split` and their predictions' shares at the factors
+/// of `measured` (its weights unused); for holed ones also the Gt→Pre of the lost points
+/// against the answer (scan and prediction) and against the scan alone (what a gated answer
+/// leaves).
 fn latents(
     completer: &GeneratorCompleter,
     spec: &InputSpec,
     streams: &Streams,
     split: StreamSplit,
     n: usize,
-    share_k: f32,
+    measured: &GateTerms,
 ) -> Result<Vec<Labelled>, TrainError> {
-    let on_surface = SurfaceShareTerm {
-        k: share_k,
-        weight: 0.0,
-    };
     let scans: Vec<(Scan, Prepared)> = (0..n as u64)
         .into_par_iter()
         .map(|i| -> Result<_, TrainError> {
@@ -330,14 +350,14 @@ fn latents(
                     } else {
                         None
                     };
+                    let surface = ScanSurface::new(&p.observed)
+                        .map_err(|e| TrainError::Data(e.to_string()))?;
                     Ok(Labelled {
                         kind: scan.kind,
                         holed: scan.holed,
                         latent,
                         gt_to_pre,
-                        share: on_surface
-                            .share(&p.observed, &predicted)
-                            .map_err(|e| TrainError::Data(e.to_string()))?,
+                        shares: measured.shares(&surface, &predicted)?,
                     })
                 },
             )
@@ -347,23 +367,20 @@ fn latents(
     Ok(out)
 }
 
-/// The features a gate is fitted on: the latent, then the surface share when `with_share`.
-fn features(l: &Labelled, with_share: bool) -> impl Iterator<Item = f32> + '_ {
+/// The features a gate is fitted on: the latent, then the shares `terms` reads.
+fn features<'a>(l: &'a Labelled, terms: &GateTerms) -> impl Iterator<Item = f32> + 'a {
     l.latent
         .iter()
         .copied()
-        .chain(with_share.then_some(l.share))
+        .chain(terms.surface.map(|_| l.shares.surface))
+        .chain(terms.coverage.map(|_| l.shares.coverage))
 }
 
-/// Logistic regression on standardised features (the latent, and the surface share when
-/// `share_k` is given), classes weighted equally; returns the latent gate with the
-/// standardisation folded in, and the share's term.
-fn fit_logistic(
-    data: &[Labelled],
-    share_k: Option<f32>,
-) -> Result<(HoleGate, Option<SurfaceShareTerm>), TrainError> {
-    let with_share = share_k.is_some();
-    let d = data.first().map_or(0, |l| features(l, with_share).count());
+/// Logistic regression on standardised features (the latent, and the shares `terms` reads at
+/// their factors), classes weighted equally; returns the latent gate with the standardisation
+/// folded in, and the terms with their fitted weights.
+fn fit_logistic(data: &[Labelled], terms: GateTerms) -> Result<(HoleGate, GateTerms), TrainError> {
+    let d = data.first().map_or(0, |l| features(l, &terms).count());
     let positives = data.iter().filter(|l| l.holed).count();
     if d == 0 || positives == 0 || positives == data.len() {
         return Err(TrainError::Data(
@@ -374,12 +391,12 @@ fn fit_logistic(
     let mut mean = vec![0.0f64; d];
     let mut sd = vec![0.0f64; d];
     for l in data {
-        for (m, x) in mean.iter_mut().zip(features(l, with_share)) {
+        for (m, x) in mean.iter_mut().zip(features(l, &terms)) {
             *m += f64::from(x) / n;
         }
     }
     for l in data {
-        for ((s, &m), x) in sd.iter_mut().zip(&mean).zip(features(l, with_share)) {
+        for ((s, &m), x) in sd.iter_mut().zip(&mean).zip(features(l, &terms)) {
             *s += (f64::from(x) - m).powi(2) / n;
         }
     }
@@ -387,7 +404,7 @@ fn fit_logistic(
     let rows: Vec<Vec<f64>> = data
         .iter()
         .map(|l| {
-            features(l, with_share)
+            features(l, &terms)
                 .zip(&mean)
                 .zip(&sd)
                 .map(|((x, m), s)| (f64::from(x) - m) / s)
@@ -446,16 +463,19 @@ fn fit_logistic(
         .zip(&sd)
         .map(|((w, m), s)| w * m / s)
         .sum::<f64>();
-    let surface = share_k.map(|k| SurfaceShareTerm {
-        k,
+    // The terms' weights follow the latent's, in `features`' order.
+    let mut weight = |t: GateTerm| GateTerm {
         weight: weights.pop().unwrap_or(0.0),
-    });
+        ..t
+    };
+    let coverage = terms.coverage.map(&mut weight);
+    let surface = terms.surface.map(&mut weight);
     let gate = HoleGate {
         fitted_on: String::new(),
         bias: bias as f32,
         weights,
     };
-    Ok((gate, surface))
+    Ok((gate, GateTerms { surface, coverage }))
 }
 
 /// Area under the ROC curve of `scores` for `labels` (ties count half; NaN without both
@@ -510,27 +530,36 @@ pub fn fit_hole_gate(model_dir: &Path, options: &GateOptions) -> Result<GateRepo
             )));
         }
     };
-    let share_k = kept
-        .as_ref()
-        .and_then(|e| e.surface)
-        .map_or(SURFACE_SHARE_K, |t| t.k);
-    let scans = |split, n| latents(&completer, &spec, &streams, split, n, share_k);
+    // A refit measures every share at our factors and reads those asked for.
+    let term = |k| GateTerm { k, weight: 0.0 };
+    let measured = kept.as_ref().map_or(
+        GateTerms {
+            surface: Some(term(SURFACE_SHARE_K)),
+            coverage: Some(term(COVERAGE_K)),
+        },
+        HoleGateEntry::terms,
+    );
+    let read = GateTerms {
+        surface: measured.surface.filter(|_| options.surface_share),
+        coverage: measured.coverage.filter(|_| options.coverage),
+    };
+    let scans = |split, n| latents(&completer, &spec, &streams, split, n, &measured);
     let train = if options.refit {
         scans(StreamSplit::Train, options.samples)?
     } else {
         Vec::new()
     };
     let val = scans(StreamSplit::Val, (options.samples / 4).max(64))?;
-    let (mut gate, surface) = match &kept {
-        None => fit_logistic(&train, options.surface_share.then_some(SURFACE_SHARE_K))?,
-        Some(entry) => (entry.load(model_dir, config.latent_dim())?, entry.surface),
+    let (mut gate, terms) = match &kept {
+        None => fit_logistic(&train, read)?,
+        Some(entry) => (entry.load(model_dir, config.latent_dim())?, entry.terms()),
     };
     // The probability the service computes (`aranet_core::pipeline::hole_probability`).
     let scored: Vec<(ScanKind, f32, bool)> = val
         .iter()
         .map(|l| {
             let p = gate.probability(&l.latent)?;
-            let p = surface.map_or(p, |t| t.apply(p, l.share));
+            let p = terms.apply(p, l.shares);
             Ok((l.kind, p, l.holed))
         })
         .collect::<Result<_, TrainError>>()?;
@@ -592,7 +621,8 @@ pub fn fit_hole_gate(model_dir: &Path, options: &GateOptions) -> Result<GateRepo
         manifest.hole_gate = Some(HoleGateEntry {
             file: PathBuf::from(GATE_FILE),
             threshold,
-            surface,
+            surface: terms.surface,
+            coverage: terms.coverage,
         });
         manifest.write(model_dir)?;
     }
@@ -602,7 +632,8 @@ pub fn fit_hole_gate(model_dir: &Path, options: &GateOptions) -> Result<GateRepo
         val_scans: val.len(),
         threshold,
         val_auc,
-        surface,
+        surface: terms.surface,
+        coverage: terms.coverage,
         val_gated,
         sweep: SWEEP.to_vec(),
         holed_gt_to_pre_ungated: ungated,
@@ -626,7 +657,7 @@ mod tests {
             holed,
             latent,
             gt_to_pre: None,
-            share: 0.0,
+            shares: GateShares::default(),
         }
     }
 
@@ -640,8 +671,8 @@ mod tests {
                 labelled(holed, vec![x, 1e-3 * (i % 5) as f32])
             })
             .collect();
-        let (gate, surface) = fit_logistic(&data, None).unwrap();
-        assert_eq!(surface, None);
+        let (gate, terms) = fit_logistic(&data, GateTerms::default()).unwrap();
+        assert!(terms.is_empty());
         for l in &data {
             let p = gate.probability(&l.latent).unwrap();
             assert_eq!(p > 0.5, l.holed, "{:?} → {p}", l.latent);
@@ -651,35 +682,61 @@ mod tests {
             .map(|l| (gate.probability(&l.latent).unwrap(), l.holed))
             .collect();
         assert_eq!(auc(&scored), 1.0);
-        assert!(fit_logistic(&data[..1], None).is_err());
+        assert!(fit_logistic(&data[..1], GateTerms::default()).is_err());
     }
 
     #[test]
-    fn the_surface_share_gets_its_own_weight_and_the_served_probability_equals_the_fit() {
-        // The latent says nothing; complete scans' predictions lie on their surface.
+    fn each_share_gets_its_own_weight_and_the_served_probability_equals_the_fit() {
+        // The latent says nothing; complete scans' predictions lie on their surface and cover
+        // it, on scales apart.
         let data: Vec<Labelled> = (0..300)
             .map(|i| {
                 let holed = i % 2 == 0;
                 let mut l = labelled(holed, vec![(i % 11) as f32, 1.0 + (i % 3) as f32]);
-                l.share = if holed { 0.1 } else { 0.8 } + 0.01 * (i % 9) as f32;
+                l.shares = GateShares {
+                    surface: if holed { 0.1 } else { 0.8 } + 0.01 * (i % 9) as f32,
+                    coverage: if holed { 0.2 } else { 0.9 } - 0.02 * (i % 5) as f32,
+                };
                 l
             })
             .collect();
-        let (gate, surface) = fit_logistic(&data, Some(SURFACE_SHARE_K)).unwrap();
-        let term = surface.unwrap();
-        assert_eq!(term.k, SURFACE_SHARE_K);
-        assert!(term.weight < 0.0, "{term:?}");
+        let measured = |k| Some(GateTerm { k, weight: 0.0 });
+        let (gate, terms) = fit_logistic(
+            &data,
+            GateTerms {
+                surface: measured(SURFACE_SHARE_K),
+                coverage: measured(COVERAGE_K),
+            },
+        )
+        .unwrap();
+        let (surface, coverage) = (terms.surface.unwrap(), terms.coverage.unwrap());
+        assert_eq!((surface.k, coverage.k), (SURFACE_SHARE_K, COVERAGE_K));
+        assert!(surface.weight < 0.0 && coverage.weight < 0.0, "{terms:?}");
         assert_eq!(gate.weights.len(), 2);
         for l in &data {
-            let p = term.apply(gate.probability(&l.latent).unwrap(), l.share);
-            assert_eq!(p > 0.5, l.holed, "{} → {p}", l.share);
-            // The latent and share as one logistic (what the fit minimised).
+            let p = terms.apply(gate.probability(&l.latent).unwrap(), l.shares);
+            assert_eq!(p > 0.5, l.holed, "{:?} → {p}", l.shares);
+            // The latent and shares as one logistic (what the fit minimised).
             let z = gate.bias
                 + gate.weights[0] * l.latent[0]
                 + gate.weights[1] * l.latent[1]
-                + term.weight * l.share;
+                + surface.weight * l.shares.surface
+                + coverage.weight * l.shares.coverage;
             assert!((p - 1.0 / (1.0 + (-z).exp())).abs() < 1e-4, "{p} {z}");
         }
+        // One share alone gets the one weight.
+        let (_, one) = fit_logistic(
+            &data,
+            GateTerms {
+                surface: None,
+                coverage: measured(COVERAGE_K),
+            },
+        )
+        .unwrap();
+        assert!(
+            one.surface.is_none() && one.coverage.unwrap().weight < 0.0,
+            "{one:?}"
+        );
     }
 
     #[test]

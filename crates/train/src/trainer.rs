@@ -1042,6 +1042,7 @@ impl Trainer {
                 file: PathBuf::from(GATE_FILE),
                 threshold: 0.0,
                 surface: None,
+                coverage: None,
             }),
             backend: Backend::default(),
             precision: Default::default(),

@@ -29,9 +29,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use aranet_core::pipeline::{
-    InputSpec, Sampling, SurfaceShareTerm, hole_probability, prepare, pyramid,
-};
+use aranet_core::pipeline::{Filters, InputSpec, Sampling, finish, prepare, pyramid};
 use aranet_core::{Arch, InputMode, OutputKind};
 
 use self::score::{Accumulator, F_THRESHOLDS, FamilyRow, FrameScores, Frames, Sample};
@@ -283,39 +281,37 @@ struct Model {
     completer: std::sync::Arc<dyn Completer>,
     output: OutputKind,
     input_mode: InputMode,
-    /// The model's default hole threshold (what the service applies).
-    hole_threshold: f32,
-    /// The hole gate's surface term, if any.
-    hole_surface: Option<SurfaceShareTerm>,
+    /// The model's default filters (what the service applies).
+    filters: Filters,
 }
 
 impl Model {
-    /// Completes one scan in mm; returns the normalised observed and predicted points, the
+    /// Completes one scan in mm as the service does (its `finish`: the hole gate and the
+    /// surface filter at the model's defaults, the way back, the quality block); returns the
+    /// normalised observed points, the raw prediction and what the answer kept of it, the
     /// transform and the wall time.
     fn complete(&self, partial: &[Point]) -> Result<ScanCompletion, TrainError> {
         let t0 = Instant::now();
-        let prepared = prepare(partial, &self.spec(), Sampling::Fps, 0)?;
+        let mut prepared = prepare(partial, &self.spec(), Sampling::Fps, 0)?;
+        let input = prepared.take_input();
+        let prediction = self
+            .completer
+            .complete(std::slice::from_ref(&input))?
+            .into_items(1)?
+            .pop()
+            .ok_or_else(|| TrainError::Data("the model returned no cloud".into()))?;
+        let done = finish(partial, &prepared, &prediction, None, None, self.filters)?;
+        let ms = t0.elapsed().as_secs_f64() * 1e3;
         let transform = prepared.transform;
-        // Every point sent, as the service's answer holds them.
-        let observed: Vec<Point> = partial.iter().map(|&p| transform.apply(p)).collect();
-        let (predicted, latent_probability) = self.run(prepared.input.scales)?;
-        // The service's gate: the latent's probability, moved by the surface term.
-        let probability = hole_probability(
-            latent_probability,
-            self.hole_surface.as_ref(),
-            &prepared.observed,
-            &predicted,
-        )?;
-        let gated = probability.is_some_and(|p| p < self.hole_threshold);
-        // The way back to the caller's units is part of the end-to-end time.
-        let mm: Vec<Point> = predicted.iter().map(|&p| transform.invert(p)).collect();
-        std::hint::black_box(mm);
+        let norm = |v: &[Point]| v.iter().map(|&p| transform.apply(p)).collect::<Vec<_>>();
         Ok(ScanCompletion {
             transform,
-            observed,
-            predicted,
-            gated,
-            ms: t0.elapsed().as_secs_f64() * 1e3,
+            // Every point sent, as the service's answer holds them.
+            observed: norm(partial),
+            served: norm(&done.predicted),
+            gated: done.quality.hole.dropped > 0,
+            predicted: prediction.fine,
+            ms,
         })
     }
 
@@ -340,8 +336,12 @@ impl Model {
             OutputKind::MissingRegion => missing,
             OutputKind::Complete => complete,
         };
-        // The answer's predicted points; a gated answer adds none, so the scan itself stands in.
-        let answered = if c.gated { &c.observed } else { &c.predicted };
+        // The answer's predicted points; an answer that adds none has the scan stand in.
+        let answered = if c.served.is_empty() {
+            &c.observed
+        } else {
+            &c.served
+        };
         let scores = frames.score(answered, target)?;
         Ok(Some((c, scores)))
     }
@@ -373,8 +373,10 @@ pub struct ScanCompletion {
     pub transform: Transform,
     /// Every point sent, normalised.
     pub observed: Vec<Point>,
-    /// The prediction, normalised.
+    /// The network's prediction, normalised.
     pub predicted: Vec<Point>,
+    /// What the answer kept of it (after the hole gate and the surface filter), normalised.
+    pub served: Vec<Point>,
     /// Whether the hole gate dropped the prediction (the answer adds no point).
     pub gated: bool,
     /// Wall time of the completion, ms.
@@ -382,8 +384,9 @@ pub struct ScanCompletion {
 }
 
 impl ScanCompletion {
-    /// The predicted points the answer carries: none when the hole gate dropped them.
-    pub fn served(&self) -> &[Point] {
+    /// The prediction past the hole gate, before the surface filter: none when the gate
+    /// dropped it.
+    pub fn ungated(&self) -> &[Point] {
         if self.gated { &[] } else { &self.predicted }
     }
 }
@@ -411,8 +414,11 @@ fn load_model(dir: &Path) -> Result<(Model, String, Arch), TrainError> {
             completer: pkg.completer,
             output: pkg.manifest.output_mode,
             input_mode: pkg.manifest.input_mode,
-            hole_threshold: card.hole_threshold,
-            hole_surface: card.hole_surface,
+            filters: Filters {
+                surface_k: card.surface_k,
+                hole_threshold: card.hole_threshold,
+                hole_terms: card.hole_terms,
+            },
         },
         name,
         arch,
@@ -472,7 +478,7 @@ pub fn resilience(
                 let norm =
                     |v: &[Point]| v.iter().map(|&p| c.transform.apply(p)).collect::<Vec<_>>();
                 let gt = norm(part);
-                let m = reference_metrics(&union(&c.observed, c.served()), &gt, &opts)?;
+                let m = reference_metrics(&union(&c.observed, &c.served), &gt, &opts)?;
                 let oracle = union(&c.observed, &norm(&corrupted.missing.points));
                 cell.floor_chamfer_l2 += reference_metrics(&oracle, &gt, &opts)?.chamfer_l2;
                 cell.samples += 1;
@@ -724,7 +730,7 @@ fn side_by_side(
 ) -> Result<(), TrainError> {
     let norm = |v: &[Point]| v.iter().map(|&p| c.transform.apply(p)).collect::<Vec<_>>();
     let partial = PointCloud::from_points(c.observed.clone());
-    let predicted = PointCloud::from_points(c.served().to_vec());
+    let predicted = PointCloud::from_points(c.served.clone());
     let gt = PointCloud::from_points(norm(complete));
     let layer = |cloud, color| Layer { cloud, color };
     let panels = [
@@ -1003,10 +1009,12 @@ mod tests {
             let t0 = Instant::now();
             let transform = Transform::fit(&c.partial.points)?;
             let norm = |v: &[Point]| v.iter().map(|&p| transform.apply(p)).collect::<Vec<_>>();
+            let missing = norm(&c.missing.points);
             Ok(ScanCompletion {
                 transform,
                 observed: norm(&c.partial.points),
-                predicted: norm(&c.missing.points),
+                served: missing.clone(),
+                predicted: missing,
                 gated: false,
                 ms: t0.elapsed().as_secs_f64() * 1e3,
             })

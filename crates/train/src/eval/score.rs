@@ -61,6 +61,23 @@ impl Sample {
     }
 }
 
+/// Standard error of the mean of `xs` (sample standard deviation / √n; 0 below 2 values).
+pub(super) fn standard_error(xs: &[f64]) -> f64 {
+    let sum: f64 = xs.iter().sum();
+    let sq: f64 = xs.iter().map(|x| x * x).sum();
+    sem(xs.len(), sum, sq)
+}
+
+/// Standard error of a mean from `n` values' sum and sum of squares; 0 below 2 values.
+fn sem(n: usize, sum: f64, sq: f64) -> f64 {
+    if n < 2 {
+        return 0.0;
+    }
+    let n = n as f64;
+    let mean = sum / n;
+    ((sq - n * mean * mean).max(0.0) / (n - 1.0) / n).sqrt()
+}
+
 /// Sums of one frame's samples (for means and standard errors).
 #[derive(Debug, Clone, Default)]
 struct Moments {
@@ -97,14 +114,7 @@ impl Moments {
 
     fn scores(&self) -> FrameScores {
         let n = self.n.max(1) as f64;
-        // Sample standard deviation / √n; 0 below 2 samples.
-        let sem = |sum: f64, sq: f64| {
-            if self.n < 2 {
-                return 0.0;
-            }
-            let mean = sum / n;
-            ((sq - n * mean * mean).max(0.0) / (n - 1.0) / n).sqrt()
-        };
+        let sem = |sum: f64, sq: f64| sem(self.n, sum, sq);
         FrameScores {
             gt_to_pre_x1000: 1e3 * self.g2p / n,
             gt_to_pre_sem_x1000: 1e3 * sem(self.g2p, self.g2p_sq),
@@ -210,6 +220,9 @@ mod tests {
         assert_eq!(table[2].family, "all");
         assert_eq!(table[2].samples, 3);
         assert!((table[2].scan.gt_to_pre_sem_x1000 - 2.0 / 3f64.sqrt()).abs() < 1e-9);
+        // Values 1, 3, 5: sample sd 2, over √3.
+        assert!((standard_error(&[1.0, 3.0, 5.0]) - 2.0 / 3f64.sqrt()).abs() < 1e-12);
+        assert_eq!(standard_error(&[4.0]), 0.0);
         assert!((table[2].scan.f_score[2] - 0.7).abs() < 1e-12);
     }
 

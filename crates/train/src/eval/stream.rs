@@ -10,7 +10,7 @@
 
 use std::path::Path;
 
-use super::score::Accumulator;
+use super::score::{Accumulator, standard_error};
 use serde::Serialize;
 
 use super::{
@@ -208,6 +208,12 @@ pub struct SurfaceRow {
     pub crop_gt_to_pre_x1000: f64,
     /// 25 % crops: mean Pre→Gt ×1000 of the kept points (over scans that kept any).
     pub crop_pre_to_gt_x1000: f64,
+    /// 25 % crops: mean Gt→Pre ×1000 of the answer as served (the scan and the kept points)
+    /// against the cut: what dropping points that duplicate the scan costs a caller.
+    pub crop_answer_gt_to_pre_x1000: f64,
+    /// Standard error ×1000 of the answer's Gt→Pre rise over the filter off (paired per scan;
+    /// 0 in the row of k = 0).
+    pub crop_answer_rise_se_x1000: f64,
 }
 
 /// Completes the first `crops.len()` parts of `split` whole (nothing missing) and takes their
@@ -232,6 +238,8 @@ fn surface_sweep(
         g2p: f64,
         p2g: f64,
         p2g_scans: usize,
+        /// Per crop: the answer's Gt→Pre.
+        answer: Vec<f64>,
     }
     let mut sums = vec![Sums::default(); SURFACE_KS.len()];
     for (i, table_crop) in (0..).zip(crops) {
@@ -256,10 +264,10 @@ fn surface_sweep(
         let seen: Vec<Point> = s.partial.points.iter().map(|&p| part.apply(p)).collect();
         for (k, sum) in SURFACE_KS.iter().zip(sums.iter_mut()) {
             let kept = |c: &ScanCompletion| -> Result<Vec<Point>, TrainError> {
-                let off = off_surface(&c.observed, c.served(), *k)
+                let off = off_surface(&c.observed, c.ungated(), *k)
                     .map_err(|e| TrainError::Data(e.to_string()))?;
                 let v: Vec<Point> = c
-                    .served()
+                    .ungated()
                     .iter()
                     .zip(off)
                     .filter(|p| p.1)
@@ -280,6 +288,9 @@ fn surface_sweep(
             }
             let c = kept(crop)?;
             sum.crop_kept += c.len() as f64 / crop.predicted.len().max(1) as f64;
+            let answer: Vec<Point> = seen.iter().chain(&c).copied().collect();
+            sum.answer
+                .push(NearestDistances::compute(&answer, &cut)?.gt_to_pre());
             if c.is_empty() {
                 sum.g2p += NearestDistances::compute(&seen, &cut)?.gt_to_pre();
             } else {
@@ -291,10 +302,21 @@ fn surface_sweep(
         }
     }
     let n = crops.len().max(1) as f64;
+    let unfiltered = sums[0].answer.clone();
     Ok(SURFACE_KS
         .iter()
         .zip(sums)
         .map(|(&k, s)| SurfaceRow {
+            crop_answer_gt_to_pre_x1000: 1e3 * s.answer.iter().sum::<f64>() / n,
+            crop_answer_rise_se_x1000: {
+                let rise: Vec<f64> = s
+                    .answer
+                    .iter()
+                    .zip(&unfiltered)
+                    .map(|(a, b)| a - b)
+                    .collect();
+                1e3 * standard_error(&rise)
+            },
             k,
             complete_gated: s.complete_gated as f64 / n,
             crop_gated: s.crop_gated as f64 / n,
@@ -311,11 +333,11 @@ fn surface_sweep(
 /// The surface sweep as Markdown.
 pub(super) fn surface_markdown(rows: &[SurfaceRow]) -> String {
     let mut s = format!(
-        "\n## Surface filter (`surface_k`)\n\nThe same predictions filtered at each factor, after the hole gate at the model's threshold (the share of scans it emptied is the same in every row). Complete scans (nothing missing): share gated, share of predicted points kept, share of the kept points farther than {BLOB_DISTANCE} from the part, and share of all predicted points that are kept and that far. PF-Net 25 % crops: share gated, share kept, and the kept points against the cut (×1000, the part's unit sphere).\n\n| k | complete: gated | complete: kept | complete: kept > {BLOB_DISTANCE}, of kept | of all | crop: gated | crop: kept | crop: Gt→Pre | crop: Pre→Gt |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n"
+        "\n## Surface filter (`surface_k`)\n\nThe same predictions filtered at each factor, after the hole gate at the model's threshold (the share of scans it emptied is the same in every row). Complete scans (nothing missing): share gated, share of predicted points kept, share of the kept points farther than {BLOB_DISTANCE} from the part, and share of all predicted points that are kept and that far. PF-Net 25 % crops: share gated, share kept, the kept points against the cut (×1000, the part's unit sphere), and the cut against the answer as served (the scan and the kept points), with the standard error of its rise over k = 0 (paired per scan).\n\n| k | complete: gated | complete: kept | complete: kept > {BLOB_DISTANCE}, of kept | of all | crop: gated | crop: kept | crop: Gt→Pre | crop: Pre→Gt | crop: answer Gt→Pre (rise s.e.) |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n"
     );
     for r in rows {
         s += &format!(
-            "| {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} |\n",
+            "| {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} | {:.3} ({:.3}) |\n",
             r.k,
             r.complete_gated,
             r.complete_kept,
@@ -324,7 +346,9 @@ pub(super) fn surface_markdown(rows: &[SurfaceRow]) -> String {
             r.crop_gated,
             r.crop_kept,
             r.crop_gt_to_pre_x1000,
-            r.crop_pre_to_gt_x1000
+            r.crop_pre_to_gt_x1000,
+            r.crop_answer_gt_to_pre_x1000,
+            r.crop_answer_rise_se_x1000
         );
     }
     s
