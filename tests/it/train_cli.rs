@@ -629,23 +629,27 @@ fn eval_on_generated_parts_follows_pfnet_protocol_in_both_frames() {
     std::fs::write(&cfg, TINY_ARANET).unwrap();
     let model = dir.path().join("model");
     ok(&stream_args(&cfg, &model, "1"));
+    // Two parts per family at 256 points; `extra` adds flags.
+    let eval = |out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            "--model",
+            s(&model),
+            "--dataset",
+            "stream",
+            "--stream-points",
+            "256",
+            "--parts-per-family",
+            "2",
+            "--out",
+            s(out),
+        ];
+        args.extend_from_slice(extra);
+        ok(&args);
+        read_json(&out.join("report.json"))
+    };
     let out = dir.path().join("eval");
-    ok(&[
-        "eval",
-        "--model",
-        s(&model),
-        "--dataset",
-        "stream",
-        "--stream-points",
-        "256",
-        "--parts-per-family",
-        "2",
-        "--resilience-samples",
-        "8",
-        "--out",
-        s(&out),
-    ]);
-    let report = read_json(&out.join("report.json"));
+    let report = eval(&out, &["--resilience-samples", "8"]);
     let tables = report["tables"].as_array().unwrap();
     assert_eq!(
         strings(&report["tables"], "name"),
@@ -767,24 +771,10 @@ fn eval_on_generated_parts_follows_pfnet_protocol_in_both_frames() {
     let mut manifest = Manifest::read(&model).unwrap();
     manifest.surface_k = Some(2.0);
     manifest.write(&model).unwrap();
-    let filtered = dir.path().join("eval-k2");
-    ok(&[
-        "eval",
-        "--model",
-        s(&model),
-        "--dataset",
-        "stream",
-        "--stream-points",
-        "256",
-        "--parts-per-family",
-        "2",
-        "--resilience-samples",
-        "0",
-        "--no-figures",
-        "--out",
-        s(&filtered),
-    ]);
-    let report = read_json(&filtered.join("report.json"));
+    let report = eval(
+        &dir.path().join("eval-k2"),
+        &["--resilience-samples", "0", "--no-figures"],
+    );
     let row = report["surface"]
         .as_array()
         .unwrap()
