@@ -210,10 +210,12 @@ each family through the server and checks its Gt→Pre is below max(1.5 × the f
 
 ## Complete scans (surface filter)
 
-On whole scans (nothing missing), with the shipped `surface_k = {surface_k:g}`,
-{shipped_k['complete_blob'] * 100:.0f} % of the kept predicted points lie farther than 0.03 from
-the part (test; issue 14's target ≤ 10 %). The filter drops predicted points on the observed
-surface, so it keeps the far ones: """ + ", ".join(
+On whole scans (nothing missing), after the hole gate and with the shipped
+`surface_k = {surface_k:g}`, {shipped_k['complete_far'] * 100:.1f} % of all predicted points are
+kept and lie farther than 0.03 from the part (test; issue 14's target ≤ 10 %, read as a share of
+all predicted points: D-train-21); {shipped_k['complete_blob'] * 100:.0f} % of the kept ones do.
+The filter drops predicted points on the observed surface, so what it keeps of a complete scan
+is the far ones: """ + ", ".join(
         f"at k = {s['k']:g} {s['complete_kept'] * 100:.0f} % kept, {s['complete_blob'] * 100:.0f} % of them far"
         for s in test["surface"] if s["k"] in (1.0, 2.0)) + f""" (`eval.md`; the factor was
 chosen on val). A caller may still ask for a factor per request.
@@ -224,7 +226,8 @@ chosen on val). A caller may still ask for a factor per request.
 
 ## Latency
 
-End to end at batch 1 (normalise, FPS pyramid, forward, back to mm), the machine otherwise idle:
+End to end at batch 1 (normalise, FPS pyramid, forward, the service's post-processing: gate, surface
+filter, back to mm, quality block), the machine otherwise idle:
 **median {latency['median_ms']:.1f} ms, p95 {latency['p95_ms']:.1f} ms** over {latency['samples']}
 test scans (`aranet eval --model models/aranet-rail --dataset stream --split test
 --parts-per-family 25 --resilience-samples 0 --no-figures`, release build, 2-core CPU). The full

@@ -243,7 +243,7 @@ pub struct Criterion {
 }
 
 /// End-to-end latency of single-scan completions (normalise, FPS pyramid, forward at B = 1,
-/// back to mm), in ms.
+/// the service's post-processing and the way back to mm), in ms.
 #[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
 pub struct Latency {
     /// Scans timed.
@@ -632,7 +632,7 @@ pub fn criteria(cells: &[ResilienceCell], latency: &Latency) -> Vec<Criterion> {
         ),
         crit(
             "latency",
-            "p95 end-to-end time of one scan (normalise, FPS pyramid, forward at B = 1, back to mm) on this CPU, ms",
+            "p95 end-to-end time of one scan (normalise, FPS pyramid, forward at B = 1, gate, surface filter, back to mm, quality block) on this CPU, ms",
             (latency.samples > 0).then_some(latency.p95_ms),
             LATENCY_LIMIT_MS,
         ),
