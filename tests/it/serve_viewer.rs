@@ -42,7 +42,19 @@ fn the_viewer_draws_a_completion_and_shows_the_apis_numbers_and_errors() {
         report["unauthorised"], "missing or invalid API key",
         "{report}"
     );
-    assert_eq!(report["answer"]["predicted"], 512, "{report}");
+    // The holed fixture gets a prediction (at most the model's 512 points, fewer where the
+    // surface filter drops some), and the answer is the scan and that prediction.
+    let scan_points = std::fs::metadata(fixture.join("partial.bin"))
+        .unwrap()
+        .len()
+        / 12;
+    let predicted = report["answer"]["predicted"].as_u64().unwrap();
+    assert!((1..=512).contains(&predicted), "{report}");
+    assert_eq!(
+        report["answer"]["points"].as_u64().unwrap(),
+        scan_points + predicted,
+        "{report}"
+    );
     assert!(
         report["bad_file"].as_str().is_some_and(|m| !m.is_empty()),
         "{report}"
