@@ -18,7 +18,7 @@ use super::{
 };
 use crate::TrainError;
 use aranet_geometry::cloud::normalize::Transform;
-use aranet_geometry::cloud::surface::off_surface;
+use aranet_geometry::cloud::surface::ScanSurface;
 use aranet_geometry::cloud::{Point, PointCloud};
 use aranet_geometry::metrics::NearestDistances;
 use aranet_geometry::synth::SynthError;
@@ -262,22 +262,25 @@ fn surface_sweep(
         let truth: Vec<Point> = s.complete.points.iter().map(|&p| part.apply(p)).collect();
         let cut: Vec<Point> = s.missing.points.iter().map(|&p| part.apply(p)).collect();
         let seen: Vec<Point> = s.partial.points.iter().map(|&p| part.apply(p)).collect();
+        // Each scan indexed once for every factor.
+        fn index(c: &ScanCompletion) -> Result<ScanSurface<'_>, TrainError> {
+            ScanSurface::new(&c.observed).map_err(|e| TrainError::Data(e.to_string()))
+        }
+        let (whole_surface, crop_surface) = (index(&whole)?, index(crop)?);
         for (k, sum) in SURFACE_KS.iter().zip(sums.iter_mut()) {
-            let kept = |c: &ScanCompletion| -> Result<Vec<Point>, TrainError> {
-                let off = off_surface(&c.observed, c.ungated(), *k)
-                    .map_err(|e| TrainError::Data(e.to_string()))?;
+            let kept = |c: &ScanCompletion, surface: &ScanSurface| -> Vec<Point> {
                 let v: Vec<Point> = c
                     .ungated()
                     .iter()
-                    .zip(off)
+                    .zip(surface.off(c.ungated(), *k))
                     .filter(|p| p.1)
                     .map(|p| *p.0)
                     .collect();
-                Ok(in_part(c, &v))
+                in_part(c, &v)
             };
             sum.complete_gated += usize::from(whole.gated);
             sum.crop_gated += usize::from(crop.gated);
-            let w = kept(&whole)?;
+            let w = kept(&whole, &whole_surface);
             sum.complete_kept += w.len() as f64 / whole.predicted.len().max(1) as f64;
             sum.predicted_points += whole.predicted.len();
             if !w.is_empty() {
@@ -286,13 +289,14 @@ fn surface_sweep(
                 sum.blob += d.pred_to_gt.iter().filter(|&&x| f64::from(x) > far).count();
                 sum.kept_points += w.len();
             }
-            let c = kept(crop)?;
+            let c = kept(crop, &crop_surface);
             sum.crop_kept += c.len() as f64 / crop.predicted.len().max(1) as f64;
             let answer: Vec<Point> = seen.iter().chain(&c).copied().collect();
-            sum.answer
-                .push(NearestDistances::compute(&answer, &cut)?.gt_to_pre());
+            let answer_gt_to_pre = NearestDistances::compute(&answer, &cut)?.gt_to_pre();
+            sum.answer.push(answer_gt_to_pre);
             if c.is_empty() {
-                sum.g2p += NearestDistances::compute(&seen, &cut)?.gt_to_pre();
+                // Nothing kept: the answer is the scan alone.
+                sum.g2p += answer_gt_to_pre;
             } else {
                 let d = NearestDistances::compute(&c, &cut)?;
                 sum.g2p += d.gt_to_pre();
