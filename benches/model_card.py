@@ -191,7 +191,7 @@ seven families {min(others):.1f}–{max(others):.1f}). A prismatic beam cut at o
 like a shorter whole beam: from the scan alone the model often cannot tell which end was cut.
 
 **What the predictions look like** (`figures/`, scan | prediction in red over the scan in grey |
-complete part, two viewpoints each): {notes['pictures']}
+complete part, two viewpoints each, an axis key in the scan's unit sphere in every panel): {notes['pictures']}
 
 **Resilience** — {test['resilience'][0]['samples']} test parts (stratified over the families)
 corrupted afresh per cell; the completed cloud (observed ∪ predicted, what the service answers)

@@ -1,5 +1,5 @@
 //! The hole gate end to end: `aranet fit-gate` writes a gate into a model directory, and a
-//! gated model's answers drop the prediction below the threshold alike over REST, gRPC and
+//! gated model's answers drop the prediction below the threshold alike over REST, OIP, gRPC and
 //! `aranet complete`, with the request's `hole_threshold` overriding the model's.
 
 use std::process::Command;
@@ -113,6 +113,37 @@ fn fit_gate_writes_a_gate_and_answers_drop_the_prediction_below_its_threshold() 
             .unwrap();
         assert_eq!(r.status().as_u16(), 400, "hole_threshold {bad}");
     }
+
+    // OIP over REST (JSON tensors): the `hole_threshold` parameter as the option.
+    let infer = |parameters: Value| {
+        let body = json!({"parameters": parameters, "inputs": [{"name": "points",
+            "shape": [scan.len(), 3], "datatype": "FP32",
+            "data": scan.iter().flatten().collect::<Vec<_>>()}]});
+        let r = client()
+            .post(server.url("/v2/models/rail/infer"))
+            .json(&body)
+            .send()
+            .unwrap();
+        (r.status().as_u16(), r.json::<Value>().unwrap())
+    };
+    let predicted = |answer: &Value| -> (Value, Vec<f32>) {
+        let output = answer["outputs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|o| o["name"] == "predicted")
+            .unwrap();
+        let data = serde_json::from_value(output["data"].clone()).unwrap();
+        (output["shape"].clone(), data)
+    };
+    let (status, answer) = infer(json!({}));
+    assert_eq!((status, predicted(&answer).0), (200, json!([0, 3])));
+    let (status, answer) = infer(json!({ "hole_threshold": 0.4 }));
+    assert_eq!(status, 200);
+    let rest_kept: Vec<[f32; 3]> = serde_json::from_value(kept["predicted"].clone()).unwrap();
+    assert_eq!(predicted(&answer), (json!([512, 3]), rest_kept.concat()));
+    let (status, answer) = infer(json!({ "hole_threshold": 1.5 }));
+    assert_eq!(status, 400, "{answer}");
 
     // gRPC: the same verdicts, the same points.
     server.with_grpc(async |mut c| {

@@ -324,7 +324,14 @@ impl ModelPackage {
         device: &Device,
     ) -> Result<Self, PackageError> {
         let weights = dir.join(&manifest.weights);
-        let completer: Arc<dyn Completer> = match manifest.generator_config()? {
+        let generator = manifest.generator_config()?;
+        if generator.is_none() && manifest.hole_gate.is_some() {
+            return Err(PackageError::Manifest(
+                "[hole_gate] reads a PF-Net or ARaNet generator's latent; a PCN model has none"
+                    .into(),
+            ));
+        }
+        let completer: Arc<dyn Completer> = match generator {
             Some(config) => {
                 let generator = load_weights(config.init(device)?, &weights)?;
                 let discriminator = match &manifest.discriminator {
@@ -451,4 +458,24 @@ pub fn write_imported(
     }
     manifest.write(dir)?;
     Ok(reports)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_pcn_model_with_a_hole_gate_is_refused_before_its_weights_are_read() {
+        let dir = std::env::temp_dir().join(format!("aranet-pcn-gate-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let manifest = "name = \"pcn\"\narch = \"pcn\"\nversion = \"1\"\ninput_points = 2048\n\
+                        output_mode = \"complete\"\n\n[hole_gate]\nfile = \"gate.toml\"\n\
+                        threshold = 0.5\n";
+        std::fs::write(dir.join(MANIFEST), manifest).unwrap();
+        let err = ModelPackage::open(&dir, None)
+            .err()
+            .expect("a PCN gate loads");
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(err.to_string().contains("PCN model has none"), "{err}");
+    }
 }

@@ -352,6 +352,86 @@ mod tests {
         assert_eq!(s.points, 0);
     }
 
+    /// A random completion body in JSON: the keys in any order, some spelt with escapes, any
+    /// whitespace, numbers in every form, `reference` absent, null or an array; now and then
+    /// a defect (a duplicate key, a point of two numbers) that the parser refuses.
+    fn random_body(rng: &mut impl rand::Rng) -> String {
+        let space =
+            |rng: &mut dyn rand::RngCore| [" ", "", "\n  ", "\t"][rng.next_u32() as usize % 4];
+        let number = |rng: &mut dyn rand::RngCore| match rng.next_u32() % 4 {
+            0 => format!("{}", rng.next_u32() % 1000),
+            1 => format!("-{}.{}", rng.next_u32() % 100, rng.next_u32() % 100),
+            2 => format!("{}e-{}", rng.next_u32() % 10, rng.next_u32() % 5),
+            _ => format!("{}E+1", rng.next_u32() % 10),
+        };
+        let cloud = |rng: &mut dyn rand::RngCore| {
+            let n = rng.next_u32() % 12;
+            let points: Vec<String> = (0..n)
+                .map(|_| {
+                    let arity = if rng.next_u32() % 40 == 0 { 2 } else { 3 };
+                    let xs: Vec<String> = (0..arity).map(|_| number(rng)).collect();
+                    format!("[{}{}]", space(rng), xs.join(&format!(",{}", space(rng))))
+                })
+                .collect();
+            format!("[{}]", points.join(&format!("{},", space(rng))))
+        };
+        let key = |rng: &mut dyn rand::RngCore, name: &str| match rng.next_u32() % 5 {
+            0 => format!(
+                "\"{}\\u{:04x}{}\"",
+                &name[..1],
+                name.as_bytes()[1],
+                &name[2..]
+            ),
+            _ => format!("\"{name}\""),
+        };
+        let mut entries = vec![format!(
+            "{}:{}{}",
+            key(rng, "points"),
+            space(rng),
+            cloud(rng)
+        )];
+        match rng.random_range(0..3) {
+            0 => {}
+            1 => entries.push(format!("{}: null", key(rng, "reference"))),
+            _ => entries.push(format!("{}:{}", key(rng, "reference"), cloud(rng))),
+        }
+        if rng.random_bool(0.5) {
+            let options = format!("{{\"seed\": {}, \"surface_k\": 1.5}}", rng.next_u32());
+            entries.push(format!("{}: {options}", key(rng, "options")));
+        }
+        if rng.random_bool(0.05) {
+            entries.push(format!("\"points\": {}", cloud(rng)));
+        }
+        for i in (1..entries.len()).rev() {
+            entries.swap(i, rng.random_range(0..=i));
+        }
+        format!(
+            "{{{}{}}}",
+            space(rng),
+            entries.join(&format!(",{}", space(rng)))
+        )
+    }
+
+    #[test]
+    fn the_json_scanner_never_counts_more_points_than_the_parser_finds() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(16);
+        let mut parsed_bodies = 0;
+        for _ in 0..4000 {
+            let body = random_body(&mut rng);
+            let s = scan_in_pieces(body.as_bytes(), rng.random_range(1..=body.len()));
+            let Ok(parsed) = serde_json::from_str::<crate::wire::CompletionRequest>(&body) else {
+                continue;
+            };
+            parsed_bodies += 1;
+            let reference = parsed.reference.map_or(0, |r| r.len()) as u64;
+            assert!(s.points <= parsed.points.len() as u64, "{body}");
+            assert!(s.reference <= reference, "{body}");
+        }
+        // Most bodies are valid, so the comparison is made.
+        assert!(parsed_bodies > 2000, "{parsed_bodies}");
+    }
+
     fn limits(max_points: usize) -> Limits {
         Limits {
             max_body_bytes: 1 << 20,

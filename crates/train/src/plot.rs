@@ -28,13 +28,8 @@ impl Canvas {
         }
     }
 
-    fn line(&mut self, (x0, y0): (f64, f64), (x1, y1): (f64, f64), c: [u8; 3]) {
-        let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as usize).max(1);
-        for k in 0..=n {
-            let t = k as f64 / n as f64;
-            let (x, y) = (x0 + (x1 - x0) * t, y0 + (y1 - y0) * t);
-            self.image.put(x.round() as i64, y.round() as i64, c);
-        }
+    fn line(&mut self, a: (f64, f64), b: (f64, f64), c: [u8; 3]) {
+        self.image.segment(a, b, c);
     }
 
     fn dot(&mut self, (x, y): (f64, f64), c: [u8; 3]) {

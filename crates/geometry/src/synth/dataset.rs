@@ -312,5 +312,5 @@ pub fn preview(complete: &PointCloud, corrupted: &Corrupted) -> super::preview::
             },
         ],
     ];
-    render(&panels, 256, View::default())
+    render(&panels, 256, View::default(), "mm")
 }

@@ -76,6 +76,17 @@ impl Image {
         }
     }
 
+    /// Draws a one-pixel line from `a` to `b` (pixel coordinates); what falls outside is skipped.
+    pub fn segment(&mut self, a: (f64, f64), b: (f64, f64), color: [u8; 3]) {
+        let steps = (b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil().max(1.0) as usize;
+        for i in 0..=steps {
+            let t = i as f64 / steps as f64;
+            let x = a.0 + (b.0 - a.0) * t;
+            let y = a.1 + (b.1 - a.1) * t;
+            self.put(x.round() as i64, y.round() as i64, color);
+        }
+    }
+
     /// Draws `text` in an 8 × 8 bitmap font magnified `scale` times, its top-left corner at
     /// (x, y); characters the font lacks are left blank. Returns the width drawn in pixels.
     pub fn text(&mut self, x: i64, y: i64, text: &str, scale: u32, color: [u8; 3]) -> i64 {
@@ -136,9 +147,14 @@ impl Image {
     }
 }
 
+/// Colours of the x, y and z axes in a panel's axis key.
+pub const AXIS_COLORS: [[u8; 3]; 3] = [[200, 40, 40], [30, 140, 50], [40, 70, 200]];
+
 /// Renders panels (each a stack of layers, later layers on top at equal depth) side by side,
-/// each `size × size` pixels, all framed by the bounding square of every point.
-pub fn render(panels: &[Vec<Layer<'_>>], size: u32, view: View) -> Image {
+/// each `size × size` pixels, all framed by the bounding square of every point. Each panel's
+/// lower-left corner holds an axis key: the cloud's x, y and z directions as the view shows
+/// them, each a round length long, labelled with that length and `unit`.
+pub fn render(panels: &[Vec<Layer<'_>>], size: u32, view: View, unit: &str) -> Image {
     let (az, el) = (
         view.azimuth_deg.to_radians(),
         view.elevation_deg.to_radians(),
@@ -219,11 +235,52 @@ pub fn render(panels: &[Vec<Layer<'_>>], size: u32, view: View) -> Image {
             }
         }
     }
-    Image {
+    let mut image = Image {
         width: width as u32,
         height: size,
         rgb,
+    };
+    let length = round_length(span / 5.0);
+    let pixels = length / span * s as f64;
+    for pi in 0..panels.len() {
+        let origin = ((pi * (s + gap)) as f64 + 20.0, s as f64 - 40.0);
+        for (k, color) in AXIS_COLORS.iter().enumerate() {
+            let tip = (origin.0 + right[k] * pixels, origin.1 - up[k] * pixels);
+            image.segment(origin, tip, *color);
+            image.text(
+                tip.0 as i64 + 2,
+                tip.1 as i64 - 4,
+                ["x", "y", "z"][k],
+                1,
+                *color,
+            );
+        }
+        let label = format!("axes: {} {unit}", tick_label(length));
+        image.text(
+            origin.0 as i64 - 14,
+            s as i64 - 12,
+            &label,
+            1,
+            [110, 110, 110],
+        );
     }
+    image
+}
+
+/// The largest 1, 2 or 5 × 10ⁿ not above `x` (`x` > 0).
+fn round_length(x: f64) -> f64 {
+    let magnitude = 10f64.powf(x.log10().floor());
+    [5.0, 2.0, 1.0]
+        .into_iter()
+        .map(|m| m * magnitude)
+        .find(|&v| v <= x)
+        .unwrap_or(magnitude)
+}
+
+/// `v` without trailing zeros (`0.2`, `50`).
+fn tick_label(v: f64) -> String {
+    let text = format!("{v:.6}");
+    text.trim_end_matches('0').trim_end_matches('.').to_string()
 }
 
 #[cfg(test)]
@@ -249,6 +306,40 @@ mod tests {
         blank.text(0, 0, " ", 2, [0; 3]);
         blank.text(36, -4, "WW", 3, [0; 3]);
         assert_eq!(dark(&blank, 0, 36), 0);
+    }
+
+    #[test]
+    fn every_panel_has_an_axis_key_of_a_round_length() {
+        assert_eq!(round_length(0.43), 0.2);
+        assert_eq!(round_length(0.5), 0.5);
+        assert_eq!(round_length(93.0), 50.0);
+        assert_eq!(round_length(1.7), 1.0);
+        assert_eq!(tick_label(0.2), "0.2");
+        assert_eq!(tick_label(50.0), "50");
+        // The key is drawn over the points, in every panel's lower-left quarter.
+        let cloud = PointCloud::from_points(vec![[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]]);
+        let layer = Layer {
+            cloud: &cloud,
+            color: colors::COMPLETE,
+        };
+        let image = render(&[vec![layer], vec![layer]], 128, View::default(), "mm");
+        let width = image.width as usize;
+        for panel in 0..2 {
+            let x0 = panel * (128 + 4);
+            let corner: Vec<[u8; 3]> = (64..128)
+                .flat_map(|y| (x0..x0 + 64).map(move |x| (y, x)))
+                .map(|(y, x)| {
+                    let i = (y * width + x) * 3;
+                    [image.rgb[i], image.rgb[i + 1], image.rgb[i + 2]]
+                })
+                .collect();
+            for color in AXIS_COLORS {
+                assert!(
+                    corner.iter().filter(|&&c| c == color).count() > 10,
+                    "{panel}"
+                );
+            }
+        }
     }
 
     #[test]

@@ -742,7 +742,7 @@ fn side_by_side(
         vec![layer(&gt, colors::COMPLETE)],
     ];
     let views = FIGURE_VIEWS.map(|view| {
-        let mut image = render(&panels, FIGURE_PANEL, view);
+        let mut image = render(&panels, FIGURE_PANEL, view, "scan radii");
         let caption = format!(
             "view: azimuth {}°, elevation {}°",
             view.azimuth_deg, view.elevation_deg
