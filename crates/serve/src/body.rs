@@ -368,7 +368,11 @@ mod tests {
             let n = rng.next_u32() % 12;
             let points: Vec<String> = (0..n)
                 .map(|_| {
-                    let arity = if rng.next_u32() % 40 == 0 { 2 } else { 3 };
+                    let arity = if rng.next_u32().is_multiple_of(40) {
+                        2
+                    } else {
+                        3
+                    };
                     let xs: Vec<String> = (0..arity).map(|_| number(rng)).collect();
                     format!("[{}{}]", space(rng), xs.join(&format!(",{}", space(rng))))
                 })
