@@ -466,16 +466,14 @@ mod tests {
 
     #[test]
     fn a_pcn_model_with_a_hole_gate_is_refused_before_its_weights_are_read() {
-        let dir = std::env::temp_dir().join(format!("aranet-pcn-gate-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = tempfile::tempdir().unwrap();
         let manifest = "name = \"pcn\"\narch = \"pcn\"\nversion = \"1\"\ninput_points = 2048\n\
                         output_mode = \"complete\"\n\n[hole_gate]\nfile = \"gate.toml\"\n\
                         threshold = 0.5\n";
-        std::fs::write(dir.join(MANIFEST), manifest).unwrap();
-        let err = ModelPackage::open(&dir, None)
+        std::fs::write(dir.path().join(MANIFEST), manifest).unwrap();
+        let err = ModelPackage::open(dir.path(), None)
             .err()
             .expect("a PCN gate loads");
-        std::fs::remove_dir_all(&dir).unwrap();
         assert!(err.to_string().contains("PCN model has none"), "{err}");
     }
 }
