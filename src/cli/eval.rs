@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 
 use anyhow::bail;
+use aranet_geometry::synth::protocol::{Cut, Pose, ScanProtocol};
 use aranet_geometry::synth::stream::{SampleStream, StreamSplit};
 use aranet_train::eval::stream::{StreamEvalOptions, evaluate_stream};
 use aranet_train::eval::{EvalOptions, evaluate_shapenet, evaluate_synth};
@@ -27,6 +28,26 @@ enum SplitArg {
     Val,
     /// Test parts (for the reported numbers).
     Test,
+}
+
+/// How the part is turned before the cut (`--pose`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum PoseArg {
+    /// As the generator builds it (z up).
+    Canonical,
+    /// Turned about the vertical axis by a random angle.
+    Yaw,
+    /// A random rotation in SO(3).
+    So3,
+}
+
+/// Where the cut is (`--cut`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum CutArg {
+    /// Nearest to one of PF-Net's five viewpoints (cycled over the parts).
+    Viewpoints,
+    /// Nearest to a random direction.
+    Random,
 }
 
 /// Arguments of `aranet eval`.
@@ -68,9 +89,48 @@ pub struct Args {
     /// Seed of the resilience corruptions.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Poses of the crop tables (with `--dataset stream`; comma-separated): every pose × cut
+    /// × noise is a pair of tables at 25 % and 50 %.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "canonical")]
+    pose: Vec<PoseArg>,
+    /// Cuts of the crop tables (with `--dataset stream`; comma-separated).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "viewpoints")]
+    cut: Vec<CutArg>,
+    /// Gaussian noise on the scans of the crop tables, σ in scan radii (with `--dataset
+    /// stream`; comma-separated; 0: none).
+    #[arg(long, value_delimiter = ',', default_value = "0")]
+    noise: Vec<f64>,
     /// Skip the PNG figures.
     #[arg(long)]
     no_figures: bool,
+}
+
+/// Every pose × cut × noise of the arguments, in their order.
+fn protocols(args: &Args) -> anyhow::Result<Vec<ScanProtocol>> {
+    let mut out = Vec::new();
+    for &pose in &args.pose {
+        for &cut in &args.cut {
+            for &noise in &args.noise {
+                let protocol = ScanProtocol {
+                    pose: match pose {
+                        PoseArg::Canonical => Pose::Canonical,
+                        PoseArg::Yaw => Pose::Yaw,
+                        PoseArg::So3 => Pose::So3,
+                    },
+                    cut: match cut {
+                        CutArg::Viewpoints => Cut::Viewpoints,
+                        CutArg::Random => Cut::Random,
+                    },
+                    noise,
+                };
+                protocol.validate()?;
+                if !out.contains(&protocol) {
+                    out.push(protocol);
+                }
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// Runs the evaluation and prints where the reports went.
@@ -96,6 +156,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 parts_per_family: args.parts_per_family,
                 resilience_parts: args.resilience_samples,
                 seed: args.seed,
+                protocols: protocols(&args)?,
             };
             evaluate_stream(&args.model, &options, figures)?
         }

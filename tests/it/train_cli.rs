@@ -883,6 +883,158 @@ fn eval_on_a_shapenet_part_fixture_and_pcn_training() {
 }
 
 #[test]
+fn eval_scores_every_scan_protocol_beside_the_copy_baseline_in_millimetres() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("tiny.toml");
+    std::fs::write(&cfg, TINY_ARANET).unwrap();
+    let model = dir.path().join("model");
+    ok(&stream_args(&cfg, &model, "1"));
+    // A constant quality interval wide enough to hold every answer.
+    let calibrate = |low: f64, high: f64| {
+        let mut manifest = Manifest::read(&model).unwrap();
+        manifest.calibration = Some(aranet_core::calibration::Calibration {
+            gt_to_pre: 0.5 * (low + high),
+            gt_to_pre_low: low,
+            gt_to_pre_high: high,
+            samples: 10,
+            signal_map: None,
+        });
+        manifest.write(&model).unwrap();
+    };
+    calibrate(0.0, 10.0);
+    let eval = |out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            "--model",
+            s(&model),
+            "--dataset",
+            "stream",
+            "--stream-points",
+            "256",
+            "--parts-per-family",
+            "2",
+            "--resilience-samples",
+            "0",
+            "--out",
+            s(out),
+        ];
+        args.extend_from_slice(extra);
+        ok(&args);
+        read_json(&out.join("report.json"))
+    };
+    let out = dir.path().join("eval");
+    let report = eval(
+        &out,
+        &["--pose", "canonical,so3", "--cut", "viewpoints,random"],
+    );
+    let names = strings(&report["tables"], "name");
+    assert_eq!(
+        names,
+        [
+            "pfnet_25",
+            "pfnet_50",
+            "canonical_random_25",
+            "canonical_random_50",
+            "so3_viewpoints_25",
+            "so3_viewpoints_50",
+            "so3_random_25",
+            "so3_random_50",
+            "mixed"
+        ]
+    );
+    for t in report["tables"].as_array().unwrap() {
+        let (rows, baseline) = (
+            t["rows"].as_array().unwrap(),
+            t["baseline"].as_array().unwrap(),
+        );
+        assert_eq!(baseline.len(), 9, "{}", t["name"]);
+        assert_eq!(baseline[8]["samples"], rows[8]["samples"]);
+        for r in rows.iter().chain(baseline) {
+            let mm = &r["mm"];
+            let v = |k: &str| mm[k].as_f64().unwrap();
+            assert!(v("points") > 0.0, "{r}");
+            assert!(
+                v("pred_to_surface_p95") >= 0.0 && v("floor_rms") > 0.0,
+                "{r}"
+            );
+            // A 95th percentile is no smaller than a typical distance of the same pool.
+            assert!(v("surface_to_pred_p95") >= v("floor_rms"), "{r}");
+        }
+        // The scan's own points lie off the missing surface: farther than its resolution.
+        let b = &baseline[8]["mm"];
+        assert!(
+            b["pred_to_surface_rms"].as_f64().unwrap() > b["floor_rms"].as_f64().unwrap(),
+            "{b}"
+        );
+        // The wide constant interval holds every answer; its width is the constant's.
+        let interval = &rows[8]["interval"];
+        assert_eq!(interval["coverage"], 1.0, "{interval}");
+        assert_eq!(interval["answers"], rows[8]["samples"]);
+        assert!((interval["median_width_x1000"].as_f64().unwrap() - 1e4).abs() < 1e-6);
+        assert!(baseline[8].get("interval").is_none());
+    }
+    // The turned part's scan is not the canonical one: the tables differ.
+    let part_g2p = |t: usize| report["tables"][t]["rows"][8]["part"]["gt_to_pre_x1000"].clone();
+    assert_ne!(part_g2p(0), part_g2p(6));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for needle in [
+        "| copy-observed, all |",
+        "pred→surface RMS mm",
+        "a random rotation in SO(3), cut nearest to a random direction",
+        "The constant interval's width ×1000: 10000.000",
+    ] {
+        assert!(md.contains(needle), "{needle}: {md}");
+    }
+    // Figures of each protocol's 25 % table, the canonical one at the top as before.
+    for f in [
+        "coupler.png",
+        "so3_random/coupler.png",
+        "canonical_random/i_beam.png",
+    ] {
+        assert!(out.join("figures").join(f).is_file(), "{f}");
+    }
+    assert!(!out.join("figures/pfnet_50").exists());
+
+    // An interval that holds nothing, and the noise in the table's name.
+    calibrate(0.0, 0.0);
+    let report = eval(
+        &dir.path().join("eval-noise"),
+        &[
+            "--pose",
+            "yaw",
+            "--cut",
+            "random",
+            "--noise",
+            "0.005",
+            "--no-figures",
+        ],
+    );
+    assert_eq!(
+        strings(&report["tables"], "name"),
+        [
+            "yaw_random_noise0.005_25",
+            "yaw_random_noise0.005_50",
+            "mixed"
+        ]
+    );
+    assert_eq!(report["tables"][0]["rows"][8]["interval"]["coverage"], 0.0);
+    // A negative noise is refused with one line.
+    let bad_out = dir.path().join("bad");
+    let bad = aranet(&[
+        "eval",
+        "--model",
+        s(&model),
+        "--dataset",
+        "stream",
+        "--noise=-0.1",
+        "--out",
+        s(&bad_out),
+    ]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("noise"));
+}
+
+#[test]
 fn bad_input_fails_with_one_line() {
     let dir = tempfile::tempdir().unwrap();
     let missing = dir.path().join("nope");

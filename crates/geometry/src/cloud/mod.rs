@@ -7,6 +7,7 @@ pub mod fps;
 pub mod knn;
 pub mod mesh;
 pub mod normalize;
+pub mod plane;
 pub mod surface;
 
 use thiserror::Error;

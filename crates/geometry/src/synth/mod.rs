@@ -9,7 +9,11 @@
 //! * [`dataset`]: writes a seeded, byte-for-byte reproducible dataset with a manifest.
 //! * [`stream`]: training samples generated on the fly, a fresh part and corruption for every
 //!   (seed, split, epoch, index), from a weighted mix of holes.
+//! * [`protocol`]: test scans turned before the cut, cut toward a random direction, noisy,
+//!   and the dense truth of their missing surface.
 //! * [`preview`]: renders clouds to PNG.
+//! * [`view`]: single-view scans of a mesh (PCN's partial views) through a depth buffer, with the
+//!   hidden surface as truth, optional noise, density falloff and a support plane.
 //!
 //! Axes: x along the track (or the part's length), y across, z up; units are millimetres.
 
@@ -17,8 +21,10 @@ pub mod corrupt;
 pub mod dataset;
 pub mod parts;
 pub mod preview;
+pub mod protocol;
 pub mod shapes;
 pub mod stream;
+pub mod view;
 
 pub use corrupt::{Corrupted, Corruption, CorruptionKind};
 pub use dataset::{DatasetSpec, Progress, generate};

@@ -20,10 +20,13 @@ use sha2::{Digest, Sha256};
 
 use super::corrupt::{Corrupted, Corruption, CorruptionKind};
 use super::dataset::mix;
-use super::parts::{PartFamily, sample_part};
+use super::parts::{PartFamily, SampledPart, sample_part};
+use super::protocol::{Cut, ScanProtocol, add_noise, random_direction, rotate_mesh};
 use super::{Span, SynthError};
 use crate::cloud::PointCloud;
 use crate::cloud::crop::PFNET_VIEWPOINTS;
+use crate::cloud::mesh::TriangleMesh;
+use crate::cloud::normalize::Transform;
 
 /// The generator's version: it changes whenever the samples drawn for a seed change, so the
 /// version and the seed name a stream's data as a dataset's SHA-256 names a directory's.
@@ -31,6 +34,9 @@ pub const STREAM_VERSION: &str = "aranet-synth-stream/2";
 
 /// Fewest removed points a generated sample has; a draw that removes fewer is drawn again.
 pub const MIN_HOLE_POINTS: usize = 8;
+
+/// Salt of the random stream of a protocol's pose, cut direction and noise.
+const PROTOCOL_SALT: u64 = 0x5ca1_ab1e;
 
 /// Draws per sample before [`SampleStream::sample`] gives up on reaching [`MIN_HOLE_POINTS`].
 const MAX_DRAWS: usize = 16;
@@ -268,6 +274,8 @@ pub struct StreamSample {
     pub hole: Hole,
     /// The input-only noise, if any.
     pub noise: Option<InputNoise>,
+    /// The complete part's surface mesh (mm), in the pose of `complete`.
+    pub mesh: TriangleMesh,
 }
 
 /// Smallest share of the part an occlusion must remove to count as a hole for
@@ -364,7 +372,11 @@ impl SampleStream {
         self.validate()?;
         let mut rng = self.rng(split, epoch, index);
         let family = self.family(index);
-        let complete = sample_part(family, self.points, &mut rng)?.cloud;
+        let SampledPart {
+            mesh,
+            cloud: complete,
+            ..
+        } = sample_part(family, self.points, &mut rng)?;
         for _ in 0..MAX_DRAWS {
             let draw = self.mix.draw(&mut rng)?;
             let (scan, missing) = match &draw.corruption {
@@ -388,6 +400,7 @@ impl SampleStream {
                 missing,
                 hole: draw.hole,
                 noise: draw.noise.map(|(kind, _)| kind),
+                mesh,
             });
         }
         Err(SynthError::InvalidSpec(format!(
@@ -404,21 +417,55 @@ impl SampleStream {
         index: u64,
         ratio: f64,
     ) -> Result<StreamSample, SynthError> {
+        self.protocol_crop(split, index, ratio, &ScanProtocol::PFNET)
+    }
+
+    /// Part `index` of `split` (the part [`Self::pfnet_crop`] cuts) turned by the protocol's
+    /// pose about its centroid, the `ratio` share of its points nearest to the protocol's cut
+    /// removed in its unit sphere, and the protocol's noise added to the scan. The pose, the cut
+    /// direction and the noise come from a random stream of their own, so every protocol scores
+    /// the same part; [`ScanProtocol::PFNET`] gives PF-Net's crop.
+    pub fn protocol_crop(
+        &self,
+        split: StreamSplit,
+        index: u64,
+        ratio: f64,
+        protocol: &ScanProtocol,
+    ) -> Result<StreamSample, SynthError> {
         self.validate()?;
+        protocol.validate()?;
         let mut rng = self.rng(split, 0, index);
         let family = self.family(index);
-        let complete = sample_part(family, self.points, &mut rng)?.cloud;
-        let crop = Corruption::ViewpointCrop {
-            viewpoint: (index % PFNET_VIEWPOINTS.len() as u64) as usize,
-            ratio,
+        let part = sample_part(family, self.points, &mut rng)?;
+        let mut scanner =
+            ChaCha8Rng::seed_from_u64(mix(mix(self.seed ^ split.salt()) ^ index ^ PROTOCOL_SALT));
+        let rotation = protocol.pose.draw(&mut scanner);
+        let centre = Transform::fit(&part.cloud.points)?.centroid;
+        let complete = PointCloud::from_points(
+            part.cloud
+                .points
+                .iter()
+                .map(|&p| rotation.apply_about(p, centre))
+                .collect(),
+        );
+        let crop = match protocol.cut {
+            Cut::Viewpoints => Corruption::ViewpointCrop {
+                viewpoint: (index % PFNET_VIEWPOINTS.len() as u64) as usize,
+                ratio,
+            },
+            Cut::Random => Corruption::PointCrop {
+                centre: random_direction(&mut scanner),
+                ratio,
+            },
         };
         let Corrupted {
             partial, missing, ..
         } = crop.apply(&complete, &mut rng)?;
         Ok(StreamSample {
             family,
+            partial: add_noise(&partial, protocol.noise, &mut scanner)?,
+            mesh: rotate_mesh(&part.mesh, &rotation, centre),
             complete,
-            partial,
             missing,
             hole: Hole::PfnetCrop,
             noise: None,
@@ -430,6 +477,63 @@ impl SampleStream {
 mod tests {
     use super::*;
     use std::collections::HashMap;
+
+    #[test]
+    fn protocols_turn_cut_and_noise_the_same_part() {
+        use super::super::protocol::Pose;
+        let stream = SampleStream::new(7, 512);
+        let dist =
+            |c: &PointCloud, a: usize, b: usize| crate::cloud::dist_sq(&c.points[a], &c.points[b]);
+        for index in 0..8 {
+            let canonical = stream.pfnet_crop(StreamSplit::Test, index, 0.25).unwrap();
+            for pose in Pose::ALL {
+                let protocol = ScanProtocol {
+                    pose,
+                    cut: Cut::Random,
+                    noise: 0.01,
+                };
+                let s = stream
+                    .protocol_crop(StreamSplit::Test, index, 0.25, &protocol)
+                    .unwrap();
+                assert_eq!(s.family, canonical.family);
+                assert_eq!(s.missing.len(), 128, "{pose:?}");
+                assert_eq!(s.partial.len(), 512 - 128);
+                // The same part, turned: distances between its points are kept.
+                for (a, b) in [(0, 1), (5, 400), (17, 311)] {
+                    let (x, y) = (dist(&s.complete, a, b), dist(&canonical.complete, a, b));
+                    assert!((x - y).abs() <= 1e-3 * y.max(1.0), "{pose:?}: {x} vs {y}");
+                }
+                assert_eq!(s.mesh.triangles, canonical.mesh.triangles);
+                if pose == Pose::Canonical {
+                    assert_eq!(s.complete, canonical.complete);
+                } else {
+                    assert_ne!(s.complete, canonical.complete);
+                }
+                // Missing points are the part's own; the noise is on the scan only.
+                let kept = s
+                    .partial
+                    .points
+                    .iter()
+                    .filter(|p| s.complete.points.contains(p));
+                assert_eq!(kept.count(), 0, "every scan point is moved by the noise");
+                assert!(
+                    s.missing
+                        .points
+                        .iter()
+                        .all(|p| s.complete.points.contains(p))
+                );
+            }
+        }
+        let bad = ScanProtocol {
+            noise: -1.0,
+            ..ScanProtocol::PFNET
+        };
+        assert!(
+            stream
+                .protocol_crop(StreamSplit::Test, 0, 0.25, &bad)
+                .is_err()
+        );
+    }
 
     #[test]
     fn ten_thousand_draws_follow_the_table() {

@@ -29,10 +29,13 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+use aranet_core::calibration::{Calibration, Expected};
 use aranet_core::pipeline::{Filters, InputSpec, Sampling, finish, prepare, pyramid};
 use aranet_core::{Arch, InputMode, OutputKind};
 
-use self::score::{Accumulator, F_THRESHOLDS, FamilyRow, FrameScores, Frames, Sample};
+use self::score::{
+    Accumulator, F_THRESHOLDS, FamilyRow, FrameScores, Frames, IntervalSample, Millimetres, Scored,
+};
 use super::data::{MIN_MISSING, SplitName, SynthDataset, fps};
 use super::plot::{Labels, Series, chart};
 use super::{TrainError, io_err};
@@ -43,10 +46,11 @@ use aranet_geometry::cloud::{Point, PointCloud};
 use aranet_geometry::io::ReadLimits;
 use aranet_geometry::io::datasets::Split;
 use aranet_geometry::io::datasets::shapenet_part::ShapeNetPart;
-use aranet_geometry::metrics::{MetricOptions, reference_metrics};
+use aranet_geometry::metrics::{MetricOptions, NearestDistances, reference_metrics};
 use aranet_geometry::synth::corrupt::{Corrupted, Corruption};
 use aranet_geometry::synth::parts::PartFamily;
 use aranet_geometry::synth::preview::{Image, Layer, View, colors, render};
+use aranet_geometry::synth::protocol::missing_surface;
 use aranet_models::package::ModelPackage;
 
 /// Missing ratios of the resilience table.
@@ -203,8 +207,59 @@ pub struct Table {
     pub caption: String,
     /// One row per family, then `all`.
     pub rows: Vec<FamilyRow>,
+    /// The copy-observed baseline on the same scans: [`COPY_OBSERVED_POINTS`] random scan
+    /// points as the prediction, one row per family, then `all`.
+    pub baseline: Vec<FamilyRow>,
+    /// Width ×1000 of the model's constant interval (what an uncalibrated answer carries),
+    /// beside the rows' median widths.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub constant_width_x1000: Option<f64>,
     /// Samples left out (too few missing points).
     pub skipped: usize,
+}
+
+/// A table being filled: the answers' and the baseline's rows, the samples left out and the
+/// completions' times.
+#[derive(Default)]
+struct TableBuilder {
+    model: Accumulator,
+    baseline: Accumulator,
+    skipped: usize,
+}
+
+impl TableBuilder {
+    /// Adds one scored scan of `family` (a skipped one when `None`), its time to `times`;
+    /// gives the completion back.
+    fn add(
+        &mut self,
+        family: &str,
+        scored: Option<ScoredScan>,
+        times: &mut Vec<f64>,
+    ) -> Option<ScanCompletion> {
+        let Some(s) = scored else {
+            self.skipped += 1;
+            return None;
+        };
+        times.push(s.completion.ms);
+        self.model.add(family, &s.model);
+        self.baseline.add(family, &s.baseline);
+        Some(s.completion)
+    }
+
+    /// The table, named and captioned, for `model`.
+    fn finish(self, name: String, caption: String, model: &Model) -> Table {
+        Table {
+            name,
+            caption,
+            rows: self.model.rows(),
+            baseline: self.baseline.rows(),
+            constant_width_x1000: model.calibration.as_ref().map(|c| {
+                let e = c.constant();
+                1e3 * (e.high - e.low)
+            }),
+            skipped: self.skipped,
+        }
+    }
 }
 
 /// One cell of the resilience table.
@@ -283,13 +338,42 @@ struct Model {
     input_mode: InputMode,
     /// The model's default filters (what the service applies).
     filters: Filters,
+    /// Its calibration of `expected_gt_to_pre`, if any.
+    calibration: Option<Calibration>,
+}
+
+/// Predicted points of the copy-observed baseline: the scan's own points as the "prediction".
+pub const COPY_OBSERVED_POINTS: usize = 512;
+
+/// One test scan and its truth, in the caller's units (mm for generated parts).
+pub struct TestScan<'a> {
+    /// What is sent.
+    pub partial: &'a [Point],
+    /// The complete part.
+    pub complete: &'a [Point],
+    /// The true missing points (points of `complete`).
+    pub missing: &'a [Point],
+    /// Dense samples of the complete part's surface, where it is known (for the millimetres).
+    pub dense: Option<&'a [Point]>,
+    /// Seeds the baseline's choice of scan points.
+    pub index: u64,
+}
+
+/// What one test scan gives: the completion, its scores and the copy-observed baseline's.
+pub struct ScoredScan {
+    /// The completion.
+    pub completion: ScanCompletion,
+    /// The answer's scores.
+    pub model: Scored,
+    /// [`COPY_OBSERVED_POINTS`] random scan points scored as the prediction.
+    pub baseline: Scored,
 }
 
 impl Model {
     /// Completes one scan in mm as the service does (its `finish`: the hole gate and the
-    /// surface filter at the model's defaults, the way back, the quality block); returns the
-    /// normalised observed points, the raw prediction and what the answer kept of it, the
-    /// transform and the wall time.
+    /// surface filter at the model's defaults, the way back, the quality block with the
+    /// model's calibration); returns the normalised observed points, the raw prediction and
+    /// what the answer kept of it, the transform, the expected Gt→Pre and the wall time.
     fn complete(&self, partial: &[Point]) -> Result<ScanCompletion, TrainError> {
         let t0 = Instant::now();
         let mut prepared = prepare(partial, &self.spec(), Sampling::Fps, 0)?;
@@ -300,7 +384,14 @@ impl Model {
             .into_items(1)?
             .pop()
             .ok_or_else(|| TrainError::Data("the model returned no cloud".into()))?;
-        let done = finish(partial, &prepared, &prediction, None, None, self.filters)?;
+        let done = finish(
+            partial,
+            &prepared,
+            &prediction,
+            None,
+            self.calibration.as_ref(),
+            self.filters,
+        )?;
         let ms = t0.elapsed().as_secs_f64() * 1e3;
         let transform = prepared.transform;
         let norm = |v: &[Point]| v.iter().map(|&p| transform.apply(p)).collect::<Vec<_>>();
@@ -311,39 +402,19 @@ impl Model {
             served: norm(&done.predicted),
             gated: done.quality.hole.dropped > 0,
             predicted: prediction.fine,
+            expected: done.quality.expected_gt_to_pre,
             ms,
         })
     }
 
-    /// Completes `partial` and scores the prediction against its target (the missing region
-    /// or the complete part) in both frames; `None` when a missing-region model's target has
-    /// fewer than [`MIN_MISSING`] points. Clouds in the caller's units.
-    fn score(
-        &self,
-        partial: &[Point],
-        complete: &[Point],
-        missing: &[Point],
-    ) -> Result<Option<(ScanCompletion, [Sample; 2])>, TrainError> {
-        if self.output == OutputKind::MissingRegion && missing.len() < MIN_MISSING {
+    /// Completes the scan and scores it ([`score_completion`]); `None` when a missing-region
+    /// model's target has fewer than [`MIN_MISSING`] points.
+    fn score(&self, scan: &TestScan) -> Result<Option<ScoredScan>, TrainError> {
+        if self.output == OutputKind::MissingRegion && scan.missing.len() < MIN_MISSING {
             return Ok(None);
         }
-        let c = self.complete(partial)?;
-        let frames = Frames {
-            scan: c.transform,
-            part: Transform::fit(complete)?,
-        };
-        let target = match self.output {
-            OutputKind::MissingRegion => missing,
-            OutputKind::Complete => complete,
-        };
-        // The answer's predicted points; an answer that adds none has the scan stand in.
-        let answered = if c.served.is_empty() {
-            &c.observed
-        } else {
-            &c.served
-        };
-        let scores = frames.score(answered, target)?;
-        Ok(Some((c, scores)))
+        let c = self.complete(scan.partial)?;
+        score_completion(c, scan, self.output).map(Some)
     }
 
     /// What the model reads.
@@ -379,8 +450,90 @@ pub struct ScanCompletion {
     pub served: Vec<Point>,
     /// Whether the hole gate dropped the prediction (the answer adds no point).
     pub gated: bool,
+    /// The answer's `expected_gt_to_pre`, where the model is calibrated.
+    pub expected: Option<Expected>,
     /// Wall time of the completion, ms.
     pub ms: f64,
+}
+
+/// Scores a completion of `scan` and the copy-observed baseline against the target of a model
+/// that predicts `output` (the missing region or the complete part), in both frames, in mm
+/// against the dense surface where the scan has one, and the answer's quality interval
+/// against its true Gt→Pre where it carries one.
+pub fn score_completion(
+    c: ScanCompletion,
+    scan: &TestScan,
+    output: OutputKind,
+) -> Result<ScoredScan, TrainError> {
+    let target = match output {
+        OutputKind::MissingRegion => scan.missing,
+        OutputKind::Complete => scan.complete,
+    };
+    let surface = match (scan.dense, output) {
+        (Some(dense), OutputKind::MissingRegion) => {
+            Some(missing_surface(dense, scan.complete, scan.missing)?)
+        }
+        (Some(dense), OutputKind::Complete) => Some(dense.to_vec()),
+        (None, _) => None,
+    };
+    let frames = Frames {
+        scan: c.transform,
+        part: Transform::fit(scan.complete)?,
+    };
+    let judge = |predicted: &[Point]| -> Result<Scored, TrainError> {
+        let mm = match &surface {
+            Some(surface) => {
+                let in_mm: Vec<Point> = predicted.iter().map(|&p| c.transform.invert(p)).collect();
+                Some(Millimetres::measure(&in_mm, surface, target)?)
+            }
+            None => None,
+        };
+        Ok(Scored {
+            frames: frames.score(predicted, target)?,
+            mm,
+            interval: None,
+        })
+    };
+    // The answer's predicted points; an answer that adds none has the scan stand in.
+    let answered = if c.served.is_empty() {
+        &c.observed
+    } else {
+        &c.served
+    };
+    let mut model = judge(answered)?;
+    if let Some(expected) = c.expected {
+        let truth: Vec<Point> = scan
+            .complete
+            .iter()
+            .map(|&p| c.transform.apply(p))
+            .collect();
+        let answer = union(&c.observed, &c.served);
+        let gt_to_pre = NearestDistances::compute(&answer, &truth)?.gt_to_pre();
+        model.interval = Some(IntervalSample {
+            holds: expected.covers(gt_to_pre),
+            width: expected.high - expected.low,
+        });
+    }
+    let baseline = judge(&copy_observed(&c.observed, scan.index))?;
+    Ok(ScoredScan {
+        completion: c,
+        model,
+        baseline,
+    })
+}
+
+/// [`COPY_OBSERVED_POINTS`] points of `observed` drawn without replacement (all of them when
+/// it has fewer), seeded by `index`.
+fn copy_observed(observed: &[Point], index: u64) -> Vec<Point> {
+    let mut rng = ChaCha8Rng::seed_from_u64(0xc0b1 ^ index);
+    rand::seq::index::sample(
+        &mut rng,
+        observed.len(),
+        COPY_OBSERVED_POINTS.min(observed.len()),
+    )
+    .into_iter()
+    .map(|i| observed[i])
+    .collect()
 }
 
 impl ScanCompletion {
@@ -419,6 +572,7 @@ fn load_model(dir: &Path) -> Result<(Model, String, Arch), TrainError> {
                 hole_threshold: card.hole_threshold,
                 hole_terms: card.hole_terms,
             },
+            calibration: card.calibration,
         },
         name,
         arch,
@@ -533,20 +687,23 @@ pub fn evaluate_synth(
             data.display()
         )));
     }
-    let mut acc = Accumulator::default();
+    let mut table = TableBuilder::default();
     let mut times = Vec::new();
-    let mut skipped = 0;
     let mut completes: Vec<(String, Vec<Point>)> = Vec::new();
     let mut pictured = std::collections::BTreeSet::new();
-    for id in ids.iter().take(options.max_samples) {
+    for (index, id) in (0..).zip(ids.iter().take(options.max_samples)) {
         let s = dataset.load(id)?;
         completes.push((s.family.clone(), s.complete.clone()));
-        let Some((c, scores)) = model.score(&s.partial, &s.complete, &s.missing)? else {
-            skipped += 1;
+        let scan = TestScan {
+            partial: &s.partial,
+            complete: &s.complete,
+            missing: &s.missing,
+            dense: None,
+            index,
+        };
+        let Some(c) = table.add(&s.family, model.score(&scan)?, &mut times) else {
             continue;
         };
-        times.push(c.ms);
-        acc.add(&s.family, &scores);
         if let Some(dir) = figures
             && pictured.insert(s.family.clone())
         {
@@ -573,12 +730,11 @@ pub fn evaluate_synth(
         model: name,
         arch,
         dataset: format!("synthetic ({})", data.display()),
-        tables: vec![Table {
-            name: "test".into(),
-            caption: "the dataset's test split with its stored corruptions".into(),
-            rows: acc.rows(),
-            skipped,
-        }],
+        tables: vec![table.finish(
+            "test".into(),
+            "the dataset's test split with its stored corruptions".into(),
+            &model,
+        )],
         resilience,
         latency,
         criteria,
@@ -701,7 +857,7 @@ pub fn evaluate_shapenet(
             OutputKind::MissingRegion => &crop.missing.points,
             OutputKind::Complete => &norm.points,
         };
-        acc.add(&sample.category, &frames.score(&predicted, target)?);
+        acc.add(&sample.category, &frames.score(&predicted, target)?.into());
     }
     Ok(Report {
         model: name,
@@ -711,6 +867,8 @@ pub fn evaluate_shapenet(
             name: "pfnet_25".into(),
             caption: "PF-Net's protocol: a quarter cropped, the scan in the shape's frame".into(),
             rows: acc.rows(),
+            baseline: Vec::new(),
+            constant_width_x1000: None,
             skipped: 0,
         }],
         resilience: Vec::new(),
@@ -728,10 +886,13 @@ fn side_by_side(
     title: &str,
     path: &Path,
 ) -> Result<(), TrainError> {
+    // In mm about the scan's centroid, so the axis key reads in the part's own size.
+    let scale = c.transform.scale as f32;
+    let mm = |v: &[Point]| v.iter().map(|p| p.map(|x| x * scale)).collect::<Vec<_>>();
     let norm = |v: &[Point]| v.iter().map(|&p| c.transform.apply(p)).collect::<Vec<_>>();
-    let partial = PointCloud::from_points(c.observed.clone());
-    let predicted = PointCloud::from_points(c.served.clone());
-    let gt = PointCloud::from_points(norm(complete));
+    let partial = PointCloud::from_points(mm(&c.observed));
+    let predicted = PointCloud::from_points(mm(&c.served));
+    let gt = PointCloud::from_points(mm(&norm(complete)));
     let layer = |cloud, color| Layer { cloud, color };
     let panels = [
         vec![layer(&partial, colors::PARTIAL)],
@@ -742,7 +903,7 @@ fn side_by_side(
         vec![layer(&gt, colors::COMPLETE)],
     ];
     let views = FIGURE_VIEWS.map(|view| {
-        let mut image = render(&panels, FIGURE_PANEL, view, "scan radii");
+        let mut image = render(&panels, FIGURE_PANEL, view, "mm");
         let caption = format!(
             "view: azimuth {}°, elevation {}°",
             view.azimuth_deg, view.elevation_deg
@@ -825,7 +986,11 @@ impl Table {
                 s += &format!(" F@{t} |");
             }
             s += "\n|---|---:|---:|---:|---:|---:|---:|\n";
-            for r in &self.rows {
+            let baseline = self.baseline.last().map(|r| FamilyRow {
+                family: format!("copy-observed, {}", r.family),
+                ..r.clone()
+            });
+            for r in self.rows.iter().chain(&baseline) {
                 let f = pick(r);
                 s += &format!(
                     "| {} | {} | {:.2} ± {:.2} | {:.2} ± {:.2} | {:.3} | {:.3} | {:.3} |\n",
@@ -842,6 +1007,13 @@ impl Table {
             }
             s += "\n";
         }
+        if self
+            .rows
+            .iter()
+            .any(|r| r.mm.is_some() || r.interval.is_some())
+        {
+            s += &self.millimetre_markdown();
+        }
         if self.skipped > 0 {
             s += &format!(
                 "{} samples with fewer than {MIN_MISSING} missing points are not in this table.\n\n",
@@ -849,6 +1021,51 @@ impl Table {
             );
         }
         s
+    }
+}
+
+impl Table {
+    /// The millimetre and quality-interval block: per family (and the baseline's `all`), the
+    /// predicted points' RMS and 95th-percentile distance to the missing surface, the surface's
+    /// to the prediction, the truth's resolution floor, and how often the interval held.
+    fn millimetre_markdown(&self) -> String {
+        let mut s = String::from(
+            "In millimetres at the part's size (predicted points against the dense missing surface, and back; floor: the true missing points' RMS distance to the dense truth), and the answer's `expected_gt_to_pre` interval against its true Gt→Pre:\n\n| family | pred→surface RMS mm | p95 mm | surface→pred RMS mm | p95 mm | floor mm | interval holds | median width ×1000 |\n|---|---:|---:|---:|---:|---:|---:|---:|\n",
+        );
+        let dash = || "–".to_string();
+        let baseline = self.baseline.last().map(|r| FamilyRow {
+            family: format!("copy-observed, {}", r.family),
+            ..r.clone()
+        });
+        for r in self.rows.iter().chain(&baseline) {
+            let mm = r.mm.as_ref().map_or_else(
+                || ["–"; 5].join(" | "),
+                |m| {
+                    format!(
+                        "{:.1} | {:.1} | {:.1} | {:.1} | {:.1}",
+                        m.pred_to_surface_rms,
+                        m.pred_to_surface_p95,
+                        m.surface_to_pred_rms,
+                        m.surface_to_pred_p95,
+                        m.floor_rms
+                    )
+                },
+            );
+            let (holds, width) = r.interval.as_ref().map_or_else(
+                || (dash(), dash()),
+                |i| {
+                    (
+                        format!("{:.0} % of {}", 100.0 * i.coverage, i.answers),
+                        format!("{:.3}", i.median_width_x1000),
+                    )
+                },
+            );
+            s += &format!("| {} | {mm} | {holds} | {width} |\n", r.family);
+        }
+        if let Some(w) = self.constant_width_x1000 {
+            s += &format!("\nThe constant interval's width ×1000: {w:.3}.\n");
+        }
+        s + "\n"
     }
 }
 
@@ -1016,6 +1233,7 @@ mod tests {
                 served: missing.clone(),
                 predicted: missing,
                 gated: false,
+                expected: None,
                 ms: t0.elapsed().as_secs_f64() * 1e3,
             })
         })

@@ -1,6 +1,7 @@
 //! Scoring a prediction against its target in both frames of the evaluation — the scan's
 //! normalised frame (what the service sees) and the complete part's unit sphere (PF-Net's) —
-//! and the per-family rows with standard errors.
+//! in millimetres at the part's size against the dense missing surface, with whether the
+//! answer's `expected_gt_to_pre` interval held, and the per-family rows with standard errors.
 
 use std::collections::BTreeMap;
 
@@ -58,6 +59,69 @@ impl Sample {
             pre_to_gt: d.pre_to_gt(),
             f_score: F_THRESHOLDS.map(|t| d.f_score(t).f),
         })
+    }
+}
+
+/// One prediction's distances to the true missing surface, in mm at the part's size (not
+/// squared): each predicted point's to the surface and each surface sample's to the prediction.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Millimetres {
+    /// Per predicted point: distance to the nearest sample of the missing surface.
+    pub pred_to_surface: Vec<f32>,
+    /// Per sample of the missing surface: distance to the nearest predicted point.
+    pub surface_to_pred: Vec<f32>,
+    /// Per true missing point: distance to the nearest surface sample (the resolution floor
+    /// of the dense truth: what a perfect prediction scores).
+    pub floor: Vec<f32>,
+}
+
+impl Millimetres {
+    /// Measures `predicted` against `surface` (dense samples of the missing surface), with the
+    /// true `missing` points for the floor; all in mm.
+    pub fn measure(
+        predicted: &[Point],
+        surface: &[Point],
+        missing: &[Point],
+    ) -> Result<Self, TrainError> {
+        let d = NearestDistances::compute(predicted, surface)?;
+        let root = |v: Vec<f32>| v.into_iter().map(f32::sqrt).collect::<Vec<_>>();
+        let floor = NearestDistances::compute(missing, surface)?.pred_to_gt;
+        Ok(Self {
+            pred_to_surface: root(d.pred_to_gt),
+            surface_to_pred: root(d.gt_to_pred),
+            floor: root(floor),
+        })
+    }
+}
+
+/// Whether an answer's `expected_gt_to_pre` interval held the answer's true Gt→Pre (the
+/// answer against the complete part in the scan's frame, what the calibration is fitted to).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IntervalSample {
+    /// The truth lay in `[low, high]`.
+    pub holds: bool,
+    /// `high − low`.
+    pub width: f64,
+}
+
+/// Everything one answer is scored by.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scored {
+    /// Scan frame, part frame.
+    pub frames: [Sample; 2],
+    /// In mm against the dense missing surface, where the part's surface is known.
+    pub mm: Option<Millimetres>,
+    /// The quality interval, where the model is calibrated.
+    pub interval: Option<IntervalSample>,
+}
+
+impl From<[Sample; 2]> for Scored {
+    fn from(frames: [Sample; 2]) -> Self {
+        Self {
+            frames,
+            mm: None,
+            interval: None,
+        }
     }
 }
 
@@ -151,38 +215,162 @@ pub struct FamilyRow {
     pub scan: FrameScores,
     /// In the complete part's unit sphere.
     pub part: FrameScores,
+    /// In mm at the part's size, where the part's surface is known.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mm: Option<MillimetreScores>,
+    /// The quality interval, where the model is calibrated.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub interval: Option<IntervalScores>,
 }
 
-/// Per-family sums of both frames, turned into rows at the end.
+/// Distances in mm, pooled over a family's answers.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct MillimetreScores {
+    /// Predicted points measured.
+    pub points: usize,
+    /// RMS distance of the predicted points to the missing surface.
+    pub pred_to_surface_rms: f64,
+    /// Its 95th percentile.
+    pub pred_to_surface_p95: f64,
+    /// RMS distance of the missing surface to the prediction.
+    pub surface_to_pred_rms: f64,
+    /// Its 95th percentile.
+    pub surface_to_pred_p95: f64,
+    /// RMS distance of the true missing points to the dense surface (what a perfect
+    /// prediction scores: the truth's resolution).
+    pub floor_rms: f64,
+}
+
+impl MillimetreScores {
+    fn of(pred: &mut [f32], surface: &mut [f32], floor: &[f32]) -> Self {
+        Self {
+            points: pred.len(),
+            pred_to_surface_rms: rms(pred),
+            pred_to_surface_p95: percentile(pred, 0.95),
+            surface_to_pred_rms: rms(surface),
+            surface_to_pred_p95: percentile(surface, 0.95),
+            floor_rms: rms(floor),
+        }
+    }
+}
+
+/// How often a family's quality intervals held the truth, and how wide they were.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct IntervalScores {
+    /// Answers with an interval.
+    pub answers: usize,
+    /// Share of them whose interval held the truth.
+    pub coverage: f64,
+    /// Median width ×1000 (normalised units², as Gt→Pre).
+    pub median_width_x1000: f64,
+}
+
+/// Root mean square of `v` (0 when empty).
+fn rms(v: &[f32]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    (v.iter().map(|&x| f64::from(x) * f64::from(x)).sum::<f64>() / v.len() as f64).sqrt()
+}
+
+/// The `q` quantile of `v` by the nearest rank (0 when empty); sorts `v`.
+fn percentile(v: &mut [f32], q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_unstable_by(f32::total_cmp);
+    f64::from(v[((v.len() - 1) as f64 * q).round() as usize])
+}
+
+/// A family's pooled millimetre distances and intervals.
+#[derive(Debug, Clone, Default)]
+struct Pooled {
+    pred: Vec<f32>,
+    surface: Vec<f32>,
+    floor: Vec<f32>,
+    measured: usize,
+    held: usize,
+    widths: Vec<f32>,
+}
+
+impl Pooled {
+    fn add(&mut self, s: &Scored) {
+        if let Some(mm) = &s.mm {
+            self.measured += 1;
+            self.pred.extend_from_slice(&mm.pred_to_surface);
+            self.surface.extend_from_slice(&mm.surface_to_pred);
+            self.floor.extend_from_slice(&mm.floor);
+        }
+        if let Some(i) = s.interval {
+            self.held += usize::from(i.holds);
+            self.widths.push(i.width as f32);
+        }
+    }
+
+    fn merge(&mut self, o: &Pooled) {
+        self.pred.extend_from_slice(&o.pred);
+        self.surface.extend_from_slice(&o.surface);
+        self.floor.extend_from_slice(&o.floor);
+        self.measured += o.measured;
+        self.held += o.held;
+        self.widths.extend_from_slice(&o.widths);
+    }
+
+    fn scores(&self) -> (Option<MillimetreScores>, Option<IntervalScores>) {
+        let mm = (self.measured > 0).then(|| {
+            MillimetreScores::of(
+                &mut self.pred.clone(),
+                &mut self.surface.clone(),
+                &self.floor,
+            )
+        });
+        let interval = (!self.widths.is_empty()).then(|| IntervalScores {
+            answers: self.widths.len(),
+            coverage: self.held as f64 / self.widths.len() as f64,
+            median_width_x1000: 1e3 * percentile(&mut self.widths.clone(), 0.5),
+        });
+        (mm, interval)
+    }
+}
+
+/// Per-family sums of both frames and the pooled millimetres and intervals, turned into rows
+/// at the end.
 #[derive(Debug, Default)]
 pub struct Accumulator {
-    families: BTreeMap<String, [Moments; 2]>,
+    families: BTreeMap<String, ([Moments; 2], Pooled)>,
 }
 
 impl Accumulator {
-    /// Adds one sample of `family` (scan frame, part frame).
-    pub fn add(&mut self, family: &str, [scan, part]: &[Sample; 2]) {
-        let m = self.families.entry(family.to_string()).or_default();
-        m[0].add(scan);
-        m[1].add(part);
+    /// Adds one answer of `family`.
+    pub fn add(&mut self, family: &str, scored: &Scored) {
+        let (m, pooled) = self.families.entry(family.to_string()).or_default();
+        m[0].add(&scored.frames[0]);
+        m[1].add(&scored.frames[1]);
+        pooled.add(scored);
     }
 
     /// One row per family in name order, then `all`.
     pub fn rows(&self) -> Vec<FamilyRow> {
-        let mut all = [Moments::default(), Moments::default()];
-        let row = |family: &str, m: &[Moments; 2]| FamilyRow {
-            family: family.to_string(),
-            samples: m[0].n,
-            scan: m[0].scores(),
-            part: m[1].scores(),
+        let mut all = ([Moments::default(), Moments::default()], Pooled::default());
+        let row = |family: &str, (m, pooled): &([Moments; 2], Pooled)| {
+            let (mm, interval) = pooled.scores();
+            FamilyRow {
+                family: family.to_string(),
+                samples: m[0].n,
+                scan: m[0].scores(),
+                part: m[1].scores(),
+                mm,
+                interval,
+            }
         };
         let mut out: Vec<FamilyRow> = self
             .families
             .iter()
-            .map(|(k, m)| {
-                all[0].merge(&m[0]);
-                all[1].merge(&m[1]);
-                row(k, m)
+            .map(|(k, entry)| {
+                all.0[0].merge(&entry.0[0]);
+                all.0[1].merge(&entry.0[1]);
+                all.1.merge(&entry.1);
+                row(k, entry)
             })
             .collect();
         out.push(row("all", &all));
@@ -194,13 +382,13 @@ impl Accumulator {
 mod tests {
     use super::*;
 
-    fn sample(g: f64) -> [Sample; 2] {
+    fn sample(g: f64) -> Scored {
         let s = Sample {
             gt_to_pre: g,
             pre_to_gt: 2.0 * g,
             f_score: [0.5, 0.6, 0.7],
         };
-        [s, s]
+        [s, s].into()
     }
 
     #[test]

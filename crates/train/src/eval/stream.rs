@@ -1,27 +1,35 @@
 //! Evaluation on generated test parts (`aranet eval --dataset stream`): PF-Net's protocol at
-//! 25 % and 50 %, the training mix of corruptions, and the resilience table stratified over
-//! every family — as many parts as asked, since generated parts are cheap.
+//! 25 % and 50 % — and the same crops under other scan protocols (the part turned before the
+//! cut, a cut toward a random direction, noise on the scan) — the training mix of corruptions,
+//! and the resilience table stratified over every family — as many parts as asked, since
+//! generated parts are cheap.
 //!
 //! PF-Net's protocol as the service meets it: the complete part's quarter (or half) nearest
 //! to one of PF-Net's five viewpoints (cycled over the parts) is cut in the part's unit
 //! sphere; the rest goes through the service's pipeline as a scan in the caller's
 //! millimetres, moved off the origin, so the model must find the hole from the scan alone;
-//! the prediction is scored against the cut points in both frames ([`super::score`]).
+//! the prediction is scored against the cut points in both frames, in mm against a dense
+//! sample of the missing surface, beside the copy-observed baseline ([`super::score`]).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use super::score::{Accumulator, standard_error};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+use super::score::standard_error;
 use super::{
-    Model, Report, ScanCompletion, Table, load_model, resilience, resilience_report, side_by_side,
+    Model, Report, ScanCompletion, TableBuilder, TestScan, load_model, resilience,
+    resilience_report, side_by_side,
 };
-use crate::TrainError;
+use crate::{TrainError, io_err};
+use aranet_geometry::cloud::mesh::TriangleMesh;
 use aranet_geometry::cloud::normalize::Transform;
 use aranet_geometry::cloud::surface::ScanSurface;
 use aranet_geometry::cloud::{Point, PointCloud};
 use aranet_geometry::metrics::NearestDistances;
 use aranet_geometry::synth::SynthError;
+use aranet_geometry::synth::protocol::ScanProtocol;
 use aranet_geometry::synth::stream::{SampleStream, StreamSample, StreamSplit};
 
 /// Where the scans of the generated tables lie in the caller's frame, mm: away from the
@@ -51,28 +59,101 @@ pub struct StreamEvalOptions {
     pub resilience_parts: usize,
     /// Seed of the resilience corruptions.
     pub seed: u64,
+    /// The scan protocols of the crop tables (PF-Net's protocol for today's tables).
+    pub protocols: Vec<ScanProtocol>,
 }
+
+/// Seed of the dense surface samples (per part: mixed with its index).
+const DENSE_SEED: u64 = 0xde05e;
 
 /// One generated sample, moved to the caller's frame.
 fn shifted(sample: StreamSample) -> StreamSample {
-    let shift = |c: PointCloud| {
-        PointCloud::from_points(
-            c.points
-                .iter()
-                .map(|p| std::array::from_fn(|k| p[k] + CALLER_OFFSET_MM[k]))
-                .collect(),
-        )
+    let shift = |points: &[Point]| -> Vec<Point> {
+        points
+            .iter()
+            .map(|p| std::array::from_fn(|k| p[k] + CALLER_OFFSET_MM[k]))
+            .collect()
     };
+    let cloud = |c: &PointCloud| PointCloud::from_points(shift(&c.points));
     StreamSample {
-        complete: shift(sample.complete),
-        partial: shift(sample.partial),
-        missing: shift(sample.missing),
+        complete: cloud(&sample.complete),
+        partial: cloud(&sample.partial),
+        missing: cloud(&sample.missing),
+        mesh: TriangleMesh {
+            vertices: shift(&sample.mesh.vertices),
+            triangles: sample.mesh.triangles.clone(),
+        },
         ..sample
     }
 }
 
+/// Dense samples of a generated part's surface per point of its cloud: the truth the
+/// millimetre columns measure against.
+pub const DENSE_FACTOR: usize = 16;
+
+/// A table of generated scans: its name, caption, how its samples are drawn and where its
+/// figures go.
+struct TableKind<'a> {
+    name: String,
+    caption: String,
+    draw: Box<dyn Fn(u64) -> Result<StreamSample, SynthError> + 'a>,
+    figures: Option<PathBuf>,
+}
+
+/// The tables of `protocols` at each of [`PFNET_RATIOS`] (PF-Net's protocol keeps its names
+/// `pfnet_25`, `pfnet_50`), then the training mix; figures for each protocol's 25 % table.
+fn table_kinds<'a>(options: &'a StreamEvalOptions, figures: Option<&Path>) -> Vec<TableKind<'a>> {
+    let (stream, split) = (&options.stream, options.split);
+    let mut kinds = Vec::new();
+    for protocol in &options.protocols {
+        for (r, &ratio) in PFNET_RATIOS.iter().enumerate() {
+            let percent = ratio * 100.0;
+            let pfnet = *protocol == ScanProtocol::PFNET;
+            let (name, caption) = if pfnet {
+                (
+                    format!("pfnet_{percent:.0}"),
+                    format!(
+                        "PF-Net's protocol: {percent:.0} % nearest to a viewpoint cut from the part's unit sphere, the scan sent in mm off the origin"
+                    ),
+                )
+            } else {
+                (
+                    format!("{}_{percent:.0}", protocol.slug()),
+                    format!(
+                        "{protocol}: {percent:.0} % of the part removed in its unit sphere, the scan sent in mm off the origin"
+                    ),
+                )
+            };
+            let figures = figures.filter(|_| r == 0).map(|dir| {
+                if pfnet {
+                    dir.to_path_buf()
+                } else {
+                    dir.join(protocol.slug())
+                }
+            });
+            let protocol = *protocol;
+            kinds.push(TableKind {
+                name,
+                caption,
+                draw: Box::new(move |i| stream.protocol_crop(split, i, ratio, &protocol)),
+                figures,
+            });
+        }
+    }
+    kinds.push(TableKind {
+        name: "mixed".into(),
+        caption:
+            "the training mix of corruptions (holes, occlusions, input noise) on the same test parts"
+                .into(),
+        draw: Box::new(move |i| stream.sample(split, 0, i)),
+        figures: None,
+    });
+    kinds
+}
+
 /// Evaluates the model in `model_dir` on the stream's test parts, writing per-family figures
-/// of the 25 % table (two views of scan, prediction, truth) into `figures` when given.
+/// of each protocol's 25 % table (two views of scan, prediction, truth) into `figures` when
+/// given.
 pub fn evaluate_stream(
     model_dir: &Path,
     options: &StreamEvalOptions,
@@ -85,52 +166,36 @@ pub fn evaluate_stream(
     let n = (options.parts_per_family * stream.families.len()) as u64;
     let mut times = Vec::new();
     let mut tables = Vec::new();
-    type Draw<'a> = Box<dyn Fn(u64) -> Result<StreamSample, SynthError> + 'a>;
-    let mut kinds: Vec<(String, String, Draw)> = PFNET_RATIOS
-        .iter()
-        .map(|&r| {
-            let draw: Draw = Box::new(move |i| stream.pfnet_crop(split, i, r));
-            (
-                format!("pfnet_{:.0}", r * 100.0),
-                format!(
-                    "PF-Net's protocol: {:.0} % nearest to a viewpoint cut from the part's unit sphere, the scan sent in mm off the origin",
-                    r * 100.0
-                ),
-                draw,
-            )
-        })
-        .collect();
-    kinds.push((
-        "mixed".into(),
-        "the training mix of corruptions (holes, occlusions, input noise) on the same test parts"
-            .into(),
-        Box::new(|i| stream.sample(split, 0, i)),
-    ));
-    // The first table's completions (PF-Net's 25 % crops), kept for the surface sweep.
-    let mut quarter_crops: Vec<Option<ScanCompletion>> = Vec::new();
-    for (t, (table, caption, draw)) in kinds.iter().enumerate() {
-        let mut acc = Accumulator::default();
-        let mut skipped = 0;
+    // PF-Net's 25 % crops' completions, kept for the surface sweep.
+    let mut quarter_crops: Vec<Option<ScanCompletion>> = (0..n).map(|_| None).collect();
+    for kind in table_kinds(options, figures) {
+        let mut table = TableBuilder::default();
+        if let Some(dir) = &kind.figures {
+            std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+        }
         for i in 0..n {
-            let s = shifted(draw(i)?);
+            let s = shifted((kind.draw)(i)?);
             let family = s.family.to_string();
-            let Some((c, scores)) =
-                model.score(&s.partial.points, &s.complete.points, &s.missing.points)?
-            else {
-                skipped += 1;
-                if t == 0 {
-                    quarter_crops.push(None);
-                }
+            let mut rng = ChaCha8Rng::seed_from_u64(DENSE_SEED.wrapping_add(i));
+            let dense = s
+                .mesh
+                .sample_surface(DENSE_FACTOR * s.complete.len(), &mut rng);
+            let scan = TestScan {
+                partial: &s.partial.points,
+                complete: &s.complete.points,
+                missing: &s.missing.points,
+                dense: Some(&dense.points),
+                index: i,
+            };
+            let Some(c) = table.add(&family, model.score(&scan)?, &mut times) else {
                 continue;
             };
-            times.push(c.ms);
-            acc.add(&family, &scores);
-            if let Some(dir) = figures
-                && t == 0
+            if let Some(dir) = &kind.figures
                 && i < stream.families.len() as u64
             {
                 let title = format!(
-                    "{family}, {split:?} part {i}: table {table}, {:.0} % missing",
+                    "{family}, {split:?} part {i}: table {}, {:.0} % missing",
+                    kind.name,
                     100.0 * s.missing.len() as f64 / s.complete.len().max(1) as f64
                 );
                 side_by_side(
@@ -140,16 +205,11 @@ pub fn evaluate_stream(
                     &dir.join(format!("{family}.png")),
                 )?;
             }
-            if t == 0 {
-                quarter_crops.push(Some(c));
+            if kind.name == "pfnet_25" {
+                quarter_crops[i as usize] = Some(c);
             }
         }
-        tables.push(Table {
-            name: table.clone(),
-            caption: caption.clone(),
-            rows: acc.rows(),
-            skipped,
-        });
+        tables.push(table.finish(kind.name, kind.caption, &model));
     }
     // Resilience on the first parts (index i is of family i mod families: stratified).
     let parts = (0..options.resilience_parts as u64)
@@ -356,4 +416,87 @@ pub(super) fn surface_markdown(rows: &[SurfaceRow]) -> String {
         );
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::score_completion;
+    use aranet_core::OutputKind;
+    use aranet_geometry::cloud::normalize::Transform;
+    use aranet_geometry::synth::protocol::{Cut, Pose};
+
+    fn rms(v: &[f32]) -> f64 {
+        (v.iter().map(|&x| f64::from(x).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
+    }
+
+    /// The true missing points as the prediction: under every protocol both frames score 0,
+    /// the millimetres sit on the dense truth's floor, and the copy-observed baseline is far
+    /// worse.
+    #[test]
+    fn an_oracle_scores_zero_under_every_protocol() {
+        let stream = SampleStream::new(3, 512);
+        let protocols = [
+            ScanProtocol::PFNET,
+            ScanProtocol {
+                pose: Pose::Yaw,
+                cut: Cut::Random,
+                noise: 0.0,
+            },
+            ScanProtocol {
+                pose: Pose::So3,
+                cut: Cut::Random,
+                noise: 0.005,
+            },
+        ];
+        for protocol in protocols {
+            for i in 0..stream.families.len() as u64 {
+                let s = shifted(
+                    stream
+                        .protocol_crop(StreamSplit::Test, i, 0.25, &protocol)
+                        .unwrap(),
+                );
+                let mut rng = ChaCha8Rng::seed_from_u64(i);
+                let dense = s
+                    .mesh
+                    .sample_surface(DENSE_FACTOR * s.complete.len(), &mut rng);
+                let transform = Transform::fit(&s.partial.points).unwrap();
+                let norm = |v: &[Point]| v.iter().map(|&p| transform.apply(p)).collect();
+                let missing: Vec<Point> = norm(&s.missing.points);
+                let c = ScanCompletion {
+                    transform,
+                    observed: norm(&s.partial.points),
+                    predicted: missing.clone(),
+                    served: missing,
+                    gated: false,
+                    expected: None,
+                    ms: 0.0,
+                };
+                let scan = TestScan {
+                    partial: &s.partial.points,
+                    complete: &s.complete.points,
+                    missing: &s.missing.points,
+                    dense: Some(&dense.points),
+                    index: i,
+                };
+                let scored = score_completion(c, &scan, OutputKind::MissingRegion).unwrap();
+                let what = format!("{protocol} part {i}");
+                for f in scored.model.frames {
+                    assert!(f.gt_to_pre < 1e-9 && f.pre_to_gt < 1e-9, "{what}: {f:?}");
+                }
+                assert!(scored.model.interval.is_none());
+                let mm = scored.model.mm.unwrap();
+                let radius = Transform::fit(&s.complete.points).unwrap().scale;
+                let (pred, floor) = (rms(&mm.pred_to_surface), rms(&mm.floor));
+                assert!(pred <= floor * 1.01 + 1e-3, "{what}: {pred} vs {floor}");
+                assert!(
+                    floor < 0.03 * radius,
+                    "{what}: floor {floor} mm of {radius}"
+                );
+                let base = &scored.baseline;
+                assert!(base.frames[1].gt_to_pre > 1e-4, "{what}: {base:?}");
+                assert!(rms(&base.mm.as_ref().unwrap().pred_to_surface) > 3.0 * floor);
+            }
+        }
+    }
 }
