@@ -1,12 +1,16 @@
-//! `aranet eval`: scores a model directory on generated test parts (PF-Net's protocol and the
-//! training mix), a synthetic test split, or ShapeNet-Part — tables, resilience, the paper's
-//! criteria, figures — writing report.json and report.md.
+//! `aranet eval`: scores a model directory on generated test parts (PF-Net's protocol, the
+//! scan protocols of `--pose`/`--cut`/`--noise`, single views, the training mix), real
+//! third-party shapes, a synthetic test split, or ShapeNet-Part — tables, resilience, the
+//! paper's criteria, figures — writing report.json and report.md.
 
 use std::path::PathBuf;
 
 use anyhow::bail;
+use aranet_geometry::io::datasets::Split;
 use aranet_geometry::synth::protocol::{Cut, Pose, ScanProtocol};
 use aranet_geometry::synth::stream::{SampleStream, StreamSplit};
+use aranet_train::eval::cases::ViewKind;
+use aranet_train::eval::real::{RealEvalOptions, evaluate_real};
 use aranet_train::eval::stream::{StreamEvalOptions, evaluate_stream};
 use aranet_train::eval::{EvalOptions, evaluate_shapenet, evaluate_synth};
 
@@ -19,6 +23,9 @@ enum Benchmark {
     Synthetic,
     /// ShapeNet-Part (`--root`), PF-Net's benchmark protocol.
     ShapenetPart,
+    /// Real third-party shapes (`--root`: the output of `data/real/fetch.py`), one row per
+    /// source; `--split test` is the held-out sources.
+    Real,
 }
 
 /// The generated split `--split` picks.
@@ -62,7 +69,8 @@ pub struct Args {
     /// Synthetic dataset directory (`aranet synth --out`).
     #[arg(long)]
     data: Option<PathBuf>,
-    /// ShapeNet-Part root (`shapenetcore_partanno_segmentation_benchmark_v0`).
+    /// ShapeNet-Part root (`shapenetcore_partanno_segmentation_benchmark_v0`), or the real
+    /// shapes' directory (`manifest.json`).
     #[arg(long)]
     root: Option<PathBuf>,
     /// Where report.json, report.md and figures/ go.
@@ -71,10 +79,10 @@ pub struct Args {
     /// Seed of the generated parts (with `--dataset stream`; their test split).
     #[arg(long, default_value_t = 1)]
     stream_seed: u64,
-    /// Points per generated part (with `--dataset stream`).
+    /// Points per generated part or real shape (with `--dataset stream` or `real`).
     #[arg(long, default_value_t = 2048)]
     stream_points: usize,
-    /// Which generated parts (with `--dataset stream`): `test` to report, `val` to choose.
+    /// Which parts (with `--dataset stream` or `real`): `test` to report, `val` to choose.
     #[arg(long, value_enum, default_value = "test")]
     split: SplitArg,
     /// Generated test parts per family in each table (with `--dataset stream`).
@@ -100,9 +108,38 @@ pub struct Args {
     /// stream`; comma-separated; 0: none).
     #[arg(long, value_delimiter = ',', default_value = "0")]
     noise: Vec<f64>,
+    /// Single-view tables (with `--dataset stream` or `real`; comma-separated): the part alone
+    /// (`bare`), on a support plane sent with the scan (`plane`), or with the plane removed
+    /// before completion (`plane-removed`).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    view: Vec<ViewArg>,
+    /// Dense surface samples of each single view (the scan keeps what the camera sees).
+    #[arg(long, default_value_t = 300_000)]
+    view_points: usize,
     /// Skip the PNG figures.
     #[arg(long)]
     no_figures: bool,
+}
+
+/// A single-view table (`--view`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum ViewArg {
+    /// The part alone.
+    Bare,
+    /// The part on a support plane, the plane in the scan.
+    Plane,
+    /// The part on a support plane, the plane removed before completion.
+    PlaneRemoved,
+}
+
+impl From<ViewArg> for ViewKind {
+    fn from(v: ViewArg) -> Self {
+        match v {
+            ViewArg::Bare => ViewKind::Bare,
+            ViewArg::Plane => ViewKind::Plane,
+            ViewArg::PlaneRemoved => ViewKind::PlaneRemoved,
+        }
+    }
 }
 
 /// Every pose × cut × noise of the arguments, in their order.
@@ -157,8 +194,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 resilience_parts: args.resilience_samples,
                 seed: args.seed,
                 protocols: protocols(&args)?,
+                views: args.view.iter().map(|&v| v.into()).collect(),
+                view_samples: args.view_points,
             };
             evaluate_stream(&args.model, &options, figures)?
+        }
+        Benchmark::Real => {
+            let Some(root) = &args.root else {
+                bail!(
+                    "--root DIR (the output of data/real/fetch.py) is required for --dataset real"
+                );
+            };
+            let options = RealEvalOptions {
+                root: root.clone(),
+                split: match args.split {
+                    SplitArg::Val => Split::Val,
+                    SplitArg::Test => Split::Test,
+                },
+                points: args.stream_points,
+                max_shapes: args.max_samples.unwrap_or(usize::MAX),
+                protocols: protocols(&args)?,
+                views: args.view.iter().map(|&v| v.into()).collect(),
+                view_samples: args.view_points,
+            };
+            evaluate_real(&args.model, &options, figures)?
         }
         Benchmark::Synthetic => {
             let Some(data) = &args.data else {

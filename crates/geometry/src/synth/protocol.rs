@@ -15,6 +15,8 @@ use rand_distr::{Distribution, Normal, UnitSphere};
 use serde::{Deserialize, Serialize};
 
 use super::SynthError;
+use super::corrupt::{Corrupted, Corruption};
+use crate::cloud::crop::PFNET_VIEWPOINTS;
 use crate::cloud::knn::NearestIndex;
 use crate::cloud::mesh::TriangleMesh;
 use crate::cloud::normalize::Transform;
@@ -197,6 +199,67 @@ impl Rotation {
         let m = self.0;
         Rotation(std::array::from_fn(|r| std::array::from_fn(|c| m[c][r])))
     }
+}
+
+/// A part scanned under a protocol, in the part's units.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProtocolScan {
+    /// The complete part, turned.
+    pub complete: PointCloud,
+    /// What is sent: the part less the cut, with the noise.
+    pub partial: PointCloud,
+    /// The cut points (points of `complete`).
+    pub missing: PointCloud,
+    /// The part's mesh, turned as `complete`.
+    pub mesh: TriangleMesh,
+}
+
+/// Scans a part (its mesh and a cloud sampled on it) under `protocol`: turns both about the
+/// cloud's centroid by the pose drawn from `rng`, removes the `ratio` share of the cloud
+/// nearest to PF-Net's viewpoint `viewpoint % 5` or to a direction drawn from `rng` (in the
+/// turned part's unit sphere), and adds the protocol's noise to the rest.
+pub fn protocol_scan<R: Rng + ?Sized>(
+    mesh: &TriangleMesh,
+    cloud: &PointCloud,
+    viewpoint: u64,
+    ratio: f64,
+    protocol: &ScanProtocol,
+    rng: &mut R,
+) -> Result<ProtocolScan, SynthError> {
+    protocol.validate()?;
+    let rotation = protocol.pose.draw(rng);
+    let centre = Transform::fit(&cloud.points)?.centroid;
+    let complete = if rotation == Rotation::IDENTITY {
+        cloud.clone()
+    } else {
+        PointCloud::from_points(
+            cloud
+                .points
+                .iter()
+                .map(|&p| rotation.apply_about(p, centre))
+                .collect(),
+        )
+    };
+    let crop = match protocol.cut {
+        Cut::Viewpoints => Corruption::ViewpointCrop {
+            viewpoint: (viewpoint % PFNET_VIEWPOINTS.len() as u64) as usize,
+            ratio,
+        },
+        Cut::Random => Corruption::PointCrop {
+            centre: random_direction(rng),
+            ratio,
+        },
+    };
+    // Crops draw nothing at random; the stream is passed for the signature's sake.
+    let Corrupted {
+        partial, missing, ..
+    } = crop.apply(&complete, rng)?;
+    Ok(ProtocolScan {
+        partial: add_noise(&partial, protocol.noise, rng)?,
+        mesh: rotate_mesh(mesh, &rotation, centre),
+        complete,
+        missing,
+    })
 }
 
 /// Adds Gaussian noise of `sigma` scan radii (the scan's largest distance from its centroid)

@@ -18,15 +18,14 @@ use rand_distr::{Distribution, UnitSphere};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use super::corrupt::{Corrupted, Corruption, CorruptionKind};
+use super::corrupt::{Corruption, CorruptionKind};
 use super::dataset::mix;
 use super::parts::{PartFamily, SampledPart, sample_part};
-use super::protocol::{Cut, ScanProtocol, add_noise, random_direction, rotate_mesh};
+use super::protocol::{ScanProtocol, protocol_scan};
 use super::{Span, SynthError};
 use crate::cloud::PointCloud;
 use crate::cloud::crop::PFNET_VIEWPOINTS;
 use crate::cloud::mesh::TriangleMesh;
-use crate::cloud::normalize::Transform;
 
 /// The generator's version: it changes whenever the samples drawn for a seed change, so the
 /// version and the seed name a stream's data as a dataset's SHA-256 names a directory's.
@@ -34,9 +33,6 @@ pub const STREAM_VERSION: &str = "aranet-synth-stream/2";
 
 /// Fewest removed points a generated sample has; a draw that removes fewer is drawn again.
 pub const MIN_HOLE_POINTS: usize = 8;
-
-/// Salt of the random stream of a protocol's pose, cut direction and noise.
-const PROTOCOL_SALT: u64 = 0x5ca1_ab1e;
 
 /// Draws per sample before [`SampleStream::sample`] gives up on reaching [`MIN_HOLE_POINTS`].
 const MAX_DRAWS: usize = 16;
@@ -408,6 +404,16 @@ impl SampleStream {
         )))
     }
 
+    /// Part `index` of `split`: the part [`Self::sample`] draws there, before any corruption.
+    pub fn part(&self, split: StreamSplit, index: u64) -> Result<SampledPart, SynthError> {
+        self.validate()?;
+        sample_part(
+            self.family(index),
+            self.points,
+            &mut self.rng(split, 0, index),
+        )
+    }
+
     /// Part `index` of `split` (the part [`Self::sample`] gives there) cut by PF-Net's
     /// protocol: the `ratio` share of its points nearest to viewpoint `index % 5` removed,
     /// nothing else changed.
@@ -417,56 +423,23 @@ impl SampleStream {
         index: u64,
         ratio: f64,
     ) -> Result<StreamSample, SynthError> {
-        self.protocol_crop(split, index, ratio, &ScanProtocol::PFNET)
-    }
-
-    /// Part `index` of `split` (the part [`Self::pfnet_crop`] cuts) turned by the protocol's
-    /// pose about its centroid, the `ratio` share of its points nearest to the protocol's cut
-    /// removed in its unit sphere, and the protocol's noise added to the scan. The pose, the cut
-    /// direction and the noise come from a random stream of their own, so every protocol scores
-    /// the same part; [`ScanProtocol::PFNET`] gives PF-Net's crop.
-    pub fn protocol_crop(
-        &self,
-        split: StreamSplit,
-        index: u64,
-        ratio: f64,
-        protocol: &ScanProtocol,
-    ) -> Result<StreamSample, SynthError> {
-        self.validate()?;
-        protocol.validate()?;
-        let mut rng = self.rng(split, 0, index);
-        let family = self.family(index);
-        let part = sample_part(family, self.points, &mut rng)?;
-        let mut scanner =
-            ChaCha8Rng::seed_from_u64(mix(mix(self.seed ^ split.salt()) ^ index ^ PROTOCOL_SALT));
-        let rotation = protocol.pose.draw(&mut scanner);
-        let centre = Transform::fit(&part.cloud.points)?.centroid;
-        let complete = PointCloud::from_points(
-            part.cloud
-                .points
-                .iter()
-                .map(|&p| rotation.apply_about(p, centre))
-                .collect(),
-        );
-        let crop = match protocol.cut {
-            Cut::Viewpoints => Corruption::ViewpointCrop {
-                viewpoint: (index % PFNET_VIEWPOINTS.len() as u64) as usize,
-                ratio,
-            },
-            Cut::Random => Corruption::PointCrop {
-                centre: random_direction(&mut scanner),
-                ratio,
-            },
-        };
-        let Corrupted {
-            partial, missing, ..
-        } = crop.apply(&complete, &mut rng)?;
+        let part = self.part(split, index)?;
+        // PF-Net's protocol draws nothing at random.
+        let mut unused = ChaCha8Rng::seed_from_u64(0);
+        let scan = protocol_scan(
+            &part.mesh,
+            &part.cloud,
+            index,
+            ratio,
+            &ScanProtocol::PFNET,
+            &mut unused,
+        )?;
         Ok(StreamSample {
-            family,
-            partial: add_noise(&partial, protocol.noise, &mut scanner)?,
-            mesh: rotate_mesh(&part.mesh, &rotation, centre),
-            complete,
-            missing,
+            family: self.family(index),
+            complete: scan.complete,
+            partial: scan.partial,
+            missing: scan.missing,
+            mesh: scan.mesh,
             hole: Hole::PfnetCrop,
             noise: None,
         })
@@ -480,22 +453,23 @@ mod tests {
 
     #[test]
     fn protocols_turn_cut_and_noise_the_same_part() {
-        use super::super::protocol::Pose;
+        use super::super::protocol::{Cut, Pose};
         let stream = SampleStream::new(7, 512);
         let dist =
             |c: &PointCloud, a: usize, b: usize| crate::cloud::dist_sq(&c.points[a], &c.points[b]);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
         for index in 0..8 {
             let canonical = stream.pfnet_crop(StreamSplit::Test, index, 0.25).unwrap();
+            let part = stream.part(StreamSplit::Test, index).unwrap();
+            assert_eq!(part.cloud, canonical.complete);
             for pose in Pose::ALL {
                 let protocol = ScanProtocol {
                     pose,
                     cut: Cut::Random,
                     noise: 0.01,
                 };
-                let s = stream
-                    .protocol_crop(StreamSplit::Test, index, 0.25, &protocol)
+                let s = protocol_scan(&part.mesh, &part.cloud, index, 0.25, &protocol, &mut rng)
                     .unwrap();
-                assert_eq!(s.family, canonical.family);
                 assert_eq!(s.missing.len(), 128, "{pose:?}");
                 assert_eq!(s.partial.len(), 512 - 128);
                 // The same part, turned: distances between its points are kept.
@@ -504,11 +478,7 @@ mod tests {
                     assert!((x - y).abs() <= 1e-3 * y.max(1.0), "{pose:?}: {x} vs {y}");
                 }
                 assert_eq!(s.mesh.triangles, canonical.mesh.triangles);
-                if pose == Pose::Canonical {
-                    assert_eq!(s.complete, canonical.complete);
-                } else {
-                    assert_ne!(s.complete, canonical.complete);
-                }
+                assert_eq!(pose == Pose::Canonical, s.complete == canonical.complete);
                 // Missing points are the part's own; the noise is on the scan only.
                 let kept = s
                     .partial
@@ -528,11 +498,8 @@ mod tests {
             noise: -1.0,
             ..ScanProtocol::PFNET
         };
-        assert!(
-            stream
-                .protocol_crop(StreamSplit::Test, 0, 0.25, &bad)
-                .is_err()
-        );
+        let part = stream.part(StreamSplit::Test, 0).unwrap();
+        assert!(protocol_scan(&part.mesh, &part.cloud, 0, 0.25, &bad, &mut rng).is_err());
     }
 
     #[test]

@@ -17,6 +17,8 @@
 //!   end-to-end p95 latency < 250 ms, degradation above the floor < 15 % across occlusion,
 //!   noise and sparsity.
 
+pub mod cases;
+pub mod real;
 pub mod score;
 pub mod stream;
 
@@ -50,7 +52,6 @@ use aranet_geometry::metrics::{MetricOptions, NearestDistances, reference_metric
 use aranet_geometry::synth::corrupt::{Corrupted, Corruption};
 use aranet_geometry::synth::parts::PartFamily;
 use aranet_geometry::synth::preview::{Image, Layer, View, colors, render};
-use aranet_geometry::synth::protocol::missing_surface;
 use aranet_models::package::ModelPackage;
 
 /// Missing ratios of the resilience table.
@@ -351,10 +352,11 @@ pub struct TestScan<'a> {
     pub partial: &'a [Point],
     /// The complete part.
     pub complete: &'a [Point],
-    /// The true missing points (points of `complete`).
+    /// The true missing points.
     pub missing: &'a [Point],
-    /// Dense samples of the complete part's surface, where it is known (for the millimetres).
-    pub dense: Option<&'a [Point]>,
+    /// Dense samples of the target's surface (the missing surface for a missing-region model,
+    /// the whole part for a complete model), where it is known: the millimetres' truth.
+    pub surface: Option<&'a [Point]>,
     /// Seeds the baseline's choice of scan points.
     pub index: u64,
 }
@@ -458,7 +460,7 @@ pub struct ScanCompletion {
 
 /// Scores a completion of `scan` and the copy-observed baseline against the target of a model
 /// that predicts `output` (the missing region or the complete part), in both frames, in mm
-/// against the dense surface where the scan has one, and the answer's quality interval
+/// against the target's dense surface where the scan has one, and the answer's quality interval
 /// against its true Gt→Pre where it carries one.
 pub fn score_completion(
     c: ScanCompletion,
@@ -469,19 +471,12 @@ pub fn score_completion(
         OutputKind::MissingRegion => scan.missing,
         OutputKind::Complete => scan.complete,
     };
-    let surface = match (scan.dense, output) {
-        (Some(dense), OutputKind::MissingRegion) => {
-            Some(missing_surface(dense, scan.complete, scan.missing)?)
-        }
-        (Some(dense), OutputKind::Complete) => Some(dense.to_vec()),
-        (None, _) => None,
-    };
     let frames = Frames {
         scan: c.transform,
         part: Transform::fit(scan.complete)?,
     };
     let judge = |predicted: &[Point]| -> Result<Scored, TrainError> {
-        let mm = match &surface {
+        let mm = match scan.surface {
             Some(surface) => {
                 let in_mm: Vec<Point> = predicted.iter().map(|&p| c.transform.invert(p)).collect();
                 Some(Millimetres::measure(&in_mm, surface, target)?)
@@ -698,7 +693,7 @@ pub fn evaluate_synth(
             partial: &s.partial,
             complete: &s.complete,
             missing: &s.missing,
-            dense: None,
+            surface: None,
             index,
         };
         let Some(c) = table.add(&s.family, model.score(&scan)?, &mut times) else {

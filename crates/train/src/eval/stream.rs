@@ -11,33 +11,25 @@
 //! the prediction is scored against the cut points in both frames, in mm against a dense
 //! sample of the missing surface, beside the copy-observed baseline ([`super::score`]).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use super::score::standard_error;
-use super::{
-    Model, Report, ScanCompletion, TableBuilder, TestScan, load_model, resilience,
-    resilience_report, side_by_side,
+use super::cases::{
+    DENSE_FACTOR, PFNET_RATIOS, Part, TableKind, TestCase, Truth, ViewKind, run_tables, shift,
+    table_kinds,
 };
-use crate::{TrainError, io_err};
-use aranet_geometry::cloud::mesh::TriangleMesh;
+use super::score::standard_error;
+use super::{Model, Report, ScanCompletion, load_model, resilience, resilience_report};
+use crate::TrainError;
 use aranet_geometry::cloud::normalize::Transform;
 use aranet_geometry::cloud::surface::ScanSurface;
 use aranet_geometry::cloud::{Point, PointCloud};
 use aranet_geometry::metrics::NearestDistances;
-use aranet_geometry::synth::SynthError;
 use aranet_geometry::synth::protocol::ScanProtocol;
 use aranet_geometry::synth::stream::{SampleStream, StreamSample, StreamSplit};
-
-/// Where the scans of the generated tables lie in the caller's frame, mm: away from the
-/// origin, as a scanner's coordinates are.
-pub const CALLER_OFFSET_MM: Point = [1500.0, -800.0, 300.0];
-
-/// Shares of the part PF-Net's protocol cuts, one table each.
-pub const PFNET_RATIOS: [f64; 2] = [0.25, 0.5];
 
 /// Factors the surface-filter sweep tries (0: the filter off).
 pub const SURFACE_KS: [f32; 7] = [0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0];
@@ -61,99 +53,26 @@ pub struct StreamEvalOptions {
     pub seed: u64,
     /// The scan protocols of the crop tables (PF-Net's protocol for today's tables).
     pub protocols: Vec<ScanProtocol>,
+    /// The single-view tables.
+    pub views: Vec<ViewKind>,
+    /// Dense surface samples of each single view.
+    pub view_samples: usize,
 }
-
-/// Seed of the dense surface samples (per part: mixed with its index).
-const DENSE_SEED: u64 = 0xde05e;
 
 /// One generated sample, moved to the caller's frame.
 fn shifted(sample: StreamSample) -> StreamSample {
-    let shift = |points: &[Point]| -> Vec<Point> {
-        points
-            .iter()
-            .map(|p| std::array::from_fn(|k| p[k] + CALLER_OFFSET_MM[k]))
-            .collect()
-    };
     let cloud = |c: &PointCloud| PointCloud::from_points(shift(&c.points));
     StreamSample {
         complete: cloud(&sample.complete),
         partial: cloud(&sample.partial),
         missing: cloud(&sample.missing),
-        mesh: TriangleMesh {
-            vertices: shift(&sample.mesh.vertices),
-            triangles: sample.mesh.triangles.clone(),
-        },
         ..sample
     }
 }
 
-/// Dense samples of a generated part's surface per point of its cloud: the truth the
-/// millimetre columns measure against.
-pub const DENSE_FACTOR: usize = 16;
-
-/// A table of generated scans: its name, caption, how its samples are drawn and where its
-/// figures go.
-struct TableKind<'a> {
-    name: String,
-    caption: String,
-    draw: Box<dyn Fn(u64) -> Result<StreamSample, SynthError> + 'a>,
-    figures: Option<PathBuf>,
-}
-
-/// The tables of `protocols` at each of [`PFNET_RATIOS`] (PF-Net's protocol keeps its names
-/// `pfnet_25`, `pfnet_50`), then the training mix; figures for each protocol's 25 % table.
-fn table_kinds<'a>(options: &'a StreamEvalOptions, figures: Option<&Path>) -> Vec<TableKind<'a>> {
-    let (stream, split) = (&options.stream, options.split);
-    let mut kinds = Vec::new();
-    for protocol in &options.protocols {
-        for (r, &ratio) in PFNET_RATIOS.iter().enumerate() {
-            let percent = ratio * 100.0;
-            let pfnet = *protocol == ScanProtocol::PFNET;
-            let (name, caption) = if pfnet {
-                (
-                    format!("pfnet_{percent:.0}"),
-                    format!(
-                        "PF-Net's protocol: {percent:.0} % nearest to a viewpoint cut from the part's unit sphere, the scan sent in mm off the origin"
-                    ),
-                )
-            } else {
-                (
-                    format!("{}_{percent:.0}", protocol.slug()),
-                    format!(
-                        "{protocol}: {percent:.0} % of the part removed in its unit sphere, the scan sent in mm off the origin"
-                    ),
-                )
-            };
-            let figures = figures.filter(|_| r == 0).map(|dir| {
-                if pfnet {
-                    dir.to_path_buf()
-                } else {
-                    dir.join(protocol.slug())
-                }
-            });
-            let protocol = *protocol;
-            kinds.push(TableKind {
-                name,
-                caption,
-                draw: Box::new(move |i| stream.protocol_crop(split, i, ratio, &protocol)),
-                figures,
-            });
-        }
-    }
-    kinds.push(TableKind {
-        name: "mixed".into(),
-        caption:
-            "the training mix of corruptions (holes, occlusions, input noise) on the same test parts"
-                .into(),
-        draw: Box::new(move |i| stream.sample(split, 0, i)),
-        figures: None,
-    });
-    kinds
-}
-
 /// Evaluates the model in `model_dir` on the stream's test parts, writing per-family figures
-/// of each protocol's 25 % table (two views of scan, prediction, truth) into `figures` when
-/// given.
+/// of each protocol's 25 % table and of each single view (two views of scan, prediction,
+/// truth) into `figures` when given.
 pub fn evaluate_stream(
     model_dir: &Path,
     options: &StreamEvalOptions,
@@ -165,52 +84,49 @@ pub fn evaluate_stream(
     stream.validate()?;
     let n = (options.parts_per_family * stream.families.len()) as u64;
     let mut times = Vec::new();
-    let mut tables = Vec::new();
-    // PF-Net's 25 % crops' completions, kept for the surface sweep.
-    let mut quarter_crops: Vec<Option<ScanCompletion>> = (0..n).map(|_| None).collect();
-    for kind in table_kinds(options, figures) {
-        let mut table = TableBuilder::default();
-        if let Some(dir) = &kind.figures {
-            std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
-        }
-        for i in 0..n {
-            let s = shifted((kind.draw)(i)?);
-            let family = s.family.to_string();
-            let mut rng = ChaCha8Rng::seed_from_u64(DENSE_SEED.wrapping_add(i));
+    let mut kinds = table_kinds(
+        &options.protocols,
+        &options.views,
+        options.view_samples,
+        figures,
+    );
+    kinds.push(TableKind {
+        name: "mixed".into(),
+        caption:
+            "the training mix of corruptions (holes, occlusions, input noise) on the same test parts"
+                .into(),
+        make: Box::new(|i, _| {
+            let s = stream.sample(split, 0, i)?;
+            let mut rng = ChaCha8Rng::seed_from_u64(MIXED_DENSE_SEED.wrapping_add(i));
             let dense = s
                 .mesh
                 .sample_surface(DENSE_FACTOR * s.complete.len(), &mut rng);
-            let scan = TestScan {
-                partial: &s.partial.points,
-                complete: &s.complete.points,
-                missing: &s.missing.points,
-                dense: Some(&dense.points),
-                index: i,
-            };
-            let Some(c) = table.add(&family, model.score(&scan)?, &mut times) else {
-                continue;
-            };
-            if let Some(dir) = &kind.figures
-                && i < stream.families.len() as u64
-            {
-                let title = format!(
-                    "{family}, {split:?} part {i}: table {}, {:.0} % missing",
-                    kind.name,
-                    100.0 * s.missing.len() as f64 / s.complete.len().max(1) as f64
-                );
-                side_by_side(
-                    &c,
-                    &s.complete.points,
-                    &title,
-                    &dir.join(format!("{family}.png")),
-                )?;
-            }
-            if kind.name == "pfnet_25" {
-                quarter_crops[i as usize] = Some(c);
-            }
+            Ok(TestCase {
+                label: s.family.to_string(),
+                partial: shift(&s.partial.points),
+                complete: shift(&s.complete.points),
+                missing: shift(&s.missing.points),
+                truth: Truth::Dense(shift(&dense.points)),
+                remove_plane: false,
+            })
+        }),
+        figures: None,
+    });
+    let part = |i| -> Result<Part, TrainError> {
+        let p = stream.part(split, i)?;
+        Ok(Part {
+            label: p.params.family().to_string(),
+            mesh: p.mesh,
+            cloud: p.cloud,
+        })
+    };
+    // PF-Net's 25 % crops' completions, kept for the surface sweep.
+    let mut quarter_crops: Vec<Option<ScanCompletion>> = (0..n).map(|_| None).collect();
+    let tables = run_tables(&model, &kinds, n, &part, &mut times, |table, i, c| {
+        if table == "pfnet_25" {
+            quarter_crops[i as usize] = Some(c);
         }
-        tables.push(table.finish(kind.name, kind.caption, &model));
-    }
+    })?;
     // Resilience on the first parts (index i is of family i mod families: stratified).
     let parts = (0..options.resilience_parts as u64)
         .map(|i| {
@@ -243,6 +159,9 @@ pub fn evaluate_stream(
         surface,
     })
 }
+
+/// Seed of the mixed table's dense surface samples (per part: its index added).
+const MIXED_DENSE_SEED: u64 = 0x31ced;
 
 /// The surface filter at one factor, on complete scans and on PF-Net's 25 % crops.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -416,87 +335,4 @@ pub(super) fn surface_markdown(rows: &[SurfaceRow]) -> String {
         );
     }
     s
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::eval::score_completion;
-    use aranet_core::OutputKind;
-    use aranet_geometry::cloud::normalize::Transform;
-    use aranet_geometry::synth::protocol::{Cut, Pose};
-
-    fn rms(v: &[f32]) -> f64 {
-        (v.iter().map(|&x| f64::from(x).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
-    }
-
-    /// The true missing points as the prediction: under every protocol both frames score 0,
-    /// the millimetres sit on the dense truth's floor, and the copy-observed baseline is far
-    /// worse.
-    #[test]
-    fn an_oracle_scores_zero_under_every_protocol() {
-        let stream = SampleStream::new(3, 512);
-        let protocols = [
-            ScanProtocol::PFNET,
-            ScanProtocol {
-                pose: Pose::Yaw,
-                cut: Cut::Random,
-                noise: 0.0,
-            },
-            ScanProtocol {
-                pose: Pose::So3,
-                cut: Cut::Random,
-                noise: 0.005,
-            },
-        ];
-        for protocol in protocols {
-            for i in 0..stream.families.len() as u64 {
-                let s = shifted(
-                    stream
-                        .protocol_crop(StreamSplit::Test, i, 0.25, &protocol)
-                        .unwrap(),
-                );
-                let mut rng = ChaCha8Rng::seed_from_u64(i);
-                let dense = s
-                    .mesh
-                    .sample_surface(DENSE_FACTOR * s.complete.len(), &mut rng);
-                let transform = Transform::fit(&s.partial.points).unwrap();
-                let norm = |v: &[Point]| v.iter().map(|&p| transform.apply(p)).collect();
-                let missing: Vec<Point> = norm(&s.missing.points);
-                let c = ScanCompletion {
-                    transform,
-                    observed: norm(&s.partial.points),
-                    predicted: missing.clone(),
-                    served: missing,
-                    gated: false,
-                    expected: None,
-                    ms: 0.0,
-                };
-                let scan = TestScan {
-                    partial: &s.partial.points,
-                    complete: &s.complete.points,
-                    missing: &s.missing.points,
-                    dense: Some(&dense.points),
-                    index: i,
-                };
-                let scored = score_completion(c, &scan, OutputKind::MissingRegion).unwrap();
-                let what = format!("{protocol} part {i}");
-                for f in scored.model.frames {
-                    assert!(f.gt_to_pre < 1e-9 && f.pre_to_gt < 1e-9, "{what}: {f:?}");
-                }
-                assert!(scored.model.interval.is_none());
-                let mm = scored.model.mm.unwrap();
-                let radius = Transform::fit(&s.complete.points).unwrap().scale;
-                let (pred, floor) = (rms(&mm.pred_to_surface), rms(&mm.floor));
-                assert!(pred <= floor * 1.01 + 1e-3, "{what}: {pred} vs {floor}");
-                assert!(
-                    floor < 0.03 * radius,
-                    "{what}: floor {floor} mm of {radius}"
-                );
-                let base = &scored.baseline;
-                assert!(base.frames[1].gt_to_pre > 1e-4, "{what}: {base:?}");
-                assert!(rms(&base.mm.as_ref().unwrap().pred_to_surface) > 3.0 * floor);
-            }
-        }
-    }
 }

@@ -1,9 +1,11 @@
 //! Loaders for the public benchmark layouts users already have on disk: ShapeNet-Part
 //! (PF-Net's benchmark), PCN and ModelNet40. Each enumerates the [`Sample`]s of a [`Split`]
-//! and loads one sample to a [`PointCloud`](crate::cloud::PointCloud).
+//! and loads one sample to a [`PointCloud`](crate::cloud::PointCloud). [`real`] reads the
+//! real third-party meshes `data/real/fetch.py` collects.
 
 pub mod modelnet40;
 pub mod pcn;
+pub mod real;
 pub mod shapenet_part;
 
 use super::IoError;
