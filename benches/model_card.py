@@ -3,7 +3,7 @@
 wrote for it, so every number in the card is one that was measured on the shipped weights.
 
     benches/model_card.py MODEL_DIR --notes NOTES.json --val VAL_REPORT.json \
-        --latency LATENCY_REPORT.json [--out MODEL_DIR/MODEL_CARD.md]
+        --latency LATENCY_REPORT.json [--real REAL_REPORT.json] [--out MODEL_DIR/MODEL_CARD.md]
 
 MODEL_DIR must hold eval.json (the test evaluation), calibration.json and model.toml. NOTES.json
 holds the prose that only a person can write (what the pictures show, the run's plan, the
@@ -51,6 +51,30 @@ def overall(t):
     return next(r for r in t["rows"] if r["family"] == "all")
 
 
+def scanner_table(report, label):
+    """One line per table of `report`: the answer against the copy-observed baseline (part
+    frame, all rows), the millimetres and the quality interval; `label` names the rows' unit."""
+    out = [f"| table | {label}s | Gt→Pre / Pre→Gt ×1000 | copy-observed | pred→surface RMS / p95 mm "
+           "| surface→pred RMS / p95 mm | floor mm | interval holds | median width ×1000 |",
+           "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for t in report["tables"]:
+        r, b = overall(t), next(x for x in t["baseline"] if x["family"] == "all")
+        mm, iv = r.get("mm"), r.get("interval")
+        mm_cells = (f"{mm['pred_to_surface_rms']:.1f} / {mm['pred_to_surface_p95']:.1f} | "
+                    f"{mm['surface_to_pred_rms']:.1f} / {mm['surface_to_pred_p95']:.1f} | "
+                    f"{mm['floor_rms']:.1f}") if mm else "– | – | –"
+        iv_cells = (f"{iv['coverage'] * 100:.0f} % | {iv['median_width_x1000']:.3f}"
+                    if iv else "– | –")
+        groups = len(t["rows"]) - 1
+        out.append(f"| `{t['name']}` | {groups} | {pair(r, 'part')} | {pair(b, 'part')} | "
+                   f"{mm_cells} | {iv_cells} |")
+    width = next((t["constant_width_x1000"] for t in report["tables"]
+                  if t.get("constant_width_x1000") is not None), None)
+    if width is not None:
+        out.append(f"\nThe constant interval's width ×1000: {width:.3f}.")
+    return "\n".join(out)
+
+
 def resilience_table(cells):
     kinds = list(dict.fromkeys(c["kind"] for c in cells))
     ratios = sorted({c["ratio"] for c in cells})
@@ -72,6 +96,8 @@ def main():
     ap.add_argument("--notes", type=pathlib.Path, required=True)
     ap.add_argument("--val", type=pathlib.Path, required=True)
     ap.add_argument("--latency", type=pathlib.Path, required=True)
+    ap.add_argument("--real", type=pathlib.Path,
+                    help="report.json of `aranet eval --dataset real` on the held-out sources")
     ap.add_argument("--out", type=pathlib.Path)
     a = ap.parse_args()
     notes = json.loads(a.notes.read_text())
@@ -254,6 +280,22 @@ corruptions). Error on the test split:
 
 A caller with a CAD reference should send it and read `quality.reference` instead.
 
+## As a scanner sees it
+
+Every table of `eval.json` in one line each: the answer's part-frame Gt→Pre / Pre→Gt (×1000,
+± s.e.) beside the copy-observed baseline's (512 random scan points as the prediction, on the
+same scans), the predicted points' distance to the true missing surface in mm at the part's
+size (RMS / 95th percentile, and back; floor: the truth's own resolution), and how often the
+answer's `expected_gt_to_pre` interval held its true Gt→Pre, with its median width
+(docs/training.md "Evaluation").
+
+{scanner_table(test, "familie")}
+""" + (f"""
+Real third-party shapes never trained on (`aranet eval --dataset real --split test`, the
+held-out sources of `data/real/fetch.py`; {json.loads(a.real.read_text())["dataset"]}):
+
+{scanner_table(json.loads(a.real.read_text()), "source")}
+""" if a.real else "") + """
 ## Limits
 
 """ + "\n".join(f"- {item}" for item in notes["limits"]) + f"""
