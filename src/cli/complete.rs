@@ -42,6 +42,10 @@ pub struct Args {
     /// is below T (0 keeps it; default the model's `[hole_gate]` threshold).
     #[arg(long, value_name = "T")]
     hole_threshold: Option<f32>,
+    /// Remove the dominant support plane (the table or fixture the part rests on, by RANSAC)
+    /// before completion; the answer's observed points are the scan without it.
+    #[arg(long)]
+    remove_plane: bool,
     /// CPU backend (flex or ndarray); default: the one model.toml names (flex if none).
     #[arg(long)]
     backend: Option<Backend>,
@@ -89,6 +93,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             surface_k: args.surface_k,
             hole_threshold: args.hole_threshold,
             priority: None,
+            remove_plane: Some(args.remove_plane),
         },
     };
     let limits = Limits {

@@ -57,6 +57,12 @@ pub struct Args {
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     max_points: Option<usize>,
+    /// Remove the dominant support plane (table or fixture) from every scan before completion,
+    /// unless a request sets `remove_plane` (absent: the config file's or environment's, else
+    /// off).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    remove_support_plane: bool,
     /// Most requests handled at once.
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]

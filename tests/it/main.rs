@@ -21,6 +21,7 @@ mod serve_hole_gate;
 mod serve_memory;
 mod serve_metrics;
 mod serve_oip;
+mod serve_plane;
 mod serve_priority;
 mod serve_rest;
 mod serve_tls;

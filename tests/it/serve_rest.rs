@@ -118,7 +118,8 @@ fn json_completion_answers_in_caller_units_with_timing_and_quality() {
     assert!((mean_x - CENTRE[0]).abs() < 3.0 * RADIUS, "{mean_x}");
     assert_eq!(
         body["sampling"],
-        json!({"input_points": observed.len(), "model_points": 256, "method": "fps"})
+        json!({"input_points": observed.len(), "model_points": 256, "method": "fps",
+               "support_plane_points": null})
     );
     for stage in ["queue", "preprocess", "inference", "postprocess", "total"] {
         assert!(body["timing_ms"][stage].as_f64().unwrap() >= 0.0, "{stage}");

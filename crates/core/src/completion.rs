@@ -35,6 +35,10 @@ pub struct RequestOptions {
     /// Serving priority level, 1 the highest; `None` or 0: the server's default level (the
     /// offline pipeline ignores it).
     pub priority: Option<u32>,
+    /// Remove the dominant support plane (the table or fixture the part rests on) before
+    /// completion ([`pipeline::without_support_plane`]); the answer's observed points are the
+    /// scan without it. Default the server's `remove_support_plane`, false offline.
+    pub remove_plane: Option<bool>,
 }
 
 /// A parsed completion request.
@@ -184,9 +188,12 @@ pub fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
 }
 
-/// Validates a request and prepares its model input (the pre-processing stage).
+/// Validates a request and prepares its model input (the pre-processing stage). With
+/// `remove_plane` the scan's support plane is removed first: the returned request holds the
+/// scan without it (the reference untouched), and the sampling report counts the points
+/// removed (`input_points` stays the number sent).
 pub fn prepare_request(
-    request: CompletionRequest,
+    mut request: CompletionRequest,
     spec: &InputSpec,
     limits: Limits,
 ) -> Result<(CompletionRequest, Prepared), CompletionError> {
@@ -210,7 +217,23 @@ pub fn prepare_request(
     }
     let sampling = request.options.sampling.unwrap_or_default();
     let seed = request.options.seed.unwrap_or(0);
-    let prepared = pipeline::prepare(&request.points, spec, sampling, seed)?;
+    let removed = if request.options.remove_plane == Some(true) {
+        let (kept, removed) = pipeline::without_support_plane(&request.points, seed)?;
+        pipeline::validate(
+            &kept,
+            "the scan without its support plane",
+            limits.max_points,
+        )?;
+        request.points = kept;
+        Some(removed)
+    } else {
+        None
+    };
+    let mut prepared = pipeline::prepare(&request.points, spec, sampling, seed)?;
+    if let Some(removed) = removed {
+        prepared.sampling.input_points += removed;
+        prepared.sampling.support_plane_points = Some(removed);
+    }
     Ok((request, prepared))
 }
 

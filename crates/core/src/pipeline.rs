@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use aranet_geometry::cloud::fps::farthest_point_sample;
 use aranet_geometry::cloud::normalize::Transform;
+use aranet_geometry::cloud::plane::{PlaneOptions, remove_support_plane};
 use aranet_geometry::cloud::surface::ScanSurface;
 use aranet_geometry::cloud::{CloudError, Point};
 use aranet_geometry::metrics::quality::{FreeSignals, free_signals};
@@ -53,6 +54,9 @@ pub struct SamplingReport {
     pub model_points: usize,
     /// How it got there.
     pub method: SamplingMethod,
+    /// Points of the scan's support plane removed before completion ([`without_support_plane`]);
+    /// 0 when no plane qualified, `None` when removal was not asked for.
+    pub support_plane_points: Option<usize>,
 }
 
 /// How a scan was brought to the model's input size.
@@ -124,6 +128,29 @@ pub fn validate(points: &[Point], what: &str, max_points: usize) -> Result<(), C
         )));
     }
     Ok(())
+}
+
+/// The scan without its dominant support plane (the table or fixture the part rests on), found
+/// by RANSAC ([`remove_support_plane`] with the default [`PlaneOptions`], a ChaCha8 stream from
+/// `seed`), in the scan's order, and the number of points removed (0 when no plane qualifies).
+/// A scan that the plane would leave empty, or one the search refuses, is an invalid argument.
+pub fn without_support_plane(
+    points: &[Point],
+    seed: u64,
+) -> Result<(Vec<Point>, usize), CompletionError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (kept, _) =
+        remove_support_plane(points, &PlaneOptions::default(), &mut rng).map_err(|e| {
+            CompletionError::InvalidArgument(format!("cannot remove the scan's support plane: {e}"))
+        })?;
+    if kept.is_empty() {
+        return Err(CompletionError::InvalidArgument(format!(
+            "the scan's {} points all lie on its support plane; nothing is left to complete",
+            points.len()
+        )));
+    }
+    let removed = points.len() - kept.len();
+    Ok((kept, removed))
 }
 
 /// A normalised scan as the model's input: sampled (or padded) to the finest scale.
@@ -228,6 +255,7 @@ pub fn prepare(
             input_points: points.len(),
             model_points,
             method: built.method,
+            support_plane_points: None,
         },
     })
 }
@@ -644,6 +672,156 @@ mod tests {
             Err(CompletionError::InvalidArgument(_))
         ));
         assert!(validate(&sphere(64, 1.0, [0.0; 3]), "scan", 1000).is_ok());
+    }
+
+    /// Uniform random points, 1000 per unit area, on the rectangle `lo`–`hi` of the plane
+    /// `axis = at` (`lo`, `hi` in the next two axes, cyclically).
+    fn face(lo: [f32; 2], hi: [f32; 2], axis: usize, at: f32, r: &mut ChaCha8Rng) -> Vec<Point> {
+        use rand::Rng;
+        let n = (1000.0 * (hi[0] - lo[0]) * (hi[1] - lo[1])).round() as usize;
+        (0..n)
+            .map(|_| {
+                let mut p = [at; 3];
+                p[(axis + 1) % 3] = r.random_range(lo[0]..hi[0]);
+                p[(axis + 2) % 3] = r.random_range(lo[1]..hi[1]);
+                p
+            })
+            .collect()
+    }
+
+    /// A 3 × 3 table at z = 0 and, standing on it, a unit box without its bottom face, scaled
+    /// by 100 and moved (the table ends up at z = 7).
+    fn box_on_table(seed: u64) -> (Vec<Point>, Vec<Point>) {
+        let r = &mut ChaCha8Rng::seed_from_u64(seed);
+        let table = face([-1.5, -1.5], [1.5, 1.5], 2, 0.0, r);
+        let mut part = Vec::new();
+        for at in [-0.5, 0.5] {
+            part.extend(face([-0.5, 0.0], [0.5, 1.0], 0, at, r)); // x = at: y, z
+            part.extend(face([0.0, -0.5], [1.0, 0.5], 1, at, r)); // y = at: z, x
+        }
+        part.extend(face([-0.5, -0.5], [0.5, 0.5], 2, 1.0, r));
+        let moved = |v: Vec<Point>| -> Vec<Point> {
+            v.into_iter()
+                .map(|p| {
+                    [
+                        100.0 * p[0] + 500.0,
+                        100.0 * p[1] - 20.0,
+                        100.0 * p[2] + 7.0,
+                    ]
+                })
+                .collect()
+        };
+        (moved(table), moved(part))
+    }
+
+    #[test]
+    fn the_support_plane_under_a_box_is_removed_and_the_box_kept() {
+        let (table, part) = box_on_table(11);
+        assert!(part.iter().all(|p| (7.0..=107.0).contains(&p[2])));
+        let scan = [table.clone(), part.clone()].concat();
+        let (kept, removed) = without_support_plane(&scan, 0).unwrap();
+        assert_eq!(kept.len() + removed, scan.len());
+        // In the scan's order: a subsequence of it.
+        let mut rest = scan.iter();
+        assert!(kept.iter().all(|k| rest.any(|p| p == k)));
+        let table_left = kept.iter().filter(|p| p[2] == 7.0).count();
+        let part_kept = kept.iter().filter(|p| p[2] != 7.0).count();
+        assert_eq!(table_left, 0, "{removed} removed");
+        assert!(
+            part_kept as f64 >= 0.95 * part.len() as f64,
+            "{part_kept} of {}",
+            part.len()
+        );
+        assert!(
+            (table.len()..=table.len() + part.len() / 20).contains(&removed),
+            "{removed}"
+        );
+        // The same seed, the same answer.
+        assert_eq!(without_support_plane(&scan, 0).unwrap(), (kept, removed));
+    }
+
+    #[test]
+    fn a_sphere_has_no_support_plane_and_a_bare_table_is_refused() {
+        let scan = sphere(3000, 40.0, [500.0, 0.0, 0.0]);
+        assert_eq!(without_support_plane(&scan, 3).unwrap(), (scan.clone(), 0));
+        // A table alone is all plane: nothing would be left to complete.
+        let (table, _) = box_on_table(12);
+        let err = without_support_plane(&table, 0).unwrap_err();
+        assert!(
+            matches!(&err, CompletionError::InvalidArgument(m) if m.contains("support plane")),
+            "{err:?}"
+        );
+        let mut bad = scan;
+        bad[5][0] = f32::INFINITY;
+        assert!(matches!(
+            without_support_plane(&bad, 0),
+            Err(CompletionError::InvalidArgument(_))
+        ));
+        assert!(matches!(
+            without_support_plane(&[], 0),
+            Err(CompletionError::InvalidArgument(_))
+        ));
+    }
+
+    #[test]
+    fn a_request_loses_its_support_plane_only_when_it_asks() {
+        use crate::completion::{CompletionRequest, Limits, RequestOptions, prepare_request};
+        let (table, part) = box_on_table(13);
+        let scan = [table, part].concat();
+        let reference = sphere(500, 50.0, [500.0, -20.0, 60.0]);
+        let ask = |remove_plane| CompletionRequest {
+            points: scan.clone(),
+            reference: Some(reference.clone()),
+            options: RequestOptions {
+                remove_plane,
+                seed: Some(4),
+                ..RequestOptions::default()
+            },
+        };
+        let spec = spec(InputMode::Resample);
+        for remove_plane in [None, Some(false)] {
+            let (request, prepared) =
+                prepare_request(ask(remove_plane), &spec, Limits::default()).unwrap();
+            assert_eq!(request.points, scan);
+            assert_eq!(prepared.sampling.support_plane_points, None);
+            assert_eq!(prepared.sampling.input_points, scan.len());
+        }
+        let (request, prepared) =
+            prepare_request(ask(Some(true)), &spec, Limits::default()).unwrap();
+        let (kept, removed) = without_support_plane(&scan, 4).unwrap();
+        assert!(removed > 0);
+        assert_eq!(request.points, kept);
+        assert_eq!(request.reference.as_deref(), Some(&reference[..]));
+        assert_eq!(prepared.sampling.support_plane_points, Some(removed));
+        assert_eq!(prepared.sampling.input_points, scan.len());
+        // A scan whose plane leaves too few points is refused, naming why.
+        let few = [box_on_table(14).0, part_of(&scan, 30)].concat();
+        let err = prepare_request(
+            CompletionRequest {
+                points: few,
+                options: RequestOptions {
+                    remove_plane: Some(true),
+                    ..RequestOptions::default()
+                },
+                ..CompletionRequest::default()
+            },
+            &spec,
+            Limits::default(),
+        )
+        .unwrap_err();
+        assert!(
+            matches!(&err, CompletionError::InvalidArgument(m) if m.contains("without its support plane")),
+            "{err:?}"
+        );
+    }
+
+    /// The first `n` points of `scan` above its table.
+    fn part_of(scan: &[Point], n: usize) -> Vec<Point> {
+        scan.iter()
+            .copied()
+            .filter(|p| p[2] > 20.0)
+            .take(n)
+            .collect()
     }
 
     #[test]

@@ -78,6 +78,9 @@ pub struct ServeConfig {
     pub max_body_bytes: usize,
     /// Most points a scan (or reference) may have.
     pub max_points: usize,
+    /// Remove the dominant support plane (the table or fixture the part rests on) from every
+    /// scan before completion, unless the request sets `remove_plane` itself.
+    pub remove_support_plane: bool,
     /// Most requests handled at once across all models; more are refused with 429.
     pub max_concurrency: usize,
     /// Most requests waiting in one model's queue; 0 = sized so that the budget-sized levels,
@@ -189,6 +192,7 @@ impl Default for ServeConfig {
             log_format: LogFormat::Pretty,
             max_body_bytes: aranet_core::Limits::DEFAULT_MAX_BODY_BYTES,
             max_points: aranet_core::Limits::DEFAULT_MAX_POINTS,
+            remove_support_plane: false,
             max_concurrency: 256,
             max_queue: 0,
             latency_budget_ms: 250,
@@ -703,6 +707,26 @@ mod tests {
         let flags: toml::Table = toml::from_str("model_control = \"explicit\"").unwrap();
         let c = ServeConfig::load(Some(file.path()), vec![], flags).unwrap();
         assert_eq!(c.model_control, ModelControl::Explicit);
+    }
+
+    #[test]
+    fn remove_support_plane_is_off_unless_a_layer_turns_it_on() {
+        let c = ServeConfig::load(None, vec![], toml::Table::new()).unwrap();
+        assert!(!c.remove_support_plane);
+        let file = write_file("remove_support_plane = true\n");
+        let c = ServeConfig::load(Some(file.path()), vec![], toml::Table::new()).unwrap();
+        assert!(c.remove_support_plane);
+        let env = vec![(
+            "ARANET_REMOVE_SUPPORT_PLANE".to_string(),
+            "false".to_string(),
+        )];
+        let c = ServeConfig::load(Some(file.path()), env, toml::Table::new()).unwrap();
+        assert!(!c.remove_support_plane, "env over file");
+        let c = ServeConfig::load(None, vec![], flags("remove_support_plane = true")).unwrap();
+        assert!(c.remove_support_plane);
+        let env = vec![("ARANET_REMOVE_SUPPORT_PLANE".to_string(), "yes".to_string())];
+        let err = ServeConfig::load(None, env, toml::Table::new()).unwrap_err();
+        assert!(err.to_string().contains("remove_support_plane"), "{err}");
     }
 
     #[test]

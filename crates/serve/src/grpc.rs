@@ -191,6 +191,7 @@ fn options_of(options: Option<proto::aranet::Options>) -> Result<RequestOptions,
         surface_k: o.surface_k,
         hole_threshold: o.hole_threshold,
         priority: o.priority,
+        remove_plane: o.remove_plane,
     })
 }
 
@@ -228,6 +229,7 @@ fn response_of(c: Completion) -> CompleteResponse {
             input_points: c.sampling.input_points as u64,
             model_points: c.sampling.model_points as u64,
             method: c.sampling.method.name().to_string(),
+            support_plane_points: c.sampling.support_plane_points.map(|n| n as u64),
         }),
         timing_ms: Some(Timing {
             queue: c.timing_ms.queue,

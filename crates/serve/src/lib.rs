@@ -241,7 +241,10 @@ pub async fn run(
         max_body_bytes: config.max_body_bytes,
         max_points: config.max_points,
     };
-    let service = Arc::new(Service::new(repo, metrics, limits, config.max_concurrency));
+    let service = Arc::new(
+        Service::new(repo, metrics, limits, config.max_concurrency)
+            .with_remove_support_plane(config.remove_support_plane),
+    );
     let state = AppState {
         service: Arc::clone(&service),
         access: Arc::new(access),

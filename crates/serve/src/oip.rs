@@ -198,8 +198,10 @@ fn options_of(params: &HashMap<String, Param>) -> Result<RequestOptions, ServeEr
             ("priority", Param::Int(v)) if (0..=i64::from(u32::MAX)).contains(v) => {
                 options.priority = Some(*v as u32)
             }
+            ("remove_plane", Param::Bool(b)) => options.remove_plane = Some(*b),
             (
-                "timeout_ms" | "seed" | "sampling" | "surface_k" | "hole_threshold" | "priority",
+                "timeout_ms" | "seed" | "sampling" | "surface_k" | "hole_threshold" | "priority"
+                | "remove_plane",
                 _,
             ) => {
                 return Err(invalid(format!("parameter `{key}` has the wrong type")));
@@ -991,6 +993,25 @@ mod tests {
         assert_eq!(request.points[1], [points[3], points[4], points[5]]);
         assert_eq!(request.options.timeout_ms, Some(500));
         assert_eq!(request.options.sampling, Some(Sampling::Random));
+    }
+
+    #[test]
+    fn remove_plane_is_a_bool_parameter() {
+        let of = |v: Value| {
+            let params =
+                HashMap::from([("remove_plane".to_string(), Param::from_json(&v).unwrap())]);
+            options_of(&params)
+        };
+        assert_eq!(of(json!(true)).unwrap().remove_plane, Some(true));
+        assert_eq!(of(json!(false)).unwrap().remove_plane, Some(false));
+        assert_eq!(options_of(&HashMap::new()).unwrap().remove_plane, None);
+        for wrong in [json!(1), json!("true"), json!(0.5)] {
+            let err = of(wrong.clone()).unwrap_err();
+            assert!(
+                matches!(&err, ServeError::InvalidArgument(m) if m == "parameter `remove_plane` has the wrong type"),
+                "{wrong}: {err:?}"
+            );
+        }
     }
 
     #[test]

@@ -274,6 +274,7 @@ mod tests {
             "query:surface_k",
             "query:hole_threshold",
             "query:priority",
+            "query:remove_plane",
         ];
         let headers = ["header:X-Request-Timeout-Ms", "header:x-request-id"];
         let complete: Vec<&str> = options.iter().chain(&headers).copied().collect();

@@ -41,6 +41,8 @@ pub struct Service {
     limits: Limits,
     permits: Semaphore,
     draining: AtomicBool,
+    /// Whether a request that does not set `remove_plane` loses its support plane.
+    remove_support_plane: bool,
 }
 
 impl Service {
@@ -58,7 +60,15 @@ impl Service {
             limits,
             permits: Semaphore::new(max_concurrency),
             draining: AtomicBool::new(false),
+            remove_support_plane: false,
         }
+    }
+
+    /// The service with `remove_plane` defaulting to `on` for requests that do not set it (the
+    /// server's `remove_support_plane`).
+    pub fn with_remove_support_plane(mut self, on: bool) -> Self {
+        self.remove_support_plane = on;
+        self
     }
 
     /// The model repository.
@@ -210,12 +220,18 @@ impl Service {
         let model = entry.info.name.clone();
         let labels = [model.as_str(), entry.info.version.as_str()];
         let limits = self.limits;
+        let remove_plane = self.remove_support_plane;
         let spec = entry.spec.clone();
         let pre_start = Instant::now();
         let span = tracing::info_span!("preprocess");
-        let (request, mut prepared) =
-            blocking(move || span.in_scope(|| Ok(prepare_request(parse(limits)?, &spec, limits)?)))
-                .await?;
+        let (request, mut prepared) = blocking(move || {
+            span.in_scope(|| {
+                let mut request = parse(limits)?;
+                request.options.remove_plane.get_or_insert(remove_plane);
+                Ok(prepare_request(request, &spec, limits)?)
+            })
+        })
+        .await?;
         let preprocess = pre_start.elapsed();
         self.metrics
             .preprocess_duration

@@ -139,6 +139,36 @@ pub struct RequestOptions {
     #[param(nullable = false, minimum = 0)]
     #[schema(minimum = 0)]
     pub priority: Option<u32>,
+    /// Remove the dominant support plane (the table or fixture the part rests on, found by
+    /// RANSAC) before completion: the answer's observed points are the scan without it
+    /// (default: the server's `remove_support_plane`).
+    #[param(nullable = false)]
+    #[serde(default, deserialize_with = "remove_plane")]
+    pub remove_plane: Option<bool>,
+}
+
+/// `remove_plane`: a bool, or null; any other value is refused with an error that names it.
+fn remove_plane<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<bool>, D::Error> {
+    struct Flag;
+    impl<'de> serde::de::Visitor<'de> for Flag {
+        type Value = Option<bool>;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("`remove_plane` as true or false")
+        }
+        fn visit_bool<E>(self, v: bool) -> Result<Self::Value, E> {
+            Ok(Some(v))
+        }
+        fn visit_none<E>(self) -> Result<Self::Value, E> {
+            Ok(None)
+        }
+        fn visit_unit<E>(self) -> Result<Self::Value, E> {
+            Ok(None)
+        }
+        fn visit_some<D: serde::Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+            d.deserialize_bool(self)
+        }
+    }
+    d.deserialize_option(Flag)
 }
 
 impl From<RequestOptions> for aranet_core::RequestOptions {
@@ -150,6 +180,7 @@ impl From<RequestOptions> for aranet_core::RequestOptions {
             surface_k,
             hole_threshold,
             priority,
+            remove_plane,
         } = o;
         Self {
             timeout_ms,
@@ -158,6 +189,7 @@ impl From<RequestOptions> for aranet_core::RequestOptions {
             surface_k,
             hole_threshold,
             priority,
+            remove_plane,
         }
     }
 }
@@ -220,6 +252,10 @@ pub struct SamplingReport {
     pub model_points: usize,
     /// How it got there.
     pub method: SamplingMethod,
+    /// Points of the scan's support plane removed before completion (`remove_plane`): 0 when
+    /// no plane qualified, null when removal was not asked for. The answer's observed points
+    /// are `input_points` less these.
+    pub support_plane_points: Option<usize>,
 }
 
 impl From<core_pipeline::SamplingReport> for SamplingReport {
@@ -228,11 +264,13 @@ impl From<core_pipeline::SamplingReport> for SamplingReport {
             input_points,
             model_points,
             method,
+            support_plane_points,
         } = r;
         Self {
             input_points,
             model_points,
             method: method.into(),
+            support_plane_points,
         }
     }
 }
@@ -1049,8 +1087,8 @@ pub struct OipInferRequest {
     #[serde(default)]
     #[schema(nullable = false)]
     pub id: Option<String>,
-    /// `timeout_ms`, `sampling` (`fps`, `random`), `seed`, `surface_k`, `binary_data_output`;
-    /// others are ignored.
+    /// `timeout_ms`, `sampling` (`fps`, `random`), `seed`, `surface_k`, `hole_threshold`,
+    /// `priority`, `remove_plane` (a bool), `binary_data_output`; others are ignored.
     #[serde(default)]
     #[schema(value_type = HashMap<String, OipParameter>)]
     pub parameters: HashMap<String, Value>,
@@ -1133,6 +1171,7 @@ mod tests {
                 input_points: 1000,
                 model_points: 2048,
                 method: core_pipeline::SamplingMethod::ZeroFill,
+                support_plane_points: calibrated.then_some(4321),
             },
             timing_ms: aranet_core::completion::Timing {
                 queue: 0.25,
@@ -1258,6 +1297,7 @@ mod tests {
                 surface_k: Some(1.5),
                 hole_threshold: None,
                 priority: None,
+                remove_plane: None,
             }
         );
         let unknown = serde_json::from_str::<CompletionRequest>(r#"{"points": [], "colour": 1}"#);
@@ -1279,6 +1319,67 @@ mod tests {
         // Serde's name of the body, in its errors, is the one it always had.
         let shape = serde_json::from_str::<CompletionRequest>("[]").unwrap_err();
         assert!(shape.to_string().contains("struct JsonBody"), "{shape}");
+    }
+
+    #[test]
+    fn remove_plane_parses_from_the_body_and_the_query_and_its_count_is_sent() {
+        let body: CompletionRequest =
+            serde_json::from_str(r#"{"points": [[1, 2, 3]], "options": {"remove_plane": true}}"#)
+                .unwrap();
+        let options = aranet_core::RequestOptions::from(body.options.unwrap());
+        assert_eq!(options.remove_plane, Some(true));
+        let wrong = serde_json::from_str::<CompletionRequest>(
+            r#"{"points": [], "options": {"remove_plane": 3}}"#,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            wrong.contains("invalid type: integer `3`, expected `remove_plane` as true or false"),
+            "{wrong}"
+        );
+        for (text, expected) in [("null", None), ("false", Some(false))] {
+            let o: RequestOptions =
+                serde_json::from_str(&format!(r#"{{"remove_plane": {text}}}"#)).unwrap();
+            assert_eq!(o.remove_plane, expected, "{text}");
+        }
+        let o: RequestOptions = serde_json::from_str("{}").unwrap();
+        assert_eq!(o.remove_plane, None);
+        for (query, expected) in [
+            ("remove_plane=true", Some(true)),
+            ("remove_plane=false&seed=2", Some(false)),
+            ("seed=2", None),
+        ] {
+            let uri: axum::http::Uri = format!("/v1/complete?{query}").parse().unwrap();
+            let axum::extract::Query(o) =
+                axum::extract::Query::<RequestOptions>::try_from_uri(&uri).unwrap();
+            assert_eq!(o.remove_plane, expected, "{query}");
+        }
+        let uri: axum::http::Uri = "/v1/complete?remove_plane=3".parse().unwrap();
+        let wrong = axum::extract::Query::<RequestOptions>::try_from_uri(&uri).unwrap_err();
+        assert!(
+            wrong.body_text().contains("remove_plane"),
+            "{}",
+            wrong.body_text()
+        );
+
+        // The count follows the method; null when removal was not asked for.
+        let mut core = core_completion(false, false);
+        let sent = |c: &aranet_core::Completion| {
+            serde_json::to_value(Completion::from(c.clone())).unwrap()["sampling"].clone()
+        };
+        assert_eq!(
+            sent(&core),
+            json!({"input_points": 1000, "model_points": 2048, "method": "zero_fill",
+                   "support_plane_points": null})
+        );
+        core.sampling.support_plane_points = Some(0);
+        assert_eq!(sent(&core)["support_plane_points"], 0);
+        core.sampling.support_plane_points = Some(250);
+        let text = text(&Completion::from(core.clone()));
+        assert!(
+            text.contains(r#""method":"zero_fill","support_plane_points":250}"#),
+            "{text}"
+        );
     }
 
     #[test]

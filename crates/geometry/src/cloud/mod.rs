@@ -9,6 +9,7 @@ pub mod mesh;
 pub mod normalize;
 pub mod plane;
 pub mod surface;
+pub(crate) mod vec3;
 
 use thiserror::Error;
 

@@ -43,7 +43,7 @@ use thiserror::Error;
 use super::knn::{KnnError, NearestIndex, check_points};
 use super::{CloudError, Point};
 
-type V3 = [f64; 3];
+use super::vec3::{V3, add, cross, dot, norm, normalize, sub};
 
 /// Points of the subsample whose nearest-neighbour spacing is measured.
 const SPACING_QUERIES: usize = 4096;
@@ -481,35 +481,6 @@ fn smallest_eigenvector(mut a: [[f64; 3]; 3]) -> V3 {
         .min_by(|&i, &j| a[i][i].total_cmp(&a[j][j]))
         .unwrap_or(0);
     [v[0][k], v[1][k], v[2][k]]
-}
-
-fn add(a: V3, b: V3) -> V3 {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-
-fn sub(a: V3, b: V3) -> V3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-fn dot(a: V3, b: V3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-fn cross(a: V3, b: V3) -> V3 {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-fn norm(a: V3) -> f64 {
-    dot(a, a).sqrt()
-}
-
-fn normalize(a: V3) -> V3 {
-    let n = norm(a).max(1e-300);
-    a.map(|c| c / n)
 }
 
 #[cfg(test)]

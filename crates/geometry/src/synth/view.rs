@@ -24,7 +24,7 @@ use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-type V3 = [f64; 3];
+use crate::cloud::vec3::{V3, add, cross, dot, norm, normalize, sub};
 
 /// Largest half-angle of the field of view; a camera that needs more is too close to the mesh.
 const MAX_HALF_FOV_DEG: f64 = 85.0;
@@ -729,35 +729,6 @@ fn fill(
             }
         }
     }
-}
-
-fn add(a: V3, b: V3) -> V3 {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-
-fn sub(a: V3, b: V3) -> V3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-fn dot(a: V3, b: V3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-fn cross(a: V3, b: V3) -> V3 {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-fn norm(a: V3) -> f64 {
-    dot(a, a).sqrt()
-}
-
-fn normalize(a: V3) -> V3 {
-    let n = norm(a).max(1e-300);
-    a.map(|c| c / n)
 }
 
 #[cfg(test)]
