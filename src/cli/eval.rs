@@ -7,7 +7,9 @@ use std::path::PathBuf;
 
 use anyhow::bail;
 use aranet_geometry::io::datasets::Split;
-use aranet_geometry::synth::protocol::{Cut, Pose, ScanProtocol};
+use aranet_geometry::synth::protocol::{Cut, ScanProtocol};
+
+use super::PoseArg;
 use aranet_geometry::synth::stream::{SampleStream, StreamSplit};
 use aranet_train::eval::cases::ViewKind;
 use aranet_train::eval::real::{RealEvalOptions, evaluate_real};
@@ -35,17 +37,6 @@ enum SplitArg {
     Val,
     /// Test parts (for the reported numbers).
     Test,
-}
-
-/// How the part is turned before the cut (`--pose`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum PoseArg {
-    /// As the generator builds it (z up).
-    Canonical,
-    /// Turned about the vertical axis by a random angle.
-    Yaw,
-    /// A random rotation in SO(3).
-    So3,
 }
 
 /// Where the cut is (`--cut`).
@@ -149,11 +140,7 @@ fn protocols(args: &Args) -> anyhow::Result<Vec<ScanProtocol>> {
         for &cut in &args.cut {
             for &noise in &args.noise {
                 let protocol = ScanProtocol {
-                    pose: match pose {
-                        PoseArg::Canonical => Pose::Canonical,
-                        PoseArg::Yaw => Pose::Yaw,
-                        PoseArg::So3 => Pose::So3,
-                    },
+                    pose: pose.into(),
                     cut: match cut {
                         CutArg::Viewpoints => Cut::Viewpoints,
                         CutArg::Random => Cut::Random,

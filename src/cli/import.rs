@@ -100,6 +100,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
             InputModeArg::Resample => InputMode::Resample,
             InputModeArg::ZeroFill => InputMode::ZeroFill,
         },
+        pose_frame: Default::default(),
         output_mode,
         weights: PathBuf::from("weights.bpk"),
         discriminator: args

@@ -83,3 +83,24 @@ pub(crate) fn progress_bar(total: u64, what: &str) -> indicatif::ProgressBar {
     bar.set_prefix(what.to_string());
     bar
 }
+
+/// How a part is turned (`aranet eval --pose`, `aranet train --stream-pose`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(crate) enum PoseArg {
+    /// As the generator builds it (z up).
+    Canonical,
+    /// Turned about the vertical axis by a random angle.
+    Yaw,
+    /// A random rotation in SO(3).
+    So3,
+}
+
+impl From<PoseArg> for aranet_geometry::synth::protocol::Pose {
+    fn from(arg: PoseArg) -> Self {
+        match arg {
+            PoseArg::Canonical => Self::Canonical,
+            PoseArg::Yaw => Self::Yaw,
+            PoseArg::So3 => Self::So3,
+        }
+    }
+}

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, bail};
-use aranet_core::{Arch, OutputKind};
+use aranet_core::{Arch, OutputKind, PoseFrame};
 use aranet_geometry::synth::parts::PartFamily;
 use aranet_geometry::synth::stream::{CorruptionMix, SampleStream};
 use aranet_models::package::Manifest;
@@ -16,6 +16,8 @@ use aranet_models::{GeneratorConfig, PcnConfig};
 use aranet_train::schedule::Schedule;
 use aranet_train::{TrainConfig, Trainer};
 use serde::Deserialize;
+
+use super::PoseArg;
 
 /// Arguments of `aranet train`.
 #[derive(Debug, clap::Args)]
@@ -34,6 +36,14 @@ pub(super) struct Args {
     /// Seed of the generated parts and corruptions (with --stream).
     #[arg(long, default_value_t = 1)]
     stream_seed: u64,
+    /// How every generated sample is turned after its cut (with --stream): canonical (as the
+    /// generator builds it), yaw or so3 — a rotation of its own per sample.
+    #[arg(long, default_value = "canonical")]
+    stream_pose: PoseArg,
+    /// The frame the model reads scans in: scan (the scan's own axes) or principal (the scan's
+    /// principal axes, the same input for every pose of a scan).
+    #[arg(long, default_value = "scan")]
+    pose_frame: PoseFrameArg,
     /// Points per generated part (with --stream).
     #[arg(long, default_value_t = 2048)]
     stream_points: usize,
@@ -109,6 +119,13 @@ pub(super) struct Args {
     /// Stop (with a checkpoint) after this many steps of this invocation.
     #[arg(long)]
     max_steps: Option<u64>,
+}
+
+/// `--pose-frame`.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum PoseFrameArg {
+    Scan,
+    Principal,
 }
 
 /// The `--config` file.
@@ -204,6 +221,10 @@ fn config(args: &Args) -> anyhow::Result<TrainConfig> {
     c.hole_lr = args.hole_lr;
     c.val_samples = args.val_samples;
     c.pcn_input_points = args.input_points;
+    c.pose_frame = match args.pose_frame {
+        PoseFrameArg::Scan => PoseFrame::Scan,
+        PoseFrameArg::Principal => PoseFrame::Principal,
+    };
     match (args.stream, stream_overrides) {
         (true, overrides) => {
             let mut stream = SampleStream::new(args.stream_seed, args.stream_points);
@@ -211,6 +232,7 @@ fn config(args: &Args) -> anyhow::Result<TrainConfig> {
                 stream.families = o.families.unwrap_or(stream.families);
                 stream.mix = o.mix.unwrap_or(stream.mix);
             }
+            stream.pose = args.stream_pose.into();
             stream.validate()?;
             c.stream = Some(stream);
             c.stream_epoch_samples = args.epoch_samples;

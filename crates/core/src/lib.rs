@@ -24,4 +24,4 @@ pub use completion::{
     Completion, CompletionRequest, Limits, RequestOptions, Timing, complete_offline,
 };
 pub use error::CompletionError;
-pub use model::{InputMode, LoadedModel, ModelCard, ModelLoader, OutputKind};
+pub use model::{InputMode, LoadedModel, ModelCard, ModelLoader, OutputKind, PoseFrame};

@@ -26,6 +26,29 @@ pub enum InputMode {
     ZeroFill,
 }
 
+/// The frame a model reads a scan in, after PF-Net's normalisation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PoseFrame {
+    /// The scan's own axes, as the caller sent it (a model trained in the generator's pose).
+    #[default]
+    Scan,
+    /// The scan's principal axes
+    /// ([`Transform::principal`](aranet_geometry::cloud::normalize::Transform::principal)):
+    /// the same input for every pose of the scan.
+    Principal,
+}
+
+impl PoseFrame {
+    /// The name in manifests and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            PoseFrame::Scan => "scan",
+            PoseFrame::Principal => "principal",
+        }
+    }
+}
+
 /// What a model's final level predicts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -47,6 +70,8 @@ pub struct ModelCard {
     pub version: String,
     /// How smaller scans are padded.
     pub input_mode: InputMode,
+    /// The frame it reads scans in.
+    pub pose_frame: PoseFrame,
     /// What the model predicts.
     pub output_kind: OutputKind,
     /// Points the model predicts per scan.
@@ -78,11 +103,12 @@ pub struct LoadedModel {
 }
 
 impl LoadedModel {
-    /// What the model reads: its input scales and padding mode.
+    /// What the model reads: its input scales, padding mode and frame.
     pub fn input_spec(&self) -> InputSpec {
         InputSpec {
             scales: self.completer.input_scales().to_vec(),
             input_mode: self.card.input_mode,
+            pose_frame: self.card.pose_frame,
         }
     }
 }

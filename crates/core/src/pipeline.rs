@@ -20,7 +20,7 @@ use aranet_geometry::metrics::{MetricOptions, MetricsError, ReferenceMetrics, re
 use crate::calibration::{Calibration, Expected};
 use crate::completer::{ItemPrediction, MultiScaleCloud};
 use crate::error::CompletionError;
-use crate::model::InputMode;
+use crate::model::{InputMode, PoseFrame};
 
 /// Fewest points a scan may have.
 pub const MIN_POINTS: usize = 64;
@@ -43,6 +43,8 @@ pub struct InputSpec {
     pub scales: Vec<usize>,
     /// How a scan smaller than the finest scale is brought up to it.
     pub input_mode: InputMode,
+    /// The frame the scan is turned into after normalisation.
+    pub pose_frame: PoseFrame,
 }
 
 /// How the scan became the model's input (the `sampling` block of the answer).
@@ -234,16 +236,19 @@ pub fn pyramid(
     })
 }
 
-/// Normalises a validated scan (PF-Net's unit sphere of the scan itself) and builds the
-/// model's input from it ([`pyramid`]).
+/// Normalises a validated scan (PF-Net's unit sphere of the scan itself, turned into the
+/// model's [`PoseFrame`]) and builds the model's input from it ([`pyramid`]).
 pub fn prepare(
     points: &[Point],
     spec: &InputSpec,
     sampling: Sampling,
     seed: u64,
 ) -> Result<Prepared, CompletionError> {
-    let transform =
-        Transform::fit(points).map_err(|e| CompletionError::InvalidArgument(e.to_string()))?;
+    let transform = match spec.pose_frame {
+        PoseFrame::Scan => Transform::fit(points),
+        PoseFrame::Principal => Transform::principal(points),
+    }
+    .map_err(|e| CompletionError::InvalidArgument(e.to_string()))?;
     let normalised: Vec<Point> = points.iter().map(|&p| transform.apply(p)).collect();
     let model_points = spec.scales.first().copied().unwrap_or(0);
     let built = pyramid(normalised, spec, sampling, seed)?;
@@ -551,6 +556,7 @@ mod tests {
         InputSpec {
             scales: vec![256, 128, 64],
             input_mode: mode,
+            pose_frame: PoseFrame::Scan,
         }
     }
 

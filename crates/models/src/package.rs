@@ -16,6 +16,7 @@ use aranet_core::model::MANIFEST;
 use aranet_core::pipeline::{GateTerm, GateTerms};
 use aranet_core::{
     Arch, Backend, Completer, InputMode, LoadedModel, ModelCard, ModelLoader, OutputKind,
+    PoseFrame,
 };
 
 use super::{
@@ -48,6 +49,9 @@ pub struct Manifest {
     /// How smaller scans are padded.
     #[serde(default)]
     pub input_mode: InputMode,
+    /// The frame it reads scans in (absent: the scan's own axes).
+    #[serde(default, skip_serializing_if = "is_scan_frame")]
+    pub pose_frame: PoseFrame,
     /// What the model predicts.
     pub output_mode: OutputKind,
     /// Weights file (Burn burnpack), relative to the directory.
@@ -139,6 +143,10 @@ impl HoleGateEntry {
         }
         Ok(gate)
     }
+}
+
+fn is_scan_frame(f: &PoseFrame) -> bool {
+    *f == PoseFrame::Scan
 }
 
 fn is_default_backend(b: &Backend) -> bool {
@@ -266,6 +274,7 @@ impl ModelPackage {
             arch: m.arch,
             version: m.version.clone(),
             input_mode: m.input_mode,
+            pose_frame: m.pose_frame,
             output_kind: m.output_mode,
             output_points: m.output_points()?,
             calibration: m.calibration.clone(),

@@ -12,7 +12,7 @@ use super::grpc::proto::inference::ModelInferRequest;
 use super::oip;
 use aranet_core::completion::prepare_request;
 use aranet_core::pipeline::InputSpec;
-use aranet_core::{CompletionRequest, InputMode, Limits, RequestOptions};
+use aranet_core::{CompletionRequest, InputMode, Limits, PoseFrame, RequestOptions};
 use aranet_geometry::io::Format;
 
 /// Limits small enough for a fuzzer's inputs to reach them.
@@ -37,6 +37,7 @@ fn prepare(request: Result<CompletionRequest, ServeError>) -> Result<(), ServeEr
     let spec = InputSpec {
         scales: vec![64, 32, 16],
         input_mode: InputMode::Resample,
+        pose_frame: PoseFrame::Scan,
     };
     prepare_request(request?, &spec, LIMITS)?;
     Ok(())

@@ -8,7 +8,7 @@ use std::time::Duration;
 use aranet_core::pipeline::GateTerms;
 use aranet_core::{
     Arch, Backend, InferenceError, InputMode, LoadedModel, ModelCard, ModelLoader, MultiScaleCloud,
-    OutputKind, Predictions,
+    OutputKind, PoseFrame, Predictions,
 };
 
 /// Echoes each input's first point as its prediction, after `delay`.
@@ -54,6 +54,7 @@ impl ModelLoader for TextLoader {
                 arch: Arch::Pcn,
                 version: version.into(),
                 input_mode: InputMode::Resample,
+                pose_frame: PoseFrame::Scan,
                 output_kind: OutputKind::MissingRegion,
                 output_points: 1,
                 calibration: None,

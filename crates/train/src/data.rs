@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::Deserialize;
 
-use aranet_core::InputMode;
+use aranet_core::{InputMode, PoseFrame};
 use aranet_core::pipeline::{InputSpec, Sampling, pyramid as core_pyramid};
 
 use super::TrainError;
@@ -191,6 +191,8 @@ pub struct Shapes {
     pub fine: usize,
     /// What the final level predicts.
     pub target: Target,
+    /// The frame the scans are read in.
+    pub pose_frame: PoseFrame,
 }
 
 /// Fewest missing points a sample needs to train or score a missing-region model.
@@ -240,6 +242,8 @@ pub fn pyramid(points: &[Point], scales: &[usize]) -> Result<Vec<Vec<Point>>, Tr
     let spec = InputSpec {
         scales: scales.to_vec(),
         input_mode: InputMode::Resample,
+        // The points arrive normalised (and turned) already.
+        pose_frame: PoseFrame::Scan,
     };
     Ok(core_pyramid(points.to_vec(), &spec, Sampling::Fps, 0)?
         .input
@@ -257,7 +261,10 @@ pub fn prepare(
     if shapes.target == Target::MissingRegion && missing.len() < MIN_MISSING {
         return Ok(None);
     }
-    let transform = Transform::fit(partial)?;
+    let transform = match shapes.pose_frame {
+        PoseFrame::Scan => Transform::fit(partial)?,
+        PoseFrame::Principal => Transform::principal(partial)?,
+    };
     let norm = |c: &[Point]| c.iter().map(|&p| transform.apply(p)).collect::<Vec<_>>();
     let (observed, complete, missing) = (norm(partial), norm(complete), norm(missing));
     let target = match shapes.target {
@@ -370,6 +377,7 @@ mod tests {
             medium: Some(8),
             fine: 16,
             target: Target::MissingRegion,
+            pose_frame: PoseFrame::Scan,
         };
         let item = prepare(&partial, &complete, &missing, &shapes)
             .unwrap()

@@ -512,6 +512,7 @@ pub fn fit_hole_gate(model_dir: &Path, options: &GateOptions) -> Result<GateRepo
     let spec = InputSpec {
         scales: config.point_scales.clone(),
         input_mode: manifest.input_mode,
+        pose_frame: manifest.pose_frame,
     };
     if spec.input_mode != InputMode::Resample {
         return Err(TrainError::Config(

@@ -51,7 +51,7 @@ use super::loss::{
 use super::plot::write_loss_curve;
 use super::schedule::Schedule;
 use super::{TrainError, io_err};
-use aranet_core::{Arch, Backend, InputMode, OutputKind};
+use aranet_core::{Arch, Backend, InputMode, OutputKind, PoseFrame};
 use aranet_geometry::metrics::{MetricOptions, reference_metrics};
 use aranet_geometry::synth::SynthError;
 use aranet_geometry::synth::stream::{SampleStream, StreamSample, StreamSplit};
@@ -117,6 +117,9 @@ pub struct TrainConfig {
     /// linear layer on a trained encoder learns at a rate that would unsettle the generator.
     #[serde(default = "default_hole_lr")]
     pub hole_lr: f64,
+    /// The frame the model reads scans in (written into its manifest).
+    #[serde(default)]
+    pub pose_frame: PoseFrame,
 }
 
 /// The hole head's default learning rate.
@@ -161,6 +164,7 @@ impl TrainConfig {
             init_from: None,
             hole_weight: 0.0,
             hole_lr: default_hole_lr(),
+            pose_frame: PoseFrame::Scan,
         })
     }
 
@@ -182,6 +186,7 @@ impl TrainConfig {
                     OutputKind::MissingRegion => Target::MissingRegion,
                     OutputKind::Complete => Target::Complete,
                 },
+                pose_frame: self.pose_frame,
             });
         }
         let p = self
@@ -196,6 +201,7 @@ impl TrainConfig {
             // the input's size: targets are never up-sampled beyond it.
             fine: (p.num_coarse * p.grid_size * p.grid_size).min(self.input_points()?),
             target: Target::Complete,
+            pose_frame: self.pose_frame,
         })
     }
 
@@ -1030,6 +1036,7 @@ impl Trainer {
             version: format!("epoch-{}", self.progress.epoch),
             input_points: self.shapes.scales[0],
             input_mode: InputMode::Resample,
+            pose_frame: self.config.pose_frame,
             output_mode: self.config.output,
             weights: files::WEIGHTS.into(),
             discriminator: self.disc.as_ref().map(|_| files::DISCRIMINATOR.into()),

@@ -1,16 +1,29 @@
 //! PF-Net normalisation (subtract the centroid, divide by the largest norm) as an invertible
-//! [`Transform`], so every answer can go back to the caller's units.
+//! [`Transform`], so every answer can go back to the caller's units; optionally turned into the
+//! cloud's principal frame ([`Transform::principal`]), which is the same for every pose of the
+//! cloud.
 
 use super::{CloudError, Point, PointCloud};
 use serde::{Deserialize, Serialize};
 
-/// A similarity transform `p ↦ (p − centroid) / scale`, with its inverse.
+/// A similarity transform `p ↦ axes · (p − centroid) / scale`, with its inverse.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Transform {
     /// Centroid of the fitted cloud, in its original units.
     pub centroid: [f64; 3],
     /// Largest distance from the centroid, in the original units (> 0).
     pub scale: f64,
+    /// The normalised frame's axes in the original coordinates, one per row (a proper
+    /// rotation; the identity for PF-Net's normalisation).
+    #[serde(default = "identity_axes")]
+    pub axes: [[f64; 3]; 3],
+}
+
+/// The identity rotation's rows.
+const IDENTITY_AXES: [[f64; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+
+fn identity_axes() -> [[f64; 3]; 3] {
+    IDENTITY_AXES
 }
 
 impl Transform {
@@ -18,6 +31,7 @@ impl Transform {
     pub const IDENTITY: Transform = Transform {
         centroid: [0.0; 3],
         scale: 1.0,
+        axes: IDENTITY_AXES,
     };
 
     /// Fits PF-Net's `pc_normalize` to `points`: afterwards they lie in the unit sphere with
@@ -49,19 +63,69 @@ impl Transform {
         if !(scale > 0.0 && scale.is_finite()) {
             return Err(CloudError::Degenerate);
         }
-        Ok(Transform { centroid, scale })
+        Ok(Transform {
+            centroid,
+            scale,
+            axes: IDENTITY_AXES,
+        })
+    }
+
+    /// [`Transform::fit`] turned into the cloud's principal frame: the axes are the
+    /// eigenvectors of the points' covariance, largest variance first, each pointing to the
+    /// side its third moment is positive on (the side that holds the far points); when that
+    /// makes a reflection, the axis with the weakest standardised third moment is turned
+    /// round. Turning the cloud turns the frame with it, so the normalised points are the
+    /// same for every pose of the cloud (up to the sign of an axis without a third moment).
+    pub fn principal(points: &[Point]) -> Result<Transform, CloudError> {
+        let base = Transform::fit(points)?;
+        let centred = |p: &Point| [0, 1, 2].map(|k| f64::from(p[k]) - base.centroid[k]);
+        let mut covariance = [[0.0f64; 3]; 3];
+        for d in points.iter().map(centred) {
+            for r in 0..3 {
+                for c in 0..3 {
+                    covariance[r][c] += d[r] * d[c];
+                }
+            }
+        }
+        let (variances, mut axes) = symmetric_eigen(covariance);
+        let mut skew = [0.0f64; 3];
+        for d in points.iter().map(centred) {
+            for k in 0..3 {
+                skew[k] += dot(axes[k], d).powi(3);
+            }
+        }
+        for k in 0..3 {
+            if skew[k] < 0.0 {
+                axes[k] = axes[k].map(|x| -x);
+            }
+            // Standardised: the third moment over the variance's 3/2 power.
+            skew[k] = skew[k].abs() / variances[k].max(f64::MIN_POSITIVE).powf(1.5);
+        }
+        if dot(cross(axes[0], axes[1]), axes[2]) < 0.0 {
+            let weakest = (0..3)
+                .min_by(|&a, &b| skew[a].total_cmp(&skew[b]))
+                .unwrap_or(2);
+            axes[weakest] = axes[weakest].map(|x| -x);
+        }
+        Ok(Transform { axes, ..base })
     }
 
     /// Maps a point from the original units into the normalised frame.
     #[inline]
     pub fn apply(&self, p: Point) -> Point {
-        [0, 1, 2].map(|k| ((f64::from(p[k]) - self.centroid[k]) / self.scale) as f32)
+        let d = [0, 1, 2].map(|k| (f64::from(p[k]) - self.centroid[k]) / self.scale);
+        self.axes.map(|row| dot(row, d) as f32)
     }
 
     /// Maps a normalised point back to the original units.
     #[inline]
     pub fn invert(&self, p: Point) -> Point {
-        [0, 1, 2].map(|k| (f64::from(p[k]) * self.scale + self.centroid[k]) as f32)
+        let q = p.map(f64::from);
+        let a = self.axes;
+        [0, 1, 2].map(|k| {
+            let turned = a[0][k] * q[0] + a[1][k] * q[1] + a[2][k] * q[2];
+            (turned * self.scale + self.centroid[k]) as f32
+        })
     }
 
     /// Maps every point of a cloud into the normalised frame (attributes are kept).
@@ -71,6 +135,63 @@ impl Transform {
             attributes: cloud.attributes.clone(),
         }
     }
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+/// Eigenvalues (descending) and unit eigenvectors (one per row, in the same order) of a
+/// symmetric 3×3 matrix, by cyclic Jacobi rotations.
+fn symmetric_eigen(mut m: [[f64; 3]; 3]) -> ([f64; 3], [[f64; 3]; 3]) {
+    // Columns of `v` collect the rotations: m = v · diag · vᵀ at the end.
+    let mut v = IDENTITY_AXES;
+    for _sweep in 0..64 {
+        let off = m[0][1].powi(2) + m[0][2].powi(2) + m[1][2].powi(2);
+        let diagonal = m[0][0].powi(2) + m[1][1].powi(2) + m[2][2].powi(2);
+        if off <= 1e-30 * diagonal || off == 0.0 {
+            break;
+        }
+        for (p, q) in [(0, 1), (0, 2), (1, 2)] {
+            if m[p][q] == 0.0 {
+                continue;
+            }
+            let theta = (m[q][q] - m[p][p]) / (2.0 * m[p][q]);
+            let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+            let c = 1.0 / (t * t + 1.0).sqrt();
+            let s = t * c;
+            // m ← Jᵀ m J with J the rotation in the (p, q) plane.
+            for k in 0..3 {
+                let (mkp, mkq) = (m[k][p], m[k][q]);
+                m[k][p] = c * mkp - s * mkq;
+                m[k][q] = s * mkp + c * mkq;
+            }
+            for k in 0..3 {
+                let (mpk, mqk) = (m[p][k], m[q][k]);
+                m[p][k] = c * mpk - s * mqk;
+                m[q][k] = s * mpk + c * mqk;
+            }
+            for row in v.iter_mut() {
+                let (vp, vq) = (row[p], row[q]);
+                row[p] = c * vp - s * vq;
+                row[q] = s * vp + c * vq;
+            }
+        }
+    }
+    let mut order = [0, 1, 2];
+    order.sort_by(|&a, &b| m[b][b].total_cmp(&m[a][a]));
+    (
+        order.map(|k| m[k][k]),
+        order.map(|k| [v[0][k], v[1][k], v[2][k]]),
+    )
 }
 
 /// Fits a [`Transform`] to a cloud and returns the normalised cloud with it.
@@ -119,6 +240,91 @@ mod tests {
                 assert!((back[k] - p[k]).abs() < 1e-3, "{back:?} vs {p:?}");
             }
         }
+    }
+
+    /// An asymmetric cloud: a dense long bar with a short spur, so every axis has a third moment.
+    fn lopsided() -> Vec<Point> {
+        let mut pts: Vec<Point> = (0..200)
+            .map(|i| {
+                let t = i as f32 / 200.0;
+                [4.0 * t * t, 0.3 * (t * 9.0).sin(), 0.1 * t]
+            })
+            .collect();
+        pts.extend((0..40).map(|i| [0.5, 0.02 * i as f32, 0.01 * (i * i) as f32 / 40.0]));
+        pts
+    }
+
+    #[test]
+    fn the_principal_frame_is_a_rotation_that_keeps_distances() {
+        let pts = lopsided();
+        let t = Transform::principal(&pts).unwrap();
+        let a = t.axes;
+        for r in 0..3 {
+            for c in 0..3 {
+                let d = dot(a[r], a[c]);
+                assert!((d - f64::from(u8::from(r == c))).abs() < 1e-9, "{a:?}");
+            }
+        }
+        assert!((dot(cross(a[0], a[1]), a[2]) - 1.0).abs() < 1e-9);
+        let plain = Transform::fit(&pts).unwrap();
+        for (p, q) in pts.iter().zip(&pts[1..]) {
+            let turned = crate::cloud::dist_sq(&t.apply(*p), &t.apply(*q));
+            let straight = crate::cloud::dist_sq(&plain.apply(*p), &plain.apply(*q));
+            assert!((turned - straight).abs() < 1e-5, "{turned} vs {straight}");
+            let back = t.invert(t.apply(*p));
+            assert!((0..3).all(|k| (back[k] - p[k]).abs() < 1e-5), "{back:?} vs {p:?}");
+        }
+        // Largest variance first.
+        let var = |k: usize| pts.iter().map(|p| f64::from(t.apply(*p)[k]).powi(2)).sum::<f64>();
+        assert!(var(0) > var(1) && var(1) > var(2));
+    }
+
+    #[test]
+    fn a_turned_cloud_has_the_same_principal_coordinates() {
+        let pts = lopsided();
+        let reference: Vec<Point> = {
+            let t = Transform::principal(&pts).unwrap();
+            pts.iter().map(|&p| t.apply(p)).collect()
+        };
+        // Three rotations about different axes (row-major), applied about an offset origin.
+        let (s, c) = (0.6f64.sin(), 0.6f64.cos());
+        let turns = [
+            [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]],
+            [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]],
+            [[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+        ];
+        for r in turns {
+            let turned: Vec<Point> = pts
+                .iter()
+                .map(|p| {
+                    let q = p.map(f64::from);
+                    r.map(|row| (dot(row, q) + 100.0) as f32)
+                })
+                .collect();
+            let t = Transform::principal(&turned).unwrap();
+            for (p, want) in turned.iter().zip(&reference) {
+                let got = t.apply(*p);
+                assert!(
+                    (0..3).all(|k| (got[k] - want[k]).abs() < 1e-4),
+                    "{got:?} vs {want:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn eigenvectors_of_a_diagonal_and_a_full_matrix() {
+        let (values, vectors) = symmetric_eigen([[1.0, 0.0, 0.0], [0.0, 3.0, 0.0], [0.0, 0.0, 2.0]]);
+        assert_eq!(values, [3.0, 2.0, 1.0]);
+        assert_eq!(vectors[0].map(f64::abs), [0.0, 1.0, 0.0]);
+        let m = [[4.0, 1.0, 0.5], [1.0, 3.0, 0.2], [0.5, 0.2, 1.0]];
+        let (values, vectors) = symmetric_eigen(m);
+        for (lambda, v) in values.iter().zip(vectors) {
+            let mv = m.map(|row| dot(row, v));
+            assert!((0..3).all(|k| (mv[k] - lambda * v[k]).abs() < 1e-12), "{mv:?}");
+        }
+        let trace: f64 = values.iter().sum();
+        assert!((trace - 8.0).abs() < 1e-12);
     }
 
     #[test]

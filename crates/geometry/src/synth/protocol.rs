@@ -23,10 +23,11 @@ use crate::cloud::normalize::Transform;
 use crate::cloud::{Point, PointCloud};
 
 /// How the part is turned before the cut, about its centroid.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Pose {
     /// As the generator builds it (z up, x along the part).
+    #[default]
     Canonical,
     /// Turned about the vertical (z) axis by an angle uniform in [0, 360°).
     Yaw,

@@ -21,7 +21,7 @@ use sha2::{Digest, Sha256};
 use super::corrupt::{Corruption, CorruptionKind};
 use super::dataset::mix;
 use super::parts::{PartFamily, SampledPart, sample_part};
-use super::protocol::{ScanProtocol, protocol_scan};
+use super::protocol::{Pose, Rotation, ScanProtocol, protocol_scan, rotate_mesh};
 use super::{Span, SynthError};
 use crate::cloud::PointCloud;
 use crate::cloud::crop::PFNET_VIEWPOINTS;
@@ -307,6 +307,10 @@ pub struct SampleStream {
     pub points: usize,
     /// The corruptions.
     pub mix: CorruptionMix,
+    /// How every sample (and every val crop) is turned about its part's centroid after the
+    /// cut, by a rotation of its own (canonical: as the generator builds it).
+    #[serde(default)]
+    pub pose: Pose,
 }
 
 impl SampleStream {
@@ -317,6 +321,7 @@ impl SampleStream {
             families: PartFamily::ALL.to_vec(),
             points,
             mix: CorruptionMix::default(),
+            pose: Pose::Canonical,
         }
     }
 
@@ -333,10 +338,13 @@ impl SampleStream {
 
     /// Names the stream's data, as a dataset's SHA-256 names a directory: the generator's
     /// version, the seed, and the first 16 hex digits of the SHA-256 of the families, point
-    /// count and mix (as JSON).
+    /// count and mix (as JSON), and the pose where it is not canonical.
     pub fn fingerprint(&self) -> String {
-        let setup = serde_json::json!({"families": self.families, "points": self.points,
+        let mut setup = serde_json::json!({"families": self.families, "points": self.points,
             "mix": self.mix});
+        if self.pose != Pose::Canonical {
+            setup["pose"] = serde_json::json!(self.pose);
+        }
         let digest = Sha256::digest(setup.to_string().as_bytes());
         let hex: String = digest[..8].iter().map(|b| format!("{b:02x}")).collect();
         format!("{STREAM_VERSION} seed {} setup {hex}", self.seed)
@@ -351,6 +359,39 @@ impl SampleStream {
         };
         let seed = mix(mix(mix(mix(self.seed) ^ split.salt()) ^ epoch) ^ index);
         ChaCha8Rng::seed_from_u64(seed)
+    }
+
+    /// `sample` turned by the stream's pose, with a rotation drawn from its own random stream
+    /// (the draws of the part and its corruption are those of the canonical stream).
+    fn turned(
+        &self,
+        sample: StreamSample,
+        split: StreamSplit,
+        epoch: u64,
+        index: u64,
+    ) -> Result<StreamSample, SynthError> {
+        if self.pose == Pose::Canonical {
+            return Ok(sample);
+        }
+        let mut rng = self.rng(split, epoch, index);
+        rng.set_stream(1);
+        let rotation: Rotation = self.pose.draw(&mut rng);
+        let centre = crate::cloud::normalize::Transform::fit(&sample.complete.points)?.centroid;
+        let turn = |c: &PointCloud| {
+            PointCloud::from_points(
+                c.points
+                    .iter()
+                    .map(|&p| rotation.apply_about(p, centre))
+                    .collect(),
+            )
+        };
+        Ok(StreamSample {
+            complete: turn(&sample.complete),
+            partial: turn(&sample.partial),
+            missing: turn(&sample.missing),
+            mesh: rotate_mesh(&sample.mesh, &rotation, centre),
+            ..sample
+        })
     }
 
     fn family(&self, index: u64) -> PartFamily {
@@ -389,7 +430,7 @@ impl SampleStream {
                 Some((_, noise)) => noise.apply(&scan, &mut rng)?.partial,
                 None => scan,
             };
-            return Ok(StreamSample {
+            let sample = StreamSample {
                 family,
                 complete,
                 partial,
@@ -397,7 +438,8 @@ impl SampleStream {
                 hole: draw.hole,
                 noise: draw.noise.map(|(kind, _)| kind),
                 mesh,
-            });
+            };
+            return self.turned(sample, split, epoch, index);
         }
         Err(SynthError::InvalidSpec(format!(
             "no draw of {MAX_DRAWS} removed {MIN_HOLE_POINTS} points of {family} part {index}"
@@ -416,7 +458,7 @@ impl SampleStream {
 
     /// Part `index` of `split` (the part [`Self::sample`] gives there) cut by PF-Net's
     /// protocol: the `ratio` share of its points nearest to viewpoint `index % 5` removed,
-    /// nothing else changed.
+    /// nothing else changed (then turned by the stream's pose).
     pub fn pfnet_crop(
         &self,
         split: StreamSplit,
@@ -434,7 +476,7 @@ impl SampleStream {
             &ScanProtocol::PFNET,
             &mut unused,
         )?;
-        Ok(StreamSample {
+        let sample = StreamSample {
             family: self.family(index),
             complete: scan.complete,
             partial: scan.partial,
@@ -442,7 +484,8 @@ impl SampleStream {
             mesh: scan.mesh,
             hole: Hole::PfnetCrop,
             noise: None,
-        })
+        };
+        self.turned(sample, split, 0, index)
     }
 }
 
@@ -553,6 +596,40 @@ mod tests {
         for rare in [Hole::Scattered, Hole::Whole] {
             let c = holes.get(&rare).copied().unwrap_or(0);
             assert!(c > 0 && c * 10 < n, "{}: {c}", rare.name());
+        }
+    }
+
+    #[test]
+    fn a_turned_stream_turns_the_canonical_samples_rigidly() {
+        let canonical = SampleStream::new(9, 256);
+        let turned = SampleStream {
+            pose: Pose::So3,
+            ..canonical.clone()
+        };
+        assert_ne!(canonical.fingerprint(), turned.fingerprint());
+        let dist = |c: &PointCloud, a: usize, b: usize| {
+            crate::cloud::dist_sq(&c.points[a], &c.points[b])
+        };
+        for (a, b) in [
+            (
+                canonical.sample(StreamSplit::Train, 2, 5).unwrap(),
+                turned.sample(StreamSplit::Train, 2, 5).unwrap(),
+            ),
+            (
+                canonical.pfnet_crop(StreamSplit::Val, 3, 0.25).unwrap(),
+                turned.pfnet_crop(StreamSplit::Val, 3, 0.25).unwrap(),
+            ),
+        ] {
+            assert_eq!((a.family, a.hole), (b.family, b.hole));
+            assert_eq!(a.partial.len(), b.partial.len());
+            assert_eq!(a.missing.len(), b.missing.len());
+            assert_ne!(a.partial, b.partial, "turned");
+            for (x, y) in [(0, 1), (3, 40), (7, a.partial.len() - 1)] {
+                let (da, db) = (dist(&a.partial, x, y), dist(&b.partial, x, y));
+                assert!((da - db).abs() <= 1e-3 * da.max(1.0), "{da} vs {db}");
+            }
+            // The hole's points are still points of the complete part, bit for bit.
+            assert!(b.missing.points.iter().all(|p| b.complete.points.contains(p)));
         }
     }
 

@@ -35,7 +35,7 @@ use aranet_core::calibration::{Calibration, Expected};
 use aranet_core::pipeline::{
     Filters, InputSpec, Sampling, answer_geometry, finish, prepare, pyramid, served_prediction,
 };
-use aranet_core::{Arch, InputMode, OutputKind};
+use aranet_core::{Arch, InputMode, OutputKind, PoseFrame};
 use aranet_geometry::cloud::answer::AnswerGeometry;
 
 use self::score::{
@@ -340,6 +340,7 @@ struct Model {
     completer: std::sync::Arc<dyn Completer>,
     output: OutputKind,
     input_mode: InputMode,
+    pose_frame: PoseFrame,
     /// The model's default filters (what the service applies).
     filters: Filters,
     /// Its calibration of `expected_gt_to_pre`, if any.
@@ -429,6 +430,7 @@ impl Model {
         InputSpec {
             scales: self.completer.input_scales().to_vec(),
             input_mode: self.input_mode,
+            pose_frame: self.pose_frame,
         }
     }
 
@@ -568,6 +570,7 @@ fn load_model(dir: &Path) -> Result<(Model, String, Arch), TrainError> {
             completer: pkg.completer,
             output: pkg.manifest.output_mode,
             input_mode: pkg.manifest.input_mode,
+            pose_frame: pkg.manifest.pose_frame,
             filters: Filters {
                 surface_k: card.surface_k,
                 hole_threshold: card.hole_threshold,

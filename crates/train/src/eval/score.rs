@@ -422,10 +422,12 @@ mod tests {
             scan: Transform {
                 centroid: [1000.0, 0.0, 0.0],
                 scale: 50.0,
+                ..Transform::IDENTITY
             },
             part: Transform {
                 centroid: [990.0, 0.0, 0.0],
                 scale: 100.0,
+                ..Transform::IDENTITY
             },
         };
         let target = [[1000.0, 0.0, 0.0], [1020.0, 0.0, 0.0]];
