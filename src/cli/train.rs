@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use anyhow::{Context, bail};
 use aranet_core::{Arch, OutputKind, PoseFrame};
 use aranet_geometry::synth::parts::PartFamily;
-use aranet_geometry::synth::stream::{CorruptionMix, SampleStream};
+use aranet_geometry::synth::stream::{CorruptionMix, RealPool, SampleStream};
 use aranet_models::package::Manifest;
 use aranet_models::{GeneratorConfig, PcnConfig};
 use aranet_train::schedule::Schedule;
@@ -44,6 +44,14 @@ pub(super) struct Args {
     /// principal axes, the same input for every pose of a scan).
     #[arg(long, default_value = "scan")]
     pose_frame: PoseFrameArg,
+    /// Real shapes to mix into the stream's train and val samples (with --stream): the output
+    /// directory of `data/real/fetch.py`, whose train and val shapes are drawn (never its test
+    /// sources).
+    #[arg(long, requires = "stream")]
+    real_shapes: Option<PathBuf>,
+    /// Share of the train and val samples that are real shapes (with --real-shapes).
+    #[arg(long, default_value_t = 0.3, requires = "real_shapes")]
+    real_share: f64,
     /// Points per generated part (with --stream).
     #[arg(long, default_value_t = 2048)]
     stream_points: usize,
@@ -233,6 +241,9 @@ fn config(args: &Args) -> anyhow::Result<TrainConfig> {
                 stream.mix = o.mix.unwrap_or(stream.mix);
             }
             stream.pose = args.stream_pose.into();
+            if let Some(root) = &args.real_shapes {
+                stream.real = Some(RealPool::open(root, args.real_share)?);
+            }
             stream.validate()?;
             c.stream = Some(stream);
             c.stream_epoch_samples = args.epoch_samples;

@@ -24,4 +24,5 @@ pub use completion::{
     Completion, CompletionRequest, Limits, RequestOptions, Timing, complete_offline,
 };
 pub use error::CompletionError;
-pub use model::{InputMode, LoadedModel, ModelCard, ModelLoader, OutputKind, PoseFrame};
+pub use model::{LoadedModel, ModelCard, ModelLoader, OutputKind};
+pub use pipeline::{InputMode, PoseFrame};

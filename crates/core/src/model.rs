@@ -10,44 +10,10 @@ use serde::{Deserialize, Serialize};
 use crate::arch::{Arch, Backend};
 use crate::calibration::Calibration;
 use crate::completer::Completer;
-use crate::pipeline::{GateTerms, InputSpec};
+use crate::pipeline::{GateTerms, InputMode, InputSpec, PoseFrame};
 
 /// File name of the manifest inside a model directory.
 pub const MANIFEST: &str = "model.toml";
-
-/// How a scan with fewer points than the model reads is brought up to its input size.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum InputMode {
-    /// Repeat points (FPS order) up to the input size.
-    #[default]
-    Resample,
-    /// PF-Net's training input: the missing places hold points at the origin.
-    ZeroFill,
-}
-
-/// The frame a model reads a scan in, after PF-Net's normalisation.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum PoseFrame {
-    /// The scan's own axes, as the caller sent it (a model trained in the generator's pose).
-    #[default]
-    Scan,
-    /// The scan's principal axes
-    /// ([`Transform::principal`](aranet_geometry::cloud::normalize::Transform::principal)):
-    /// the same input for every pose of the scan.
-    Principal,
-}
-
-impl PoseFrame {
-    /// The name in manifests and on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            PoseFrame::Scan => "scan",
-            PoseFrame::Principal => "principal",
-        }
-    }
-}
 
 /// What a model's final level predicts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

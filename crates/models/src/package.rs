@@ -15,8 +15,7 @@ use aranet_core::calibration::Calibration;
 use aranet_core::model::MANIFEST;
 use aranet_core::pipeline::{GateTerm, GateTerms};
 use aranet_core::{
-    Arch, Backend, Completer, InputMode, LoadedModel, ModelCard, ModelLoader, OutputKind,
-    PoseFrame,
+    Arch, Backend, Completer, InputMode, LoadedModel, ModelCard, ModelLoader, OutputKind, PoseFrame,
 };
 
 use super::{

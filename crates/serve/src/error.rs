@@ -9,8 +9,20 @@ use aranet_core::CompletionError;
 use aranet_geometry::io::IoError;
 use thiserror::Error;
 
-use super::memory::MemoryExhausted;
 use super::protocol::Protocol;
+
+/// A request's memory did not fit the budget.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
+#[error("{needed} bytes of request memory do not fit the memory budget of {limit} bytes")]
+pub struct MemoryExhausted {
+    /// The request's total charge it asked for.
+    pub needed: usize,
+    /// The budget.
+    pub limit: usize,
+    /// True when the request could never fit (more than seven eighths of the budget): not
+    /// worth retrying.
+    pub never: bool,
+}
 
 /// The classes of error a request can end in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -7,9 +7,10 @@ use prost::Message;
 
 use super::error::{ErrorClass, ServeError};
 use super::grpc::assembly::{Step, StreamAssembler};
+use super::grpc::oip::parse_grpc_request;
 use super::grpc::proto::aranet::ScanChunk;
 use super::grpc::proto::inference::ModelInferRequest;
-use super::oip;
+use super::http::oip::parse_rest_request;
 use aranet_core::completion::prepare_request;
 use aranet_core::pipeline::InputSpec;
 use aranet_core::{CompletionRequest, InputMode, Limits, PoseFrame, RequestOptions};
@@ -61,7 +62,7 @@ pub fn rest_body(data: &[u8]) -> Outcome {
         return Vec::new();
     };
     let media = media(pick as usize);
-    let request = super::rest::parse_body(body, media, RequestOptions::default(), LIMITS);
+    let request = super::http::rest::parse_body(body, media, RequestOptions::default(), LIMITS);
     vec![prepare(request.map(|(request, _)| request))]
 }
 
@@ -74,7 +75,7 @@ pub fn oip_rest(data: &[u8]) -> Outcome {
     };
     let header_length = (cut != 0).then(|| cut as usize * (body.len() + 8) / 255);
     vec![prepare(
-        oip::parse_rest_request(body, header_length).map(|r| r.0),
+        parse_rest_request(body, header_length).map(|r| r.0),
     )]
 }
 
@@ -82,7 +83,7 @@ pub fn oip_rest(data: &[u8]) -> Outcome {
 pub fn oip_grpc(message: &[u8]) -> Outcome {
     let request = ModelInferRequest::decode(message)
         .map_err(|e| ServeError::InvalidArgument(format!("not a ModelInferRequest: {e}")))
-        .and_then(|r| oip::parse_grpc_request(r.inputs, r.raw_input_contents, &r.parameters));
+        .and_then(|r| parse_grpc_request(r.inputs, r.raw_input_contents, &r.parameters));
     vec![prepare(request)]
 }
 

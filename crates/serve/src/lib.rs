@@ -11,20 +11,17 @@
 
 pub mod auth;
 pub mod batcher;
-pub mod body;
 pub mod config;
-pub mod control;
 pub mod error;
 pub mod fuzzing;
 pub mod grpc;
+pub mod http;
 pub mod listener;
 pub mod memory;
 pub mod oip;
-pub mod openapi;
 pub mod priority;
 pub mod protocol;
 pub mod repository;
-pub mod rest;
 pub mod service;
 pub mod shutdown;
 pub mod telemetry;
@@ -32,7 +29,6 @@ pub mod telemetry;
 mod testing;
 pub mod tls;
 pub mod trace;
-pub mod viewer;
 pub mod wire;
 
 use std::net::SocketAddr;
@@ -43,6 +39,7 @@ use thiserror::Error;
 use tokio::net::TcpListener;
 use tokio::sync::{Semaphore, watch};
 
+use crate::http::AppState;
 use aranet_core::{Limits, ModelLoader};
 use auth::{Access, KeysFromEnv};
 use batcher::BatchPolicy;
@@ -50,7 +47,6 @@ use config::ServeConfig;
 use listener::{ConnectionMetrics, ConnectionPolicy, Resources};
 use memory::{MemoryBudget, ProcFiles, automatic_budget, memory_limit, resident_bytes};
 use repository::ModelRepository;
-use rest::AppState;
 use service::Service;
 use telemetry::Metrics;
 
@@ -111,7 +107,7 @@ async fn grpc_router(
         .set_serving::<grpc::CompletionServiceServer<grpc::Completions>>()
         .await;
     health
-        .set_serving::<oip::GrpcInferenceServiceServer<oip::Inference>>()
+        .set_serving::<grpc::oip::GrpcInferenceServiceServer<grpc::oip::Inference>>()
         .await;
     // Reflection in both versions: grpcurl speaks v1, Python's grpcio-reflection and older
     // tools still v1alpha.
@@ -128,7 +124,7 @@ async fn grpc_router(
     let completions =
         grpc::CompletionServiceServer::new(grpc::Completions::new(Arc::clone(service)))
             .max_decoding_message_size(max_message);
-    let inference = oip::GrpcInferenceServiceServer::new(oip::Inference::new(
+    let inference = grpc::oip::GrpcInferenceServiceServer::new(grpc::oip::Inference::new(
         Arc::clone(service),
         Arc::clone(&state.access),
     ))
@@ -294,7 +290,7 @@ pub async fn run(
 
     let memory = memory_budget(&config, service.metrics());
     let (stop_tx, stop_rx) = watch::channel(false);
-    let app = rest::router(state.clone(), config.metrics.is_none());
+    let app = crate::http::router(state.clone(), config.metrics.is_none());
     let connection_metrics = ConnectionMetrics::from(service.metrics());
     let cap =
         (config.max_connections > 0).then(|| Arc::new(Semaphore::new(config.max_connections)));
@@ -314,7 +310,7 @@ pub async fn run(
     if let Some(l) = metrics_listener {
         servers.spawn(listener::serve(
             l,
-            rest::ops_router(state.clone()),
+            crate::http::ops_router(state.clone()),
             ConnectionPolicy::metrics(&config),
             Some(Arc::new(Semaphore::new(METRICS_CONNECTIONS))),
             connection_metrics.clone(),
@@ -356,7 +352,7 @@ pub async fn run(
         .set_not_serving::<grpc::CompletionServiceServer<grpc::Completions>>()
         .await;
     health
-        .set_not_serving::<oip::GrpcInferenceServiceServer<oip::Inference>>()
+        .set_not_serving::<grpc::oip::GrpcInferenceServiceServer<grpc::oip::Inference>>()
         .await;
     let grace = Duration::from_secs_f64(config.shutdown_grace_s);
     tracing::info!(grace_s = config.shutdown_grace_s, "draining");

@@ -37,7 +37,8 @@ use tokio::time::{Instant, Sleep, sleep_until};
 use tower::ServiceExt;
 
 use super::config::ServeConfig;
-use super::memory::{MemoryBudget, MeteredMessages, Reservation};
+use super::grpc::metered::MeteredMessages;
+use super::memory::{MemoryBudget, Reservation};
 use super::protocol::Protocol;
 use super::telemetry::Metrics;
 use super::tls::{HANDSHAKE_RECORD, Tls};

@@ -138,15 +138,31 @@ impl Service {
         blocking(move || Ok(service.repo.index(ready_only))).await
     }
 
-    /// Loads or reloads a model (explicit model control); the old version serves until the
-    /// new one is warm.
-    pub async fn load_model(self: &Arc<Self>, name: String) -> Result<(), ServeError> {
-        self.control(move |repo| repo.load_model(&name)).await
-    }
-
-    /// Unloads a model (explicit model control); requests that hold it finish on it.
-    pub async fn unload_model(self: &Arc<Self>, name: String) -> Result<(), ServeError> {
-        self.control(move |repo| repo.unload_model(&name)).await
+    /// Loads or reloads a model (`load`; the old version serves until the new one is warm) or
+    /// unloads it (requests that hold it finish on it): explicit model control. `parameters`
+    /// are the names of the call's parameters: only `unload_dependents` is accepted (no model
+    /// has dependents); overriding a model's configuration or files (Triton's `config` and
+    /// `file:…`) is refused.
+    pub async fn change_model(
+        self: &Arc<Self>,
+        name: String,
+        parameters: impl IntoIterator<Item = &String>,
+        load: bool,
+    ) -> Result<(), ServeError> {
+        if let Some(key) = parameters
+            .into_iter()
+            .find(|k| k.as_str() != "unload_dependents")
+        {
+            return Err(ServeError::InvalidArgument(format!(
+                "the parameter `{key}` is not supported: a model is loaded from its directory as \
+                 it is (overriding its configuration or files is not offered)"
+            )));
+        }
+        if load {
+            self.control(move |repo| repo.load_model(&name)).await
+        } else {
+            self.control(move |repo| repo.unload_model(&name)).await
+        }
     }
 
     /// Looks at the model folder every `every` (poll model control), until the task is dropped.

@@ -12,8 +12,8 @@ use std::path::{Path, PathBuf};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::Deserialize;
 
-use aranet_core::{InputMode, PoseFrame};
 use aranet_core::pipeline::{InputSpec, Sampling, pyramid as core_pyramid};
+use aranet_core::{InputMode, PoseFrame};
 
 use super::TrainError;
 use aranet_geometry::cloud::Point;

@@ -169,16 +169,14 @@ fn symmetric_eigen(mut m: [[f64; 3]; 3]) -> ([f64; 3], [[f64; 3]; 3]) {
             let c = 1.0 / (t * t + 1.0).sqrt();
             let s = t * c;
             // m ← Jᵀ m J with J the rotation in the (p, q) plane.
-            for k in 0..3 {
-                let (mkp, mkq) = (m[k][p], m[k][q]);
-                m[k][p] = c * mkp - s * mkq;
-                m[k][q] = s * mkp + c * mkq;
+            for row in m.iter_mut() {
+                let (mkp, mkq) = (row[p], row[q]);
+                row[p] = c * mkp - s * mkq;
+                row[q] = s * mkp + c * mkq;
             }
-            for k in 0..3 {
-                let (mpk, mqk) = (m[p][k], m[q][k]);
-                m[p][k] = c * mpk - s * mqk;
-                m[q][k] = s * mpk + c * mqk;
-            }
+            let (rp, rq) = (m[p], m[q]);
+            m[p] = std::array::from_fn(|k| c * rp[k] - s * rq[k]);
+            m[q] = std::array::from_fn(|k| s * rp[k] + c * rq[k]);
             for row in v.iter_mut() {
                 let (vp, vq) = (row[p], row[q]);
                 row[p] = c * vp - s * vq;
@@ -272,10 +270,17 @@ mod tests {
             let straight = crate::cloud::dist_sq(&plain.apply(*p), &plain.apply(*q));
             assert!((turned - straight).abs() < 1e-5, "{turned} vs {straight}");
             let back = t.invert(t.apply(*p));
-            assert!((0..3).all(|k| (back[k] - p[k]).abs() < 1e-5), "{back:?} vs {p:?}");
+            assert!(
+                (0..3).all(|k| (back[k] - p[k]).abs() < 1e-5),
+                "{back:?} vs {p:?}"
+            );
         }
         // Largest variance first.
-        let var = |k: usize| pts.iter().map(|p| f64::from(t.apply(*p)[k]).powi(2)).sum::<f64>();
+        let var = |k: usize| {
+            pts.iter()
+                .map(|p| f64::from(t.apply(*p)[k]).powi(2))
+                .sum::<f64>()
+        };
         assert!(var(0) > var(1) && var(1) > var(2));
     }
 
@@ -314,14 +319,18 @@ mod tests {
 
     #[test]
     fn eigenvectors_of_a_diagonal_and_a_full_matrix() {
-        let (values, vectors) = symmetric_eigen([[1.0, 0.0, 0.0], [0.0, 3.0, 0.0], [0.0, 0.0, 2.0]]);
+        let (values, vectors) =
+            symmetric_eigen([[1.0, 0.0, 0.0], [0.0, 3.0, 0.0], [0.0, 0.0, 2.0]]);
         assert_eq!(values, [3.0, 2.0, 1.0]);
         assert_eq!(vectors[0].map(f64::abs), [0.0, 1.0, 0.0]);
         let m = [[4.0, 1.0, 0.5], [1.0, 3.0, 0.2], [0.5, 0.2, 1.0]];
         let (values, vectors) = symmetric_eigen(m);
         for (lambda, v) in values.iter().zip(vectors) {
             let mv = m.map(|row| dot(row, v));
-            assert!((0..3).all(|k| (mv[k] - lambda * v[k]).abs() < 1e-12), "{mv:?}");
+            assert!(
+                (0..3).all(|k| (mv[k] - lambda * v[k]).abs() < 1e-12),
+                "{mv:?}"
+            );
         }
         let trace: f64 = values.iter().sum();
         assert!((trace - 8.0).abs() < 1e-12);

@@ -11,6 +11,12 @@
 //! Validation and test parts do not depend on the epoch: they are fixed per index, with their
 //! own seed streams. [`SampleStream::pfnet_crop`] cuts them by PF-Net's protocol (one of its
 //! five viewpoints, a fixed share of the points).
+//!
+//! A [`RealPool`] mixes real third-party shapes into the train and val samples: a share of the
+//! indices draws one of the pool's meshes instead of a generated part (its train shapes for
+//! training, its val shapes for validation; its held-out test sources never).
+
+use std::path::{Path, PathBuf};
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -26,6 +32,10 @@ use super::{Span, SynthError};
 use crate::cloud::PointCloud;
 use crate::cloud::crop::PFNET_VIEWPOINTS;
 use crate::cloud::mesh::TriangleMesh;
+use crate::io::ReadLimits;
+use crate::io::datasets::Split;
+use crate::io::datasets::real::RealShapes;
+use crate::io::off::read_off_path;
 
 /// The generator's version: it changes whenever the samples drawn for a seed change, so the
 /// version and the seed name a stream's data as a dataset's SHA-256 names a directory's.
@@ -254,11 +264,70 @@ impl StreamSplit {
     }
 }
 
+/// Real shapes mixed into a stream's train and val samples (`data/real/fetch.py`'s output;
+/// only its train and val shapes are listed, never its held-out test sources).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RealPool {
+    /// The fetch output directory the files are relative to.
+    pub root: PathBuf,
+    /// Share of the train and val samples that are real shapes, in [0, 1].
+    pub share: f64,
+    /// The first 16 hex digits of the SHA-256 of the manifest: the pool's identity.
+    pub manifest: String,
+    /// The train shapes' ids and mesh files, in manifest order.
+    pub train: Vec<(String, PathBuf)>,
+    /// The val shapes' ids and mesh files, in manifest order.
+    pub val: Vec<(String, PathBuf)>,
+}
+
+impl RealPool {
+    /// The train and val shapes of the fetch output at `root`, drawn on a `share` of the samples.
+    pub fn open(root: &Path, share: f64) -> Result<Self, SynthError> {
+        let bad =
+            |m: String| SynthError::InvalidSpec(format!("real shapes {}: {m}", root.display()));
+        if !(0.0..=1.0).contains(&share) {
+            return Err(bad(format!("share {share} is not in [0, 1]")));
+        }
+        let shapes = RealShapes::open(root).map_err(|e| bad(e.to_string()))?;
+        let manifest = std::fs::read(root.join("manifest.json")).map_err(|e| bad(e.to_string()))?;
+        let digest = Sha256::digest(&manifest);
+        let list = |split: Split| -> Vec<(String, PathBuf)> {
+            shapes
+                .split(split)
+                .into_iter()
+                .map(|s| (s.id.clone(), s.file.clone()))
+                .collect()
+        };
+        let pool = Self {
+            root: root.to_path_buf(),
+            share,
+            manifest: digest[..8].iter().map(|b| format!("{b:02x}")).collect(),
+            train: list(Split::Train),
+            val: list(Split::Val),
+        };
+        if share > 0.0 && (pool.train.is_empty() || pool.val.is_empty()) {
+            return Err(bad("no train or no val shape".into()));
+        }
+        Ok(pool)
+    }
+
+    /// The shapes a split draws from (none for test).
+    fn shapes(&self, split: StreamSplit) -> &[(String, PathBuf)] {
+        match split {
+            StreamSplit::Train => &self.train,
+            StreamSplit::Val => &self.val,
+            StreamSplit::Test => &[],
+        }
+    }
+}
+
 /// A generated sample, in millimetres.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StreamSample {
-    /// The part's family.
+    /// The family of the sample's index (for a real shape, the family whose slot it took).
     pub family: PartFamily,
+    /// The real shape's id, when the sample is one of the pool's ([`RealPool`]).
+    pub real: Option<String>,
     /// The complete part.
     pub complete: PointCloud,
     /// What the scanner delivers: the part less its hole, with the input noise on top.
@@ -311,6 +380,9 @@ pub struct SampleStream {
     /// cut, by a rotation of its own (canonical: as the generator builds it).
     #[serde(default)]
     pub pose: Pose,
+    /// Real shapes mixed in (none: generated parts only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub real: Option<RealPool>,
 }
 
 impl SampleStream {
@@ -322,6 +394,7 @@ impl SampleStream {
             points,
             mix: CorruptionMix::default(),
             pose: Pose::Canonical,
+            real: None,
         }
     }
 
@@ -344,6 +417,9 @@ impl SampleStream {
             "mix": self.mix});
         if self.pose != Pose::Canonical {
             setup["pose"] = serde_json::json!(self.pose);
+        }
+        if let Some(pool) = &self.real {
+            setup["real"] = serde_json::json!({"manifest": pool.manifest, "share": pool.share});
         }
         let digest = Sha256::digest(setup.to_string().as_bytes());
         let hex: String = digest[..8].iter().map(|b| format!("{b:02x}")).collect();
@@ -394,6 +470,38 @@ impl SampleStream {
         })
     }
 
+    /// The part of sample `index`: one of the real pool's shapes on its share of the indices
+    /// (drawn from a random stream of its own), else a generated part of the index's family
+    /// drawn from `rng`; its mesh, `points` samples on it, and the real shape's id.
+    fn draw_part(
+        &self,
+        split: StreamSplit,
+        epoch: u64,
+        index: u64,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<(TriangleMesh, PointCloud, Option<String>), SynthError> {
+        if let Some(pool) = self.real.as_ref().filter(|p| !p.shapes(split).is_empty()) {
+            let mut own = self.rng(split, epoch, index);
+            own.set_stream(2);
+            if own.random::<f64>() < pool.share {
+                let shapes = pool.shapes(split);
+                let (id, file) = &shapes[own.random_range(0..shapes.len())];
+                let path = pool.root.join(file);
+                let mesh = read_off_path(&path, &ReadLimits::default()).map_err(|e| {
+                    SynthError::InvalidSpec(format!("real shape {}: {e}", path.display()))
+                })?;
+                let cloud = mesh.sample_surface(self.points, &mut own);
+                cloud.validate()?;
+                if cloud.is_empty() {
+                    return Err(crate::cloud::CloudError::Empty.into());
+                }
+                return Ok((mesh, cloud, Some(id.clone())));
+            }
+        }
+        let SampledPart { mesh, cloud, .. } = sample_part(self.family(index), self.points, rng)?;
+        Ok((mesh, cloud, None))
+    }
+
     fn family(&self, index: u64) -> PartFamily {
         self.families[(index % self.families.len() as u64) as usize]
     }
@@ -409,11 +517,7 @@ impl SampleStream {
         self.validate()?;
         let mut rng = self.rng(split, epoch, index);
         let family = self.family(index);
-        let SampledPart {
-            mesh,
-            cloud: complete,
-            ..
-        } = sample_part(family, self.points, &mut rng)?;
+        let (mesh, complete, real) = self.draw_part(split, epoch, index, &mut rng)?;
         for _ in 0..MAX_DRAWS {
             let draw = self.mix.draw(&mut rng)?;
             let (scan, missing) = match &draw.corruption {
@@ -432,6 +536,7 @@ impl SampleStream {
             };
             let sample = StreamSample {
                 family,
+                real,
                 complete,
                 partial,
                 missing,
@@ -446,7 +551,8 @@ impl SampleStream {
         )))
     }
 
-    /// Part `index` of `split`: the part [`Self::sample`] draws there, before any corruption.
+    /// Generated part `index` of `split`: the part [`Self::sample`] draws there, before any
+    /// corruption, where the index is not a real shape's.
     pub fn part(&self, split: StreamSplit, index: u64) -> Result<SampledPart, SynthError> {
         self.validate()?;
         sample_part(
@@ -465,12 +571,14 @@ impl SampleStream {
         index: u64,
         ratio: f64,
     ) -> Result<StreamSample, SynthError> {
-        let part = self.part(split, index)?;
+        self.validate()?;
+        let (mesh, cloud, real) =
+            self.draw_part(split, 0, index, &mut self.rng(split, 0, index))?;
         // PF-Net's protocol draws nothing at random.
         let mut unused = ChaCha8Rng::seed_from_u64(0);
         let scan = protocol_scan(
-            &part.mesh,
-            &part.cloud,
+            &mesh,
+            &cloud,
             index,
             ratio,
             &ScanProtocol::PFNET,
@@ -478,6 +586,7 @@ impl SampleStream {
         )?;
         let sample = StreamSample {
             family: self.family(index),
+            real,
             complete: scan.complete,
             partial: scan.partial,
             missing: scan.missing,
@@ -599,6 +708,80 @@ mod tests {
         }
     }
 
+    /// A fetch output directory with one tetrahedron per split.
+    fn real_root() -> tempfile::TempDir {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir_all(dir.path().join("src")).unwrap();
+        for (name, size) in [("a", 10), ("b", 20), ("c", 30)] {
+            std::fs::write(
+                dir.path().join(format!("src/{name}.off")),
+                format!("OFF\n4 4 0\n0 0 0\n{size} 0 0\n0 {size} 0\n0 0 {size}\n3 0 1 2\n3 0 1 3\n3 0 2 3\n3 1 2 3\n"),
+            )
+            .unwrap();
+        }
+        let shape = |name: &str, split: &str| {
+            format!(
+                r#"{{"id": "src/{name}", "source": "src", "category": "c", "file": "src/{name}.off", "licence": "CC0-1.0", "split": "{split}"}}"#
+            )
+        };
+        std::fs::write(
+            dir.path().join("manifest.json"),
+            format!(
+                r#"{{"version": 1, "shapes": [{}, {}, {}]}}"#,
+                shape("a", "train"),
+                shape("b", "val"),
+                shape("c", "test")
+            ),
+        )
+        .unwrap();
+        dir
+    }
+
+    #[test]
+    fn a_real_pool_puts_its_train_and_val_shapes_in_those_splits_only() {
+        let root = real_root();
+        let plain = SampleStream::new(4, 256);
+        let with = |share: f64| SampleStream {
+            real: Some(RealPool::open(root.path(), share).unwrap()),
+            ..plain.clone()
+        };
+        let (all, none) = (with(1.0), with(0.0));
+        assert_ne!(all.fingerprint(), plain.fingerprint());
+        for index in 0..4 {
+            let train = all.sample(StreamSplit::Train, 1, index).unwrap();
+            assert_eq!(train.real.as_deref(), Some("src/a"));
+            assert!(
+                train
+                    .complete
+                    .points
+                    .iter()
+                    .all(|p| p.iter().all(|&c| (0.0..=10.0).contains(&c)))
+            );
+            let val = all.pfnet_crop(StreamSplit::Val, index, 0.25).unwrap();
+            assert_eq!(val.real.as_deref(), Some("src/b"));
+            assert_eq!(
+                all.sample(StreamSplit::Val, 0, index)
+                    .unwrap()
+                    .real
+                    .as_deref(),
+                Some("src/b")
+            );
+            let test = all.sample(StreamSplit::Test, 0, index).unwrap();
+            assert_eq!(
+                test,
+                plain.sample(StreamSplit::Test, 0, index).unwrap(),
+                "no test shape"
+            );
+            // A share of 0 draws the generated stream's samples.
+            assert_eq!(
+                none.sample(StreamSplit::Train, 1, index).unwrap(),
+                plain.sample(StreamSplit::Train, 1, index).unwrap()
+            );
+        }
+        assert!(RealPool::open(root.path(), 1.5).is_err());
+        assert!(RealPool::open(&root.path().join("missing"), 0.5).is_err());
+    }
+
     #[test]
     fn a_turned_stream_turns_the_canonical_samples_rigidly() {
         let canonical = SampleStream::new(9, 256);
@@ -607,9 +790,8 @@ mod tests {
             ..canonical.clone()
         };
         assert_ne!(canonical.fingerprint(), turned.fingerprint());
-        let dist = |c: &PointCloud, a: usize, b: usize| {
-            crate::cloud::dist_sq(&c.points[a], &c.points[b])
-        };
+        let dist =
+            |c: &PointCloud, a: usize, b: usize| crate::cloud::dist_sq(&c.points[a], &c.points[b]);
         for (a, b) in [
             (
                 canonical.sample(StreamSplit::Train, 2, 5).unwrap(),
@@ -629,7 +811,12 @@ mod tests {
                 assert!((da - db).abs() <= 1e-3 * da.max(1.0), "{da} vs {db}");
             }
             // The hole's points are still points of the complete part, bit for bit.
-            assert!(b.missing.points.iter().all(|p| b.complete.points.contains(p)));
+            assert!(
+                b.missing
+                    .points
+                    .iter()
+                    .all(|p| b.complete.points.contains(p))
+            );
         }
     }
 

@@ -1,147 +1,32 @@
-//! The REST transport (axum): routes, typed extractors and the translation of bodies to
-//! [`CompletionRequest`]s and of [`Completion`]s to JSON or PLY. Everything else — limits,
-//! batching, errors — belongs to the core.
+//! The `/v1` REST handlers: typed extractors and the translation of bodies to
+//! [`CompletionRequest`]s and of [`Completion`]s to JSON or PLY; health, readiness, metrics and
+//! the OpenAPI document.
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use axum::body::Body;
 use axum::extract::rejection::QueryRejection;
-use axum::extract::{Path, Query, Request, State};
-use axum::http::{HeaderMap, HeaderName, HeaderValue, StatusCode, Version, header};
-use axum::middleware::{self, Next};
+use axum::extract::{Path, Query, State};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
-use axum::{Extension, Json, Router};
+use axum::{Extension, Json};
 
-use super::auth::Access;
 use super::body::{self, BodyKind};
-use super::error::ServeError;
-use super::memory::Reservation;
-use super::protocol::Protocol;
-use super::service::{Call, ModelRef, Service};
-use super::wire::{self, ErrorBody, ErrorDetail, ErrorResponse};
-use super::{control, oip, openapi};
+use super::{AppState, RequestId, TIMEOUT_HEADER, openapi};
+use crate::error::ServeError;
+use crate::memory::Reservation;
+use crate::protocol::Protocol;
+use crate::service::{Call, ModelRef};
+use crate::wire::{self, ErrorBody, ErrorDetail, ErrorResponse};
 use aranet_core::{CompletionRequest, Limits, RequestOptions};
 use aranet_geometry::cloud::PointCloud;
 use aranet_geometry::io::{Format, Located, ReadLimits};
 
-/// Request and response header carrying the request id.
-pub const REQUEST_ID: HeaderName = HeaderName::from_static("x-request-id");
-/// Request header carrying a deadline in milliseconds.
-pub const TIMEOUT_HEADER: HeaderName = HeaderName::from_static("x-request-timeout-ms");
-
-/// State of every handler.
-#[derive(Clone)]
-pub struct AppState {
-    /// The core.
-    pub service: Arc<Service>,
-    /// Inference and admin keys (none configured = open).
-    pub access: Arc<Access>,
-}
-
-/// The request id of a request, put there by the request-id middleware.
-#[derive(Debug, Clone)]
-pub struct RequestId(pub String);
-
-/// The REST router: completion and model routes behind the API key check, health, readiness,
-/// metrics and the OpenAPI document open.
-pub fn router(state: AppState, with_metrics: bool) -> Router {
-    let api = Router::new()
-        .route("/v1/complete", post(complete_default))
-        .route("/v1/models/{name}/complete", post(complete_named))
-        .route(
-            "/v1/models/{name}/versions/{version}/complete",
-            post(complete_versioned),
-        )
-        .route("/v1/models", get(list_models))
-        .route("/v1/models/{name}", get(model_info))
-        .merge(oip::routes())
-        .route_layer(middleware::from_fn_with_state(state.clone(), require_key))
-        .merge(control::routes(state.clone()));
-    let mut open = Router::new()
-        .route("/healthz", get(healthz))
-        .route("/readyz", get(readyz))
-        .route("/openapi.json", get(openapi_json))
-        .merge(oip::health_routes())
-        .merge(super::viewer::routes());
-    if with_metrics {
-        open = open.route("/metrics", get(metrics));
-    }
-    api.merge(open)
-        .layer(middleware::from_fn(request_id))
-        .layer(middleware::from_fn(super::trace::traced))
-        .with_state(state)
-}
-
-/// The router of the separate ops listener: metrics, liveness and readiness, always plain
-/// HTTP so that Prometheus and probes need neither a certificate nor a key.
-pub fn ops_router(state: AppState) -> Router {
-    Router::new()
-        .route("/metrics", get(metrics))
-        .route("/healthz", get(healthz))
-        .route("/readyz", get(readyz))
-        .with_state(state)
-}
-
-/// Takes `x-request-id` from the request (or makes one), records it in the request span, and
-/// echoes it on the response.
-async fn request_id(mut req: Request, next: Next) -> Response {
-    let id = req
-        .headers()
-        .get(&REQUEST_ID)
-        .and_then(|v| v.to_str().ok())
-        .filter(|v| !v.is_empty() && v.len() <= 128)
-        .map_or_else(super::new_request_id, str::to_string);
-    req.extensions_mut().insert(RequestId(id.clone()));
-    tracing::Span::current().record("request_id", id.as_str());
-    let mut response = next.run(req).await;
-    if let Ok(v) = HeaderValue::from_str(&id) {
-        response.headers_mut().insert(REQUEST_ID, v);
-    }
-    response
-}
-
-/// Refuses the request with 401 when inference keys are configured and it carries none of them
-/// (nor an admin key).
-async fn require_key(State(state): State<AppState>, req: Request, next: Next) -> Response {
-    let admitted = state.access.admits_inference(authorization(&req));
-    admit(admitted, super::error::NO_API_KEY, req, next).await
-}
-
-/// Refuses a model-control call with 401 unless it carries an admin key (any key, once keys
-/// are configured: see [`Access::admits_control`]).
-pub async fn require_admin(State(state): State<AppState>, req: Request, next: Next) -> Response {
-    let admitted = state.access.admits_control(authorization(&req));
-    admit(admitted, super::error::NO_ADMIN_KEY, req, next).await
-}
-
-fn authorization(req: &Request) -> Option<&str> {
-    req.headers()
-        .get(header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok())
-}
-
-/// Runs an admitted request; answers another with `refusal`. The body of a refused request is
-/// never read, so an HTTP/1 connection is closed after the answer (`Connection: close`) rather
-/// than left with unread bytes for the client's next request.
-async fn admit(admitted: bool, refusal: ServeError, req: Request, next: Next) -> Response {
-    if admitted {
-        return next.run(req).await;
-    }
-    let mut response = refusal.into_response();
-    if req.version() <= Version::HTTP_11 {
-        response
-            .headers_mut()
-            .insert(header::CONNECTION, HeaderValue::from_static("close"));
-    }
-    response
-}
-
 /// Liveness.
 #[utoipa::path(get, path = "/healthz", summary = "Liveness",
     responses((status = 200, description = "alive", body = String, content_type = "text/plain")))]
-async fn healthz() -> &'static str {
+pub(super) async fn healthz() -> &'static str {
     "ok"
 }
 
@@ -149,7 +34,7 @@ async fn healthz() -> &'static str {
 #[utoipa::path(get, path = "/readyz", summary = "Readiness: models loaded, not draining",
     responses((status = 200, description = "ready", body = String, content_type = "text/plain"),
         (status = 503, response = ErrorResponse)))]
-async fn readyz(State(state): State<AppState>) -> Response {
+pub(super) async fn readyz(State(state): State<AppState>) -> Response {
     if state.service.ready() {
         "ready".into_response()
     } else {
@@ -161,7 +46,7 @@ async fn readyz(State(state): State<AppState>) -> Response {
 #[utoipa::path(get, path = "/metrics", summary = "Prometheus metrics",
     responses((status = 200, description = "text exposition", body = String,
         content_type = "text/plain")))]
-async fn metrics(State(state): State<AppState>) -> Response {
+pub(super) async fn metrics(State(state): State<AppState>) -> Response {
     (
         [(
             header::CONTENT_TYPE,
@@ -176,7 +61,7 @@ async fn metrics(State(state): State<AppState>) -> Response {
 #[utoipa::path(get, path = "/openapi.json", summary = "This document",
     responses((status = 200, description = "OpenAPI 3", body = Object,
         content_type = "application/json")))]
-async fn openapi_json() -> Json<&'static utoipa::openapi::OpenApi> {
+pub(super) async fn openapi_json() -> Json<&'static utoipa::openapi::OpenApi> {
     Json(openapi::document())
 }
 
@@ -184,7 +69,7 @@ async fn openapi_json() -> Json<&'static utoipa::openapi::OpenApi> {
 #[utoipa::path(get, path = "/v1/models", summary = "List the served models",
     responses((status = 200, description = "Models and load failures", body = wire::ModelList),
         (status = 401, response = ErrorResponse)))]
-async fn list_models(State(state): State<AppState>) -> Json<wire::ModelList> {
+pub(super) async fn list_models(State(state): State<AppState>) -> Json<wire::ModelList> {
     let repo = state.service.repository();
     Json(wire::ModelList {
         failed: repo.failures().iter().cloned().map(Into::into).collect(),
@@ -197,7 +82,7 @@ async fn list_models(State(state): State<AppState>) -> Json<wire::ModelList> {
     params(("name" = String, Path, description = "The model")),
     responses((status = 200, description = "The model", body = wire::ModelInfo),
         (status = 401, response = ErrorResponse), (status = 404, response = ErrorResponse)))]
-async fn model_info(
+pub(super) async fn model_info(
     State(state): State<AppState>,
     Path(name): Path<String>,
 ) -> Result<Json<wire::ModelInfo>, ServeError> {
@@ -214,7 +99,7 @@ async fn model_info(
     params(wire::RequestOptions, wire::CompletionHeaders),
     responses(wire::CompletionResponses)
 )]
-async fn complete_default(
+pub(super) async fn complete_default(
     State(state): State<AppState>,
     Extension(id): Extension<RequestId>,
     headers: HeaderMap,
@@ -231,7 +116,7 @@ async fn complete_default(
     params(("name" = String, Path, description = "The model"), wire::RequestOptions,
         wire::CompletionHeaders),
     responses(wire::CompletionResponses))]
-async fn complete_named(
+pub(super) async fn complete_named(
     State(state): State<AppState>,
     Path(name): Path<String>,
     Extension(id): Extension<RequestId>,
@@ -254,7 +139,7 @@ async fn complete_named(
         ("version" = String, Path, description = "Its version"), wire::RequestOptions,
         wire::CompletionHeaders),
     responses(wire::CompletionResponses))]
-async fn complete_versioned(
+pub(super) async fn complete_versioned(
     State(state): State<AppState>,
     Path((name, version)): Path<(String, String)>,
     Extension(id): Extension<RequestId>,

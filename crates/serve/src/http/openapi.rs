@@ -13,11 +13,11 @@ use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::openapi::{ContentBuilder, Ref};
 use utoipa::{Modify, OpenApi, PartialSchema};
 
-use super::wire::{
+use super::{control, oip, rest};
+use crate::wire::{
     Binary, Completion, CompletionRequest, ErrorBody, ErrorResponse, OipError, OipErrorResponse,
     OipInferResponse,
 };
-use super::{control, oip, rest};
 
 /// The document's definition: its paths are the handlers', its schemas those the paths name.
 #[derive(OpenApi)]

@@ -13,9 +13,9 @@ use axum::http::{HeaderMap, header};
 use http_body::Body as _;
 use http_body_util::BodyExt;
 
-use super::error::{ErrorClass, ServeError};
-use super::listener::{BodyTimedOut, find_source};
-use super::memory::{CLOUD_BYTES_PER_POINT, OIP_JSON_BYTES_PER_NUMBER, Reservation};
+use crate::error::{ErrorClass, ServeError};
+use crate::listener::{BodyTimedOut, find_source};
+use crate::memory::{CLOUD_BYTES_PER_POINT, OIP_JSON_BYTES_PER_NUMBER, Reservation};
 use aranet_core::Limits;
 use aranet_geometry::io::{DeclaredPoints, Format, declared_points};
 

@@ -21,7 +21,7 @@ macro_rules! asset {
         Asset {
             path: $path,
             media_type: $media_type,
-            bytes: include_bytes!(concat!("../assets/", $path)),
+            bytes: include_bytes!(concat!("../../assets/", $path)),
         }
     };
 }
@@ -39,7 +39,7 @@ static ASSETS: &[Asset] = &[
 ];
 
 /// The page.
-const INDEX: &str = include_str!("../assets/viewer/index.html");
+const INDEX: &str = include_str!("../../assets/viewer/index.html");
 
 /// The viewer's routes: `/` and `/assets/…`, open like the health routes (the page asks for an
 /// API key itself when the server needs one).

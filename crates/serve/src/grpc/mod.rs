@@ -1,6 +1,6 @@
 //! The gRPC transport (tonic): `aranet.v1.CompletionService` (unary `Complete`, `ListModels`,
 //! and the bidirectional `CompleteStream` of scanner gateways), the Open Inference Protocol's
-//! `inference.GRPCInferenceService` (in [`super::oip`]), the standard `grpc.health.v1` service
+//! `inference.GRPCInferenceService` (in [`oip`]), the standard `grpc.health.v1` service
 //! and server reflection. Handlers translate messages to the core's types; errors map to
 //! status codes in one place ([`From<ServeError> for Status`]).
 
@@ -44,6 +44,9 @@ pub mod proto {
 }
 
 pub mod assembly;
+pub mod control;
+pub mod metered;
+pub mod oip;
 
 use assembly::{Step, StreamAssembler};
 use proto::aranet::completion_service_server::CompletionService;

@@ -1,0 +1,228 @@
+//! OIP's gRPC half: `inference.GRPCInferenceService` over the core (the tensors and parameters
+//! are [`crate::oip`]'s).
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use tonic::{Request as GrpcRequest, Response as GrpcResponse, Status};
+
+use super::control;
+pub(crate) use super::proto::inference as pb;
+use super::{call_of, charge_cloud, reservation_of};
+use crate::auth::Access;
+use crate::error::ServeError;
+use crate::oip::{
+    InputTensor, PLATFORM, Param, TensorSpec, f32_of_raw, invalid, model_at, outputs_of,
+    request_of, tensor_metadata,
+};
+use crate::service::Service;
+use aranet_core::CompletionRequest;
+
+pub use pb::grpc_inference_service_server::GrpcInferenceServiceServer;
+
+/// The gRPC body parser: the completion request of a `ModelInfer` message's inputs, raw
+/// contents and parameters.
+pub(crate) fn parse_grpc_request(
+    inputs: Vec<pb::model_infer_request::InferInputTensor>,
+    raw: Vec<Vec<u8>>,
+    parameters: &HashMap<String, pb::InferParameter>,
+) -> Result<CompletionRequest, ServeError> {
+    let params: HashMap<String, Param> = parameters
+        .iter()
+        .filter_map(|(k, v)| param_of(v).map(|p| (k.clone(), p)))
+        .collect();
+    request_of(grpc_inputs(inputs, raw)?, &params)
+}
+
+/// A request parameter of a `ModelInfer` message (an unsigned value beyond i64 is left out).
+fn param_of(p: &pb::InferParameter) -> Option<Param> {
+    use pb::infer_parameter::ParameterChoice as C;
+    Some(match p.parameter_choice.as_ref()? {
+        C::BoolParam(b) => Param::Bool(*b),
+        C::Int64Param(i) => Param::Int(*i),
+        C::StringParam(s) => Param::Str(s.clone()),
+        C::DoubleParam(d) => Param::Float(*d),
+        C::Uint64Param(u) => Param::Int(i64::try_from(*u).ok()?),
+    })
+}
+
+/// `inference.GRPCInferenceService` over the core.
+#[derive(Clone)]
+pub struct Inference {
+    service: Arc<Service>,
+    access: Arc<Access>,
+}
+
+impl Inference {
+    /// The service over `service`; `access` decides the repository calls.
+    pub fn new(service: Arc<Service>, access: Arc<Access>) -> Self {
+        Self { service, access }
+    }
+}
+
+/// Decodes the input tensors of a gRPC request (typed contents or raw).
+fn grpc_inputs(
+    inputs: Vec<pb::model_infer_request::InferInputTensor>,
+    raw: Vec<Vec<u8>>,
+) -> Result<Vec<InputTensor>, ServeError> {
+    if !raw.is_empty() && raw.len() != inputs.len() {
+        return Err(invalid(format!(
+            "{} raw_input_contents for {} inputs",
+            raw.len(),
+            inputs.len()
+        )));
+    }
+    let mut raw = raw.into_iter();
+    inputs
+        .into_iter()
+        .map(|t| {
+            let values = match raw.next() {
+                Some(bytes) => f32_of_raw(&t.name, &bytes)?,
+                None => t.contents.map(|c| c.fp32_contents).unwrap_or_default(),
+            };
+            Ok(InputTensor {
+                name: t.name,
+                datatype: t.datatype,
+                shape: t.shape,
+                values,
+            })
+        })
+        .collect()
+}
+
+#[tonic::async_trait]
+impl pb::grpc_inference_service_server::GrpcInferenceService for Inference {
+    async fn server_live(
+        &self,
+        _: GrpcRequest<pb::ServerLiveRequest>,
+    ) -> Result<GrpcResponse<pb::ServerLiveResponse>, Status> {
+        Ok(GrpcResponse::new(pb::ServerLiveResponse { live: true }))
+    }
+
+    async fn server_ready(
+        &self,
+        _: GrpcRequest<pb::ServerReadyRequest>,
+    ) -> Result<GrpcResponse<pb::ServerReadyResponse>, Status> {
+        Ok(GrpcResponse::new(pb::ServerReadyResponse {
+            ready: self.service.ready(),
+        }))
+    }
+
+    async fn model_ready(
+        &self,
+        request: GrpcRequest<pb::ModelReadyRequest>,
+    ) -> Result<GrpcResponse<pb::ModelReadyResponse>, Status> {
+        let r = request.into_inner();
+        let ready =
+            model_at(&self.service, &r.name, Some(&r.version)).is_ok() && self.service.ready();
+        Ok(GrpcResponse::new(pb::ModelReadyResponse { ready }))
+    }
+
+    async fn server_metadata(
+        &self,
+        _: GrpcRequest<pb::ServerMetadataRequest>,
+    ) -> Result<GrpcResponse<pb::ServerMetadataResponse>, Status> {
+        Ok(GrpcResponse::new(pb::ServerMetadataResponse {
+            name: "aranet".into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            extensions: vec!["binary_tensor_data".into()],
+        }))
+    }
+
+    async fn model_metadata(
+        &self,
+        request: GrpcRequest<pb::ModelMetadataRequest>,
+    ) -> Result<GrpcResponse<pb::ModelMetadataResponse>, Status> {
+        use pb::model_metadata_response::TensorMetadata;
+        let r = request.into_inner();
+        let entry = model_at(&self.service, &r.name, Some(&r.version))?;
+        let (inputs, outputs) = tensor_metadata();
+        let t = |v: Vec<TensorSpec>| -> Vec<TensorMetadata> {
+            v.into_iter()
+                .map(|(n, d, s)| TensorMetadata {
+                    name: n.into(),
+                    datatype: d.into(),
+                    shape: s,
+                })
+                .collect()
+        };
+        Ok(GrpcResponse::new(pb::ModelMetadataResponse {
+            name: entry.info.name.clone(),
+            versions: self.service.repository().versions(&entry.info.name),
+            platform: PLATFORM.into(),
+            inputs: t(inputs),
+            outputs: t(outputs),
+        }))
+    }
+
+    async fn repository_index(
+        &self,
+        request: GrpcRequest<pb::RepositoryIndexRequest>,
+    ) -> Result<GrpcResponse<pb::RepositoryIndexResponse>, Status> {
+        let (metadata, _, r) = request.into_parts();
+        let index = control::grpc_index(&self.service, &self.access, &metadata, r).await?;
+        Ok(GrpcResponse::new(index))
+    }
+
+    async fn repository_model_load(
+        &self,
+        request: GrpcRequest<pb::RepositoryModelLoadRequest>,
+    ) -> Result<GrpcResponse<pb::RepositoryModelLoadResponse>, Status> {
+        control::grpc_change(&self.service, &self.access, request, true).await?;
+        Ok(GrpcResponse::new(pb::RepositoryModelLoadResponse {}))
+    }
+
+    async fn repository_model_unload(
+        &self,
+        request: GrpcRequest<pb::RepositoryModelUnloadRequest>,
+    ) -> Result<GrpcResponse<pb::RepositoryModelUnloadResponse>, Status> {
+        control::grpc_change(&self.service, &self.access, request, false).await?;
+        Ok(GrpcResponse::new(pb::RepositoryModelUnloadResponse {}))
+    }
+
+    async fn model_infer(
+        &self,
+        request: GrpcRequest<pb::ModelInferRequest>,
+    ) -> Result<GrpcResponse<pb::ModelInferResponse>, Status> {
+        let (metadata, extensions, r) = request.into_parts();
+        model_at(&self.service, &r.model_name, Some(&r.model_version))?;
+        let packed = r.raw_input_contents.iter().map(Vec::len).sum::<usize>()
+            + r.inputs
+                .iter()
+                .filter_map(|i| i.contents.as_ref())
+                .map(|c| 4 * c.fp32_contents.len())
+                .sum::<usize>();
+        let memory = reservation_of(&extensions);
+        charge_cloud(memory.as_ref(), packed).await?;
+        let call = call_of(&metadata, &r.model_name, &r.model_version);
+        let requested: Vec<String> = r.outputs.iter().map(|o| o.name.clone()).collect();
+        let id = r.id.clone();
+        let (inputs, raw, parameters) = (r.inputs, r.raw_input_contents, r.parameters);
+        let (completion, ()) = self
+            .service
+            .complete(call, move |_| {
+                Ok((parse_grpc_request(inputs, raw, &parameters)?, ()))
+            })
+            .await?;
+        let (model_name, model_version) = (completion.model.clone(), completion.version.clone());
+        let outputs = outputs_of(completion, &requested)?;
+        let mut response = pb::ModelInferResponse {
+            model_name,
+            model_version,
+            id,
+            ..Default::default()
+        };
+        for o in outputs {
+            response.raw_output_contents.push(o.data.to_raw());
+            response
+                .outputs
+                .push(pb::model_infer_response::InferOutputTensor {
+                    name: o.name.into(),
+                    datatype: o.data.datatype().into(),
+                    shape: o.shape,
+                    ..Default::default()
+                });
+        }
+        Ok(GrpcResponse::new(response))
+    }
+}
