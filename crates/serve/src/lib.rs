@@ -13,6 +13,7 @@ pub mod auth;
 pub mod batcher;
 pub mod config;
 pub mod error;
+#[cfg(any(test, feature = "fuzzing"))]
 pub mod fuzzing;
 pub mod grpc;
 pub mod http;
