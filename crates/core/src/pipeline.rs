@@ -557,6 +557,7 @@ pub fn finish(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use aranet_geometry::cloud::dist_sq;
 
     fn sphere(n: usize, radius: f32, centre: Point) -> Vec<Point> {
         let golden = std::f32::consts::PI * (3.0 - 5f32.sqrt());
@@ -620,6 +621,55 @@ mod tests {
         let r = prepare(&scan, &spec(InputMode::Resample), Sampling::Random, 3).unwrap();
         assert_eq!(r.sampling.method, SamplingMethod::Random);
         assert_eq!(r.input.scales[0].len(), 256);
+    }
+
+    #[test]
+    fn the_principal_frame_gives_one_input_for_every_pose_of_a_scan() {
+        // A lopsided scan: a cap of a sphere with a bar along one side.
+        let mut scan: Vec<Point> = sphere(400, 40.0, [500.0, 0.0, 0.0])
+            .into_iter()
+            .filter(|p| p[2] > -10.0)
+            .collect();
+        scan.extend((0..60).map(|i| [460.0 + 2.0 * i as f32, 45.0, 0.3 * i as f32]));
+        let principal = InputSpec {
+            pose_frame: PoseFrame::Principal,
+            ..spec(InputMode::Resample)
+        };
+        let reference = prepare(&scan, &principal, Sampling::Fps, 0).unwrap();
+        let (s, c) = (0.9f32.sin(), 0.9f32.cos());
+        for turn in [
+            |p: Point, s: f32, c: f32| [c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]],
+            |p: Point, s: f32, c: f32| [p[0], c * p[1] - s * p[2], s * p[1] + c * p[2]],
+            |p: Point, _: f32, _: f32| [p[2], p[0], p[1]],
+        ] {
+            let turned: Vec<Point> = scan.iter().map(|&p| turn(p, s, c)).collect();
+            let scan_frame =
+                prepare(&turned, &spec(InputMode::Resample), Sampling::Fps, 0).unwrap();
+            let got = prepare(&turned, &principal, Sampling::Fps, 0).unwrap();
+            let nearest = |q: &Point, cloud: &[Point]| {
+                cloud
+                    .iter()
+                    .map(|r| dist_sq(q, r))
+                    .fold(f32::MAX, f32::min)
+                    .sqrt()
+            };
+            // Every point sent, in the model's frame, point for point (the pyramid is FPS of
+            // them, so its picks may differ where two distances tie to rounding).
+            let gap = |input: &Prepared| {
+                turned
+                    .iter()
+                    .zip(&scan)
+                    .map(|(&a, &b)| {
+                        dist_sq(&input.transform.apply(a), &reference.transform.apply(b)).sqrt()
+                    })
+                    .fold(0.0f32, f32::max)
+            };
+            assert!(gap(&got) < 1e-4, "{}", gap(&got));
+            assert!(gap(&scan_frame) > 0.1, "the scan's own frame turns with it");
+            // Back in the caller's frame, the transform undoes the turn.
+            let back = got.transform.invert(got.input.scales[0][0]);
+            assert!(nearest(&back, &turned) < 1e-2, "{back:?}");
+        }
     }
 
     #[test]
