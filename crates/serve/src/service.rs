@@ -381,34 +381,14 @@ async fn blocking<T: Send + 'static>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::batcher::BatchPolicy;
     use crate::config::ModelControl;
-    use crate::priority::Priorities;
-    use crate::testing::{TextLoader, write_model};
+    use crate::testing::{text_service, write_model};
     use aranet_core::RequestOptions;
 
     /// A service over one model whose forward takes 300 ms.
     fn slow_service(root: &std::path::Path) -> Arc<Service> {
         write_model(root, "slow", "slow 1 slow");
-        let policy = BatchPolicy {
-            priorities: Arc::new(Priorities::single(4, None)),
-            max_batch: 1,
-            max_queue_delay: Duration::ZERO,
-            workers: 1,
-            latency_budget: Duration::from_millis(250),
-        };
-        let metrics = Metrics::new().unwrap();
-        let repo = ModelRepository::load(
-            Arc::new(TextLoader),
-            root,
-            None,
-            policy,
-            &metrics,
-            None,
-            ModelControl::None,
-        )
-        .unwrap();
-        Arc::new(Service::new(repo, metrics, Limits::default(), 4))
+        text_service(root, ModelControl::None)
     }
 
     fn call() -> Call {

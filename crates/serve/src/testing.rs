@@ -5,10 +5,17 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
 
+use crate::batcher::BatchPolicy;
+use crate::config::ModelControl;
+use crate::priority::Priorities;
+use crate::repository::ModelRepository;
+use crate::service::Service;
+use crate::telemetry::Metrics;
+
 use aranet_core::pipeline::GateTerms;
 use aranet_core::{
-    Arch, Backend, InferenceError, InputMode, LoadedModel, ModelCard, ModelLoader, MultiScaleCloud,
-    OutputKind, PoseFrame, Predictions,
+    Arch, Backend, InferenceError, InputMode, Limits, LoadedModel, ModelCard, ModelLoader,
+    MultiScaleCloud, OutputKind, PoseFrame, Predictions,
 };
 
 /// Echoes each input's first point as its prediction, after `delay`.
@@ -74,4 +81,28 @@ impl ModelLoader for TextLoader {
 pub(crate) fn write_model(root: &Path, dir: &str, text: &str) {
     std::fs::create_dir_all(root.join(dir)).unwrap();
     std::fs::write(root.join(dir).join("model.toml"), text).unwrap();
+}
+
+/// A service over the [`TextLoader`] models under `root`: one request at a time per model, no
+/// batching, four requests in flight.
+pub(crate) fn text_service(root: &Path, control: ModelControl) -> Arc<Service> {
+    let policy = BatchPolicy {
+        priorities: Arc::new(Priorities::single(4, None)),
+        max_batch: 1,
+        max_queue_delay: Duration::ZERO,
+        workers: 1,
+        latency_budget: Duration::from_millis(250),
+    };
+    let metrics = Metrics::new().unwrap();
+    let repo = ModelRepository::load(
+        Arc::new(TextLoader),
+        root,
+        None,
+        policy,
+        &metrics,
+        None,
+        control,
+    )
+    .unwrap();
+    Arc::new(Service::new(repo, metrics, Limits::default(), 4))
 }

@@ -467,6 +467,39 @@ mod tests {
     use super::*;
     use tonic::Code;
 
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn the_completion_service_answers_in_process() {
+        use crate::config::ModelControl;
+        use crate::testing::{text_service, write_model};
+        let root = tempfile::tempdir().unwrap();
+        write_model(root.path(), "echo", "echo 1");
+        let completions = Completions::new(text_service(root.path(), ModelControl::None));
+        let listed = completions
+            .list_models(Request::new(ListModelsRequest {}))
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(listed.models.len(), 1);
+        assert_eq!(listed.models[0].name, "echo");
+        let scan: Vec<Point> = (0..100).map(|i| [i as f32, (i % 7) as f32, 1.0]).collect();
+        let request = |model: &str| {
+            Request::new(CompleteRequest {
+                model: model.into(),
+                points: encode_points(&scan),
+                ..Default::default()
+            })
+        };
+        let answer = completions.complete(request("")).await.unwrap();
+        assert!(answer.metadata().contains_key(REQUEST_ID));
+        let answer = answer.into_inner();
+        assert_eq!(answer.model, "echo");
+        let points = decode_points(&answer.points, "points").unwrap();
+        assert_eq!(&points[..scan.len()], &scan[..], "every point sent, first");
+        assert_eq!(answer.source.len(), points.len());
+        let status = completions.complete(request("other")).await.unwrap_err();
+        assert_eq!(status.code(), Code::NotFound, "{status}");
+    }
+
     #[test]
     fn grpc_timeout_units_parse_and_junk_is_refused() {
         assert_eq!(parse_grpc_timeout("250m"), Some(Duration::from_millis(250)));

@@ -139,3 +139,129 @@ async fn admit(admitted: bool, refusal: ServeError, req: Request, next: Next) ->
     }
     response
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::auth::ApiKeys;
+    use crate::config::ModelControl;
+    use crate::testing::{text_service, write_model};
+    use axum::body::{Body, to_bytes};
+    use axum::http::{HeaderMap, StatusCode};
+    use serde_json::{Value, json};
+    use tower::ServiceExt;
+
+    /// The router over an echo model `echo`, with inference key `infer` and admin key `admin`.
+    fn app(root: &std::path::Path) -> Router {
+        write_model(root, "echo", "echo 1");
+        let access = Access {
+            inference: ApiKeys::load(Some("infer"), None).unwrap(),
+            admin: ApiKeys::load(Some("admin"), None).unwrap(),
+        };
+        router(
+            AppState {
+                service: text_service(root, ModelControl::Explicit),
+                access: Arc::new(access),
+            },
+            true,
+        )
+    }
+
+    /// Sends one request through the router: status, headers and the body as JSON (or text).
+    async fn send(
+        app: &Router,
+        method: &str,
+        path: &str,
+        key: Option<&str>,
+        body: Option<Value>,
+    ) -> (StatusCode, HeaderMap, Value) {
+        let mut request = Request::builder().method(method).uri(path);
+        if let Some(key) = key {
+            request = request.header(header::AUTHORIZATION, format!("Bearer {key}"));
+        }
+        let request = match body {
+            Some(b) => request
+                .header(header::CONTENT_TYPE, "application/json")
+                .body(Body::from(b.to_string())),
+            None => request.body(Body::empty()),
+        }
+        .unwrap();
+        let response = app.clone().oneshot(request).await.unwrap();
+        let (parts, body) = response.into_parts();
+        let bytes = to_bytes(body, 1 << 24).await.unwrap();
+        let value = serde_json::from_slice(&bytes)
+            .unwrap_or_else(|_| Value::String(String::from_utf8_lossy(&bytes).into_owned()));
+        (parts.status, parts.headers, value)
+    }
+
+    fn scan() -> Value {
+        let points: Vec<[f32; 3]> = (0..100).map(|i| [i as f32, (i % 7) as f32, 1.0]).collect();
+        json!({ "points": points })
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn keys_guard_the_routes_and_answers_come_back_in_process() {
+        let root = tempfile::tempdir().unwrap();
+        let app = app(root.path());
+        let (status, _, body) = send(&app, "GET", "/healthz", None, None).await;
+        assert_eq!((status, body), (StatusCode::OK, json!("ok")));
+        let (status, _, body) = send(&app, "GET", "/v1/models", None, None).await;
+        assert_eq!(status, StatusCode::UNAUTHORIZED, "{body}");
+        let (status, _, body) = send(&app, "GET", "/v1/models", Some("infer"), None).await;
+        assert_eq!(status, StatusCode::OK);
+        assert_eq!(body["models"][0]["name"], "echo", "{body}");
+        // A completion: every point sent comes back as observed, the echo's one point after.
+        let (status, headers, body) =
+            send(&app, "POST", "/v1/complete", Some("admin"), Some(scan())).await;
+        assert_eq!(status, StatusCode::OK, "{body}");
+        assert_eq!(body["model"], "echo");
+        assert_eq!(
+            body["source"].as_array().unwrap().len(),
+            body["points"].as_array().unwrap().len()
+        );
+        assert!(body["points"].as_array().unwrap().len() >= 100, "{body}");
+        assert!(headers.contains_key(&REQUEST_ID));
+        let (status, _, body) = send(
+            &app,
+            "POST",
+            "/v1/complete",
+            Some("infer"),
+            Some(json!({"points": []})),
+        )
+        .await;
+        assert_eq!(status, StatusCode::BAD_REQUEST, "{body}");
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn model_control_needs_the_admin_key_and_refuses_overrides() {
+        let root = tempfile::tempdir().unwrap();
+        let app = app(root.path());
+        let index = "/v2/repository/index";
+        let (status, _, _) = send(&app, "POST", index, Some("infer"), None).await;
+        assert_eq!(
+            status,
+            StatusCode::UNAUTHORIZED,
+            "an inference key controls nothing"
+        );
+        let (status, _, body) = send(&app, "POST", index, Some("admin"), None).await;
+        assert_eq!(status, StatusCode::OK);
+        assert_eq!(body[0]["name"], "echo", "{body}");
+        let unload = "/v2/repository/models/echo/unload";
+        let overriding = json!({"parameters": {"config": "{}"}});
+        let (status, _, body) = send(&app, "POST", unload, Some("admin"), Some(overriding)).await;
+        assert_eq!(status, StatusCode::BAD_REQUEST);
+        assert!(
+            body["error"].as_str().unwrap().contains("`config`"),
+            "{body}"
+        );
+        let (status, _, body) = send(&app, "POST", unload, Some("admin"), None).await;
+        assert_eq!(status, StatusCode::OK, "{body}");
+        let (status, _, _) = send(&app, "GET", "/v1/models/echo", Some("infer"), None).await;
+        assert_eq!(status, StatusCode::NOT_FOUND);
+        let load = "/v2/repository/models/echo/load";
+        let (status, _, body) = send(&app, "POST", load, Some("admin"), None).await;
+        assert_eq!(status, StatusCode::OK, "{body}");
+        let (status, _, _) = send(&app, "GET", "/v1/models/echo", Some("infer"), None).await;
+        assert_eq!(status, StatusCode::OK);
+    }
+}
