@@ -25,6 +25,7 @@ pub(crate) fn tiny_manifest(name: &str, version: &str) -> Manifest {
         version: version.into(),
         input_points: 256,
         input_mode: InputMode::Resample,
+        pose_frame: Default::default(),
         output_mode: OutputKind::MissingRegion,
         weights: "weights.bpk".into(),
         discriminator: None,

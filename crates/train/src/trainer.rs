@@ -396,7 +396,7 @@ enum TrainSamples {
     /// A dataset's train split, shuffled per epoch.
     Stored(Vec<Item>),
     /// A stream and its samples per epoch.
-    Stream(SampleStream, usize),
+    Stream(Box<SampleStream>, usize),
 }
 
 /// The data a run reads: a stored dataset, or a stream (in the configuration).
@@ -683,7 +683,11 @@ impl Trainer {
                     .map(|&r| Ok((r, items(&|i| stream.pfnet_crop(StreamSplit::Val, i, r))?)))
                     .collect::<Result<_, TrainError>>()?;
                 let per_epoch = config.stream_epoch_samples;
-                (TrainSamples::Stream(stream.clone(), per_epoch), val, crops)
+                (
+                    TrainSamples::Stream(Box::new(stream.clone()), per_epoch),
+                    val,
+                    crops,
+                )
             }
         };
         std::fs::create_dir_all(out).map_err(|e| io_err(out, e))?;
