@@ -90,6 +90,9 @@ pub enum CloudError {
     /// All points coincide, so the cloud has no extent to normalise by.
     #[error("all points coincide: the cloud has zero extent")]
     Degenerate,
+    /// A direction (the `up` of an upright frame) that is zero or not finite.
+    #[error("the up direction must be a finite vector of non-zero length")]
+    BadDirection,
     /// An attribute's length differs from the number of points.
     #[error("attribute `{name}` has {got} values for {expected} points")]
     AttributeLength {

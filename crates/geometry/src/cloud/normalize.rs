@@ -78,29 +78,12 @@ impl Transform {
     /// same for every pose of the cloud (up to the sign of an axis without a third moment).
     pub fn principal(points: &[Point]) -> Result<Transform, CloudError> {
         let base = Transform::fit(points)?;
-        let centred = |p: &Point| [0, 1, 2].map(|k| f64::from(p[k]) - base.centroid[k]);
-        let mut covariance = [[0.0f64; 3]; 3];
-        for d in points.iter().map(centred) {
-            for r in 0..3 {
-                for c in 0..3 {
-                    covariance[r][c] += d[r] * d[c];
-                }
-            }
-        }
-        let (variances, mut axes) = symmetric_eigen(covariance);
-        let mut skew = [0.0f64; 3];
-        for d in points.iter().map(centred) {
-            for k in 0..3 {
-                skew[k] += dot(axes[k], d).powi(3);
-            }
-        }
-        for k in 0..3 {
-            if skew[k] < 0.0 {
-                axes[k] = axes[k].map(|x| -x);
-            }
-            // Standardised: the third moment over the variance's 3/2 power.
-            skew[k] = skew[k].abs() / variances[k].max(f64::MIN_POSITIVE).powf(1.5);
-        }
+        let centred: Vec<[f64; 3]> = points.iter().map(|p| base.centred(p)).collect();
+        let (variances, mut axes) = symmetric_eigen(covariance(&centred));
+        // Standardised: the third moment over the variance's 3/2 power.
+        let skew: [f64; 3] = std::array::from_fn(|k| {
+            orient(&mut axes[k], &centred).abs() / variances[k].max(f64::MIN_POSITIVE).powf(1.5)
+        });
         if dot(cross(axes[0], axes[1]), axes[2]) < 0.0 {
             let weakest = (0..3)
                 .min_by(|&a, &b| skew[a].total_cmp(&skew[b]))
@@ -108,6 +91,39 @@ impl Transform {
             axes[weakest] = axes[weakest].map(|x| -x);
         }
         Ok(Transform { axes, ..base })
+    }
+
+    /// [`Transform::fit`] turned into the cloud's upright frame: z along `up` (in the cloud's
+    /// coordinates), x the principal axis of the points' spread across it, pointing to the side
+    /// of its positive third moment, y completing a right-handed frame. Turning the cloud about
+    /// `up` (a part on a turntable) turns the frame with it.
+    pub fn upright(points: &[Point], up: [f64; 3]) -> Result<Transform, CloudError> {
+        let length = dot(up, up).sqrt();
+        if !(length > 0.0 && length.is_finite()) {
+            return Err(CloudError::BadDirection);
+        }
+        let z = up.map(|c| c / length);
+        let base = Transform::fit(points)?;
+        let across: Vec<[f64; 3]> = points
+            .iter()
+            .map(|p| {
+                let d = base.centred(p);
+                let h = dot(d, z);
+                [d[0] - h * z[0], d[1] - h * z[1], d[2] - h * z[2]]
+            })
+            .collect();
+        let (_, horizontal) = symmetric_eigen(covariance(&across));
+        let mut x = horizontal[0];
+        orient(&mut x, &across);
+        Ok(Transform {
+            axes: [x, cross(z, x), z],
+            ..base
+        })
+    }
+
+    /// `p` less the centroid, in the original units.
+    fn centred(&self, p: &Point) -> [f64; 3] {
+        [0, 1, 2].map(|k| f64::from(p[k]) - self.centroid[k])
     }
 
     /// Maps a point from the original units into the normalised frame.
@@ -135,6 +151,29 @@ impl Transform {
             attributes: cloud.attributes.clone(),
         }
     }
+}
+
+/// The (unnormalised) covariance of centred points.
+fn covariance(centred: &[[f64; 3]]) -> [[f64; 3]; 3] {
+    let mut m = [[0.0f64; 3]; 3];
+    for d in centred {
+        for (r, row) in m.iter_mut().enumerate() {
+            for (c, cell) in row.iter_mut().enumerate() {
+                *cell += d[r] * d[c];
+            }
+        }
+    }
+    m
+}
+
+/// Turns `axis` to the side where the points' third moment along it is positive; returns that
+/// (signed, before the turn) third moment.
+fn orient(axis: &mut [f64; 3], centred: &[[f64; 3]]) -> f64 {
+    let moment: f64 = centred.iter().map(|&d| dot(*axis, d).powi(3)).sum();
+    if moment < 0.0 {
+        *axis = axis.map(|x| -x);
+    }
+    moment
 }
 
 fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
@@ -314,6 +353,36 @@ mod tests {
                     "{got:?} vs {want:?}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn the_upright_frame_keeps_up_and_follows_a_turn_about_it() {
+        let pts = lopsided();
+        let up = [0.0, 0.0, 2.0];
+        let t = Transform::upright(&pts, up).unwrap();
+        assert_eq!(t.axes[2], [0.0, 0.0, 1.0]);
+        assert!((dot(cross(t.axes[0], t.axes[1]), t.axes[2]) - 1.0).abs() < 1e-9);
+        let reference: Vec<Point> = pts.iter().map(|&p| t.apply(p)).collect();
+        // A turn about z and a shift: the same upright coordinates.
+        let (s, c) = (1.1f64.sin(), 1.1f64.cos());
+        let turned: Vec<Point> = pts
+            .iter()
+            .map(|p| {
+                let q = p.map(f64::from);
+                [c * q[0] - s * q[1] + 7.0, s * q[0] + c * q[1], q[2] - 3.0].map(|x| x as f32)
+            })
+            .collect();
+        let t2 = Transform::upright(&turned, up).unwrap();
+        for (p, want) in turned.iter().zip(&reference) {
+            let got = t2.apply(*p);
+            assert!(
+                (0..3).all(|k| (got[k] - want[k]).abs() < 1e-4),
+                "{got:?} vs {want:?}"
+            );
+        }
+        for bad in [[0.0; 3], [f64::NAN, 0.0, 1.0]] {
+            assert_eq!(Transform::upright(&pts, bad), Err(CloudError::BadDirection));
         }
     }
 
