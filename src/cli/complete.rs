@@ -5,8 +5,8 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use aranet_core::Backend;
-use aranet_core::pipeline::Sampling;
-use aranet_core::{CompletionRequest, Limits, RequestOptions, complete_offline};
+use aranet_core::pipeline::{Sampling, up_of_text};
+use aranet_core::{CompletionRequest, Limits, PoseHint, RequestOptions, complete_offline};
 use aranet_geometry::io::{Format, ReadLimits, read_path_located, write_path_located};
 use aranet_models::package::ModelPackage;
 use aranet_serve::config::ServeConfig;
@@ -46,6 +46,14 @@ pub(super) struct Args {
     /// before completion; the answer's observed points are the scan without it.
     #[arg(long)]
     remove_plane: bool,
+    /// The part is in its canonical pose (z up, x along the part), held by a fixture: a model
+    /// that reads scans in their principal frame reads this one in its own axes.
+    #[arg(long, conflicts_with = "up")]
+    canonical_pose: bool,
+    /// The upward direction (against gravity) in the scan's coordinates, `x,y,z`: a model that
+    /// reads scans in their principal frame reads this one upright.
+    #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true)]
+    up: Option<String>,
     /// CPU backend (flex or ndarray); default: the one model.toml names (flex if none).
     #[arg(long)]
     backend: Option<Backend>,
@@ -94,6 +102,11 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
             hole_threshold: args.hole_threshold,
             priority: None,
             remove_plane: Some(args.remove_plane),
+            pose_hint: match (&args.up, args.canonical_pose) {
+                (Some(up), _) => PoseHint::Up(up_of_text(up)?),
+                (None, true) => PoseHint::Canonical,
+                (None, false) => PoseHint::None,
+            },
         },
     };
     let limits = Limits {

@@ -11,7 +11,7 @@ use aranet_geometry::synth::protocol::{Cut, ScanProtocol};
 
 use super::PoseArg;
 use aranet_geometry::synth::stream::{SampleStream, StreamSplit};
-use aranet_train::eval::cases::ViewKind;
+use aranet_train::eval::cases::{HintKind, ViewKind};
 use aranet_train::eval::real::{RealEvalOptions, evaluate_real};
 use aranet_train::eval::stream::{StreamEvalOptions, evaluate_stream};
 use aranet_train::eval::{EvalOptions, evaluate_shapenet, evaluate_synth};
@@ -99,6 +99,11 @@ pub(super) struct Args {
     /// stream`; comma-separated; 0: none).
     #[arg(long, value_delimiter = ',', default_value = "0")]
     noise: Vec<f64>,
+    /// What the crop and single-view tables tell the model of each scan's pose (with
+    /// `--dataset stream` or `real`; comma-separated; a set of tables per hint): nothing, the
+    /// part's upward direction (`up`), or that the pose is canonical (`canonical`).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "none")]
+    hint: Vec<HintArg>,
     /// Single-view tables (with `--dataset stream` or `real`; comma-separated): the part alone
     /// (`bare`), on a support plane sent with the scan (`plane`), or with the plane removed
     /// before completion (`plane-removed`).
@@ -110,6 +115,27 @@ pub(super) struct Args {
     /// Skip the PNG figures.
     #[arg(long)]
     no_figures: bool,
+}
+
+/// What a table tells the model of each scan's pose (`--hint`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum HintArg {
+    /// Nothing.
+    None,
+    /// The part's upward direction.
+    Up,
+    /// That the pose is canonical.
+    Canonical,
+}
+
+impl From<HintArg> for HintKind {
+    fn from(h: HintArg) -> Self {
+        match h {
+            HintArg::None => HintKind::None,
+            HintArg::Up => HintKind::Up,
+            HintArg::Canonical => HintKind::Canonical,
+        }
+    }
 }
 
 /// A single-view table (`--view`).
@@ -181,6 +207,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
                 resilience_parts: args.resilience_samples,
                 seed: args.seed,
                 protocols: protocols(&args)?,
+                hints: args.hint.iter().map(|&h| h.into()).collect(),
                 views: args.view.iter().map(|&v| v.into()).collect(),
                 view_samples: args.view_points,
             };
@@ -201,6 +228,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
                 points: args.stream_points,
                 max_shapes: args.max_samples.unwrap_or(usize::MAX),
                 protocols: protocols(&args)?,
+                hints: args.hint.iter().map(|&h| h.into()).collect(),
                 views: args.view.iter().map(|&v| v.into()).collect(),
                 view_samples: args.view_points,
             };

@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use anyhow::{Context, bail};
 use aranet_core::{Arch, OutputKind, PoseFrame};
 use aranet_geometry::synth::parts::PartFamily;
-use aranet_geometry::synth::stream::{CorruptionMix, RealPool, SampleStream};
+use aranet_geometry::synth::stream::{CorruptionMix, HintShares, RealPool, SampleStream};
 use aranet_models::package::Manifest;
 use aranet_models::{GeneratorConfig, PcnConfig};
 use aranet_train::schedule::Schedule;
@@ -52,6 +52,14 @@ pub(super) struct Args {
     /// Share of the train and val samples that are real shapes (with --real-shapes).
     #[arg(long, default_value_t = 0.3, requires = "real_shapes")]
     real_share: f64,
+    /// Share of the stream's samples left in the generator's pose and read as a scan sent with
+    /// `pose = canonical` (with --stream and --pose-frame principal).
+    #[arg(long, default_value_t = 0.0, requires = "stream")]
+    hint_canonical: f64,
+    /// Share of the stream's samples read in their upright frame, as a scan sent with its `up`
+    /// (with --stream and --pose-frame principal).
+    #[arg(long, default_value_t = 0.0, requires = "stream")]
+    hint_up: f64,
     /// Points per generated part (with --stream).
     #[arg(long, default_value_t = 2048)]
     stream_points: usize,
@@ -241,6 +249,10 @@ fn config(args: &Args) -> anyhow::Result<TrainConfig> {
                 stream.mix = o.mix.unwrap_or(stream.mix);
             }
             stream.pose = args.stream_pose.into();
+            stream.hints = HintShares {
+                canonical: args.hint_canonical,
+                up: args.hint_up,
+            };
             if let Some(root) = &args.real_shapes {
                 stream.real = Some(RealPool::open(root, args.real_share)?);
             }

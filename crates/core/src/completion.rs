@@ -39,6 +39,10 @@ pub struct RequestOptions {
     /// completion ([`pipeline::without_support_plane`]); the answer's observed points are the
     /// scan without it. Default the server's `remove_support_plane`, false offline.
     pub remove_plane: Option<bool>,
+    /// What the caller knows of the scan's pose: a principal-frame model reads the scan in the
+    /// frame it picks ([`PoseFrame::transform`](crate::PoseFrame::transform)).
+    #[serde(default)]
+    pub pose_hint: crate::PoseHint,
 }
 
 /// A parsed completion request.
@@ -229,7 +233,13 @@ pub fn prepare_request(
     } else {
         None
     };
-    let mut prepared = pipeline::prepare(&request.points, spec, sampling, seed)?;
+    let mut prepared = pipeline::prepare(
+        &request.points,
+        spec,
+        request.options.pose_hint,
+        sampling,
+        seed,
+    )?;
     if let Some(removed) = removed {
         prepared.sampling.input_points += removed;
         prepared.sampling.support_plane_points = Some(removed);

@@ -25,4 +25,4 @@ pub use completion::{
 };
 pub use error::CompletionError;
 pub use model::{LoadedModel, ModelCard, ModelLoader, OutputKind};
-pub use pipeline::{InputMode, PoseFrame};
+pub use pipeline::{InputMode, PoseFrame, PoseHint};

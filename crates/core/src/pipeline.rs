@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use aranet_geometry::cloud::answer::AnswerGeometry;
 use aranet_geometry::cloud::fps::farthest_point_sample;
+pub use aranet_geometry::cloud::normalize::PoseHint;
 use aranet_geometry::cloud::normalize::Transform;
 use aranet_geometry::cloud::plane::{PlaneOptions, remove_support_plane};
 use aranet_geometry::cloud::{CloudError, Point};
@@ -60,6 +61,16 @@ pub enum PoseFrame {
 }
 
 impl PoseFrame {
+    /// The normalisation of `points` into this frame; a principal-frame model reads a scan in
+    /// the frame the caller's `hint` picks ([`Transform::hinted`]), a scan-frame model ignores
+    /// hints.
+    pub fn transform(self, points: &[Point], hint: PoseHint) -> Result<Transform, CloudError> {
+        match self {
+            PoseFrame::Scan => Transform::fit(points),
+            PoseFrame::Principal => Transform::hinted(points, hint),
+        }
+    }
+
     /// The name in manifests and on the command line.
     pub fn name(self) -> &'static str {
         match self {
@@ -67,6 +78,16 @@ impl PoseFrame {
             PoseFrame::Principal => "principal",
         }
     }
+}
+
+/// An `up` hint from its text form, `x,y,z` (a query string's, a command line's).
+pub fn up_of_text(text: &str) -> Result<[f64; 3], CompletionError> {
+    let numbers: Option<Vec<f64>> = text.split(',').map(|c| c.trim().parse().ok()).collect();
+    numbers
+        .and_then(|v| <[f64; 3]>::try_from(v).ok())
+        .ok_or_else(|| {
+            CompletionError::InvalidArgument(format!("`up` as three numbers x,y,z, got `{text}`"))
+        })
 }
 
 /// What the model reads.
@@ -270,18 +291,19 @@ pub fn pyramid(
 }
 
 /// Normalises a validated scan (PF-Net's unit sphere of the scan itself, turned into the
-/// model's [`PoseFrame`]) and builds the model's input from it ([`pyramid`]).
+/// model's [`PoseFrame`] as `hint` picks it) and builds the model's input from it
+/// ([`pyramid`]).
 pub fn prepare(
     points: &[Point],
     spec: &InputSpec,
+    hint: PoseHint,
     sampling: Sampling,
     seed: u64,
 ) -> Result<Prepared, CompletionError> {
-    let transform = match spec.pose_frame {
-        PoseFrame::Scan => Transform::fit(points),
-        PoseFrame::Principal => Transform::principal(points),
-    }
-    .map_err(|e| CompletionError::InvalidArgument(e.to_string()))?;
+    let transform = spec
+        .pose_frame
+        .transform(points, hint)
+        .map_err(|e| CompletionError::InvalidArgument(e.to_string()))?;
     let normalised: Vec<Point> = points.iter().map(|&p| transform.apply(p)).collect();
     let model_points = spec.scales.first().copied().unwrap_or(0);
     let built = pyramid(normalised, spec, sampling, seed)?;
@@ -580,7 +602,14 @@ mod tests {
     /// (inside, off the surface).
     fn sphere_scan() -> (Vec<Point>, Prepared, Vec<Point>, Vec<Point>) {
         let scan = sphere(300, 40.0, [500.0, 0.0, 0.0]);
-        let p = prepare(&scan, &spec(InputMode::Resample), Sampling::Fps, 0).unwrap();
+        let p = prepare(
+            &scan,
+            &spec(InputMode::Resample),
+            PoseHint::None,
+            Sampling::Fps,
+            0,
+        )
+        .unwrap();
         let on: Vec<Point> = p.input.scales[2].clone();
         let inside: Vec<Point> = on.iter().map(|q| q.map(|c| 0.5 * c)).collect();
         (scan, p, on, inside)
@@ -608,7 +637,14 @@ mod tests {
     #[test]
     fn large_scans_are_sampled_down_and_normalised() {
         let scan = sphere(5000, 250.0, [1000.0, -20.0, 5.0]);
-        let p = prepare(&scan, &spec(InputMode::Resample), Sampling::Fps, 0).unwrap();
+        let p = prepare(
+            &scan,
+            &spec(InputMode::Resample),
+            PoseHint::None,
+            Sampling::Fps,
+            0,
+        )
+        .unwrap();
         let sizes: Vec<usize> = p.input.scales.iter().map(Vec::len).collect();
         assert_eq!(sizes, [256, 128, 64]);
         assert_eq!(p.sampling.method, SamplingMethod::Fps);
@@ -618,7 +654,14 @@ mod tests {
             .map(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt())
             .fold(0.0f32, f32::max);
         assert!((0.95..=1.0001).contains(&max_norm), "{max_norm}");
-        let r = prepare(&scan, &spec(InputMode::Resample), Sampling::Random, 3).unwrap();
+        let r = prepare(
+            &scan,
+            &spec(InputMode::Resample),
+            PoseHint::None,
+            Sampling::Random,
+            3,
+        )
+        .unwrap();
         assert_eq!(r.sampling.method, SamplingMethod::Random);
         assert_eq!(r.input.scales[0].len(), 256);
     }
@@ -635,7 +678,7 @@ mod tests {
             pose_frame: PoseFrame::Principal,
             ..spec(InputMode::Resample)
         };
-        let reference = prepare(&scan, &principal, Sampling::Fps, 0).unwrap();
+        let reference = prepare(&scan, &principal, PoseHint::None, Sampling::Fps, 0).unwrap();
         let (s, c) = (0.9f32.sin(), 0.9f32.cos());
         for turn in [
             |p: Point, s: f32, c: f32| [c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]],
@@ -643,9 +686,15 @@ mod tests {
             |p: Point, _: f32, _: f32| [p[2], p[0], p[1]],
         ] {
             let turned: Vec<Point> = scan.iter().map(|&p| turn(p, s, c)).collect();
-            let scan_frame =
-                prepare(&turned, &spec(InputMode::Resample), Sampling::Fps, 0).unwrap();
-            let got = prepare(&turned, &principal, Sampling::Fps, 0).unwrap();
+            let scan_frame = prepare(
+                &turned,
+                &spec(InputMode::Resample),
+                PoseHint::None,
+                Sampling::Fps,
+                0,
+            )
+            .unwrap();
+            let got = prepare(&turned, &principal, PoseHint::None, Sampling::Fps, 0).unwrap();
             let nearest = |q: &Point, cloud: &[Point]| {
                 cloud
                     .iter()
@@ -672,15 +721,68 @@ mod tests {
         }
     }
 
+    /// A principal-frame model reads a scan in the frame the hint picks (the scan's axes for a
+    /// canonical pose, z along `up` for a known up); a scan-frame model ignores hints; a zero
+    /// `up` is refused.
+    #[test]
+    fn a_pose_hint_picks_the_frame_of_a_principal_model() {
+        let mut scan: Vec<Point> = sphere(300, 40.0, [500.0, 0.0, 0.0])
+            .into_iter()
+            .filter(|p| p[2] > -10.0)
+            .collect();
+        scan.extend((0..60).map(|i| [460.0 + 2.0 * i as f32, 45.0, 0.3 * i as f32]));
+        let principal = InputSpec {
+            pose_frame: PoseFrame::Principal,
+            ..spec(InputMode::Resample)
+        };
+        let frame = |spec: &InputSpec, hint| {
+            prepare(&scan, spec, hint, Sampling::Fps, 0)
+                .unwrap()
+                .transform
+                .axes
+        };
+        let up = [0.3, -0.2, 0.9];
+        let n = (0.09f64 + 0.04 + 0.81).sqrt();
+        let identity = Transform::fit(&scan).unwrap().axes;
+        assert_eq!(frame(&principal, PoseHint::Canonical), identity);
+        assert_eq!(
+            frame(&spec(InputMode::Resample), PoseHint::Up(up)),
+            identity
+        );
+        let upright = frame(&principal, PoseHint::Up(up));
+        for k in 0..3 {
+            assert!((upright[2][k] - up[k] / n).abs() < 1e-9, "{upright:?}");
+        }
+        assert_ne!(frame(&principal, PoseHint::None), upright);
+        assert!(matches!(
+            prepare(&scan, &principal, PoseHint::Up([0.0; 3]), Sampling::Fps, 0),
+            Err(CompletionError::InvalidArgument(_))
+        ));
+    }
+
     #[test]
     fn small_scans_are_padded_by_the_models_input_mode() {
         let scan = sphere(100, 1.0, [0.0; 3]);
-        let zf = prepare(&scan, &spec(InputMode::ZeroFill), Sampling::Fps, 0).unwrap();
+        let zf = prepare(
+            &scan,
+            &spec(InputMode::ZeroFill),
+            PoseHint::None,
+            Sampling::Fps,
+            0,
+        )
+        .unwrap();
         assert_eq!(zf.sampling.method, SamplingMethod::ZeroFill);
         assert_eq!(zf.input.scales[0].len(), 256);
         assert_eq!(zf.observed.len(), 100);
         assert_eq!(zf.input.scales[0][255], [0.0; 3]);
-        let rs = prepare(&scan, &spec(InputMode::Resample), Sampling::Fps, 0).unwrap();
+        let rs = prepare(
+            &scan,
+            &spec(InputMode::Resample),
+            PoseHint::None,
+            Sampling::Fps,
+            0,
+        )
+        .unwrap();
         assert_eq!(rs.sampling.method, SamplingMethod::Repeat);
         assert_eq!(rs.input.scales[0].len(), 256);
     }
@@ -729,7 +831,7 @@ mod tests {
             ),
         ] {
             let scan = cloud(n, &mut jitter);
-            let p = prepare(&scan, &spec(mode), sampling, 1).unwrap();
+            let p = prepare(&scan, &spec(mode), PoseHint::None, sampling, 1).unwrap();
             assert_eq!(p.sampling.method, method);
             let finest = &p.input.scales[0];
             for (scale, size) in p.input.scales[1..].iter().zip([128, 64]) {
@@ -915,7 +1017,14 @@ mod tests {
     #[test]
     fn finish_returns_the_prediction_in_caller_units_with_a_source_mask() {
         let scan = sphere(300, 40.0, [500.0, 0.0, 0.0]);
-        let p = prepare(&scan, &spec(InputMode::Resample), Sampling::Fps, 0).unwrap();
+        let p = prepare(
+            &scan,
+            &spec(InputMode::Resample),
+            PoseHint::None,
+            Sampling::Fps,
+            0,
+        )
+        .unwrap();
         let fine: Vec<Point> = p.input.scales[1]
             .iter()
             .map(|q| [q[0], q[1], -q[2]])

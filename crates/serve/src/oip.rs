@@ -154,6 +154,7 @@ pub(crate) fn f32_of_raw(name: &str, raw: &[u8]) -> Result<Vec<f32>, ServeError>
 /// Completion options from the request parameters.
 pub(crate) fn options_of(params: &HashMap<String, Param>) -> Result<RequestOptions, ServeError> {
     let mut options = RequestOptions::default();
+    let (mut pose, mut up) = (None, None);
     for (key, value) in params {
         match (key.as_str(), value) {
             ("timeout_ms", Param::Int(v)) if *v >= 0 => options.timeout_ms = Some(*v as u64),
@@ -177,9 +178,11 @@ pub(crate) fn options_of(params: &HashMap<String, Param>) -> Result<RequestOptio
                 options.priority = Some(*v as u32)
             }
             ("remove_plane", Param::Bool(b)) => options.remove_plane = Some(*b),
+            ("pose", Param::Str(s)) => pose = Some(wire::pose_name(s)?),
+            ("up", Param::Str(s)) => up = Some(aranet_core::pipeline::up_of_text(s)?),
             (
                 "timeout_ms" | "seed" | "sampling" | "surface_k" | "hole_threshold" | "priority"
-                | "remove_plane",
+                | "remove_plane" | "pose" | "up",
                 _,
             ) => {
                 return Err(invalid(format!("parameter `{key}` has the wrong type")));
@@ -188,6 +191,7 @@ pub(crate) fn options_of(params: &HashMap<String, Param>) -> Result<RequestOptio
             _ => {}
         }
     }
+    options.pose_hint = wire::pose_hint(pose, up)?;
     Ok(options)
 }
 
@@ -345,6 +349,39 @@ mod tests {
             assert!(
                 matches!(&err, ServeError::InvalidArgument(m) if m == "parameter `remove_plane` has the wrong type"),
                 "{wrong}: {err:?}"
+            );
+        }
+    }
+
+    /// `pose` and `up` (as `x,y,z`) are string parameters that make one hint.
+    #[test]
+    fn the_pose_hint_is_two_string_parameters() {
+        use aranet_core::PoseHint;
+        let of = |pairs: &[(&str, Value)]| {
+            let params: HashMap<String, Param> = pairs
+                .iter()
+                .map(|(k, v)| (k.to_string(), Param::from_json(v).unwrap()))
+                .collect();
+            options_of(&params).map(|o| o.pose_hint)
+        };
+        assert_eq!(of(&[]).unwrap(), PoseHint::None);
+        assert_eq!(
+            of(&[("pose", json!("canonical"))]).unwrap(),
+            PoseHint::Canonical
+        );
+        assert_eq!(
+            of(&[("up", json!("0, 0, 2"))]).unwrap(),
+            PoseHint::Up([0.0, 0.0, 2.0])
+        );
+        for wrong in [
+            vec![("up", json!(1.5))],
+            vec![("up", json!("0,0"))],
+            vec![("pose", json!("sideways"))],
+            vec![("pose", json!("canonical")), ("up", json!("0,0,1"))],
+        ] {
+            assert!(
+                matches!(of(&wrong), Err(ServeError::InvalidArgument(_))),
+                "{wrong:?}"
             );
         }
     }

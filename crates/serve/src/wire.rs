@@ -29,7 +29,7 @@ use aranet_geometry::io::Format;
 use aranet_geometry::io::ply::PlyEncoding;
 use aranet_geometry::metrics as core_metrics;
 
-use super::error::ErrorClass;
+use super::error::{ErrorClass, ServeError};
 use super::repository;
 
 // ---------------------------------------------------------------------------------------------
@@ -147,6 +147,84 @@ pub struct RequestOptions {
     #[param(nullable = false)]
     #[serde(default, deserialize_with = "remove_plane")]
     pub remove_plane: Option<bool>,
+    /// What the caller knows of the part's pose: `canonical` when a fixture holds it in its
+    /// canonical pose (z up, x along the part), `any` (the default) otherwise. A model that reads
+    /// scans in their principal frame then reads this one in the scan's own axes.
+    #[param(nullable = false, inline)]
+    pub pose: Option<PoseName>,
+    /// The upward direction (against gravity) in the scan's coordinates, `[x, y, z]` (in the
+    /// query string `x,y,z`), of any non-zero length: a model that reads scans in their
+    /// principal frame then reads this one upright. Not with `pose = canonical`.
+    #[param(nullable = false, value_type = String, example = "0,0,1")]
+    #[schema(value_type = Vec<f64>, min_items = 3, max_items = 3)]
+    #[serde(default, deserialize_with = "up")]
+    pub up: Option<[f64; 3]>,
+}
+
+/// What the caller knows of the part's pose (`pose`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum PoseName {
+    /// Any pose (the default).
+    Any,
+    /// The part's canonical pose, held by a fixture.
+    Canonical,
+}
+
+/// The pose hint of a request's `pose` and `up`, refused when both say something (every
+/// transport parses its own form of the two into these).
+pub(crate) fn pose_hint(
+    pose: Option<PoseName>,
+    up: Option<[f64; 3]>,
+) -> Result<core_pipeline::PoseHint, ServeError> {
+    match (pose, up) {
+        (Some(PoseName::Canonical), Some(_)) => Err(ServeError::InvalidArgument(
+            "`pose = canonical` and `up` together: send one".into(),
+        )),
+        (Some(PoseName::Canonical), None) => Ok(core_pipeline::PoseHint::Canonical),
+        (_, Some(up)) => {
+            let length = up.iter().map(|c| c * c).sum::<f64>().sqrt();
+            if length > 0.0 && length.is_finite() {
+                Ok(core_pipeline::PoseHint::Up(up))
+            } else {
+                Err(ServeError::InvalidArgument(format!(
+                    "`up` must be a finite non-zero direction, got {up:?}"
+                )))
+            }
+        }
+        (_, None) => Ok(core_pipeline::PoseHint::None),
+    }
+}
+
+/// `pose` from its name (`canonical` or `any`).
+pub(crate) fn pose_name(name: &str) -> Result<PoseName, ServeError> {
+    match name {
+        "canonical" => Ok(PoseName::Canonical),
+        "any" => Ok(PoseName::Any),
+        other => Err(ServeError::InvalidArgument(format!(
+            "unknown pose `{other}` (canonical or any)"
+        ))),
+    }
+}
+
+/// `up`: `[x, y, z]`, `"x,y,z"` (the query string's form), or null.
+fn up<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<[f64; 3]>, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Up {
+        Numbers([f64; 3]),
+        Text(String),
+    }
+    match Option::<Up>::deserialize(d) {
+        Ok(None) => Ok(None),
+        Ok(Some(Up::Numbers(up))) => Ok(Some(up)),
+        Ok(Some(Up::Text(text))) => core_pipeline::up_of_text(&text)
+            .map(Some)
+            .map_err(serde::de::Error::custom),
+        Err(_) => Err(serde::de::Error::custom(
+            "`up` as three numbers [x, y, z] (x,y,z in the query string)",
+        )),
+    }
 }
 
 /// `remove_plane`: a bool, or null; any other value is refused with an error that names it.
@@ -173,8 +251,10 @@ fn remove_plane<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<bool>, 
     d.deserialize_option(Flag)
 }
 
-impl From<RequestOptions> for aranet_core::RequestOptions {
-    fn from(o: RequestOptions) -> Self {
+impl TryFrom<RequestOptions> for aranet_core::RequestOptions {
+    type Error = ServeError;
+
+    fn try_from(o: RequestOptions) -> Result<Self, ServeError> {
         let RequestOptions {
             timeout_ms,
             sampling,
@@ -183,8 +263,10 @@ impl From<RequestOptions> for aranet_core::RequestOptions {
             hole_threshold,
             priority,
             remove_plane,
+            pose,
+            up,
         } = o;
-        Self {
+        Ok(Self {
             timeout_ms,
             sampling: sampling.map(Into::into),
             seed,
@@ -192,7 +274,8 @@ impl From<RequestOptions> for aranet_core::RequestOptions {
             hole_threshold,
             priority,
             remove_plane,
-        }
+            pose_hint: pose_hint(pose, up)?,
+        })
     }
 }
 
@@ -1292,7 +1375,7 @@ mod tests {
         assert_eq!(body.points, vec![[1.0, 2.0, 3.0]]);
         assert_eq!(body.reference, None);
         assert_eq!(
-            aranet_core::RequestOptions::from(body.options.unwrap()),
+            aranet_core::RequestOptions::try_from(body.options.unwrap()).unwrap(),
             aranet_core::RequestOptions {
                 timeout_ms: Some(50),
                 sampling: Some(core_pipeline::Sampling::Random),
@@ -1301,6 +1384,7 @@ mod tests {
                 hole_threshold: None,
                 priority: None,
                 remove_plane: None,
+                pose_hint: aranet_core::PoseHint::None,
             }
         );
         let unknown = serde_json::from_str::<CompletionRequest>(r#"{"points": [], "colour": 1}"#);
@@ -1324,12 +1408,74 @@ mod tests {
         assert!(shape.to_string().contains("struct JsonBody"), "{shape}");
     }
 
+    /// `pose` and `up` parse from the body (`up` an array) and the query (`up` as `x,y,z`) into
+    /// one hint; both at once, a zero or short `up` and an unknown pose are refused by name.
+    #[test]
+    fn the_pose_hint_parses_from_the_body_and_the_query() {
+        use aranet_core::PoseHint;
+        let hint =
+            |o: RequestOptions| aranet_core::RequestOptions::try_from(o).map(|o| o.pose_hint);
+        let body = |options: &str| -> Result<RequestOptions, String> {
+            serde_json::from_str::<CompletionRequest>(&format!(
+                r#"{{"points": [[1, 2, 3]], "options": {options}}}"#
+            ))
+            .map(|b| b.options.unwrap())
+            .map_err(|e| e.to_string())
+        };
+        let query = |q: &str| -> Result<RequestOptions, String> {
+            let uri: axum::http::Uri = format!("/v1/complete?{q}").parse().unwrap();
+            axum::extract::Query::<RequestOptions>::try_from_uri(&uri)
+                .map(|axum::extract::Query(o)| o)
+                .map_err(|e| e.body_text())
+        };
+        for (options, expected) in [
+            (body("{}"), PoseHint::None),
+            (body(r#"{"pose": "any"}"#), PoseHint::None),
+            (body(r#"{"pose": "canonical"}"#), PoseHint::Canonical),
+            (
+                body(r#"{"up": [0, -1, 0.5]}"#),
+                PoseHint::Up([0.0, -1.0, 0.5]),
+            ),
+            (body(r#"{"up": null}"#), PoseHint::None),
+            (query("pose=canonical&seed=1"), PoseHint::Canonical),
+            (query("up=0,-1,0.5"), PoseHint::Up([0.0, -1.0, 0.5])),
+            (query("seed=1"), PoseHint::None),
+        ] {
+            assert_eq!(hint(options.unwrap()).unwrap(), expected);
+        }
+        for wrong in [r#"{"up": [0, 1]}"#, r#"{"up": "north"}"#, r#"{"up": 3}"#] {
+            let err = body(wrong).unwrap_err();
+            assert!(err.contains("`up` as three numbers"), "{wrong}: {err}");
+        }
+        assert!(
+            body(r#"{"pose": "upright"}"#)
+                .unwrap_err()
+                .contains("unknown variant")
+        );
+        assert!(
+            query("up=1,2")
+                .unwrap_err()
+                .contains("`up` as three numbers")
+        );
+        for refused in [
+            body(r#"{"pose": "canonical", "up": [0, 0, 1]}"#),
+            body(r#"{"up": [0, 0, 0]}"#),
+            query("up=0,0,NaN"),
+        ] {
+            let err = hint(refused.unwrap()).unwrap_err();
+            assert!(
+                matches!(&err, ServeError::InvalidArgument(m) if m.contains("`up`")),
+                "{err:?}"
+            );
+        }
+    }
+
     #[test]
     fn remove_plane_parses_from_the_body_and_the_query_and_its_count_is_sent() {
         let body: CompletionRequest =
             serde_json::from_str(r#"{"points": [[1, 2, 3]], "options": {"remove_plane": true}}"#)
                 .unwrap();
-        let options = aranet_core::RequestOptions::from(body.options.unwrap());
+        let options = aranet_core::RequestOptions::try_from(body.options.unwrap()).unwrap();
         assert_eq!(options.remove_plane, Some(true));
         let wrong = serde_json::from_str::<CompletionRequest>(
             r#"{"points": [], "options": {"remove_plane": 3}}"#,

@@ -13,7 +13,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use serde::Deserialize;
 
 use aranet_core::pipeline::{InputSpec, Sampling, pyramid as core_pyramid};
-use aranet_core::{InputMode, PoseFrame};
+use aranet_core::{InputMode, PoseFrame, PoseHint};
 
 use super::TrainError;
 use aranet_geometry::cloud::Point;
@@ -250,21 +250,20 @@ pub fn pyramid(points: &[Point], scales: &[usize]) -> Result<Vec<Vec<Point>>, Tr
         .scales)
 }
 
-/// Normalises a sample in its partial scan's frame and builds inputs and targets; `None` when
-/// a missing-region model has fewer than [`MIN_MISSING`] missing points to learn from.
+/// Normalises a sample in its partial scan's frame (the model's pose frame, as `hint` picks
+/// it) and builds inputs and targets; `None` when a missing-region model has fewer than
+/// [`MIN_MISSING`] missing points to learn from.
 pub fn prepare(
     partial: &[Point],
     complete: &[Point],
     missing: &[Point],
+    hint: PoseHint,
     shapes: &Shapes,
 ) -> Result<Option<Item>, TrainError> {
     if shapes.target == Target::MissingRegion && missing.len() < MIN_MISSING {
         return Ok(None);
     }
-    let transform = match shapes.pose_frame {
-        PoseFrame::Scan => Transform::fit(partial)?,
-        PoseFrame::Principal => Transform::principal(partial)?,
-    };
+    let transform = shapes.pose_frame.transform(partial, hint)?;
     let norm = |c: &[Point]| c.iter().map(|&p| transform.apply(p)).collect::<Vec<_>>();
     let (observed, complete, missing) = (norm(partial), norm(complete), norm(missing));
     let target = match shapes.target {
@@ -294,7 +293,7 @@ pub fn prepare_stream(sample: &StreamSample, shapes: &Shapes) -> Result<Item, Tr
         &sample.complete.points,
         &sample.missing.points,
     );
-    let item = prepare(partial, complete, missing, shapes)?.ok_or_else(|| {
+    let item = prepare(partial, complete, missing, sample.hint, shapes)?.ok_or_else(|| {
         TrainError::Data(format!(
             "a generated {} sample has {} missing points, fewer than {MIN_MISSING}",
             sample.family,
@@ -379,7 +378,7 @@ mod tests {
             target: Target::MissingRegion,
             pose_frame: PoseFrame::Scan,
         };
-        let item = prepare(&partial, &complete, &missing, &shapes)
+        let item = prepare(&partial, &complete, &missing, PoseHint::None, &shapes)
             .unwrap()
             .unwrap();
         assert_eq!(
@@ -401,7 +400,7 @@ mod tests {
         let back = item.transform.invert(item.missing[0]);
         assert!((0..3).all(|k| (back[k] - missing[0][k]).abs() < 1e-3));
         assert!(
-            prepare(&partial, &complete, &missing[..3], &shapes)
+            prepare(&partial, &complete, &missing[..3], PoseHint::None, &shapes)
                 .unwrap()
                 .is_none()
         );

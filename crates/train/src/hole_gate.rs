@@ -26,7 +26,7 @@ use super::TrainError;
 use aranet_core::pipeline::{
     GateShares, GateTerm, GateTerms, InputSpec, Prepared, Sampling, prepare,
 };
-use aranet_core::{InputMode, MultiScaleCloud};
+use aranet_core::{InputMode, MultiScaleCloud, PoseHint};
 use aranet_geometry::cloud::Point;
 use aranet_geometry::cloud::answer::AnswerGeometry;
 use aranet_geometry::metrics::NearestDistances;
@@ -317,7 +317,7 @@ fn latents(
         .map(|i| -> Result<_, TrainError> {
             Ok(match labelled_scan(streams, split, i)? {
                 Some(scan) => {
-                    let p = prepare(&scan.points, spec, Sampling::Fps, 0)
+                    let p = prepare(&scan.points, spec, PoseHint::None, Sampling::Fps, 0)
                         .map_err(|e| TrainError::Data(e.to_string()))?;
                     Some((scan, p))
                 }

@@ -51,7 +51,7 @@ use super::loss::{
 use super::plot::write_loss_curve;
 use super::schedule::Schedule;
 use super::{TrainError, io_err};
-use aranet_core::{Arch, Backend, InputMode, OutputKind, PoseFrame};
+use aranet_core::{Arch, Backend, InputMode, OutputKind, PoseFrame, PoseHint};
 use aranet_geometry::metrics::{MetricOptions, reference_metrics};
 use aranet_geometry::synth::SynthError;
 use aranet_geometry::synth::stream::{SampleStream, StreamSample, StreamSplit};
@@ -465,7 +465,7 @@ fn load_items(
             break;
         }
         let s = data.load(id)?;
-        if let Some(item) = prepare(&s.partial, &s.complete, &s.missing, shapes)? {
+        if let Some(item) = prepare(&s.partial, &s.complete, &s.missing, PoseHint::None, shapes)? {
             items.push(item);
         }
     }

@@ -26,6 +26,22 @@ fn identity_axes() -> [[f64; 3]; 3] {
     IDENTITY_AXES
 }
 
+/// What the caller knows of a scan's pose, which picks the frame a principal-frame model reads
+/// the scan in ([`Transform::hinted`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PoseHint {
+    /// Nothing: the scan's principal frame ([`Transform::principal`]).
+    #[default]
+    None,
+    /// A fixture holds the part in its canonical pose (z up, x along the part): the scan's own
+    /// axes ([`Transform::fit`]).
+    Canonical,
+    /// The upward direction (against gravity) in the scan's coordinates: the upright frame
+    /// ([`Transform::upright`]).
+    Up([f64; 3]),
+}
+
 impl Transform {
     /// The identity transform.
     pub const IDENTITY: Transform = Transform {
@@ -119,6 +135,16 @@ impl Transform {
             axes: [x, cross(z, x), z],
             ..base
         })
+    }
+
+    /// The frame `hint` picks for a principal-frame model: the principal frame without a hint,
+    /// the scan's axes for a canonical pose, the upright frame for a known `up`.
+    pub fn hinted(points: &[Point], hint: PoseHint) -> Result<Transform, CloudError> {
+        match hint {
+            PoseHint::None => Transform::principal(points),
+            PoseHint::Canonical => Transform::fit(points),
+            PoseHint::Up(up) => Transform::upright(points, up),
+        }
     }
 
     /// `p` less the centroid, in the original units.

@@ -195,6 +195,11 @@ impl Rotation {
         })
     }
 
+    /// Where the rotation takes the upward direction (the z axis): the matrix's last column.
+    pub fn up(&self) -> [f64; 3] {
+        self.0.map(|row| row[2])
+    }
+
     /// The inverse rotation (the transpose).
     pub fn inverse(&self) -> Rotation {
         let m = self.0;
@@ -213,6 +218,8 @@ pub struct ProtocolScan {
     pub missing: PointCloud,
     /// The part's mesh, turned as `complete`.
     pub mesh: TriangleMesh,
+    /// The part's upward direction (its z axis) after the turn.
+    pub up: [f64; 3],
 }
 
 /// Scans a part (its mesh and a cloud sampled on it) under `protocol`: turns both about the
@@ -260,6 +267,7 @@ pub fn protocol_scan<R: Rng + ?Sized>(
         mesh: rotate_mesh(mesh, &rotation, centre),
         complete,
         missing,
+        up: rotation.up(),
     })
 }
 

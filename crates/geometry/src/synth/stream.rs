@@ -32,6 +32,7 @@ use super::{Span, SynthError};
 use crate::cloud::PointCloud;
 use crate::cloud::crop::PFNET_VIEWPOINTS;
 use crate::cloud::mesh::TriangleMesh;
+use crate::cloud::normalize::PoseHint;
 use crate::io::ReadLimits;
 use crate::io::datasets::Split;
 use crate::io::datasets::real::RealShapes;
@@ -341,6 +342,8 @@ pub struct StreamSample {
     pub noise: Option<InputNoise>,
     /// The complete part's surface mesh (mm), in the pose of `complete`.
     pub mesh: TriangleMesh,
+    /// What a caller would know of the sample's pose ([`SampleStream::hints`]).
+    pub hint: PoseHint,
 }
 
 /// Smallest share of the part an occlusion must remove to count as a hole for
@@ -383,6 +386,41 @@ pub struct SampleStream {
     /// Real shapes mixed in (none: generated parts only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub real: Option<RealPool>,
+    /// Shares of the samples that carry a pose hint (none: no sample does).
+    #[serde(default, skip_serializing_if = "HintShares::is_none")]
+    pub hints: HintShares,
+}
+
+/// Shares of a stream's samples that carry a pose hint, each in [0, 1], together at most 1:
+/// `canonical` samples stay in the generator's pose (a fixture holds them) and say so, `up`
+/// samples are turned by the stream's pose and carry their upward direction; the rest carry
+/// none.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct HintShares {
+    /// Share of samples in the canonical pose with [`PoseHint::Canonical`].
+    pub canonical: f64,
+    /// Share of samples with [`PoseHint::Up`].
+    pub up: f64,
+}
+
+impl HintShares {
+    /// Whether no sample carries a hint.
+    pub fn is_none(&self) -> bool {
+        self.canonical == 0.0 && self.up == 0.0
+    }
+
+    /// Checks each share is in [0, 1] and that they sum to at most 1.
+    pub fn validate(&self) -> Result<(), SynthError> {
+        let share = |s: f64| (0.0..=1.0).contains(&s);
+        if share(self.canonical) && share(self.up) && self.canonical + self.up <= 1.0 {
+            Ok(())
+        } else {
+            Err(SynthError::InvalidSpec(format!(
+                "pose hint shares must lie in [0, 1] and sum to at most 1, got canonical {} and up {}",
+                self.canonical, self.up
+            )))
+        }
+    }
 }
 
 impl SampleStream {
@@ -395,6 +433,7 @@ impl SampleStream {
             mix: CorruptionMix::default(),
             pose: Pose::Canonical,
             real: None,
+            hints: HintShares::default(),
         }
     }
 
@@ -406,12 +445,13 @@ impl SampleStream {
         if self.families.is_empty() {
             return Err(SynthError::InvalidSpec("a stream needs a family".into()));
         }
+        self.hints.validate()?;
         self.mix.validate()
     }
 
     /// Names the stream's data, as a dataset's SHA-256 names a directory: the generator's
     /// version, the seed, and the first 16 hex digits of the SHA-256 of the families, point
-    /// count and mix (as JSON), and the pose where it is not canonical.
+    /// count and mix (as JSON), and the pose, real shapes and pose hints where there are any.
     pub fn fingerprint(&self) -> String {
         let mut setup = serde_json::json!({"families": self.families, "points": self.points,
             "mix": self.mix});
@@ -420,6 +460,9 @@ impl SampleStream {
         }
         if let Some(pool) = &self.real {
             setup["real"] = serde_json::json!({"manifest": pool.manifest, "share": pool.share});
+        }
+        if !self.hints.is_none() {
+            setup["hints"] = serde_json::json!(self.hints);
         }
         let digest = Sha256::digest(setup.to_string().as_bytes());
         let hex: String = digest[..8].iter().map(|b| format!("{b:02x}")).collect();
@@ -438,7 +481,8 @@ impl SampleStream {
     }
 
     /// `sample` turned by the stream's pose, with a rotation drawn from its own random stream
-    /// (the draws of the part and its corruption are those of the canonical stream).
+    /// (the draws of the part and its corruption are those of the canonical stream), and its
+    /// pose hint drawn from another ([`Self::hints`]).
     fn turned(
         &self,
         sample: StreamSample,
@@ -446,8 +490,19 @@ impl SampleStream {
         epoch: u64,
         index: u64,
     ) -> Result<StreamSample, SynthError> {
-        if self.pose == Pose::Canonical {
-            return Ok(sample);
+        let hint_draw = (!self.hints.is_none()).then(|| {
+            let mut own = self.rng(split, epoch, index);
+            own.set_stream(3);
+            own.random::<f64>()
+        });
+        let hinted = |up: [f64; 3]| match hint_draw {
+            Some(u) if u < self.hints.canonical => PoseHint::Canonical,
+            Some(u) if u < self.hints.canonical + self.hints.up => PoseHint::Up(up),
+            _ => PoseHint::None,
+        };
+        let hint = hinted([0.0, 0.0, 1.0]);
+        if self.pose == Pose::Canonical || hint == PoseHint::Canonical {
+            return Ok(StreamSample { hint, ..sample });
         }
         let mut rng = self.rng(split, epoch, index);
         rng.set_stream(1);
@@ -466,6 +521,7 @@ impl SampleStream {
             partial: turn(&sample.partial),
             missing: turn(&sample.missing),
             mesh: rotate_mesh(&sample.mesh, &rotation, centre),
+            hint: hinted(rotation.up()),
             ..sample
         })
     }
@@ -543,6 +599,7 @@ impl SampleStream {
                 hole: draw.hole,
                 noise: draw.noise.map(|(kind, _)| kind),
                 mesh,
+                hint: PoseHint::None,
             };
             return self.turned(sample, split, epoch, index);
         }
@@ -593,6 +650,7 @@ impl SampleStream {
             mesh: scan.mesh,
             hole: Hole::PfnetCrop,
             noise: None,
+            hint: PoseHint::None,
         };
         self.turned(sample, split, 0, index)
     }
@@ -780,6 +838,71 @@ mod tests {
         }
         assert!(RealPool::open(root.path(), 1.5).is_err());
         assert!(RealPool::open(&root.path().join("missing"), 0.5).is_err());
+    }
+
+    /// With hint shares, the canonical share stays in the generator's pose and says so, the up
+    /// share carries where the turn took the part's z (its upright frame is the canonical
+    /// sample's), and the rest carry no hint; without shares nothing changes.
+    #[test]
+    fn hinted_samples_say_what_a_caller_would_know_of_their_pose() {
+        use crate::cloud::normalize::Transform;
+        let canonical = SampleStream::new(4, 256);
+        let turned = SampleStream {
+            pose: Pose::So3,
+            ..canonical.clone()
+        };
+        let hinted = SampleStream {
+            hints: HintShares {
+                canonical: 0.3,
+                up: 0.3,
+            },
+            ..turned.clone()
+        };
+        assert_ne!(turned.fingerprint(), hinted.fingerprint());
+        let mut seen = [0usize; 3];
+        for index in 0..30 {
+            let base = canonical.sample(StreamSplit::Train, 1, index).unwrap();
+            let plain = turned.sample(StreamSplit::Train, 1, index).unwrap();
+            let sample = hinted.sample(StreamSplit::Train, 1, index).unwrap();
+            assert_eq!(plain.hint, PoseHint::None);
+            match sample.hint {
+                PoseHint::Canonical => {
+                    seen[0] += 1;
+                    assert_eq!(sample.partial, base.partial);
+                }
+                PoseHint::Up(up) => {
+                    seen[1] += 1;
+                    assert_eq!(sample.partial, plain.partial);
+                    let frame = |c: &PointCloud, up| {
+                        let t = Transform::upright(&c.points, up).unwrap();
+                        c.points.iter().map(|&p| t.apply(p)).collect::<Vec<_>>()
+                    };
+                    let (a, b) = (
+                        frame(&base.partial, [0.0, 0.0, 1.0]),
+                        frame(&sample.partial, up),
+                    );
+                    let worst = a
+                        .iter()
+                        .zip(&b)
+                        .map(|(p, q)| crate::cloud::dist_sq(p, q))
+                        .fold(0.0f32, f32::max);
+                    assert!(worst < 1e-6, "upright frames differ by {worst}");
+                }
+                PoseHint::None => {
+                    seen[2] += 1;
+                    assert_eq!(sample.partial, plain.partial);
+                }
+            }
+        }
+        assert!(seen.iter().all(|&n| n >= 4), "{seen:?}");
+        let bad = SampleStream {
+            hints: HintShares {
+                canonical: 0.7,
+                up: 0.5,
+            },
+            ..turned
+        };
+        assert!(bad.sample(StreamSplit::Train, 0, 0).is_err());
     }
 
     #[test]

@@ -22,6 +22,7 @@ use super::memory::{CLOUD_BYTES_PER_POINT, Reservation};
 use super::protocol::Protocol;
 use super::repository::ModelInfo;
 use super::service::{Call, ModelRef, Service};
+use super::wire;
 use aranet_core::pipeline::Sampling;
 use aranet_core::{Completion, CompletionRequest, RequestOptions};
 use aranet_geometry::cloud::Point;
@@ -193,6 +194,21 @@ fn options_of(options: Option<proto::aranet::Options>) -> Result<RequestOptions,
         hole_threshold: o.hole_threshold,
         priority: o.priority,
         remove_plane: o.remove_plane,
+        pose_hint: wire::pose_hint(
+            (!o.pose.is_empty())
+                .then(|| wire::pose_name(&o.pose))
+                .transpose()?,
+            match o.up.as_slice() {
+                [] => None,
+                &[x, y, z] => Some([x, y, z].map(f64::from)),
+                other => {
+                    return Err(ServeError::InvalidArgument(format!(
+                        "`up` needs 3 numbers, got {}",
+                        other.len()
+                    )));
+                }
+            },
+        )?,
     })
 }
 
@@ -466,6 +482,41 @@ impl CompletionService for Completions {
 mod tests {
     use super::*;
     use tonic::Code;
+
+    /// `pose` and `up` of the options message make one hint; a short `up`, an unknown pose and
+    /// both at once are refused.
+    #[test]
+    fn the_pose_hint_comes_from_two_option_fields() {
+        use aranet_core::PoseHint;
+        let hint = |pose: &str, up: Vec<f32>| {
+            options_of(Some(proto::aranet::Options {
+                pose: pose.into(),
+                up,
+                ..Default::default()
+            }))
+            .map(|o| o.pose_hint)
+        };
+        assert_eq!(hint("", vec![]).unwrap(), PoseHint::None);
+        assert_eq!(hint("any", vec![]).unwrap(), PoseHint::None);
+        assert_eq!(hint("canonical", vec![]).unwrap(), PoseHint::Canonical);
+        assert_eq!(
+            hint("", vec![0.0, 1.0, 0.0]).unwrap(),
+            PoseHint::Up([0.0, 1.0, 0.0])
+        );
+        for (pose, up) in [
+            ("", vec![0.0, 1.0]),
+            ("", vec![0.0; 3]),
+            ("tilted", vec![]),
+            ("canonical", vec![0.0, 0.0, 1.0]),
+        ] {
+            let err = hint(pose, up.clone()).unwrap_err();
+            assert_eq!(
+                Status::from(err).code(),
+                Code::InvalidArgument,
+                "{pose} {up:?}"
+            );
+        }
+    }
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn the_completion_service_answers_in_process() {

@@ -268,6 +268,8 @@ mod tests {
             "query:hole_threshold",
             "query:priority",
             "query:remove_plane",
+            "query:pose",
+            "query:up",
         ];
         let headers = ["header:X-Request-Timeout-Ms", "header:x-request-id"];
         let complete: Vec<&str> = options.iter().chain(&headers).copied().collect();

@@ -167,7 +167,7 @@ async fn complete(
 ) -> Result<Response, ServeError> {
     let started = Instant::now();
     let Query(query) = query.map_err(|e| ServeError::InvalidArgument(e.body_text()))?;
-    let query = RequestOptions::from(query);
+    let query = RequestOptions::try_from(query)?;
     let media = headers
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
@@ -336,7 +336,10 @@ pub(crate) fn parse_body(
         let request = CompletionRequest {
             points: parsed.points,
             reference: parsed.reference,
-            options: parsed.options.map_or(query, Into::into),
+            options: match parsed.options {
+                Some(options) => options.try_into()?,
+                None => query,
+            },
         };
         return Ok((request, None));
     };

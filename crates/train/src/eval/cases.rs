@@ -11,8 +11,8 @@ use rand_chacha::ChaCha8Rng;
 
 use super::{Model, ScanCompletion, Table, TableBuilder, TestScan, side_by_side};
 use crate::{TrainError, io_err};
-use aranet_core::OutputKind;
 use aranet_core::pipeline::without_support_plane;
+use aranet_core::{OutputKind, PoseHint};
 use aranet_geometry::cloud::mesh::TriangleMesh;
 use aranet_geometry::cloud::{Point, PointCloud};
 use aranet_geometry::synth::protocol::{ScanProtocol, missing_surface, protocol_scan};
@@ -52,6 +52,47 @@ pub enum Truth {
     Missing,
 }
 
+/// What a table tells the model of each scan's pose (`aranet eval --hint`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HintKind {
+    /// Nothing.
+    None,
+    /// The part's upward direction in the scan's coordinates (for a real shape: its source's
+    /// z axis).
+    Up,
+    /// That the pose is the canonical one (true only of canonical-pose tables).
+    Canonical,
+}
+
+impl HintKind {
+    /// The hint sent with a scan whose part points `up`.
+    pub fn hint(self, up: [f64; 3]) -> PoseHint {
+        match self {
+            HintKind::None => PoseHint::None,
+            HintKind::Up => PoseHint::Up(up),
+            HintKind::Canonical => PoseHint::Canonical,
+        }
+    }
+
+    /// The table name's suffix (none without a hint).
+    fn suffix(self) -> &'static str {
+        match self {
+            HintKind::None => "",
+            HintKind::Up => "_hint_up",
+            HintKind::Canonical => "_hint_canonical",
+        }
+    }
+
+    /// The caption's addition (none without a hint).
+    fn caption(self) -> &'static str {
+        match self {
+            HintKind::None => "",
+            HintKind::Up => "; the part's upward direction sent as the `up` hint",
+            HintKind::Canonical => "; `pose = canonical` sent as a hint",
+        }
+    }
+}
+
 /// One test scan of a table, in the caller's frame.
 pub struct TestCase {
     /// Family or source.
@@ -66,6 +107,8 @@ pub struct TestCase {
     pub truth: Truth,
     /// Remove the support plane before completion, as the service's `remove_plane` does.
     pub remove_plane: bool,
+    /// The part's upward direction in the scan's coordinates.
+    pub up: [f64; 3],
 }
 
 /// A single view of the part from a random camera outside it (PCN's partial views): what is
@@ -133,59 +176,79 @@ pub struct TableKind<'a> {
     pub make: Box<dyn Fn(u64, Part) -> Result<TestCase, TrainError> + 'a>,
     /// The first case of each label is drawn here, when given.
     pub figures: Option<PathBuf>,
+    /// What the model is told of each scan's pose.
+    pub hint: HintKind,
 }
 
 /// The crop tables of `protocols` at each of [`PFNET_RATIOS`] (PF-Net's protocol keeps its
 /// names `pfnet_25`, `pfnet_50`), then the single views of `views` (`view_samples` dense
-/// samples each); figures for each protocol's 25 % table and each view.
+/// samples each), each once per hint of `hints`; figures for each protocol's 25 % table and
+/// each view.
 pub fn table_kinds<'a>(
     protocols: &[ScanProtocol],
+    hints: &[HintKind],
     views: &[ViewKind],
     view_samples: usize,
     figures: Option<&Path>,
 ) -> Vec<TableKind<'a>> {
     let mut kinds = Vec::new();
     for protocol in protocols {
-        for (r, &ratio) in PFNET_RATIOS.iter().enumerate() {
-            let percent = ratio * 100.0;
-            let pfnet = *protocol == ScanProtocol::PFNET;
-            let (name, caption) = if pfnet {
-                (
-                    format!("pfnet_{percent:.0}"),
-                    format!(
-                        "PF-Net's protocol: {percent:.0} % nearest to a viewpoint cut from the part's unit sphere, the scan sent in mm off the origin"
-                    ),
-                )
-            } else {
-                (
-                    format!("{}_{percent:.0}", protocol.slug()),
-                    format!(
-                        "{protocol}: {percent:.0} % of the part removed in its unit sphere, the scan sent in mm off the origin"
-                    ),
-                )
-            };
-            let figures = figures.filter(|_| r == 0).map(|dir| {
-                if pfnet {
-                    dir.to_path_buf()
-                } else {
-                    dir.join(protocol.slug())
-                }
-            });
-            let protocol = *protocol;
-            kinds.push(TableKind {
-                name,
-                caption,
-                make: Box::new(move |i, part| crop_case(i, part, ratio, &protocol)),
-                figures,
-            });
+        for &hint in hints {
+            kinds.extend(crop_kinds(protocol, hint, figures));
         }
     }
     for &view in views {
+        for &hint in hints {
+            let name = format!("{}{}", view.name(), hint.suffix());
+            kinds.push(TableKind {
+                caption: format!("{}{}", view.caption(view_samples), hint.caption()),
+                make: Box::new(move |i, part| view_case(i, part, view, view_samples)),
+                figures: figures.map(|dir| dir.join(&name)),
+                name,
+                hint,
+            });
+        }
+    }
+    kinds
+}
+
+/// The crop tables of `protocol` told `hint`, one per ratio.
+fn crop_kinds<'a>(
+    protocol: &ScanProtocol,
+    hint: HintKind,
+    figures: Option<&Path>,
+) -> Vec<TableKind<'a>> {
+    let mut kinds = Vec::new();
+    for (r, &ratio) in PFNET_RATIOS.iter().enumerate() {
+        let percent = ratio * 100.0;
+        let pfnet = *protocol == ScanProtocol::PFNET;
+        let (name, caption) = if pfnet {
+            (
+                format!("pfnet_{percent:.0}"),
+                format!(
+                    "PF-Net's protocol: {percent:.0} % nearest to a viewpoint cut from the part's unit sphere, the scan sent in mm off the origin"
+                ),
+            )
+        } else {
+            (
+                format!("{}_{percent:.0}", protocol.slug()),
+                format!(
+                    "{protocol}: {percent:.0} % of the part removed in its unit sphere, the scan sent in mm off the origin"
+                ),
+            )
+        };
+        let figures = figures.filter(|_| r == 0).map(|dir| match (pfnet, hint) {
+            (true, HintKind::None) => dir.to_path_buf(),
+            (true, _) => dir.join(format!("pfnet{}", hint.suffix())),
+            (false, _) => dir.join(format!("{}{}", protocol.slug(), hint.suffix())),
+        });
+        let protocol = *protocol;
         kinds.push(TableKind {
-            name: view.name().into(),
-            caption: view.caption(view_samples),
-            make: Box::new(move |i, part| view_case(i, part, view, view_samples)),
-            figures: figures.map(|dir| dir.join(view.name())),
+            name: format!("{name}{}", hint.suffix()),
+            caption: format!("{caption}{}", hint.caption()),
+            make: Box::new(move |i, part| crop_case(i, part, ratio, &protocol)),
+            figures,
+            hint,
         });
     }
     kinds
@@ -210,6 +273,7 @@ fn crop_case(
         missing: shift(&scan.missing.points),
         truth: Truth::Dense(shift(&dense.points)),
         remove_plane: false,
+        up: scan.up,
     })
 }
 
@@ -224,6 +288,8 @@ fn view_case(i: u64, part: Part, view: ViewKind, samples: usize) -> Result<TestC
         missing: shift(&scan.hidden),
         truth: Truth::Missing,
         remove_plane: view == ViewKind::PlaneRemoved,
+        // The camera moves; the part stands as the generator built it.
+        up: [0.0, 0.0, 1.0],
     })
 }
 
@@ -254,7 +320,7 @@ pub(super) fn run_tables(
         }
         for i in 0..n {
             let case = (kind.make)(i, part(i)?)?;
-            let scored = score_case(model, &case, i)?;
+            let scored = score_case(model, &case, kind.hint, i)?;
             let Some(c) = table.add(&case.label, scored, times) else {
                 continue;
             };
@@ -311,6 +377,7 @@ fn truth_surface(case: &TestCase, output: OutputKind) -> Result<Option<Vec<Point
 fn score_case(
     model: &Model,
     case: &TestCase,
+    hint: HintKind,
     index: u64,
 ) -> Result<Option<super::ScoredScan>, TrainError> {
     let sent = if case.remove_plane {
@@ -324,6 +391,7 @@ fn score_case(
         complete: &case.complete,
         missing: &case.missing,
         surface: surface.as_deref(),
+        hint: hint.hint(case.up),
         index,
     })
 }
@@ -361,6 +429,7 @@ mod tests {
             complete: &case.complete,
             missing: &case.missing,
             surface: surface.as_deref(),
+            hint: PoseHint::None,
             index,
         };
         score_completion(c, &scan, OutputKind::MissingRegion).unwrap()
@@ -385,8 +454,18 @@ mod tests {
                 noise: 0.005,
             },
         ];
-        let kinds = table_kinds(&protocols, &[ViewKind::Bare, ViewKind::Plane], 20_000, None);
-        assert_eq!(kinds.len(), 2 * protocols.len() + 2);
+        let hints = [HintKind::None, HintKind::Up];
+        let kinds = table_kinds(
+            &protocols,
+            &hints,
+            &[ViewKind::Bare, ViewKind::Plane],
+            20_000,
+            None,
+        );
+        assert_eq!(kinds.len(), 2 * (2 * protocols.len() + 2));
+        let names: BTreeSet<&str> = kinds.iter().map(|k| k.name.as_str()).collect();
+        assert_eq!(names.len(), kinds.len(), "{names:?}");
+        assert!(names.contains("pfnet_25") && names.contains("so3_random_noise0.005_50_hint_up"));
         for kind in &kinds {
             for i in 0..stream.families.len() as u64 {
                 let p = stream.part(StreamSplit::Test, i).unwrap();

@@ -35,7 +35,7 @@ use aranet_core::calibration::{Calibration, Expected};
 use aranet_core::pipeline::{
     Filters, InputSpec, Sampling, answer_geometry, finish, prepare, pyramid, served_prediction,
 };
-use aranet_core::{Arch, InputMode, OutputKind, PoseFrame};
+use aranet_core::{Arch, InputMode, OutputKind, PoseFrame, PoseHint};
 use aranet_geometry::cloud::answer::AnswerGeometry;
 
 use self::score::{
@@ -361,6 +361,8 @@ pub struct TestScan<'a> {
     /// Dense samples of the target's surface (the missing surface for a missing-region model,
     /// the whole part for a complete model), where it is known: the millimetres' truth.
     pub surface: Option<&'a [Point]>,
+    /// What the model is told of the scan's pose.
+    pub hint: PoseHint,
     /// Seeds the baseline's choice of scan points.
     pub index: u64,
 }
@@ -380,9 +382,9 @@ impl Model {
     /// surface filter at the model's defaults, the way back, the quality block with the
     /// model's calibration); returns the normalised observed points, the raw prediction and
     /// what the answer kept of it, the transform, the expected Gt→Pre and the wall time.
-    fn complete(&self, partial: &[Point]) -> Result<ScanCompletion, TrainError> {
+    fn complete(&self, partial: &[Point], hint: PoseHint) -> Result<ScanCompletion, TrainError> {
         let t0 = Instant::now();
-        let mut prepared = prepare(partial, &self.spec(), Sampling::Fps, 0)?;
+        let mut prepared = prepare(partial, &self.spec(), hint, Sampling::Fps, 0)?;
         let input = prepared.take_input();
         let prediction = self
             .completer
@@ -421,7 +423,7 @@ impl Model {
         if self.output == OutputKind::MissingRegion && scan.missing.len() < MIN_MISSING {
             return Ok(None);
         }
-        let c = self.complete(scan.partial)?;
+        let c = self.complete(scan.partial, scan.hint)?;
         score_completion(c, scan, self.output).map(Some)
     }
 
@@ -703,6 +705,7 @@ pub fn evaluate_synth(
             complete: &s.complete,
             missing: &s.missing,
             surface: None,
+            hint: PoseHint::None,
             index,
         };
         let Some(c) = table.add(&s.family, model.score(&scan)?, &mut times) else {
@@ -727,7 +730,7 @@ pub fn evaluate_synth(
         .map(|(_, p)| p)
         .collect();
     let cells = resilience(&parts, options.seed, &mut times, |c| {
-        model.complete(&c.partial.points)
+        model.complete(&c.partial.points, PoseHint::None)
     })?;
     let (resilience, latency, criteria) = resilience_report(cells, times, figures)?;
     Ok(Report {

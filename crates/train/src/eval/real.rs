@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::cases::{Part, ViewKind, run_tables, table_kinds};
+use super::cases::{HintKind, Part, ViewKind, run_tables, table_kinds};
 use super::{Report, latency, load_model};
 use crate::TrainError;
 use aranet_geometry::io::datasets::Split;
@@ -31,6 +31,9 @@ pub struct RealEvalOptions {
     pub max_shapes: usize,
     /// The scan protocols of the crop tables.
     pub protocols: Vec<ScanProtocol>,
+    /// What each crop and single-view table tells the model of the scan's pose, one set of
+    /// tables per hint.
+    pub hints: Vec<HintKind>,
     /// The single-view tables.
     pub views: Vec<ViewKind>,
     /// Dense surface samples of each single view.
@@ -77,6 +80,7 @@ pub fn evaluate_real(
     };
     let kinds = table_kinds(
         &options.protocols,
+        &options.hints,
         &options.views,
         options.view_samples,
         figures,

@@ -18,12 +18,13 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use super::cases::{
-    DENSE_FACTOR, PFNET_RATIOS, Part, TableKind, TestCase, Truth, ViewKind, run_tables, shift,
-    table_kinds,
+    DENSE_FACTOR, HintKind, PFNET_RATIOS, Part, TableKind, TestCase, Truth, ViewKind, run_tables,
+    shift, table_kinds,
 };
 use super::score::standard_error;
 use super::{Model, Report, ScanCompletion, load_model, resilience, resilience_report};
 use crate::TrainError;
+use aranet_core::PoseHint;
 use aranet_geometry::cloud::normalize::Transform;
 use aranet_geometry::cloud::{Point, PointCloud};
 use aranet_geometry::metrics::NearestDistances;
@@ -52,6 +53,9 @@ pub struct StreamEvalOptions {
     pub seed: u64,
     /// The scan protocols of the crop tables (PF-Net's protocol for today's tables).
     pub protocols: Vec<ScanProtocol>,
+    /// What each crop and single-view table tells the model of the scan's pose, one set of
+    /// tables per hint.
+    pub hints: Vec<HintKind>,
     /// The single-view tables.
     pub views: Vec<ViewKind>,
     /// Dense surface samples of each single view.
@@ -85,6 +89,7 @@ pub fn evaluate_stream(
     let mut times = Vec::new();
     let mut kinds = table_kinds(
         &options.protocols,
+        &options.hints,
         &options.views,
         options.view_samples,
         figures,
@@ -107,9 +112,11 @@ pub fn evaluate_stream(
                 missing: shift(&s.missing.points),
                 truth: Truth::Dense(shift(&dense.points)),
                 remove_plane: false,
+                up: [0.0, 0.0, 1.0],
             })
         }),
         figures: None,
+        hint: HintKind::None,
     });
     let part = |i| -> Result<Part, TrainError> {
         let p = stream.part(split, i)?;
@@ -138,7 +145,7 @@ pub fn evaluate_stream(
         &parts,
         options.seed,
         &mut times,
-        |c| -> Result<ScanCompletion, _> { model.complete(&c.partial.points) },
+        |c| -> Result<ScanCompletion, _> { model.complete(&c.partial.points, PoseHint::None) },
     )?;
     let surface = surface_sweep(&model, stream, split, &quarter_crops)?;
     let (resilience, latency, criteria) = resilience_report(cells, times, figures)?;
@@ -228,12 +235,12 @@ fn surface_sweep(
                 .map(|&p| part.apply(c.transform.invert(p)))
                 .collect()
         };
-        let whole = model.complete(&s.complete.points)?;
+        let whole = model.complete(&s.complete.points, PoseHint::None)?;
         let completed;
         let crop = match table_crop {
             Some(c) => c,
             None => {
-                completed = model.complete(&s.partial.points)?;
+                completed = model.complete(&s.partial.points, PoseHint::None)?;
                 &completed
             }
         };
