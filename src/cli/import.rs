@@ -113,6 +113,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         calibration: None,
         surface_k: None,
         hole_gate: None,
+        familiarity: None,
         backend: Default::default(),
         precision: Default::default(),
     };

@@ -6,6 +6,7 @@ mod calibrate;
 mod complete;
 mod convert;
 mod eval;
+mod fit_familiarity;
 mod fit_gate;
 mod import;
 mod inspect;
@@ -48,6 +49,8 @@ enum Command {
     Calibrate(calibrate::Args),
     /// Fit a model's hole gate (drops the prediction of complete scans) on generated scans.
     FitGate(fit_gate::Args),
+    /// Fit a model's familiarity reference (how like its training scans a scan is) on val scans.
+    FitFamiliarity(fit_familiarity::Args),
     /// Time an architecture's forward (ms per sample, peak memory, throughput of K workers).
     Bench(bench::Args),
 }
@@ -67,6 +70,7 @@ pub(crate) fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(args) => bench::run(args),
         Command::Calibrate(args) => calibrate::run(args),
         Command::FitGate(args) => fit_gate::run(args),
+        Command::FitFamiliarity(args) => fit_familiarity::run(args),
     }
 }
 
@@ -102,5 +106,63 @@ impl From<PoseArg> for aranet_geometry::synth::protocol::Pose {
             PoseArg::Yaw => Self::Yaw,
             PoseArg::So3 => Self::So3,
         }
+    }
+}
+
+/// The generated sample stream of `aranet train --stream` and `aranet fit-familiarity`.
+#[derive(Debug, clap::Args)]
+pub(crate) struct StreamArgs {
+    /// Seed of the generated parts and corruptions.
+    #[arg(long, default_value_t = 1)]
+    stream_seed: u64,
+    /// How every generated sample is turned after its cut: canonical (as the generator builds
+    /// it), yaw or so3 — a rotation of its own per sample.
+    #[arg(long, default_value = "canonical")]
+    stream_pose: PoseArg,
+    /// Real shapes to mix into the stream's train and val samples: the output directory of
+    /// `data/real/fetch.py`, whose train and val shapes are drawn (never its test sources).
+    #[arg(long)]
+    real_shapes: Option<std::path::PathBuf>,
+    /// Share of the train and val samples that are real shapes (with --real-shapes).
+    #[arg(long, default_value_t = 0.3, requires = "real_shapes")]
+    real_share: f64,
+    /// Share of the samples left in the generator's pose and read as a scan sent with
+    /// `pose = canonical` (for a principal-frame model).
+    #[arg(long, default_value_t = 0.0)]
+    hint_canonical: f64,
+    /// Share of the samples read in their upright frame, as a scan sent with its `up` (for a
+    /// principal-frame model).
+    #[arg(long, default_value_t = 0.0)]
+    hint_up: f64,
+    /// Points per generated part.
+    #[arg(long, default_value_t = 2048)]
+    stream_points: usize,
+}
+
+impl StreamArgs {
+    /// The stream these arguments describe, the default families and mix.
+    pub(crate) fn stream(&self) -> anyhow::Result<aranet_geometry::synth::stream::SampleStream> {
+        use aranet_geometry::synth::stream::{HintShares, RealPool, SampleStream};
+        let mut stream = SampleStream::new(self.stream_seed, self.stream_points);
+        stream.pose = self.stream_pose.into();
+        stream.hints = HintShares {
+            canonical: self.hint_canonical,
+            up: self.hint_up,
+        };
+        if let Some(root) = &self.real_shapes {
+            stream.real = Some(RealPool::open(root, self.real_share)?);
+        }
+        stream.validate()?;
+        Ok(stream)
+    }
+
+    /// Whether any argument differs from its default.
+    pub(crate) fn is_set(&self) -> bool {
+        self.stream_seed != 1
+            || self.stream_pose != PoseArg::Canonical
+            || self.real_shapes.is_some()
+            || self.hint_canonical != 0.0
+            || self.hint_up != 0.0
+            || self.stream_points != 2048
     }
 }

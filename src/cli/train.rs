@@ -10,14 +10,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use anyhow::{Context, bail};
 use aranet_core::{Arch, OutputKind, PoseFrame};
 use aranet_geometry::synth::parts::PartFamily;
-use aranet_geometry::synth::stream::{CorruptionMix, HintShares, RealPool, SampleStream};
+use aranet_geometry::synth::stream::CorruptionMix;
 use aranet_models::package::Manifest;
 use aranet_models::{GeneratorConfig, PcnConfig};
 use aranet_train::schedule::Schedule;
 use aranet_train::{TrainConfig, Trainer};
 use serde::Deserialize;
 
-use super::PoseArg;
+use super::StreamArgs;
 
 /// Arguments of `aranet train`.
 #[derive(Debug, clap::Args)]
@@ -33,36 +33,13 @@ pub(super) struct Args {
     /// of every epoch (docs/training.md, "Data"), instead of a stored dataset.
     #[arg(long, conflicts_with = "data")]
     stream: bool,
-    /// Seed of the generated parts and corruptions (with --stream).
-    #[arg(long, default_value_t = 1)]
-    stream_seed: u64,
-    /// How every generated sample is turned after its cut (with --stream): canonical (as the
-    /// generator builds it), yaw or so3 — a rotation of its own per sample.
-    #[arg(long, default_value = "canonical")]
-    stream_pose: PoseArg,
     /// The frame the model reads scans in: scan (the scan's own axes) or principal (the scan's
     /// principal axes, the same input for every pose of a scan).
     #[arg(long, default_value = "scan")]
     pose_frame: PoseFrameArg,
-    /// Real shapes to mix into the stream's train and val samples (with --stream): the output
-    /// directory of `data/real/fetch.py`, whose train and val shapes are drawn (never its test
-    /// sources).
-    #[arg(long, requires = "stream")]
-    real_shapes: Option<PathBuf>,
-    /// Share of the train and val samples that are real shapes (with --real-shapes).
-    #[arg(long, default_value_t = 0.3, requires = "real_shapes")]
-    real_share: f64,
-    /// Share of the stream's samples left in the generator's pose and read as a scan sent with
-    /// `pose = canonical` (with --stream and --pose-frame principal).
-    #[arg(long, default_value_t = 0.0, requires = "stream")]
-    hint_canonical: f64,
-    /// Share of the stream's samples read in their upright frame, as a scan sent with its `up`
-    /// (with --stream and --pose-frame principal).
-    #[arg(long, default_value_t = 0.0, requires = "stream")]
-    hint_up: f64,
-    /// Points per generated part (with --stream).
-    #[arg(long, default_value_t = 2048)]
-    stream_points: usize,
+    /// The generated samples (with --stream).
+    #[command(flatten)]
+    generated: StreamArgs,
     /// Generated training samples per epoch (with --stream).
     #[arg(long, default_value_t = 4000)]
     epoch_samples: usize,
@@ -243,24 +220,19 @@ fn config(args: &Args) -> anyhow::Result<TrainConfig> {
     };
     match (args.stream, stream_overrides) {
         (true, overrides) => {
-            let mut stream = SampleStream::new(args.stream_seed, args.stream_points);
+            let mut stream = args.generated.stream()?;
             if let Some(o) = overrides {
                 stream.families = o.families.unwrap_or(stream.families);
                 stream.mix = o.mix.unwrap_or(stream.mix);
-            }
-            stream.pose = args.stream_pose.into();
-            stream.hints = HintShares {
-                canonical: args.hint_canonical,
-                up: args.hint_up,
-            };
-            if let Some(root) = &args.real_shapes {
-                stream.real = Some(RealPool::open(root, args.real_share)?);
             }
             stream.validate()?;
             c.stream = Some(stream);
             c.stream_epoch_samples = args.epoch_samples;
         }
         (false, Some(_)) => bail!("a [stream] table needs --stream"),
+        (false, None) if args.generated.is_set() => {
+            bail!("--stream-seed, --stream-pose, --real-shapes and the hint shares need --stream")
+        }
         (false, None) => {}
     }
     Ok(c)

@@ -18,6 +18,7 @@ mod serve_answers_golden;
 mod serve_cli;
 mod serve_connections;
 mod serve_control;
+mod serve_familiarity;
 mod serve_golden;
 mod serve_grpc;
 mod serve_hole_gate;

@@ -43,6 +43,7 @@ pub(crate) fn tiny_manifest(name: &str, version: &str) -> Manifest {
         calibration: None,
         surface_k: None,
         hole_gate: None,
+        familiarity: None,
         backend: Default::default(),
         precision: Default::default(),
     }

@@ -31,6 +31,10 @@ pub struct Predictions {
     /// Probability that each scan has a hole to complete, where the model carries a hole gate:
     /// the latent's part (the pipeline adds the gate's surface term, [`crate::pipeline::hole_probability`]).
     pub hole_probability: Option<Vec<f32>>,
+    /// How familiar each scan's latent is to the model, in [0, 1], where the model carries a
+    /// familiarity reference (the share of held-out in-distribution scans at least as far from
+    /// the reference latents).
+    pub familiarity: Option<Vec<f32>>,
 }
 
 /// One request's share of a batch's predictions, in the normalised frame.
@@ -44,6 +48,8 @@ pub struct ItemPrediction {
     pub plausibility: Option<f32>,
     /// Probability that the scan has a hole from the latent, where the model has a hole gate.
     pub hole_probability: Option<f32>,
+    /// How familiar the scan's latent is, where the model carries a familiarity reference.
+    pub familiarity: Option<f32>,
 }
 
 /// Why a batch could not be completed.
@@ -131,6 +137,7 @@ impl Predictions {
         }
         let mut plausibility = self.plausibility.map(Vec::into_iter);
         let mut hole = self.hole_probability.map(Vec::into_iter);
+        let mut familiarity = self.familiarity.map(Vec::into_iter);
         Ok(self
             .fine
             .into_iter()
@@ -140,6 +147,7 @@ impl Predictions {
                 coarse,
                 plausibility: plausibility.as_mut().and_then(Iterator::next),
                 hole_probability: hole.as_mut().and_then(Iterator::next),
+                familiarity: familiarity.as_mut().and_then(Iterator::next),
             })
             .collect())
     }
@@ -158,11 +166,13 @@ mod tests {
             refined: None,
             plausibility: Some(vec![0.25, 0.75]),
             hole_probability: Some(vec![0.9, 0.1]),
+            familiarity: Some(vec![0.5, 0.0]),
         };
         let items = p.clone().into_items(2).unwrap();
         assert_eq!(items[1].fine, vec![[2.0; 3]]);
         assert_eq!(items[1].plausibility, Some(0.75));
         assert_eq!(items[1].hole_probability, Some(0.1));
+        assert_eq!(items[1].familiarity, Some(0.0));
         assert_eq!(
             p.into_items(3),
             Err(InferenceError::Answered {

@@ -358,6 +358,11 @@ pub struct Quality {
     pub surface: SurfaceFilter,
     /// What the hole gate said and whether it dropped the prediction.
     pub hole: HoleGate,
+    /// How familiar the scan is to the model, in [0, 1] (the share of held-out
+    /// in-distribution scans whose latent lies at least as far from the model's reference);
+    /// absent when the model carries no familiarity reference.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub familiarity: Option<f32>,
 }
 
 /// The hole gate's verdict: a missing-region model always predicts its points, so where the
@@ -572,6 +577,7 @@ pub fn finish(
             expected_gt_to_pre: calibration.map(|c| c.expect(&signals)),
             surface,
             hole,
+            familiarity: prediction.familiarity,
         },
     })
 }
@@ -1034,6 +1040,7 @@ mod tests {
             fine,
             plausibility: Some(0.7),
             hole_probability: None,
+            familiarity: None,
         };
         let done = complete(&scan, &p, &prediction, Some(&scan), Filters::default());
         assert_eq!(done.points.len(), 300 + 128);
@@ -1060,6 +1067,7 @@ mod tests {
             fine: [on, inside].concat(),
             plausibility: None,
             hole_probability: None,
+            familiarity: None,
         };
         let all = complete(&scan, &p, &prediction, Some(&scan), Filters::default());
         let surface = |surface_k| Filters {
@@ -1107,6 +1115,7 @@ mod tests {
             fine: fine.clone(),
             plausibility: None,
             hole_probability,
+            familiarity: None,
         };
         let at = |hole_threshold| Filters {
             hole_threshold,
@@ -1177,6 +1186,7 @@ mod tests {
             fine: fine.to_vec(),
             plausibility: None,
             hole_probability: Some(0.6),
+            familiarity: None,
         };
         let on_surface = complete(&scan, &p, &with(&on), None, filters);
         assert!(on_surface.predicted.is_empty());
@@ -1212,6 +1222,7 @@ mod tests {
             fine,
             plausibility: None,
             hole_probability: Some(0.7),
+            familiarity: None,
         };
         let term = |k| Some(GateTerm { k, weight: -1.0 });
         let filters = Filters {

@@ -14,6 +14,7 @@ use aranet_geometry::cloud::Point;
 use super::ModelError;
 use super::bf16::{Kernel, Precision};
 use super::discriminator::LocalDiscriminator;
+use super::familiarity::Familiarity;
 use super::fused::{FusedDiscriminator, FusedGenerator, FusedPcn, LayerForm};
 use super::generator::{Generator, GeneratorConfig, GeneratorOutput};
 use super::hole_gate::HoleGate;
@@ -106,6 +107,7 @@ pub struct GeneratorCompleter {
     generator: GeneratorNet,
     discriminator: Option<DiscriminatorNet>,
     hole_gate: Option<Arc<HoleGate>>,
+    familiarity: Option<Arc<Familiarity>>,
     point_scales: Vec<usize>,
     form: LayerForm,
     device: Device,
@@ -155,6 +157,7 @@ impl GeneratorCompleter {
                 None => None,
             },
             hole_gate: None,
+            familiarity: None,
             point_scales: config.point_scales.clone(),
             form,
             device,
@@ -171,6 +174,7 @@ impl GeneratorCompleter {
             generator: GeneratorNet::Module(Arc::new(generator.valid())),
             discriminator: discriminator.map(|d| DiscriminatorNet::Module(Arc::new(d.valid()))),
             hole_gate: None,
+            familiarity: None,
             point_scales: config.point_scales.clone(),
             form: LayerForm::Module,
             device,
@@ -203,6 +207,12 @@ impl GeneratorCompleter {
     /// The completer with `gate` scoring every scan's hole probability.
     pub fn with_hole_gate(mut self, gate: HoleGate) -> Self {
         self.hole_gate = Some(Arc::new(gate));
+        self
+    }
+
+    /// The completer with `familiarity` scoring every scan's latent.
+    pub fn with_familiarity(mut self, familiarity: Familiarity) -> Self {
+        self.familiarity = Some(Arc::new(familiarity));
         self
     }
 
@@ -250,11 +260,24 @@ impl GeneratorCompleter {
     /// [`Completer::complete`] with the model's own error.
     pub fn predict(&self, batch: &[MultiScaleCloud]) -> Result<Predictions, ModelError> {
         let out = self.generator.forward(self.stack(batch)?)?;
+        let latents = match (&self.hole_gate, &self.familiarity) {
+            (None, None) => Vec::new(),
+            _ => latent_rows(out.latent.clone())?,
+        };
         let hole_probability = match &self.hole_gate {
             Some(gate) => Some(
-                latent_rows(out.latent.clone())?
+                latents
                     .iter()
                     .map(|l| gate.probability(l))
+                    .collect::<Result<Vec<f32>, _>>()?,
+            ),
+            None => None,
+        };
+        let familiarity = match &self.familiarity {
+            Some(f) => Some(
+                latents
+                    .iter()
+                    .map(|l| f.familiarity(l))
                     .collect::<Result<Vec<f32>, _>>()?,
             ),
             None => None,
@@ -275,6 +298,7 @@ impl GeneratorCompleter {
             refined: out.refined.map(tensor_to_clouds).transpose()?,
             plausibility,
             hole_probability,
+            familiarity,
         })
     }
 }
@@ -375,6 +399,7 @@ impl PcnCompleter {
             refined: None,
             plausibility: None,
             hole_probability: None,
+            familiarity: None,
         })
     }
 }

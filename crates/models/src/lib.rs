@@ -12,6 +12,7 @@ mod bench;
 mod bf16;
 mod completer;
 mod discriminator;
+mod familiarity;
 mod fused;
 mod gemv;
 mod generator;
@@ -37,6 +38,7 @@ pub use bench::SeededModel;
 pub use bf16::{CpuFeatures, Kernel, Precision};
 pub use completer::{Encoded, GeneratorCompleter, PcnCompleter, tensor_to_clouds};
 pub use discriminator::{DiscriminatorConfig, LocalDiscriminator};
+pub use familiarity::Familiarity;
 pub use fused::{FusedDiscriminator, FusedGenerator, FusedPcn, LayerForm};
 pub use generator::{
     Convlayer, Generator, GeneratorConfig, GeneratorOutput, Latentfeature, OutputMode, Refinement,

@@ -19,9 +19,9 @@ use aranet_core::{
 };
 
 use super::{
-    ArchModules, BackendDevice, DiscriminatorConfig, GeneratorCompleter, GeneratorConfig, HoleGate,
-    ImportError, ImportReport, ModelError, OutputMode, PcnCompleter, PcnConfig, Precision,
-    import_weights, init_seeded, load_weights, save_weights,
+    ArchModules, BackendDevice, DiscriminatorConfig, Familiarity, GeneratorCompleter,
+    GeneratorConfig, HoleGate, ImportError, ImportReport, ModelError, OutputMode, PcnCompleter,
+    PcnConfig, Precision, import_weights, init_seeded, load_weights, save_weights,
 };
 
 impl From<OutputKind> for OutputMode {
@@ -79,6 +79,10 @@ pub struct Manifest {
     /// answer's predicted points are dropped; absent: every prediction kept.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hole_gate: Option<HoleGateEntry>,
+    /// The familiarity reference (`aranet fit-familiarity`): every answer's
+    /// `quality.familiarity`; absent: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub familiarity: Option<FamiliarityEntry>,
     /// CPU backend the model runs on (`flex`, the default, or `ndarray`); `--backend` and the
     /// service's `backend` key override it.
     #[serde(default, skip_serializing_if = "is_default_backend")]
@@ -87,6 +91,32 @@ pub struct Manifest {
     /// has AVX512-BF16, else f32); PCN runs in f32.
     #[serde(default, skip_serializing_if = "is_default_precision")]
     pub precision: Precision,
+}
+
+/// `[familiarity]` of `model.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FamiliarityEntry {
+    /// The reference latents and held-out scores ([`Familiarity`]), relative to the directory.
+    pub file: PathBuf,
+    /// What it was fitted on (free text, for the record).
+    #[serde(default)]
+    pub fitted_on: String,
+}
+
+impl FamiliarityEntry {
+    /// Reads the file in `dir`, checking it reads the model's `latent` channels.
+    pub fn load(&self, dir: &Path, latent: usize) -> Result<Familiarity, PackageError> {
+        let familiarity = Familiarity::read(&dir.join(&self.file))?;
+        if familiarity.dim() != latent {
+            return Err(PackageError::Manifest(format!(
+                "{} reads {} latent channels, the model has {latent}",
+                self.file.display(),
+                familiarity.dim()
+            )));
+        }
+        Ok(familiarity)
+    }
 }
 
 /// `[hole_gate]` of `model.toml`.
@@ -333,11 +363,18 @@ impl ModelPackage {
     ) -> Result<Self, PackageError> {
         let weights = dir.join(&manifest.weights);
         let generator = manifest.generator_config()?;
-        if generator.is_none() && manifest.hole_gate.is_some() {
-            return Err(PackageError::Manifest(
-                "[hole_gate] reads a PF-Net or ARaNet generator's latent; a PCN model has none"
-                    .into(),
-            ));
+        if generator.is_none()
+            && let Some(section) = [
+                manifest.hole_gate.as_ref().map(|_| "hole_gate"),
+                manifest.familiarity.as_ref().map(|_| "familiarity"),
+            ]
+            .into_iter()
+            .flatten()
+            .next()
+        {
+            return Err(PackageError::Manifest(format!(
+                "[{section}] reads a PF-Net or ARaNet generator's latent; a PCN model has none"
+            )));
         }
         let completer: Arc<dyn Completer> = match generator {
             Some(config) => {
@@ -352,8 +389,14 @@ impl ModelPackage {
                 let completer =
                     GeneratorCompleter::new(generator, &config, discriminator, device.clone())
                         .with_precision(manifest.precision);
-                Arc::new(match &manifest.hole_gate {
+                let completer = match &manifest.hole_gate {
                     Some(entry) => completer.with_hole_gate(entry.load(dir, config.latent_dim())?),
+                    None => completer,
+                };
+                Arc::new(match &manifest.familiarity {
+                    Some(entry) => {
+                        completer.with_familiarity(entry.load(dir, config.latent_dim())?)
+                    }
                     None => completer,
                 })
             }

@@ -516,6 +516,7 @@ mod tests {
                 refined: None,
                 plausibility: None,
                 hole_probability: None,
+                familiarity: None,
             })
         }
     }

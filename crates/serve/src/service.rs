@@ -349,8 +349,7 @@ impl Service {
             .points
             .with_label_values(&["out"])
             .inc_by(done.points.len() as u64);
-        self.metrics
-            .observe_quality(labels, &done.quality.signals, done.quality.plausibility);
+        self.metrics.observe_quality(labels, &done.quality);
         let completion = Completion::new(
             (&model, &entry.info.version),
             call.request_id,

@@ -6,7 +6,7 @@ use prometheus::{
     TextEncoder,
 };
 
-use aranet_geometry::metrics::quality::FreeSignals;
+use aranet_core::pipeline::Quality;
 
 /// Latency buckets in seconds, 1 ms to 30 s.
 const LATENCY_BUCKETS: &[f64] = &[
@@ -52,7 +52,7 @@ pub struct Metrics {
     /// Points received (`in`) and returned (`out`).
     pub points: IntCounterVec,
     /// Reference-free quality signals, one histogram each, by model.
-    pub quality: [HistogramVec; 5],
+    pub quality: [HistogramVec; 6],
     /// 1 for each loaded model and version.
     pub model_info: IntGaugeVec,
     /// Open connections, by listener.
@@ -72,7 +72,7 @@ pub struct Metrics {
 }
 
 /// Names of the quality histograms, in the order of [`Metrics::quality`].
-const QUALITY: [(&str, &str, &[f64]); 5] = [
+const QUALITY: [(&str, &str, &[f64]); 6] = [
     (
         "aranet_quality_seam_gap",
         "Seam gap of completions (normalised units).",
@@ -96,6 +96,11 @@ const QUALITY: [(&str, &str, &[f64]); 5] = [
     (
         "aranet_quality_plausibility",
         "Discriminator plausibility of completions.",
+        RATIO_BUCKETS,
+    ),
+    (
+        "aranet_quality_familiarity",
+        "Familiarity of the scans to the model (0: unlike its training scans, 1: like them).",
         RATIO_BUCKETS,
     ),
 ];
@@ -148,13 +153,14 @@ impl Metrics {
             MODEL_LABELS,
             BATCH_BUCKETS,
         )?;
-        let [q0, q1, q2, q3, q4] = QUALITY;
+        let [q0, q1, q2, q3, q4, q5] = QUALITY;
         let quality = [
             histogram(q0.0, q0.1, MODEL_LABELS, q0.2)?,
             histogram(q1.0, q1.1, MODEL_LABELS, q1.2)?,
             histogram(q2.0, q2.1, MODEL_LABELS, q2.2)?,
             histogram(q3.0, q3.1, MODEL_LABELS, q3.2)?,
             histogram(q4.0, q4.1, MODEL_LABELS, q4.2)?,
+            histogram(q5.0, q5.1, MODEL_LABELS, q5.2)?,
         ];
         let requests = IntCounterVec::new(
             Opts::new(
@@ -284,18 +290,15 @@ impl Metrics {
     }
 
     /// Records one answer's quality signals.
-    pub fn observe_quality(
-        &self,
-        model: [&str; 2],
-        signals: &FreeSignals,
-        plausibility: Option<f32>,
-    ) {
+    pub fn observe_quality(&self, model: [&str; 2], quality: &Quality) {
+        let signals = &quality.signals;
         let values = [
             Some(signals.seam_gap),
             Some(signals.density_cv),
             Some(signals.missing_ratio_estimate),
             Some(signals.coarse_fine_consistency),
-            plausibility.map(f64::from),
+            quality.plausibility.map(f64::from),
+            quality.familiarity.map(f64::from),
         ];
         for (h, v) in self.quality.iter().zip(values) {
             if let Some(v) = v.filter(|v| v.is_finite()) {

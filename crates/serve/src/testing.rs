@@ -38,6 +38,7 @@ impl aranet_core::Completer for Echo {
             refined: None,
             plausibility: None,
             hole_probability: None,
+            familiarity: None,
         })
     }
 }

@@ -502,6 +502,13 @@ pub struct Quality {
     pub surface: SurfaceFilter,
     /// What the hole gate said.
     pub hole: HoleGate,
+    /// How familiar the scan is to the model, in [0, 1]: the share of held-out scans like the
+    /// model's training scans whose latent lies at least as far from the model's reference
+    /// (near 0: unlike anything the model was fitted on). Absent when the model carries no
+    /// familiarity reference.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 0, maximum = 1)]
+    pub familiarity: Option<f32>,
 }
 
 /// The hole gate's verdict (`quality.hole`): below the threshold every predicted point is
@@ -561,6 +568,7 @@ impl From<core_pipeline::Quality> for Quality {
             expected_gt_to_pre,
             surface,
             hole,
+            familiarity,
         } = q;
         let core_metrics::quality::FreeSignals {
             seam_gap,
@@ -579,6 +587,7 @@ impl From<core_pipeline::Quality> for Quality {
             expected_gt_to_pre: expected_gt_to_pre.map(Into::into),
             surface: surface.into(),
             hole: hole.into(),
+            familiarity,
         }
     }
 }
@@ -1304,6 +1313,7 @@ mod tests {
                     threshold: 0.5,
                     dropped: 0,
                 },
+                familiarity: calibrated.then_some(0.375),
             },
         }
     }

@@ -10,6 +10,7 @@ pub mod calibrate;
 pub mod data;
 pub mod encoder;
 pub mod eval;
+pub mod familiarity;
 pub mod hole_gate;
 pub mod loss;
 pub mod plot;

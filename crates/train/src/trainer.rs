@@ -1055,6 +1055,7 @@ impl Trainer {
                 surface: None,
                 coverage: None,
             }),
+            familiarity: None,
             backend: Backend::default(),
             precision: Default::default(),
         })

@@ -286,6 +286,7 @@ fn response_of(c: Completion) -> CompleteResponse {
                 threshold: q.hole.threshold,
                 dropped: q.hole.dropped as u64,
             }),
+            familiarity: q.familiarity,
         }),
     }
 }

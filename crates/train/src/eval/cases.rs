@@ -421,6 +421,7 @@ mod tests {
             served: missing,
             gated: false,
             expected: None,
+            familiarity: None,
             ms: 0.0,
         };
         let surface = truth_surface(case, OutputKind::MissingRegion).unwrap();

@@ -220,6 +220,26 @@ pub struct Table {
     pub constant_width_x1000: Option<f64>,
     /// Samples left out (too few missing points).
     pub skipped: usize,
+    /// How well the answers' familiarity tells the completions worse than copying the scan,
+    /// where the model carries a familiarity reference.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub familiarity: Option<FamiliarityScore>,
+}
+
+/// The familiarity of a table's answers against whether each completion is worse than copying
+/// the scan (its part-frame Gt→Pre + Pre→Gt above the copy-observed baseline's on the same
+/// scan).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct FamiliarityScore {
+    /// Answers scored.
+    pub answers: usize,
+    /// Of them, completions worse than copying the scan.
+    pub worse_than_copy: usize,
+    /// Mean familiarity of the answers.
+    pub mean: f64,
+    /// Area under the ROC curve of 1 − familiarity for "worse than copying" (NaN without both
+    /// kinds of answer).
+    pub auroc: f64,
 }
 
 /// A table being filled: the answers' and the baseline's rows, the samples left out and the
@@ -229,6 +249,8 @@ struct TableBuilder {
     model: Accumulator,
     baseline: Accumulator,
     skipped: usize,
+    /// Each answer's unfamiliarity (1 − familiarity) and whether it is worse than copying.
+    unfamiliar: Vec<(f32, bool)>,
 }
 
 impl TableBuilder {
@@ -245,6 +267,11 @@ impl TableBuilder {
             return None;
         };
         times.push(s.completion.ms);
+        if let Some(f) = s.completion.familiarity {
+            let chamfer = |x: &Scored| x.frames[1].gt_to_pre + x.frames[1].pre_to_gt;
+            self.unfamiliar
+                .push((1.0 - f, chamfer(&s.model) > chamfer(&s.baseline)));
+        }
         self.model.add(family, &s.model);
         self.baseline.add(family, &s.baseline);
         Some(s.completion)
@@ -262,6 +289,17 @@ impl TableBuilder {
                 1e3 * (e.high - e.low)
             }),
             skipped: self.skipped,
+            familiarity: (!self.unfamiliar.is_empty()).then(|| FamiliarityScore {
+                answers: self.unfamiliar.len(),
+                worse_than_copy: self.unfamiliar.iter().filter(|u| u.1).count(),
+                mean: self
+                    .unfamiliar
+                    .iter()
+                    .map(|u| 1.0 - f64::from(u.0))
+                    .sum::<f64>()
+                    / self.unfamiliar.len() as f64,
+                auroc: crate::hole_gate::auc(&self.unfamiliar),
+            }),
         }
     }
 }
@@ -413,6 +451,7 @@ impl Model {
             gated: done.quality.hole.dropped > 0,
             answer,
             expected: done.quality.expected_gt_to_pre,
+            familiarity: done.quality.familiarity,
             ms,
         })
     }
@@ -464,6 +503,8 @@ pub struct ScanCompletion {
     pub gated: bool,
     /// The answer's `expected_gt_to_pre`, where the model is calibrated.
     pub expected: Option<Expected>,
+    /// The answer's `quality.familiarity`, where the model carries a reference.
+    pub familiarity: Option<f32>,
     /// Wall time of the completion, ms.
     pub ms: f64,
 }
@@ -877,6 +918,7 @@ pub fn evaluate_shapenet(
             baseline: Vec::new(),
             constant_width_x1000: None,
             skipped: 0,
+            familiarity: None,
         }],
         resilience: Vec::new(),
         latency: latency(times),
@@ -1020,6 +1062,12 @@ impl Table {
             .any(|r| r.mm.is_some() || r.interval.is_some())
         {
             s += &self.millimetre_markdown();
+        }
+        if let Some(f) = &self.familiarity {
+            s += &format!(
+                "Familiarity: mean {:.3} over {} answers; {} completions worse than copying the scan, told apart by 1 − familiarity with AUROC {:.3}.\n\n",
+                f.mean, f.answers, f.worse_than_copy, f.auroc
+            );
         }
         if self.skipped > 0 {
             s += &format!(
@@ -1241,6 +1289,7 @@ mod tests {
                 served: missing,
                 gated: false,
                 expected: None,
+                familiarity: None,
                 ms: t0.elapsed().as_secs_f64() * 1e3,
             })
         })

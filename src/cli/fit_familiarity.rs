@@ -1,0 +1,60 @@
+//! `aranet fit-familiarity --model DIR --out DIR [stream arguments] [--reference N]
+//! [--held-out M] [--k K] [--write]`: fits the model's familiarity reference on the val scans
+//! of the stream it was trained on, writes familiarity.json and familiarity.md, and with
+//! `--write` stores it in the model directory.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use aranet_train::familiarity::{FamiliarityOptions, fit_familiarity};
+
+use super::StreamArgs;
+
+/// Arguments of `aranet fit-familiarity`.
+#[derive(Debug, clap::Args)]
+pub(super) struct Args {
+    /// Model directory (model.toml + weights) of a PF-Net/ARaNet model.
+    #[arg(long)]
+    model: PathBuf,
+    /// Where familiarity.json and familiarity.md go.
+    #[arg(long)]
+    out: PathBuf,
+    /// The stream the model was trained on (its val scans are the reference).
+    #[command(flatten)]
+    stream: StreamArgs,
+    /// Val scans whose latents are the reference.
+    #[arg(long, default_value_t = 512)]
+    reference: usize,
+    /// Further val scans whose scores calibrate the familiarity.
+    #[arg(long, default_value_t = 256)]
+    held_out: usize,
+    /// Which neighbour's distance is the score.
+    #[arg(long, default_value_t = 5)]
+    k: usize,
+    /// Store the reference (familiarity.bin) and `[familiarity]` (model.toml) in the model
+    /// directory.
+    #[arg(long)]
+    write: bool,
+}
+
+/// Fits, reports, and optionally writes the familiarity.
+pub(super) fn run(args: Args) -> anyhow::Result<()> {
+    let options = FamiliarityOptions {
+        stream: args.stream.stream()?,
+        reference: args.reference,
+        held_out: args.held_out,
+        k: args.k,
+        write: args.write,
+    };
+    let report = fit_familiarity(&args.model, &options)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let json = args.out.join("familiarity.json");
+    let md = args.out.join("familiarity.md");
+    std::fs::write(&json, serde_json::to_vec_pretty(&report)?)
+        .with_context(|| format!("writing {}", json.display()))?;
+    std::fs::write(&md, report.markdown()).with_context(|| format!("writing {}", md.display()))?;
+    print!("{}", report.markdown());
+    println!("wrote {} and {}", json.display(), md.display());
+    Ok(())
+}
