@@ -5,7 +5,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use aranet_train::calibrate::calibrate;
 
 /// Arguments of `aranet calibrate`.
@@ -31,13 +30,7 @@ pub(super) struct Args {
 /// Fits, reports, and optionally writes the calibration.
 pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let report = calibrate(&args.model, &args.data, !args.no_recorrupt, args.write)?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
-    let json = args.out.join("calibration.json");
-    let md = args.out.join("calibration.md");
-    std::fs::write(&json, serde_json::to_vec_pretty(&report)?)
-        .with_context(|| format!("writing {}", json.display()))?;
-    std::fs::write(&md, report.markdown()).with_context(|| format!("writing {}", md.display()))?;
+    let (json, md) = super::write_report(&args.out, "calibration", &report, &report.markdown())?;
     println!(
         "test: median relative error {:.1} % (constant interval {:.1} %), coverage {:.0} %{}",
         100.0 * report.test.median_relative_error,

@@ -5,7 +5,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use aranet_train::familiarity::{FamiliarityOptions, fit_familiarity};
 
 use super::StreamArgs;
@@ -47,13 +46,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         write: args.write,
     };
     let report = fit_familiarity(&args.model, &options)?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
-    let json = args.out.join("familiarity.json");
-    let md = args.out.join("familiarity.md");
-    std::fs::write(&json, serde_json::to_vec_pretty(&report)?)
-        .with_context(|| format!("writing {}", json.display()))?;
-    std::fs::write(&md, report.markdown()).with_context(|| format!("writing {}", md.display()))?;
+    let (json, md) = super::write_report(&args.out, "familiarity", &report, &report.markdown())?;
     print!("{}", report.markdown());
     println!("wrote {} and {}", json.display(), md.display());
     Ok(())

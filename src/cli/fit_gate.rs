@@ -8,7 +8,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use aranet_train::hole_gate::{GateOptions, fit_hole_gate};
 
 /// Arguments of `aranet fit-gate`.
@@ -53,13 +52,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         coverage: !(args.latent_only || args.no_coverage),
     };
     let report = fit_hole_gate(&args.model, &options)?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
-    let json = args.out.join("hole-gate.json");
-    let md = args.out.join("hole-gate.md");
-    std::fs::write(&json, serde_json::to_vec_pretty(&report)?)
-        .with_context(|| format!("writing {}", json.display()))?;
-    std::fs::write(&md, report.markdown()).with_context(|| format!("writing {}", md.display()))?;
+    let (json, md) = super::write_report(&args.out, "hole-gate", &report, &report.markdown())?;
     print!("{}", report.markdown());
     println!("wrote {} and {}", json.display(), md.display());
     Ok(())

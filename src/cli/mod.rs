@@ -166,3 +166,20 @@ impl StreamArgs {
             || self.stream_points != 2048
     }
 }
+
+/// Writes a fitting command's report into `out` as `STEM.json` and `STEM.md`; gives both paths.
+pub(crate) fn write_report<R: serde::Serialize>(
+    out: &std::path::Path,
+    stem: &str,
+    report: &R,
+    markdown: &str,
+) -> anyhow::Result<(std::path::PathBuf, std::path::PathBuf)> {
+    use anyhow::Context;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let json = out.join(format!("{stem}.json"));
+    let md = out.join(format!("{stem}.md"));
+    std::fs::write(&json, serde_json::to_vec_pretty(report)?)
+        .with_context(|| format!("writing {}", json.display()))?;
+    std::fs::write(&md, markdown).with_context(|| format!("writing {}", md.display()))?;
+    Ok((json, md))
+}

@@ -608,17 +608,15 @@ mod tests {
     /// (inside, off the surface).
     fn sphere_scan() -> (Vec<Point>, Prepared, Vec<Point>, Vec<Point>) {
         let scan = sphere(300, 40.0, [500.0, 0.0, 0.0]);
-        let p = prepare(
-            &scan,
-            &spec(InputMode::Resample),
-            PoseHint::None,
-            Sampling::Fps,
-            0,
-        )
-        .unwrap();
+        let p = prepared(&scan, InputMode::Resample, Sampling::Fps, 0);
         let on: Vec<Point> = p.input.scales[2].clone();
         let inside: Vec<Point> = on.iter().map(|q| q.map(|c| 0.5 * c)).collect();
         (scan, p, on, inside)
+    }
+
+    /// `scan` prepared for a scan-frame model reading `mode`, without a hint.
+    fn prepared(scan: &[Point], mode: InputMode, sampling: Sampling, seed: u64) -> Prepared {
+        prepare(scan, &spec(mode), PoseHint::None, sampling, seed).unwrap()
     }
 
     fn spec(mode: InputMode) -> InputSpec {
@@ -643,14 +641,7 @@ mod tests {
     #[test]
     fn large_scans_are_sampled_down_and_normalised() {
         let scan = sphere(5000, 250.0, [1000.0, -20.0, 5.0]);
-        let p = prepare(
-            &scan,
-            &spec(InputMode::Resample),
-            PoseHint::None,
-            Sampling::Fps,
-            0,
-        )
-        .unwrap();
+        let p = prepared(&scan, InputMode::Resample, Sampling::Fps, 0);
         let sizes: Vec<usize> = p.input.scales.iter().map(Vec::len).collect();
         assert_eq!(sizes, [256, 128, 64]);
         assert_eq!(p.sampling.method, SamplingMethod::Fps);
@@ -660,21 +651,14 @@ mod tests {
             .map(|q| (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt())
             .fold(0.0f32, f32::max);
         assert!((0.95..=1.0001).contains(&max_norm), "{max_norm}");
-        let r = prepare(
-            &scan,
-            &spec(InputMode::Resample),
-            PoseHint::None,
-            Sampling::Random,
-            3,
-        )
-        .unwrap();
+        let r = prepared(&scan, InputMode::Resample, Sampling::Random, 3);
         assert_eq!(r.sampling.method, SamplingMethod::Random);
         assert_eq!(r.input.scales[0].len(), 256);
     }
 
-    #[test]
-    fn the_principal_frame_gives_one_input_for_every_pose_of_a_scan() {
-        // A lopsided scan: a cap of a sphere with a bar along one side.
+    /// A lopsided scan (a cap of a sphere with a bar along one side) and the spec of a
+    /// principal-frame model.
+    fn lopsided_scan() -> (Vec<Point>, InputSpec) {
         let mut scan: Vec<Point> = sphere(400, 40.0, [500.0, 0.0, 0.0])
             .into_iter()
             .filter(|p| p[2] > -10.0)
@@ -684,6 +668,12 @@ mod tests {
             pose_frame: PoseFrame::Principal,
             ..spec(InputMode::Resample)
         };
+        (scan, principal)
+    }
+
+    #[test]
+    fn the_principal_frame_gives_one_input_for_every_pose_of_a_scan() {
+        let (scan, principal) = lopsided_scan();
         let reference = prepare(&scan, &principal, PoseHint::None, Sampling::Fps, 0).unwrap();
         let (s, c) = (0.9f32.sin(), 0.9f32.cos());
         for turn in [
@@ -692,14 +682,7 @@ mod tests {
             |p: Point, _: f32, _: f32| [p[2], p[0], p[1]],
         ] {
             let turned: Vec<Point> = scan.iter().map(|&p| turn(p, s, c)).collect();
-            let scan_frame = prepare(
-                &turned,
-                &spec(InputMode::Resample),
-                PoseHint::None,
-                Sampling::Fps,
-                0,
-            )
-            .unwrap();
+            let scan_frame = prepared(&turned, InputMode::Resample, Sampling::Fps, 0);
             let got = prepare(&turned, &principal, PoseHint::None, Sampling::Fps, 0).unwrap();
             let nearest = |q: &Point, cloud: &[Point]| {
                 cloud
@@ -732,15 +715,7 @@ mod tests {
     /// `up` is refused.
     #[test]
     fn a_pose_hint_picks_the_frame_of_a_principal_model() {
-        let mut scan: Vec<Point> = sphere(300, 40.0, [500.0, 0.0, 0.0])
-            .into_iter()
-            .filter(|p| p[2] > -10.0)
-            .collect();
-        scan.extend((0..60).map(|i| [460.0 + 2.0 * i as f32, 45.0, 0.3 * i as f32]));
-        let principal = InputSpec {
-            pose_frame: PoseFrame::Principal,
-            ..spec(InputMode::Resample)
-        };
+        let (scan, principal) = lopsided_scan();
         let frame = |spec: &InputSpec, hint| {
             prepare(&scan, spec, hint, Sampling::Fps, 0)
                 .unwrap()
@@ -769,26 +744,12 @@ mod tests {
     #[test]
     fn small_scans_are_padded_by_the_models_input_mode() {
         let scan = sphere(100, 1.0, [0.0; 3]);
-        let zf = prepare(
-            &scan,
-            &spec(InputMode::ZeroFill),
-            PoseHint::None,
-            Sampling::Fps,
-            0,
-        )
-        .unwrap();
+        let zf = prepared(&scan, InputMode::ZeroFill, Sampling::Fps, 0);
         assert_eq!(zf.sampling.method, SamplingMethod::ZeroFill);
         assert_eq!(zf.input.scales[0].len(), 256);
         assert_eq!(zf.observed.len(), 100);
         assert_eq!(zf.input.scales[0][255], [0.0; 3]);
-        let rs = prepare(
-            &scan,
-            &spec(InputMode::Resample),
-            PoseHint::None,
-            Sampling::Fps,
-            0,
-        )
-        .unwrap();
+        let rs = prepared(&scan, InputMode::Resample, Sampling::Fps, 0);
         assert_eq!(rs.sampling.method, SamplingMethod::Repeat);
         assert_eq!(rs.input.scales[0].len(), 256);
     }
@@ -837,7 +798,7 @@ mod tests {
             ),
         ] {
             let scan = cloud(n, &mut jitter);
-            let p = prepare(&scan, &spec(mode), PoseHint::None, sampling, 1).unwrap();
+            let p = prepared(&scan, mode, sampling, 1);
             assert_eq!(p.sampling.method, method);
             let finest = &p.input.scales[0];
             for (scale, size) in p.input.scales[1..].iter().zip([128, 64]) {
@@ -1023,14 +984,7 @@ mod tests {
     #[test]
     fn finish_returns_the_prediction_in_caller_units_with_a_source_mask() {
         let scan = sphere(300, 40.0, [500.0, 0.0, 0.0]);
-        let p = prepare(
-            &scan,
-            &spec(InputMode::Resample),
-            PoseHint::None,
-            Sampling::Fps,
-            0,
-        )
-        .unwrap();
+        let p = prepared(&scan, InputMode::Resample, Sampling::Fps, 0);
         let fine: Vec<Point> = p.input.scales[1]
             .iter()
             .map(|q| [q[0], q[1], -q[2]])

@@ -10,11 +10,12 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::TrainError;
+use super::hole_gate::LatentReader;
 use aranet_core::MultiScaleCloud;
-use aranet_core::pipeline::{InputSpec, Sampling, prepare};
+use aranet_core::pipeline::{Sampling, prepare};
 use aranet_geometry::synth::stream::{SampleStream, StreamSplit};
-use aranet_models::package::{FamiliarityEntry, Manifest};
-use aranet_models::{BackendDevice, Familiarity, GeneratorCompleter, load_weights};
+use aranet_models::Familiarity;
+use aranet_models::package::FamiliarityEntry;
 
 /// The familiarity file written beside the weights.
 pub const FAMILIARITY_FILE: &str = "familiarity.bin";
@@ -83,19 +84,13 @@ pub fn fit_familiarity(
     model_dir: &Path,
     options: &FamiliarityOptions,
 ) -> Result<FamiliarityReport, TrainError> {
-    let mut manifest = Manifest::read(model_dir)?;
-    let config = manifest.generator_config()?.ok_or_else(|| {
-        TrainError::Config("familiarity reads a PF-Net/ARaNet generator's latent".into())
-    })?;
     options.stream.validate()?;
-    let device = manifest.backend.device();
-    let generator = load_weights(config.init(&device)?, &model_dir.join(&manifest.weights))?;
-    let completer = GeneratorCompleter::new(generator, &config, None, device);
-    let spec = InputSpec {
-        scales: config.point_scales.clone(),
-        input_mode: manifest.input_mode,
-        pose_frame: manifest.pose_frame,
-    };
+    let LatentReader {
+        mut manifest,
+        completer,
+        spec,
+        ..
+    } = LatentReader::open(model_dir, "familiarity")?;
     let n = (options.reference + options.held_out) as u64;
     let inputs: Vec<MultiScaleCloud> = (0..n)
         .into_par_iter()

@@ -499,21 +499,48 @@ pub(crate) fn auc(scores: &[(f32, bool)]) -> f64 {
     wins / (pos.len() * neg.len()) as f64
 }
 
+/// A PF-Net/ARaNet model opened to read latents: its manifest, generator configuration,
+/// completer (no gate, no familiarity) and what it reads.
+pub(crate) struct LatentReader {
+    pub(crate) manifest: Manifest,
+    pub(crate) config: aranet_models::GeneratorConfig,
+    pub(crate) completer: GeneratorCompleter,
+    pub(crate) spec: InputSpec,
+}
+
+impl LatentReader {
+    /// Opens the model in `model_dir` for `what` (named in the error for a PCN model).
+    pub(crate) fn open(model_dir: &Path, what: &str) -> Result<Self, TrainError> {
+        let manifest = Manifest::read(model_dir)?;
+        let config = manifest.generator_config()?.ok_or_else(|| {
+            TrainError::Config(format!("{what} reads a PF-Net/ARaNet generator's latent"))
+        })?;
+        let device = manifest.backend.device();
+        let generator = load_weights(config.init(&device)?, &model_dir.join(&manifest.weights))?;
+        let completer = GeneratorCompleter::new(generator, &config, None, device);
+        let spec = InputSpec {
+            scales: config.point_scales.clone(),
+            input_mode: manifest.input_mode,
+            pose_frame: manifest.pose_frame,
+        };
+        Ok(Self {
+            manifest,
+            config,
+            completer,
+            spec,
+        })
+    }
+}
+
 /// Fits the gate of the model in `model_dir`, chooses its threshold on val, and with
 /// `options.write` stores both in the directory ([`GATE_FILE`], `[hole_gate]` of model.toml).
 pub fn fit_hole_gate(model_dir: &Path, options: &GateOptions) -> Result<GateReport, TrainError> {
-    let mut manifest = Manifest::read(model_dir)?;
-    let config = manifest.generator_config()?.ok_or_else(|| {
-        TrainError::Config("the hole gate reads a PF-Net/ARaNet generator's latent".into())
-    })?;
-    let device = manifest.backend.device();
-    let generator = load_weights(config.init(&device)?, &model_dir.join(&manifest.weights))?;
-    let completer = GeneratorCompleter::new(generator, &config, None, device);
-    let spec = InputSpec {
-        scales: config.point_scales.clone(),
-        input_mode: manifest.input_mode,
-        pose_frame: manifest.pose_frame,
-    };
+    let LatentReader {
+        mut manifest,
+        config,
+        completer,
+        spec,
+    } = LatentReader::open(model_dir, "the hole gate")?;
     if spec.input_mode != InputMode::Resample {
         return Err(TrainError::Config(
             "the hole gate is fitted for models that resample small scans".into(),
