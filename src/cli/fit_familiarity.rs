@@ -1,10 +1,12 @@
-//! `aranet fit-familiarity --model DIR --out DIR [stream arguments] [--reference N]
+//! `aranet fit-familiarity --model DIR --out DIR [stream arguments | --stream-of RUN] [--reference N]
 //! [--held-out M] [--k K] [--write]`: fits the model's familiarity reference on the val scans
 //! of the stream it was trained on, writes familiarity.json and familiarity.md, and with
 //! `--write` stores it in the model directory.
 
 use std::path::PathBuf;
 
+use anyhow::Context;
+use aranet_train::Trainer;
 use aranet_train::familiarity::{FamiliarityOptions, fit_familiarity};
 
 use super::StreamArgs;
@@ -18,9 +20,13 @@ pub(super) struct Args {
     /// Where familiarity.json and familiarity.md go.
     #[arg(long)]
     out: PathBuf,
-    /// The stream the model was trained on (its val scans are the reference).
+    /// The stream the model was trained on (its val scans are the reference), as arguments.
     #[command(flatten)]
     stream: StreamArgs,
+    /// The stream the model was trained on, read from its training run's checkpoint (the
+    /// `--out` of `aranet train`) instead of the stream arguments.
+    #[arg(long, value_name = "RUN")]
+    stream_of: Option<PathBuf>,
     /// Val scans whose latents are the reference.
     #[arg(long, default_value_t = 512)]
     reference: usize,
@@ -39,7 +45,18 @@ pub(super) struct Args {
 /// Fits, reports, and optionally writes the familiarity.
 pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let options = FamiliarityOptions {
-        stream: args.stream.stream()?,
+        stream: match &args.stream_of {
+            Some(run) => {
+                anyhow::ensure!(
+                    !args.stream.is_set(),
+                    "--stream-of takes the run's stream; leave out the stream arguments"
+                );
+                Trainer::checkpointed_config(run)?
+                    .stream
+                    .with_context(|| format!("the run in {} trained on no stream", run.display()))?
+            }
+            None => args.stream.stream()?,
+        },
         reference: args.reference,
         held_out: args.held_out,
         k: args.k,

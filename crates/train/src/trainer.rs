@@ -576,6 +576,18 @@ impl Trainer {
         )
     }
 
+    /// The configuration of the run checkpointed in `out`.
+    pub fn checkpointed_config(out: &Path) -> Result<TrainConfig, TrainError> {
+        Ok(Self::checkpoint_state(out)?.config)
+    }
+
+    fn checkpoint_state(out: &Path) -> Result<CheckpointState, TrainError> {
+        let state_path = out.join(files::CHECKPOINT).join("state.json");
+        let text = std::fs::read(&state_path).map_err(|e| io_err(&state_path, e))?;
+        serde_json::from_slice(&text)
+            .map_err(|e| TrainError::Checkpoint(format!("{}: {e}", state_path.display())))
+    }
+
     /// Resumes the run checkpointed in `out` (its stored configuration, with `epochs` and the
     /// schedule replaced when given: a run re-planned on its validation curve) on its stream,
     /// or else the dataset at `data`.
@@ -586,10 +598,7 @@ impl Trainer {
         schedule: Option<Schedule>,
     ) -> Result<Self, TrainError> {
         let dir = out.join(files::CHECKPOINT);
-        let state_path = dir.join("state.json");
-        let text = std::fs::read(&state_path).map_err(|e| io_err(&state_path, e))?;
-        let mut state: CheckpointState = serde_json::from_slice(&text)
-            .map_err(|e| TrainError::Checkpoint(format!("{}: {e}", state_path.display())))?;
+        let mut state = Self::checkpoint_state(out)?;
         if let Some(e) = epochs {
             state.config.epochs = e;
         }
