@@ -75,6 +75,11 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     };
     // Georeferenced LAS/LAZ and E57 scans are completed relative to their origin (f64), and the
     // answer is written back in their frame.
+    let pose_hint = match (&args.up, args.canonical_pose) {
+        (Some(up), _) => PoseHint::Up(up_of_text(up)?),
+        (None, true) => PoseHint::Canonical,
+        (None, false) => PoseHint::None,
+    };
     let scan = read_path_located(&args.input, &read_limits)?;
     let reference = match &args.reference {
         Some(path) => Some(
@@ -102,11 +107,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
             hole_threshold: args.hole_threshold,
             priority: None,
             remove_plane: Some(args.remove_plane),
-            pose_hint: match (&args.up, args.canonical_pose) {
-                (Some(up), _) => PoseHint::Up(up_of_text(up)?),
-                (None, true) => PoseHint::Canonical,
-                (None, false) => PoseHint::None,
-            },
+            pose_hint,
         },
     };
     let limits = Limits {

@@ -113,6 +113,90 @@ fn bad_arguments_and_files_fail_with_one_line() {
         assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
         assert!(!err.trim().is_empty(), "{args:?} said nothing");
     }
+    // Each of these fails for the reason it names.
+    let xyz = dir.path().join("scan.xyz");
+    std::fs::write(&xyz, "1 2 3\n4 5 6\n").unwrap();
+    let d = s(dir.path());
+    let named: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec![
+                "train",
+                "--arch",
+                "pfnet",
+                "--data",
+                d,
+                "--stream-seed",
+                "3",
+                "--out",
+                d,
+            ],
+            "need --stream",
+        ),
+        (
+            vec![
+                "fit-familiarity",
+                "--model",
+                d,
+                "--out",
+                d,
+                "--stream-of",
+                d,
+            ],
+            "state.json",
+        ),
+        (
+            vec![
+                "fit-familiarity",
+                "--model",
+                d,
+                "--out",
+                d,
+                "--stream-of",
+                d,
+                "--stream-pose",
+                "so3",
+            ],
+            "leave out the stream arguments",
+        ),
+        (
+            vec![
+                "fit-familiarity",
+                "--model",
+                d,
+                "--out",
+                d,
+                "--hint-canonical",
+                "0.7",
+                "--hint-up",
+                "0.6",
+            ],
+            "sum to at most 1",
+        ),
+        (
+            vec!["complete", s(&xyz), "--out", "o.ply", "--up", "0,1"],
+            "`up` as three numbers",
+        ),
+        (
+            vec![
+                "complete",
+                s(&xyz),
+                "--out",
+                "o.ply",
+                "--up",
+                "0,0,1",
+                "--canonical-pose",
+            ],
+            "cannot be used with",
+        ),
+    ];
+    for (args, reason) in named {
+        let out = aranet(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && err.contains(reason),
+            "{args:?}: {err}"
+        );
+    }
     let out = aranet(&["inspect", "/definitely/not/here.ply"]);
     assert_eq!(
         String::from_utf8_lossy(&out.stderr).trim().lines().count(),
