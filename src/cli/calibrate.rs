@@ -1,11 +1,14 @@
-//! `aranet calibrate --model DIR --data DIR --out DIR [--write] [--no-recorrupt]`: fits the map
-//! from the reference-free signals to `expected_gt_to_pre` on the val split (its scans and its
-//! parts corrupted afresh), scores it on the test split, writes calibration.json and calibration.md, and with `--write` stores it in the
+//! `aranet calibrate --model DIR (--data DIR [--no-recorrupt] | --answers FILE…) --out DIR
+//! [--write]`: fits the map from the reference-free signals to `expected_gt_to_pre`, either on
+//! the val split of a synthetic dataset (its scans and its parts corrupted afresh, scored on
+//! the test split) or on the answers `aranet eval --answers` wrote (any tables, coverage per
+//! table); writes calibration.json and calibration.md, and with `--write` stores it in the
 //! model's model.toml.
 
 use std::path::PathBuf;
 
-use aranet_train::calibrate::calibrate;
+use anyhow::bail;
+use aranet_train::calibrate::{calibrate, calibrate_answers};
 
 /// Arguments of `aranet calibrate`.
 #[derive(Debug, clap::Args)]
@@ -14,34 +17,58 @@ pub(super) struct Args {
     #[arg(long)]
     model: PathBuf,
     /// Synthetic dataset directory (`aranet synth --out`) with val and test splits.
-    #[arg(long)]
-    data: PathBuf,
+    #[arg(long, conflicts_with = "answers")]
+    data: Option<PathBuf>,
+    /// Answers files of `aranet eval --answers` on val parts (comma-separated or repeated):
+    /// the calibration is fitted on all of them together.
+    #[arg(long, value_delimiter = ',')]
+    answers: Vec<PathBuf>,
     /// Where calibration.json and calibration.md go.
     #[arg(long)]
     out: PathBuf,
     /// Store the calibration in the model's model.toml.
     #[arg(long)]
     write: bool,
-    /// Only the dataset's own scans (no fresh re-corruptions of each part).
-    #[arg(long)]
+    /// Only the dataset's own scans (no fresh re-corruptions of each part; with `--data`).
+    #[arg(long, conflicts_with = "answers")]
     no_recorrupt: bool,
 }
 
 /// Fits, reports, and optionally writes the calibration.
 pub(super) fn run(args: Args) -> anyhow::Result<()> {
-    let report = calibrate(&args.model, &args.data, !args.no_recorrupt, args.write)?;
-    let (json, md) = super::write_report(&args.out, "calibration", &report, &report.markdown())?;
-    println!(
-        "test: median relative error {:.1} % (constant interval {:.1} %), coverage {:.0} %{}",
-        100.0 * report.test.median_relative_error,
-        100.0 * report.test_constant.median_relative_error,
-        100.0 * report.test.coverage,
-        if args.write {
-            format!("; written to {}", args.model.join("model.toml").display())
-        } else {
-            String::new()
-        }
-    );
+    let written = if args.write {
+        format!("; written to {}", args.model.join("model.toml").display())
+    } else {
+        String::new()
+    };
+    let (json, md) = if args.answers.is_empty() {
+        let Some(data) = &args.data else {
+            bail!("--data DIR or --answers FILE is required");
+        };
+        let report = calibrate(&args.model, data, !args.no_recorrupt, args.write)?;
+        println!(
+            "test: median relative error {:.1} % (constant interval {:.1} %), coverage {:.0} %{written}",
+            100.0 * report.test.median_relative_error,
+            100.0 * report.test_constant.median_relative_error,
+            100.0 * report.test.coverage,
+        );
+        super::write_report(&args.out, "calibration", &report, &report.markdown())?
+    } else {
+        let report = calibrate_answers(&args.model, &args.answers, args.write)?;
+        let worst = report
+            .tables
+            .iter()
+            .map(|t| t.coverage)
+            .fold(f64::INFINITY, f64::min);
+        println!(
+            "{} answers: coverage {:.0} % pooled, {:.0} % in the worst of {} tables{written}",
+            report.calibration.samples,
+            100.0 * report.fitted.coverage,
+            100.0 * worst,
+            report.tables.len(),
+        );
+        super::write_report(&args.out, "calibration", &report, &report.markdown())?
+    };
     println!("wrote {} and {}", json.display(), md.display());
     Ok(())
 }

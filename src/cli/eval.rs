@@ -115,6 +115,11 @@ pub(super) struct Args {
     /// Skip the PNG figures.
     #[arg(long)]
     no_figures: bool,
+    /// Also write every answer of every table (its quality block and its scores against the
+    /// truth and the copy-observed baseline) to this file, one JSON object per line: the data
+    /// `aranet calibrate --answers` fits on.
+    #[arg(long)]
+    answers: Option<PathBuf>,
 }
 
 /// What a table tells the model of each scan's pose (`--hint`).
@@ -248,6 +253,10 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         }
     };
     let (json, md) = report.write(&args.out)?;
+    if let Some(path) = &args.answers {
+        let n = report.write_answers(path)?;
+        println!("wrote {n} answers to {}", path.display());
+    }
     for c in &report.criteria {
         println!(
             "{}: {} ({})",

@@ -1025,6 +1025,103 @@ fn eval_scores_every_scan_protocol_beside_the_copy_baseline_in_millimetres() {
 }
 
 #[test]
+fn eval_answers_refit_the_calibration_and_eval_sees_the_same_coverage() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("tiny.toml");
+    std::fs::write(&cfg, TINY_ARANET).unwrap();
+    let model = dir.path().join("model");
+    ok(&stream_args(&cfg, &model, "1"));
+    let answers = dir.path().join("val.jsonl");
+    let eval = |out: &str, extra: &[&str]| {
+        let flags = [
+            "--pose",
+            "so3",
+            "--cut",
+            "random",
+            "--split",
+            "val",
+            "--resilience-samples",
+            "0",
+            "--no-figures",
+        ];
+        stream_eval(&model, &dir.path().join(out), &[&flags, extra].concat())
+    };
+    let report = eval("eval", &["--answers", s(&answers)]);
+    // One line per scored answer of every table, each with its truth and the copy's.
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&answers)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let tables = report["tables"].as_array().unwrap();
+    let scored: u64 = tables
+        .iter()
+        .map(|t| t["rows"][8]["samples"].as_u64().unwrap())
+        .sum();
+    assert_eq!(lines.len() as u64, scored);
+    for a in &lines {
+        assert!(strings(&report["tables"], "name").contains(&a["table"].as_str().unwrap()));
+        assert!(a["completed_gt_to_pre"].as_f64().unwrap() >= 0.0, "{a}");
+        assert!(a["copy"][1].as_f64().unwrap() >= 0.0, "{a}");
+        assert!(a["quality"]["seam_gap"].as_f64().unwrap() >= 0.0, "{a}");
+    }
+
+    // Fitted on those answers, the interval holds about its nominal 80 % of them.
+    let out = dir.path().join("calibration");
+    ok(&[
+        "calibrate",
+        "--model",
+        s(&model),
+        "--answers",
+        s(&answers),
+        "--out",
+        s(&out),
+        "--write",
+    ]);
+    let fitted = read_json(&out.join("calibration.json"));
+    assert_eq!(fitted["calibration"]["samples"], scored);
+    let pooled = fitted["fitted"]["coverage"].as_f64().unwrap();
+    assert!((0.7..=0.9).contains(&pooled), "{pooled}");
+    let per_table = fitted["tables"].as_array().unwrap();
+    assert_eq!(per_table.len(), tables.len());
+    // The model now carries it: eval on the same parts holds the truth as often, table by table.
+    let again = eval("eval-again", &[]);
+    for t in per_table {
+        let name = t["table"].as_str().unwrap();
+        let row = again["tables"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|x| x["name"] == name)
+            .unwrap();
+        let interval = &row["rows"][8]["interval"];
+        assert_eq!(interval["answers"], t["samples"], "{name}");
+        let (a, b) = (
+            interval["coverage"].as_f64().unwrap(),
+            t["coverage"].as_f64().unwrap(),
+        );
+        assert!((a - b).abs() < 1e-9, "{name}: eval {a}, calibrate {b}");
+    }
+
+    // A truncated answers file is refused with its line.
+    let broken = dir.path().join("broken.jsonl");
+    let text = std::fs::read_to_string(&answers).unwrap();
+    let first = text.lines().next().unwrap();
+    std::fs::write(&broken, format!("{first}\n{}\n", &first[..first.len() / 2])).unwrap();
+    let bad = aranet(&[
+        "calibrate",
+        "--model",
+        s(&model),
+        "--answers",
+        s(&broken),
+        "--out",
+        s(&out),
+    ]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("line 2"));
+}
+
+#[test]
 fn bad_input_fails_with_one_line() {
     let dir = tempfile::tempdir().unwrap();
     let missing = dir.path().join("nope");

@@ -9,15 +9,20 @@
 //! completed cloud (every point sent, then the prediction) against the complete part, in the
 //! scan's normalised frame. The fit is [`Calibration::fit`]; the report also gives the served
 //! Gt→Pre per part family on the test split's dataset scans, which the model card quotes.
+//!
+//! [`calibrate_answers`] fits the same map on the answers `aranet eval --answers` wrote (any
+//! table: turned, single-view, real shapes) and reports, per table, how often the interval
+//! holds the truth and how wide it is beside the constant interval.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
 use super::TrainError;
 use super::data::{SplitName, SynthDataset};
-use super::eval::{RATIOS, ResilienceKind, resilience_scan};
+use super::eval::{AnswerRecord, RATIOS, ResilienceKind, resilience_scan};
+use super::io_err;
 use aranet_core::calibration::{Calibration, Expected, LOG_OFFSET, log_gt, quantile};
 use aranet_core::{CompletionRequest, Limits, LoadedModel, RequestOptions, complete_offline};
 use aranet_geometry::cloud::PointCloud;
@@ -254,9 +259,7 @@ pub fn calibrate(
     let calibration = Calibration::fit(&pairs)
         .map_err(|e| TrainError::Data(format!("{}: {e}", data.display())))?;
     if write {
-        let mut manifest = Manifest::read(model_dir)?;
-        manifest.calibration = Some(calibration.clone());
-        manifest.write(model_dir)?;
+        store(model_dir, &calibration)?;
     }
     let dataset_scans: Vec<HeldOut> = test
         .iter()
@@ -272,5 +275,162 @@ pub fn calibrate(
         test_families: families(&dataset_scans),
         calibration,
         test_samples: dataset_scans,
+    })
+}
+
+/// Stores `calibration` in the model's `model.toml`.
+fn store(model_dir: &Path, calibration: &Calibration) -> Result<(), TrainError> {
+    let mut manifest = Manifest::read(model_dir)?;
+    manifest.calibration = Some(calibration.clone());
+    manifest.write(model_dir)?;
+    Ok(())
+}
+
+/// One table's answers under a calibration: how often the interval holds the truth, how wide
+/// it is, and the same for the constant interval.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct TableCoverage {
+    /// The answers file the table came from (its name without the extension).
+    pub source: String,
+    /// The table's name.
+    pub table: String,
+    /// Answers.
+    pub samples: usize,
+    /// Share of answers whose interval holds their true Gt→Pre.
+    pub coverage: f64,
+    /// Median width of the intervals.
+    pub median_width: f64,
+    /// Share the constant interval holds.
+    pub constant_coverage: f64,
+}
+
+/// What `aranet calibrate --answers` measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct AnswersCalibrationReport {
+    /// The fitted calibration (written into model.toml with `--write`).
+    pub calibration: Calibration,
+    /// The signal map on every answer it was fitted on.
+    pub fitted: ExpectationError,
+    /// The constant interval on the same answers.
+    pub constant: ExpectationError,
+    /// The constant interval's width.
+    pub constant_width: f64,
+    /// Per table of every file.
+    pub tables: Vec<TableCoverage>,
+}
+
+impl AnswersCalibrationReport {
+    /// The report as Markdown.
+    pub fn markdown(&self) -> String {
+        let c = &self.calibration;
+        let mut s = format!(
+            "# Calibration of expected_gt_to_pre on evaluation answers\n\nFitted on {} answers; \
+             the interval holds the truth on {:.0} % of them (constant interval {:.0} %, width \
+             {:.5}). Median relative error {:.1} % (constant {:.1} %).\n\n| source | table | \
+             answers | coverage | median width | constant's coverage |\n|---|---|---:|---:|---:|---:|\n",
+            c.samples,
+            100.0 * self.fitted.coverage,
+            100.0 * self.constant.coverage,
+            self.constant_width,
+            100.0 * self.fitted.median_relative_error,
+            100.0 * self.constant.median_relative_error,
+        );
+        for t in &self.tables {
+            s += &format!(
+                "| {} | {} | {} | {:.0} % | {:.5} | {:.0} % |\n",
+                t.source,
+                t.table,
+                t.samples,
+                100.0 * t.coverage,
+                t.median_width,
+                100.0 * t.constant_coverage
+            );
+        }
+        s
+    }
+}
+
+/// Reads the answers of an `aranet eval --answers` file.
+pub fn read_answers(path: &Path) -> Result<Vec<AnswerRecord>, TrainError> {
+    let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            serde_json::from_str(l)
+                .map_err(|e| TrainError::Data(format!("{} line {}: {e}", path.display(), i + 1)))
+        })
+        .collect()
+}
+
+/// Fits the calibration of the model in `model_dir` on every answer of `files` (written by
+/// `aranet eval --answers` on val parts), reports coverage and width per table, and with
+/// `write` stores it in the model's `model.toml`.
+pub fn calibrate_answers(
+    model_dir: &Path,
+    files: &[PathBuf],
+    write: bool,
+) -> Result<AnswersCalibrationReport, TrainError> {
+    // The model must open: a calibration is only written into a model it can serve.
+    ModelPackage::open(model_dir, None)?;
+    let mut sources = Vec::new();
+    for path in files {
+        let source = path.file_stem().map_or_else(
+            || path.display().to_string(),
+            |s| s.to_string_lossy().into(),
+        );
+        sources.push((source, read_answers(path)?));
+    }
+    let samples: Vec<HeldOut> = sources
+        .iter()
+        .flat_map(|(source, answers)| {
+            answers.iter().map(move |a| HeldOut {
+                id: source.clone(),
+                family: a.family.clone(),
+                scan: a.table.clone(),
+                signals: a.quality.signals,
+                gt_to_pre: a.completed_gt_to_pre,
+            })
+        })
+        .collect();
+    let pairs: Vec<(FreeSignals, f64)> = samples.iter().map(|h| (h.signals, h.gt_to_pre)).collect();
+    let calibration = Calibration::fit(&pairs).map_err(|e| TrainError::Data(e.to_string()))?;
+    if write {
+        store(model_dir, &calibration)?;
+    }
+    let mut by_table: BTreeMap<(&str, &str), Vec<&HeldOut>> = BTreeMap::new();
+    for h in &samples {
+        by_table.entry((&h.id, &h.scan)).or_default().push(h);
+    }
+    let constant = calibration.constant();
+    let tables = by_table
+        .into_iter()
+        .map(|((source, table), answers)| {
+            let mut widths: Vec<f64> = answers
+                .iter()
+                .map(|h| {
+                    let e = calibration.expect(&h.signals);
+                    e.high - e.low
+                })
+                .collect();
+            let share = |holds: &dyn Fn(&HeldOut) -> bool| {
+                answers.iter().filter(|h| holds(h)).count() as f64 / answers.len() as f64
+            };
+            TableCoverage {
+                source: source.to_string(),
+                table: table.to_string(),
+                samples: answers.len(),
+                coverage: share(&|h| calibration.expect(&h.signals).covers(h.gt_to_pre)),
+                median_width: quantile(&mut widths, 0.5),
+                constant_coverage: share(&|h| constant.covers(h.gt_to_pre)),
+            }
+        })
+        .collect();
+    Ok(AnswersCalibrationReport {
+        fitted: score(&samples, |s| calibration.expect(s)),
+        constant: score(&samples, |_| constant),
+        constant_width: constant.high - constant.low,
+        tables,
+        calibration,
     })
 }

@@ -400,7 +400,6 @@ fn score_case(
 mod tests {
     use super::*;
     use crate::eval::score_completion;
-    use aranet_geometry::cloud::answer::AnswerGeometry;
     use aranet_geometry::cloud::normalize::Transform;
     use aranet_geometry::synth::protocol::{Cut, Pose};
     use aranet_geometry::synth::stream::{SampleStream, StreamSplit};
@@ -412,18 +411,7 @@ mod tests {
     /// The true missing points as the prediction of `case`, scored.
     fn oracle(case: &TestCase, index: u64) -> super::super::ScoredScan {
         let transform = Transform::fit(&case.partial).unwrap();
-        let norm = |v: &[Point]| v.iter().map(|&p| transform.apply(p)).collect();
-        let missing: Vec<Point> = norm(&case.missing);
-        let c = ScanCompletion {
-            transform,
-            answer: AnswerGeometry::new(&norm(&case.partial), &missing).unwrap(),
-            observed: norm(&case.partial),
-            served: missing,
-            gated: false,
-            expected: None,
-            familiarity: None,
-            ms: 0.0,
-        };
+        let c = ScanCompletion::oracle(transform, &case.partial, &case.missing, 0.0);
         let surface = truth_surface(case, OutputKind::MissingRegion).unwrap();
         let scan = TestScan {
             partial: &case.partial,

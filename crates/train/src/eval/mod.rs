@@ -29,11 +29,12 @@ use std::time::Instant;
 use burn::tensor::Device;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
-use aranet_core::calibration::{Calibration, Expected};
+use aranet_core::calibration::Calibration;
 use aranet_core::pipeline::{
-    Filters, InputSpec, Sampling, answer_geometry, finish, prepare, pyramid, served_prediction,
+    Filters, InputSpec, Quality, Sampling, answer_geometry, finish, prepare, pyramid,
+    served_prediction,
 };
 use aranet_core::{Arch, InputMode, OutputKind, PoseFrame, PoseHint};
 use aranet_geometry::cloud::answer::AnswerGeometry;
@@ -224,6 +225,9 @@ pub struct Table {
     /// where the model carries a familiarity reference.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub familiarity: Option<FamiliarityScore>,
+    /// Every answer of the table (`aranet eval --answers`; not in the report).
+    #[serde(skip)]
+    pub answers: Vec<AnswerRecord>,
 }
 
 /// The familiarity of a table's answers against whether each completion is worse than copying
@@ -242,6 +246,35 @@ pub struct FamiliarityScore {
     pub auroc: f64,
 }
 
+/// One answer of a table as `aranet eval --answers` writes it: what the service said of it and
+/// how it scored, the data a calibration or a failure signal is fitted on.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct AnswerRecord {
+    /// The table's name.
+    pub table: String,
+    /// The scan's family (or source) label.
+    pub family: String,
+    /// The answer's quality block, normalised units.
+    pub quality: Quality,
+    /// The answer's part-frame Gt→Pre and Pre→Gt against the target.
+    pub answer: [f64; 2],
+    /// The copy-observed baseline's on the same scan.
+    pub copy: [f64; 2],
+    /// Gt→Pre of the completed cloud against the whole part in the scan's frame (what
+    /// `expected_gt_to_pre` estimates).
+    pub completed_gt_to_pre: f64,
+    /// Mean distance of the network's predicted points to the model input, normalised.
+    pub reach: f64,
+}
+
+impl AnswerRecord {
+    /// Whether the completion is worse than copying the scan: its part-frame Gt→Pre + Pre→Gt
+    /// above the copy-observed baseline's.
+    pub fn worse_than_copy(&self) -> bool {
+        self.answer[0] + self.answer[1] > self.copy[0] + self.copy[1]
+    }
+}
+
 /// A table being filled: the answers' and the baseline's rows, the samples left out and the
 /// completions' times.
 #[derive(Default)]
@@ -249,8 +282,7 @@ struct TableBuilder {
     model: Accumulator,
     baseline: Accumulator,
     skipped: usize,
-    /// Each answer's unfamiliarity (1 − familiarity) and whether it is worse than copying.
-    unfamiliar: Vec<(f32, bool)>,
+    answers: Vec<AnswerRecord>,
 }
 
 impl TableBuilder {
@@ -267,18 +299,33 @@ impl TableBuilder {
             return None;
         };
         times.push(s.completion.ms);
-        if let Some(f) = s.completion.familiarity {
-            let chamfer = |x: &Scored| x.frames[1].gt_to_pre + x.frames[1].pre_to_gt;
-            self.unfamiliar
-                .push((1.0 - f, chamfer(&s.model) > chamfer(&s.baseline)));
-        }
+        let part = |x: &Scored| [x.frames[1].gt_to_pre, x.frames[1].pre_to_gt];
+        let reach = s.completion.answer.predicted_to_scan_sq();
+        self.answers.push(AnswerRecord {
+            table: String::new(),
+            family: family.to_string(),
+            quality: s.completion.quality.clone(),
+            answer: part(&s.model),
+            copy: part(&s.baseline),
+            completed_gt_to_pre: s.completed_gt_to_pre,
+            reach: reach.iter().map(|&d| f64::from(d).sqrt()).sum::<f64>()
+                / reach.len().max(1) as f64,
+        });
         self.model.add(family, &s.model);
         self.baseline.add(family, &s.baseline);
         Some(s.completion)
     }
 
     /// The table, named and captioned, for `model`.
-    fn finish(self, name: String, caption: String, model: &Model) -> Table {
+    fn finish(mut self, name: String, caption: String, model: &Model) -> Table {
+        for a in &mut self.answers {
+            a.table.clone_from(&name);
+        }
+        let unfamiliar: Vec<(f32, bool)> = self
+            .answers
+            .iter()
+            .filter_map(|a| Some((1.0 - a.quality.familiarity?, a.worse_than_copy())))
+            .collect();
         Table {
             name,
             caption,
@@ -289,17 +336,14 @@ impl TableBuilder {
                 1e3 * (e.high - e.low)
             }),
             skipped: self.skipped,
-            familiarity: (!self.unfamiliar.is_empty()).then(|| FamiliarityScore {
-                answers: self.unfamiliar.len(),
-                worse_than_copy: self.unfamiliar.iter().filter(|u| u.1).count(),
-                mean: self
-                    .unfamiliar
-                    .iter()
-                    .map(|u| 1.0 - f64::from(u.0))
-                    .sum::<f64>()
-                    / self.unfamiliar.len() as f64,
-                auroc: crate::hole_gate::auc(&self.unfamiliar),
+            familiarity: (!unfamiliar.is_empty()).then(|| FamiliarityScore {
+                answers: unfamiliar.len(),
+                worse_than_copy: unfamiliar.iter().filter(|u| u.1).count(),
+                mean: unfamiliar.iter().map(|u| 1.0 - f64::from(u.0)).sum::<f64>()
+                    / unfamiliar.len() as f64,
+                auroc: crate::hole_gate::auc(&unfamiliar),
             }),
+            answers: self.answers,
         }
     }
 }
@@ -413,6 +457,9 @@ pub struct ScoredScan {
     pub model: Scored,
     /// [`COPY_OBSERVED_POINTS`] random scan points scored as the prediction.
     pub baseline: Scored,
+    /// Gt→Pre of the completed cloud (scan and answer) against the whole part in the scan's
+    /// frame: what the answer's `expected_gt_to_pre` estimates.
+    pub completed_gt_to_pre: f64,
 }
 
 impl Model {
@@ -450,8 +497,7 @@ impl Model {
             served: norm(&done.predicted),
             gated: done.quality.hole.dropped > 0,
             answer,
-            expected: done.quality.expected_gt_to_pre,
-            familiarity: done.quality.familiarity,
+            quality: done.quality,
             ms,
         })
     }
@@ -501,10 +547,8 @@ pub struct ScanCompletion {
     pub served: Vec<Point>,
     /// Whether the hole gate dropped the prediction (the answer adds no point).
     pub gated: bool,
-    /// The answer's `expected_gt_to_pre`, where the model is calibrated.
-    pub expected: Option<Expected>,
-    /// The answer's `quality.familiarity`, where the model carries a reference.
-    pub familiarity: Option<f32>,
+    /// The answer's quality block (its signals, `expected_gt_to_pre`, familiarity).
+    pub quality: Quality,
     /// Wall time of the completion, ms.
     pub ms: f64,
 }
@@ -547,16 +591,18 @@ pub fn score_completion(
         &c.served
     };
     let mut model = judge(answered)?;
-    if let Some(expected) = c.expected {
-        let truth: Vec<Point> = scan
-            .complete
-            .iter()
-            .map(|&p| c.transform.apply(p))
-            .collect();
-        let answer = union(&c.observed, &c.served);
-        let gt_to_pre = NearestDistances::compute(&answer, &truth)?.gt_to_pre();
+    // What `expected_gt_to_pre` estimates: the completed cloud against the whole part, in the
+    // scan's frame.
+    let truth: Vec<Point> = scan
+        .complete
+        .iter()
+        .map(|&p| c.transform.apply(p))
+        .collect();
+    let completed_gt_to_pre =
+        NearestDistances::compute(&union(&c.observed, &c.served), &truth)?.gt_to_pre();
+    if let Some(expected) = c.quality.expected_gt_to_pre {
         model.interval = Some(IntervalSample {
-            holds: expected.covers(gt_to_pre),
+            holds: expected.covers(completed_gt_to_pre),
             width: expected.high - expected.low,
         });
     }
@@ -565,6 +611,7 @@ pub fn score_completion(
         completion: c,
         model,
         baseline,
+        completed_gt_to_pre,
     })
 }
 
@@ -583,6 +630,52 @@ fn copy_observed(observed: &[Point], index: u64) -> Vec<Point> {
 }
 
 impl ScanCompletion {
+    /// An oracle's completion of `partial` (normalised by `transform`): the true `missing`
+    /// points as the answer, with a bare quality block.
+    #[cfg(test)]
+    pub(crate) fn oracle(
+        transform: Transform,
+        partial: &[Point],
+        missing: &[Point],
+        ms: f64,
+    ) -> Self {
+        use aranet_core::pipeline::{HoleGate, SurfaceFilter};
+        use aranet_geometry::metrics::quality::FreeSignals;
+        let norm = |v: &[Point]| v.iter().map(|&p| transform.apply(p)).collect::<Vec<_>>();
+        let (observed, served) = (norm(partial), norm(missing));
+        ScanCompletion {
+            transform,
+            answer: AnswerGeometry::new(&observed, &served).unwrap(),
+            observed,
+            quality: Quality {
+                basis: aranet_core::pipeline::QualityBasis::ReferenceFree,
+                reference: None,
+                signals: FreeSignals {
+                    seam_gap: 0.0,
+                    density_cv: 0.0,
+                    missing_ratio_estimate: 0.0,
+                    coarse_fine_consistency: 0.0,
+                },
+                plausibility: None,
+                expected_gt_to_pre: None,
+                surface: SurfaceFilter {
+                    k: 0.0,
+                    kept: served.len(),
+                    dropped: 0,
+                },
+                hole: HoleGate {
+                    probability: None,
+                    threshold: 0.0,
+                    dropped: 0,
+                },
+                familiarity: None,
+            },
+            served,
+            gated: false,
+            ms,
+        }
+    }
+
     /// What the answer would keep of the prediction with the surface filter at factor `k`
     /// (the service's [`served_prediction`]), normalised.
     pub fn served_at(&self, k: f32) -> Vec<Point> {
@@ -919,6 +1012,7 @@ pub fn evaluate_shapenet(
             constant_width_x1000: None,
             skipped: 0,
             familiarity: None,
+            answers: Vec::new(),
         }],
         resilience: Vec::new(),
         latency: latency(times),
@@ -1189,6 +1283,18 @@ impl Report {
         s
     }
 
+    /// Writes every table's answers to `path`, one JSON object per line; gives their count.
+    pub fn write_answers(&self, path: &Path) -> Result<usize, TrainError> {
+        let mut text = String::new();
+        let answers = self.tables.iter().flat_map(|t| &t.answers);
+        for a in answers.clone() {
+            text.push_str(&serde_json::to_string(a).map_err(|e| TrainError::Data(e.to_string()))?);
+            text.push('\n');
+        }
+        std::fs::write(path, text).map_err(|e| io_err(path, e))?;
+        Ok(answers.count())
+    }
+
     /// Writes `report.json` and `report.md` into `out`.
     pub fn write(&self, out: &Path) -> Result<(PathBuf, PathBuf), TrainError> {
         std::fs::create_dir_all(out).map_err(|e| io_err(out, e))?;
@@ -1280,18 +1386,12 @@ mod tests {
         let cells = resilience(&parts, 0, &mut times, |c| {
             let t0 = Instant::now();
             let transform = Transform::fit(&c.partial.points)?;
-            let norm = |v: &[Point]| v.iter().map(|&p| transform.apply(p)).collect::<Vec<_>>();
-            let missing = norm(&c.missing.points);
-            Ok(ScanCompletion {
+            Ok(ScanCompletion::oracle(
                 transform,
-                answer: AnswerGeometry::new(&norm(&c.partial.points), &missing).unwrap(),
-                observed: norm(&c.partial.points),
-                served: missing,
-                gated: false,
-                expected: None,
-                familiarity: None,
-                ms: t0.elapsed().as_secs_f64() * 1e3,
-            })
+                &c.partial.points,
+                &c.missing.points,
+                t0.elapsed().as_secs_f64() * 1e3,
+            ))
         })
         .unwrap();
         assert_eq!(cells.len(), ResilienceKind::ALL.len() * RATIOS.len());
