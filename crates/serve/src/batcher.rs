@@ -285,7 +285,7 @@ impl Drop for Batcher {
 }
 
 /// The refusal of a request that finds its model's queue full (429 / RESOURCE_EXHAUSTED).
-pub fn queue_full() -> ServeError {
+pub(crate) fn queue_full() -> ServeError {
     ServeError::Overloaded {
         what: "the model's queue",
         retry_after: Duration::from_secs(1),

@@ -160,9 +160,9 @@ pub enum ServeError {
 }
 
 /// The refusal of an inference call without a valid key.
-pub const NO_API_KEY: ServeError = ServeError::Unauthenticated("missing or invalid API key");
+pub(crate) const NO_API_KEY: ServeError = ServeError::Unauthenticated("missing or invalid API key");
 /// The refusal of a model-control call without an admin key.
-pub const NO_ADMIN_KEY: ServeError =
+pub(crate) const NO_ADMIN_KEY: ServeError =
     ServeError::Unauthenticated("model-control calls need an admin key");
 
 impl ServeError {

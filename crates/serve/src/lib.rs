@@ -10,27 +10,27 @@
 #![forbid(unsafe_code)]
 
 pub mod auth;
-pub mod batcher;
+mod batcher;
 pub mod config;
-pub mod error;
+mod error;
 #[cfg(any(test, feature = "fuzzing"))]
 pub mod fuzzing;
 pub mod grpc;
-pub mod http;
-pub mod listener;
-pub mod memory;
-pub mod oip;
+mod http;
+mod listener;
+mod memory;
+mod oip;
 pub mod priority;
-pub mod protocol;
-pub mod repository;
-pub mod service;
-pub mod shutdown;
-pub mod telemetry;
+mod protocol;
+mod repository;
+mod service;
+mod shutdown;
+mod telemetry;
 #[cfg(test)]
 mod testing;
-pub mod tls;
+mod tls;
 pub mod trace;
-pub mod wire;
+mod wire;
 
 use std::net::SocketAddr;
 use std::sync::Arc;

@@ -45,7 +45,7 @@ use super::tls::{HANDSHAKE_RECORD, Tls};
 
 /// How long a request body may take to arrive.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum BodyTimeout {
+pub(crate) enum BodyTimeout {
     /// No limit.
     None,
     /// The whole body within this time of the request head (REST).
@@ -56,7 +56,7 @@ pub enum BodyTimeout {
 
 /// The connection settings of one listener.
 #[derive(Debug, Clone, PartialEq)]
-pub struct ConnectionPolicy {
+pub(crate) struct ConnectionPolicy {
     /// The listener's name: the `listener` label of the connection metrics.
     pub name: &'static str,
     /// hyper's header-read timeout (also the HTTP/1 keep-alive idle time); `None`: none.
@@ -90,7 +90,7 @@ pub struct ConnectionPolicy {
 }
 
 /// The largest gRPC message tonic decodes: the body limit plus room for the envelope.
-pub fn grpc_max_message(max_body_bytes: usize) -> usize {
+pub(crate) fn grpc_max_message(max_body_bytes: usize) -> usize {
     max_body_bytes.saturating_add(64 * 1024)
 }
 
@@ -101,13 +101,13 @@ fn millis(ms: u64) -> Option<Duration> {
 
 impl ConnectionPolicy {
     /// The REST listener's policy: bodies within `body_read_timeout_ms` in total.
-    pub fn rest(c: &ServeConfig) -> Self {
+    pub(crate) fn rest(c: &ServeConfig) -> Self {
         let body = millis(c.body_read_timeout_ms).map_or(BodyTimeout::None, BodyTimeout::Total);
         Self::from_config("http", c, body)
     }
 
     /// The gRPC listener's policy: request streams may pause `grpc_body_idle_timeout_ms`.
-    pub fn grpc(c: &ServeConfig) -> Self {
+    pub(crate) fn grpc(c: &ServeConfig) -> Self {
         let body = millis(c.grpc_body_idle_timeout_ms).map_or(BodyTimeout::None, BodyTimeout::Idle);
         Self {
             grpc_max_message: Some(grpc_max_message(c.max_body_bytes)),
@@ -116,7 +116,7 @@ impl ConnectionPolicy {
     }
 
     /// The metrics listener's policy: the REST one under its own name.
-    pub fn metrics(c: &ServeConfig) -> Self {
+    pub(crate) fn metrics(c: &ServeConfig) -> Self {
         Self {
             name: "metrics",
             ..Self::rest(c)
@@ -163,7 +163,7 @@ impl ConnectionPolicy {
 
 /// The connection metrics, by `listener` (docs/operations.md lists them).
 #[derive(Clone)]
-pub struct ConnectionMetrics {
+pub(crate) struct ConnectionMetrics {
     /// Open connections.
     pub open: IntGaugeVec,
     /// Connections reset at once because the cap was reached.
@@ -184,7 +184,7 @@ impl From<&Metrics> for ConnectionMetrics {
 
 /// Every `reason` of `aranet_connection_closes_total`: how connections ended ([`Close`]) and
 /// why we started graceful closes ([`Drain`]). Each is exported from the start, at 0.
-pub const CLOSE_REASONS: [&str; 9] = [
+pub(crate) const CLOSE_REASONS: [&str; 9] = [
     "closed",
     "error",
     "header_timeout",
@@ -247,7 +247,7 @@ impl Drain {
 /// What a listener's connections share beside their policy: the memory budget their requests
 /// are charged to and, on a TLS listener, its certificates.
 #[derive(Clone, Default)]
-pub struct Resources {
+pub(crate) struct Resources {
     /// The memory budget (none: requests are not charged).
     pub memory: Option<Arc<MemoryBudget>>,
     /// TLS (none: plain TCP).
@@ -267,7 +267,7 @@ struct Setup {
 /// connections (shared between listeners when the same semaphore is passed); with a memory
 /// budget, every request gets a [`Reservation`] of it in its extensions, held until its answer
 /// is sent; with TLS, every connection is a TLS one.
-pub async fn serve(
+pub(crate) async fn serve(
     listener: TcpListener,
     app: Router,
     policy: ConnectionPolicy,
@@ -472,7 +472,7 @@ fn is_header_timeout(e: &(dyn std::error::Error + 'static)) -> bool {
 }
 
 /// The first error of type `T` in `e`'s source chain, `e` included.
-pub fn find_source<'a, T: std::error::Error + 'static>(
+pub(crate) fn find_source<'a, T: std::error::Error + 'static>(
     e: &'a (dyn std::error::Error + 'static),
 ) -> Option<&'a T> {
     std::iter::successors(Some(e), |e| e.source()).find_map(|e| e.downcast_ref::<T>())
@@ -621,7 +621,7 @@ impl http_body::Body for Guarded {
 /// A request body that did not arrive within the REST body deadline.
 #[derive(Debug, Error)]
 #[error("the request body did not arrive within {0} ms")]
-pub struct BodyTimedOut(pub u64);
+pub(crate) struct BodyTimedOut(pub u64);
 
 /// A request body under a [`BodyTimeout`].
 struct TimedBody<B> {

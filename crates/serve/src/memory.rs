@@ -25,13 +25,13 @@ use super::protocol::Protocol;
 /// Bytes charged per point of a parsed cloud, beyond the body: the parsed points (12 B), the
 /// normalised copy and sampling of the pipeline, and the answer (points, sources, JSON text).
 /// Measured in docs/decisions.md D-serve-14.
-pub const CLOUD_BYTES_PER_POINT: usize = 160;
+pub(crate) const CLOUD_BYTES_PER_POINT: usize = 160;
 /// Bytes charged per number of an OIP JSON tensor: it is parsed through a `serde_json::Value`
 /// tree (32 B a number plus the arrays' own growth) before it becomes `f32`s.
-pub const OIP_JSON_BYTES_PER_NUMBER: usize = 64;
+pub(crate) const OIP_JSON_BYTES_PER_NUMBER: usize = 64;
 
 /// Every `reason` of `aranet_memory_refusals_total`.
-pub const REFUSAL_REASONS: [&str; 2] = ["full", "too_large"];
+pub(crate) const REFUSAL_REASONS: [&str; 2] = ["full", "too_large"];
 
 /// The metrics a budget keeps.
 #[derive(Clone)]
@@ -43,7 +43,7 @@ pub struct MemoryMetrics {
 }
 
 /// Request memory allowed in total, and what is reserved of it.
-pub struct MemoryBudget {
+pub(crate) struct MemoryBudget {
     limit: usize,
     wait: Duration,
     used: AtomicUsize,
@@ -53,7 +53,7 @@ pub struct MemoryBudget {
 
 impl MemoryBudget {
     /// A budget of `limit` bytes; a request waits up to `wait` for memory to be freed.
-    pub fn new(limit: usize, wait: Duration, metrics: MemoryMetrics) -> Arc<Self> {
+    pub(crate) fn new(limit: usize, wait: Duration, metrics: MemoryMetrics) -> Arc<Self> {
         Arc::new(Self {
             limit,
             wait,
@@ -64,12 +64,13 @@ impl MemoryBudget {
     }
 
     /// Bytes reserved now.
-    pub fn used(&self) -> usize {
+    #[cfg(test)]
+    pub(crate) fn used(&self) -> usize {
         self.used.load(Ordering::Acquire)
     }
 
     /// An empty reservation of a request that came in over `protocol`.
-    pub fn reserve(self: &Arc<Self>, protocol: Protocol) -> Reservation {
+    pub(crate) fn reserve(self: &Arc<Self>, protocol: Protocol) -> Reservation {
         Reservation {
             budget: Arc::clone(self),
             held: AtomicUsize::new(0),
@@ -197,13 +198,13 @@ impl Drop for Reservation {
 }
 
 /// The files the automatic budget reads, as text (`None`: absent or unreadable).
-pub trait SystemFiles {
+pub(crate) trait SystemFiles {
     /// The contents of `path`.
     fn read(&self, path: &str) -> Option<String>;
 }
 
 /// The machine's own files.
-pub struct ProcFiles;
+pub(crate) struct ProcFiles;
 
 impl SystemFiles for ProcFiles {
     fn read(&self, path: &str) -> Option<String> {
@@ -213,7 +214,7 @@ impl SystemFiles for ProcFiles {
 
 /// Where the automatic budget's memory limit came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum LimitSource {
+pub(crate) enum LimitSource {
     /// cgroup v2 `memory.max`.
     CgroupV2,
     /// cgroup v1 `memory.limit_in_bytes`.
@@ -224,7 +225,7 @@ pub enum LimitSource {
 
 impl LimitSource {
     /// Its name in the start-up log line.
-    pub fn label(self) -> &'static str {
+    pub(crate) fn label(self) -> &'static str {
         match self {
             LimitSource::CgroupV2 => "cgroup v2 memory.max",
             LimitSource::CgroupV1 => "cgroup v1 memory.limit_in_bytes",
@@ -239,7 +240,7 @@ const UNLIMITED: u64 = 1 << 60;
 /// The process's memory limit: its cgroup's (v2, then v1; the smallest over the cgroup and
 /// its ancestors, and the mount's root when the cgroup's own directory is not visible, as inside
 /// a cgroup namespace), else the machine's memory. `None` only when nothing can be read.
-pub fn memory_limit(files: &dyn SystemFiles) -> Option<(u64, LimitSource)> {
+pub(crate) fn memory_limit(files: &dyn SystemFiles) -> Option<(u64, LimitSource)> {
     let cgroups = files.read("/proc/self/cgroup").unwrap_or_default();
     for line in cgroups.lines() {
         let mut parts = line.splitn(3, ':');
@@ -291,7 +292,7 @@ fn smallest_limit(files: &dyn SystemFiles, root: &str, path: &str, file: &str) -
 }
 
 /// The resident set size of this process in bytes (`VmRSS`), if readable.
-pub fn resident_bytes(files: &dyn SystemFiles) -> Option<u64> {
+pub(crate) fn resident_bytes(files: &dyn SystemFiles) -> Option<u64> {
     files
         .read("/proc/self/status")?
         .lines()
@@ -303,7 +304,7 @@ pub fn resident_bytes(files: &dyn SystemFiles) -> Option<u64> {
 
 /// The automatic budget: `share` of what the limit leaves above `baseline` (the process's RSS
 /// with its models loaded and warm).
-pub fn automatic_budget(limit: u64, baseline: u64, share: f64) -> usize {
+pub(crate) fn automatic_budget(limit: u64, baseline: u64, share: f64) -> usize {
     (limit.saturating_sub(baseline) as f64 * share) as usize
 }
 

@@ -669,7 +669,7 @@ fn start_entry(source: &Source, model: LoadedModel) -> Result<ModelEntry, String
 /// Triton's version policies). Absent: the latest one.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Deserialize)]
 #[serde(tag = "policy", rename_all = "lowercase", deny_unknown_fields)]
-pub enum VersionPolicy {
+pub(crate) enum VersionPolicy {
     /// The `latest` highest-numbered versions.
     Latest {
         /// How many.
@@ -690,11 +690,11 @@ fn one() -> usize {
 }
 
 /// The file of a model's version policy.
-pub const VERSION_POLICY_FILE: &str = "versions.toml";
+pub(crate) const VERSION_POLICY_FILE: &str = "versions.toml";
 
 impl VersionPolicy {
     /// The policy of the model at `dir` (the latest version when it has no policy file).
-    pub fn read(dir: &Path) -> Result<Self, String> {
+    pub(crate) fn read(dir: &Path) -> Result<Self, String> {
         let path = dir.join(VERSION_POLICY_FILE);
         match std::fs::read_to_string(&path) {
             Ok(text) => toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display())),
@@ -705,7 +705,7 @@ impl VersionPolicy {
 
     /// The versions of `available` (ascending) this policy serves, ascending; an error when it
     /// selects none or names one that is not there.
-    pub fn select<T: Clone>(&self, available: &[(u64, T)]) -> Result<Vec<(u64, T)>, String> {
+    pub(crate) fn select<T: Clone>(&self, available: &[(u64, T)]) -> Result<Vec<(u64, T)>, String> {
         let chosen: Vec<(u64, T)> = match self {
             Self::Latest { latest: 0 } => return Err("`latest` must be at least 1".into()),
             Self::Latest { latest } => {

@@ -2,7 +2,7 @@
 //! SIGHUP as a request to reload the TLS certificates.
 
 /// Resolves when the process receives SIGTERM or SIGINT (Ctrl-C).
-pub async fn signal() {
+pub(crate) async fn signal() {
     let ctrl_c = async {
         if tokio::signal::ctrl_c().await.is_err() {
             std::future::pending::<()>().await;
@@ -27,16 +27,16 @@ pub async fn signal() {
 
 /// SIGHUP, listened to from its creation on (so that one arriving later does not end the
 /// process, SIGHUP's default action).
-pub struct Hangups(Option<tokio::signal::unix::Signal>);
+pub(crate) struct Hangups(Option<tokio::signal::unix::Signal>);
 
 impl Hangups {
     /// Starts listening; a process that cannot gets none.
-    pub fn listen() -> Self {
+    pub(crate) fn listen() -> Self {
         Self(tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup()).ok())
     }
 
     /// Resolves at the next SIGHUP (never, when not listening).
-    pub async fn next(&mut self) {
+    pub(crate) async fn next(&mut self) {
         let received = match self.0.as_mut() {
             Some(signal) => signal.recv().await.is_some(),
             None => false,

@@ -57,14 +57,14 @@ pub struct TlsFiles {
 }
 
 /// The TLS side of the listeners: the configuration new connections get.
-pub struct Tls {
+pub(crate) struct Tls {
     files: TlsFiles,
     current: RwLock<(u64, Arc<ServerConfig>)>,
 }
 
 impl Tls {
     /// Reads `files` and builds the first configuration.
-    pub fn load(files: TlsFiles) -> Result<Self, TlsError> {
+    pub(crate) fn load(files: TlsFiles) -> Result<Self, TlsError> {
         let (hash, bytes) = read_files(&files)?;
         let config = server_config(&files, &bytes)?;
         Ok(Self {
@@ -74,14 +74,14 @@ impl Tls {
     }
 
     /// The acceptor of a new connection (the configuration in force now).
-    pub fn acceptor(&self) -> TlsAcceptor {
+    pub(crate) fn acceptor(&self) -> TlsAcceptor {
         let current = self.current.read().unwrap_or_else(PoisonError::into_inner);
         TlsAcceptor::from(Arc::clone(&current.1))
     }
 
     /// Reads the files again and, when their bytes changed (or `force`), builds and installs a
     /// new configuration. `Ok(true)` when one was installed.
-    pub fn reload(&self, force: bool) -> Result<bool, TlsError> {
+    pub(crate) fn reload(&self, force: bool) -> Result<bool, TlsError> {
         let (hash, bytes) = read_files(&self.files)?;
         let seen = self
             .current
@@ -98,7 +98,7 @@ impl Tls {
 
     /// Reloads every `every` (when not zero) and at each of `hangups` (forced), logging and
     /// counting the outcome in `reloads` (by `ok` / `error`), until the task is dropped.
-    pub async fn watch(
+    pub(crate) async fn watch(
         self: Arc<Self>,
         every: Duration,
         mut hangups: Hangups,
@@ -204,7 +204,7 @@ fn server_config(files: &TlsFiles, bytes: &[Vec<u8>]) -> Result<Arc<ServerConfig
 }
 
 /// The first byte of a TLS connection: a handshake record.
-pub const HANDSHAKE_RECORD: u8 = 0x16;
+pub(crate) const HANDSHAKE_RECORD: u8 = 0x16;
 
 #[cfg(test)]
 mod tests {

@@ -37,7 +37,7 @@ use super::repository;
 
 /// A point, `[x, y, z]` (f32), in the caller's units. Only a schema: the wire types hold
 /// `[f32; 3]`, the core's [`CorePoint`].
-pub struct Point;
+pub(crate) struct Point;
 
 impl PartialSchema for Point {
     fn schema() -> RefOr<Schema> {
@@ -58,7 +58,7 @@ impl ToSchema for Point {}
 
 /// A body of bytes (a cloud file, a PLY answer, OIP's binary tensor form). Only a schema,
 /// always inlined.
-pub struct Binary;
+pub(crate) struct Binary;
 
 impl PartialSchema for Binary {
     fn schema() -> RefOr<Schema> {
@@ -282,7 +282,7 @@ impl TryFrom<RequestOptions> for aranet_core::RequestOptions {
 /// A JSON completion body. (Its parse errors call it `struct JsonBody`, as they always did.)
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields, expecting = "struct JsonBody")]
-pub struct CompletionRequest {
+pub(crate) struct CompletionRequest {
     /// The scan, in the caller's units.
     #[schema(value_type = Vec<Point>, min_items = 64)]
     pub points: Vec<CorePoint>,
@@ -302,7 +302,7 @@ pub struct CompletionRequest {
 /// How a scan was brought to the model's input size.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
-pub enum SamplingMethod {
+pub(crate) enum SamplingMethod {
     /// Down-sampled by farthest point sampling.
     Fps,
     /// Down-sampled by a seeded uniform subset.
@@ -330,7 +330,7 @@ impl From<core_pipeline::SamplingMethod> for SamplingMethod {
 
 /// How the scan became the model's input (`sampling`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct SamplingReport {
+pub(crate) struct SamplingReport {
     /// Points the caller sent.
     pub input_points: usize,
     /// Points the model read at its finest scale.
@@ -362,7 +362,7 @@ impl From<core_pipeline::SamplingReport> for SamplingReport {
 
 /// Stage timings in ms (`timing_ms`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct Timing {
+pub(crate) struct Timing {
     /// Waiting in the batch queue.
     pub queue: f64,
     /// Parsing, validation, normalisation and sampling.
@@ -397,7 +397,7 @@ impl From<aranet_core::completion::Timing> for Timing {
 /// What the quality block is based on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
-pub enum QualityBasis {
+pub(crate) enum QualityBasis {
     /// A reference cloud was sent; its metrics fill `reference`.
     Reference,
     /// No reference: only the reference-free signals.
@@ -415,7 +415,7 @@ impl From<core_pipeline::QualityBasis> for QualityBasis {
 
 /// Metrics of the completion against the caller's reference, in normalised units.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct ReferenceMetrics {
+pub(crate) struct ReferenceMetrics {
     /// Mean over the reference of the squared distance to the nearest completed point.
     pub gt_to_pre: f64,
     /// Mean over the completion of the squared distance to the nearest reference point.
@@ -459,7 +459,7 @@ impl From<core_metrics::ReferenceMetrics> for ReferenceMetrics {
 
 /// A calibrated expectation: central value and interval.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct Expected {
+pub(crate) struct Expected {
     /// Central estimate.
     pub value: f64,
     /// Lower end of the interval.
@@ -478,7 +478,7 @@ impl From<core_calibration::Expected> for Expected {
 /// The quality block (`quality`), distances in normalised units. The four reference-free
 /// signals sit in the block itself (the core's `FreeSignals`, flattened).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct Quality {
+pub(crate) struct Quality {
     /// What the block is based on.
     pub basis: QualityBasis,
     /// Metrics against the caller's reference; null without one.
@@ -514,7 +514,7 @@ pub struct Quality {
 /// The hole gate's verdict (`quality.hole`): below the threshold every predicted point is
 /// dropped, as the model finds nothing missing.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct HoleGate {
+pub(crate) struct HoleGate {
     /// The model's probability that the scan has a hole; null when the model has no gate.
     #[schema(required = true, minimum = 0, maximum = 1)]
     pub probability: Option<f32>,
@@ -542,7 +542,7 @@ impl From<core_pipeline::HoleGate> for HoleGate {
 /// What the surface filter did (`quality.surface`): predicted points within `k` × the scan's
 /// median neighbour spacing of an observed point are dropped.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct SurfaceFilter {
+pub(crate) struct SurfaceFilter {
     /// The factor used (the request's `surface_k`, else the model's; 0 keeps all).
     pub k: f32,
     /// Predicted points in the answer.
@@ -594,7 +594,7 @@ impl From<core_pipeline::Quality> for Quality {
 
 /// The answer to a completion.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct Completion {
+pub(crate) struct Completion {
     /// Model name.
     pub model: String,
     /// Model version.
@@ -659,7 +659,7 @@ impl From<aranet_core::Completion> for Completion {
 
 /// A network architecture.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
-pub enum Arch {
+pub(crate) enum Arch {
     /// PF-Net's generator.
     #[serde(rename = "pfnet")]
     PfNet,
@@ -693,7 +693,7 @@ impl From<aranet_core::Arch> for Arch {
 /// How a scan smaller than the model's input is padded.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
-pub enum InputMode {
+pub(crate) enum InputMode {
     /// Repeat points (FPS order) up to the input size.
     Resample,
     /// Points at the origin fill the missing places (PF-Net's training input).
@@ -712,7 +712,7 @@ impl From<aranet_core::InputMode> for InputMode {
 /// What a model predicts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
-pub enum OutputMode {
+pub(crate) enum OutputMode {
     /// The missing region only.
     MissingRegion,
     /// The complete shape.
@@ -731,7 +731,7 @@ impl From<aranet_core::OutputKind> for OutputMode {
 /// A served model (fields in alphabetical order, as the service has always sent them).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[schema(as = Model)]
-pub struct ModelInfo {
+pub(crate) struct ModelInfo {
     /// Architecture.
     pub arch: Arch,
     /// Whether answers carry `expected_gt_to_pre`.
@@ -802,7 +802,7 @@ impl From<repository::ModelInfo> for ModelInfo {
 
 /// A model directory that could not be loaded.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct LoadFailure {
+pub(crate) struct LoadFailure {
     /// The directory.
     pub dir: String,
     /// Why.
@@ -818,7 +818,7 @@ impl From<repository::LoadFailure> for LoadFailure {
 
 /// `GET /v1/models`: the served models and the directories that failed to load.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct ModelList {
+pub(crate) struct ModelList {
     /// Directories that could not be loaded.
     pub failed: Vec<LoadFailure>,
     /// The served models, by name.
@@ -831,14 +831,14 @@ pub struct ModelList {
 /// The error body of the REST API, `{"error": {"code": …, "message": …}}`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[schema(as = Error)]
-pub struct ErrorBody {
+pub(crate) struct ErrorBody {
     /// The error.
     pub error: ErrorDetail,
 }
 
 /// The class and text of an error.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct ErrorDetail {
+pub(crate) struct ErrorDetail {
     /// The class of the error (docs/api.md "Errors").
     #[schema(schema_with = error_code_schema)]
     pub code: Cow<'static, str>,
@@ -849,7 +849,7 @@ pub struct ErrorDetail {
 /// The error body of the OIP REST routes, `{"error": "message"}` (what OIP clients read). A
 /// refused API key is answered with the REST [`ErrorBody`] there too.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct OipError {
+pub(crate) struct OipError {
     /// What went wrong.
     pub error: String,
 }
@@ -868,7 +868,7 @@ fn json_response(description: &str, schema: &str) -> Response {
 }
 
 /// The reusable response `Error` (REST error body).
-pub struct ErrorResponse;
+pub(crate) struct ErrorResponse;
 
 impl<'r> ToResponse<'r> for ErrorResponse {
     fn response() -> (&'r str, RefOr<Response>) {
@@ -877,7 +877,7 @@ impl<'r> ToResponse<'r> for ErrorResponse {
 }
 
 /// The reusable response `OipError` (OIP error body).
-pub struct OipErrorResponse;
+pub(crate) struct OipErrorResponse;
 
 impl<'r> ToResponse<'r> for OipErrorResponse {
     fn response() -> (&'r str, RefOr<Response>) {
@@ -913,7 +913,7 @@ fn with_errors(ok: RefOr<Response>, errors: &[(u16, &str)]) -> BTreeMap<String, 
 }
 
 /// The answers of both completion routes.
-pub struct CompletionResponses;
+pub(crate) struct CompletionResponses;
 
 impl IntoResponses for CompletionResponses {
     fn responses() -> BTreeMap<String, RefOr<Response>> {
@@ -934,7 +934,7 @@ impl IntoResponses for CompletionResponses {
 }
 
 /// The answers of both OIP inference routes (a refused API key gets the REST error body).
-pub struct OipInferResponses;
+pub(crate) struct OipInferResponses;
 
 impl IntoResponses for OipInferResponses {
     fn responses() -> BTreeMap<String, RefOr<Response>> {
@@ -961,7 +961,7 @@ fn header<T: PartialSchema>(name: &str, description: &str) -> Parameter {
 }
 
 /// The request headers of both completion routes.
-pub struct CompletionHeaders;
+pub(crate) struct CompletionHeaders;
 
 impl IntoParams for CompletionHeaders {
     fn into_params(_: impl Fn() -> Option<ParameterIn>) -> Vec<Parameter> {
@@ -973,7 +973,7 @@ impl IntoParams for CompletionHeaders {
 }
 
 /// The request header of both OIP inference routes.
-pub struct OipInferHeaders;
+pub(crate) struct OipInferHeaders;
 
 impl IntoParams for OipInferHeaders {
     fn into_params(_: impl Fn() -> Option<ParameterIn>) -> Vec<Parameter> {
@@ -988,7 +988,7 @@ impl IntoParams for OipInferHeaders {
 // Open Inference Protocol v2 (REST)
 
 /// A request parameter value: OIP allows booleans, numbers and strings.
-pub struct OipParameter;
+pub(crate) struct OipParameter;
 
 impl PartialSchema for OipParameter {
     fn schema() -> RefOr<Schema> {
@@ -1006,7 +1006,7 @@ impl ToSchema for OipParameter {}
 
 /// Tensor data in the JSON form: numbers (FP32, UINT8) or strings (BYTES), row-major, flat or
 /// nested.
-pub struct OipTensorData;
+pub(crate) struct OipTensorData;
 
 impl PartialSchema for OipTensorData {
     fn schema() -> RefOr<Schema> {
@@ -1025,21 +1025,21 @@ impl ToSchema for OipTensorData {}
 
 /// `GET /v2/health/live`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct OipLive {
+pub(crate) struct OipLive {
     /// Always true while the server answers.
     pub live: bool,
 }
 
 /// `GET /v2/health/ready` (200 when true, 503 when false).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct OipReady {
+pub(crate) struct OipReady {
     /// Models loaded and not draining.
     pub ready: bool,
 }
 
 /// `POST /v2/repository/index`: the request (an empty body is `{}`).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct RepositoryIndexRequest {
+pub(crate) struct RepositoryIndexRequest {
     /// Only the models that are served.
     #[serde(default)]
     pub ready: bool,
@@ -1047,7 +1047,7 @@ pub struct RepositoryIndexRequest {
 
 /// One model of the repository index.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct RepositoryIndexEntry {
+pub(crate) struct RepositoryIndexEntry {
     /// The model.
     pub name: String,
     /// The served version.
@@ -1081,7 +1081,7 @@ impl From<crate::repository::IndexEntry> for RepositoryIndexEntry {
 /// `{}`). Parameters that override a model's configuration or files are refused;
 /// `unload_dependents` is accepted (no model has dependents).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct RepositoryModelRequest {
+pub(crate) struct RepositoryModelRequest {
     /// Triton's load and unload parameters.
     #[serde(default)]
     pub parameters: BTreeMap<String, RepositoryParameter>,
@@ -1090,7 +1090,7 @@ pub struct RepositoryModelRequest {
 /// The value of a load or unload parameter.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(untagged)]
-pub enum RepositoryParameter {
+pub(crate) enum RepositoryParameter {
     /// A flag (`unload_dependents`).
     Flag(bool),
     /// A number.
@@ -1101,7 +1101,7 @@ pub enum RepositoryParameter {
 
 /// `GET /v2/models/{name}/ready`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct OipModelReady {
+pub(crate) struct OipModelReady {
     /// The model.
     pub name: String,
     /// Whether it takes requests.
@@ -1110,7 +1110,7 @@ pub struct OipModelReady {
 
 /// `GET /v2`: server metadata (fields in alphabetical order, as always sent).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct OipServerMetadata {
+pub(crate) struct OipServerMetadata {
     /// Protocol extensions (`binary_tensor_data`).
     pub extensions: Vec<String>,
     /// `aranet`.
@@ -1121,7 +1121,7 @@ pub struct OipServerMetadata {
 
 /// Name, datatype and shape of a model's tensor (-1: any size).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct OipTensorMetadata {
+pub(crate) struct OipTensorMetadata {
     /// `FP32`, `UINT8` or `BYTES`.
     pub datatype: String,
     /// The tensor's name.
@@ -1132,7 +1132,7 @@ pub struct OipTensorMetadata {
 
 /// `GET /v2/models/{name}`: model metadata (fields in alphabetical order, as always sent).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct OipModelMetadata {
+pub(crate) struct OipModelMetadata {
     /// Inputs: `points` (required), `reference`.
     pub inputs: Vec<OipTensorMetadata>,
     /// The model.
@@ -1147,7 +1147,7 @@ pub struct OipModelMetadata {
 
 /// An input tensor of an inference request.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct OipInferInput {
+pub(crate) struct OipInferInput {
     /// `points` or `reference`.
     pub name: String,
     /// `[N, 3]` or `[1, N, 3]`.
@@ -1166,7 +1166,7 @@ pub struct OipInferInput {
 
 /// A requested output of an inference request.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct OipRequestedOutput {
+pub(crate) struct OipRequestedOutput {
     /// `completed`, `source`, `predicted` or `report`.
     pub name: String,
     /// `binary_data` asks for the binary form of this output.
@@ -1177,7 +1177,7 @@ pub struct OipRequestedOutput {
 
 /// An inference request (the JSON part of a binary-extension body).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct OipInferRequest {
+pub(crate) struct OipInferRequest {
     /// Echoed in the answer.
     #[serde(default)]
     #[schema(nullable = false)]
@@ -1196,14 +1196,14 @@ pub struct OipInferRequest {
 
 /// Parameters of an output tensor sent in binary.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct OipOutputParameters {
+pub(crate) struct OipOutputParameters {
     /// Bytes of this tensor in the binary part of the body.
     pub binary_data_size: usize,
 }
 
 /// An output tensor of an inference answer (fields in alphabetical order, as always sent).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct OipOutputTensor {
+pub(crate) struct OipOutputTensor {
     /// The values, unless sent in binary.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<OipTensorData>, nullable = false)]
@@ -1223,7 +1223,7 @@ pub struct OipOutputTensor {
 /// An inference answer (the JSON part of a binary-extension body; fields in alphabetical order,
 /// as always sent).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct OipInferResponse {
+pub(crate) struct OipInferResponse {
     /// The request's `id`, when it had one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(nullable = false)]

@@ -21,7 +21,7 @@ use aranet_geometry::io::{DeclaredPoints, Format, declared_points};
 
 /// What a body holds, which decides how its points are counted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum BodyKind {
+pub(crate) enum BodyKind {
     /// A completion request as JSON (`points`, optional `reference`).
     CompletionJson,
     /// A cloud file.
@@ -41,7 +41,7 @@ pub enum BodyKind {
 /// it ends, the accept loop's body deadline passes, or four times `max_body_bytes` were
 /// read), so an HTTP/1 client still sending reads the answer rather than a broken pipe — a
 /// lingering close. Not when the client sent `Expect: 100-continue` and so waits to be asked.
-pub async fn read(
+pub(crate) async fn read(
     mut body: Body,
     headers: &HeaderMap,
     kind: BodyKind,

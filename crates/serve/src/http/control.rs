@@ -17,7 +17,7 @@ use crate::error::ServeError;
 use crate::wire::{self, ErrorResponse, OipErrorResponse};
 
 /// The repository routes, behind the admin key check.
-pub fn routes(state: AppState) -> Router<AppState> {
+pub(crate) fn routes(state: AppState) -> Router<AppState> {
     Router::new()
         .route("/v2/repository/index", post(index))
         .route("/v2/repository/models/{name}/load", post(load))

@@ -4,12 +4,12 @@
 //! ([`viewer`]); request bodies are read by [`body`]. Everything else — limits, batching,
 //! errors — belongs to the core.
 
-pub mod body;
-pub mod control;
-pub mod oip;
-pub mod openapi;
-pub mod rest;
-pub mod viewer;
+pub(crate) mod body;
+pub(crate) mod control;
+pub(crate) mod oip;
+pub(crate) mod openapi;
+pub(crate) mod rest;
+pub(crate) mod viewer;
 
 use std::sync::Arc;
 
@@ -29,13 +29,13 @@ use rest::{
 };
 
 /// Request and response header carrying the request id.
-pub const REQUEST_ID: HeaderName = HeaderName::from_static("x-request-id");
+pub(crate) const REQUEST_ID: HeaderName = HeaderName::from_static("x-request-id");
 /// Request header carrying a deadline in milliseconds.
-pub const TIMEOUT_HEADER: HeaderName = HeaderName::from_static("x-request-timeout-ms");
+pub(crate) const TIMEOUT_HEADER: HeaderName = HeaderName::from_static("x-request-timeout-ms");
 
 /// State of every handler.
 #[derive(Clone)]
-pub struct AppState {
+pub(crate) struct AppState {
     /// The core.
     pub service: Arc<Service>,
     /// Inference and admin keys (none configured = open).
@@ -44,11 +44,11 @@ pub struct AppState {
 
 /// The request id of a request, put there by the request-id middleware.
 #[derive(Debug, Clone)]
-pub struct RequestId(pub String);
+pub(crate) struct RequestId(pub String);
 
 /// The REST router: completion and model routes behind the API key check, health, readiness,
 /// metrics and the OpenAPI document open.
-pub fn router(state: AppState, with_metrics: bool) -> Router {
+pub(crate) fn router(state: AppState, with_metrics: bool) -> Router {
     let api = Router::new()
         .route("/v1/complete", post(complete_default))
         .route("/v1/models/{name}/complete", post(complete_named))
@@ -78,7 +78,7 @@ pub fn router(state: AppState, with_metrics: bool) -> Router {
 
 /// The router of the separate ops listener: metrics, liveness and readiness, always plain
 /// HTTP so that Prometheus and probes need neither a certificate nor a key.
-pub fn ops_router(state: AppState) -> Router {
+pub(crate) fn ops_router(state: AppState) -> Router {
     Router::new()
         .route("/metrics", get(metrics))
         .route("/healthz", get(healthz))
@@ -113,7 +113,11 @@ async fn require_key(State(state): State<AppState>, req: Request, next: Next) ->
 
 /// Refuses a model-control call with 401 unless it carries an admin key (any key, once keys
 /// are configured: see [`Access::admits_control`]).
-pub async fn require_admin(State(state): State<AppState>, req: Request, next: Next) -> Response {
+pub(crate) async fn require_admin(
+    State(state): State<AppState>,
+    req: Request,
+    next: Next,
+) -> Response {
     let admitted = state.access.admits_control(authorization(&req));
     admit(admitted, crate::error::NO_ADMIN_KEY, req, next).await
 }

@@ -32,10 +32,11 @@ use crate::wire::{
 use aranet_core::CompletionRequest;
 
 /// Header giving the length of the JSON part of a binary-extension body.
-pub const HEADER_LENGTH: HeaderName = HeaderName::from_static("inference-header-content-length");
+pub(crate) const HEADER_LENGTH: HeaderName =
+    HeaderName::from_static("inference-header-content-length");
 
 /// The OIP REST routes (behind the same API key check as `/v1`, except health).
-pub fn routes() -> Router<AppState> {
+pub(crate) fn routes() -> Router<AppState> {
     Router::new()
         .route("/v2", get(server_metadata))
         .route("/v2/models/{name}", get(model_metadata))
@@ -56,7 +57,7 @@ pub fn routes() -> Router<AppState> {
 }
 
 /// The open OIP health routes.
-pub fn health_routes() -> Router<AppState> {
+pub(crate) fn health_routes() -> Router<AppState> {
     Router::new()
         .route("/v2/health/live", get(server_live))
         .route("/v2/health/ready", get(server_ready))

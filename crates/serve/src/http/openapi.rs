@@ -109,7 +109,7 @@ impl Modify for ScanBody {
 }
 
 /// The document (built once).
-pub fn document() -> &'static Document {
+pub(crate) fn document() -> &'static Document {
     static DOCUMENT: LazyLock<Document> = LazyLock::new(ApiDoc::openapi);
     &DOCUMENT
 }

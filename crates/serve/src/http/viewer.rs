@@ -43,7 +43,7 @@ const INDEX: &str = include_str!("../../assets/viewer/index.html");
 
 /// The viewer's routes: `/` and `/assets/…`, open like the health routes (the page asks for an
 /// API key itself when the server needs one).
-pub fn routes<S: Clone + Send + Sync + 'static>() -> Router<S> {
+pub(crate) fn routes<S: Clone + Send + Sync + 'static>() -> Router<S> {
     Router::new()
         .route("/", get(index))
         .route("/assets/{*path}", get(asset))
