@@ -1066,14 +1066,16 @@ fn eval_answers_refit_the_calibration_and_eval_sees_the_same_coverage() {
         assert!(a["quality"]["seam_gap"].as_f64().unwrap() >= 0.0, "{a}");
     }
 
-    // Fitted on those answers, the interval holds about its nominal 80 % of them.
+    // Fitted on those answers, the interval holds about its nominal 80 % of them; the same
+    // file given twice counts each answer once.
     let out = dir.path().join("calibration");
+    let twice = format!("{},{}", s(&answers), s(&answers));
     ok(&[
         "calibrate",
         "--model",
         s(&model),
         "--answers",
-        s(&answers),
+        &twice,
         "--out",
         s(&out),
         "--write",

@@ -373,13 +373,18 @@ pub fn calibrate_answers(
 ) -> Result<AnswersCalibrationReport, TrainError> {
     // The model must open: a calibration is only written into a model it can serve.
     ModelPackage::open(model_dir, None)?;
+    // Every eval run on the same parts repeats the training-mix table: an answer read twice
+    // (the same table, scan and outcome) counts once, under the file that gave it first.
+    let mut seen = std::collections::HashSet::new();
     let mut sources = Vec::new();
     for path in files {
         let source = path.file_stem().map_or_else(
             || path.display().to_string(),
             |s| s.to_string_lossy().into(),
         );
-        sources.push((source, read_answers(path)?));
+        let mut answers = read_answers(path)?;
+        answers.retain(|a| seen.insert(serde_json::to_string(a).unwrap_or_default()));
+        sources.push((source, answers));
     }
     let samples: Vec<HeldOut> = sources
         .iter()
