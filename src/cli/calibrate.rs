@@ -2,8 +2,8 @@
 //! [--write]`: fits the map from the reference-free signals to `expected_gt_to_pre`, either on
 //! the val split of a synthetic dataset (its scans and its parts corrupted afresh, scored on
 //! the test split) or on the answers `aranet eval --answers` wrote (any tables, coverage per
-//! table); writes calibration.json and calibration.md, and with `--write` stores it in the
-//! model's model.toml.
+//! table; with the answers' latents also the latent map and the model's latent heads); writes
+//! calibration.json and calibration.md, and with `--write` stores them in the model.
 
 use std::path::PathBuf;
 
@@ -67,6 +67,13 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
             100.0 * worst,
             report.tables.len(),
         );
+        if let Some(oof) = &report.out_of_fold {
+            println!(
+                "latent map: the interval holds {:.0} % out of fold; failure risk AUROC {:.3} out of fold",
+                100.0 * oof.coverage,
+                report.out_of_fold_failure_auroc.unwrap_or(f64::NAN),
+            );
+        }
         super::write_report(&args.out, "calibration", &report, &report.markdown())?
     };
     println!("wrote {} and {}", json.display(), md.display());

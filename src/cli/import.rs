@@ -114,6 +114,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         surface_k: None,
         hole_gate: None,
         familiarity: None,
+        latent_heads: None,
         backend: Default::default(),
         precision: Default::default(),
     };

@@ -458,6 +458,7 @@ fn a_calibrated_model_answers_expected_gt_to_pre_and_the_start_logs_the_effectiv
         gt_to_pre_high: 0.0019,
         samples: 40,
         signal_map: None,
+        latent_map: None,
     });
     add_model(root.path(), "cal", &manifest, 3);
     let server = Server::start(root.path(), &["--max-batch", "3"], &[]);

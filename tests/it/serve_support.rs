@@ -44,6 +44,7 @@ pub(crate) fn tiny_manifest(name: &str, version: &str) -> Manifest {
         surface_k: None,
         hole_gate: None,
         familiarity: None,
+        latent_heads: None,
         backend: Default::default(),
         precision: Default::default(),
     }

@@ -901,6 +901,7 @@ fn eval_scores_every_scan_protocol_beside_the_copy_baseline_in_millimetres() {
             gt_to_pre_high: high,
             samples: 10,
             signal_map: None,
+            latent_map: None,
         });
         manifest.write(&model).unwrap();
     };
@@ -1064,6 +1065,8 @@ fn eval_answers_refit_the_calibration_and_eval_sees_the_same_coverage() {
         assert!(a["completed_gt_to_pre"].as_f64().unwrap() >= 0.0, "{a}");
         assert!(a["copy"][1].as_f64().unwrap() >= 0.0, "{a}");
         assert!(a["quality"]["seam_gap"].as_f64().unwrap() >= 0.0, "{a}");
+        // The fused latent the latent heads are fitted on.
+        assert!(!a["latent"].as_array().unwrap().is_empty(), "{a}");
     }
 
     // Fitted on those answers, the interval holds about its nominal 80 % of them; the same
@@ -1086,8 +1089,23 @@ fn eval_answers_refit_the_calibration_and_eval_sees_the_same_coverage() {
     assert!((0.7..=0.9).contains(&pooled), "{pooled}");
     let per_table = fitted["tables"].as_array().unwrap();
     assert_eq!(per_table.len(), tables.len());
-    // The model now carries it: eval on the same parts holds the truth as often, table by table.
+    // The answers carry latents, so the latent map and the model's latent heads are fitted,
+    // with their out-of-fold coverage and failure ranking.
+    let oof = fitted["out_of_fold"]["coverage"].as_f64().unwrap();
+    assert!((0.5..=1.0).contains(&oof), "{oof}");
+    assert!(fitted["latent_penalties"][0].as_f64().unwrap() > 0.0);
+    let written = aranet_models::package::Manifest::read(&model).unwrap();
+    let heads = written.latent_heads.expect("[latent_heads] written");
+    assert!(model.join(&heads.file).is_file());
+    assert!(written.calibration.unwrap().latent_map.is_some());
+    // The model now carries it: eval on the same parts holds the truth as often, table by
+    // table, and every answer says its failure risk.
     let again = eval("eval-again", &[]);
+    for t in again["tables"].as_array().unwrap() {
+        let risk = &t["failure_risk"];
+        assert_eq!(risk["answers"], t["rows"][8]["samples"], "{risk}");
+        assert!((0.0..=1.0).contains(&risk["mean"].as_f64().unwrap()), "{risk}");
+    }
     for t in per_table {
         let name = t["table"].as_str().unwrap();
         let row = again["tables"]
@@ -1271,6 +1289,14 @@ noise_severity = [0.1, 0.5]
         ],
         model_job("eval", &missing, dir.path(), dir.path()),
         model_job("calibrate", &missing, dir.path(), dir.path()),
+        // A calibration with neither val data nor answers to fit on.
+        vec![
+            "calibrate",
+            "--model",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/models/aranet-rail"),
+            "--out",
+            s(dir.path()),
+        ],
     ] {
         let out = aranet(&args);
         assert!(!out.status.success(), "{args:?} succeeded");

@@ -8,10 +8,17 @@
 //!
 //! The fit standardises the signals and adds a small ridge term, so a signal that is constant
 //! on the fitting set (or collinear with another) gets weight zero instead of blowing up.
+//!
+//! A model with latent heads carries a [`LatentMap`] as well: the same log-linear form with the
+//! latent's own term ([`LatentTerms`]) added, and a second map of the same kind whose value is
+//! a failure score, ln of the answer's missing-region Chamfer over that of the scan's own
+//! points, turned into a probability by its out-of-fold residuals (D-train-27). Both are
+//! fitted by `aranet calibrate --answers`.
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::completer::LatentTerms;
 use aranet_geometry::metrics::quality::FreeSignals;
 
 /// Ridge penalty on the standardised weights (relative to the sample count).
@@ -89,7 +96,8 @@ impl SignalMap {
         ]
     }
 
-    fn log_value(&self, s: &FreeSignals) -> f64 {
+    /// The map's value for the signals `s`.
+    pub fn log_value(&self, s: &FreeSignals) -> f64 {
         let x = signal_vector(s);
         self.intercept
             + self
@@ -118,6 +126,57 @@ pub struct Calibration {
     /// The map from the answer's signals; without it every answer gets the interval above.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub signal_map: Option<SignalMap>,
+    /// The maps that also read the latent; used where the answer carries latent terms.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub latent_map: Option<LatentMap>,
+}
+
+/// The calibration's maps with the latent's terms ([`LatentTerms`]) added to the signals'.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LatentMap {
+    /// ln(Gt→Pre + ε) minus the latent's term, from the signals, with its out-of-fold residual
+    /// quantiles.
+    pub gt_to_pre: SignalMap,
+    /// The failure score minus the latent's term, from the signals.
+    pub failure: SignalMap,
+    /// Out-of-fold residuals of the failure score at evenly spaced quantiles (0 to 1),
+    /// ascending: their distribution turns a score into a probability.
+    pub failure_residuals: Vec<f64>,
+}
+
+impl LatentMap {
+    /// The probability that the answer's predicted points lie farther from the part than the
+    /// scan's own points would: the share of residuals `r` with `score + r > 0`.
+    fn failure_risk(&self, signals: &FreeSignals, latent: &LatentTerms) -> f64 {
+        self.risk_of_score(self.failure.log_value(signals) + f64::from(latent.failure))
+    }
+
+    /// The probability that a failure score of `score` hides a failure (a true score above 0).
+    pub fn risk_of_score(&self, score: f64) -> f64 {
+        1.0 - cdf(&self.failure_residuals, -score)
+    }
+}
+
+/// The distribution function at `x` of the distribution whose evenly spaced quantiles are
+/// `q` (ascending), interpolated linearly between them; 0.5 for an empty `q`.
+fn cdf(q: &[f64], x: f64) -> f64 {
+    let (Some(&first), Some(&last)) = (q.first(), q.last()) else {
+        return 0.5;
+    };
+    if q.len() == 1 {
+        return if x < first { 0.0 } else { 1.0 };
+    }
+    if x <= first {
+        return 0.0;
+    }
+    if x >= last {
+        return 1.0;
+    }
+    let i = q.partition_point(|&v| v <= x).clamp(1, q.len() - 1);
+    let (lo, hi) = (q[i - 1], q[i]);
+    let within = if hi > lo { (x - lo) / (hi - lo) } else { 1.0 };
+    ((i - 1) as f64 + within) / (q.len() - 1) as f64
 }
 
 impl Calibration {
@@ -162,23 +221,33 @@ impl Calibration {
             gt_to_pre_high: quantile(&mut values, INTERVAL.1),
             samples: held_out.len(),
             signal_map: Some(map),
+            latent_map: None,
         })
     }
 
-    /// The expected Gt→Pre of an answer with these signals.
-    pub fn expect(&self, signals: &FreeSignals) -> Expected {
-        match &self.signal_map {
-            Some(map) => {
-                let centre = map.log_value(signals);
-                let back = |t: f64| (t.exp() - LOG_OFFSET).max(0.0);
-                Expected {
-                    value: back(centre),
-                    low: back(centre + map.residual_low),
-                    high: back(centre + map.residual_high),
-                }
-            }
-            None => self.constant(),
+    /// The expected Gt→Pre of an answer with these signals and, where the model has latent
+    /// heads, the latent's terms (the latent map when the calibration has one).
+    pub fn expect(&self, signals: &FreeSignals, latent: Option<&LatentTerms>) -> Expected {
+        let (map, term) = match (&self.latent_map, latent) {
+            (Some(m), Some(t)) => (&m.gt_to_pre, f64::from(t.gt_to_pre)),
+            _ => match &self.signal_map {
+                Some(map) => (map, 0.0),
+                None => return self.constant(),
+            },
+        };
+        let centre = map.log_value(signals) + term;
+        let back = |t: f64| (t.exp() - LOG_OFFSET).max(0.0);
+        Expected {
+            value: back(centre),
+            low: back(centre + map.residual_low),
+            high: back(centre + map.residual_high),
         }
+    }
+
+    /// The probability that the answer is worse than copying the scan ([`LatentMap`]); `None`
+    /// without a latent map or latent terms.
+    pub fn failure_risk(&self, signals: &FreeSignals, latent: Option<&LatentTerms>) -> Option<f64> {
+        Some(self.latent_map.as_ref()?.failure_risk(signals, latent?))
     }
 
     /// The constant held-out interval (what a model without a signal map answers).
@@ -323,7 +392,7 @@ mod tests {
         assert!((map.missing_ratio_estimate - 3.0).abs() < 0.2, "{map:?}");
         assert_eq!(map.density_cv, 0.0, "a constant signal gets no weight");
         for (s, g) in &set {
-            let e = c.expect(s);
+            let e = c.expect(s, None);
             assert!((e.value / g - 1.0).abs() < 0.05, "{e:?} vs {g}");
             assert!(e.low <= e.value && e.value <= e.high);
         }
@@ -337,7 +406,10 @@ mod tests {
             *g *= 1.0 + 0.3 * ((i as f64 * 2.399).sin());
         }
         let c = Calibration::fit(&set).unwrap();
-        let covered = set.iter().filter(|(s, g)| c.expect(s).covers(*g)).count();
+        let covered = set
+            .iter()
+            .filter(|(s, g)| c.expect(s, None).covers(*g))
+            .count();
         assert!((28..=36).contains(&covered), "{covered} of 40");
         let constant = c.constant();
         assert!(constant.low < constant.value && constant.value < constant.high);
@@ -363,7 +435,58 @@ mod tests {
             gt_to_pre_high: 0.004,
             samples: 10,
             signal_map: None,
+            latent_map: None,
         };
-        assert_eq!(c.expect(&signals(1.0, 1.0, 1.0, 1.0)), c.constant());
+        assert_eq!(c.expect(&signals(1.0, 1.0, 1.0, 1.0), None), c.constant());
+    }
+
+    #[test]
+    fn the_latent_map_adds_the_latent_terms_and_turns_the_failure_score_into_a_probability() {
+        let mut c = Calibration::fit(&linear_set()).unwrap();
+        let s = signals(0.02, 0.3, 0.15, 0.0);
+        let flat = |intercept| SignalMap {
+            intercept,
+            seam_gap: 0.0,
+            density_cv: 0.0,
+            missing_ratio_estimate: 0.0,
+            coarse_fine_consistency: 0.0,
+            residual_low: -0.5,
+            residual_high: 0.5,
+        };
+        let terms = LatentTerms {
+            gt_to_pre: -1.0,
+            failure: 0.25,
+        };
+        assert_eq!(c.failure_risk(&s, Some(&terms)), None);
+        let by_signals = c.expect(&s, Some(&terms));
+        c.latent_map = Some(LatentMap {
+            gt_to_pre: flat(-5.0),
+            failure: flat(-0.5),
+            // Residuals evenly spread over [-1, 1].
+            failure_residuals: (0..=20).map(|i| -1.0 + 0.1 * f64::from(i)).collect(),
+        });
+        // Without latent terms the signal map answers.
+        assert_eq!(c.expect(&s, None), by_signals);
+        assert_eq!(c.failure_risk(&s, None), None);
+        let e = c.expect(&s, Some(&terms));
+        assert!(
+            (e.value - ((-6.0f64).exp() - LOG_OFFSET)).abs() < 1e-9,
+            "{e:?}"
+        );
+        assert!(
+            (e.high - ((-5.5f64).exp() - LOG_OFFSET)).abs() < 1e-9,
+            "{e:?}"
+        );
+        // Score −0.25: P(−0.25 + r > 0) = P(r > 0.25) = 0.375.
+        let risk = c.failure_risk(&s, Some(&terms)).unwrap();
+        assert!((risk - 0.375).abs() < 1e-9, "{risk}");
+        let sure = LatentTerms {
+            gt_to_pre: 0.0,
+            failure: 5.0,
+        };
+        assert_eq!(c.failure_risk(&s, Some(&sure)), Some(1.0));
+        assert_eq!(cdf(&[], 0.0), 0.5);
+        assert_eq!(cdf(&[1.0], 0.5), 0.0);
+        assert_eq!(cdf(&[0.0, 1.0, 1.0, 2.0], 1.0), 2.0 / 3.0);
     }
 }

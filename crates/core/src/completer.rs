@@ -15,8 +15,20 @@ pub struct MultiScaleCloud {
     pub scales: Vec<Vec<Point>>,
 }
 
+/// What a model's latent heads read of one scan's latent: the latent's terms in the
+/// calibration's two maps ([`crate::calibration::LatentMap`]), each a linear function of the
+/// unit-length latent.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LatentTerms {
+    /// The latent's term in ln(Gt→Pre + ε).
+    pub gt_to_pre: f32,
+    /// The latent's term in the failure score (ln of the answer's missing-region Chamfer over
+    /// the copied scan's).
+    pub failure: f32,
+}
+
 /// One batch's predictions, one cloud per input, in the normalised frame of the input.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Predictions {
     /// The final output: the missing region (512) or the complete shape (2048; PCN 16,384).
     pub fine: Vec<Vec<Point>>,
@@ -35,10 +47,15 @@ pub struct Predictions {
     /// familiarity reference (the share of held-out in-distribution scans at least as far from
     /// the reference latents).
     pub familiarity: Option<Vec<f32>>,
+    /// The latent heads' terms of each scan, where the model carries latent heads.
+    pub latent_terms: Option<Vec<LatentTerms>>,
+    /// Each scan's fused latent, where the model has one (what heads and references are
+    /// fitted on).
+    pub latents: Option<Vec<Vec<f32>>>,
 }
 
 /// One request's share of a batch's predictions, in the normalised frame.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct ItemPrediction {
     /// The final decoder level (missing region or complete shape).
     pub fine: Vec<Point>,
@@ -50,6 +67,10 @@ pub struct ItemPrediction {
     pub hole_probability: Option<f32>,
     /// How familiar the scan's latent is, where the model carries a familiarity reference.
     pub familiarity: Option<f32>,
+    /// The latent heads' terms, where the model carries latent heads.
+    pub latent_terms: Option<LatentTerms>,
+    /// The scan's fused latent, where the model has one.
+    pub latent: Option<Vec<f32>>,
 }
 
 /// Why a batch could not be completed.
@@ -138,6 +159,8 @@ impl Predictions {
         let mut plausibility = self.plausibility.map(Vec::into_iter);
         let mut hole = self.hole_probability.map(Vec::into_iter);
         let mut familiarity = self.familiarity.map(Vec::into_iter);
+        let mut terms = self.latent_terms.map(Vec::into_iter);
+        let mut latents = self.latents.map(Vec::into_iter);
         Ok(self
             .fine
             .into_iter()
@@ -148,6 +171,8 @@ impl Predictions {
                 plausibility: plausibility.as_mut().and_then(Iterator::next),
                 hole_probability: hole.as_mut().and_then(Iterator::next),
                 familiarity: familiarity.as_mut().and_then(Iterator::next),
+                latent_terms: terms.as_mut().and_then(Iterator::next),
+                latent: latents.as_mut().and_then(Iterator::next),
             })
             .collect())
     }
@@ -167,12 +192,22 @@ mod tests {
             plausibility: Some(vec![0.25, 0.75]),
             hole_probability: Some(vec![0.9, 0.1]),
             familiarity: Some(vec![0.5, 0.0]),
+            latent_terms: Some(vec![
+                LatentTerms::default(),
+                LatentTerms {
+                    gt_to_pre: -1.0,
+                    failure: 2.0,
+                },
+            ]),
+            latents: None,
         };
         let items = p.clone().into_items(2).unwrap();
         assert_eq!(items[1].fine, vec![[2.0; 3]]);
         assert_eq!(items[1].plausibility, Some(0.75));
         assert_eq!(items[1].hole_probability, Some(0.1));
         assert_eq!(items[1].familiarity, Some(0.0));
+        assert_eq!(items[1].latent_terms.map(|t| t.failure), Some(2.0));
+        assert_eq!(items[1].latent, None);
         assert_eq!(
             p.into_items(3),
             Err(InferenceError::Answered {

@@ -19,7 +19,9 @@ pub mod model;
 pub mod pipeline;
 
 pub use arch::{Arch, Backend, UnknownName};
-pub use completer::{Completer, InferenceError, ItemPrediction, MultiScaleCloud, Predictions};
+pub use completer::{
+    Completer, InferenceError, ItemPrediction, LatentTerms, MultiScaleCloud, Predictions,
+};
 pub use completion::{
     Completion, CompletionRequest, Limits, RequestOptions, Timing, complete_offline,
 };

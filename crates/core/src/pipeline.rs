@@ -363,6 +363,11 @@ pub struct Quality {
     /// absent when the model carries no familiarity reference.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub familiarity: Option<f32>,
+    /// The probability that the answer's predicted points lie farther from the part than the
+    /// scan's own points would (its missing-region Chamfer above the copied scan's), from the
+    /// latent and the signals; absent when the model carries no latent map.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failure_risk: Option<f32>,
 }
 
 /// The hole gate's verdict: a missing-region model always predicts its points, so where the
@@ -574,10 +579,14 @@ pub fn finish(
             reference,
             signals,
             plausibility: prediction.plausibility,
-            expected_gt_to_pre: calibration.map(|c| c.expect(&signals)),
+            expected_gt_to_pre: calibration
+                .map(|c| c.expect(&signals, prediction.latent_terms.as_ref())),
             surface,
             hole,
             familiarity: prediction.familiarity,
+            failure_risk: calibration
+                .and_then(|c| c.failure_risk(&signals, prediction.latent_terms.as_ref()))
+                .map(|r| r as f32),
         },
     })
 }
@@ -994,7 +1003,7 @@ mod tests {
             fine,
             plausibility: Some(0.7),
             hole_probability: None,
-            familiarity: None,
+            ..Default::default()
         };
         let done = complete(&scan, &p, &prediction, Some(&scan), Filters::default());
         assert_eq!(done.points.len(), 300 + 128);
@@ -1021,7 +1030,7 @@ mod tests {
             fine: [on, inside].concat(),
             plausibility: None,
             hole_probability: None,
-            familiarity: None,
+            ..Default::default()
         };
         let all = complete(&scan, &p, &prediction, Some(&scan), Filters::default());
         let surface = |surface_k| Filters {
@@ -1069,7 +1078,7 @@ mod tests {
             fine: fine.clone(),
             plausibility: None,
             hole_probability,
-            familiarity: None,
+            ..Default::default()
         };
         let at = |hole_threshold| Filters {
             hole_threshold,
@@ -1140,7 +1149,7 @@ mod tests {
             fine: fine.to_vec(),
             plausibility: None,
             hole_probability: Some(0.6),
-            familiarity: None,
+            ..Default::default()
         };
         let on_surface = complete(&scan, &p, &with(&on), None, filters);
         assert!(on_surface.predicted.is_empty());
@@ -1176,7 +1185,7 @@ mod tests {
             fine,
             plausibility: None,
             hole_probability: Some(0.7),
-            familiarity: None,
+            ..Default::default()
         };
         let term = |k| Some(GateTerm { k, weight: -1.0 });
         let filters = Filters {

@@ -18,6 +18,7 @@ use super::familiarity::Familiarity;
 use super::fused::{FusedDiscriminator, FusedGenerator, FusedPcn, LayerForm};
 use super::generator::{Generator, GeneratorConfig, GeneratorOutput};
 use super::hole_gate::HoleGate;
+use super::latent_heads::LatentHeads;
 use super::pcn::{Pcn, PcnOutput};
 
 /// Stacks scale `scale` of every cloud into a `(B, points, 3)` tensor, checking sizes.
@@ -108,6 +109,7 @@ pub struct GeneratorCompleter {
     discriminator: Option<DiscriminatorNet>,
     hole_gate: Option<Arc<HoleGate>>,
     familiarity: Option<Arc<Familiarity>>,
+    latent_heads: Option<Arc<LatentHeads>>,
     point_scales: Vec<usize>,
     form: LayerForm,
     device: Device,
@@ -158,6 +160,7 @@ impl GeneratorCompleter {
             },
             hole_gate: None,
             familiarity: None,
+            latent_heads: None,
             point_scales: config.point_scales.clone(),
             form,
             device,
@@ -175,6 +178,7 @@ impl GeneratorCompleter {
             discriminator: discriminator.map(|d| DiscriminatorNet::Module(Arc::new(d.valid()))),
             hole_gate: None,
             familiarity: None,
+            latent_heads: None,
             point_scales: config.point_scales.clone(),
             form: LayerForm::Module,
             device,
@@ -213,6 +217,13 @@ impl GeneratorCompleter {
     /// The completer with `familiarity` scoring every scan's latent.
     pub fn with_familiarity(mut self, familiarity: Familiarity) -> Self {
         self.familiarity = Some(Arc::new(familiarity));
+        self
+    }
+
+    /// The completer with `heads` reading every scan's latent (the latent terms of the
+    /// calibration's latent map).
+    pub fn with_latent_heads(mut self, heads: LatentHeads) -> Self {
+        self.latent_heads = Some(Arc::new(heads));
         self
     }
 
@@ -260,10 +271,7 @@ impl GeneratorCompleter {
     /// [`Completer::complete`] with the model's own error.
     pub fn predict(&self, batch: &[MultiScaleCloud]) -> Result<Predictions, ModelError> {
         let out = self.generator.forward(self.stack(batch)?)?;
-        let latents = match (&self.hole_gate, &self.familiarity) {
-            (None, None) => Vec::new(),
-            _ => latent_rows(out.latent.clone())?,
-        };
+        let latents = latent_rows(out.latent.clone())?;
         let hole_probability = match &self.hole_gate {
             Some(gate) => Some(
                 latents
@@ -279,6 +287,15 @@ impl GeneratorCompleter {
                     .iter()
                     .map(|l| f.familiarity(l))
                     .collect::<Result<Vec<f32>, _>>()?,
+            ),
+            None => None,
+        };
+        let latent_terms = match &self.latent_heads {
+            Some(h) => Some(
+                latents
+                    .iter()
+                    .map(|l| h.terms(l))
+                    .collect::<Result<Vec<_>, _>>()?,
             ),
             None => None,
         };
@@ -299,6 +316,8 @@ impl GeneratorCompleter {
             plausibility,
             hole_probability,
             familiarity,
+            latent_terms,
+            latents: Some(latents),
         })
     }
 }
@@ -398,8 +417,7 @@ impl PcnCompleter {
             medium: None,
             refined: None,
             plausibility: None,
-            hole_probability: None,
-            familiarity: None,
+            ..Default::default()
         })
     }
 }

@@ -169,10 +169,10 @@ impl Familiarity {
 }
 
 /// `latent` scaled to unit length, checked to have `dim` finite channels, not all zero.
-fn unit(latent: &[f32], dim: usize) -> Result<Vec<f32>, ModelError> {
+pub(crate) fn unit(latent: &[f32], dim: usize) -> Result<Vec<f32>, ModelError> {
     if latent.len() != dim {
         return Err(ModelError::Config(format!(
-            "familiarity reads {dim} latent channels, got {}",
+            "the model's latent references read {dim} channels, got {}",
             latent.len()
         )));
     }

@@ -19,6 +19,7 @@ mod generator;
 mod hole_gate;
 mod import;
 mod inventory;
+mod latent_heads;
 mod layers;
 pub mod package;
 mod pcn;
@@ -46,6 +47,7 @@ pub use generator::{
 pub use hole_gate::HoleGate;
 pub use import::{ImportError, ImportReport, WeightFormat, import_weights};
 pub use inventory::{Inventory, TensorInfo, TensorKind};
+pub use latent_heads::LatentHeads;
 pub use layers::ChannelAttention;
 pub use package::PackageLoader;
 pub use pcn::{Pcn, PcnConfig, PcnOutput};

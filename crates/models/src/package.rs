@@ -20,8 +20,8 @@ use aranet_core::{
 
 use super::{
     ArchModules, BackendDevice, DiscriminatorConfig, Familiarity, GeneratorCompleter,
-    GeneratorConfig, HoleGate, ImportError, ImportReport, ModelError, OutputMode, PcnCompleter,
-    PcnConfig, Precision, import_weights, init_seeded, load_weights, save_weights,
+    GeneratorConfig, HoleGate, ImportError, ImportReport, LatentHeads, ModelError, OutputMode,
+    PcnCompleter, PcnConfig, Precision, import_weights, init_seeded, load_weights, save_weights,
 };
 
 impl From<OutputKind> for OutputMode {
@@ -82,7 +82,11 @@ pub struct Manifest {
     /// The familiarity reference (`aranet fit-familiarity`): every answer's
     /// `quality.familiarity`; absent: none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub familiarity: Option<FamiliarityEntry>,
+    pub familiarity: Option<LatentFileEntry>,
+    /// The latent heads (`aranet calibrate --answers`): the latent's terms of the
+    /// calibration's latent map, every answer's `failure_risk`; absent: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub latent_heads: Option<LatentFileEntry>,
     /// CPU backend the model runs on (`flex`, the default, or `ndarray`); `--backend` and the
     /// service's `backend` key override it.
     #[serde(default, skip_serializing_if = "is_default_backend")]
@@ -93,29 +97,41 @@ pub struct Manifest {
     pub precision: Precision,
 }
 
-/// `[familiarity]` of `model.toml`.
+/// `[familiarity]` and `[latent_heads]` of `model.toml`: a file that reads the latent.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct FamiliarityEntry {
-    /// The reference latents and held-out scores ([`Familiarity`]), relative to the directory.
+pub struct LatentFileEntry {
+    /// The file ([`Familiarity`] or [`LatentHeads`]), relative to the directory.
     pub file: PathBuf,
     /// What it was fitted on (free text, for the record).
     #[serde(default)]
     pub fitted_on: String,
 }
 
-impl FamiliarityEntry {
-    /// Reads the file in `dir`, checking it reads the model's `latent` channels.
-    pub fn load(&self, dir: &Path, latent: usize) -> Result<Familiarity, PackageError> {
+impl LatentFileEntry {
+    /// Reads the familiarity reference in `dir`, checking it reads the model's `latent`
+    /// channels.
+    pub fn familiarity(&self, dir: &Path, latent: usize) -> Result<Familiarity, PackageError> {
         let familiarity = Familiarity::read(&dir.join(&self.file))?;
-        if familiarity.dim() != latent {
-            return Err(PackageError::Manifest(format!(
-                "{} reads {} latent channels, the model has {latent}",
-                self.file.display(),
-                familiarity.dim()
-            )));
-        }
+        self.check(familiarity.dim(), latent)?;
         Ok(familiarity)
+    }
+
+    /// Reads the latent heads in `dir`, checking they read the model's `latent` channels.
+    pub fn heads(&self, dir: &Path, latent: usize) -> Result<LatentHeads, PackageError> {
+        let heads = LatentHeads::read(&dir.join(&self.file))?;
+        self.check(heads.dim(), latent)?;
+        Ok(heads)
+    }
+
+    fn check(&self, reads: usize, latent: usize) -> Result<(), PackageError> {
+        if reads == latent {
+            return Ok(());
+        }
+        Err(PackageError::Manifest(format!(
+            "{} reads {reads} latent channels, the model has {latent}",
+            self.file.display()
+        )))
     }
 }
 
@@ -367,6 +383,7 @@ impl ModelPackage {
             && let Some(section) = [
                 manifest.hole_gate.as_ref().map(|_| "hole_gate"),
                 manifest.familiarity.as_ref().map(|_| "familiarity"),
+                manifest.latent_heads.as_ref().map(|_| "latent_heads"),
             ]
             .into_iter()
             .flatten()
@@ -393,9 +410,15 @@ impl ModelPackage {
                     Some(entry) => completer.with_hole_gate(entry.load(dir, config.latent_dim())?),
                     None => completer,
                 };
-                Arc::new(match &manifest.familiarity {
+                let completer = match &manifest.familiarity {
                     Some(entry) => {
-                        completer.with_familiarity(entry.load(dir, config.latent_dim())?)
+                        completer.with_familiarity(entry.familiarity(dir, config.latent_dim())?)
+                    }
+                    None => completer,
+                };
+                Arc::new(match &manifest.latent_heads {
+                    Some(entry) => {
+                        completer.with_latent_heads(entry.heads(dir, config.latent_dim())?)
                     }
                     None => completer,
                 })

@@ -515,8 +515,7 @@ mod tests {
                 medium: None,
                 refined: None,
                 plausibility: None,
-                hole_probability: None,
-                familiarity: None,
+                ..Default::default()
             })
         }
     }

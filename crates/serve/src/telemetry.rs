@@ -52,7 +52,7 @@ pub struct Metrics {
     /// Points received (`in`) and returned (`out`).
     pub points: IntCounterVec,
     /// Reference-free quality signals, one histogram each, by model.
-    pub quality: [HistogramVec; 6],
+    pub quality: [HistogramVec; QUALITY.len()],
     /// 1 for each loaded model and version.
     pub model_info: IntGaugeVec,
     /// Open connections, by listener.
@@ -72,7 +72,7 @@ pub struct Metrics {
 }
 
 /// Names of the quality histograms, in the order of [`Metrics::quality`].
-const QUALITY: [(&str, &str, &[f64]); 6] = [
+const QUALITY: [(&str, &str, &[f64]); 7] = [
     (
         "aranet_quality_seam_gap",
         "Seam gap of completions (normalised units).",
@@ -101,6 +101,11 @@ const QUALITY: [(&str, &str, &[f64]); 6] = [
     (
         "aranet_quality_familiarity",
         "Familiarity of the scans to the model (0: unlike its training scans, 1: like them).",
+        RATIO_BUCKETS,
+    ),
+    (
+        "aranet_quality_failure_risk",
+        "Probability that a completion is worse than copying the scan.",
         RATIO_BUCKETS,
     ),
 ];
@@ -153,15 +158,13 @@ impl Metrics {
             MODEL_LABELS,
             BATCH_BUCKETS,
         )?;
-        let [q0, q1, q2, q3, q4, q5] = QUALITY;
-        let quality = [
-            histogram(q0.0, q0.1, MODEL_LABELS, q0.2)?,
-            histogram(q1.0, q1.1, MODEL_LABELS, q1.2)?,
-            histogram(q2.0, q2.1, MODEL_LABELS, q2.2)?,
-            histogram(q3.0, q3.1, MODEL_LABELS, q3.2)?,
-            histogram(q4.0, q4.1, MODEL_LABELS, q4.2)?,
-            histogram(q5.0, q5.1, MODEL_LABELS, q5.2)?,
-        ];
+        let mut quality = Vec::with_capacity(QUALITY.len());
+        for (name, help, buckets) in QUALITY {
+            quality.push(histogram(name, help, MODEL_LABELS, buckets)?);
+        }
+        let quality: [HistogramVec; QUALITY.len()] = quality
+            .try_into()
+            .map_err(|_| prometheus::Error::Msg("quality histograms".into()))?;
         let requests = IntCounterVec::new(
             Opts::new(
                 "aranet_requests_total",
@@ -299,6 +302,7 @@ impl Metrics {
             Some(signals.coarse_fine_consistency),
             quality.plausibility.map(f64::from),
             quality.familiarity.map(f64::from),
+            quality.failure_risk.map(f64::from),
         ];
         for (h, v) in self.quality.iter().zip(values) {
             if let Some(v) = v.filter(|v| v.is_finite()) {

@@ -37,8 +37,7 @@ impl aranet_core::Completer for Echo {
             medium: None,
             refined: None,
             plausibility: None,
-            hole_probability: None,
-            familiarity: None,
+            ..Default::default()
         })
     }
 }

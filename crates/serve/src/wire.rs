@@ -509,6 +509,12 @@ pub(crate) struct Quality {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(minimum = 0, maximum = 1)]
     pub familiarity: Option<f32>,
+    /// The probability that the predicted points lie farther from the part than the scan's
+    /// own points would (the completion is worse than copying the scan), from the latent and
+    /// the signals. Absent when the model carries no latent map.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 0, maximum = 1)]
+    pub failure_risk: Option<f32>,
 }
 
 /// The hole gate's verdict (`quality.hole`): below the threshold every predicted point is
@@ -569,6 +575,7 @@ impl From<core_pipeline::Quality> for Quality {
             surface,
             hole,
             familiarity,
+            failure_risk,
         } = q;
         let core_metrics::quality::FreeSignals {
             seam_gap,
@@ -588,6 +595,7 @@ impl From<core_pipeline::Quality> for Quality {
             surface: surface.into(),
             hole: hole.into(),
             familiarity,
+            failure_risk,
         }
     }
 }
@@ -1314,6 +1322,7 @@ mod tests {
                     dropped: 0,
                 },
                 familiarity: calibrated.then_some(0.375),
+                failure_risk: calibrated.then_some(0.125),
             },
         }
     }

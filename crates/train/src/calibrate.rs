@@ -23,11 +23,18 @@ use super::TrainError;
 use super::data::{SplitName, SynthDataset};
 use super::eval::{AnswerRecord, RATIOS, ResilienceKind, resilience_scan};
 use super::io_err;
+use super::latent_map::{self, LatentSample};
 use aranet_core::calibration::{Calibration, Expected, LOG_OFFSET, log_gt, quantile};
-use aranet_core::{CompletionRequest, Limits, LoadedModel, RequestOptions, complete_offline};
+use aranet_core::{
+    CompletionRequest, LatentTerms, Limits, LoadedModel, RequestOptions, complete_offline,
+};
 use aranet_geometry::cloud::PointCloud;
 use aranet_geometry::metrics::quality::FreeSignals;
-use aranet_models::package::{Manifest, ModelPackage};
+use aranet_models::LatentHeads;
+use aranet_models::package::{LatentFileEntry, Manifest, ModelPackage};
+
+/// The latent heads' file in a model directory.
+pub const HEADS_FILE: &str = "latent-heads.bin";
 
 /// Base seed of the re-corruptions (cells differ by part and ratio, see `resilience_scan`).
 const RECORRUPT_SEED: u64 = 0xca1;
@@ -206,23 +213,32 @@ pub fn held_out(
     Ok(out)
 }
 
-/// Scores `expect` on `samples`.
-fn score(samples: &[HeldOut], expect: impl Fn(&FreeSignals) -> Expected) -> ExpectationError {
-    let mut log_err = Vec::with_capacity(samples.len());
-    let mut rel_err = Vec::with_capacity(samples.len());
+/// Scores each expectation against its truth.
+fn score(pairs: impl IntoIterator<Item = (Expected, f64)>) -> ExpectationError {
+    let mut log_err = Vec::new();
+    let mut rel_err = Vec::new();
     let mut covered = 0;
-    for h in samples {
-        let e = expect(&h.signals);
-        log_err.push((log_gt(e.value) - log_gt(h.gt_to_pre)).abs());
-        rel_err.push((e.value - h.gt_to_pre).abs() / (h.gt_to_pre.max(0.0) + LOG_OFFSET));
-        covered += usize::from(e.covers(h.gt_to_pre));
+    for (e, truth) in pairs {
+        log_err.push((log_gt(e.value) - log_gt(truth)).abs());
+        rel_err.push((e.value - truth).abs() / (truth.max(0.0) + LOG_OFFSET));
+        covered += usize::from(e.covers(truth));
     }
     ExpectationError {
-        samples: samples.len(),
+        samples: log_err.len(),
         median_abs_log_error: quantile(&mut log_err, 0.5),
         median_relative_error: quantile(&mut rel_err, 0.5),
-        coverage: covered as f64 / samples.len().max(1) as f64,
+        coverage: covered as f64 / log_err.len().max(1) as f64,
     }
+}
+
+/// `expect` of every held-out completion beside its truth.
+fn expected<'a>(
+    samples: &'a [HeldOut],
+    expect: impl Fn(&FreeSignals) -> Expected + 'a,
+) -> impl Iterator<Item = (Expected, f64)> + 'a {
+    samples
+        .iter()
+        .map(move |h| (expect(&h.signals), h.gt_to_pre))
 }
 
 fn families(samples: &[HeldOut]) -> Vec<FamilyGtToPre> {
@@ -259,31 +275,25 @@ pub fn calibrate(
     let calibration = Calibration::fit(&pairs)
         .map_err(|e| TrainError::Data(format!("{}: {e}", data.display())))?;
     if write {
-        store(model_dir, &calibration)?;
+        store(model_dir, &calibration, None, &[])?;
     }
     let dataset_scans: Vec<HeldOut> = test
         .iter()
         .filter(|h| h.scan == "dataset")
         .cloned()
         .collect();
+    let map = |s: &FreeSignals| calibration.expect(s, None);
+    let constant = |_: &FreeSignals| calibration.constant();
     Ok(CalibrationReport {
-        val: score(&val, |s| calibration.expect(s)),
-        test: score(&test, |s| calibration.expect(s)),
-        test_constant: score(&test, |_| calibration.constant()),
-        test_dataset: score(&dataset_scans, |s| calibration.expect(s)),
-        test_dataset_constant: score(&dataset_scans, |_| calibration.constant()),
+        val: score(expected(&val, map)),
+        test: score(expected(&test, map)),
+        test_constant: score(expected(&test, constant)),
+        test_dataset: score(expected(&dataset_scans, map)),
+        test_dataset_constant: score(expected(&dataset_scans, constant)),
         test_families: families(&dataset_scans),
         calibration,
         test_samples: dataset_scans,
     })
-}
-
-/// Stores `calibration` in the model's `model.toml`.
-fn store(model_dir: &Path, calibration: &Calibration) -> Result<(), TrainError> {
-    let mut manifest = Manifest::read(model_dir)?;
-    manifest.calibration = Some(calibration.clone());
-    manifest.write(model_dir)?;
-    Ok(())
 }
 
 /// One table's answers under a calibration: how often the interval holds the truth, how wide
@@ -296,12 +306,22 @@ pub struct TableCoverage {
     pub table: String,
     /// Answers.
     pub samples: usize,
-    /// Share of answers whose interval holds their true Gt→Pre.
+    /// Share of answers whose interval, as the model now answers it, holds their true Gt→Pre.
     pub coverage: f64,
+    /// The same share with each answer's interval from the folds that did not see it (with
+    /// a latent map).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub out_of_fold_coverage: Option<f64>,
     /// Median width of the intervals.
     pub median_width: f64,
     /// Share the constant interval holds.
     pub constant_coverage: f64,
+    /// Completions worse than copying the scan.
+    pub worse_than_copy: usize,
+    /// AUROC of the out-of-fold failure risk for them (with a latent map; NaN without both
+    /// kinds of answer).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub out_of_fold_failure_auroc: Option<f64>,
 }
 
 /// What `aranet calibrate --answers` measured.
@@ -309,12 +329,22 @@ pub struct TableCoverage {
 pub struct AnswersCalibrationReport {
     /// The fitted calibration (written into model.toml with `--write`).
     pub calibration: Calibration,
-    /// The signal map on every answer it was fitted on.
+    /// The penalties the folds chose for the latent map's Gt→Pre and failure heads, where the
+    /// answers carry latents.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub latent_penalties: Option<(f64, f64)>,
+    /// The calibration as the model answers on every answer it was fitted on.
     pub fitted: ExpectationError,
+    /// The latent map out of fold on the same answers.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub out_of_fold: Option<ExpectationError>,
     /// The constant interval on the same answers.
     pub constant: ExpectationError,
     /// The constant interval's width.
     pub constant_width: f64,
+    /// AUROC of the out-of-fold failure risk over every answer, with a latent map.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub out_of_fold_failure_auroc: Option<f64>,
     /// Per table of every file.
     pub tables: Vec<TableCoverage>,
 }
@@ -323,11 +353,11 @@ impl AnswersCalibrationReport {
     /// The report as Markdown.
     pub fn markdown(&self) -> String {
         let c = &self.calibration;
+        let pct = |v: Option<f64>| v.map_or("—".into(), |v| format!("{:.0} %", 100.0 * v));
         let mut s = format!(
             "# Calibration of expected_gt_to_pre on evaluation answers\n\nFitted on {} answers; \
              the interval holds the truth on {:.0} % of them (constant interval {:.0} %, width \
-             {:.5}). Median relative error {:.1} % (constant {:.1} %).\n\n| source | table | \
-             answers | coverage | median width | constant's coverage |\n|---|---|---:|---:|---:|---:|\n",
+             {:.5}). Median relative error {:.1} % (constant {:.1} %).\n\n",
             c.samples,
             100.0 * self.fitted.coverage,
             100.0 * self.constant.coverage,
@@ -335,107 +365,255 @@ impl AnswersCalibrationReport {
             100.0 * self.fitted.median_relative_error,
             100.0 * self.constant.median_relative_error,
         );
+        if let (Some(oof), Some((gt, failure))) = (&self.out_of_fold, self.latent_penalties) {
+            s += &format!(
+                "The latent map (penalties {gt} and {failure}, chosen on {} folds): out of fold \
+                 the interval holds {:.0} % (median relative error {:.1} %); the failure risk \
+                 tells the completions worse than copying the scan with AUROC {:.3}.\n\n",
+                crate::latent_map::FOLDS,
+                100.0 * oof.coverage,
+                100.0 * oof.median_relative_error,
+                self.out_of_fold_failure_auroc.unwrap_or(f64::NAN),
+            );
+        }
+        s += "| source | table | answers | coverage | out of fold | median width | constant's \
+              coverage | worse than copy | failure AUROC (out of fold) |\n\
+              |---|---|---:|---:|---:|---:|---:|---:|---:|\n";
         for t in &self.tables {
             s += &format!(
-                "| {} | {} | {} | {:.0} % | {:.5} | {:.0} % |\n",
+                "| {} | {} | {} | {:.0} % | {} | {:.5} | {:.0} % | {} | {} |\n",
                 t.source,
                 t.table,
                 t.samples,
                 100.0 * t.coverage,
+                pct(t.out_of_fold_coverage),
                 t.median_width,
-                100.0 * t.constant_coverage
+                100.0 * t.constant_coverage,
+                t.worse_than_copy,
+                t.out_of_fold_failure_auroc
+                    .map_or("—".into(), |a| format!("{a:.3}")),
             );
         }
         s
     }
 }
 
+/// One answer read for a calibration: its file, its place in its table and the record.
+struct SourcedAnswer {
+    source: String,
+    index: usize,
+    record: AnswerRecord,
+}
+
 /// Reads the answers of an `aranet eval --answers` file.
 pub fn read_answers(path: &Path) -> Result<Vec<AnswerRecord>, TrainError> {
+    Ok(read_lines(path)?.into_iter().map(|(_, a)| a).collect())
+}
+
+/// Every answer of `path` with its line.
+fn read_lines(path: &Path) -> Result<Vec<(String, AnswerRecord)>, TrainError> {
     let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
     text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
             serde_json::from_str(l)
+                .map(|a| (l.trim().to_string(), a))
                 .map_err(|e| TrainError::Data(format!("{} line {}: {e}", path.display(), i + 1)))
         })
         .collect()
 }
 
+/// The answers of every file: an answer read twice (the same line: every eval run on the same
+/// parts repeats the training-mix table) counts once, under the file that gave it first.
+fn read_sourced(files: &[PathBuf]) -> Result<Vec<SourcedAnswer>, TrainError> {
+    use std::hash::{DefaultHasher, Hash, Hasher};
+    let mut seen = std::collections::HashSet::new();
+    let mut out = Vec::new();
+    for path in files {
+        let source = path.file_stem().map_or_else(
+            || path.display().to_string(),
+            |s| s.to_string_lossy().into(),
+        );
+        let mut in_table: BTreeMap<String, usize> = BTreeMap::new();
+        for (line, record) in read_lines(path)? {
+            let mut h = DefaultHasher::new();
+            line.hash(&mut h);
+            if !seen.insert(h.finish()) {
+                continue;
+            }
+            let index = in_table.entry(record.table.clone()).or_default();
+            out.push(SourcedAnswer {
+                source: source.clone(),
+                index: *index,
+                record,
+            });
+            *index += 1;
+        }
+    }
+    Ok(out)
+}
+
 /// Fits the calibration of the model in `model_dir` on every answer of `files` (written by
 /// `aranet eval --answers` on val parts), reports coverage and width per table, and with
-/// `write` stores it in the model's `model.toml`.
+/// `write` stores it in the model's `model.toml`. Where every answer carries the model's
+/// latent, the latent map and the model's latent heads are fitted too
+/// ([`crate::latent_map`]).
 pub fn calibrate_answers(
     model_dir: &Path,
     files: &[PathBuf],
     write: bool,
 ) -> Result<AnswersCalibrationReport, TrainError> {
     // The model must open: a calibration is only written into a model it can serve.
-    ModelPackage::open(model_dir, None)?;
-    // Every eval run on the same parts repeats the training-mix table: an answer read twice
-    // (the same table, scan and outcome) counts once, under the file that gave it first.
-    let mut seen = std::collections::HashSet::new();
-    let mut sources = Vec::new();
-    for path in files {
-        let source = path.file_stem().map_or_else(
-            || path.display().to_string(),
-            |s| s.to_string_lossy().into(),
-        );
-        let mut answers = read_answers(path)?;
-        answers.retain(|a| seen.insert(serde_json::to_string(a).unwrap_or_default()));
-        sources.push((source, answers));
-    }
-    let samples: Vec<HeldOut> = sources
+    let package = ModelPackage::open(model_dir, None)?;
+    let latent_dim = package.manifest.generator_config()?.map(|c| c.latent_dim());
+    let answers = read_sourced(files)?;
+    let pairs: Vec<(FreeSignals, f64)> = answers
         .iter()
-        .flat_map(|(source, answers)| {
-            answers.iter().map(move |a| HeldOut {
-                id: source.clone(),
-                family: a.family.clone(),
-                scan: a.table.clone(),
-                signals: a.quality.signals,
-                gt_to_pre: a.completed_gt_to_pre,
-            })
-        })
+        .map(|a| (a.record.quality.signals, a.record.completed_gt_to_pre))
         .collect();
-    let pairs: Vec<(FreeSignals, f64)> = samples.iter().map(|h| (h.signals, h.gt_to_pre)).collect();
-    let calibration = Calibration::fit(&pairs).map_err(|e| TrainError::Data(e.to_string()))?;
+    let mut calibration = Calibration::fit(&pairs).map_err(|e| TrainError::Data(e.to_string()))?;
+    let carries_latents =
+        latent_dim.is_some_and(|d| answers.iter().all(|a| a.record.latent.len() == d));
+    let fit = if carries_latents {
+        let samples: Vec<LatentSample> = answers
+            .iter()
+            .map(|a| LatentSample {
+                latent: a.record.latent.clone(),
+                signals: a.record.quality.signals,
+                gt_to_pre: a.record.completed_gt_to_pre,
+                answer: a.record.answer[0] + a.record.answer[1],
+                copy: a.record.copy[0] + a.record.copy[1],
+                fold: a.index,
+            })
+            .collect();
+        Some(latent_map::fit(&samples)?)
+    } else {
+        None
+    };
+    calibration.latent_map = fit.as_ref().map(|f| f.map.clone());
     if write {
-        store(model_dir, &calibration)?;
+        store(
+            model_dir,
+            &calibration,
+            fit.as_ref().map(|f| &f.heads),
+            files,
+        )?;
     }
-    let mut by_table: BTreeMap<(&str, &str), Vec<&HeldOut>> = BTreeMap::new();
-    for h in &samples {
-        by_table.entry((&h.id, &h.scan)).or_default().push(h);
+    // Each answer as the model now answers it: its latent terms where it has heads.
+    let terms: Vec<Option<LatentTerms>> = answers
+        .iter()
+        .map(|a| match &fit {
+            Some(f) => f.heads.terms(&a.record.latent).map(Some),
+            None => Ok(None),
+        })
+        .collect::<Result<_, _>>()?;
+    let served: Vec<Expected> = answers
+        .iter()
+        .zip(&terms)
+        .map(|(a, t)| calibration.expect(&a.record.quality.signals, t.as_ref()))
+        .collect();
+    let truth = |i: usize| answers[i].record.completed_gt_to_pre;
+    let mut by_table: BTreeMap<(&str, &str), Vec<usize>> = BTreeMap::new();
+    for (i, a) in answers.iter().enumerate() {
+        by_table
+            .entry((&a.source, &a.record.table))
+            .or_default()
+            .push(i);
     }
     let constant = calibration.constant();
-    let tables = by_table
-        .into_iter()
-        .map(|((source, table), answers)| {
-            let mut widths: Vec<f64> = answers
+    let oof_auroc = |rows: &[usize]| {
+        fit.as_ref().map(|f| {
+            let ranked: Vec<(f32, bool)> = rows
                 .iter()
-                .map(|h| {
-                    let e = calibration.expect(&h.signals);
-                    e.high - e.low
+                .map(|&i| {
+                    (
+                        f.out_of_fold_risk[i] as f32,
+                        answers[i].record.worse_than_copy(),
+                    )
                 })
                 .collect();
-            let share = |holds: &dyn Fn(&HeldOut) -> bool| {
-                answers.iter().filter(|h| holds(h)).count() as f64 / answers.len() as f64
+            crate::hole_gate::auc(&ranked)
+        })
+    };
+    let out_of_fold = |i: usize| {
+        fit.as_ref().map(|f| {
+            let (value, low, high) = f.out_of_fold[i];
+            Expected { value, low, high }
+        })
+    };
+    let tables = by_table
+        .into_iter()
+        .map(|((source, table), rows)| {
+            let mut widths: Vec<f64> = rows
+                .iter()
+                .map(|&i| served[i].high - served[i].low)
+                .collect();
+            let share = |holds: &dyn Fn(usize) -> bool| {
+                rows.iter().filter(|&&i| holds(i)).count() as f64 / rows.len() as f64
             };
             TableCoverage {
                 source: source.to_string(),
                 table: table.to_string(),
-                samples: answers.len(),
-                coverage: share(&|h| calibration.expect(&h.signals).covers(h.gt_to_pre)),
+                samples: rows.len(),
+                coverage: share(&|i| served[i].covers(truth(i))),
+                out_of_fold_coverage: fit
+                    .as_ref()
+                    .map(|_| share(&|i| out_of_fold(i).is_some_and(|e| e.covers(truth(i))))),
                 median_width: quantile(&mut widths, 0.5),
-                constant_coverage: share(&|h| constant.covers(h.gt_to_pre)),
+                constant_coverage: share(&|i| constant.covers(truth(i))),
+                worse_than_copy: rows
+                    .iter()
+                    .filter(|&&i| answers[i].record.worse_than_copy())
+                    .count(),
+                out_of_fold_failure_auroc: oof_auroc(&rows),
             }
         })
         .collect();
+    let all: Vec<usize> = (0..answers.len()).collect();
     Ok(AnswersCalibrationReport {
-        fitted: score(&samples, |s| calibration.expect(s)),
-        constant: score(&samples, |_| constant),
+        latent_penalties: fit.as_ref().map(|f| f.penalties),
+        fitted: score(served.iter().enumerate().map(|(i, &e)| (e, truth(i)))),
+        out_of_fold: fit
+            .as_ref()
+            .map(|_| score((0..answers.len()).filter_map(|i| Some((out_of_fold(i)?, truth(i)))))),
+        constant: score((0..answers.len()).map(|i| (constant, truth(i)))),
         constant_width: constant.high - constant.low,
+        out_of_fold_failure_auroc: oof_auroc(&all),
         tables,
         calibration,
     })
+}
+
+/// Stores `calibration` in the model's `model.toml` and, where given, the latent heads beside
+/// the weights ([`HEADS_FILE`], `[latent_heads]`); without heads a former `[latent_heads]`
+/// entry goes, as the calibration no longer reads it.
+fn store(
+    model_dir: &Path,
+    calibration: &Calibration,
+    heads: Option<&LatentHeads>,
+    files: &[PathBuf],
+) -> Result<(), TrainError> {
+    let mut manifest = Manifest::read(model_dir)?;
+    manifest.calibration = Some(calibration.clone());
+    manifest.latent_heads = match heads {
+        Some(h) => {
+            h.write(&model_dir.join(HEADS_FILE))?;
+            let names: Vec<String> = files
+                .iter()
+                .filter_map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()))
+                .collect();
+            Some(LatentFileEntry {
+                file: PathBuf::from(HEADS_FILE),
+                fitted_on: format!(
+                    "aranet calibrate --answers: {} answers of {}",
+                    calibration.samples,
+                    names.join(", ")
+                ),
+            })
+        }
+        None => None,
+    };
+    manifest.write(model_dir)?;
+    Ok(())
 }

@@ -15,7 +15,7 @@ use aranet_core::MultiScaleCloud;
 use aranet_core::pipeline::{Sampling, prepare};
 use aranet_geometry::synth::stream::{SampleStream, StreamSplit};
 use aranet_models::Familiarity;
-use aranet_models::package::FamiliarityEntry;
+use aranet_models::package::LatentFileEntry;
 
 /// The familiarity file written beside the weights.
 pub const FAMILIARITY_FILE: &str = "familiarity.bin";
@@ -115,7 +115,7 @@ pub fn fit_familiarity(
     let stream = options.stream.fingerprint();
     if options.write {
         familiarity.write(&model_dir.join(FAMILIARITY_FILE))?;
-        manifest.familiarity = Some(FamiliarityEntry {
+        manifest.familiarity = Some(LatentFileEntry {
             file: PathBuf::from(FAMILIARITY_FILE),
             fitted_on: format!(
                 "aranet fit-familiarity: {} reference and {} held-out val scans of {stream}, k {}",

@@ -12,6 +12,7 @@ pub mod encoder;
 pub mod eval;
 pub mod familiarity;
 pub mod hole_gate;
+pub mod latent_map;
 pub mod loss;
 pub mod plot;
 pub mod schedule;

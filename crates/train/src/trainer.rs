@@ -1065,6 +1065,7 @@ impl Trainer {
                 coverage: None,
             }),
             familiarity: None,
+            latent_heads: None,
             backend: Backend::default(),
             precision: Default::default(),
         })

@@ -287,6 +287,7 @@ fn response_of(c: Completion) -> CompleteResponse {
                 dropped: q.hole.dropped as u64,
             }),
             familiarity: q.familiarity,
+            failure_risk: q.failure_risk,
         }),
     }
 }

@@ -222,28 +222,53 @@ pub struct Table {
     /// Samples left out (too few missing points).
     pub skipped: usize,
     /// How well the answers' familiarity tells the completions worse than copying the scan,
-    /// where the model carries a familiarity reference.
+    /// where the model carries a familiarity reference (the score ranked: 1 − familiarity).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub familiarity: Option<FamiliarityScore>,
+    pub familiarity: Option<FailureSignal>,
+    /// How well the answers' `failure_risk` tells them, where the model carries a latent map.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub failure_risk: Option<FailureSignal>,
     /// Every answer of the table (`aranet eval --answers`; not in the report).
     #[serde(skip)]
     pub answers: Vec<AnswerRecord>,
 }
 
-/// The familiarity of a table's answers against whether each completion is worse than copying
+/// A quality signal of a table's answers against whether each completion is worse than copying
 /// the scan (its part-frame Gt→Pre + Pre→Gt above the copy-observed baseline's on the same
 /// scan).
 #[derive(Debug, Clone, Serialize, PartialEq)]
-pub struct FamiliarityScore {
+pub struct FailureSignal {
     /// Answers scored.
     pub answers: usize,
     /// Of them, completions worse than copying the scan.
     pub worse_than_copy: usize,
-    /// Mean familiarity of the answers.
+    /// Mean of the signal over the answers.
     pub mean: f64,
-    /// Area under the ROC curve of 1 − familiarity for "worse than copying" (NaN without both
+    /// Area under the ROC curve of the ranked score for "worse than copying" (NaN without both
     /// kinds of answer).
     pub auroc: f64,
+}
+
+impl FailureSignal {
+    /// The signal `value` reads of each answer that carries it, ranked as `score(value)`
+    /// (higher: more likely worse than copying); `None` when no answer carries it.
+    fn of(
+        answers: &[AnswerRecord],
+        value: impl Fn(&AnswerRecord) -> Option<f32>,
+        score: impl Fn(f32) -> f32,
+    ) -> Option<Self> {
+        let read: Vec<(f32, bool)> = answers
+            .iter()
+            .filter_map(|a| Some((value(a)?, a.worse_than_copy())))
+            .collect();
+        let ranked: Vec<(f32, bool)> = read.iter().map(|&(v, w)| (score(v), w)).collect();
+        (!read.is_empty()).then(|| Self {
+            answers: read.len(),
+            worse_than_copy: read.iter().filter(|r| r.1).count(),
+            mean: read.iter().map(|r| f64::from(r.0)).sum::<f64>() / read.len() as f64,
+            auroc: crate::hole_gate::auc(&ranked),
+        })
+    }
 }
 
 /// One answer of a table as `aranet eval --answers` writes it: what the service said of it and
@@ -265,6 +290,9 @@ pub struct AnswerRecord {
     pub completed_gt_to_pre: f64,
     /// Mean distance of the network's predicted points to the model input, normalised.
     pub reach: f64,
+    /// The scan's fused latent, where the model has one (what latent heads are fitted on).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub latent: Vec<f32>,
 }
 
 impl AnswerRecord {
@@ -310,6 +338,7 @@ impl TableBuilder {
             completed_gt_to_pre: s.completed_gt_to_pre,
             reach: reach.iter().map(|&d| f64::from(d).sqrt()).sum::<f64>()
                 / reach.len().max(1) as f64,
+            latent: s.completion.latent.clone().unwrap_or_default(),
         });
         self.model.add(family, &s.model);
         self.baseline.add(family, &s.baseline);
@@ -321,11 +350,6 @@ impl TableBuilder {
         for a in &mut self.answers {
             a.table.clone_from(&name);
         }
-        let unfamiliar: Vec<(f32, bool)> = self
-            .answers
-            .iter()
-            .filter_map(|a| Some((1.0 - a.quality.familiarity?, a.worse_than_copy())))
-            .collect();
         Table {
             name,
             caption,
@@ -336,13 +360,8 @@ impl TableBuilder {
                 1e3 * (e.high - e.low)
             }),
             skipped: self.skipped,
-            familiarity: (!unfamiliar.is_empty()).then(|| FamiliarityScore {
-                answers: unfamiliar.len(),
-                worse_than_copy: unfamiliar.iter().filter(|u| u.1).count(),
-                mean: unfamiliar.iter().map(|u| 1.0 - f64::from(u.0)).sum::<f64>()
-                    / unfamiliar.len() as f64,
-                auroc: crate::hole_gate::auc(&unfamiliar),
-            }),
+            familiarity: FailureSignal::of(&self.answers, |a| a.quality.familiarity, |f| 1.0 - f),
+            failure_risk: FailureSignal::of(&self.answers, |a| a.quality.failure_risk, |r| r),
             answers: self.answers,
         }
     }
@@ -498,6 +517,7 @@ impl Model {
             gated: done.quality.hole.dropped > 0,
             answer,
             quality: done.quality,
+            latent: prediction.latent,
             ms,
         })
     }
@@ -549,6 +569,8 @@ pub struct ScanCompletion {
     pub gated: bool,
     /// The answer's quality block (its signals, `expected_gt_to_pre`, familiarity).
     pub quality: Quality,
+    /// The scan's fused latent, where the model has one.
+    pub latent: Option<Vec<f32>>,
     /// Wall time of the completion, ms.
     pub ms: f64,
 }
@@ -669,9 +691,11 @@ impl ScanCompletion {
                     dropped: 0,
                 },
                 familiarity: None,
+                failure_risk: None,
             },
             served,
             gated: false,
+            latent: None,
             ms,
         }
     }
@@ -1012,6 +1036,7 @@ pub fn evaluate_shapenet(
             constant_width_x1000: None,
             skipped: 0,
             familiarity: None,
+            failure_risk: None,
             answers: Vec::new(),
         }],
         resilience: Vec::new(),
@@ -1160,6 +1185,12 @@ impl Table {
         if let Some(f) = &self.familiarity {
             s += &format!(
                 "Familiarity: mean {:.3} over {} answers; {} completions worse than copying the scan, told apart by 1 − familiarity with AUROC {:.3}.\n\n",
+                f.mean, f.answers, f.worse_than_copy, f.auroc
+            );
+        }
+        if let Some(f) = &self.failure_risk {
+            s += &format!(
+                "Failure risk: mean {:.3} over {} answers; {} completions worse than copying the scan, told apart by the risk with AUROC {:.3}.\n\n",
                 f.mean, f.answers, f.worse_than_copy, f.auroc
             );
         }
