@@ -214,7 +214,7 @@ enum Subject {
     },
     /// `--model`: the served completer on the prepared scan.
     Served {
-        model: LoadedModel,
+        model: Box<LoadedModel>,
         backend: Backend,
         precision: Precision,
         input: MultiScaleCloud,
@@ -361,7 +361,7 @@ fn served(dir: &Path, scan: &Path, args: &Args) -> Result<(Subject, RequestStage
     };
     Ok((
         Subject::Served {
-            model,
+            model: Box::new(model),
             backend,
             precision,
             input,

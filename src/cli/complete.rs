@@ -38,6 +38,11 @@ pub(super) struct Args {
     /// point (0 keeps all; default the model's `surface_k`).
     #[arg(long, value_name = "K")]
     surface_k: Option<f32>,
+    /// Stray filter: drop predicted points whose 8th nearest other predicted point lies
+    /// farther than F times the prediction's median of that distance (0 keeps all; default the
+    /// model's `stray_factor`).
+    #[arg(long, value_name = "F")]
+    stray_factor: Option<f32>,
     /// Hole gate: drop the prediction when the model's probability that the scan has a hole
     /// is below T (0 keeps it; default the model's `[hole_gate]` threshold).
     #[arg(long, value_name = "T")]
@@ -104,6 +109,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
             }),
             seed: Some(args.seed),
             surface_k: args.surface_k,
+            stray_factor: args.stray_factor,
             hole_threshold: args.hole_threshold,
             priority: None,
             remove_plane: Some(args.remove_plane),

@@ -112,6 +112,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         pcn: None,
         calibration: None,
         surface_k: None,
+        stray_factor: None,
         hole_gate: None,
         familiarity: None,
         latent_heads: None,

@@ -42,6 +42,7 @@ pub(crate) fn tiny_manifest(name: &str, version: &str) -> Manifest {
         pcn: None,
         calibration: None,
         surface_k: None,
+        stray_factor: None,
         hole_gate: None,
         familiarity: None,
         latent_heads: None,

@@ -1104,7 +1104,10 @@ fn eval_answers_refit_the_calibration_and_eval_sees_the_same_coverage() {
     for t in again["tables"].as_array().unwrap() {
         let risk = &t["failure_risk"];
         assert_eq!(risk["answers"], t["rows"][8]["samples"], "{risk}");
-        assert!((0.0..=1.0).contains(&risk["mean"].as_f64().unwrap()), "{risk}");
+        assert!(
+            (0.0..=1.0).contains(&risk["mean"].as_f64().unwrap()),
+            "{risk}"
+        );
     }
     for t in per_table {
         let name = t["table"].as_str().unwrap();

@@ -29,6 +29,10 @@ pub struct RequestOptions {
     /// Surface filter factor: predicted points within this many median scan spacings of an
     /// observed point are dropped (0 keeps all; default the model's).
     pub surface_k: Option<f32>,
+    /// Stray filter factor: predicted points whose 8th nearest other predicted point lies
+    /// farther than this many times the prediction's median of that distance are dropped (0
+    /// keeps all; default the model's).
+    pub stray_factor: Option<f32>,
     /// Hole threshold: the predicted points are dropped when the model's hole gate gives the
     /// scan a lower probability of having a hole (0 keeps them; default the model's).
     pub hole_threshold: Option<f32>,
@@ -202,12 +206,17 @@ pub fn prepare_request(
     limits: Limits,
 ) -> Result<(CompletionRequest, Prepared), CompletionError> {
     pipeline::validate(&request.points, "the scan", limits.max_points)?;
-    if let Some(k) = request.options.surface_k
-        && !(k.is_finite() && k >= 0.0)
-    {
-        return Err(CompletionError::InvalidArgument(format!(
-            "surface_k must be a finite number ≥ 0, not {k}"
-        )));
+    for (name, value) in [
+        ("surface_k", request.options.surface_k),
+        ("stray_factor", request.options.stray_factor),
+    ] {
+        if let Some(k) = value
+            && !(k.is_finite() && k >= 0.0)
+        {
+            return Err(CompletionError::InvalidArgument(format!(
+                "{name} must be a finite number ≥ 0, not {k}"
+            )));
+        }
     }
     if let Some(t) = request.options.hole_threshold
         && !(0.0..=1.0).contains(&t)
@@ -265,6 +274,7 @@ pub fn finish_request(
         card.calibration.as_ref(),
         Filters {
             surface_k: request.options.surface_k.unwrap_or(card.surface_k),
+            stray_factor: request.options.stray_factor.unwrap_or(card.stray_factor),
             hole_threshold: request
                 .options
                 .hole_threshold

@@ -50,6 +50,8 @@ pub struct ModelCard {
     pub training_data_hash: Option<String>,
     /// Default surface-filter factor of its answers (0: keep every predicted point).
     pub surface_k: f32,
+    /// Default stray-filter factor of its answers (0: keep every predicted point).
+    pub stray_factor: f32,
     /// Whether the model carries a hole gate (answers then give `quality.hole.probability`).
     pub hole_gate: bool,
     /// Default hole threshold of its answers: the predicted points are dropped when the hole

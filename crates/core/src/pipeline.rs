@@ -356,6 +356,9 @@ pub struct Quality {
     pub expected_gt_to_pre: Option<Expected>,
     /// How many predicted points the surface filter kept.
     pub surface: SurfaceFilter,
+    /// How many predicted points the stray filter dropped; absent when it is off.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub strays: Option<StrayFilter>,
     /// What the hole gate said and whether it dropped the prediction.
     pub hole: HoleGate,
     /// How familiar the scan is to the model, in [0, 1] (the share of held-out
@@ -467,8 +470,14 @@ pub fn answer_geometry(
 }
 
 /// What the answer keeps of its prediction (normalised): nothing when the hole gate dropped
-/// it (`gated`), else the predicted points off the scan's surface at factor `surface_k`.
-pub fn served_prediction(answer: &AnswerGeometry, gated: bool, surface_k: f32) -> Vec<Point> {
+/// it (`gated`), else the predicted points off the scan's surface at factor `surface_k` that
+/// are no strays at factor `stray_factor` ([`AnswerGeometry::strays`]).
+pub fn served_prediction(
+    answer: &AnswerGeometry,
+    gated: bool,
+    surface_k: f32,
+    stray_factor: f32,
+) -> Vec<Point> {
     if gated {
         return Vec::new();
     }
@@ -476,7 +485,8 @@ pub fn served_prediction(answer: &AnswerGeometry, gated: bool, surface_k: f32) -
         .predicted()
         .iter()
         .zip(answer.off(surface_k))
-        .filter_map(|(&p, off)| off.then_some(p))
+        .zip(answer.strays(stray_factor))
+        .filter_map(|((&p, off), stray)| (off && !stray).then_some(p))
         .collect()
 }
 
@@ -485,10 +495,22 @@ pub fn served_prediction(answer: &AnswerGeometry, gated: bool, surface_k: f32) -
 pub struct Filters {
     /// Surface-filter factor ([`AnswerGeometry::off`]; 0 keeps every point).
     pub surface_k: f32,
+    /// Stray-filter factor ([`AnswerGeometry::strays`]; 0 keeps every point).
+    pub stray_factor: f32,
     /// Hole threshold (0 keeps the prediction whatever the gate says).
     pub hole_threshold: f32,
     /// The model's hole-gate terms beside the latent.
     pub hole_terms: GateTerms,
+}
+
+/// What the stray filter did: predicted points far from the rest of the prediction
+/// ([`AnswerGeometry::strays`] at `factor`) are dropped after the surface filter.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StrayFilter {
+    /// The factor used (the request's `stray_factor`, else the model's).
+    pub factor: f32,
+    /// Predicted points it dropped (of those the surface filter kept).
+    pub dropped: usize,
 }
 
 /// What the surface filter did: predicted points within `k` × the scan's median neighbour
@@ -535,12 +557,21 @@ pub fn finish(
     let probability = hole_probability(prediction.hole_probability, &filters.hole_terms, answer);
     let gated = probability.is_some_and(|p| p < filters.hole_threshold);
     let candidates: &[Point] = if gated { &[] } else { &prediction.fine };
-    let kept = served_prediction(answer, gated, filters.surface_k);
+    let off_surface = served_prediction(answer, gated, filters.surface_k, 0.0);
+    let kept = if filters.stray_factor > 0.0 {
+        served_prediction(answer, gated, filters.surface_k, filters.stray_factor)
+    } else {
+        off_surface.clone()
+    };
     let surface = SurfaceFilter {
         k: filters.surface_k.max(0.0),
         kept: kept.len(),
-        dropped: candidates.len() - kept.len(),
+        dropped: candidates.len() - off_surface.len(),
     };
+    let strays = (filters.stray_factor > 0.0).then(|| StrayFilter {
+        factor: filters.stray_factor,
+        dropped: off_surface.len() - kept.len(),
+    });
     let hole = HoleGate {
         probability,
         threshold: filters.hole_threshold.max(0.0),
@@ -584,6 +615,7 @@ pub fn finish(
             surface,
             hole,
             familiarity: prediction.familiarity,
+            strays,
             failure_risk: calibration
                 .and_then(|c| c.failure_risk(&signals, prediction.latent_terms.as_ref()))
                 .map(|r| r as f32),
@@ -1022,6 +1054,40 @@ mod tests {
     }
 
     #[test]
+    fn the_stray_filter_drops_points_far_from_the_rest_of_the_prediction() {
+        // 64 predicted points on a sphere inside the scan, 2 far outside it; with the surface
+        // filter on, 64 more on the scan's surface go first.
+        let (scan, p, on, inside) = sphere_scan();
+        let far = vec![[3.0, 0.0, 0.0], [0.0, -3.0, 0.0]];
+        let prediction = ItemPrediction {
+            coarse: inside[..16].to_vec(),
+            fine: [on, inside, far].concat(),
+            ..Default::default()
+        };
+        let filters = |stray_factor| Filters {
+            surface_k: 1.0,
+            stray_factor,
+            ..Filters::default()
+        };
+        let off = complete(&scan, &p, &prediction, None, filters(0.0));
+        assert_eq!(off.quality.strays, None);
+        assert_eq!(off.quality.surface.kept, 66);
+        let on = complete(&scan, &p, &prediction, None, filters(2.0));
+        assert_eq!(
+            on.quality.strays,
+            Some(StrayFilter {
+                factor: 2.0,
+                dropped: 2
+            })
+        );
+        assert_eq!(on.quality.surface.kept, 64);
+        assert_eq!(on.quality.surface.dropped, 64);
+        assert_eq!(on.predicted.len(), 64);
+        // The signals read the whole prediction, whatever the filters keep.
+        assert_eq!(on.quality.signals, off.quality.signals);
+    }
+
+    #[test]
     fn the_surface_filter_drops_predicted_points_on_the_scan() {
         // 64 predicted points on the scan's own surface, 64 on a sphere half its radius.
         let (scan, p, on, inside) = sphere_scan();
@@ -1190,6 +1256,7 @@ mod tests {
         let term = |k| Some(GateTerm { k, weight: -1.0 });
         let filters = Filters {
             surface_k: 2.0,
+            stray_factor: 0.0,
             hole_threshold: 0.1,
             hole_terms: GateTerms {
                 surface: term(3.0),

@@ -75,6 +75,10 @@ pub struct Manifest {
     /// model; absent: 0, every predicted point kept.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub surface_k: Option<f32>,
+    /// Default stray-filter factor (`RequestOptions::stray_factor`), chosen on val for the
+    /// model; absent: 0, no point dropped as a stray.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stray_factor: Option<f32>,
     /// The hole gate (`aranet fit-gate`): its file and the default threshold below which an
     /// answer's predicted points are dropped; absent: every prediction kept.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -326,6 +330,7 @@ impl ModelPackage {
             discriminator: m.discriminator.is_some(),
             training_data_hash: m.training_data_hash.clone(),
             surface_k: m.surface_k.unwrap_or(0.0),
+            stray_factor: m.stray_factor.unwrap_or(0.0),
             hole_gate: m.hole_gate.is_some(),
             hole_threshold: m.hole_gate.as_ref().map_or(0.0, |g| g.threshold),
             hole_terms: m

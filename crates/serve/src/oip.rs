@@ -172,6 +172,8 @@ pub(crate) fn options_of(params: &HashMap<String, Param>) -> Result<RequestOptio
             }
             ("surface_k", Param::Int(v)) => options.surface_k = Some(*v as f32),
             ("surface_k", Param::Float(v)) => options.surface_k = Some(*v as f32),
+            ("stray_factor", Param::Int(v)) => options.stray_factor = Some(*v as f32),
+            ("stray_factor", Param::Float(v)) => options.stray_factor = Some(*v as f32),
             ("hole_threshold", Param::Int(v)) => options.hole_threshold = Some(*v as f32),
             ("hole_threshold", Param::Float(v)) => options.hole_threshold = Some(*v as f32),
             ("priority", Param::Int(v)) if (0..=i64::from(u32::MAX)).contains(v) => {
@@ -181,8 +183,8 @@ pub(crate) fn options_of(params: &HashMap<String, Param>) -> Result<RequestOptio
             ("pose", Param::Str(s)) => pose = Some(wire::pose_name(s)?),
             ("up", Param::Str(s)) => up = Some(aranet_core::pipeline::up_of_text(s)?),
             (
-                "timeout_ms" | "seed" | "sampling" | "surface_k" | "hole_threshold" | "priority"
-                | "remove_plane" | "pose" | "up",
+                "timeout_ms" | "seed" | "sampling" | "surface_k" | "stray_factor"
+                | "hole_threshold" | "priority" | "remove_plane" | "pose" | "up",
                 _,
             ) => {
                 return Err(invalid(format!("parameter `{key}` has the wrong type")));

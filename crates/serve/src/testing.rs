@@ -68,6 +68,7 @@ impl ModelLoader for TextLoader {
                 discriminator: false,
                 training_data_hash: None,
                 surface_k: 0.0,
+                stray_factor: 0.0,
                 hole_gate: false,
                 hole_threshold: 0.0,
                 hole_terms: GateTerms::default(),

@@ -131,6 +131,12 @@ pub struct RequestOptions {
     #[param(nullable = false, minimum = 0)]
     #[schema(minimum = 0)]
     pub surface_k: Option<f32>,
+    /// Stray filter: predicted points whose 8th nearest other predicted point lies farther
+    /// than this many times the prediction's median of that distance are dropped (0 keeps all;
+    /// default the model's `stray_factor`, `GET /v1/models`).
+    #[param(nullable = false, minimum = 0)]
+    #[schema(minimum = 0)]
+    pub stray_factor: Option<f32>,
     /// Hole gate: the predicted points are dropped when the model's probability that the scan
     /// has a hole is below this (0 keeps them; default the model's `hole_threshold`,
     /// `GET /v1/models`).
@@ -260,6 +266,7 @@ impl TryFrom<RequestOptions> for aranet_core::RequestOptions {
             sampling,
             seed,
             surface_k,
+            stray_factor,
             hole_threshold,
             priority,
             remove_plane,
@@ -271,6 +278,7 @@ impl TryFrom<RequestOptions> for aranet_core::RequestOptions {
             sampling: sampling.map(Into::into),
             seed,
             surface_k,
+            stray_factor,
             hole_threshold,
             priority,
             remove_plane,
@@ -500,6 +508,9 @@ pub(crate) struct Quality {
     pub expected_gt_to_pre: Option<Expected>,
     /// What the surface filter kept.
     pub surface: SurfaceFilter,
+    /// What the stray filter dropped; absent when it is off.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub strays: Option<StrayFilter>,
     /// What the hole gate said.
     pub hole: HoleGate,
     /// How familiar the scan is to the model, in [0, 1]: the share of held-out scans like the
@@ -545,6 +556,24 @@ impl From<core_pipeline::HoleGate> for HoleGate {
     }
 }
 
+/// What the stray filter did (`quality.strays`): predicted points whose 8th nearest other
+/// predicted point lies farther than `factor` × the prediction's median of that distance are
+/// dropped.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub(crate) struct StrayFilter {
+    /// The factor used (the request's `stray_factor`, else the model's).
+    pub factor: f32,
+    /// Predicted points it dropped.
+    pub dropped: usize,
+}
+
+impl From<core_pipeline::StrayFilter> for StrayFilter {
+    fn from(f: core_pipeline::StrayFilter) -> Self {
+        let core_pipeline::StrayFilter { factor, dropped } = f;
+        Self { factor, dropped }
+    }
+}
+
 /// What the surface filter did (`quality.surface`): predicted points within `k` × the scan's
 /// median neighbour spacing of an observed point are dropped.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -574,6 +603,7 @@ impl From<core_pipeline::Quality> for Quality {
             expected_gt_to_pre,
             surface,
             hole,
+            strays,
             familiarity,
             failure_risk,
         } = q;
@@ -594,6 +624,7 @@ impl From<core_pipeline::Quality> for Quality {
             expected_gt_to_pre: expected_gt_to_pre.map(Into::into),
             surface: surface.into(),
             hole: hole.into(),
+            strays: strays.map(Into::into),
             familiarity,
             failure_risk,
         }
@@ -1316,6 +1347,10 @@ mod tests {
                     kept: 1,
                     dropped: 511,
                 },
+                strays: calibrated.then_some(core_pipeline::StrayFilter {
+                    factor: 2.0,
+                    dropped: 3,
+                }),
                 hole: core_pipeline::HoleGate {
                     probability: calibrated.then_some(0.875),
                     threshold: 0.5,
@@ -1400,6 +1435,7 @@ mod tests {
                 sampling: Some(core_pipeline::Sampling::Random),
                 seed: Some(7),
                 surface_k: Some(1.5),
+                stray_factor: None,
                 hole_threshold: None,
                 priority: None,
                 remove_plane: None,

@@ -242,7 +242,7 @@ impl Design {
                 s.signals.missing_ratio_estimate,
                 s.signals.coarse_fine_consistency,
             ];
-            if !(norm > 0.0 && norm.is_finite()) || !signals.iter().all(|v| v.is_finite()) {
+            if !(norm > 0.0 && norm.is_finite() && signals.iter().all(|v| v.is_finite())) {
                 return Err(TrainError::Data(format!(
                     "answer {i} has a zero or non-finite latent or signal"
                 )));

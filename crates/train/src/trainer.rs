@@ -1058,6 +1058,7 @@ impl Trainer {
             pcn: self.config.pcn.clone(),
             calibration: None,
             surface_k: None,
+            stray_factor: None,
             hole_gate: self.hole_head.as_ref().map(|_| HoleGateEntry {
                 file: PathBuf::from(GATE_FILE),
                 threshold: 0.0,

@@ -5,10 +5,16 @@
 //! signals (seam gap, density, coverage) — so no nearest-neighbour pass runs twice.
 //!
 //! A predicted point is *on the surface* at factor `k` when an observed point lies within `k`
-//! times the scan's spacing (its points' median distance to their nearest other point).
+//! times the scan's spacing (its points' median distance to their nearest other point). It is a
+//! *stray* at factor `f` when its [`STRAY_NEIGHBOURS`]-th nearest other predicted point lies
+//! farther than `f` times the median of that distance over the prediction: a point the network
+//! left alone, away from the surface it drew.
 
 use super::Point;
 use super::knn::{KnnError, NearestIndex, mutual_nearest_dist_sq};
+
+/// The neighbour whose distance tells a stray from the prediction's surface.
+pub const STRAY_NEIGHBOURS: usize = 8;
 
 /// A scan and its prediction with the nearest distances between and within them.
 #[derive(Debug, Clone, PartialEq)]
@@ -82,6 +88,34 @@ impl AnswerGeometry {
             .collect()
     }
 
+    /// For each predicted point, whether it is a stray at factor `f` (see the module docs);
+    /// `f ≤ 0`, or a prediction of at most [`STRAY_NEIGHBOURS`] points, has none.
+    pub fn strays(&self, f: f32) -> Vec<bool> {
+        let n = self.predicted.len();
+        if f <= 0.0 || n <= STRAY_NEIGHBOURS {
+            return vec![false; n];
+        }
+        // The cloud passed `new`'s checks, so its index builds.
+        let Ok(index) = NearestIndex::new(&self.predicted) else {
+            return vec![false; n];
+        };
+        // The query's own point comes back first (distance 0), so k + 1 neighbours.
+        let kth: Vec<f32> = self
+            .predicted
+            .iter()
+            .map(|p| {
+                index
+                    .k_nearest(p, STRAY_NEIGHBOURS + 1)
+                    .last()
+                    .map_or(0.0, |&(_, d)| d.sqrt())
+            })
+            .collect();
+        let mut sorted = kth.clone();
+        let (_, median, _) = sorted.select_nth_unstable_by(n / 2, f32::total_cmp);
+        let limit = f * *median;
+        kth.iter().map(|&d| d > limit).collect()
+    }
+
     /// Share of the prediction on the surface at factor `k` (0 for `k ≤ 0`).
     pub fn share_on(&self, k: f32) -> f32 {
         if k <= 0.0 {
@@ -152,6 +186,24 @@ mod tests {
         assert!(AnswerGeometry::new(&[], &predicted).is_err());
         assert!(AnswerGeometry::new(&plane(), &[]).is_err());
         assert!(AnswerGeometry::new(&plane(), &[[f32::NAN; 3]]).is_err());
+    }
+
+    #[test]
+    fn a_point_far_from_the_rest_of_the_prediction_is_a_stray() {
+        // A 6 × 6 grid of spacing 0.1 above the plane, one point 1.0 away from it, one beside it.
+        let mut predicted: Vec<Point> = (0..36)
+            .map(|i| [(i % 6) as f32 * 0.1, (i / 6) as f32 * 0.1, 1.0])
+            .collect();
+        predicted.push([0.25, 0.25, 2.0]);
+        predicted.push([0.6, 0.25, 1.0]);
+        let g = AnswerGeometry::new(&plane(), &predicted).unwrap();
+        let strays = g.strays(2.0);
+        assert!(strays[36], "the far point");
+        assert_eq!(strays.iter().filter(|&&s| s).count(), 1, "{strays:?}");
+        assert_eq!(g.strays(0.0), vec![false; 38]);
+        // Too few points to tell a stray.
+        let few = AnswerGeometry::new(&plane(), &predicted[30..]).unwrap();
+        assert_eq!(few.strays(2.0), vec![false; 8]);
     }
 
     #[test]

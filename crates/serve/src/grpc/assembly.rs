@@ -53,7 +53,7 @@ pub enum Step {
     /// Its scan waits for more chunks.
     Pending,
     /// Its scan is whole (the chunk had `last`).
-    Whole(String, Assembly),
+    Whole(String, Box<Assembly>),
     /// Its scan was refused and dropped.
     Refused(String, ServeError),
 }
@@ -144,7 +144,7 @@ impl StreamAssembler {
         match last {
             false => Step::Pending,
             true => match self.open.remove(&scan_id) {
-                Some(scan) => Step::Whole(scan_id, scan),
+                Some(scan) => Step::Whole(scan_id, Box::new(scan)),
                 None => Step::Pending,
             },
         }

@@ -191,6 +191,7 @@ fn options_of(options: Option<proto::aranet::Options>) -> Result<RequestOptions,
         sampling,
         seed: o.seed,
         surface_k: o.surface_k,
+        stray_factor: o.stray_factor,
         hole_threshold: o.hole_threshold,
         priority: o.priority,
         remove_plane: o.remove_plane,
@@ -232,7 +233,7 @@ fn parse_scan(
 /// The answer message of a completion.
 fn response_of(c: Completion) -> CompleteResponse {
     use proto::aranet::{
-        Expected, HoleGate, Quality, ReferenceMetrics, Sampling, SurfaceFilter, Timing,
+        Expected, HoleGate, Quality, ReferenceMetrics, Sampling, StrayFilter, SurfaceFilter, Timing,
     };
     let q = c.quality;
     CompleteResponse {
@@ -288,6 +289,10 @@ fn response_of(c: Completion) -> CompleteResponse {
             }),
             familiarity: q.familiarity,
             failure_risk: q.failure_risk,
+            strays: q.strays.map(|s| StrayFilter {
+                factor: s.factor,
+                dropped: s.dropped as u64,
+            }),
         }),
     }
 }

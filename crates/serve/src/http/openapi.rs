@@ -265,6 +265,7 @@ mod tests {
             "query:sampling",
             "query:seed",
             "query:surface_k",
+            "query:stray_factor",
             "query:hole_threshold",
             "query:priority",
             "query:remove_plane",

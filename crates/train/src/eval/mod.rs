@@ -691,6 +691,7 @@ impl ScanCompletion {
                     dropped: 0,
                 },
                 familiarity: None,
+                strays: None,
                 failure_risk: None,
             },
             served,
@@ -703,7 +704,8 @@ impl ScanCompletion {
     /// What the answer would keep of the prediction with the surface filter at factor `k`
     /// (the service's [`served_prediction`]), normalised.
     pub fn served_at(&self, k: f32) -> Vec<Point> {
-        served_prediction(&self.answer, self.gated, k)
+        let strays = self.quality.strays.map_or(0.0, |s| s.factor);
+        served_prediction(&self.answer, self.gated, k, strays)
     }
 }
 
@@ -733,6 +735,7 @@ fn load_model(dir: &Path) -> Result<(Model, String, Arch), TrainError> {
             pose_frame: pkg.manifest.pose_frame,
             filters: Filters {
                 surface_k: card.surface_k,
+                stray_factor: card.stray_factor,
                 hole_threshold: card.hole_threshold,
                 hole_terms: card.hole_terms,
             },
