@@ -92,20 +92,12 @@ impl Familiarity {
 
     /// Reads a familiarity file.
     pub fn read(path: &Path) -> Result<Self, ModelError> {
-        let fail = |message: String| ModelError::Weights {
-            path: path.display().to_string(),
-            message,
-        };
-        let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
-        Self::from_bytes(&bytes).map_err(fail)
+        read_file(path, Self::from_bytes)
     }
 
     /// Writes the familiarity file.
     pub fn write(&self, path: &Path) -> Result<(), ModelError> {
-        std::fs::write(path, self.to_bytes()).map_err(|e| ModelError::Weights {
-            path: path.display().to_string(),
-            message: e.to_string(),
-        })
+        write_file(path, &self.to_bytes())
     }
 
     /// The file's bytes: the magic, then `dim`, reference rows, `k` and held-out count as u32
@@ -166,6 +158,27 @@ impl Familiarity {
             held_out: held_out.to_vec(),
         })
     }
+}
+
+/// Reads the file at `path` and parses its bytes; either failure names the file.
+pub(crate) fn read_file<T>(
+    path: &Path,
+    parse: impl FnOnce(&[u8]) -> Result<T, String>,
+) -> Result<T, ModelError> {
+    let fail = |message: String| ModelError::Weights {
+        path: path.display().to_string(),
+        message,
+    };
+    let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
+    parse(&bytes).map_err(fail)
+}
+
+/// Writes `bytes` to `path`; the error names the file.
+pub(crate) fn write_file(path: &Path, bytes: &[u8]) -> Result<(), ModelError> {
+    std::fs::write(path, bytes).map_err(|e| ModelError::Weights {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    })
 }
 
 /// `latent` scaled to unit length, checked to have `dim` finite channels, not all zero.

@@ -8,7 +8,7 @@ use std::path::Path;
 use aranet_core::LatentTerms;
 
 use super::ModelError;
-use super::familiarity::unit;
+use super::familiarity::{read_file, unit, write_file};
 
 /// The file's first bytes.
 const MAGIC: &[u8; 8] = b"ARLHEAD1";
@@ -60,20 +60,12 @@ impl LatentHeads {
 
     /// Reads a latent-heads file.
     pub fn read(path: &Path) -> Result<Self, ModelError> {
-        let fail = |message: String| ModelError::Weights {
-            path: path.display().to_string(),
-            message,
-        };
-        let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
-        Self::from_bytes(&bytes).map_err(fail)
+        read_file(path, Self::from_bytes)
     }
 
     /// Writes the latent-heads file.
     pub fn write(&self, path: &Path) -> Result<(), ModelError> {
-        std::fs::write(path, self.to_bytes()).map_err(|e| ModelError::Weights {
-            path: path.display().to_string(),
-            message: e.to_string(),
-        })
+        write_file(path, &self.to_bytes())
     }
 
     /// The file's bytes: the magic, the channel count as u32 little-endian, then the Gt→Pre
