@@ -10,23 +10,10 @@
 # Rayon thread, so two arms run side by side on two cores. EPOCHS (default 14) of 250 steps.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+. benches/lib/pilot.sh
 if [ "$1" = eval ]; then
-  # Every run's chosen epoch on the val parts under the any-pose table (SO(3), random cut,
-  # noise 0.005); two runs at a time, one thread each. Reports in RUNS_DIR/eval/<run>-so3/.
-  runs=$(realpath -m "$2")
-  parts=${3:-50}
-  mkdir -p "$runs/eval"
-  jobs=()
-  for best in "$runs"/*/best; do
-    run=$(basename "$(dirname "$best")")
-    RAYON_NUM_THREADS=1 target/release/aranet eval --model "$best" --dataset stream \
-      --split val --parts-per-family "$parts" --resilience-samples 0 --pose so3 \
-      --cut random --noise 0.005 --no-figures --out "$runs/eval/$run-so3" \
-      >"$runs/eval/$run-so3.log" 2>&1 &
-    jobs+=($!)
-    if [ ${#jobs[@]} -ge 2 ]; then wait "${jobs[0]}"; jobs=("${jobs[@]:1}"); fi
-  done
-  wait
+  # Every run's chosen epoch under the any-pose table (SO(3), random cut, noise 0.005).
+  pilot_eval "$2" "${3:-50}" "--no-figures" "so3 random 0.005"
   exit 0
 fi
 arm=$1
@@ -41,15 +28,10 @@ case "$arm" in
   *) echo "ARM is aranet, no-attention, no-refinement or pfnet" >&2; exit 2 ;;
 esac
 out="$runs/$arm-$seed"
-plan=(--epochs "$epochs" --lr-decay-at 0.6,0.9 --lr-gamma 0.25 --alpha-at 0.0001,0.0001)
-export RAYON_NUM_THREADS=1
-if [ -f "$out/checkpoint/state.json" ]; then
-  exec target/release/aranet train --resume --out "$out" "${plan[@]}"
-fi
-# The arm's sizes and the any-pose stream in one configuration.
+# The arm's sizes and the any-pose stream in one configuration (read only when starting).
 mkdir -p "$out"
-cat "configs/train/$sizes.toml" configs/train/stream-any-pose.toml >"$out/config.toml"
-exec target/release/aranet train --arch "$arch" --config "$out/config.toml" --stream \
-  --stream-seed "$((300 + seed))" --stream-pose so3 --pose-frame principal \
-  --epoch-samples 2000 --batch 8 --seed "$seed" --lr 5e-4 --weight-decay 0 --no-adversarial \
-  --hole-weight 0.5 --hole-lr 1e-3 --emd-weight 0.2 --val-samples 96 "${plan[@]}" --out "$out"
+[ -f "$out/config.toml" ] ||
+  cat "configs/train/$sizes.toml" configs/train/stream-any-pose.toml >"$out/config.toml"
+pilot_train "$out" "$epochs" --arch "$arch" --config "$out/config.toml" --stream \
+  --stream-seed "$((300 + seed))" --stream-pose so3 --pose-frame principal --seed "$seed" \
+  --lr 5e-4

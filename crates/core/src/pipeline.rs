@@ -469,25 +469,44 @@ pub fn answer_geometry(
         .map_err(|e| CompletionError::Internal(format!("the answer's geometry: {e}")))
 }
 
-/// What the answer keeps of its prediction (normalised): nothing when the hole gate dropped
-/// it (`gated`), else the predicted points off the scan's surface at factor `surface_k` that
-/// are no strays at factor `stray_factor` ([`AnswerGeometry::strays`]).
+/// What the answer keeps of its prediction (normalised) and what each filter dropped.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Served {
+    /// The predicted points kept.
+    pub points: Vec<Point>,
+    /// Predicted points dropped as lying on the scan's surface.
+    pub on_surface: usize,
+    /// Predicted points off the surface dropped as strays.
+    pub strays: usize,
+}
+
+/// What the answer keeps of its prediction: nothing when the hole gate dropped it (`gated`),
+/// else the predicted points off the scan's surface at factor `surface_k` that are no strays
+/// at factor `stray_factor` ([`AnswerGeometry::strays`]).
 pub fn served_prediction(
     answer: &AnswerGeometry,
     gated: bool,
     surface_k: f32,
     stray_factor: f32,
-) -> Vec<Point> {
+) -> Served {
+    let mut served = Served::default();
     if gated {
-        return Vec::new();
+        return served;
     }
-    answer
+    let strays = answer.strays(stray_factor);
+    for ((&p, off), stray) in answer
         .predicted()
         .iter()
         .zip(answer.off(surface_k))
-        .zip(answer.strays(stray_factor))
-        .filter_map(|((&p, off), stray)| (off && !stray).then_some(p))
-        .collect()
+        .zip(strays)
+    {
+        match (off, stray) {
+            (false, _) => served.on_surface += 1,
+            (true, true) => served.strays += 1,
+            (true, false) => served.points.push(p),
+        }
+    }
+    served
 }
 
 /// The two filters on a prediction, as a request (or the model's defaults) sets them.
@@ -556,26 +575,21 @@ pub fn finish(
     let internal = |e: MetricsError| CompletionError::Internal(e.to_string());
     let probability = hole_probability(prediction.hole_probability, &filters.hole_terms, answer);
     let gated = probability.is_some_and(|p| p < filters.hole_threshold);
-    let candidates: &[Point] = if gated { &[] } else { &prediction.fine };
-    let off_surface = served_prediction(answer, gated, filters.surface_k, 0.0);
-    let kept = if filters.stray_factor > 0.0 {
-        served_prediction(answer, gated, filters.surface_k, filters.stray_factor)
-    } else {
-        off_surface.clone()
-    };
+    let served = served_prediction(answer, gated, filters.surface_k, filters.stray_factor);
     let surface = SurfaceFilter {
         k: filters.surface_k.max(0.0),
-        kept: kept.len(),
-        dropped: candidates.len() - off_surface.len(),
+        kept: served.points.len(),
+        dropped: served.on_surface,
     };
-    let strays = (filters.stray_factor > 0.0).then(|| StrayFilter {
+    let strays = (filters.stray_factor > 0.0).then_some(StrayFilter {
         factor: filters.stray_factor,
-        dropped: off_surface.len() - kept.len(),
+        dropped: served.strays,
     });
+    let kept = served.points;
     let hole = HoleGate {
         probability,
         threshold: filters.hole_threshold.max(0.0),
-        dropped: prediction.fine.len() - candidates.len(),
+        dropped: if gated { prediction.fine.len() } else { 0 },
     };
     let predicted: Vec<Point> = kept.iter().map(|&p| prepared.transform.invert(p)).collect();
     let signals = free_signals(answer, &prediction.coarse).map_err(internal)?;

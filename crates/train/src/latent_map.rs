@@ -107,10 +107,11 @@ pub fn fit(samples: &[LatentSample]) -> Result<LatentFit, TrainError> {
     let folds: Vec<usize> = samples.iter().map(|s| s.fold % FOLDS).collect();
     let worse: Vec<bool> = samples.iter().map(LatentSample::worse_than_copy).collect();
     let grams = design.fold_grams(&folds, &targets);
+    let complements = grams.complements();
     // Out-of-fold predictions of both targets at every penalty.
     let out_of_fold: Vec<[Vec<f64>; 2]> = PENALTIES
         .iter()
-        .map(|&lambda| design.out_of_fold(&grams, &folds, lambda))
+        .map(|&lambda| design.out_of_fold(&complements, &folds, lambda))
         .collect::<Result<_, _>>()?;
     let mse = |k: usize| {
         let [g, _] = &out_of_fold[k];
@@ -311,18 +312,18 @@ impl Design {
         FoldGrams { folds: grams }
     }
 
-    /// Both targets predicted for every sample by the fit on the other folds.
+    /// Both targets predicted for every sample by the fit on the other folds
+    /// (`complements[f]`: the normal equations of every fold but `f`).
     fn out_of_fold(
         &self,
-        grams: &FoldGrams,
+        complements: &[Normal],
         folds: &[usize],
         lambda: f64,
     ) -> Result<[Vec<f64>; 2], TrainError> {
         let p = self.columns();
         let n = folds.len();
         let mut out = [vec![0.0; n], vec![0.0; n]];
-        for f in 0..FOLDS {
-            let train = grams.without(f);
+        for (f, train) in complements.iter().enumerate() {
             if train.count == 0 || train.count == n {
                 continue;
             }
@@ -444,6 +445,11 @@ impl FoldGrams {
 
     fn total(&self) -> Normal {
         self.without(FOLDS)
+    }
+
+    /// For each fold, the normal equations of the others.
+    fn complements(&self) -> Vec<Normal> {
+        (0..FOLDS).map(|f| self.without(f)).collect()
     }
 }
 

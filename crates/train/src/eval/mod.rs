@@ -705,7 +705,7 @@ impl ScanCompletion {
     /// (the service's [`served_prediction`]), normalised.
     pub fn served_at(&self, k: f32) -> Vec<Point> {
         let strays = self.quality.strays.map_or(0.0, |s| s.factor);
-        served_prediction(&self.answer, self.gated, k, strays)
+        served_prediction(&self.answer, self.gated, k, strays).points
     }
 }
 
