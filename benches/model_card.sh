@@ -7,7 +7,7 @@
 # single views, the real held-out shapes (when REAL_ROOT holds `data/real/fetch.py`'s output)
 # and the val split; then, alone on the machine, the latency run. The reports and a selection of
 # figures are copied into MODEL_DIR, and benches/model_card.py writes MODEL_DIR/MODEL_CARD.md.
-# About 75 minutes on 2 cores.
+# About 75 minutes on 2 cores. ARANET=BIN uses that binary instead of building one.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 model=$1
@@ -15,9 +15,13 @@ notes=$2
 runs=$(realpath -m "$3")
 real=${4:-}
 mkdir -p "$runs"
-cargo build --release --quiet --bin aranet
+# ARANET: a binary already built (scripts/ship-model.sh passes its own), else this checkout's.
+if [ -z "${ARANET:-}" ]; then
+  cargo build --release --quiet --bin aranet
+  ARANET=target/release/aranet
+fi
 exe="$runs/aranet"
-cp target/release/aranet "$exe"   # the binary the reports came from, whatever is built later
+cp "$ARANET" "$exe"   # the binary the reports came from, whatever is built later
 
 eval_() { "$exe" eval --model "$model" "$@"; }
 

@@ -1308,3 +1308,74 @@ noise_severity = [0.1, 0.5]
         assert!(stderr.starts_with("aranet: "), "{stderr}");
     }
 }
+
+#[test]
+fn the_ship_script_takes_a_run_to_a_model_directory_with_familiarity_and_calibration() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("tiny.toml");
+    std::fs::write(&cfg, TINY_ARANET).unwrap();
+    let run = dir.path().join("run");
+    ok(&stream_args(&cfg, &run, "1"));
+    let out = dir.path().join("shipped");
+    let ship = |out: &Path| {
+        Command::new("bash")
+            .arg("scripts/ship-model.sh")
+            .args(["--run", s(&run), "--out", s(out), "--name", "tiny-shipped"])
+            .args(["--version", "v7", "--parts", "2", "--stream-points", "256"])
+            .args(["--aranet", env!("CARGO_BIN_EXE_aranet")])
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .unwrap()
+    };
+    let shipped = ship(&out);
+    assert!(
+        shipped.status.success(),
+        "{}",
+        String::from_utf8_lossy(&shipped.stderr)
+    );
+    // The run's weights under the new name, with a familiarity reference, the latent heads
+    // and a calibration fitted on every val answer the script asked for.
+    let manifest = Manifest::read(&out).unwrap();
+    assert_eq!(
+        (manifest.name.as_str(), manifest.version.as_str()),
+        ("tiny-shipped", "v7")
+    );
+    assert_eq!(
+        std::fs::read(out.join(&manifest.weights)).unwrap(),
+        std::fs::read(run.join("best").join(&manifest.weights)).unwrap()
+    );
+    assert!(
+        out.join(manifest.familiarity.expect("[familiarity]").file)
+            .is_file()
+    );
+    assert!(
+        out.join(manifest.latent_heads.expect("[latent_heads]").file)
+            .is_file()
+    );
+    let calibration = manifest.calibration.expect("[calibration]");
+    assert!(calibration.latent_map.is_some());
+    let work = dir.path().join("shipped.work");
+    // Both evaluations score the training mix on the same parts: its answers count once.
+    let answers: std::collections::HashSet<String> = ["val-so3.jsonl", "val-canonical.jsonl"]
+        .iter()
+        .flat_map(|f| {
+            let text = std::fs::read_to_string(work.join(f)).unwrap();
+            text.lines().map(str::to_string).collect::<Vec<_>>()
+        })
+        .collect();
+    assert_eq!(calibration.samples, answers.len());
+    let report = read_json(&out.join("calibration.json"));
+    let tables = strings(&report["tables"], "table");
+    assert!(
+        tables.contains(&"so3_random_noise0.005_25_hint_up"),
+        "{tables:?}"
+    );
+    assert!(tables.contains(&"single_view_hint_canonical"), "{tables:?}");
+    // The directory serves: it loads and completes a scan.
+    assert!(!predict(&out).is_empty());
+    // A second ship into the same directory is refused, and leaves it as it was.
+    let again = ship(&out);
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("not empty"));
+    assert_eq!(Manifest::read(&out).unwrap().name, "tiny-shipped");
+}
