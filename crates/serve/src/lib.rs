@@ -200,9 +200,47 @@ pub async fn run(
     keys_env: KeysFromEnv,
     loader: Arc<dyn ModelLoader>,
 ) -> Result<(), StartError> {
+    let state = build(&config, &keys_env, loader).await?;
+    let tls = match config.tls_files() {
+        Some(files) => Some(Arc::new(tls::Tls::load(files)?)),
+        None => None,
+    };
+    // Listening for SIGHUP before the start line, so that one sent from then on reloads the
+    // certificates rather than ends the process.
+    let hangups = tls.as_ref().map(|_| shutdown::Hangups::listen());
+    let listeners = Listeners::bind(&config).await?;
+    listeners.announce(&config, &state.service);
+    let serving = serve(&config, &state, listeners, tls.clone()).await?;
+    let tls_watch = tls.zip(hangups).map(|(tls, hangups)| {
+        let every = Duration::from_secs_f64(config.tls_reload_interval_s);
+        tokio::spawn(tls.watch(every, hangups, state.service.metrics().tls_reloads.clone()))
+    });
+    let poller = (config.model_control == config::ModelControl::Poll).then(|| {
+        let every = Duration::from_secs_f64(config.poll_interval_s);
+        tokio::spawn(Arc::clone(&state.service).poll_models(every))
+    });
+    shutdown::signal().await;
+    for task in [poller, tls_watch].into_iter().flatten() {
+        task.abort();
+    }
+    drain(
+        serving,
+        &state.service,
+        Duration::from_secs_f64(config.shutdown_grace_s),
+    )
+    .await;
+    Ok(())
+}
+
+/// The service `config` describes, its models loaded, with the API keys every transport checks.
+async fn build(
+    config: &ServeConfig,
+    keys_env: &KeysFromEnv,
+    loader: Arc<dyn ModelLoader>,
+) -> Result<AppState, StartError> {
     let metrics = Metrics::new()?;
     let access = Access::load(
-        &keys_env,
+        keys_env,
         config.api_keys_file.as_deref(),
         config.admin_keys_file.as_deref(),
     )
@@ -219,6 +257,10 @@ pub async fn run(
     let repo_metrics = metrics.clone();
     let backend = config.backend;
     let control = config.model_control;
+    let models_error = |source| StartError::Models {
+        dir: config.models.display().to_string(),
+        source,
+    };
     let repo = tokio::task::spawn_blocking(move || {
         ModelRepository::load(
             loader,
@@ -231,14 +273,8 @@ pub async fn run(
         )
     })
     .await
-    .map_err(|e| StartError::Models {
-        dir: config.models.display().to_string(),
-        source: std::io::Error::other(e.to_string()),
-    })?
-    .map_err(|source| StartError::Models {
-        dir: config.models.display().to_string(),
-        source,
-    })?;
+    .map_err(|e| models_error(std::io::Error::other(e.to_string())))?
+    .map_err(models_error)?;
     let limits = Limits {
         max_body_bytes: config.max_body_bytes,
         max_points: config.max_points,
@@ -247,59 +283,88 @@ pub async fn run(
         Service::new(repo, metrics, limits, config.max_concurrency)
             .with_remove_support_plane(config.remove_support_plane),
     );
-    let state = AppState {
-        service: Arc::clone(&service),
+    Ok(AppState {
+        service,
         access: Arc::new(access),
-    };
+    })
+}
 
-    let tls = match config.tls_files() {
-        Some(files) => Some(Arc::new(tls::Tls::load(files)?)),
-        None => None,
-    };
-    // Listening for SIGHUP before the start line, so that one sent from then on reloads the
-    // certificates rather than ends the process.
-    let hangups = tls.as_ref().map(|_| shutdown::Hangups::listen());
-    let http = bind(config.http).await?;
-    let http_addr = http.local_addr().map_err(|source| StartError::Bind {
-        addr: config.http,
-        source,
-    })?;
-    let grpc_listener = bind(config.grpc).await?;
-    let grpc_addr = grpc_listener
-        .local_addr()
-        .map_err(|source| StartError::Bind {
-            addr: config.grpc,
-            source,
-        })?;
-    let metrics_listener = match config.metrics {
-        Some(addr) => Some(bind(addr).await?),
-        None => None,
-    };
-    let metrics_addr = match &metrics_listener {
-        Some(l) => l.local_addr().ok(),
-        None => Some(http_addr),
-    };
-    println!(
-        "{}",
-        serde_json::json!({"event": "listening", "http": http_addr.to_string(),
-                           "grpc": grpc_addr.to_string(),
-                           "metrics": metrics_addr.map(|a| a.to_string())})
-    );
-    tracing::info!(%http_addr, %grpc_addr, models = service.repository().list().len(),
-        model_control = config.model_control.as_str(),
-        failed = service.repository().failures().len(), "serving");
+/// The bound sockets: HTTP, gRPC and the optional ops listener, with the addresses bound.
+struct Listeners {
+    http: TcpListener,
+    grpc: TcpListener,
+    metrics: Option<TcpListener>,
+    http_addr: SocketAddr,
+    grpc_addr: SocketAddr,
+}
 
-    let memory = memory_budget(&config, service.metrics());
-    let (stop_tx, stop_rx) = watch::channel(false);
+impl Listeners {
+    /// Binds every address `config` names.
+    async fn bind(config: &ServeConfig) -> Result<Self, StartError> {
+        let bound = |l: &TcpListener, addr| {
+            l.local_addr()
+                .map_err(|source| StartError::Bind { addr, source })
+        };
+        let http = bind(config.http).await?;
+        let grpc = bind(config.grpc).await?;
+        Ok(Self {
+            http_addr: bound(&http, config.http)?,
+            grpc_addr: bound(&grpc, config.grpc)?,
+            http,
+            grpc,
+            metrics: match config.metrics {
+                Some(addr) => Some(bind(addr).await?),
+                None => None,
+            },
+        })
+    }
+
+    /// The start line on stdout (the addresses actually bound, for port 0) and the log's.
+    fn announce(&self, config: &ServeConfig, service: &Service) {
+        let (http_addr, grpc_addr) = (self.http_addr, self.grpc_addr);
+        let metrics_addr = match &self.metrics {
+            Some(l) => l.local_addr().ok(),
+            None => Some(http_addr),
+        };
+        println!(
+            "{}",
+            serde_json::json!({"event": "listening", "http": http_addr.to_string(),
+                               "grpc": grpc_addr.to_string(),
+                               "metrics": metrics_addr.map(|a| a.to_string())})
+        );
+        tracing::info!(%http_addr, %grpc_addr, models = service.repository().list().len(),
+            model_control = config.model_control.as_str(),
+            failed = service.repository().failures().len(), "serving");
+    }
+}
+
+/// The listeners' servers, running, and what drain needs to stop them.
+struct Serving {
+    servers: tokio::task::JoinSet<()>,
+    health: tonic_health::server::HealthReporter,
+    stop: watch::Sender<bool>,
+}
+
+/// Starts serving `state` on every listener: REST + OIP (and the ops routes unless they have
+/// their own listener), the ops listener, gRPC.
+async fn serve(
+    config: &ServeConfig,
+    state: &AppState,
+    listeners: Listeners,
+    tls: Option<Arc<tls::Tls>>,
+) -> Result<Serving, StartError> {
+    let service = &state.service;
+    let memory = memory_budget(config, service.metrics());
+    let (stop, stop_rx) = watch::channel(false);
     let app = crate::http::router(state.clone(), config.metrics.is_none());
     let connection_metrics = ConnectionMetrics::from(service.metrics());
     let cap =
         (config.max_connections > 0).then(|| Arc::new(Semaphore::new(config.max_connections)));
     let mut servers = tokio::task::JoinSet::new();
     servers.spawn(listener::serve(
-        http,
+        listeners.http,
         app,
-        ConnectionPolicy::rest(&config),
+        ConnectionPolicy::rest(config),
         cap.clone(),
         connection_metrics.clone(),
         Resources {
@@ -308,44 +373,42 @@ pub async fn run(
         },
         stop_rx.clone(),
     ));
-    if let Some(l) = metrics_listener {
+    if let Some(l) = listeners.metrics {
         servers.spawn(listener::serve(
             l,
             crate::http::ops_router(state.clone()),
-            ConnectionPolicy::metrics(&config),
+            ConnectionPolicy::metrics(config),
             Some(Arc::new(Semaphore::new(METRICS_CONNECTIONS))),
             connection_metrics.clone(),
             Resources::default(),
             stop_rx.clone(),
         ));
     }
-    let (health, grpc_server) = grpc_router(&service, &state, config.max_body_bytes).await?;
+    let (health, grpc_server) = grpc_router(service, state, config.max_body_bytes).await?;
     servers.spawn(listener::serve(
-        grpc_listener,
+        listeners.grpc,
         grpc_server,
-        ConnectionPolicy::grpc(&config),
+        ConnectionPolicy::grpc(config),
         cap,
         connection_metrics,
-        Resources {
-            memory,
-            tls: tls.clone(),
-        },
+        Resources { memory, tls },
         stop_rx,
     ));
+    Ok(Serving {
+        servers,
+        health,
+        stop,
+    })
+}
 
-    let tls_watch = tls.clone().zip(hangups).map(|(tls, hangups)| {
-        let every = Duration::from_secs_f64(config.tls_reload_interval_s);
-        tokio::spawn(tls.watch(every, hangups, service.metrics().tls_reloads.clone()))
-    });
-    let poller = (config.model_control == config::ModelControl::Poll).then(|| {
-        let every = Duration::from_secs_f64(config.poll_interval_s);
-        tokio::spawn(Arc::clone(&service).poll_models(every))
-    });
-
-    shutdown::signal().await;
-    for task in [poller, tls_watch].into_iter().flatten() {
-        task.abort();
-    }
+/// Drains: health to NOT_SERVING, new work refused, queued work finished (until it is done or
+/// `grace` runs out), then the listeners stopped and the models shut down.
+async fn drain(serving: Serving, service: &Arc<Service>, grace: Duration) {
+    let Serving {
+        mut servers,
+        health,
+        stop,
+    } = serving;
     health
         .set_service_status("", tonic_health::ServingStatus::NotServing)
         .await;
@@ -355,12 +418,11 @@ pub async fn run(
     health
         .set_not_serving::<grpc::oip::GrpcInferenceServiceServer<grpc::oip::Inference>>()
         .await;
-    let grace = Duration::from_secs_f64(config.shutdown_grace_s);
-    tracing::info!(grace_s = config.shutdown_grace_s, "draining");
+    tracing::info!(grace_s = grace.as_secs_f64(), "draining");
     service.drain();
     let until = Instant::now() + grace;
     let _ = tokio::time::timeout(grace, service.drained()).await;
-    let _ = stop_tx.send(true);
+    let _ = stop.send(true);
     let remaining = until.saturating_duration_since(Instant::now());
     if tokio::time::timeout(remaining, async {
         while servers.join_next().await.is_some() {}
@@ -371,8 +433,7 @@ pub async fn run(
         tracing::warn!("grace period over with connections still open");
         servers.shutdown().await;
     }
-    let svc = Arc::clone(&service);
+    let svc = Arc::clone(service);
     let _ = tokio::task::spawn_blocking(move || svc.repository().shutdown()).await;
     tracing::info!("stopped");
-    Ok(())
 }
