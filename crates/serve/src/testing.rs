@@ -87,8 +87,17 @@ pub(crate) fn write_model(root: &Path, dir: &str, text: &str) {
 /// A service over the [`TextLoader`] models under `root`: one request at a time per model, no
 /// batching, four requests in flight.
 pub(crate) fn text_service(root: &Path, control: ModelControl) -> Arc<Service> {
+    text_service_with(root, control, Priorities::single(4, None))
+}
+
+/// [`text_service`] with the queue's `priorities`.
+pub(crate) fn text_service_with(
+    root: &Path,
+    control: ModelControl,
+    priorities: Priorities,
+) -> Arc<Service> {
     let policy = BatchPolicy {
-        priorities: Arc::new(Priorities::single(4, None)),
+        priorities: Arc::new(priorities),
         max_batch: 1,
         max_queue_delay: Duration::ZERO,
         workers: 1,

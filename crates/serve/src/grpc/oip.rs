@@ -226,3 +226,99 @@ impl pb::grpc_inference_service_server::GrpcInferenceService for Inference {
         Ok(GrpcResponse::new(response))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::ModelControl;
+    use crate::testing::{text_service, write_model};
+    use pb::grpc_inference_service_server::GrpcInferenceService;
+    use tonic::Code;
+
+    fn infer(
+        model: &str,
+        points: &[[f32; 3]],
+        shape: Vec<i64>,
+    ) -> GrpcRequest<pb::ModelInferRequest> {
+        GrpcRequest::new(pb::ModelInferRequest {
+            model_name: model.into(),
+            id: "req-7".into(),
+            inputs: vec![pb::model_infer_request::InferInputTensor {
+                name: "points".into(),
+                datatype: "FP32".into(),
+                shape,
+                contents: Some(pb::InferTensorContents {
+                    fp32_contents: points.iter().flatten().copied().collect(),
+                    ..Default::default()
+                }),
+                ..Default::default()
+            }],
+            ..Default::default()
+        })
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn the_inference_service_answers_in_process() {
+        let root = tempfile::tempdir().unwrap();
+        write_model(root.path(), "echo", "echo 1");
+        let inference = Inference::new(
+            text_service(root.path(), ModelControl::None),
+            Arc::new(Access::default()),
+        );
+        let ready = |name: &str| {
+            GrpcRequest::new(pb::ModelReadyRequest {
+                name: name.into(),
+                version: String::new(),
+            })
+        };
+        assert!(
+            inference
+                .model_ready(ready("echo"))
+                .await
+                .unwrap()
+                .into_inner()
+                .ready
+        );
+        assert!(
+            !inference
+                .model_ready(ready("other"))
+                .await
+                .unwrap()
+                .into_inner()
+                .ready
+        );
+
+        let scan: Vec<[f32; 3]> = (0..100).map(|i| [i as f32, (i % 7) as f32, 1.0]).collect();
+        let answer = inference
+            .model_infer(infer("echo", &scan, vec![100, 3]))
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(
+            (answer.model_name.as_str(), answer.id.as_str()),
+            ("echo", "req-7")
+        );
+        let names: Vec<&str> = answer.outputs.iter().map(|o| o.name.as_str()).collect();
+        assert_eq!(names, ["completed", "source", "predicted", "report"]);
+        // Every point sent comes back first in `completed`, in the raw contents' order.
+        let completed: Vec<f32> = answer.raw_output_contents[0]
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
+            .collect();
+        let sent: Vec<f32> = scan.iter().flatten().copied().collect();
+        assert_eq!(&completed[..sent.len()], &sent[..]);
+        assert_eq!(answer.outputs[0].shape[0] as usize * 3, completed.len());
+
+        // A shape that does not match the contents, and an unknown model, are refused.
+        let status = inference
+            .model_infer(infer("echo", &scan, vec![99, 3]))
+            .await
+            .unwrap_err();
+        assert_eq!(status.code(), Code::InvalidArgument, "{status}");
+        let status = inference
+            .model_infer(infer("other", &scan, vec![100, 3]))
+            .await
+            .unwrap_err();
+        assert_eq!(status.code(), Code::NotFound, "{status}");
+    }
+}

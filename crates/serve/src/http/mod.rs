@@ -153,18 +153,24 @@ mod tests {
     use axum::body::{Body, to_bytes};
     use axum::http::{HeaderMap, StatusCode};
     use serde_json::{Value, json};
+    use std::time::Duration;
     use tower::ServiceExt;
 
     /// The router over an echo model `echo`, with inference key `infer` and admin key `admin`.
     fn app(root: &std::path::Path) -> Router {
         write_model(root, "echo", "echo 1");
+        router_over(text_service(root, ModelControl::Explicit))
+    }
+
+    /// The router over `service`, with inference key `infer` and admin key `admin`.
+    fn router_over(service: Arc<Service>) -> Router {
         let access = Access {
             inference: ApiKeys::load(Some("infer"), None).unwrap(),
             admin: ApiKeys::load(Some("admin"), None).unwrap(),
         };
         router(
             AppState {
-                service: text_service(root, ModelControl::Explicit),
+                service,
                 access: Arc::new(access),
             },
             true,
@@ -267,5 +273,65 @@ mod tests {
         assert_eq!(status, StatusCode::OK, "{body}");
         let (status, _, _) = send(&app, "GET", "/v1/models/echo", Some("infer"), None).await;
         assert_eq!(status, StatusCode::OK);
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+    async fn a_higher_priority_overtakes_the_queue_and_an_unknown_level_is_refused() {
+        use crate::priority::{Level, Priorities};
+        let root = tempfile::tempdir().unwrap();
+        // One worker, 300 ms per forward: what arrives while it runs waits in the queue.
+        write_model(root.path(), "slow", "slow 1 slow");
+        let level = Level {
+            max_queue: 4,
+            timeout: None,
+        };
+        let priorities = Priorities {
+            levels: vec![level, level],
+            default_level: 2,
+            aging: None,
+        };
+        let app = router_over(crate::testing::text_service_with(
+            root.path(),
+            ModelControl::None,
+            priorities,
+        ));
+        let order = Arc::new(std::sync::Mutex::new(Vec::new()));
+        let mut tasks = Vec::new();
+        // The first takes the worker; two more at the default level wait; then one at level 1.
+        for (name, priority) in [
+            ("busy", None),
+            ("low-1", None),
+            ("low-2", None),
+            ("high", Some(1)),
+        ] {
+            let (app, order) = (app.clone(), Arc::clone(&order));
+            let mut body = scan();
+            if let Some(p) = priority {
+                body["options"] = json!({ "priority": p });
+            }
+            tasks.push(tokio::spawn(async move {
+                let (status, _, answer) =
+                    send(&app, "POST", "/v1/complete", Some("infer"), Some(body)).await;
+                assert_eq!(status, StatusCode::OK, "{name}: {answer}");
+                order.lock().unwrap().push(name);
+            }));
+            tokio::time::sleep(Duration::from_millis(60)).await;
+        }
+        for t in tasks {
+            t.await.unwrap();
+        }
+        assert_eq!(
+            *order.lock().unwrap(),
+            ["busy", "high", "low-1", "low-2"],
+            "level 1 is taken before the older level-2 requests"
+        );
+        let mut body = scan();
+        body["options"] = json!({ "priority": 3 });
+        let (status, _, answer) =
+            send(&app, "POST", "/v1/complete", Some("infer"), Some(body)).await;
+        assert_eq!(status, StatusCode::BAD_REQUEST, "{answer}");
+        assert_eq!(answer["error"]["code"], "invalid_argument", "{answer}");
+        let message = answer["error"]["message"].as_str().unwrap();
+        assert!(message.contains("levels 1 to 2"), "{answer}");
     }
 }
