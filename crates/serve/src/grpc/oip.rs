@@ -321,4 +321,72 @@ mod tests {
             .unwrap_err();
         assert_eq!(status.code(), Code::NotFound, "{status}");
     }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn repository_calls_unload_and_load_in_process_and_need_the_admin_key() {
+        use crate::auth::ApiKeys;
+        let root = tempfile::tempdir().unwrap();
+        write_model(root.path(), "echo", "echo 1");
+        let access = Access {
+            inference: ApiKeys::load(Some("infer"), None).unwrap(),
+            admin: ApiKeys::load(Some("admin"), None).unwrap(),
+        };
+        let inference = Inference::new(
+            text_service(root.path(), ModelControl::Explicit),
+            Arc::new(access),
+        );
+        fn keyed<T>(key: &str, r: T) -> GrpcRequest<T> {
+            let mut r = GrpcRequest::new(r);
+            r.metadata_mut()
+                .insert("authorization", format!("Bearer {key}").parse().unwrap());
+            r
+        }
+        let unload = |key: &str| {
+            keyed(
+                key,
+                pb::RepositoryModelUnloadRequest {
+                    model_name: "echo".into(),
+                    ..Default::default()
+                },
+            )
+        };
+        let status = inference
+            .repository_model_unload(unload("infer"))
+            .await
+            .unwrap_err();
+        assert_eq!(status.code(), Code::Unauthenticated, "{status}");
+        let index = inference
+            .repository_index(keyed("admin", pb::RepositoryIndexRequest::default()))
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(index.models[0].name, "echo");
+        assert_eq!(index.models[0].state, "READY");
+        inference
+            .repository_model_unload(unload("admin"))
+            .await
+            .unwrap();
+        let status = inference
+            .model_infer(infer("echo", &[[0.0; 3]; 8], vec![8, 3]))
+            .await
+            .unwrap_err();
+        assert_eq!(status.code(), Code::NotFound, "unloaded: {status}");
+        let load = pb::RepositoryModelLoadRequest {
+            model_name: "echo".into(),
+            ..Default::default()
+        };
+        inference
+            .repository_model_load(keyed("admin", load))
+            .await
+            .unwrap();
+        let ready = pb::ModelReadyRequest {
+            name: "echo".into(),
+            version: String::new(),
+        };
+        let ready = inference
+            .model_ready(GrpcRequest::new(ready))
+            .await
+            .unwrap();
+        assert!(ready.into_inner().ready);
+    }
 }

@@ -334,4 +334,22 @@ mod tests {
         let message = answer["error"]["message"].as_str().unwrap();
         assert!(message.contains("levels 1 to 2"), "{answer}");
     }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_draining_service_refuses_new_work_with_503_and_health_says_so() {
+        let root = tempfile::tempdir().unwrap();
+        write_model(root.path(), "echo", "echo 1");
+        let service = text_service(root.path(), ModelControl::None);
+        let app = router_over(Arc::clone(&service));
+        let (status, _, _) = send(&app, "POST", "/v1/complete", Some("infer"), Some(scan())).await;
+        assert_eq!(status, StatusCode::OK);
+        service.drain();
+        let (status, headers, body) =
+            send(&app, "POST", "/v1/complete", Some("infer"), Some(scan())).await;
+        assert_eq!(status, StatusCode::SERVICE_UNAVAILABLE, "{body}");
+        assert_eq!(body["error"]["code"], "unavailable", "{body}");
+        assert!(headers.contains_key(&REQUEST_ID));
+        let (status, _, _) = send(&app, "GET", "/readyz", None, None).await;
+        assert_eq!(status, StatusCode::SERVICE_UNAVAILABLE);
+    }
 }
