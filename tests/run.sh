@@ -9,10 +9,22 @@ cd "$(dirname "$0")/.."
 missing=()
 command -v promtool >/dev/null || missing+=(prometheus)
 command -v chromium >/dev/null || missing+=(chromium)
-if [ ${#missing[@]} -gt 0 ] && command -v apt-get >/dev/null && [ "$(id -u)" = 0 ]; then
-  apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null
+# Root is needed for that alone; as another user, install them first or the tests that drive
+# them fail, so stop here and say how.
+if [ ${#missing[@]} -gt 0 ]; then
+  if command -v apt-get >/dev/null && [ "$(id -u)" = 0 ]; then
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null
+  else
+    echo "tests/run.sh: the tests need ${missing[*]} (promtool checks /metrics, chromium draws" >&2
+    echo "the viewer); install them once, e.g. as root: apt-get install ${missing[*]}" >&2
+    exit 1
+  fi
 fi
+python3 -m venv --help >/dev/null 2>&1 || {
+  echo "tests/run.sh: python3's venv module is missing (Debian: apt-get install python3-venv)" >&2
+  exit 1
+}
 
 venv=.venv
 req=tests/python/requirements.txt
