@@ -159,6 +159,73 @@ def copy_over_answer(t):
     return b["part"]["gt_to_pre_x1000"] / overall(t)["part"]["gt_to_pre_x1000"]
 
 
+def served_paragraph(cal, vs_previous):
+    """The served answer against the complete part, from a calibration fitted on a dataset's
+    val split (`aranet calibrate --data`), which scores its test split; empty for one fitted on
+    evaluation answers (their tables carry the interval's coverage instead)."""
+    if "test_families" not in cal:
+        return ""
+    served = next(f for f in cal["test_families"] if f["family"] == "all")
+    return f"""**Served answer** (`calibration.md`): the completed cloud against the complete part, Gt→Pre
+×1000 over the {served['samples']} test scans of `aranet synth --per-family 50 --seed 0`: mean
+{served['mean'] * 1000:.3f}{vs_previous}. `tests/it/shipped_model.rs` sends the first test scan of
+each family through the server and checks its Gt→Pre is below max(1.5 × the family mean,
+1.01 × the family max).
+"""
+
+
+def calibration_section(cal):
+    """How `[calibration]` was fitted and how well it holds: on a dataset's val split with its
+    test error (`aranet calibrate --data`), or on evaluation answers with each table's coverage
+    and, with latents, the latent map's out-of-fold figures (`aranet calibrate --answers`)."""
+    head = """## Calibration of `expected_gt_to_pre`
+
+`[calibration]` in `model.toml` maps the four reference-free signals of an answer (seam gap,
+density CV, missing-ratio estimate, coarse–fine consistency) to the expected Gt→Pre of that
+answer: ln(Gt→Pre + 1e-5) linear in the signals (ridge least squares,
+`crates/core/src/calibration.rs`), the interval from the 10th/90th percentiles of the fit's
+residuals. """
+    if "test_families" in cal:
+        def cal_row(name, key):
+            e = cal[key]
+            return (f"| {name} | {'signals' if 'constant' not in key else 'constant interval'} | "
+                    f"{e['median_abs_log_error']:.3f} | {e['median_relative_error'] * 100:.0f} % | "
+                    f"{e['coverage'] * 100:.0f} % |")
+        return head + f"""Fitted on the val split of `aranet synth --per-family 50 --seed 0`
+({cal['calibration']['samples']:,} completions: each val part's dataset scan plus fresh
+corruptions). Error on the test split:
+
+| test scans | map | median abs ln error | median rel. error | interval coverage (target 80 %) |
+|---|---|---:|---:|---:|
+{cal_row(f"all {cal['test']['samples']:,} (dataset + re-corrupted)", 'test')}
+{cal_row(f"all {cal['test_constant']['samples']:,}", 'test_constant')}
+{cal_row(f"the {cal['test_dataset']['samples']} dataset scans", 'test_dataset')}
+{cal_row(f"the {cal['test_dataset_constant']['samples']} dataset scans", 'test_dataset_constant')}
+"""
+    pct = lambda v: "–" if v is None or v != v else f"{v * 100:.0f} %"
+    latent = cal["calibration"].get("latent_map") is not None
+    text = head + f"""Fitted on {cal['calibration']['samples']:,} `aranet eval --answers` answers
+on val parts (`aranet calibrate --answers`): the interval holds the truth on
+{pct(cal['fitted']['coverage'])} of them (the constant interval {pct(cal['constant']['coverage'])},
+width ×1000 {cal['constant_width'] * 1000:.2f})."""
+    if latent:
+        oof = cal.get("out_of_fold") or {}
+        text += f""" With the latent map (the fused latent beside the signals, two ridge heads,
+penalties chosen on 5 folds: `quality.failure_risk` is the second head's probability that the
+answer is worse than the scan alone), out of fold the interval holds {pct(oof.get('coverage'))}
+and the failure risk ranks the failures with AUROC
+{cal.get('out_of_fold_failure_auroc', float('nan')):.3f}."""
+    rows = ["", "| answers | table | n | holds | out of fold | median width ×1000 | constant holds "
+            "| worse than copy | failure AUROC (out of fold) |", "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for t in cal["tables"]:
+        auroc = t.get("out_of_fold_failure_auroc")
+        rows.append(f"| {t['source']} | `{t['table']}` | {t['samples']} | {pct(t['coverage'])} | "
+                    f"{pct(t.get('out_of_fold_coverage'))} | {t['median_width'] * 1000:.2f} | "
+                    f"{pct(t['constant_coverage'])} | {t['worse_than_copy']} | "
+                    f"{'–' if auroc is None or auroc != auroc else f'{auroc:.3f}'} |")
+    return text + "\n" + "\n".join(rows) + "\n\nThe interval's coverage on test parts is in every table below.\n"
+
+
 def resilience_table(cells):
     kinds = list(dict.fromkeys(c["kind"] for c in cells))
     ratios = sorted({c["ratio"] for c in cells})
@@ -181,6 +248,7 @@ def main():
     ap.add_argument("--val", type=pathlib.Path, required=True)
     ap.add_argument("--latency", type=pathlib.Path, required=True)
     ap.add_argument("--out", type=pathlib.Path)
+    ap.add_argument("--built-by", help="the command that built the model directory")
     a = ap.parse_args()
     notes = json.loads(a.notes.read_text())
     test = json.loads((a.model / "eval.json").read_text())
@@ -209,15 +277,6 @@ def main():
     passing = [f"{r} %" for r, cs in sorted(by_ratio.items())
                if all(c["chamfer_l2"] < cd["limit"] for c in cs)]
     shipped_k = next(s for s in test["surface"] if math.isclose(s["k"], surface_k))
-    served = next(f for f in cal["test_families"] if f["family"] == "all")
-    served_mean, served_scans = served["mean"], served["samples"]
-
-    def cal_row(name, key):
-        e = cal[key]
-        return (f"| {name} | {'signals' if 'constant' not in key else 'constant interval'} | "
-                f"{e['median_abs_log_error']:.3f} | {e['median_relative_error'] * 100:.0f} % | "
-                f"{e['coverage'] * 100:.0f} % |")
-
     previous = notes.get("previous")
     vs_previous = f" (the previous model: {previous})" if previous else ""
     criteria_line = (
@@ -262,7 +321,10 @@ parts are the generator's own splits, never trained on. **No real scanner data w
 ```
 
 {notes['plan']}
-
+""" + (f"""
+This directory was built from the run's chosen epoch by `{a.built_by}` (the familiarity
+reference, the calibration and every report below).
+""" if a.built_by else "") + f"""
 ## Metrics (test split, PF-Net protocol)
 
 From `eval.json` / `eval.md` (`aranet eval --dataset stream --split test`, {overall(p25)['samples'] // 8}
@@ -310,12 +372,7 @@ the achieved missing ratio in brackets:
 
 **The paper's criteria** (docs/training.md): {criteria_line}.
 
-**Served answer** (`calibration.md`): the completed cloud against the complete part, Gt→Pre
-×1000 over the {served_scans} test scans of `aranet synth --per-family 50 --seed 0`: mean
-{served_mean * 1000:.3f}{vs_previous}. `tests/it/shipped_model.rs` sends the first test scan of
-each family through the server and checks its Gt→Pre is below max(1.5 × the family mean,
-1.01 × the family max).
-
+""" + served_paragraph(cal, vs_previous) + f"""
 ## Complete scans (surface filter)
 
 On whole scans (nothing missing), after the hole gate and with the shipped
@@ -343,23 +400,7 @@ test evaluation reports median {test['latency']['median_ms']:.1f} / p95
 {test['latency']['p95_ms']:.1f} ms over {test['latency']['samples']} scans, taken while other work
 shared the cores.
 
-## Calibration of `expected_gt_to_pre`
-
-`[calibration]` in `model.toml` maps the four reference-free signals of an answer (seam gap,
-density CV, missing-ratio estimate, coarse–fine consistency) to the expected Gt→Pre of that
-answer: ln(Gt→Pre + 1e-5) linear in the signals (ridge least squares,
-`crates/core/src/calibration.rs`), the interval from the 10th/90th percentiles of the fit's
-residuals. Fitted on the val split of `aranet synth --per-family 50 --seed 0`
-({cal['calibration']['samples']:,} completions: each val part's dataset scan plus fresh
-corruptions). Error on the test split:
-
-| test scans | map | median abs ln error | median rel. error | interval coverage (target 80 %) |
-|---|---|---:|---:|---:|
-{cal_row(f"all {cal['test']['samples']:,} (dataset + re-corrupted)", 'test')}
-{cal_row(f"all {cal['test_constant']['samples']:,}", 'test_constant')}
-{cal_row(f"the {cal['test_dataset']['samples']} dataset scans", 'test_dataset')}
-{cal_row(f"the {cal['test_dataset_constant']['samples']} dataset scans", 'test_dataset_constant')}
-
+""" + calibration_section(cal) + f"""
 A caller with a CAD reference should send it and read `quality.reference` instead.
 
 """ + scanner_section(a.model, test) + """

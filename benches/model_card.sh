@@ -7,7 +7,10 @@
 # single views, the real held-out shapes (when REAL_ROOT holds `data/real/fetch.py`'s output)
 # and the val split; then, alone on the machine, the latency run. The reports and a selection of
 # figures are copied into MODEL_DIR, and benches/model_card.py writes MODEL_DIR/MODEL_CARD.md.
-# About 75 minutes on 2 cores. ARANET=BIN uses that binary instead of building one.
+# About 75 minutes on 2 cores. ARANET=BIN uses that binary instead of building one; CARD_PARTS
+# (default 200) sets the test parts per family (val and latency take at most 25);
+# CARD_EVAL_FLAGS adds flags to every generated-part evaluation (e.g. --stream-points 256);
+# BUILT_BY, the command that built the model directory, is named in the card.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 model=$1
@@ -23,27 +26,30 @@ fi
 exe="$runs/aranet"
 cp "$ARANET" "$exe"   # the binary the reports came from, whatever is built later
 
+parts=${CARD_PARTS:-200}
+few=$((parts < 25 ? parts : 25))
+read -r -a stream <<<"--dataset stream ${CARD_EVAL_FLAGS:-}"
 eval_() { "$exe" eval --model "$model" "$@"; }
 
 test_split() {
-  eval_ --dataset stream --split test --parts-per-family 200 --resilience-samples 32 \
+  eval_ "${stream[@]}" --split test --parts-per-family "$parts" --resilience-samples 32 \
     --pose canonical,yaw,so3 --cut viewpoints,random --noise 0,0.005 --out "$runs/test"
 }
 beside() {
-  eval_ --dataset stream --split test --parts-per-family 200 --resilience-samples 0 \
+  eval_ "${stream[@]}" --split test --parts-per-family "$parts" --resilience-samples 0 \
     --view bare,plane,plane-removed --view-points 100000 --out "$runs/single-view"
   if [ -n "$real" ]; then
     eval_ --dataset real --root "$real" --split test --pose canonical,so3 --cut random \
       --noise 0,0.005 --resilience-samples 0 --out "$runs/real"
   fi
-  eval_ --dataset stream --split val --parts-per-family 25 --resilience-samples 0 --no-figures \
+  eval_ "${stream[@]}" --split val --parts-per-family "$few" --resilience-samples 0 --no-figures \
     --out "$runs/val"
 }
 test_split >"$runs/test.log" 2>&1 &
 test_pid=$!
 beside >"$runs/beside.log" 2>&1
 wait "$test_pid"
-eval_ --dataset stream --split test --parts-per-family 25 --resilience-samples 0 --no-figures \
+eval_ "${stream[@]}" --split test --parts-per-family "$few" --resilience-samples 0 --no-figures \
   --out "$runs/latency" >"$runs/latency.log" 2>&1
 
 # The reports, the canonical figures and those of the turned, single-view and real tables.
@@ -63,4 +69,4 @@ if [ -n "$real" ]; then
   cp "$runs"/real/figures/so3_random/*.png "$model/figures/real/"
 fi
 python3 benches/model_card.py "$model" --notes "$notes" --val "$runs/val/report.json" \
-  --latency "$runs/latency/report.json"
+  --latency "$runs/latency/report.json" ${BUILT_BY:+--built-by "$BUILT_BY"}

@@ -15,12 +15,14 @@
 #   --version V          the model's version (default: the run's, e.g. epoch-47)
 #   --real ROOT          the output of data/real/fetch.py (real val shapes; real test in the card)
 #   --notes NOTES.json   the card's prose (benches/model_card.py); without it no card
-#   --parts N            val parts per family for the calibration answers (default 50)
+#   --parts N            val parts per family for the calibration answers (default 50; the
+#                        card's test parts per family: CARD_PARTS, see benches/model_card.sh)
 #   --stream-points N    points per generated part in every evaluation (default: the stream's)
 #   --aranet BIN         the aranet binary (default: builds target/release/aranet)
 #   --work DIR           where the intermediate reports go (default: MODEL_DIR.work)
 # Every step is a command of the aranet binary; the intermediate reports stay in DIR.
 set -euo pipefail
+command_line="scripts/ship-model.sh $*"
 cd "$(dirname "$0")/.."
 
 usage() { sed -n 2,22p "$0" >&2; exit 2; }
@@ -91,6 +93,8 @@ cp "$work/calibration/calibration.md" "$out/calibration.md"
 
 # 4. The card.
 if [ -n "$notes" ]; then
-  ARANET="$exe" benches/model_card.sh "$out" "$notes" "$work/card" "$real"
+  flags=${points:+--stream-points $points}
+  ARANET="$exe" BUILT_BY="$command_line" CARD_EVAL_FLAGS="$flags" \
+    benches/model_card.sh "$out" "$notes" "$work/card" "$real"
 fi
 echo "shipped $name into $out (reports in $work)"

@@ -1317,12 +1317,42 @@ fn the_ship_script_takes_a_run_to_a_model_directory_with_familiarity_and_calibra
     let run = dir.path().join("run");
     ok(&stream_args(&cfg, &run, "1"));
     let out = dir.path().join("shipped");
+    // The card's prose, as a person writes it for a real run.
+    let notes = dir.path().join("notes.json");
+    let prose = |k: &str| {
+        (
+            k.to_string(),
+            serde_json::json!(format!("the {k} of the tiny run")),
+        )
+    };
+    let mut fields: serde_json::Map<String, serde_json::Value> = [
+        "run",
+        "architecture",
+        "config",
+        "commands",
+        "plan",
+        "pictures",
+        "hole_gate",
+        "control",
+    ]
+    .into_iter()
+    .map(prose)
+    .collect();
+    fields.insert("step".into(), serde_json::json!(4));
+    fields.insert("limits".into(), serde_json::json!(["tiny"]));
+    std::fs::write(&notes, serde_json::Value::Object(fields).to_string()).unwrap();
     let ship = |out: &Path| {
         Command::new("bash")
             .arg("scripts/ship-model.sh")
             .args(["--run", s(&run), "--out", s(out), "--name", "tiny-shipped"])
             .args(["--version", "v7", "--parts", "2", "--stream-points", "256"])
-            .args(["--aranet", env!("CARGO_BIN_EXE_aranet")])
+            .args([
+                "--aranet",
+                env!("CARGO_BIN_EXE_aranet"),
+                "--notes",
+                s(&notes),
+            ])
+            .env("CARD_PARTS", "1")
             .current_dir(env!("CARGO_MANIFEST_DIR"))
             .output()
             .unwrap()
@@ -1371,6 +1401,16 @@ fn the_ship_script_takes_a_run_to_a_model_directory_with_familiarity_and_calibra
         "{tables:?}"
     );
     assert!(tables.contains(&"single_view_hint_canonical"), "{tables:?}");
+    // The card: written from the reports of this directory's weights, naming the script that
+    // built it, with the calibration's tables from the val answers.
+    let card = std::fs::read_to_string(out.join("MODEL_CARD.md")).unwrap();
+    assert!(card.starts_with("# Model card: `tiny-shipped`"), "{card}");
+    assert!(card.contains("by `scripts/ship-model.sh --run"), "{card}");
+    assert!(
+        card.contains("`so3_random_noise0.005_25_hint_up`"),
+        "{card}"
+    );
+    assert!(out.join("eval.json").is_file());
     // The directory serves: it loads and completes a scan.
     assert!(!predict(&out).is_empty());
     // A second ship into the same directory is refused, and leaves it as it was.
