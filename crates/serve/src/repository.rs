@@ -12,7 +12,9 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError, RwLock};
 
 use aranet_core::pipeline::InputSpec;
-use aranet_core::{Arch, Backend, InputMode, LoadedModel, ModelCard, ModelLoader, OutputKind};
+use aranet_core::{
+    Arch, Backend, InputMode, LoadedModel, ModelCard, ModelLoader, OutputKind, PoseFrame,
+};
 
 use super::batcher::{BatchPolicy, Batcher};
 use super::config::ModelControl;
@@ -43,6 +45,10 @@ pub struct ModelInfo {
     pub training_data_hash: Option<String>,
     /// Default surface-filter factor of its answers.
     pub surface_k: f32,
+    /// Default stray-filter factor of its answers.
+    pub stray_factor: f32,
+    /// The frame it reads a scan in (whether pose hints matter to it).
+    pub pose_frame: PoseFrame,
     /// Whether answers carry the hole gate's probability.
     pub hole_gate: bool,
     /// Default hole threshold of its answers.
@@ -655,6 +661,8 @@ fn start_entry(source: &Source, model: LoadedModel) -> Result<ModelEntry, String
             discriminator: card.discriminator,
             training_data_hash: card.training_data_hash.clone(),
             surface_k: card.surface_k,
+            stray_factor: card.stray_factor,
+            pose_frame: card.pose_frame,
             hole_gate: card.hole_gate,
             hole_threshold: card.hole_threshold,
             default: false,

@@ -748,6 +748,25 @@ impl From<aranet_core::InputMode> for InputMode {
     }
 }
 
+/// The frame a model reads a scan in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub(crate) enum PoseFrame {
+    /// The scan's own axes.
+    Scan,
+    /// The scan's principal axes: any pose of a scan is one input.
+    Principal,
+}
+
+impl From<aranet_core::PoseFrame> for PoseFrame {
+    fn from(f: aranet_core::PoseFrame) -> Self {
+        match f {
+            aranet_core::PoseFrame::Scan => Self::Scan,
+            aranet_core::PoseFrame::Principal => Self::Principal,
+        }
+    }
+}
+
 /// What a model predicts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
@@ -793,6 +812,11 @@ pub(crate) struct ModelInfo {
     pub output_mode: OutputMode,
     /// Points the model predicts per scan.
     pub output_points: usize,
+    /// The frame it reads a scan in: `principal` (any pose; the request's `pose` / `up` hint
+    /// picks another) or `scan` (the scan's own axes; hints change nothing).
+    pub pose_frame: PoseFrame,
+    /// Default `stray_factor` of its answers (0: no stray filter).
+    pub stray_factor: f32,
     /// Default `surface_k` of its answers (0: every predicted point kept).
     pub surface_k: f32,
     /// Hash of the training data; null when the manifest records none.
@@ -816,6 +840,8 @@ impl From<repository::ModelInfo> for ModelInfo {
             discriminator,
             training_data_hash,
             surface_k,
+            stray_factor,
+            pose_frame,
             hole_gate,
             hole_threshold,
             default,
@@ -832,6 +858,8 @@ impl From<repository::ModelInfo> for ModelInfo {
             name,
             output_mode: output_mode.into(),
             output_points,
+            pose_frame: pose_frame.into(),
+            stray_factor,
             surface_k,
             training_data_hash,
             version,
@@ -1600,6 +1628,8 @@ mod tests {
             discriminator: false,
             training_data_hash: None,
             surface_k: 0.0,
+            stray_factor: 3.0,
+            pose_frame: aranet_core::PoseFrame::Principal,
             hole_gate: true,
             hole_threshold: 0.25,
             default: true,
@@ -1616,7 +1646,8 @@ mod tests {
             r#""calibrated":true,"default":true,"discriminator":false,"hole_gate":true,"#,
             r#""hole_threshold":0.25,"input_mode":"zero_fill","#,
             r#""input_points":[2048,1024,512],"name":"rail","output_mode":"missing_region","#,
-            r#""output_points":512,"surface_k":0.0,"training_data_hash":null,"version":"1"}]}"#
+            r#""output_points":512,"pose_frame":"principal","stray_factor":3.0,"surface_k":0.0,"#,
+            r#""training_data_hash":null,"version":"1"}]}"#
         );
         assert_eq!(text(&list), expected);
         assert_eq!(through_value(&list), expected);

@@ -318,6 +318,8 @@ fn model_info_of(info: ModelInfo) -> proto::aranet::ModelInfo {
         hole_gate: info.hole_gate,
         hole_threshold: info.hole_threshold,
         surface_k: info.surface_k,
+        stray_factor: info.stray_factor,
+        pose_frame: serde_name(&info.pose_frame),
         name: info.name,
         arch: info.arch.name().to_string(),
         version: info.version,
@@ -539,6 +541,8 @@ mod tests {
             .into_inner();
         assert_eq!(listed.models.len(), 1);
         assert_eq!(listed.models[0].name, "echo");
+        // The text loader's models read the scan's own axes.
+        assert_eq!(listed.models[0].pose_frame, "scan");
         let scan: Vec<Point> = (0..100).map(|i| [i as f32, (i % 7) as f32, 1.0]).collect();
         let request = |model: &str| {
             Request::new(CompleteRequest {
