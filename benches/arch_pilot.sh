@@ -4,6 +4,7 @@
 # frame, at one budget, several seeds per arm:
 #   benches/arch_pilot.sh ARM SEED RUNS_DIR [EPOCHS]
 #   benches/arch_pilot.sh eval RUNS_DIR [PARTS_PER_FAMILY]
+#   benches/arch_pilot.sh lane RUNS_DIR "ARM SEED"...
 # ARM: aranet (ARaNet at the rail widths), no-attention, no-refinement (its ablations) or pfnet
 # (PF-Net's topology at the same widths). SEED: the stream's, the initialisation's and the epoch
 # order's seed. Starts RUNS_DIR/ARM-SEED, or resumes it exactly when it has a checkpoint. One
@@ -14,6 +15,17 @@ cd "$(dirname "$0")/.."
 if [ "$1" = eval ]; then
   # Every run's chosen epoch under the any-pose table (SO(3), random cut, noise 0.005).
   pilot_eval "$2" "${3:-50}" "--no-figures" "so3 random 0.005"
+  exit 0
+fi
+if [ "$1" = lane ]; then
+  # Each run in turn (one that finished ends at once, one that stopped resumes exactly);
+  # stops at the first that fails or is interrupted, so a SIGINT to its training ends the lane.
+  runs=$2
+  shift 2
+  for item in "$@"; do
+    read -r arm seed <<<"$item"
+    "$0" "$arm" "$seed" "$runs"
+  done
   exit 0
 fi
 arm=$1
