@@ -2,7 +2,8 @@
 //! (tests/python/viewer_check.py), loads the page from the server, is refused the model list
 //! without the API key and shows the API's message, submits a fixture scan, and draws it: the
 //! test checks the pixels of each layer's colour, that every number shown is the API's, the
-//! reference overlay, and a bad file's message. `ARANET_VIEWER_SCREENSHOT=FILE` keeps the
+//! reference overlay, and a bad file's message; then that the API reference at `/docs` draws
+//! every operation of `/openapi.json` from this server alone. `ARANET_VIEWER_SCREENSHOT=FILE` keeps the
 //! screenshot (docs/images/viewer.png is made so).
 
 use std::ffi::OsStr;
@@ -59,6 +60,12 @@ fn the_viewer_draws_a_completion_and_shows_the_apis_numbers_and_errors() {
         report["bad_file"].as_str().is_some_and(|m| !m.is_empty()),
         "{report}"
     );
+    let docs = &report["docs"];
+    assert!(
+        docs["title"].as_str().unwrap().contains("aranet"),
+        "{report}"
+    );
+    assert!(docs["operations"].as_u64().unwrap() >= 20, "{report}");
     let png = std::fs::read(&screenshot).unwrap();
     assert!(png.starts_with(b"\x89PNG"), "not a PNG screenshot");
     if let Some(keep) = std::env::var_os("ARANET_VIEWER_SCREENSHOT") {

@@ -5,7 +5,9 @@ the key, submits a scan file, waits for the answer, and checks that every number
 equals the API's answer (the answer the page received, and the quality block of a second,
 direct call), that at least --min-pixels pixels of each layer's colour were drawn, that a
 reference overlay draws and colours by distance, and that a bad file shows the API's own
-message. Writes a screenshot. Prints a JSON summary; exits non-zero on the first failed check.
+message; then that the API reference at /docs draws every operation of /openapi.json with
+nothing fetched from another host. Writes a screenshot. Prints a JSON summary; exits non-zero
+on the first failed check.
 
 Usage: viewer_check.py REST_HOST:PORT GRPC_HOST:PORT SCAN REFERENCE BAD KEY SCREENSHOT MIN_PIXELS
 (the gRPC address is not used: the arguments are those of every served-test script).
@@ -189,6 +191,28 @@ def main():
         summary["bad_file"] = got
         errors = [c for c in console if c.startswith("pageerror")]
         check(not errors, f"page errors: {errors}")
+
+        # The API reference at /docs: Swagger UI draws the server's own OpenAPI document, every
+        # file from this server.
+        docs = browser.new_page(viewport={"width": 1280, "height": 960})
+        requested = []
+        docs.on("request", lambda r: requested.append(r.url))
+        docs.on("pageerror", lambda e: console.append(f"docs pageerror: {e}"))
+        docs.goto(url + "/docs")
+        docs.wait_for_selector(".swagger-ui .info .title", timeout=30_000)
+        docs.wait_for_selector(".opblock", timeout=30_000)
+        _, spec = api(url + "/openapi.json")
+        title = docs.text_content(".swagger-ui .info .title")
+        check(spec["info"]["title"] in title, f"/docs shows {title!r}, the document says {spec['info']['title']!r}")
+        operations = docs.eval_on_selector_all(".opblock", "els => els.length")
+        verbs = {"get", "put", "post", "delete", "patch", "head", "options", "trace"}
+        listed = sum(len(verbs & item.keys()) for item in spec["paths"].values())
+        check(operations == listed, f"/docs lists {operations} operations, the document {listed}")
+        foreign = [u for u in requested if not u.startswith(url + "/")]
+        check(not foreign, f"/docs fetched from another host: {foreign}")
+        errors = [c for c in console if c.startswith("docs pageerror")]
+        check(not errors, f"/docs page errors: {errors}")
+        summary["docs"] = {"title": title, "operations": operations, "requests": len(requested)}
         browser.close()
     print(json.dumps(summary))
 

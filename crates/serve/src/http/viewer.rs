@@ -1,7 +1,9 @@
 //! The web viewer at `/`: a page that sends a scan file to the REST API and draws the answer in
 //! 3D (three.js), with its quality block and timings (docs/api.md, "Viewer"). Its files are
 //! compiled into the binary, three.js among them (vendored from the npm registry with its
-//! licence, `crates/serve/assets/three/`), so the page fetches nothing from another host.
+//! licence, `crates/serve/assets/three/`), so the page fetches nothing from another host. The
+//! API reference at `/docs` is Swagger UI over `/openapi.json`, vendored the same way
+//! (`crates/serve/assets/swagger-ui/`, swagger-ui-dist from the npm registry).
 
 use axum::Router;
 use axum::extract::Path;
@@ -36,26 +38,36 @@ static ASSETS: &[Asset] = &[
     asset!("three/three.core.js", JS),
     asset!("three/OrbitControls.js", JS),
     asset!("three/LICENSE", "text/plain; charset=utf-8"),
+    asset!("swagger-ui/swagger-ui-bundle.js", JS),
+    asset!("swagger-ui/swagger-ui.css", "text/css; charset=utf-8"),
+    asset!("swagger-ui/docs.js", JS),
+    asset!("swagger-ui/LICENSE", "text/plain; charset=utf-8"),
+    asset!("swagger-ui/NOTICE", "text/plain; charset=utf-8"),
 ];
 
-/// The page.
+/// The viewer's page.
 const INDEX: &str = include_str!("../../assets/viewer/index.html");
 
-/// The viewer's routes: `/` and `/assets/…`, open like the health routes (the page asks for an
-/// API key itself when the server needs one).
+/// The API reference's page.
+const DOCS: &str = include_str!("../../assets/swagger-ui/docs.html");
+
+/// The pages' routes: the viewer at `/`, the API reference at `/docs` and their `/assets/…`,
+/// open like the health routes (the viewer asks for an API key itself when the server needs
+/// one; `/openapi.json` is open too).
 pub(crate) fn routes<S: Clone + Send + Sync + 'static>() -> Router<S> {
     Router::new()
-        .route("/", get(index))
+        .route("/", get(|| page(INDEX)))
+        .route("/docs", get(|| page(DOCS)))
         .route("/assets/{*path}", get(asset))
 }
 
-async fn index() -> Response {
+async fn page(html: &'static str) -> Response {
     (
         [
             (header::CONTENT_TYPE, "text/html; charset=utf-8"),
             (header::CACHE_CONTROL, "no-cache"),
         ],
-        INDEX,
+        html,
     )
         .into_response()
 }
@@ -87,12 +99,20 @@ mod tests {
                 .collect()
         };
         let mut wanted = named(INDEX);
+        wanted.extend(named(DOCS));
         for a in ASSETS.iter().filter(|a| a.media_type == JS) {
             wanted.extend(named(std::str::from_utf8(a.bytes).unwrap()));
         }
         // three.module.js imports its core relatively.
         wanted.push("three/three.core.js".into());
-        assert!(wanted.len() >= 5, "{wanted:?}");
+        assert!(wanted.len() >= 8, "{wanted:?}");
+        // Neither page names another host.
+        for html in [INDEX, DOCS] {
+            assert!(
+                !html.contains("http://") && !html.contains("https://"),
+                "{html}"
+            );
+        }
         for w in wanted {
             assert!(ASSETS.iter().any(|a| a.path == w), "{w} is not embedded");
         }
