@@ -11,8 +11,10 @@ also holds eval-single-view.json (`aranet eval --view ...`) and eval-real.json (
 holds the prose that only a person can write (what the pictures show, the run's plan, the
 limits): keys `run`, `step`, `architecture` (the network in words), `config` (its training
 config file), `plan`, `commands`, `pictures`, `hole_gate`, `limits` (list), `previous`
-(the replaced model's figures for comparison; optional), `data` (a sentence on a mix other than the default; optional) and `control` (what is known about the
-architecture comparison).
+(the replaced model's figures for comparison; optional), `data` (a sentence on a mix other than
+the default; optional), `role` (the card's opening words, where the model is not the
+repository's default; optional) and `control` (what is known about the architecture
+comparison).
 """
 
 import argparse
@@ -277,6 +279,9 @@ def main():
     passing = [f"{r} %" for r, cs in sorted(by_ratio.items())
                if all(c["chamfer_l2"] < cd["limit"] for c in cs)]
     shipped_k = next(s for s in test["surface"] if math.isclose(s["k"], surface_k))
+    frame_line = (", turned into the scan's principal frame (any pose; a `pose` / `up` hint "
+                  "picks another frame)" if manifest.get("pose_frame") == "principal" else
+                  ", in the scan's own axes")
     previous = notes.get("previous")
     vs_previous = f" (the previous model: {previous})" if previous else ""
     criteria_line = (
@@ -290,7 +295,7 @@ def main():
 
 <!-- Written by benches/model_card.py from eval.json, calibration.json and the run's notes. -->
 
-The default model of `aranet serve --models models`: {notes['architecture']}
+{notes.get('role', 'The default model of `aranet serve --models models`')}: {notes['architecture']}
 trained on synthetic rail-vehicle parts. It predicts the **missing region** of a partial scan
 ({gen['fine_points']} points); the service answers every point sent, then the prediction, in the
 caller's units.
@@ -299,7 +304,7 @@ caller's units.
 |---|---|
 | architecture | `{manifest['arch']}` topology, `fine_channels = {gen['fine_channels']}` (`{notes['config']}`) |
 | weights | `{manifest['weights']}`, {weights.stat().st_size / 1e6:.1f} MB f32 (≈ {params / 1e6:.1f} M parameters); {'a discriminator' if manifest.get('discriminator') else 'no discriminator (trained without the adversarial term), so answers carry no `plausibility` score'} |
-| input | {' / '.join(str(s) for s in gen['point_scales'])}-point FPS pyramid of the scan, normalised to the scan's own unit sphere (`{manifest['input_mode']}` mode) |
+| input | {' / '.join(str(s) for s in gen['point_scales'])}-point FPS pyramid of the scan, normalised to the scan's own unit sphere (`{manifest['input_mode']}` mode){frame_line} |
 | output | {gen['fine_points']} points of the missing region; coarse {gen['coarse_points']} / medium {gen['medium_points']} levels inside |
 | version | `{manifest['version']}` (step {notes['step']:,}) of run `{notes['run']}`; training data `{manifest['training_data_hash']}` |
 | surface filter | `surface_k = {surface_k:g}`: chosen on val, see "Complete scans" |
@@ -394,7 +399,7 @@ chosen on val). A caller may still ask for a factor per request.
 End to end at batch 1 (normalise, FPS pyramid, forward, the service's post-processing: gate, surface
 filter, back to mm, quality block), the machine otherwise idle:
 **median {latency['median_ms']:.1f} ms, p95 {latency['p95_ms']:.1f} ms** over {latency['samples']}
-test scans (`aranet eval --model models/aranet-rail --dataset stream --split test
+test scans (`aranet eval --model models/{a.model.name} --dataset stream --split test
 --parts-per-family 25 --resilience-samples 0 --no-figures`, release build, 2-core CPU). The full
 test evaluation reports median {test['latency']['median_ms']:.1f} / p95
 {test['latency']['p95_ms']:.1f} ms over {test['latency']['samples']} scans, taken while other work

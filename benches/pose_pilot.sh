@@ -25,6 +25,6 @@ case "$arm" in
   principal) frame=principal ;;
   *) echo "ARM is augment or principal" >&2; exit 2 ;;
 esac
-pilot_train "$runs/$arm-$seed" "$epochs" --init-from models/aranet-rail \
+pilot_train "$runs/$arm-$seed" "$epochs" --init-from models/aranet-rail-fixture \
   --config configs/train/stream-any-pose.toml --stream --stream-seed "$((100 + seed))" \
   --stream-pose so3 --pose-frame "$frame" --seed "$seed" --lr 1e-4

@@ -1,17 +1,25 @@
-//! The shipped default model through the server: the README's run command serves
-//! `models/aranet-rail`, and one held-out synthetic scan per part family
+//! The shipped models through the server: the README's run command serves `models/`, whose
+//! default `aranet-rail` reads every scan in its principal frame and `aranet-rail-fixture`
+//! reads scans in the generator's canonical pose. One held-out synthetic scan per part family
 //! (`tests/fixtures/aranet-rail/FAMILY/`, the first test-split part of each family of the
-//! dataset in the model card) completes with a Gt→Pre below the model card's value for its
-//! family, and with the calibrated `expected_gt_to_pre`.
+//! dataset in the fixture model's card, in the generator's pose) checks both:
+//! - the fixture model completes it with a Gt→Pre below its card's value for the family, and
+//!   with its calibrated `expected_gt_to_pre`;
+//! - the default model, sent the scan turned by ten random rotations, answers the same
+//!   completion each time (turned back, the predictions agree), and that completion closes
+//!   part of the hole: the answer lies nearer to the whole of the part than the scan alone.
 
 use std::path::Path;
 
 use crate::serve_support::Server;
 use aranet_geometry::io::{ReadLimits, read_path};
+use aranet_geometry::metrics::NearestDistances;
+use aranet_geometry::synth::protocol::Rotation;
+use rand::SeedableRng;
 use serde_json::{Value, json};
 
-/// Margin over the model card's per-family mean Gt→Pre: a single scan spreads around its
-/// family's mean, so the bound is the family's mean times this, or its largest test value
+/// Margin over the fixture model's card per-family mean Gt→Pre: a single scan spreads around
+/// its family's mean, so the bound is the family's mean times this, or its largest test value
 /// (with [`SLACK`]), whichever is larger.
 const MARGIN: f64 = 1.5;
 
@@ -19,6 +27,19 @@ const MARGIN: f64 = 1.5;
 /// may be the largest itself, recomputed here by another build (summation order in parallel
 /// reductions may differ in the last bits).
 const SLACK: f64 = 1.01;
+
+/// Turns of each fixture scan sent to the any-pose model.
+const TURNS: u64 = 10;
+
+/// The largest Chamfer-L2 between two turned answers' predictions, turned back, as a share of
+/// the scan's squared radius: the principal frame makes the completion independent of the
+/// pose, up to rounding (a model in the scan's own axes scores about 0.2 in its unit sphere).
+const SAME_COMPLETION: f64 = 1e-5;
+
+/// The largest share of the scan alone's Gt→Pre (against the complete part) the any-pose
+/// answer may keep: the prediction must bring the answer this much nearer to the whole part
+/// than the scan alone is.
+const CLOSES_HOLE: f64 = 0.9;
 
 /// The first ```sh block after the README's "Run" paragraph.
 fn readme_run_command() -> String {
@@ -32,49 +53,95 @@ fn points(path: &Path) -> Vec<[f32; 3]> {
     read_path(path, &ReadLimits::default()).unwrap().points
 }
 
+fn answer_points(answer: &Value, key: &str) -> Vec<[f32; 3]> {
+    serde_json::from_value(answer[key].clone()).unwrap_or_else(|e| panic!("{key}: {e}"))
+}
+
+fn centroid(cloud: &[[f32; 3]]) -> [f64; 3] {
+    let n = cloud.len() as f64;
+    [0, 1, 2].map(|k| cloud.iter().map(|p| f64::from(p[k])).sum::<f64>() / n)
+}
+
+fn turned(cloud: &[[f32; 3]], rotation: &Rotation, centre: [f64; 3]) -> Vec<[f32; 3]> {
+    cloud
+        .iter()
+        .map(|&p| rotation.apply_about(p, centre))
+        .collect()
+}
+
+/// Gt→Pre of `answer` against `complete`, in the clouds' units squared.
+fn gt_to_pre(answer: &[[f32; 3]], complete: &[[f32; 3]]) -> f64 {
+    NearestDistances::compute(answer, complete)
+        .unwrap()
+        .gt_to_pre()
+}
+
+/// The fixture families, each with its scan and complete part.
+fn fixtures() -> Vec<(String, Vec<[f32; 3]>, Vec<[f32; 3]>)> {
+    let mut all: Vec<_> = std::fs::read_dir("tests/fixtures/aranet-rail")
+        .unwrap()
+        .map(|entry| {
+            let dir = entry.unwrap().path();
+            let family = dir.file_name().unwrap().to_str().unwrap().to_string();
+            let scan = points(&dir.join("partial.bin"));
+            let complete = points(&dir.join("complete.bin"));
+            (family, scan, complete)
+        })
+        .collect();
+    all.sort_by(|a, b| a.0.cmp(&b.0));
+    assert_eq!(all.len(), 8, "one held-out scan per part family");
+    all
+}
+
 #[test]
-fn the_readme_serves_aranet_rail_and_held_out_scans_meet_the_model_card() {
+fn the_readme_serves_both_shipped_models_and_held_out_scans_meet_their_cards() {
     assert_eq!(
         readme_run_command(),
         "cargo run --release -- serve --models models"
     );
-    let card: Value = serde_json::from_slice(
-        &std::fs::read("models/aranet-rail/calibration.json").expect("the shipped calibration"),
-    )
-    .unwrap();
     let server = Server::start(Path::new("models"), &[], &[]);
     let list = server.get_json("/v1/models");
-    let default: Vec<&Value> = list["models"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|m| m["default"] == true)
-        .collect();
-    assert_eq!(default.len(), 1, "{list}");
-    assert_eq!(default[0]["name"], "aranet-rail");
-    assert_eq!(default[0]["calibrated"], true);
     assert!(list["failed"].as_array().unwrap().is_empty(), "{list}");
+    let listed = |name: &str| -> Value {
+        let found: Vec<&Value> = list["models"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|m| m["name"] == name)
+            .collect();
+        assert_eq!(found.len(), 1, "{name}: {list}");
+        found[0].clone()
+    };
+    let default = listed("aranet-rail");
+    assert_eq!(default["default"], true, "{list}");
+    assert_eq!(default["calibrated"], true);
+    assert_eq!(default["pose_frame"], "principal");
+    let fixture = listed("aranet-rail-fixture");
+    assert_eq!(fixture["default"], false, "{list}");
+    assert_eq!(fixture["calibrated"], true);
+    assert_eq!(fixture["pose_frame"], "scan");
 
-    let mut families = 0;
-    for entry in std::fs::read_dir("tests/fixtures/aranet-rail").unwrap() {
-        let dir = entry.unwrap().path();
-        let family = dir.file_name().unwrap().to_str().unwrap().to_string();
+    let card: Value = serde_json::from_slice(
+        &std::fs::read("models/aranet-rail-fixture/calibration.json")
+            .expect("the fixture model's calibration"),
+    )
+    .unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(39);
+    for (family, scan, complete) in fixtures() {
+        // The fixture model in its own pose, against its card.
         let row = card["test_families"]
             .as_array()
             .unwrap()
             .iter()
             .find(|r| r["family"] == family.as_str())
-            .unwrap_or_else(|| panic!("the model card has no row for {family}"));
+            .unwrap_or_else(|| panic!("the fixture model's card has no row for {family}"));
         let bound =
             (MARGIN * row["mean"].as_f64().unwrap()).max(SLACK * row["max"].as_f64().unwrap());
         let answer = server.post_json(
-            "/v1/complete",
-            &json!({
-                "points": points(&dir.join("partial.bin")),
-                "reference": points(&dir.join("complete.bin")),
-            }),
+            "/v1/models/aranet-rail-fixture/complete",
+            &json!({ "points": scan, "reference": complete }),
         );
-        assert_eq!(answer["model"], "aranet-rail", "{answer}");
+        assert_eq!(answer["model"], "aranet-rail-fixture", "{answer}");
         let q = &answer["quality"];
         let got = q["reference"]["gt_to_pre"].as_f64().unwrap();
         assert!(
@@ -87,7 +154,50 @@ fn the_readme_serves_aranet_rail_and_held_out_scans_meet_the_model_card() {
                 && e["value"].as_f64().unwrap() <= e["high"].as_f64().unwrap(),
             "{e}"
         );
-        families += 1;
+
+        // The default model, the scan turned ten times: one completion, which closes the hole.
+        let centre = centroid(&scan);
+        let radius_sq = scan
+            .iter()
+            .map(|p| {
+                (0..3)
+                    .map(|k| (f64::from(p[k]) - centre[k]).powi(2))
+                    .sum::<f64>()
+            })
+            .fold(0.0, f64::max);
+        let copy = gt_to_pre(&scan, &complete);
+        let mut first: Option<Vec<[f32; 3]>> = None;
+        for turn in 0..TURNS {
+            let rotation = Rotation::uniform(&mut rng);
+            let answer = server.post_json(
+                "/v1/complete",
+                &json!({ "points": turned(&scan, &rotation, centre) }),
+            );
+            assert_eq!(answer["model"], "aranet-rail", "{answer}");
+            let back = rotation.inverse();
+            let predicted = turned(&answer_points(&answer, "predicted"), &back, centre);
+            let answered = turned(&answer_points(&answer, "points"), &back, centre);
+            let closes = gt_to_pre(&answered, &complete) / copy;
+            assert!(
+                closes < CLOSES_HOLE,
+                "{family}, turn {turn}: the answer keeps {closes:.3} of the scan alone's \
+                 Gt→Pre ({} points predicted)",
+                predicted.len()
+            );
+            match &first {
+                None => first = Some(predicted),
+                Some(first) => {
+                    let apart = NearestDistances::compute(&predicted, first)
+                        .unwrap()
+                        .chamfer_l2()
+                        / radius_sq;
+                    assert!(
+                        apart < SAME_COMPLETION,
+                        "{family}, turn {turn}: turned back, the prediction lies {apart:.2e} \
+                         (Chamfer over the squared radius) from the first turn's"
+                    );
+                }
+            }
+        }
     }
-    assert_eq!(families, 8, "one held-out scan per part family");
 }

@@ -261,6 +261,15 @@ fn stream_args<'a>(cfg: &'a Path, out: &'a Path, epochs: &'a str) -> Vec<&'a str
     args
 }
 
+/// A one-epoch stream run of the tiny ARaNet at `dir/name`: a model directory to evaluate.
+fn tiny_stream_run(dir: &Path, name: &str) -> PathBuf {
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(&cfg, TINY_ARANET).unwrap();
+    let run = dir.join(name);
+    ok(&stream_args(&cfg, &run, "1"));
+    run
+}
+
 #[test]
 fn a_stream_run_trains_on_fresh_samples_and_resumes_exactly() {
     let dir = tempfile::tempdir().unwrap();
@@ -646,10 +655,7 @@ fn stream_eval(model: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
 #[test]
 fn eval_on_generated_parts_follows_pfnet_protocol_in_both_frames() {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("tiny.toml");
-    std::fs::write(&cfg, TINY_ARANET).unwrap();
-    let model = dir.path().join("model");
-    ok(&stream_args(&cfg, &model, "1"));
+    let model = tiny_stream_run(dir.path(), "model");
     let eval = |out: &Path, extra: &[&str]| stream_eval(&model, out, extra);
     let out = dir.path().join("eval");
     let report = eval(&out, &["--resilience-samples", "8"]);
@@ -888,10 +894,7 @@ fn eval_on_a_shapenet_part_fixture_and_pcn_training() {
 #[test]
 fn eval_scores_every_scan_protocol_beside_the_copy_baseline_in_millimetres() {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("tiny.toml");
-    std::fs::write(&cfg, TINY_ARANET).unwrap();
-    let model = dir.path().join("model");
-    ok(&stream_args(&cfg, &model, "1"));
+    let model = tiny_stream_run(dir.path(), "model");
     // A constant quality interval wide enough to hold every answer.
     let calibrate = |low: f64, high: f64| {
         let mut manifest = Manifest::read(&model).unwrap();
@@ -1028,10 +1031,7 @@ fn eval_scores_every_scan_protocol_beside_the_copy_baseline_in_millimetres() {
 #[test]
 fn eval_answers_refit_the_calibration_and_eval_sees_the_same_coverage() {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("tiny.toml");
-    std::fs::write(&cfg, TINY_ARANET).unwrap();
-    let model = dir.path().join("model");
-    ok(&stream_args(&cfg, &model, "1"));
+    let model = tiny_stream_run(dir.path(), "model");
     let answers = dir.path().join("val.jsonl");
     let eval = |out: &str, extra: &[&str]| {
         let flags = [
@@ -1312,10 +1312,7 @@ noise_severity = [0.1, 0.5]
 #[test]
 fn the_ship_script_takes_a_run_to_a_model_directory_with_familiarity_and_calibration() {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("tiny.toml");
-    std::fs::write(&cfg, TINY_ARANET).unwrap();
-    let run = dir.path().join("run");
-    ok(&stream_args(&cfg, &run, "1"));
+    let run = tiny_stream_run(dir.path(), "run");
     let out = dir.path().join("shipped");
     // The card's prose, as a person writes it for a real run.
     let notes = dir.path().join("notes.json");

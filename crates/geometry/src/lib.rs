@@ -11,3 +11,8 @@ pub mod io;
 pub mod metrics;
 pub mod simd;
 pub mod synth;
+
+/// The code examples of docs/formats.md, compiled by `cargo test --doc`.
+#[cfg(doctest)]
+#[doc = include_str!("../../../docs/formats.md")]
+pub struct FormatsDoc;

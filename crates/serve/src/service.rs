@@ -381,7 +381,7 @@ async fn blocking<T: Send + 'static>(
 mod tests {
     use super::*;
     use crate::config::ModelControl;
-    use crate::testing::{text_service, write_model};
+    use crate::testing::{line_scan, text_service, write_model};
     use aranet_core::RequestOptions;
 
     /// A service over one model whose forward takes 300 ms.
@@ -403,9 +403,8 @@ mod tests {
     /// A scan of 100 points, and `tag` handed back to the caller beside the completion.
     fn parse(tag: u32) -> impl FnOnce(Limits) -> Result<(CompletionRequest, u32), ServeError> {
         move |_| {
-            let points = (0..100).map(|i| [i as f32, (i % 7) as f32, 1.0]).collect();
             let request = CompletionRequest {
-                points,
+                points: line_scan(),
                 reference: None,
                 options: RequestOptions::default(),
             };

@@ -5,6 +5,7 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
 
+use crate::auth::{Access, ApiKeys};
 use crate::batcher::BatchPolicy;
 use crate::config::ModelControl;
 use crate::priority::Priorities;
@@ -75,6 +76,19 @@ impl ModelLoader for TextLoader {
             },
             completer: Arc::new(Echo { delay }),
         })
+    }
+}
+
+/// A scan of 100 points along a line, the input of the in-process completions.
+pub(crate) fn line_scan() -> Vec<[f32; 3]> {
+    (0..100).map(|i| [i as f32, (i % 7) as f32, 1.0]).collect()
+}
+
+/// Access with inference key `infer` and admin key `admin`.
+pub(crate) fn keyed_access() -> Access {
+    Access {
+        inference: ApiKeys::load(Some("infer"), None).unwrap(),
+        admin: ApiKeys::load(Some("admin"), None).unwrap(),
     }
 }
 

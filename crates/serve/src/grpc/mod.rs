@@ -530,7 +530,7 @@ mod tests {
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn the_completion_service_answers_in_process() {
         use crate::config::ModelControl;
-        use crate::testing::{text_service, write_model};
+        use crate::testing::{line_scan, text_service, write_model};
         let root = tempfile::tempdir().unwrap();
         write_model(root.path(), "echo", "echo 1");
         let completions = Completions::new(text_service(root.path(), ModelControl::None));
@@ -543,7 +543,7 @@ mod tests {
         assert_eq!(listed.models[0].name, "echo");
         // The text loader's models read the scan's own axes.
         assert_eq!(listed.models[0].pose_frame, "scan");
-        let scan: Vec<Point> = (0..100).map(|i| [i as f32, (i % 7) as f32, 1.0]).collect();
+        let scan = line_scan();
         let request = |model: &str| {
             Request::new(CompleteRequest {
                 model: model.into(),

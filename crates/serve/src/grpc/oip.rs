@@ -231,7 +231,7 @@ impl pb::grpc_inference_service_server::GrpcInferenceService for Inference {
 mod tests {
     use super::*;
     use crate::config::ModelControl;
-    use crate::testing::{text_service, write_model};
+    use crate::testing::{keyed_access, line_scan, text_service, write_model};
     use pb::grpc_inference_service_server::GrpcInferenceService;
     use tonic::Code;
 
@@ -288,7 +288,7 @@ mod tests {
                 .ready
         );
 
-        let scan: Vec<[f32; 3]> = (0..100).map(|i| [i as f32, (i % 7) as f32, 1.0]).collect();
+        let scan = line_scan();
         let answer = inference
             .model_infer(infer("echo", &scan, vec![100, 3]))
             .await
@@ -324,16 +324,11 @@ mod tests {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn repository_calls_unload_and_load_in_process_and_need_the_admin_key() {
-        use crate::auth::ApiKeys;
         let root = tempfile::tempdir().unwrap();
         write_model(root.path(), "echo", "echo 1");
-        let access = Access {
-            inference: ApiKeys::load(Some("infer"), None).unwrap(),
-            admin: ApiKeys::load(Some("admin"), None).unwrap(),
-        };
         let inference = Inference::new(
             text_service(root.path(), ModelControl::Explicit),
-            Arc::new(access),
+            Arc::new(keyed_access()),
         );
         fn keyed<T>(key: &str, r: T) -> GrpcRequest<T> {
             let mut r = GrpcRequest::new(r);

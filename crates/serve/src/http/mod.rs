@@ -147,9 +147,8 @@ async fn admit(admitted: bool, refusal: ServeError, req: Request, next: Next) ->
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::auth::ApiKeys;
     use crate::config::ModelControl;
-    use crate::testing::{text_service, write_model};
+    use crate::testing::{keyed_access, line_scan, text_service, write_model};
     use axum::body::{Body, to_bytes};
     use axum::http::{HeaderMap, StatusCode};
     use serde_json::{Value, json};
@@ -164,14 +163,10 @@ mod tests {
 
     /// The router over `service`, with inference key `infer` and admin key `admin`.
     fn router_over(service: Arc<Service>) -> Router {
-        let access = Access {
-            inference: ApiKeys::load(Some("infer"), None).unwrap(),
-            admin: ApiKeys::load(Some("admin"), None).unwrap(),
-        };
         router(
             AppState {
                 service,
-                access: Arc::new(access),
+                access: Arc::new(keyed_access()),
             },
             true,
         )
@@ -205,8 +200,7 @@ mod tests {
     }
 
     fn scan() -> Value {
-        let points: Vec<[f32; 3]> = (0..100).map(|i| [i as f32, (i % 7) as f32, 1.0]).collect();
-        json!({ "points": points })
+        json!({ "points": line_scan() })
     }
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
