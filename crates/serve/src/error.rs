@@ -58,6 +58,10 @@ pub struct ClassRow {
     pub grpc: i32,
     /// Its canonical name: the `code` label of gRPC requests in the metrics.
     pub grpc_name: &'static str,
+    /// When a request ends in it (docs/api.md's error reference).
+    pub when: &'static str,
+    /// What the caller can do about it.
+    pub remedy: &'static str,
 }
 
 impl ErrorClass {
@@ -87,11 +91,59 @@ impl ErrorClass {
             ErrorClass::Unauthenticated => ("unauthenticated", 401, 16, "UNAUTHENTICATED"),
             ErrorClass::Internal => ("internal", 500, 13, "INTERNAL"),
         };
+        let (when, remedy) = match self {
+            ErrorClass::InvalidArgument => (
+                "malformed body, NaN/Inf, fewer than 64 points, bad shape or dtype, unsupported \
+                 Content-Type, bad option",
+                "fix the request: the message names the field, the option or the point",
+            ),
+            ErrorClass::TooLarge => (
+                "body over `max_body_bytes` (from `Content-Length`, before it is read), points \
+                 over `max_points` (from a PLY/PCD header or counted while a JSON body arrives), \
+                 more memory than the budget allows one request",
+                "send fewer points (thin the scan) or raise the limit",
+            ),
+            ErrorClass::NotFound => (
+                "unknown model or version",
+                "list the served models (`GET /v1/models`) and name one of them",
+            ),
+            ErrorClass::Overloaded => (
+                "queue full, concurrency limit, the memory budget full after `memory_wait_ms` \
+                 (before the body is read); REST adds `Retry-After`",
+                "retry after `Retry-After` with backoff; if it persists, add capacity \
+                 (docs/operations.md \"Capacity per core\")",
+            ),
+            ErrorClass::DeadlineExceeded => (
+                "the request's deadline (`timeout_ms`, `X-Request-Timeout-Ms`, `grpc-timeout` or \
+                 `default_timeout_ms`) passed before its answer",
+                "allow a longer deadline, or send when the queue is shorter",
+            ),
+            ErrorClass::RequestTimeout => (
+                "the body did not arrive within `body_read_timeout_ms` (the connection is then \
+                 closed)",
+                "send the body at once; check the network path",
+            ),
+            ErrorClass::Unavailable => (
+                "draining (shutting down) or no model loaded",
+                "retry on another instance; `/readyz` says when this one is ready",
+            ),
+            ErrorClass::Unauthenticated => (
+                "missing or wrong API key",
+                "send `Authorization: Bearer KEY` (gRPC: `authorization` metadata) with a \
+                 configured key",
+            ),
+            ErrorClass::Internal => (
+                "a fault of the service",
+                "report it with the answer's `x-request-id`",
+            ),
+        };
         ClassRow {
             code,
             http,
             grpc,
             grpc_name,
+            when,
+            remedy,
         }
     }
 
@@ -255,5 +307,24 @@ mod tests {
                 row.grpc_name.replace('_', "")
             );
         }
+    }
+
+    #[test]
+    fn the_api_guide_carries_the_error_table() {
+        let rows: Vec<String> = ErrorClass::ALL
+            .iter()
+            .map(|class| {
+                let r = class.row();
+                format!(
+                    "| `{}` | {} | {} `{}` | {} | {} |",
+                    r.code, r.http, r.grpc, r.grpc_name, r.when, r.remedy
+                )
+            })
+            .collect();
+        let table = format!(
+            "| code | HTTP | gRPC | when | what to do |\n|---|---|---|---|---|\n{}\n",
+            rows.join("\n")
+        );
+        crate::testing::check_generated_section("docs/api.md", "the error reference", &table);
     }
 }

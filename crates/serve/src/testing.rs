@@ -130,3 +130,37 @@ pub(crate) fn text_service_with(
     .unwrap();
     Arc::new(Service::new(repo, metrics, Limits::default(), 4))
 }
+
+/// Checks that the section of `doc` (a path from the repository root) between the markers
+/// `<!-- NAME: generated … -->` and `<!-- end of NAME -->` is `text`; `ARANET_BLESS=1`
+/// rewrites it instead. The docs' generated references are kept true this way.
+pub(crate) fn check_generated_section(doc: &str, name: &str, text: &str) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .join(doc);
+    let content = std::fs::read_to_string(&path).unwrap();
+    let begin = format!(
+        "<!-- {name}: generated from the code; ARANET_BLESS=1 cargo test -p aranet-serve --lib rewrites it -->\n"
+    );
+    let end = format!("<!-- end of {name} -->\n");
+    let start = content
+        .find(&begin)
+        .unwrap_or_else(|| panic!("{doc}: no {begin}"))
+        + begin.len();
+    let stop = content
+        .find(&end)
+        .unwrap_or_else(|| panic!("{doc}: no {end}"));
+    if std::env::var("ARANET_BLESS").as_deref() == Ok("1") {
+        std::fs::write(
+            &path,
+            format!("{}{text}{}", &content[..start], &content[stop..]),
+        )
+        .unwrap();
+        return;
+    }
+    assert_eq!(
+        content[start..stop],
+        *text,
+        "{doc}: {name} is stale (ARANET_BLESS=1 rewrites it)"
+    );
+}
