@@ -42,7 +42,7 @@ fn grpc_as_json(r: &CompleteResponse) -> Value {
     let q = r.quality.as_ref().unwrap();
     let e = q.expected_gt_to_pre.as_ref().unwrap();
     let (surface, hole) = (q.surface.as_ref().unwrap(), q.hole.as_ref().unwrap());
-    json!({
+    let mut answer = json!({
         "model": r.model,
         "version": r.version,
         "points": points(&r.points),
@@ -70,7 +70,16 @@ fn grpc_as_json(r: &CompleteResponse) -> Value {
                 "dropped": hole.dropped,
             },
         },
-    })
+    });
+    // The optional parts of the quality block, where the model has what makes them.
+    let quality = answer["quality"].as_object_mut().unwrap();
+    if let Some(f) = q.familiarity {
+        quality.insert("familiarity".into(), json!(f));
+    }
+    if let Some(r) = q.failure_risk {
+        quality.insert("failure_risk".into(), json!(r));
+    }
+    answer
 }
 
 /// The largest absolute coordinate of an answer's points: the scale of its coordinates.
@@ -138,6 +147,8 @@ fn is_f32(path: &str) -> bool {
             ".quality.hole.probability",
             ".quality.hole.threshold",
             ".quality.surface.k",
+            ".quality.familiarity",
+            ".quality.failure_risk",
         ]
         .contains(&path)
 }

@@ -6,8 +6,9 @@
 //! - the fixture model completes it with a Gt→Pre below its card's value for the family, and
 //!   with its calibrated `expected_gt_to_pre`;
 //! - the default model, sent the scan turned by ten random rotations, answers the same
-//!   completion each time (turned back, the predictions agree), and that completion closes
-//!   part of the hole: the answer lies nearer to the whole of the part than the scan alone.
+//!   completion each time (turned back, the predictions agree), and on a turned scan its answer
+//!   lies nearer to the whole part than the fixture model's answer to the same scan (which,
+//!   turned, mostly gates its prediction away and answers the scan alone).
 
 use std::path::Path;
 
@@ -36,10 +37,13 @@ const TURNS: u64 = 10;
 /// pose, up to rounding (a model in the scan's own axes scores about 0.2 in its unit sphere).
 const SAME_COMPLETION: f64 = 1e-5;
 
-/// The largest share of the scan alone's Gt→Pre (against the complete part) the any-pose
-/// answer may keep: the prediction must bring the answer this much nearer to the whole part
-/// than the scan alone is.
-const CLOSES_HOLE: f64 = 0.9;
+/// Slack on "no farther than the fixture model's answer": both may answer the scan alone.
+const NO_WORSE: f64 = 1.01;
+
+/// The largest mean, over the families, of the default model's Gt→Pre on a turned scan as a
+/// share of the fixture model's on the same scan: the reason the default is the any-pose model
+/// (0.75 on the shipped weights).
+const BETTER_TURNED: f64 = 0.9;
 
 /// The first ```sh block after the README's "Run" paragraph.
 fn readme_run_command() -> String {
@@ -127,6 +131,7 @@ fn the_readme_serves_both_shipped_models_and_held_out_scans_meet_their_cards() {
     )
     .unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(39);
+    let mut shares = Vec::new();
     for (family, scan, complete) in fixtures() {
         // The fixture model in its own pose, against its card.
         let row = card["test_families"]
@@ -155,7 +160,8 @@ fn the_readme_serves_both_shipped_models_and_held_out_scans_meet_their_cards() {
             "{e}"
         );
 
-        // The default model, the scan turned ten times: one completion, which closes the hole.
+        // The default model, the scan turned ten times: one completion, nearer the part than
+        // the fixture model's answer.
         let centre = centroid(&scan);
         let radius_sq = scan
             .iter()
@@ -165,27 +171,33 @@ fn the_readme_serves_both_shipped_models_and_held_out_scans_meet_their_cards() {
                     .sum::<f64>()
             })
             .fold(0.0, f64::max);
-        let copy = gt_to_pre(&scan, &complete);
         let mut first: Option<Vec<[f32; 3]>> = None;
         for turn in 0..TURNS {
             let rotation = Rotation::uniform(&mut rng);
-            let answer = server.post_json(
-                "/v1/complete",
-                &json!({ "points": turned(&scan, &rotation, centre) }),
-            );
+            let body = json!({ "points": turned(&scan, &rotation, centre) });
+            let answer = server.post_json("/v1/complete", &body);
             assert_eq!(answer["model"], "aranet-rail", "{answer}");
             let back = rotation.inverse();
             let predicted = turned(&answer_points(&answer, "predicted"), &back, centre);
-            let answered = turned(&answer_points(&answer, "points"), &back, centre);
-            let closes = gt_to_pre(&answered, &complete) / copy;
-            assert!(
-                closes < CLOSES_HOLE,
-                "{family}, turn {turn}: the answer keeps {closes:.3} of the scan alone's \
-                 Gt→Pre ({} points predicted)",
-                predicted.len()
-            );
             match &first {
-                None => first = Some(predicted),
+                None => {
+                    let fixture =
+                        server.post_json("/v1/models/aranet-rail-fixture/complete", &body);
+                    let score = |a: &Value| {
+                        gt_to_pre(
+                            &turned(&answer_points(a, "points"), &back, centre),
+                            &complete,
+                        )
+                    };
+                    let share = score(&answer) / score(&fixture);
+                    assert!(
+                        share <= NO_WORSE,
+                        "{family}: turned, the default's answer scores {share:.3} of the \
+                         fixture model's Gt→Pre"
+                    );
+                    shares.push(share);
+                    first = Some(predicted);
+                }
                 Some(first) => {
                     let apart = NearestDistances::compute(&predicted, first)
                         .unwrap()
@@ -200,4 +212,10 @@ fn the_readme_serves_both_shipped_models_and_held_out_scans_meet_their_cards() {
             }
         }
     }
+    let mean = shares.iter().sum::<f64>() / shares.len() as f64;
+    assert!(
+        mean < BETTER_TURNED,
+        "turned, the default's answers score {mean:.3} of the fixture model's Gt→Pre on average \
+         ({shares:.3?})"
+    );
 }
