@@ -80,19 +80,27 @@ fn gt_to_pre(answer: &[[f32; 3]], complete: &[[f32; 3]]) -> f64 {
         .gt_to_pre()
 }
 
-/// The fixture families, each with its scan and complete part.
-fn fixtures() -> Vec<(String, Vec<[f32; 3]>, Vec<[f32; 3]>)> {
-    let mut all: Vec<_> = std::fs::read_dir("tests/fixtures/aranet-rail")
+/// One held-out scan and its complete part.
+struct Fixture {
+    family: String,
+    scan: Vec<[f32; 3]>,
+    complete: Vec<[f32; 3]>,
+}
+
+/// The fixtures, one per family, in name order.
+fn fixtures() -> Vec<Fixture> {
+    let mut all: Vec<Fixture> = std::fs::read_dir("tests/fixtures/aranet-rail")
         .unwrap()
         .map(|entry| {
             let dir = entry.unwrap().path();
-            let family = dir.file_name().unwrap().to_str().unwrap().to_string();
-            let scan = points(&dir.join("partial.bin"));
-            let complete = points(&dir.join("complete.bin"));
-            (family, scan, complete)
+            Fixture {
+                family: dir.file_name().unwrap().to_str().unwrap().to_string(),
+                scan: points(&dir.join("partial.bin")),
+                complete: points(&dir.join("complete.bin")),
+            }
         })
         .collect();
-    all.sort_by(|a, b| a.0.cmp(&b.0));
+    all.sort_by(|a, b| a.family.cmp(&b.family));
     assert_eq!(all.len(), 8, "one held-out scan per part family");
     all
 }
@@ -132,7 +140,12 @@ fn the_readme_serves_both_shipped_models_and_held_out_scans_meet_their_cards() {
     .unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(39);
     let mut shares = Vec::new();
-    for (family, scan, complete) in fixtures() {
+    for Fixture {
+        family,
+        scan,
+        complete,
+    } in fixtures()
+    {
         // The fixture model in its own pose, against its card.
         let row = card["test_families"]
             .as_array()
