@@ -13,6 +13,7 @@ mod serve_support;
 
 mod backend_choice;
 mod cli;
+mod examples;
 mod model_parity;
 mod serve_answers_golden;
 mod serve_cli;

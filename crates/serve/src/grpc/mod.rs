@@ -492,6 +492,22 @@ mod tests {
     use super::*;
     use tonic::Code;
 
+    #[test]
+    fn the_repositorys_descriptor_set_is_the_servers() {
+        // proto/aranet.binpb lets clients without generated stubs build the messages (the
+        // Python streaming example): it must be what the server was built from.
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../proto/aranet.binpb");
+        if std::env::var("ARANET_BLESS").as_deref() == Ok("1") {
+            std::fs::write(&path, proto::FILE_DESCRIPTOR_SET).unwrap();
+            return;
+        }
+        assert!(
+            std::fs::read(&path).unwrap() == proto::FILE_DESCRIPTOR_SET,
+            "proto/aranet.binpb is stale (ARANET_BLESS=1 cargo test -p aranet-serve --lib rewrites it)"
+        );
+    }
+
     /// `pose` and `up` of the options message make one hint; a short `up`, an unknown pose and
     /// both at once are refused.
     #[test]
