@@ -66,6 +66,18 @@ fn the_viewer_draws_a_completion_and_shows_the_apis_numbers_and_errors() {
         "{report}"
     );
     assert!(docs["operations"].as_u64().unwrap() >= 20, "{report}");
+    // The page shows the shipped default model's name and version: the screenshot the README
+    // carries (taken with ARANET_VIEWER_SCREENSHOT) is of the model that ships.
+    let manifest: toml::Table = toml::from_str(
+        &std::fs::read_to_string(root.join("models/aranet-rail/model.toml")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(report["answer"]["model"], "aranet-rail", "{report}");
+    assert_eq!(
+        report["answer"]["version"].as_str(),
+        manifest["version"].as_str(),
+        "{report}"
+    );
     let png = std::fs::read(&screenshot).unwrap();
     assert!(png.starts_with(b"\x89PNG"), "not a PNG screenshot");
     if let Some(keep) = std::env::var_os("ARANET_VIEWER_SCREENSHOT") {

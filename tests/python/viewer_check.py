@@ -150,7 +150,9 @@ def main():
         counts = page.evaluate(COUNT_PIXELS, COLOURS)
         for layer in ["observed", "predicted"]:
             check(counts[layer] >= min_pixels, f"{counts[layer]} {layer} pixels drawn (want ≥ {min_pixels}); console {console}")
-        summary["answer"] = {"points": len(answer["points"]), "predicted": expected_summary["predicted"], "pixels": counts}
+        shown_cells = dict(cells)
+        summary["answer"] = {"points": len(answer["points"]), "predicted": expected_summary["predicted"], "pixels": counts,
+                             "model": shown_cells.get("model"), "version": shown_cells.get("version")}
         check(page.get_attribute("#download", "href").startswith("blob:"), "no PLY download")
 
         # Toggling a layer hides it.
