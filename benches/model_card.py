@@ -2,8 +2,12 @@
 """Writes a model directory's MODEL_CARD.md from the reports `aranet eval` and `aranet calibrate`
 wrote for it, so every number in the card is one that was measured on the shipped weights.
 
-    benches/model_card.py MODEL_DIR --notes NOTES.json --val VAL_REPORT.json \
-        --latency LATENCY_REPORT.json [--out MODEL_DIR/MODEL_CARD.md]
+    benches/model_card.py MODEL_DIR [--notes NOTES.json --val VAL_REPORT.json \
+        --latency LATENCY_REPORT.json] [--out MODEL_DIR/MODEL_CARD.md]
+
+Without them, the notes and the two reports are read from the model directory itself
+(`card-notes.json`, `eval-val.json`, `eval-latency.json`, which benches/model_card.sh copies
+there), so every card can be regenerated from its directory and compared with the one in git.
 
 MODEL_DIR must hold eval.json (the test evaluation), calibration.json and model.toml; where it
 also holds eval-single-view.json (`aranet eval --view ...`) and eval-real.json (`aranet eval
@@ -14,7 +18,7 @@ config file), `plan`, `commands`, `pictures`, `hole_gate`, `limits` (list), `pre
 (the replaced model's figures for comparison; optional), `data` (a sentence on a mix other than
 the default; optional), `role` (the card's opening words, where the model is not the
 repository's default; optional) and `control` (what is known about the architecture
-comparison).
+comparison). `built_by` in the notes stands for --built-by.
 """
 
 import argparse
@@ -246,13 +250,20 @@ def resilience_table(cells):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("model", type=pathlib.Path)
-    ap.add_argument("--notes", type=pathlib.Path, required=True)
-    ap.add_argument("--val", type=pathlib.Path, required=True)
-    ap.add_argument("--latency", type=pathlib.Path, required=True)
+    ap.add_argument("--notes", type=pathlib.Path,
+                    help="the card's prose (default: MODEL_DIR/card-notes.json)")
+    ap.add_argument("--val", type=pathlib.Path,
+                    help="the val evaluation's report (default: MODEL_DIR/eval-val.json)")
+    ap.add_argument("--latency", type=pathlib.Path,
+                    help="the latency run's report (default: MODEL_DIR/eval-latency.json)")
     ap.add_argument("--out", type=pathlib.Path)
     ap.add_argument("--built-by", help="the command that built the model directory")
     a = ap.parse_args()
+    a.notes = a.notes or a.model / "card-notes.json"
+    a.val = a.val or a.model / "eval-val.json"
+    a.latency = a.latency or a.model / "eval-latency.json"
     notes = json.loads(a.notes.read_text())
+    a.built_by = a.built_by or notes.get("built_by")
     test = json.loads((a.model / "eval.json").read_text())
     val = json.loads(a.val.read_text())
     latency = json.loads(a.latency.read_text())["latency"]

@@ -59,6 +59,22 @@ fn tritonclient_completes_a_cloud_over_http_and_grpc() {
         assert_eq!(r["model_ready"], true);
         assert_eq!(r["absent_ready"], false);
         assert_eq!(r["server_name"], "aranet");
+        let config = &r["config"];
+        assert_eq!(config["max_batch_size"], 0, "{config}");
+        assert_eq!(
+            config["inputs"],
+            json!([["points", "TYPE_FP32"], ["reference", "TYPE_FP32"]]),
+            "{config}"
+        );
+        assert!(config["instances"].as_u64().unwrap() >= 1, "{config}");
+        assert!(
+            config["max_batch"]
+                .as_str()
+                .unwrap()
+                .parse::<usize>()
+                .unwrap()
+                >= 1
+        );
         assert_eq!(r["inputs"], json!(["points", "reference"]));
         assert_eq!(
             r["outputs"],
@@ -91,5 +107,69 @@ fn tritonclient_completes_a_cloud_over_http_and_grpc() {
                 .contains("absent"),
             "{r}"
         );
+    }
+}
+
+/// Triton's own load tool, `perf_analyzer` (tests/python/perf-analyzer.sh puts it in place; the
+/// path comes in `ARANET_PERF_ANALYZER`), drives the server over HTTP and over gRPC: it reads
+/// the model's metadata and Triton configuration, sends the scan of an input-data file at
+/// concurrency 1 for 10 requests a window, and writes its throughput and latencies.
+#[test]
+fn tritons_perf_analyzer_loads_the_server_over_http_and_grpc() {
+    let exe = std::env::var_os("ARANET_PERF_ANALYZER")
+        .map(std::path::PathBuf::from)
+        .or_else(|| {
+            std::env::var_os("HOME").map(|h| {
+                std::path::PathBuf::from(h).join(".cache/aranet-perf-analyzer/perf_analyzer")
+            })
+        })
+        .unwrap();
+    assert!(
+        exe.exists(),
+        "perf_analyzer not found at {} — run tests/run.sh (tests/python/perf-analyzer.sh) or set \
+         ARANET_PERF_ANALYZER",
+        exe.display()
+    );
+    let repo = repository();
+    let server = Server::start(repo.path(), &[], &[]);
+    let scan = lower_half(&sphere(3000, 120.0, [1500.0, -200.0, 40.0]), -200.0);
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("input.json");
+    let content: Vec<f32> = scan.iter().flatten().copied().collect();
+    let input = json!({"data": [{"points": {"content": content, "shape": [scan.len(), 3]}}]});
+    std::fs::write(&data, input.to_string()).unwrap();
+    for (protocol, url) in [("http", server.url("")), ("grpc", server.grpc.clone())] {
+        let csv = dir.path().join(format!("{protocol}.csv"));
+        let out = std::process::Command::new(&exe)
+            .args(["-m", "rail", "-i", protocol, "-u"])
+            .arg(url.trim_start_matches("http://"))
+            .arg("--input-data")
+            .arg(&data)
+            .args(["--measurement-mode", "count_windows"])
+            .args(["--measurement-request-count", "10"])
+            .args(["--stability-percentage", "100", "--max-trials", "3"])
+            .arg("-f")
+            .arg(&csv)
+            .env("LD_LIBRARY_PATH", exe.parent().unwrap().join("lib"))
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{protocol}: {stdout}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        // Concurrency,Inferences/Second,Client Send,Client Recv,p50 latency,…
+        let report = std::fs::read_to_string(&csv).unwrap();
+        let row: Vec<f64> = report
+            .lines()
+            .nth(1)
+            .unwrap_or_else(|| panic!("{protocol}: no measurement in {report}"))
+            .split(',')
+            .map(|v| v.parse().unwrap())
+            .collect();
+        assert_eq!(row[0], 1.0, "{protocol}: concurrency");
+        assert!(row[1] > 0.0, "{protocol}: throughput {report}");
+        assert!(row[4] > 0.0, "{protocol}: p50 latency {report}");
     }
 }

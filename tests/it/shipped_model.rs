@@ -232,3 +232,45 @@ fn the_readme_serves_both_shipped_models_and_held_out_scans_meet_their_cards() {
          ({shares:.3?})"
     );
 }
+
+/// Every shipped model card is what its directory's reports say: benches/model_card.py,
+/// run on the model directory alone (its eval reports, calibration, manifest and the card's
+/// notes), writes the card in git byte for byte.
+#[test]
+fn every_model_card_is_regenerated_from_its_reports() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = tempfile::tempdir().unwrap();
+    let mut cards = 0;
+    for entry in std::fs::read_dir(root.join("models")).unwrap() {
+        let dir = entry.unwrap().path();
+        let card = dir.join("MODEL_CARD.md");
+        if !card.exists() {
+            continue;
+        }
+        let written = out.path().join(format!("{cards}.md"));
+        let run = crate::common::python()
+            .arg(root.join("benches/model_card.py"))
+            .arg(&dir)
+            .arg("--out")
+            .arg(&written)
+            .output()
+            .unwrap();
+        assert!(
+            run.status.success(),
+            "{}: {}",
+            dir.display(),
+            String::from_utf8_lossy(&run.stderr)
+        );
+        assert!(
+            std::fs::read(&written).unwrap() == std::fs::read(&card).unwrap(),
+            "{}: the card differs from what its reports say (benches/model_card.py {} rewrites it)",
+            card.display(),
+            dir.display()
+        );
+        cards += 1;
+    }
+    assert!(
+        cards >= 2,
+        "the default and the fixture-pose model carry cards"
+    );
+}

@@ -40,6 +40,16 @@ def run(module, url, scan, out_dir, tag):
 
         meta = MessageToDict(meta, preserving_proto_field_name=True)
         model = MessageToDict(model, preserving_proto_field_name=True)
+    # Triton's model configuration, in tritonclient's own message on gRPC.
+    config = client.get_model_config("rail")
+    if module is grpcclient:
+        config = MessageToDict(config.config, preserving_proto_field_name=True)
+    report["config"] = {
+        "max_batch_size": config.get("max_batch_size", 0),
+        "inputs": [(t["name"], t["data_type"]) for t in config["input"]],
+        "instances": config["instance_group"][0]["count"],
+        "max_batch": config["parameters"]["aranet_max_batch"]["string_value"],
+    }
     report["server_name"] = meta["name"]
     report["inputs"] = [t["name"] for t in model["inputs"]]
     report["outputs"] = [t["name"] for t in model["outputs"]]

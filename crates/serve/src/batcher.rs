@@ -248,6 +248,11 @@ impl Batcher {
         &self.shared.policy.priorities
     }
 
+    /// The policy this queue batches by.
+    pub fn policy(&self) -> &BatchPolicy {
+        &self.shared.policy
+    }
+
     /// Requests every level may hold together now (the budget-sized levels as last resized).
     pub fn capacity(&self) -> usize {
         self.shared.capacity()

@@ -323,6 +323,86 @@ pub(crate) fn tensor_metadata() -> (Vec<TensorSpec>, Vec<TensorSpec>) {
     (inputs, outputs)
 }
 
+/// What Triton's model configuration extension says of a served model (REST
+/// `GET /v2/models/{m}/config`, gRPC `ModelConfig`), in Triton's terms: the tensors carry no
+/// batch dimension, so `max_batch_size` is 0, while the server-side batcher, which batches
+/// whole requests, is described by `dynamic_batching` (its queue delay, priority levels, queue
+/// size and default deadline) and the `aranet_max_batch` parameter (D-serve-25).
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct ModelConfig {
+    /// The model.
+    pub name: String,
+    /// How many versions of it are served.
+    pub versions: usize,
+    /// Inputs: name, Triton data type, dims, whether optional.
+    pub inputs: Vec<(&'static str, &'static str, Vec<i64>, bool)>,
+    /// Outputs: name, Triton data type, dims.
+    pub outputs: Vec<(&'static str, &'static str, Vec<i64>)>,
+    /// Inference threads (Triton's CPU instances).
+    pub instances: usize,
+    /// How long the first request of a batch waits for company, in µs.
+    pub max_queue_delay_us: u64,
+    /// Priority levels (1 the highest).
+    pub priority_levels: usize,
+    /// The level of a request that names none.
+    pub default_priority_level: usize,
+    /// Requests the queue holds now, every level together.
+    pub max_queue_size: usize,
+    /// Deadline of a request at the default level that names none, in µs (0: none).
+    pub default_timeout_us: u64,
+    /// What Triton's fields cannot say, as string parameters.
+    pub parameters: Vec<(&'static str, String)>,
+}
+
+/// Triton's data type of an OIP tensor datatype.
+fn triton_type(datatype: &str) -> &'static str {
+    match datatype {
+        "FP32" => "TYPE_FP32",
+        "UINT8" => "TYPE_UINT8",
+        "BYTES" => "TYPE_STRING",
+        _ => "TYPE_INVALID",
+    }
+}
+
+/// The model configuration of a served model (see [`ModelConfig`]).
+pub(crate) fn model_config(service: &Service, entry: &ModelEntry) -> ModelConfig {
+    let (inputs, outputs) = tensor_metadata();
+    let policy = entry.batcher.policy();
+    let priorities = entry.batcher.priorities();
+    let micros = |d: std::time::Duration| u64::try_from(d.as_micros()).unwrap_or(u64::MAX);
+    let default_timeout = priorities
+        .levels
+        .get(priorities.default_level.saturating_sub(1))
+        .and_then(|l| l.timeout);
+    ModelConfig {
+        name: entry.info.name.clone(),
+        versions: service.repository().versions(&entry.info.name).len(),
+        inputs: inputs
+            .into_iter()
+            .map(|(n, d, s)| (n, triton_type(d), s, n != "points"))
+            .collect(),
+        outputs: outputs
+            .into_iter()
+            .map(|(n, d, s)| (n, triton_type(d), s))
+            .collect(),
+        instances: policy.workers,
+        max_queue_delay_us: micros(policy.max_queue_delay),
+        priority_levels: priorities.levels.len(),
+        default_priority_level: priorities.default_level,
+        max_queue_size: entry.batcher.capacity(),
+        default_timeout_us: default_timeout.map_or(0, micros),
+        parameters: vec![
+            ("aranet_max_batch", policy.max_batch.to_string()),
+            ("aranet_version", entry.info.version.clone()),
+            ("aranet_arch", entry.info.arch.name().to_string()),
+            (
+                "aranet_pose_frame",
+                entry.info.pose_frame.name().to_string(),
+            ),
+        ],
+    }
+}
+
 /// The model of an OIP path, at the version the path names (the latest when none).
 pub(crate) fn model_at(
     service: &Service,

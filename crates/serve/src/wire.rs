@@ -7,7 +7,7 @@
 //! The bytes are those the service sent before these types existed, and the tests below hold
 //! them to that: a completion is serialised field by field in the core's order (the quality
 //! block's four reference-free signals inline, as the core's `#[serde(flatten)]` wrote them);
-//! the model list, model info and the OIP objects were built through `serde_json::Value`, whose
+//! the model list, model info and the OIP objects were built through `Value`, whose
 //! objects sort their keys, so those types declare their fields in alphabetical order.
 
 use std::borrow::Cow;
@@ -1210,6 +1210,175 @@ pub(crate) struct OipModelMetadata {
     pub platform: String,
     /// Its one version.
     pub versions: Vec<String>,
+}
+
+/// `GET /v2/models/{name}/config`: Triton's model configuration, the fields aranet fills
+/// (in Triton's JSON form: its field names, enum names as strings, int64 as numbers).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub(crate) struct OipModelConfig {
+    /// The model.
+    pub name: String,
+    /// `aranet_burn`.
+    pub platform: String,
+    /// `aranet`.
+    pub backend: String,
+    /// The versions served: the latest N.
+    pub version_policy: OipVersionPolicy,
+    /// 0: the tensors carry no batch dimension (the server batches whole requests).
+    pub max_batch_size: i32,
+    /// `points` and the optional `reference`.
+    pub input: Vec<OipConfigInput>,
+    /// `completed`, `source`, `predicted`, `report`.
+    pub output: Vec<OipConfigOutput>,
+    /// The server-side batcher.
+    pub dynamic_batching: OipDynamicBatching,
+    /// The inference threads, as one group of CPU instances.
+    pub instance_group: Vec<OipInstanceGroup>,
+    /// What Triton's fields cannot say: `aranet_max_batch` (requests per inference call),
+    /// `aranet_version`, `aranet_arch`, `aranet_pose_frame`.
+    pub parameters: BTreeMap<String, OipModelParameter>,
+}
+
+/// Triton's version policy: the latest `num_versions`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub(crate) struct OipVersionPolicy {
+    /// The latest versions served.
+    pub latest: OipLatestVersions,
+}
+
+/// How many of the latest versions are served.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub(crate) struct OipLatestVersions {
+    /// Their number.
+    pub num_versions: u32,
+}
+
+/// An input of Triton's model configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub(crate) struct OipConfigInput {
+    /// `points` or `reference`.
+    pub name: String,
+    /// `TYPE_FP32`.
+    pub data_type: String,
+    /// `FORMAT_NONE`.
+    pub format: String,
+    /// `[-1, 3]`.
+    pub dims: Vec<i64>,
+    /// Whether a request may leave it out.
+    pub optional: bool,
+}
+
+/// An output of Triton's model configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub(crate) struct OipConfigOutput {
+    /// The output's name.
+    pub name: String,
+    /// `TYPE_FP32`, `TYPE_UINT8` or `TYPE_STRING` (`report`).
+    pub data_type: String,
+    /// Its dims, -1 for the points' count.
+    pub dims: Vec<i64>,
+}
+
+/// The server-side batcher in Triton's terms.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub(crate) struct OipDynamicBatching {
+    /// How long the first request of a batch waits for company, µs.
+    pub max_queue_delay_microseconds: u64,
+    /// Priority levels, 1 the highest.
+    pub priority_levels: u64,
+    /// The level of a request that names none.
+    pub default_priority_level: u64,
+    /// The default level's queue.
+    pub default_queue_policy: OipQueuePolicy,
+}
+
+/// A queue's policy in Triton's terms.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub(crate) struct OipQueuePolicy {
+    /// `REJECT`: a request past its deadline is answered with an error.
+    pub timeout_action: String,
+    /// Deadline of a request that names none, µs (0: none).
+    pub default_timeout_microseconds: u64,
+    /// Whether a request may name its own deadline.
+    pub allow_timeout_override: bool,
+    /// Requests the queue holds now, every level together.
+    pub max_queue_size: u32,
+}
+
+/// A group of model instances in Triton's terms.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub(crate) struct OipInstanceGroup {
+    /// The model's name.
+    pub name: String,
+    /// `KIND_CPU`.
+    pub kind: String,
+    /// Inference threads.
+    pub count: i32,
+}
+
+/// A string parameter of Triton's model configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub(crate) struct OipModelParameter {
+    /// Its value.
+    pub string_value: String,
+}
+
+impl From<crate::oip::ModelConfig> for OipModelConfig {
+    fn from(c: crate::oip::ModelConfig) -> Self {
+        let count = |n: usize| u32::try_from(n).unwrap_or(u32::MAX);
+        Self {
+            platform: crate::oip::PLATFORM.into(),
+            backend: "aranet".into(),
+            version_policy: OipVersionPolicy {
+                latest: OipLatestVersions {
+                    num_versions: count(c.versions),
+                },
+            },
+            max_batch_size: 0,
+            input: c
+                .inputs
+                .iter()
+                .map(|(name, data_type, dims, optional)| OipConfigInput {
+                    name: (*name).into(),
+                    data_type: (*data_type).into(),
+                    format: "FORMAT_NONE".into(),
+                    dims: dims.clone(),
+                    optional: *optional,
+                })
+                .collect(),
+            output: c
+                .outputs
+                .iter()
+                .map(|(name, data_type, dims)| OipConfigOutput {
+                    name: (*name).into(),
+                    data_type: (*data_type).into(),
+                    dims: dims.clone(),
+                })
+                .collect(),
+            dynamic_batching: OipDynamicBatching {
+                max_queue_delay_microseconds: c.max_queue_delay_us,
+                priority_levels: c.priority_levels as u64,
+                default_priority_level: c.default_priority_level as u64,
+                default_queue_policy: OipQueuePolicy {
+                    timeout_action: "REJECT".into(),
+                    default_timeout_microseconds: c.default_timeout_us,
+                    allow_timeout_override: true,
+                    max_queue_size: count(c.max_queue_size),
+                },
+            },
+            instance_group: vec![OipInstanceGroup {
+                name: c.name.clone(),
+                kind: "KIND_CPU".into(),
+                count: i32::try_from(c.instances).unwrap_or(i32::MAX),
+            }],
+            parameters: c
+                .parameters
+                .into_iter()
+                .map(|(k, v)| (k.to_string(), OipModelParameter { string_value: v }))
+                .collect(),
+            name: c.name,
+        }
+    }
 }
 
 /// An input tensor of an inference request.

@@ -11,6 +11,7 @@ pub(crate) use super::proto::inference as pb;
 use super::{call_of, charge_cloud, reservation_of};
 use crate::auth::Access;
 use crate::error::ServeError;
+use crate::oip;
 use crate::oip::{
     InputTensor, PLATFORM, Param, TensorSpec, f32_of_raw, invalid, model_at, outputs_of,
     request_of, tensor_metadata,
@@ -19,6 +20,71 @@ use crate::service::Service;
 use aranet_core::CompletionRequest;
 
 pub use pb::grpc_inference_service_server::GrpcInferenceServiceServer;
+
+/// Triton's `ModelConfig` message of a model's configuration.
+fn config_message(c: oip::ModelConfig) -> pb::ModelConfig {
+    let data_type =
+        |t: &str| pb::DataType::from_str_name(t).unwrap_or(pb::DataType::TypeInvalid) as i32;
+    let count = |n: usize| u32::try_from(n).unwrap_or(u32::MAX);
+    pb::ModelConfig {
+        platform: PLATFORM.into(),
+        backend: "aranet".into(),
+        version_policy: Some(pb::ModelVersionPolicy {
+            policy_choice: Some(pb::model_version_policy::PolicyChoice::Latest(
+                pb::model_version_policy::Latest {
+                    num_versions: count(c.versions),
+                },
+            )),
+        }),
+        max_batch_size: 0,
+        input: c
+            .inputs
+            .iter()
+            .map(|(name, t, dims, optional)| pb::ModelInput {
+                name: (*name).into(),
+                data_type: data_type(t),
+                format: pb::model_input::Format::None as i32,
+                dims: dims.clone(),
+                optional: *optional,
+            })
+            .collect(),
+        output: c
+            .outputs
+            .iter()
+            .map(|(name, t, dims)| pb::ModelOutput {
+                name: (*name).into(),
+                data_type: data_type(t),
+                dims: dims.clone(),
+            })
+            .collect(),
+        scheduling_choice: Some(pb::model_config::SchedulingChoice::DynamicBatching(
+            pb::ModelDynamicBatching {
+                preferred_batch_size: vec![],
+                max_queue_delay_microseconds: c.max_queue_delay_us,
+                preserve_ordering: false,
+                priority_levels: c.priority_levels as u64,
+                default_priority_level: c.default_priority_level as u64,
+                default_queue_policy: Some(pb::ModelQueuePolicy {
+                    timeout_action: pb::model_queue_policy::TimeoutAction::Reject as i32,
+                    default_timeout_microseconds: c.default_timeout_us,
+                    allow_timeout_override: true,
+                    max_queue_size: count(c.max_queue_size),
+                }),
+            },
+        )),
+        instance_group: vec![pb::ModelInstanceGroup {
+            name: c.name.clone(),
+            count: i32::try_from(c.instances).unwrap_or(i32::MAX),
+            kind: pb::model_instance_group::Kind::Cpu as i32,
+        }],
+        parameters: c
+            .parameters
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), pb::ModelParameter { string_value: v }))
+            .collect(),
+        name: c.name,
+    }
+}
 
 /// The gRPC body parser: the completion request of a `ModelInfer` message's inputs, raw
 /// contents and parameters.
@@ -152,6 +218,17 @@ impl pb::grpc_inference_service_server::GrpcInferenceService for Inference {
             platform: PLATFORM.into(),
             inputs: t(inputs),
             outputs: t(outputs),
+        }))
+    }
+
+    async fn model_config(
+        &self,
+        request: GrpcRequest<pb::ModelConfigRequest>,
+    ) -> Result<GrpcResponse<pb::ModelConfigResponse>, Status> {
+        let r = request.into_inner();
+        let entry = model_at(&self.service, &r.name, Some(&r.version))?;
+        Ok(GrpcResponse::new(pb::ModelConfigResponse {
+            config: Some(config_message(oip::model_config(&self.service, &entry))),
         }))
     }
 
@@ -320,6 +397,44 @@ mod tests {
             .await
             .unwrap_err();
         assert_eq!(status.code(), Code::NotFound, "{status}");
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn the_model_configuration_comes_back_in_tritons_message() {
+        let root = tempfile::tempdir().unwrap();
+        write_model(root.path(), "echo", "echo 1");
+        let inference = Inference::new(
+            text_service(root.path(), ModelControl::None),
+            Arc::new(Access::default()),
+        );
+        let request = |name: &str| {
+            GrpcRequest::new(pb::ModelConfigRequest {
+                name: name.into(),
+                version: String::new(),
+            })
+        };
+        let config = inference
+            .model_config(request("echo"))
+            .await
+            .unwrap()
+            .into_inner()
+            .config
+            .unwrap();
+        assert_eq!((config.name.as_str(), config.max_batch_size), ("echo", 0));
+        assert_eq!(config.input[0].data_type, pb::DataType::TypeFp32 as i32);
+        assert_eq!(config.input[0].dims, [-1, 3]);
+        assert!(config.input[1].optional);
+        assert_eq!(config.output[3].data_type, pb::DataType::TypeString as i32);
+        assert_eq!(config.instance_group[0].count, 1);
+        let Some(pb::model_config::SchedulingChoice::DynamicBatching(batching)) =
+            config.scheduling_choice
+        else {
+            panic!("no dynamic batching")
+        };
+        assert_eq!(batching.default_queue_policy.unwrap().max_queue_size, 4);
+        assert_eq!(config.parameters["aranet_max_batch"].string_value, "1");
+        let missing = inference.model_config(request("absent")).await.unwrap_err();
+        assert_eq!(missing.code(), Code::NotFound);
     }
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -236,6 +236,62 @@ mod tests {
         assert_eq!(status, StatusCode::BAD_REQUEST, "{body}");
     }
 
+    /// Triton's model configuration says what the batcher does, in Triton's terms.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn the_model_configuration_is_tritons_form_of_the_batcher() {
+        let root = tempfile::tempdir().unwrap();
+        let app = app(root.path());
+        let (status, _, config) =
+            send(&app, "GET", "/v2/models/echo/config", Some("infer"), None).await;
+        assert_eq!(status, StatusCode::OK, "{config}");
+        assert_eq!(config["name"], "echo");
+        assert_eq!(
+            config["max_batch_size"], 0,
+            "no batch dimension in the tensors"
+        );
+        assert_eq!(config["input"][0]["name"], "points");
+        assert_eq!(config["input"][0]["data_type"], "TYPE_FP32");
+        assert_eq!(config["input"][0]["dims"], json!([-1, 3]));
+        assert_eq!(
+            config["input"][1]["optional"], true,
+            "reference is optional"
+        );
+        let outputs: Vec<&str> = config["output"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|o| o["name"].as_str().unwrap())
+            .collect();
+        assert_eq!(outputs, ["completed", "source", "predicted", "report"]);
+        assert_eq!(config["output"][3]["data_type"], "TYPE_STRING");
+        // testing::text_service: one worker, batches of one, four requests queued, no delay.
+        assert_eq!(config["instance_group"][0]["count"], 1);
+        assert_eq!(config["instance_group"][0]["kind"], "KIND_CPU");
+        let batching = &config["dynamic_batching"];
+        assert_eq!(batching["max_queue_delay_microseconds"], 0);
+        assert_eq!(batching["priority_levels"], 1);
+        assert_eq!(batching["default_queue_policy"]["max_queue_size"], 4);
+        assert_eq!(
+            config["parameters"]["aranet_max_batch"]["string_value"],
+            "1"
+        );
+        assert_eq!(config["parameters"]["aranet_version"]["string_value"], "1");
+        let (status, _, versioned) = send(
+            &app,
+            "GET",
+            "/v2/models/echo/versions/1/config",
+            Some("infer"),
+            None,
+        )
+        .await;
+        assert_eq!((status, &versioned), (StatusCode::OK, &config));
+        let (status, _, body) =
+            send(&app, "GET", "/v2/models/absent/config", Some("infer"), None).await;
+        assert_eq!(status, StatusCode::NOT_FOUND, "{body}");
+        let (status, _, _) = send(&app, "GET", "/v2/models/echo/config", None, None).await;
+        assert_eq!(status, StatusCode::UNAUTHORIZED);
+    }
+
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn model_control_needs_the_admin_key_and_refuses_overrides() {
         let root = tempfile::tempdir().unwrap();

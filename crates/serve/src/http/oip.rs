@@ -18,6 +18,7 @@ use super::body::BodyKind;
 use super::{AppState, RequestId};
 use crate::error::ServeError;
 use crate::memory::Reservation;
+use crate::oip;
 use crate::oip::{
     InputTensor, PLATFORM, Param, TensorSpec, f32_of_raw, invalid, model_at, outputs_of,
     request_of, tensor_metadata,
@@ -43,6 +44,11 @@ pub(crate) fn routes() -> Router<AppState> {
         .route(
             "/v2/models/{name}/versions/{version}",
             get(model_metadata_versioned),
+        )
+        .route("/v2/models/{name}/config", get(model_config))
+        .route(
+            "/v2/models/{name}/versions/{version}/config",
+            get(model_config_versioned),
         )
         .route("/v2/models/{name}/ready", get(model_ready))
         .route(
@@ -149,6 +155,39 @@ async fn model_metadata_versioned(
         Ok(entry) => Json(model_metadata_of(&state.service, &entry)).into_response(),
         Err(e) => oip_error(e),
     }
+}
+
+fn config_response(state: &AppState, model: &str, version: Option<&str>) -> Response {
+    match model_at(&state.service, model, version) {
+        Ok(entry) => Json(wire::OipModelConfig::from(oip::model_config(
+            &state.service,
+            &entry,
+        )))
+        .into_response(),
+        Err(e) => oip_error(e),
+    }
+}
+
+#[utoipa::path(get, path = "/v2/models/{name}/config",
+    summary = "Triton's model configuration: tensors, the batcher in Triton's terms (`max_batch_size` 0: no batch dimension)",
+    params(("name" = String, Path, description = "The model")),
+    responses((status = 200, description = "Model configuration", body = wire::OipModelConfig),
+        (status = 404, response = OipErrorResponse)))]
+async fn model_config(State(state): State<AppState>, Path(model): Path<String>) -> Response {
+    config_response(&state, &model, None)
+}
+
+#[utoipa::path(get, path = "/v2/models/{name}/versions/{version}/config",
+    summary = "Triton's model configuration of one version",
+    params(("name" = String, Path, description = "The model"),
+        ("version" = String, Path, description = "Its version")),
+    responses((status = 200, description = "Model configuration", body = wire::OipModelConfig),
+        (status = 404, response = OipErrorResponse)))]
+async fn model_config_versioned(
+    State(state): State<AppState>,
+    Path((model, version)): Path<(String, String)>,
+) -> Response {
+    config_response(&state, &model, Some(&version))
 }
 
 fn ready_response(state: &AppState, model: &str, version: Option<&str>) -> Response {
