@@ -75,6 +75,10 @@ fn tritonclient_completes_a_cloud_over_http_and_grpc() {
                 .unwrap()
                 >= 1
         );
+        // Each protocol's completions so far (two cases on HTTP, one on gRPC) are counted.
+        let stats = &r["stats"];
+        assert!(stats["inference_count"].as_u64().unwrap() >= 1, "{stats}");
+        assert_eq!(stats["success"], stats["inference_count"], "{stats}");
         assert_eq!(r["inputs"], json!(["points", "reference"]));
         assert_eq!(
             r["outputs"],

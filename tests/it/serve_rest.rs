@@ -607,7 +607,7 @@ fn every_path_of_the_openapi_document_is_served_with_its_method() {
     let doc = server.get_json("/openapi.json");
     assert!(doc["openapi"].as_str().unwrap().starts_with("3."));
     let paths = doc["paths"].as_object().unwrap();
-    assert_eq!(paths.len(), 23);
+    assert_eq!(paths.len(), 26);
     let oip_body = json!({"inputs": [{"name": "points", "shape": [scan().len(), 3],
         "datatype": "FP32", "data": scan().iter().flatten().collect::<Vec<_>>()}]});
     // The repository calls last, unload after load: the others need the model served.
@@ -724,6 +724,10 @@ fn the_openapi_document_is_valid_and_the_answers_match_its_schemas() {
         ("/v2/models/{name}", "get", "/v2/models/absent", None, true, 404),
         ("/v2/models/{name}/versions/{version}", "get", "/v2/models/rail/versions/1", None, true, 200),
         ("/v2/models/{name}/versions/{version}", "get", "/v2/models/rail/versions/7", None, true, 404),
+        ("/v2/models/stats", "get", "/v2/models/stats", None, true, 200),
+        ("/v2/models/{name}/stats", "get", "/v2/models/rail/stats", None, true, 200),
+        ("/v2/models/{name}/stats", "get", "/v2/models/absent/stats", None, true, 404),
+        ("/v2/models/{name}/versions/{version}/stats", "get", "/v2/models/rail/versions/1/stats", None, true, 200),
         ("/v2/models/{name}/config", "get", "/v2/models/rail/config", None, true, 200),
         ("/v2/models/{name}/config", "get", "/v2/models/absent/config", None, true, 404),
         ("/v2/models/{name}/versions/{version}/config", "get", "/v2/models/rail/versions/1/config", None, true, 200),

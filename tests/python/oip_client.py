@@ -82,6 +82,15 @@ def run(module, url, scan, out_dir, tag):
             "batch_size": quality["batch_size"],
             "id": result.get_response()["id"] if module is httpclient else result.get_response().id,
         }
+    # Triton's statistics: the completions above were counted (gRPC: tritonclient's message).
+    stats = client.get_inference_statistics("rail")
+    if module is grpcclient:
+        stats = MessageToDict(stats, preserving_proto_field_name=True)
+    rail = stats["model_stats"][0]
+    report["stats"] = {
+        "inference_count": int(rail.get("inference_count", 0)),
+        "success": int(rail["inference_stats"]["success"].get("count", 0)),
+    }
     # The surface filter as a request parameter.
     inp = module.InferInput("points", list(scan.shape), "FP32")
     inp.set_data_from_numpy(scan)

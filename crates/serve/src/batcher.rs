@@ -16,6 +16,7 @@ use aranet_geometry::cloud::Point;
 
 use super::error::ServeError;
 use super::priority::{Priorities, PriorityQueue, queue_for_budget};
+use super::stats::RequestStats;
 use super::telemetry::Metrics;
 
 /// Queue and batch sizes of one model's batcher.
@@ -81,6 +82,8 @@ struct Shared {
     version: String,
     /// Whether the queue gauges go when the workers stop (a version no longer served).
     retired: std::sync::atomic::AtomicBool,
+    /// The requests and inference calls of this version, for Triton's statistics.
+    stats: RequestStats,
 }
 
 impl Shared {
@@ -160,6 +163,7 @@ impl Batcher {
             model: model.to_string(),
             version: version.to_string(),
             retired: std::sync::atomic::AtomicBool::new(false),
+            stats: RequestStats::default(),
         });
         let count = shared.policy.workers.max(1);
         // Until a full batch is timed, a budget-sized level holds one batch per worker.
@@ -251,6 +255,11 @@ impl Batcher {
     /// The policy this queue batches by.
     pub fn policy(&self) -> &BatchPolicy {
         &self.shared.policy
+    }
+
+    /// The statistics of this version's requests and inference calls.
+    pub(crate) fn stats(&self) -> &RequestStats {
+        &self.shared.stats
     }
 
     /// Requests every level may hold together now (the budget-sized levels as last resized).
@@ -461,6 +470,7 @@ fn run_batch(shared: &Shared, jobs: Vec<Job>) {
     m.inference_duration
         .with_label_values(&shared.labels())
         .observe(inference.as_secs_f64());
+    shared.stats.record_execution();
     m.batch_size
         .with_label_values(&shared.labels())
         .observe(batch_size as f64);

@@ -25,6 +25,7 @@ mod protocol;
 mod repository;
 mod service;
 mod shutdown;
+mod stats;
 mod telemetry;
 #[cfg(test)]
 mod testing;

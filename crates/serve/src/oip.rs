@@ -18,6 +18,7 @@ use serde_json::{Value, json};
 use crate::error::ServeError;
 use crate::repository::ModelEntry;
 use crate::service::Service;
+use crate::stats::StatsSnapshot;
 use crate::wire;
 use aranet_core::pipeline::Sampling;
 use aranet_core::{Completion, CompletionRequest, RequestOptions};
@@ -401,6 +402,31 @@ pub(crate) fn model_config(service: &Service, entry: &ModelEntry) -> ModelConfig
             ),
         ],
     }
+}
+
+/// The statistics of the served versions a statistics call names: every version of every
+/// model (no name), the latest of a model (a name), or one version; as (name, version, counts).
+pub(crate) fn model_stats(
+    service: &Service,
+    name: Option<&str>,
+    version: Option<&str>,
+) -> Result<Vec<(String, String, StatsSnapshot)>, ServeError> {
+    let entries = match name {
+        Some(name) => vec![model_at(service, name, version)?],
+        None => service
+            .repository()
+            .list()
+            .iter()
+            .map(|m| model_at(service, &m.name, Some(&m.version)))
+            .collect::<Result<_, _>>()?,
+    };
+    Ok(entries
+        .iter()
+        .map(|e| {
+            let stats = e.batcher.stats().snapshot();
+            (e.info.name.clone(), e.info.version.clone(), stats)
+        })
+        .collect())
 }
 
 /// The model of an OIP path, at the version the path names (the latest when none).

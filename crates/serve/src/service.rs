@@ -216,6 +216,10 @@ impl Service {
             Ok((permit, entry)) => {
                 let result = self.run(&entry, call, parse).await;
                 drop(permit);
+                entry
+                    .batcher
+                    .stats()
+                    .record(result.as_ref().ok().map(|(c, _)| c), started.elapsed());
                 (
                     (entry.info.name.clone(), entry.info.version.clone()),
                     result,

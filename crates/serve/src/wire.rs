@@ -1381,6 +1381,109 @@ impl From<crate::oip::ModelConfig> for OipModelConfig {
     }
 }
 
+/// `GET /v2/models[/{name}[/versions/{version}]]/stats`: Triton's statistics, one entry per
+/// served version.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub(crate) struct OipModelStats {
+    /// The versions the call names.
+    pub model_stats: Vec<OipVersionStats>,
+}
+
+/// One served version's statistics, in Triton's form.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub(crate) struct OipVersionStats {
+    /// The model.
+    pub name: String,
+    /// The version.
+    pub version: String,
+    /// When the last answer left, ms since the Unix epoch (0: none yet).
+    pub last_inference: u64,
+    /// Requests inferred.
+    pub inference_count: u64,
+    /// Inference calls (batches).
+    pub execution_count: u64,
+    /// Counts and summed durations per phase.
+    pub inference_stats: OipInferStats,
+    /// Per batch size: not kept (empty).
+    pub batch_stats: Vec<OipBatchStats>,
+}
+
+/// Triton's per-batch-size compute times (the list is empty: not kept).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub(crate) struct OipBatchStats {
+    /// The batch size.
+    pub batch_size: u64,
+    /// Pre-processing.
+    pub compute_input: OipStatDuration,
+    /// Inference.
+    pub compute_infer: OipStatDuration,
+    /// Post-processing.
+    pub compute_output: OipStatDuration,
+}
+
+/// Counts and summed durations, Triton's `InferStatistics`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub(crate) struct OipInferStats {
+    /// Answered requests: arrival to answer.
+    pub success: OipStatDuration,
+    /// Failed requests.
+    pub fail: OipStatDuration,
+    /// Waits in the batch queue.
+    pub queue: OipStatDuration,
+    /// Parsing, validation, normalisation, sampling.
+    pub compute_input: OipStatDuration,
+    /// The inference call each request was part of.
+    pub compute_infer: OipStatDuration,
+    /// Post-processing.
+    pub compute_output: OipStatDuration,
+    /// No response cache: zero.
+    pub cache_hit: OipStatDuration,
+    /// No response cache: zero.
+    pub cache_miss: OipStatDuration,
+}
+
+/// A count and its summed duration in ns, Triton's `StatisticDuration`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub(crate) struct OipStatDuration {
+    /// How many.
+    pub count: u64,
+    /// Their summed duration, ns.
+    pub ns: u64,
+}
+
+impl From<crate::stats::Duration64> for OipStatDuration {
+    fn from(d: crate::stats::Duration64) -> Self {
+        Self {
+            count: d.count,
+            ns: d.ns,
+        }
+    }
+}
+
+impl From<(String, String, crate::stats::StatsSnapshot)> for OipVersionStats {
+    fn from((name, version, s): (String, String, crate::stats::StatsSnapshot)) -> Self {
+        let zero = OipStatDuration { count: 0, ns: 0 };
+        Self {
+            name,
+            version,
+            last_inference: s.last_inference_ms,
+            inference_count: s.inferences,
+            execution_count: s.executions,
+            inference_stats: OipInferStats {
+                success: s.success.into(),
+                fail: s.fail.into(),
+                queue: s.queue.into(),
+                compute_input: s.compute_input.into(),
+                compute_infer: s.compute_infer.into(),
+                compute_output: s.compute_output.into(),
+                cache_hit: zero,
+                cache_miss: zero,
+            },
+            batch_stats: vec![],
+        }
+    }
+}
+
 /// An input tensor of an inference request.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub(crate) struct OipInferInput {

@@ -232,6 +232,43 @@ impl pb::grpc_inference_service_server::GrpcInferenceService for Inference {
         }))
     }
 
+    async fn model_statistics(
+        &self,
+        request: GrpcRequest<pb::ModelStatisticsRequest>,
+    ) -> Result<GrpcResponse<pb::ModelStatisticsResponse>, Status> {
+        let r = request.into_inner();
+        let name = Some(r.name.as_str()).filter(|n| !n.is_empty());
+        let stats = oip::model_stats(&self.service, name, Some(&r.version))?;
+        let duration = |d: crate::stats::Duration64| {
+            Some(pb::StatisticDuration {
+                count: d.count,
+                ns: d.ns,
+            })
+        };
+        Ok(GrpcResponse::new(pb::ModelStatisticsResponse {
+            model_stats: stats
+                .into_iter()
+                .map(|(name, version, s)| pb::ModelStatistics {
+                    name,
+                    version,
+                    last_inference: s.last_inference_ms,
+                    inference_count: s.inferences,
+                    execution_count: s.executions,
+                    inference_stats: Some(pb::InferStatistics {
+                        success: duration(s.success),
+                        fail: duration(s.fail),
+                        queue: duration(s.queue),
+                        compute_input: duration(s.compute_input),
+                        compute_infer: duration(s.compute_infer),
+                        compute_output: duration(s.compute_output),
+                        cache_hit: duration(Default::default()),
+                        cache_miss: duration(Default::default()),
+                    }),
+                })
+                .collect(),
+        }))
+    }
+
     async fn repository_index(
         &self,
         request: GrpcRequest<pb::RepositoryIndexRequest>,

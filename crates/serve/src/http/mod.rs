@@ -236,6 +236,56 @@ mod tests {
         assert_eq!(status, StatusCode::BAD_REQUEST, "{body}");
     }
 
+    /// Triton's statistics count what the version answered and how long each phase took.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn the_statistics_count_answers_failures_and_inference_calls() {
+        let root = tempfile::tempdir().unwrap();
+        let app = app(root.path());
+        let stats = |path: &'static str| {
+            let app = app.clone();
+            async move { send(&app, "GET", path, Some("infer"), None).await }
+        };
+        let (status, _, before) = stats("/v2/models/echo/stats").await;
+        assert_eq!(status, StatusCode::OK, "{before}");
+        assert_eq!(before["model_stats"][0]["inference_count"], 0, "{before}");
+        assert_eq!(before["model_stats"][0]["last_inference"], 0);
+        for _ in 0..2 {
+            let (status, _, body) =
+                send(&app, "POST", "/v1/complete", Some("infer"), Some(scan())).await;
+            assert_eq!(status, StatusCode::OK, "{body}");
+        }
+        let few = json!({ "points": line_scan()[..3] });
+        let (status, _, _) = send(&app, "POST", "/v1/complete", Some("infer"), Some(few)).await;
+        assert_eq!(status, StatusCode::BAD_REQUEST);
+        let (status, _, after) = stats("/v2/models/echo/stats").await;
+        assert_eq!(status, StatusCode::OK);
+        let m = &after["model_stats"][0];
+        assert_eq!(
+            (m["name"].as_str(), m["version"].as_str()),
+            (Some("echo"), Some("1"))
+        );
+        assert_eq!(m["inference_count"], 2, "{m}");
+        assert_eq!(m["execution_count"], 2, "batches of one: {m}");
+        assert!(
+            m["last_inference"].as_u64().unwrap() > 1_600_000_000_000,
+            "{m}"
+        );
+        let s = &m["inference_stats"];
+        assert_eq!(s["success"]["count"], 2, "{s}");
+        assert_eq!(s["fail"]["count"], 1, "the scan of three points: {s}");
+        assert!(s["success"]["ns"].as_u64().unwrap() > 0, "{s}");
+        for phase in ["queue", "compute_input", "compute_infer", "compute_output"] {
+            assert_eq!(s[phase]["count"], 2, "{phase}: {s}");
+        }
+        let (_, _, all) = stats("/v2/models/stats").await;
+        assert_eq!(all["model_stats"].as_array().unwrap().len(), 1, "{all}");
+        assert_eq!(all["model_stats"][0], *m);
+        let (status, _, versioned) = stats("/v2/models/echo/versions/1/stats").await;
+        assert_eq!((status, &versioned["model_stats"][0]), (StatusCode::OK, m));
+        let (status, _, _) = stats("/v2/models/absent/stats").await;
+        assert_eq!(status, StatusCode::NOT_FOUND);
+    }
+
     /// Triton's model configuration says what the batcher does, in Triton's terms.
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn the_model_configuration_is_tritons_form_of_the_batcher() {

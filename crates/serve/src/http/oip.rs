@@ -45,6 +45,12 @@ pub(crate) fn routes() -> Router<AppState> {
             "/v2/models/{name}/versions/{version}",
             get(model_metadata_versioned),
         )
+        .route("/v2/models/stats", get(stats_all))
+        .route("/v2/models/{name}/stats", get(stats_named))
+        .route(
+            "/v2/models/{name}/versions/{version}/stats",
+            get(stats_versioned),
+        )
         .route("/v2/models/{name}/config", get(model_config))
         .route(
             "/v2/models/{name}/versions/{version}/config",
@@ -155,6 +161,45 @@ async fn model_metadata_versioned(
         Ok(entry) => Json(model_metadata_of(&state.service, &entry)).into_response(),
         Err(e) => oip_error(e),
     }
+}
+
+fn stats_response(state: &AppState, model: Option<&str>, version: Option<&str>) -> Response {
+    match oip::model_stats(&state.service, model, version) {
+        Ok(stats) => Json(wire::OipModelStats {
+            model_stats: stats.into_iter().map(Into::into).collect(),
+        })
+        .into_response(),
+        Err(e) => oip_error(e),
+    }
+}
+
+#[utoipa::path(get, path = "/v2/models/stats",
+    summary = "Triton's statistics of every served version: requests, queue and compute times, inference calls",
+    responses((status = 200, description = "Statistics", body = wire::OipModelStats)))]
+async fn stats_all(State(state): State<AppState>) -> Response {
+    stats_response(&state, None, None)
+}
+
+#[utoipa::path(get, path = "/v2/models/{name}/stats",
+    summary = "Triton's statistics of a model's latest version",
+    params(("name" = String, Path, description = "The model")),
+    responses((status = 200, description = "Statistics", body = wire::OipModelStats),
+        (status = 404, response = OipErrorResponse)))]
+async fn stats_named(State(state): State<AppState>, Path(model): Path<String>) -> Response {
+    stats_response(&state, Some(&model), None)
+}
+
+#[utoipa::path(get, path = "/v2/models/{name}/versions/{version}/stats",
+    summary = "Triton's statistics of one version",
+    params(("name" = String, Path, description = "The model"),
+        ("version" = String, Path, description = "Its version")),
+    responses((status = 200, description = "Statistics", body = wire::OipModelStats),
+        (status = 404, response = OipErrorResponse)))]
+async fn stats_versioned(
+    State(state): State<AppState>,
+    Path((model, version)): Path<(String, String)>,
+) -> Response {
+    stats_response(&state, Some(&model), Some(&version))
 }
 
 fn config_response(state: &AppState, model: &str, version: Option<&str>) -> Response {
