@@ -29,6 +29,9 @@ import re
 import tomllib
 
 TARGETS = (6.1, 7.7)  # the paper's ARaNet means on ShapeNet-Part, ×1000
+# Why the I-beam's Pre→Gt stands out where it does.
+BEAM = (" A prismatic beam cut at one end looks much\nlike a shorter whole beam: from the scan "
+        "alone the model often cannot tell which end was cut.")
 
 
 def family_table(rows, frame):
@@ -293,6 +296,8 @@ def main():
     frame_line = (", turned into the scan's principal frame (any pose; a `pose` / `up` hint "
                   "picks another frame)" if manifest.get("pose_frame") == "principal" else
                   ", in the scan's own axes")
+    filter_note = ("the factor was\nchosen on val" if surface_k > 0
+                   else "this model ships\nwithout the filter")
     previous = notes.get("previous")
     vs_previous = f" (the previous model: {previous})" if previous else ""
     criteria_line = (
@@ -318,14 +323,14 @@ caller's units.
 | input | {' / '.join(str(s) for s in gen['point_scales'])}-point FPS pyramid of the scan, normalised to the scan's own unit sphere (`{manifest['input_mode']}` mode){frame_line} |
 | output | {gen['fine_points']} points of the missing region; coarse {gen['coarse_points']} / medium {gen['medium_points']} levels inside |
 | version | `{manifest['version']}` (step {notes['step']:,}) of run `{notes['run']}`; training data `{manifest['training_data_hash']}` |
-| surface filter | `surface_k = {surface_k:g}`: chosen on val, see "Complete scans" |
+| surface filter | `surface_k = {surface_k:g}`: {'chosen on val' if surface_k > 0 else 'off'}, see "Complete scans" |
 
 ## Data
 
 Generated on the fly (`aranet train --stream`, docs/training.md "Samples generated on the fly"):
 every sample of every epoch is a fresh procedural part of one of the eight families (car body
 shell, bogie frame, wheelset, coupler, I-beam, T-joint, bracket, nose cone; 2048 points) with a
-fresh corruption from the training mix (PF-Net viewpoint crops and random-direction crops at
+fresh corruption from the default training mix (PF-Net viewpoint crops and random-direction crops at
 10–50 %, fixture occlusion, self-occlusion, rare scattered removals, 5 % whole scans; input-only
 jitter / spatter / density changes on 30 %), seeded by (seed, split, epoch, index). {notes.get('data', '')}Val and test
 parts are the generator's own splits, never trained on. **No real scanner data was used.**
@@ -373,8 +378,7 @@ Gt→Pre {all25['gt_to_pre_x1000']:.2f} ± {all25['gt_to_pre_sem_x1000']:.2f}
 {all25['pre_to_gt_x1000']:.2f} ± {all25['pre_to_gt_sem_x1000']:.2f}
 ({all25['pre_to_gt_x1000'] / TARGETS[1]:.1f}× the target), most of it the `{worst['family']}`
 ({worst['part']['pre_to_gt_x1000']:.0f} ± {worst['part']['pre_to_gt_sem_x1000']:.0f}; the other
-seven families {min(others):.1f}–{max(others):.1f}). A prismatic beam cut at one end looks much
-like a shorter whole beam: from the scan alone the model often cannot tell which end was cut.
+seven families {min(others):.1f}–{max(others):.1f}).{BEAM if worst['family'] == 'i_beam' else ''}
 
 **What the predictions look like** (`figures/`, scan | prediction in red over the scan in grey |
 complete part, two viewpoints each, an axis key in the scan's unit sphere in every panel): {notes['pictures']}
@@ -398,8 +402,7 @@ all predicted points: D-train-21); {shipped_k['complete_blob'] * 100:.0f} % of t
 The filter drops predicted points on the observed surface, so what it keeps of a complete scan
 is the far ones: """ + ", ".join(
         f"at k = {s['k']:g} {s['complete_kept'] * 100:.0f} % kept, {s['complete_blob'] * 100:.0f} % of them far"
-        for s in test["surface"] if s["k"] in (1.0, 2.0)) + f""" (`eval.md`; the factor was
-chosen on val). A caller may still ask for a factor per request.
+        for s in test["surface"] if s["k"] in (1.0, 2.0)) + f""" (`eval.md`; {filter_note}). A caller may still ask for a factor per request.
 
 ## Hole gate (`quality.hole`)
 

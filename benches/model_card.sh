@@ -6,7 +6,8 @@
 # cores: the test split under every scan protocol with resilience (eval.json), and beside it the
 # single views, the real held-out shapes (when REAL_ROOT holds `data/real/fetch.py`'s output)
 # and the val split; then, alone on the machine, the latency run. The reports and a selection of
-# figures are copied into MODEL_DIR, and benches/model_card.py writes MODEL_DIR/MODEL_CARD.md.
+# figures are copied into MODEL_DIR with the card's notes, and benches/model_card.py writes
+# MODEL_DIR/MODEL_CARD.md from MODEL_DIR alone.
 # About 75 minutes on 2 cores. ARANET=BIN uses that binary instead of building one; CARD_PARTS
 # (default 200) sets the test parts per family (val and latency take at most 25);
 # CARD_EVAL_FLAGS adds flags to every generated-part evaluation (e.g. --stream-points 256);
@@ -68,5 +69,18 @@ if [ -n "$real" ]; then
   mkdir -p "$model/figures/real"
   cp "$runs"/real/figures/so3_random/*.png "$model/figures/real/"
 fi
-python3 benches/model_card.py "$model" --notes "$notes" --val "$runs/val/report.json" \
-  --latency "$runs/latency/report.json" ${BUILT_BY:+--built-by "$BUILT_BY"}
+# The card's inputs stay in the model directory, so the card can be regenerated from it alone
+# (tests/it/shipped_model.rs does): the notes (with the command that built the directory), the
+# val and latency reports.
+cp "$runs/val/report.json" "$model/eval-val.json"
+cp "$runs/latency/report.json" "$model/eval-latency.json"
+BUILT_BY="${BUILT_BY:-}" python3 - "$notes" "$model/card-notes.json" <<'PY'
+import json, os, sys
+notes = json.load(open(sys.argv[1]))
+if os.environ["BUILT_BY"]:
+    notes["built_by"] = os.environ["BUILT_BY"]
+with open(sys.argv[2], "w") as f:
+    json.dump(notes, f, indent=2, ensure_ascii=False)
+    f.write("\n")
+PY
+python3 benches/model_card.py "$model"

@@ -1401,6 +1401,13 @@ fn the_ship_script_takes_a_run_to_a_model_directory_with_familiarity_and_calibra
     // The card: written from the reports of this directory's weights, naming the script that
     // built it, with the calibration's tables from the val answers.
     let card = std::fs::read_to_string(out.join("MODEL_CARD.md")).unwrap();
+    // The card's inputs stay beside it, so it can be regenerated from the directory alone.
+    for kept in ["card-notes.json", "eval-val.json", "eval-latency.json"] {
+        assert!(
+            out.join(kept).is_file(),
+            "{kept} is not in the model directory"
+        );
+    }
     assert!(card.starts_with("# Model card: `tiny-shipped`"), "{card}");
     assert!(card.contains("by `scripts/ship-model.sh --run"), "{card}");
     assert!(
