@@ -1323,64 +1323,6 @@ pub(crate) struct OipModelParameter {
     pub string_value: String,
 }
 
-impl From<crate::oip::ModelConfig> for OipModelConfig {
-    fn from(c: crate::oip::ModelConfig) -> Self {
-        let count = |n: usize| u32::try_from(n).unwrap_or(u32::MAX);
-        Self {
-            platform: crate::oip::PLATFORM.into(),
-            backend: "aranet".into(),
-            version_policy: OipVersionPolicy {
-                latest: OipLatestVersions {
-                    num_versions: count(c.versions),
-                },
-            },
-            max_batch_size: 0,
-            input: c
-                .inputs
-                .iter()
-                .map(|(name, data_type, dims, optional)| OipConfigInput {
-                    name: (*name).into(),
-                    data_type: (*data_type).into(),
-                    format: "FORMAT_NONE".into(),
-                    dims: dims.clone(),
-                    optional: *optional,
-                })
-                .collect(),
-            output: c
-                .outputs
-                .iter()
-                .map(|(name, data_type, dims)| OipConfigOutput {
-                    name: (*name).into(),
-                    data_type: (*data_type).into(),
-                    dims: dims.clone(),
-                })
-                .collect(),
-            dynamic_batching: OipDynamicBatching {
-                max_queue_delay_microseconds: c.max_queue_delay_us,
-                priority_levels: c.priority_levels as u64,
-                default_priority_level: c.default_priority_level as u64,
-                default_queue_policy: OipQueuePolicy {
-                    timeout_action: "REJECT".into(),
-                    default_timeout_microseconds: c.default_timeout_us,
-                    allow_timeout_override: true,
-                    max_queue_size: count(c.max_queue_size),
-                },
-            },
-            instance_group: vec![OipInstanceGroup {
-                name: c.name.clone(),
-                kind: "KIND_CPU".into(),
-                count: i32::try_from(c.instances).unwrap_or(i32::MAX),
-            }],
-            parameters: c
-                .parameters
-                .into_iter()
-                .map(|(k, v)| (k.to_string(), OipModelParameter { string_value: v }))
-                .collect(),
-            name: c.name,
-        }
-    }
-}
-
 /// `GET /v2/models[/{name}[/versions/{version}]]/stats`: Triton's statistics, one entry per
 /// served version.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]

@@ -202,13 +202,66 @@ async fn stats_versioned(
     stats_response(&state, Some(&model), Some(&version))
 }
 
+/// Triton's model configuration in its REST (JSON) form.
+fn config_json(c: oip::ModelConfig) -> wire::OipModelConfig {
+    let count = |n: usize| u32::try_from(n).unwrap_or(u32::MAX);
+    wire::OipModelConfig {
+        platform: PLATFORM.into(),
+        backend: "aranet".into(),
+        version_policy: wire::OipVersionPolicy {
+            latest: wire::OipLatestVersions {
+                num_versions: count(c.versions),
+            },
+        },
+        max_batch_size: 0,
+        input: c
+            .inputs
+            .iter()
+            .map(|(name, data_type, dims, optional)| wire::OipConfigInput {
+                name: (*name).into(),
+                data_type: (*data_type).into(),
+                format: "FORMAT_NONE".into(),
+                dims: dims.clone(),
+                optional: *optional,
+            })
+            .collect(),
+        output: c
+            .outputs
+            .iter()
+            .map(|(name, data_type, dims)| wire::OipConfigOutput {
+                name: (*name).into(),
+                data_type: (*data_type).into(),
+                dims: dims.clone(),
+            })
+            .collect(),
+        dynamic_batching: wire::OipDynamicBatching {
+            max_queue_delay_microseconds: c.max_queue_delay_us,
+            priority_levels: c.priority_levels as u64,
+            default_priority_level: c.default_priority_level as u64,
+            default_queue_policy: wire::OipQueuePolicy {
+                timeout_action: "REJECT".into(),
+                default_timeout_microseconds: c.default_timeout_us,
+                allow_timeout_override: true,
+                max_queue_size: count(c.max_queue_size),
+            },
+        },
+        instance_group: vec![wire::OipInstanceGroup {
+            name: c.name.clone(),
+            kind: "KIND_CPU".into(),
+            count: i32::try_from(c.instances).unwrap_or(i32::MAX),
+        }],
+        parameters: c
+            .parameters
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), wire::OipModelParameter { string_value: v }))
+            .collect(),
+        name: c.name,
+    }
+}
+
 fn config_response(state: &AppState, model: &str, version: Option<&str>) -> Response {
     match model_at(&state.service, model, version) {
-        Ok(entry) => Json(wire::OipModelConfig::from(oip::model_config(
-            &state.service,
-            &entry,
-        )))
-        .into_response(),
+        Ok(entry) => Json(config_json(oip::model_config(&state.service, &entry))).into_response(),
         Err(e) => oip_error(e),
     }
 }
