@@ -297,3 +297,27 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     );
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every training config the repository ships parses, and its stream's mix is valid.
+    #[test]
+    fn every_shipped_training_config_parses() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/train");
+        let mut mixes = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            let text = std::fs::read_to_string(&path).unwrap();
+            let o: Overrides = toml::from_str(&text)
+                .unwrap_or_else(|e| panic!("{}: {}", path.display(), e.message()));
+            if let Some(mix) = o.stream.and_then(|s| s.mix) {
+                mix.validate()
+                    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                mixes += 1;
+            }
+        }
+        assert!(mixes >= 5, "{mixes} stream mixes in {}", dir.display());
+    }
+}

@@ -6,7 +6,9 @@
 //! kinds of [`Hole`] — weighted towards localised holes (PF-Net's viewpoint crops, crops from
 //! random directions, fixture and self-occlusion), scattered removals rare — and, on a share
 //! of the samples, an input-only [`InputNoise`] on top (jitter, spatter or a density change),
-//! which alters the scan but never the target. The target is the hole's removed points.
+//! which alters the scan but never the target. The target is the hole's removed points. A
+//! mix may also hold [`Hole::SingleView`]: the part scanned from one random camera, the hole
+//! everything that camera cannot see.
 //!
 //! Validation and test parts do not depend on the epoch: they are fixed per index, with their
 //! own seed streams. [`SampleStream::pfnet_crop`] cuts them by PF-Net's protocol (one of its
@@ -28,6 +30,7 @@ use super::corrupt::{Corruption, CorruptionKind};
 use super::dataset::mix;
 use super::parts::{PartFamily, SampledPart, sample_part};
 use super::protocol::{Pose, Rotation, ScanProtocol, protocol_scan, rotate_mesh};
+use super::view::{ViewScanConfig, scan_view};
 use super::{Span, SynthError};
 use crate::cloud::PointCloud;
 use crate::cloud::crop::PFNET_VIEWPOINTS;
@@ -48,6 +51,10 @@ pub const MIN_HOLE_POINTS: usize = 8;
 /// Draws per sample before [`SampleStream::sample`] gives up on reaching [`MIN_HOLE_POINTS`].
 const MAX_DRAWS: usize = 16;
 
+/// Dense surface samples of a [`Hole::SingleView`] scan per point of the complete part: the
+/// camera sees about a third of them after the falloffs, more than the model's input takes.
+pub const VIEW_SAMPLES_PER_POINT: usize = 8;
+
 /// How a generated sample's hole is made.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -66,17 +73,22 @@ pub enum Hole {
     /// missing-region model learns to put its points on the surface of a complete scan, where
     /// the service's surface filter drops them (docs/decisions.md, D-train-11).
     Whole,
+    /// A single view from a random camera outside the part ([`ViewScanConfig::scanner`]):
+    /// everything the camera cannot see is the hole, the far side included — a scanner's
+    /// one-station scan.
+    SingleView,
 }
 
 impl Hole {
     /// Every kind, in a fixed order.
-    pub const ALL: [Hole; 6] = [
+    pub const ALL: [Hole; 7] = [
         Hole::PfnetCrop,
         Hole::RandomCrop,
         Hole::FixtureOcclusion,
         Hole::SelfOcclusion,
         Hole::Scattered,
         Hole::Whole,
+        Hole::SingleView,
     ];
 
     /// The kind's name (`pfnet_crop`, …).
@@ -88,6 +100,7 @@ impl Hole {
             Hole::SelfOcclusion => "self_occlusion",
             Hole::Scattered => "scattered",
             Hole::Whole => "whole",
+            Hole::SingleView => "single_view",
         }
     }
 }
@@ -167,7 +180,8 @@ impl Default for CorruptionMix {
 pub struct Draw {
     /// The kind of hole.
     pub hole: Hole,
-    /// The corruption that makes it (applied to the complete part); none for [`Hole::Whole`].
+    /// The corruption that makes it (applied to the complete part); none for [`Hole::Whole`]
+    /// and [`Hole::SingleView`] (the scanner, not a corruption, makes that one).
     pub corruption: Option<Corruption>,
     /// The input-only noise and its corruption (applied to the scan alone).
     pub noise: Option<(InputNoise, Corruption)>,
@@ -226,7 +240,7 @@ impl CorruptionMix {
                 let severity = self.severity.sample(rng);
                 Some(Corruption::with_severity(kind, severity, rng)?)
             }
-            Hole::Whole => None,
+            Hole::Whole | Hole::SingleView => None,
         };
         let noise = if rng.random_bool(self.noise_share) {
             let kind = InputNoise::ALL[rng.random_range(0..InputNoise::ALL.len())];
@@ -361,9 +375,11 @@ impl StreamSample {
             Hole::Whole => Some(false),
             Hole::Scattered => None,
             Hole::FixtureOcclusion | Hole::SelfOcclusion if share < MIN_HOLE_SHARE => None,
-            Hole::PfnetCrop | Hole::RandomCrop | Hole::FixtureOcclusion | Hole::SelfOcclusion => {
-                Some(true)
-            }
+            Hole::PfnetCrop
+            | Hole::RandomCrop
+            | Hole::FixtureOcclusion
+            | Hole::SelfOcclusion
+            | Hole::SingleView => Some(true),
         }
     }
 }
@@ -576,12 +592,23 @@ impl SampleStream {
         let (mesh, complete, real) = self.draw_part(split, epoch, index, &mut rng)?;
         for _ in 0..MAX_DRAWS {
             let draw = self.mix.draw(&mut rng)?;
-            let (scan, missing) = match &draw.corruption {
-                Some(hole) => {
+            let (scan, missing) = match (&draw.corruption, draw.hole) {
+                (Some(hole), _) => {
                     let holed = hole.apply(&complete, &mut rng)?;
                     (holed.partial, holed.missing)
                 }
-                None => (complete.clone(), complete.clone()),
+                (None, Hole::SingleView) => {
+                    let samples = VIEW_SAMPLES_PER_POINT * self.points;
+                    let view = scan_view(&mesh, &ViewScanConfig::scanner(samples), &mut rng)?;
+                    if view.scan.len() < MIN_HOLE_POINTS {
+                        continue;
+                    }
+                    (
+                        PointCloud::from_points(view.scan),
+                        PointCloud::from_points(view.hidden),
+                    )
+                }
+                (None, _) => (complete.clone(), complete.clone()),
             };
             if missing.len() < MIN_HOLE_POINTS {
                 continue;
@@ -991,6 +1018,47 @@ mod tests {
     }
 
     #[test]
+    fn single_views_see_one_side_and_hide_the_rest() {
+        let mut stream = SampleStream::new(4, 512);
+        stream.mix.holes = vec![HoleShare {
+            hole: Hole::SingleView,
+            share: 1.0,
+        }];
+        stream.mix.noise_share = 0.0;
+        let samples = VIEW_SAMPLES_PER_POINT * 512;
+        for i in 0..8 {
+            let s = stream.sample(StreamSplit::Train, 0, i).unwrap();
+            assert_eq!(s, stream.sample(StreamSplit::Train, 0, i).unwrap());
+            assert_eq!(s.hole, Hole::SingleView);
+            assert_eq!(s.holed(), Some(true));
+            assert_eq!(s.complete.len(), 512);
+            // The view's own dense samples, split into what the camera kept and what it could
+            // not see (falloff drops some visible ones).
+            let (seen, hidden) = (s.partial.len(), s.missing.len());
+            assert!(seen >= MIN_HOLE_POINTS && hidden >= MIN_HOLE_POINTS, "{seen} / {hidden}");
+            assert!(seen + hidden <= samples, "{seen} + {hidden} of {samples}");
+            // One side seen: the scan's centroid is off the part's, towards the camera.
+            let centre = |c: &PointCloud| {
+                let n = c.len() as f64;
+                [0, 1, 2].map(|k| c.points.iter().map(|p| f64::from(p[k])).sum::<f64>() / n)
+            };
+            let (a, b, part) = (centre(&s.partial), centre(&s.missing), centre(&s.complete));
+            let gap = crate::cloud::dist_sq(
+                &a.map(|v| v as f32),
+                &b.map(|v| v as f32),
+            )
+            .sqrt();
+            let radius = s
+                .complete
+                .points
+                .iter()
+                .map(|p| crate::cloud::dist_sq(p, &part.map(|v| v as f32)).sqrt())
+                .fold(0.0f32, f32::max);
+            assert!(gap > 0.05 * radius, "sample {i}: seen and hidden centres {gap} apart");
+        }
+    }
+
+    #[test]
     fn crops_are_holed_scattered_removals_and_slight_occlusions_unlabelled() {
         let stream = SampleStream::new(3, 512);
         let mut seen = HashMap::new();
@@ -1003,7 +1071,7 @@ mod tests {
                 Hole::FixtureOcclusion | Hole::SelfOcclusion => {
                     (share >= MIN_HOLE_SHARE).then_some(true)
                 }
-                Hole::PfnetCrop | Hole::RandomCrop => Some(true),
+                Hole::PfnetCrop | Hole::RandomCrop | Hole::SingleView => Some(true),
             };
             assert_eq!(s.holed(), expected, "{:?} removing {share}", s.hole);
             *seen.entry(s.holed()).or_insert(0) += 1;

@@ -113,7 +113,24 @@ impl Default for ViewScanConfig {
     }
 }
 
+/// Noise of [`ViewScanConfig::scanner`], σ in scan radii (the visible points' RMS radius).
+pub const SCANNER_NOISE: f64 = 0.002;
+
 impl ViewScanConfig {
+    /// A hand-held or arm-mounted scanner's single view of a part alone: `samples` dense
+    /// surface samples, a camera from any direction, density falling with distance and
+    /// incidence, noise σ = [`SCANNER_NOISE`] scan radii. Evaluation's single views and the
+    /// training stream's [`Hole::SingleView`](super::stream::Hole::SingleView) both scan so.
+    pub fn scanner(samples: usize) -> Self {
+        Self {
+            samples,
+            noise: SCANNER_NOISE,
+            distance_falloff: true,
+            incidence_falloff: true,
+            ..Self::default()
+        }
+    }
+
     /// Checks every field: [`SynthError::ZeroPoints`] for no samples,
     /// [`SynthError::InvalidParameter`] for any other value out of its domain (NaN included).
     pub fn validate(&self) -> Result<(), SynthError> {

@@ -16,7 +16,7 @@ use aranet_core::{OutputKind, PoseHint};
 use aranet_geometry::cloud::mesh::TriangleMesh;
 use aranet_geometry::cloud::{Point, PointCloud};
 use aranet_geometry::synth::protocol::{ScanProtocol, missing_surface, protocol_scan};
-use aranet_geometry::synth::view::{SupportPlane, ViewScanConfig, scan_view};
+use aranet_geometry::synth::view::{SCANNER_NOISE, SupportPlane, ViewScanConfig, scan_view};
 
 /// Where the test scans lie in the caller's frame, mm: away from the origin, as a scanner's
 /// coordinates are.
@@ -143,7 +143,7 @@ impl ViewKind {
             }
         };
         format!(
-            "a single view from a random camera outside the part (depth-buffer visibility, density falling with distance and incidence, noise σ = {VIEW_NOISE} scan radii, {samples} surface samples): {what}; scored against the hidden surface at full density"
+            "a single view from a random camera outside the part (depth-buffer visibility, density falling with distance and incidence, noise σ = {SCANNER_NOISE} scan radii, {samples} surface samples): {what}; scored against the hidden surface at full density"
         )
     }
 
@@ -151,20 +151,13 @@ impl ViewKind {
     pub fn config(self, samples: usize) -> ViewScanConfig {
         let plane = self != ViewKind::Bare;
         ViewScanConfig {
-            samples,
-            noise: VIEW_NOISE,
-            distance_falloff: true,
-            incidence_falloff: true,
             // Above the table where there is one (at least 10° over the horizon).
             min_direction_z: if plane { 0.17 } else { -1.0 },
             support_plane: plane.then(SupportPlane::default),
-            ..ViewScanConfig::default()
+            ..ViewScanConfig::scanner(samples)
         }
     }
 }
-
-/// Noise of the single-view scans, σ in scan radii (the visible points' RMS radius).
-pub const VIEW_NOISE: f64 = 0.002;
 
 /// One table: its name, caption, how case `i` is made from part `i`, and where its figures go.
 pub struct TableKind<'a> {
