@@ -5,6 +5,8 @@
                                      Prometheus scrapes the ops port of the mounted aranet.toml
   check.py dashboard-rules OUT.yml   every dashboard query as a recording rule, for promtool
   check.py metric-names              every aranet_* name used in deploy/ is one the service exports (docs/operations.md)
+  check.py kserve                    deploy/kserve/ loads into the kserve SDK's models, field by field, and the
+                                     InferenceService fits its ServingRuntime (run in a venv with `kserve`)
 
 Exits non-zero with one line per problem.
 """
@@ -19,6 +21,7 @@ import yaml
 
 DEPLOY = Path(__file__).resolve().parent
 COMPOSE = DEPLOY / "compose"
+KSERVE = DEPLOY / "kserve"
 DASHBOARD = COMPOSE / "grafana" / "dashboards" / "aranet.json"
 # The metrics of crates/serve/src/telemetry.rs (docs/operations.md); aranet_quality_* is a family of histograms.
 METRICS = {
@@ -197,8 +200,78 @@ def check_metric_names():
     return problems
 
 
+def sdk_model(data, type_name, where, problems):
+    """`data` built into the kserve SDK's (or, for core types, the kubernetes client's) model
+    `type_name`, the OpenAPI generator's classes; every key that is not a field of its model is
+    a problem (the SDK's own deserializer drops those silently)."""
+    import kserve
+    import kubernetes.client
+
+    if m := re.fullmatch(r"[lL]ist\[(.+)\]", type_name):
+        return [sdk_model(v, m[1], f"{where}[{i}]", problems) for i, v in enumerate(data)]
+    if m := re.fullmatch(r"(?:dict\(|Dict\[)[^,]+, (.+)[)\]]", type_name):
+        return {k: sdk_model(v, m[1], f"{where}.{k}", problems) for k, v in data.items()}
+    if type_name in {"str", "int", "bool", "float", "object", "datetime", "date"}:
+        return data
+    klass = getattr(kserve.models, type_name, None) or getattr(kubernetes.client, type_name)
+    if not isinstance(data, dict):
+        problems.append(f"{where}: a {type_name} expected, not {data!r}")
+        return None
+    fields = {key: attr for attr, key in klass.attribute_map.items()}
+    kwargs = {}
+    for key, value in data.items():
+        if key not in fields:
+            problems.append(f"{where}.{key}: not a field of {type_name}")
+            continue
+        kwargs[fields[key]] = sdk_model(value, klass.openapi_types[fields[key]], f"{where}.{key}", problems)
+    try:
+        return klass(**kwargs)
+    except ValueError as e:
+        problems.append(f"{where}: {e}")
+        return None
+
+
+def check_kserve():
+    problems = []
+    runtime_doc = yaml.safe_load((KSERVE / "servingruntime.yaml").read_text())
+    service_doc = yaml.safe_load((KSERVE / "inferenceservice.yaml").read_text())
+    runtime = sdk_model(runtime_doc, "V1alpha1ServingRuntime", "servingruntime.yaml", problems)
+    service = sdk_model(service_doc, "V1beta1InferenceService", "inferenceservice.yaml", problems)
+    if problems:
+        return problems
+    model = service.spec.predictor.model
+    if model.runtime != runtime.metadata.name:
+        problems.append(f"InferenceService runs on {model.runtime!r}, the runtime is {runtime.metadata.name!r}")
+    formats = {(f.name, f.version) for f in runtime.spec.supported_model_formats}
+    if (model.model_format.name, model.model_format.version) not in formats:
+        problems.append(f"model format {model.model_format.name} {model.model_format.version} not in {formats}")
+    if model.protocol_version not in runtime.spec.protocol_versions:
+        problems.append(f"protocol {model.protocol_version} not one of {runtime.spec.protocol_versions}")
+    (container,) = runtime.spec.containers
+    if container.name != "kserve-container":
+        problems.append(f"the runtime's container is {container.name!r}: KServe wants kserve-container")
+    args = container.args
+    flags = dict(zip(args[1:], args[2:]))
+    if args[:1] != ["serve"] or flags.get("--models") != "/mnt/models":
+        problems.append(f"the container must run `serve --models /mnt/models`: {args}")
+    if flags.get("--default-model") != "{{.Name}}":
+        problems.append("the default model must be the InferenceService's name ({{.Name}})")
+    config = effective_config(runtime_doc["spec"]["containers"][0], {})
+    (port,) = [p.container_port for p in container.ports]
+    if port != port_of(config.get("http", DEFAULT_HTTP)) or "metrics" in config or "tls_cert" in config:
+        problems.append(f"Knative routes one port: {port} must be the plain HTTP listener, no ops listener")
+    probe = container.readiness_probe.http_get
+    if (probe.path, probe.port) != (READINESS, port):
+        problems.append(f"readiness probe GET {probe.path} on {probe.port}, want {READINESS} on {port}")
+    annotations = runtime.metadata.annotations or {}
+    scrape = (annotations.get("prometheus.kserve.io/port"), annotations.get("prometheus.kserve.io/path"))
+    if scrape != (str(port), "/metrics"):
+        problems.append(f"prometheus.kserve.io port/path {scrape}, want ({port}, /metrics)")
+    return problems
+
+
 if __name__ == "__main__":
     cmd, args = sys.argv[1], sys.argv[2:]
     fail({"k8s": lambda: check_k8s(*args), "compose": check_compose,
           "dashboard-rules": lambda: write_dashboard_rules(*args),
-          "metric-names": check_metric_names}[cmd]())
+          "metric-names": check_metric_names, "kserve": check_kserve}[cmd]())

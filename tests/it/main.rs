@@ -23,6 +23,7 @@ mod serve_familiarity;
 mod serve_golden;
 mod serve_grpc;
 mod serve_hole_gate;
+mod serve_kserve;
 mod serve_memory;
 mod serve_metrics;
 mod serve_oip;

@@ -1,6 +1,7 @@
 //! Helpers of the service integration tests: small seeded model directories, the real
 //! `aranet serve` binary on 127.0.0.1 with ephemeral ports (killed on drop), test scans.
 
+use std::ffi::OsStr;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -82,14 +83,18 @@ pub(crate) struct Server {
 impl Server {
     /// Starts `aranet serve --models MODELS --http 127.0.0.1:0` plus `extra` flags and `env`.
     pub(crate) fn start(models: &Path, extra: &[&str], env: &[(&str, &str)]) -> Server {
+        let mut args: Vec<&OsStr> = vec!["serve".as_ref(), "--models".as_ref(), models.as_ref()];
+        args.extend(["--http", "127.0.0.1:0", "--grpc", "127.0.0.1:0"].map(OsStr::new));
+        args.extend(extra.iter().map(OsStr::new));
+        Server::spawn(&args, env)
+    }
+
+    /// Starts `aranet ARGS` (a `serve` command line that listens on 127.0.0.1) with `env`.
+    pub(crate) fn spawn(args: &[&OsStr], env: &[(&str, &str)]) -> Server {
         let logdir = tempfile::tempdir().unwrap();
         let log = logdir.path().join("server.log");
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_aranet"));
-        cmd.arg("serve")
-            .arg("--models")
-            .arg(models)
-            .args(["--http", "127.0.0.1:0", "--grpc", "127.0.0.1:0"])
-            .args(extra)
+        cmd.args(args)
             .env_remove("ARANET_API_KEYS")
             .envs(env.iter().copied())
             .stdin(Stdio::null())
