@@ -20,10 +20,18 @@ fn the_kserve_runtime_serves_its_inference_service_on_one_port() {
         .arg(root.join("models"))
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let runtime: Value = serde_json::from_slice(&out.stdout).unwrap();
     let strings = |v: &Value| -> Vec<String> {
-        v.as_array().unwrap().iter().map(|a| a.as_str().unwrap().to_string()).collect()
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|a| a.as_str().unwrap().to_string())
+            .collect()
     };
     let mut args = strings(&runtime["args"]);
     // The pod's gRPC listener, off loopback in the cluster, on an ephemeral loopback port here.
@@ -42,11 +50,16 @@ fn the_kserve_runtime_serves_its_inference_service_on_one_port() {
     let port = &runtime["port"];
     assert_eq!(runtime["readiness"]["port"], *port, "{runtime}");
     assert_eq!(runtime["metrics"]["port"], *port, "{runtime}");
-    assert!(server.ops.is_none(), "no second listener: Knative routes one port");
+    assert!(
+        server.ops.is_none(),
+        "no second listener: Knative routes one port"
+    );
     let get = |path: &str| client().get(server.url(path)).send().unwrap();
     let ready = get(runtime["readiness"]["path"].as_str().unwrap());
     assert_eq!(ready.status(), 200, "{}", server.logs());
-    let metrics = get(runtime["metrics"]["path"].as_str().unwrap()).text().unwrap();
+    let metrics = get(runtime["metrics"]["path"].as_str().unwrap())
+        .text()
+        .unwrap();
     assert!(
         metrics.lines().any(|l| l.trim() == "aranet_ready 1"),
         "{metrics}"
@@ -54,14 +67,15 @@ fn the_kserve_runtime_serves_its_inference_service_on_one_port() {
 
     // The InferenceService's name is the model KServe routes to: v2 and the default model.
     let model = runtime["model"].as_str().unwrap();
-    let scan: Vec<Point> = std::fs::read(root.join("tests/fixtures/aranet-rail/coupler/partial.bin"))
-        .unwrap()
-        .chunks_exact(12)
-        .map(|b| {
-            let f = |i: usize| f32::from_le_bytes(b[i..i + 4].try_into().unwrap());
-            [f(0), f(4), f(8)]
-        })
-        .collect();
+    let scan: Vec<Point> =
+        std::fs::read(root.join("tests/fixtures/aranet-rail/coupler/partial.bin"))
+            .unwrap()
+            .chunks_exact(12)
+            .map(|b| {
+                let f = |i: usize| f32::from_le_bytes(b[i..i + 4].try_into().unwrap());
+                [f(0), f(4), f(8)]
+            })
+            .collect();
     let (status, answer) = server.oip_infer_json(model, &scan, json!({}));
     assert_eq!(status, 200, "{answer}");
     assert_eq!(answer["model_name"], model, "{answer}");

@@ -1035,7 +1035,10 @@ mod tests {
             // The view's own dense samples, split into what the camera kept and what it could
             // not see (falloff drops some visible ones).
             let (seen, hidden) = (s.partial.len(), s.missing.len());
-            assert!(seen >= MIN_HOLE_POINTS && hidden >= MIN_HOLE_POINTS, "{seen} / {hidden}");
+            assert!(
+                seen >= MIN_HOLE_POINTS && hidden >= MIN_HOLE_POINTS,
+                "{seen} / {hidden}"
+            );
             assert!(seen + hidden <= samples, "{seen} + {hidden} of {samples}");
             // One side seen: the scan's centroid is off the part's, towards the camera.
             let centre = |c: &PointCloud| {
@@ -1043,18 +1046,17 @@ mod tests {
                 [0, 1, 2].map(|k| c.points.iter().map(|p| f64::from(p[k])).sum::<f64>() / n)
             };
             let (a, b, part) = (centre(&s.partial), centre(&s.missing), centre(&s.complete));
-            let gap = crate::cloud::dist_sq(
-                &a.map(|v| v as f32),
-                &b.map(|v| v as f32),
-            )
-            .sqrt();
+            let gap = crate::cloud::dist_sq(&a.map(|v| v as f32), &b.map(|v| v as f32)).sqrt();
             let radius = s
                 .complete
                 .points
                 .iter()
                 .map(|p| crate::cloud::dist_sq(p, &part.map(|v| v as f32)).sqrt())
                 .fold(0.0f32, f32::max);
-            assert!(gap > 0.05 * radius, "sample {i}: seen and hidden centres {gap} apart");
+            assert!(
+                gap > 0.05 * radius,
+                "sample {i}: seen and hidden centres {gap} apart"
+            );
         }
     }
 
