@@ -50,9 +50,11 @@ fn the_kserve_runtime_serves_its_inference_service_on_one_port() {
     let port = &runtime["port"];
     assert_eq!(runtime["readiness"]["port"], *port, "{runtime}");
     assert_eq!(runtime["metrics"]["port"], *port, "{runtime}");
-    assert!(
-        server.ops.is_none(),
-        "no second listener: Knative routes one port"
+    // The server announces where its scrape is: the REST listener itself, no second one.
+    assert_eq!(
+        server.ops.as_deref(),
+        Some(server.base.trim_start_matches("http://")),
+        "one listener: Knative routes one port"
     );
     let get = |path: &str| client().get(server.url(path)).send().unwrap();
     let ready = get(runtime["readiness"]["path"].as_str().unwrap());

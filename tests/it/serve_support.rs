@@ -73,7 +73,8 @@ pub(crate) struct Server {
     pub base: String,
     /// `http://127.0.0.1:PORT` of the gRPC listener.
     pub grpc: String,
-    /// `127.0.0.1:PORT` of the ops listener, when `--metrics` started one.
+    /// `127.0.0.1:PORT` where `/metrics` answers: the ops listener when `--metrics` started one,
+    /// else the REST listener.
     pub ops: Option<String>,
     /// Where its logs go.
     pub log: PathBuf,
