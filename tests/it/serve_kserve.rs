@@ -9,23 +9,18 @@ use std::ffi::OsStr;
 use std::path::Path;
 
 use crate::serve_support::{Server, client};
-use aranet_geometry::cloud::Point;
+use aranet_geometry::io::{ReadLimits, read_path};
 use serde_json::{Value, json};
 
 #[test]
 fn the_kserve_runtime_serves_its_inference_service_on_one_port() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let out = crate::common::python()
-        .arg(crate::common::python_script("kserve_runtime.py"))
-        .arg(root.join("models"))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let runtime: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let models = root.join("models");
+    let runtime: Value = serde_json::from_str(&crate::common::run_python(
+        "kserve_runtime.py",
+        &[models.as_os_str()],
+    ))
+    .unwrap();
     let strings = |v: &Value| -> Vec<String> {
         v.as_array()
             .unwrap()
@@ -69,15 +64,12 @@ fn the_kserve_runtime_serves_its_inference_service_on_one_port() {
 
     // The InferenceService's name is the model KServe routes to: v2 and the default model.
     let model = runtime["model"].as_str().unwrap();
-    let scan: Vec<Point> =
-        std::fs::read(root.join("tests/fixtures/aranet-rail/coupler/partial.bin"))
-            .unwrap()
-            .chunks_exact(12)
-            .map(|b| {
-                let f = |i: usize| f32::from_le_bytes(b[i..i + 4].try_into().unwrap());
-                [f(0), f(4), f(8)]
-            })
-            .collect();
+    let scan = read_path(
+        &root.join("tests/fixtures/aranet-rail/coupler/partial.bin"),
+        &ReadLimits::default(),
+    )
+    .unwrap()
+    .points;
     let (status, answer) = server.oip_infer_json(model, &scan, json!({}));
     assert_eq!(status, 200, "{answer}");
     assert_eq!(answer["model_name"], model, "{answer}");
